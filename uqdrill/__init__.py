@@ -1,0 +1,38 @@
+"""uqdrill: uncertainty quantification for the nonlinear dynamics of horizontal drillstrings.
+
+Physics: Cunha Jr, Soize & Sampaio, ENOC 2014 (rotating Timoshenko beam in a borehole,
+Hunt-Crossley wall shocks, torsional friction, bit-rock interaction, reduced-order model,
+Newmark). Stochastic layer: chaospy random variables, Dask execution, xarray/zarr stores.
+"""
+
+from importlib import metadata as _metadata
+
+from .params import Parameters
+
+try:
+    __version__ = _metadata.version("uqdrill")
+except _metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0+unknown"
+
+__all__ = ["Parameters", "__version__"]
+
+
+def __getattr__(name):
+    # Lazy imports keep `import uqdrill` cheap (no numba compile, no dask start-up).
+    if name == "simulate":
+        from .simulate import simulate
+
+        return simulate
+    if name in ("Study",):
+        from .study import Study
+
+        return Study
+    if name == "stats":
+        import importlib
+
+        return importlib.import_module(".stats", __name__)
+    if name in ("DrillstringModel", "build_model"):
+        from . import model as _m
+
+        return getattr(_m, name)
+    raise AttributeError(f"module 'uqdrill' has no attribute {name!r}")

@@ -1,0 +1,5 @@
+import sys
+
+from uqdrill.cli import main
+
+sys.exit(main())

@@ -1,0 +1,53 @@
+"""Command-line interface: ``uqdrill <command> ...``.
+
+Each sub-command lives in its own module of this package exposing
+``register(subparsers)``; the module adds its parser and sets ``func`` to a
+callable ``func(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+
+# Order of the commands in --help.
+_COMMAND_MODULES = ("modes", "simulate", "plot", "run", "status", "report")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from uqdrill import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="uqdrill",
+        description="Monte Carlo uncertainty quantification of horizontal drillstring dynamics",
+    )
+    parser.add_argument("--version", action="version", version=f"uqdrill {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        modname = f"{__name__}.{name}_cmd"
+        if importlib.util.find_spec(modname) is None:
+            continue
+        importlib.import_module(modname).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+        print(f"uqdrill {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"uqdrill {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
