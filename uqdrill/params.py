@@ -107,11 +107,11 @@ class Parameters:
     bit_regularisation: str = "ritto2009"
     bit_velocity_eps: float = 0.0
     left_end: str = "lifting"
-    preset: str = field(default="enoc2014", compare=False)
+    preset_name: str = field(default="enoc2014", compare=False)
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            if f.name.startswith("_") or f.name == "preset":
+            if f.name.startswith("_") or f.name == "preset_name":
                 continue
             value = getattr(self, f.name)
             if f.name in _CHOICES:
@@ -125,9 +125,9 @@ class Parameters:
             if value is None and f.name in _OPTIONAL:
                 continue
             _check_float(f.name, value)
-        if self.preset not in PRESETS and self.preset != "custom":
+        if self.preset_name not in PRESETS and self.preset_name != "custom":
             raise ValueError(
-                f"parameter 'preset' = {self.preset!r} is not a known preset; "
+                f"parameter 'preset' = {self.preset_name!r} is not a known preset; "
                 f"choose one of {', '.join(map(repr, PRESETS))}"
             )
         if not self.R_int < self.R_ext:
@@ -230,7 +230,7 @@ class Parameters:
         base = dict(PRESETS[name])
         _check_names(changes)
         base.update(changes)
-        return cls(preset=name, **base)
+        return cls(preset_name=name, **base)
 
     def replace(self, **changes: Any) -> "Parameters":
         """A copy with some fields changed (validated, unknown names rejected)."""
@@ -239,7 +239,7 @@ class Parameters:
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls) if not f.name.startswith("_") and f.name != "preset")
+        return tuple(f.name for f in fields(cls) if not f.name.startswith("_") and f.name != "preset_name")
 
     @classmethod
     def numeric_field_names(cls) -> tuple[str, ...]:
@@ -255,7 +255,7 @@ class Parameters:
     # ------------------------------------------------------------------- I/O
     def to_dict(self) -> dict[str, Any]:
         d = {n: getattr(self, n) for n in self.field_names()}
-        d["preset"] = self.preset
+        d["preset"] = self.preset_name
         return d
 
     @classmethod
@@ -265,7 +265,7 @@ class Parameters:
         _check_names(data)
         if preset in PRESETS:
             return cls.preset(preset, **data)
-        return cls(preset=preset, **data)
+        return cls(preset_name=preset, **data)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
@@ -311,7 +311,7 @@ class Parameters:
             ("steady WOB", f"{self.steady_weight_on_bit/1e3:.2f} kN (Euler load of span {self.euler_buckling_load/1e3:.2f} kN)"),
         ]
         w = max(len(r[0]) for r in rows)
-        return f"preset {self.preset!r}\n" + "\n".join(f"  {a:<{w}}  {b}" for a, b in rows)
+        return f"preset {self.preset_name!r}\n" + "\n".join(f"  {a:<{w}}  {b}" for a, b in rows)
 
 
 _OPTIONAL = ("A", "I", "I_p", "kappa")
@@ -369,7 +369,7 @@ def _check_float(name: str, value: Any) -> None:
     ok = math.isfinite(v) and (v >= low if li else v > low) and (v <= high if hi else v < high)
     if not ok:
         raise ValueError(
-            f"parameter {name!r} = {value!r} is out of range; allowed: {_fmt_range(r)}"
+            f"parameter {name!r} = {value!r} ({v:g}) is out of range; allowed: {_fmt_range(r)}"
         )
 
 

@@ -1,0 +1,85 @@
+"""Reduced basis of the paper configuration and the `uqdrill modes` command."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from uqdrill import Parameters
+from uqdrill.fe import assemble
+from uqdrill.rom import Bands, cached_reduced_basis, reduced_basis
+
+
+@pytest.fixture(scope="module")
+def paper_basis():
+    return reduced_basis(assemble(Parameters.preset("enoc2014"), 500))
+
+
+def test_paper_configuration_basis_count(paper_basis):
+    rb = paper_basis
+    # continuum counts (model.md section 6): 17 bending per plane below 10 Hz,
+    # fixed-free axial (2n-1) 12.67 Hz <= 200 -> 8, torsion (2n-1) 7.855 Hz <= 200 -> 13
+    assert rb.counts() == {"bending_xy": 17, "bending_xz": 17, "axial": 8, "torsional": 13}
+    assert rb.size == 55
+    f = np.array([m.frequency_hz for m in rb.modes])
+    assert np.all(np.diff(f) >= -1e-9 * f.max())
+    assert max(m.frequency_hz for m in rb.modes if m.kind == "bending") <= 10.0
+
+
+def test_projected_matrices_are_modal(paper_basis):
+    rb = paper_basis
+    np.testing.assert_allclose(rb.Mr, np.eye(rb.size), atol=1e-8)
+    np.testing.assert_allclose(rb.Kr, np.diag(rb.omega**2), atol=1e-6 * rb.omega.max() ** 2)
+    np.testing.assert_allclose(rb.Gr, -rb.Gr.T)
+
+
+def test_bands_are_parameters():
+    fe = assemble(Parameters.preset("enoc2014"), 100)
+    rb = reduced_basis(fe, Bands(bending_hz=1.0, axial_hz=30.0, torsional_hz=30.0))
+    # bending (n + 1/4)^2 pi^2 0.0320 Hz <= 1 Hz -> 5 per plane; axial 12.7 Hz -> 1; torsion 7.9, 23.6 Hz -> 2
+    assert rb.counts() == {"bending_xy": 5, "bending_xz": 5, "axial": 1, "torsional": 2}
+    rb2 = reduced_basis(assemble(Parameters.preset("enoc2014"), 100), bc="transverse")
+    assert rb2.counts()["rigid"] == 2
+    with pytest.raises(ValueError, match="bending_hz"):
+        Bands(bending_hz=-1.0)
+
+
+def test_basis_is_reused_when_only_force_parameters_change():
+    p = Parameters.preset("enoc2014")
+    a = cached_reduced_basis(p, 20)
+    b = cached_reduced_basis(p.replace(mu_fs=0.1, alpha_br=100.0, omega=3.0), 20)
+    c = cached_reduced_basis(p.replace(E=190e9), 20)
+    assert a is b and a is not c
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "uqdrill", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_modes_command_json_lists_modes_ascending_with_basis_flag():
+    r = run_cli("modes", "--elements", "200", "--json")
+    assert r.returncode == 0, r.stderr
+    modes = json.loads(r.stdout)
+    f = np.array([m["frequency_hz"] for m in modes])
+    assert np.all(np.diff(f) >= -1e-9 * f.max())
+    assert {m["kind"] for m in modes} <= {"rigid", "axial", "torsional", "bending"}
+    assert sum(m["in_basis"] for m in modes) == 55
+    assert any(not m["in_basis"] for m in modes)
+    r = run_cli("modes", "--elements", "200", "--json", "--max-modes", "70")
+    modes = json.loads(r.stdout)
+    assert len(modes) == 70 and modes[0]["kind"] == "bending" and modes[0]["frequency_hz"] == pytest.approx(0.0494, abs=1e-4)
+
+
+def test_modes_command_table_and_errors():
+    r = run_cli("modes", "--elements", "40", "--preset", "consistent", "--set", "mu_fs=0.01")
+    assert r.returncode == 0, r.stderr
+    # consistent preset: lighter section, higher bending frequencies, 16 per plane below 10 Hz
+    assert "reduced basis: 5" in r.stdout and "bending" in r.stdout
+    r = run_cli("modes", "--set", "R_bh=0.05")
+    assert r.returncode != 0 and "R_bh" in r.stderr and "R_bh > R_ext" in r.stderr
+    r = run_cli("modes", "--set", "nope=1")
+    assert r.returncode != 0 and "unknown parameter name 'nope'" in r.stderr
+    r = run_cli("modes", "--elements", "1")
+    assert r.returncode != 0 and "n_elements" in r.stderr

@@ -1,0 +1,164 @@
+"""Reduced basis: band selection of the linear modes and projected matrices.
+
+Default bands (ENOC 2014): every rigid mode, bending modes up to 10 Hz, axial and
+torsional modes up to 200 Hz. With the default left-end treatment (lifting, see
+`uqdrill.fe.boundary`) there is no rigid mode and the `enoc2014` preset gives
+17 + 17 bending + 8 axial + 13 torsional = 55 modes (docs/model.md explains the
+difference with the paper's 56).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..fe.assembly import FEModel, assemble
+from ..fe.boundary import constrained_dofs
+from ..params import Parameters
+from .modes import ModalAnalysis, Mode, compute_modes
+
+
+@dataclass(frozen=True)
+class Bands:
+    """Frequency bands [Hz] of the modes kept in the reduced basis."""
+
+    bending_hz: float = 10.0
+    axial_hz: float = 200.0
+    torsional_hz: float = 200.0
+    include_rigid: bool = True
+
+    def __post_init__(self):
+        for name in ("bending_hz", "axial_hz", "torsional_hz"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"band {name!r} = {v!r} Hz must be a positive finite number")
+
+    def limit(self, mode: Mode) -> float:
+        return {"bending": self.bending_hz, "axial": self.axial_hz, "torsional": self.torsional_hz}.get(mode.kind, np.inf)
+
+    def selects(self, mode: Mode) -> bool:
+        if mode.kind == "rigid":
+            return self.include_rigid
+        return mode.frequency_hz <= self.limit(mode)
+
+    def family_limits(self) -> dict[str, float]:
+        return {
+            "axial": self.axial_hz,
+            "torsional": self.torsional_hz,
+            "bending_xy": self.bending_hz,
+            "bending_xz": self.bending_hz,
+        }
+
+
+@dataclass
+class ReducedBasis:
+    """Mass-normalised reduced basis and the projected linear operators.
+
+    Phi: (n_dof, m) on the full DOF vector (zero rows at constrained DOFs).
+    Projected: Mr = Phi^T M Phi (= I), Kr = Phi^T K Phi (= diag omega^2), Cr = c Mr,
+    Gr = Phi^T G Phi (gyroscopic, per unit spin), f_gravity = Phi^T f_g.
+    """
+
+    fe: FEModel
+    bc: object
+    bands: Bands
+    modes: list[Mode]  # the selected modes, ascending in frequency
+    Phi: np.ndarray
+    Mr: np.ndarray
+    Kr: np.ndarray
+    Gr: np.ndarray
+    f_gravity: np.ndarray
+    analysis: ModalAnalysis = field(repr=False)
+
+    @property
+    def size(self) -> int:
+        return self.Phi.shape[1]
+
+    @property
+    def omega(self) -> np.ndarray:
+        return np.array([m.omega for m in self.modes])
+
+    @property
+    def Cr(self) -> np.ndarray:
+        return self.fe.params.c * self.Mr
+
+    def counts(self) -> dict[str, int]:
+        return self.analysis.counts(in_basis_only=True)
+
+    def constrained(self) -> np.ndarray:
+        return constrained_dofs(self.fe, self.bc)
+
+    def summary(self) -> str:
+        c = self.counts()
+        parts = ", ".join(f"{v} {k}" for k, v in sorted(c.items()))
+        return (
+            f"reduced basis: {self.size} modes ({parts}) of {self.fe.n_dof} DOF "
+            f"({self.fe.n_elements} elements), bands: bending <= {self.bands.bending_hz:g} Hz, "
+            f"axial <= {self.bands.axial_hz:g} Hz, torsional <= {self.bands.torsional_hz:g} Hz, "
+            f"rigid {'kept' if self.bands.include_rigid else 'dropped'}; left end: {self.bc}"
+        )
+
+
+def reduced_basis(
+    fe: FEModel,
+    bands: Bands | None = None,
+    bc="lifting",
+    min_modes: int = 0,
+) -> ReducedBasis:
+    bands = bands or Bands()
+    # a little above the band limits so that the first mode outside each band is listed
+    limits = {k: 1.05 * v for k, v in bands.family_limits().items()}
+    analysis = compute_modes(fe, bc=bc, f_max_hz=limits, min_modes=min_modes)
+    sel = []
+    for m in analysis.modes:
+        m.in_basis = bands.selects(m)
+        if m.in_basis:
+            sel.append(m.index)
+    Phi = np.ascontiguousarray(analysis.shapes[:, sel])
+    Mr = Phi.T @ (fe.M @ Phi)
+    Kr = Phi.T @ (fe.K @ Phi)
+    Gr = Phi.T @ (fe.G @ Phi)
+    fg = Phi.T @ fe.f_gravity
+    return ReducedBasis(
+        fe=fe,
+        bc=bc,
+        bands=bands,
+        modes=[analysis.modes[i] for i in sel],
+        Phi=Phi,
+        Mr=0.5 * (Mr + Mr.T),
+        Kr=0.5 * (Kr + Kr.T),
+        Gr=0.5 * (Gr - Gr.T),
+        f_gravity=fg,
+        analysis=analysis,
+    )
+
+
+STRUCTURAL_FIELDS = ("rho", "E", "G", "R_int", "R_ext", "L", "A", "I", "I_p", "kappa", "g", "gravity_direction")
+
+
+def structural_key(params: Parameters) -> tuple:
+    """The parameters that shape M, K, G, gravity and hence the basis.
+
+    Changing any other parameter (wall, friction, bit-rock, imposed motion, damping c,
+    regularisations) reuses the same reduced basis.
+    """
+    return tuple((n, getattr(params, n)) for n in STRUCTURAL_FIELDS)
+
+
+@lru_cache(maxsize=8)
+def _cached_basis(key: tuple, n_elements: int, bands: Bands, bc: str) -> ReducedBasis:
+    params = Parameters(**dict(key), preset_name="custom")
+    fe = assemble(params, n_elements)
+    return reduced_basis(fe, bands, bc)
+
+
+def cached_reduced_basis(params: Parameters, n_elements: int = 500, bands: Bands | None = None, bc: str = "lifting") -> ReducedBasis:
+    """Reduced basis for `params`, rebuilt only when a structural parameter changes.
+
+    The returned basis' `fe.params` carries the structural fields only; use the
+    caller's `params` for force-side values.
+    """
+    return _cached_basis(structural_key(params), int(n_elements), bands or Bands(), bc)
