@@ -1,0 +1,303 @@
+"""All statistics of one quantity of a store, as a JSON-friendly dict, and the verdict line.
+
+:func:`describe` is what ``uqdrill report`` puts in summary.json. It picks the
+intervals that are valid for the store's sampling rule:
+
+* ``random``: Student t interval of the mean, bootstrap intervals,
+  order-statistic quantile intervals, Clopper-Pearson exceedance intervals,
+  batch means in index order.
+* ``latin_hypercube``: the same iid formulas; for the mean they are
+  conservative (LHS does not increase the variance of the mean). Quantile and
+  exceedance intervals are the iid ones (approximate for LHS).
+* ``sobol`` / ``halton``: the pooled sample is not iid, so every interval
+  (mean, std, quantiles, exceedance) is a Student t interval over the R
+  independent scrambled replicates; no bootstrap, no index batch means (the
+  replicates play that role); the split-half KS check splits the replicates.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+import xarray as xr
+
+from . import store as _store
+from .convergence import batch_means, conv, split_half_ks
+from .density import dispersion_index, is_count, pmf
+from .estimators import (
+    bootstrap_ci,
+    exceedance,
+    failure_bounds_mean,
+    mean_ci,
+    normal_ci,
+    quantile_ci,
+    quantile_failure_bounds,
+    rank_correlations,
+    replicate_ci,
+    required_n,
+)
+
+__all__ = ["describe", "describe_series", "default_thresholds", "verdict", "DEFAULT_TARGET_REL_ERROR"]
+
+DEFAULT_TARGET_REL_ERROR = 0.05
+DEFAULT_QUANTILES = (0.05, 0.5, 0.95)
+
+
+def _round_sig(x: float, sig: int = 2) -> float:
+    if not np.isfinite(x) or x == 0:
+        return float(x)
+    return float(round(x, -int(math.floor(math.log10(abs(x)))) + sig - 1))
+
+
+def default_thresholds(x: np.ndarray, count: bool) -> list[float]:
+    """Thresholds for P(Q > t) when none are given.
+
+    Counts: t = 0 (probability of at least one event). Continuous: the 90 %
+    and 99 % sample quantiles rounded to 2 significant digits (chosen from the
+    data, so the interval is approximate; give ``thresholds`` for a design value).
+    """
+    if x.size == 0:
+        return []
+    if count:
+        return [0.0]
+    ts = sorted({_round_sig(float(np.quantile(x, p))) for p in (0.9, 0.99)})
+    return ts
+
+
+def _pct(level: float) -> str:
+    return f"{100 * level:g} %"
+
+
+def verdict(d: Mapping[str, Any], *, target_rel_error: float = DEFAULT_TARGET_REL_ERROR) -> str:
+    """One line: "mean known to ±x % at 95 %" or "... about N more realisations needed for ±y %"."""
+    name, n, lvl = d["name"], d["n"], _pct(d["level"])
+    if n < 2:
+        return f"{name}: not enough realisations (n = {n}) to estimate the mean"
+    lo, hi, m = d["ci_low"], d["ci_high"], d["mean"]
+    if lo is None or hi is None or not (np.isfinite(lo) and np.isfinite(hi)):
+        return f"{name}: no valid interval for the mean ({d['ci_method']})"
+    h = (hi - lo) / 2.0
+    tgt = f"{100 * target_rel_error:g} %"
+    if m == 0:
+        line = f"{name}: mean 0 known to ±{h:.3g} (absolute) at {lvl}; relative error undefined"
+    else:
+        rel = h / abs(m)
+        if rel <= target_rel_error:
+            line = f"{name}: mean known to ±{100 * rel:.2g} % at {lvl} (n = {n}), within the ±{tgt} target"
+        else:
+            add = d.get("additional_n")
+            more = (
+                f"about {add:,} more realisations needed for ±{tgt}"
+                if isinstance(add, int)
+                else f"the number of realisations needed for ±{tgt} cannot be estimated"
+            )
+            line = f"{name}: mean known to ±{100 * rel:.2g} % at {lvl} (n = {n}); {more}"
+    notes = []
+    if d.get("n_missing"):
+        fb = d.get("failure_bounds_mean") or {}
+        notes.append(
+            f"{d['n_missing']} failed/missing excluded"
+            + (f", mean in [{fb['low']:.4g}, {fb['high']:.4g}] if they lie in the observed range"
+               if fb.get("low") is not None and np.isfinite(fb.get("low", np.nan)) else "")
+        )
+    if d.get("n_pending"):
+        notes.append(f"{d['n_pending']} pending")
+    bm = d.get("batch_means") or {}
+    if bm.get("consistent") is False:
+        notes.append(f"warning: batch means disagree with iid (p = {bm['pvalue']:.2g})")
+    ks = d.get("ks_split_half") or {}
+    if ks.get("pvalue") is not None and np.isfinite(ks["pvalue"]) and ks["pvalue"] < 0.01:
+        notes.append(f"warning: split halves differ (KS p = {ks['pvalue']:.2g})")
+    return line + (f" [{'; '.join(notes)}]" if notes else "")
+
+
+def _f(v):
+    """float or None (for JSON)."""
+    if v is None:
+        return None
+    v = float(v)
+    return v if np.isfinite(v) else (None if np.isnan(v) else v)
+
+
+def describe(
+    ds: xr.Dataset,
+    name: str,
+    *,
+    level: float = 0.95,
+    target_rel_error: float = DEFAULT_TARGET_REL_ERROR,
+    quantiles: Iterable[float] = DEFAULT_QUANTILES,
+    thresholds: Iterable[float] | None = None,
+    bootstrap: bool = True,
+    n_resamples: int = 999,
+    seed: int | None = None,
+    correlations: bool = True,
+) -> dict[str, Any]:
+    """Every statistic of scalar quantity ``name`` of store ``ds`` (JSON-friendly).
+
+    Keys include n, mean, std, cv, se, ci_low, ci_high, ci_method, rel_half_width,
+    required_n, additional_n, quantiles, exceedance, batch_means, ks_split_half,
+    failure_bounds_mean, (counts) pmf and dispersion, rank_correlations, verdict.
+    Infinite interval bounds stay +-inf in Python (``null`` is written only
+    for NaN).
+    """
+    if name not in _store.quantity_names(ds):
+        _store.check_quantities(ds, [name])
+    acc = _store.accounting(ds, name)
+    info = _store.sampling_info(ds)
+    v, idx = _store.ok_values(ds, name, return_index=True)
+    n = int(v.size)
+    count = is_count(v)
+    seed = int(ds.attrs.get("seed", 0) or 0) if seed is None else seed
+    qmc = info["qmc"]
+    rep = info["replicate"][idx] if (qmc and info["replicate"] is not None) else None
+    ci = mean_ci(ds, name, level=level)
+    clt = normal_ci(v, level=level)
+    sd = float(np.std(v, ddof=1)) if n > 1 else float("nan")
+    m = float(ci.estimate) if n else float("nan")
+    if qmc:
+        se = ci.extra.get("replicate_se", float("nan"))
+    else:
+        se = sd / math.sqrt(n) if n else float("nan")
+    h = (ci.high - ci.low) / 2.0 if n else float("nan")
+    with np.errstate(all="ignore"):
+        rel = h / abs(m) if (n and m != 0) else float("nan")
+    req = required_n(ds, name, target_rel_error=target_rel_error, level=level) if n > 1 else float("nan")
+    d: dict[str, Any] = {
+        "name": name,
+        "kind": "count" if count else "continuous",
+        "units": ds[name].attrs.get("units", ""),
+        "level": level,
+        "sampling_rule": info["rule"],
+        "n": n,
+        "n_ok": acc["n_ok"],
+        "n_failed": acc["n_failed"],
+        "n_pending": acc["n_pending"],
+        "n_nonfinite": acc["n_nonfinite"],
+        "n_missing": acc["n_missing"],
+        "failure_rate": _f(acc["failure_rate"]),
+        "mean": _f(m),
+        "std": _f(sd),
+        "cv": _f(sd / abs(m)) if (n > 1 and m != 0) else None,
+        "se": _f(se),
+        "cv_of_mean": _f(se / abs(m)) if (n > 1 and m != 0) else None,
+        "ci_low": _f(ci.low),
+        "ci_high": _f(ci.high),
+        "ci_method": ci.method,
+        "rel_half_width": _f(rel),
+        "min": _f(v.min()) if n else None,
+        "max": _f(v.max()) if n else None,
+        "target_rel_error": target_rel_error,
+        "required_n": (int(req) if np.isfinite(req) else None),
+    }
+    d["additional_n"] = (max(0, d["required_n"] - n) if d["required_n"] is not None else None)
+    if qmc:
+        d["n_replicates"] = ci.extra.get("n_replicates", 0)
+        d["replicate_means"] = ci.extra.get("replicate_values", [])
+        d["pooled_mean"] = _f(np.mean(v)) if n else None
+        d["clt_ci_low"], d["clt_ci_high"] = _f(clt.low), _f(clt.high)
+        d["clt_note"] = "pooled CLT interval, NOT valid for quasi-Monte Carlo (shown for comparison only)"
+        if rep is not None and d["n_replicates"] >= 2:
+            sdi = replicate_ci(v, rep, statistic="std", level=level)
+            d["std_ci_low"], d["std_ci_high"] = _f(sdi.low), _f(sdi.high)
+            d["std_ci_method"] = sdi.method
+    elif bootstrap and n >= 10:
+        bm_ = bootstrap_ci(v, statistic="mean", level=level, n_resamples=n_resamples, seed=seed)
+        bs_ = bootstrap_ci(v, statistic="std", level=level, n_resamples=n_resamples, seed=seed + 1)
+        d["bootstrap_ci_low"], d["bootstrap_ci_high"] = _f(bm_.low), _f(bm_.high)
+        d["std_ci_low"], d["std_ci_high"] = _f(bs_.low), _f(bs_.high)
+        d["bootstrap_method"] = bm_.method
+        d["std_ci_method"] = bs_.method
+
+    # quantiles
+    qs = []
+    for p in quantiles:
+        if n == 0:
+            break
+        if qmc and rep is not None and d.get("n_replicates", 0) >= 2:
+            qi = replicate_ci(v, rep, statistic=lambda x, p=p: np.quantile(x, p), level=level)
+            est, lo, hi, meth = float(np.quantile(v, p)), qi.low, qi.high, "t over replicate quantiles"
+        else:
+            qi = quantile_ci(v, p=p, level=level)
+            est, lo, hi, meth = qi.estimate, qi.low, qi.high, qi.method
+        bl, bh = quantile_failure_bounds(v, p=p, n_missing=acc["n_missing"])
+        qs.append({"p": p, "value": _f(est), "ci_low": _f(lo), "ci_high": _f(hi), "method": meth,
+                   "bound_low_missing": _f(bl), "bound_high_missing": _f(bh)})
+    d["quantiles"] = qs
+
+    # exceedance probabilities
+    ths = list(thresholds) if thresholds is not None else default_thresholds(v, count)
+    ex = []
+    for t in ths:
+        e = exceedance(v, threshold=float(t), level=level, n_missing=acc["n_missing"])
+        item = {"threshold": float(t), "p": _f(e.estimate), "ci_low": _f(e.low), "ci_high": _f(e.high),
+                "method": e.method, "count": int(e.extra["count"]),
+                "bound_low_missing": _f(e.extra["bound_low"]), "bound_high_missing": _f(e.extra["bound_high"])}
+        if qmc and rep is not None and d.get("n_replicates", 0) >= 2:
+            ri = replicate_ci(v, rep, statistic=lambda x, t=t: np.mean(x > t), level=level)
+            item.update(ci_low=_f(max(0.0, ri.low)), ci_high=_f(min(1.0, ri.high)),
+                        method="t over replicate exceedance fractions")
+        ex.append(item)
+    d["exceedance"] = ex
+    d["thresholds_chosen_from_data"] = thresholds is None
+
+    # convergence checks
+    if qmc:
+        d["batch_means"] = None
+        d["batch_means_note"] = "index batches of a QMC sequence are not independent; see the replicate means"
+    else:
+        bmd = batch_means(v, level=level)
+        d["batch_means"] = {k: (_f(bmd[k]) if isinstance(bmd[k], float) else bmd[k])
+                            for k in ("n_batches", "batch_size", "se_batch", "se_iid", "ratio", "low", "high",
+                                      "pvalue", "consistent") if k in bmd}
+    ks = split_half_ks(ds, name)
+    d["ks_split_half"] = {k: (_f(x) if isinstance(x, float) else x) for k, x in ks.items()}
+    d["conv_final"] = _f(conv(v)["plateau"]) if n else None
+
+    # missing values
+    fb = failure_bounds_mean(v, n_missing=acc["n_missing"])
+    d["failure_bounds_mean"] = {k: (_f(x) if isinstance(x, float) else x) for k, x in fb.items()}
+
+    # counts
+    if count:
+        pm = pmf(v, level=level)
+        d["pmf"] = {"values": pm["values"].astype(int).tolist(), "prob": pm["prob"].tolist(),
+                    "low": pm["low"].tolist(), "high": pm["high"].tolist()}
+        di = dispersion_index(v)
+        d["dispersion_index"] = _f(di["index"])
+        d["dispersion_pvalue_poisson"] = _f(di["pvalue"])
+
+    if correlations:
+        d["rank_correlations"] = {
+            k: {kk: _f(vv) if isinstance(vv, float) else vv for kk, vv in r.items()}
+            for k, r in rank_correlations(ds, name).items()
+        }
+    d["verdict"] = verdict(d, target_rel_error=target_rel_error)
+    return d
+
+
+def describe_series(ds: xr.Dataset, name: str) -> dict[str, Any]:
+    """Summary of kept series ``name``: n, grid, conv(N) final value."""
+    from .series import grid_dim, series_norm2
+
+    dim = grid_dim(ds, name)
+    norm2 = series_norm2(ds, name)
+    acc = _store.accounting(ds)
+    g = np.asarray(ds[dim].values, dtype=float) if dim in ds.coords else np.arange(ds.sizes[dim], dtype=float)
+    return {
+        "name": name,
+        "kind": "series",
+        "units": ds[name].attrs.get("units", ""),
+        "grid_dim": dim,
+        "grid_units": ds[dim].attrs.get("units", "") if dim in ds.coords else "",
+        "n_grid": int(g.size),
+        "grid_min": _f(g.min()) if g.size else None,
+        "grid_max": _f(g.max()) if g.size else None,
+        "n": int(norm2.size),
+        "n_ok": acc["n_ok"],
+        "n_failed": acc["n_failed"],
+        "n_pending": acc["n_pending"],
+        "n_nonfinite": int(acc["n_ok"] - norm2.size),
+        "conv_final": _f(np.sqrt(np.mean(norm2))) if norm2.size else None,
+    }

@@ -1,0 +1,221 @@
+"""Reading a uqdrill study store (docs/store-format.md) for statistics.
+
+Everything here is lazy: :func:`open_store` returns an xarray Dataset backed by
+dask arrays, and only the 1-d columns that a statistic needs (``status``, one
+scalar quantity, one input, ``replicate``) are ever loaded into memory. Kept
+time series are reduced with dask (see :mod:`uqdrill.stats.series`).
+
+``status`` is the truth (0 pending, 1 ok, 2 failed): a value is used only when
+its realisation has status 1 and the value is finite. Ok realisations whose
+value is not finite are counted as ``n_nonfinite`` and treated like failures
+when effects of missing values are bounded.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = [
+    "open_store",
+    "accounting",
+    "ok_mask",
+    "ok_values",
+    "quantity_names",
+    "input_names",
+    "series_names",
+    "study_definition",
+    "sampling_info",
+    "check_quantities",
+    "STATUS_PENDING",
+    "STATUS_OK",
+    "STATUS_FAILED",
+    "QMC_RULES",
+]
+
+STATUS_PENDING = 0
+STATUS_OK = 1
+STATUS_FAILED = 2
+QMC_RULES = ("sobol", "halton")
+REALIZATION = "realization"
+
+
+def open_store(path: str | Path) -> xr.Dataset:
+    """Open a study store lazily (dask-backed, nothing loaded).
+
+    Raises FileNotFoundError for a missing path and ValueError for a path that
+    is not a uqdrill store (no ``status`` variable on a ``realization`` dim).
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"store not found: {p}")
+    try:
+        ds = xr.open_zarr(p, consolidated=False)
+    except Exception as exc:  # zarr raises several types for a non-store
+        raise ValueError(f"{p} is not a readable zarr store ({type(exc).__name__}: {exc})") from exc
+    if "status" not in ds.variables or REALIZATION not in ds.dims:
+        raise ValueError(
+            f"{p} is not a uqdrill study store: it has no 'status' variable on a "
+            f"'{REALIZATION}' dimension (see docs/store-format.md)"
+        )
+    return ds
+
+
+def _json_list(ds: xr.Dataset, key: str) -> list[str] | None:
+    raw = ds.attrs.get(key)
+    if raw is None:
+        return None
+    if isinstance(raw, str):
+        try:
+            val = json.loads(raw)
+        except json.JSONDecodeError:
+            return None
+    else:
+        val = raw
+    return [str(v) for v in val]
+
+
+def _by_role(ds: xr.Dataset, role: str) -> list[str]:
+    return [str(k) for k, v in ds.data_vars.items() if v.attrs.get("role") == role]
+
+
+def _names(ds: xr.Dataset, key: str, role: str) -> list[str]:
+    listed = _json_list(ds, key)
+    names = listed if listed is not None else _by_role(ds, role)
+    return [n for n in names if n in ds.data_vars]
+
+
+def quantity_names(ds: xr.Dataset) -> list[str]:
+    """Scalar quantities of interest, in declaration order."""
+    return [n for n in _names(ds, "qoi_names", "qoi") if ds[n].dims == (REALIZATION,)]
+
+
+def series_names(ds: xr.Dataset) -> list[str]:
+    """Kept series (2-d: realization x grid), in declaration order."""
+    names = _names(ds, "series_names", "series")
+    # a custom model's 1-d outputs may be declared as qois; they are series here
+    names += [n for n in _names(ds, "qoi_names", "qoi") if ds[n].ndim == 2 and n not in names]
+    return [n for n in names if ds[n].ndim == 2 and REALIZATION in ds[n].dims]
+
+
+def input_names(ds: xr.Dataset) -> list[str]:
+    """Random inputs, in declaration order."""
+    return [n for n in _names(ds, "input_names", "input") if ds[n].dims == (REALIZATION,)]
+
+
+def check_quantities(ds: xr.Dataset, names: list[str] | None) -> tuple[list[str], list[str]]:
+    """Split requested names into (scalar qois, series); all if ``names`` is None.
+
+    Raises ValueError naming the available quantities for an unknown name.
+    """
+    qois, series = quantity_names(ds), series_names(ds)
+    if not names:
+        return qois, series
+    unknown = [n for n in names if n not in qois and n not in series]
+    if unknown:
+        avail = ", ".join(qois) or "(none)"
+        avail_s = ", ".join(series) or "(none)"
+        raise ValueError(
+            f"unknown quantity {', '.join(repr(u) for u in unknown)}; available quantities: "
+            f"{avail}; kept series: {avail_s}"
+        )
+    return [n for n in names if n in qois], [n for n in names if n in series]
+
+
+def _status(ds: xr.Dataset) -> np.ndarray:
+    return np.asarray(ds["status"].values).astype(np.int64)
+
+
+def ok_mask(ds: xr.Dataset) -> np.ndarray:
+    """Boolean numpy mask of realisations with status ok (loads ``status`` only)."""
+    return _status(ds) == STATUS_OK
+
+
+def accounting(ds: xr.Dataset, name: str | None = None) -> dict[str, Any]:
+    """Run accounting: counts by status and failure rate.
+
+    ``failure_rate`` = failed / (ok + failed) (pending realisations have not
+    run). With ``name``, also ``n_nonfinite`` (ok but value NaN/inf), ``n``
+    (usable values) and ``n_missing`` = failed + non-finite.
+    """
+    st = _status(ds)
+    n_ok = int(np.sum(st == STATUS_OK))
+    n_failed = int(np.sum(st == STATUS_FAILED))
+    n_pending = int(np.sum(st == STATUS_PENDING))
+    n_other = int(st.size - n_ok - n_failed - n_pending)
+    done = n_ok + n_failed
+    out: dict[str, Any] = {
+        "n_total": int(st.size),
+        "n_ok": n_ok,
+        "n_failed": n_failed,
+        "n_pending": n_pending,
+        "failure_rate": (n_failed / done) if done else float("nan"),
+    }
+    if n_other:
+        out["n_unknown_status"] = n_other
+    if name is not None:
+        v = _column(ds, name)
+        fin = np.isfinite(v[st == STATUS_OK])
+        out["n"] = int(fin.sum())
+        out["n_nonfinite"] = int(fin.size - fin.sum())
+        out["n_missing"] = n_failed + out["n_nonfinite"]
+    return out
+
+
+def _column(ds: xr.Dataset, name: str) -> np.ndarray:
+    if name not in ds.variables:
+        raise ValueError(f"unknown variable {name!r} in store")
+    da = ds[name]
+    if da.dims != (REALIZATION,):
+        raise ValueError(f"{name!r} is not a scalar column (dims {da.dims}); use the series functions")
+    return np.asarray(da.values, dtype=float)
+
+
+def ok_values(ds: xr.Dataset, name: str, *, return_index: bool = False):
+    """Finite values of ``name`` for ok realisations, in realisation index order.
+
+    Loads only the ``status`` and ``name`` columns. With ``return_index`` also
+    the realisation indices (positions) of the returned values.
+    """
+    v = _column(ds, name)
+    keep = ok_mask(ds) & np.isfinite(v)
+    if return_index:
+        return v[keep], np.flatnonzero(keep)
+    return v[keep]
+
+
+def study_definition(ds: xr.Dataset) -> dict[str, Any]:
+    """The serialised Study (attr ``uqdrill_study``), parsed; {} if absent."""
+    raw = ds.attrs.get("uqdrill_study")
+    if raw is None:
+        return {}
+    if isinstance(raw, dict):
+        return raw
+    try:
+        val = json.loads(raw)
+    except (TypeError, json.JSONDecodeError):
+        return {"raw": str(raw)}
+    return val if isinstance(val, dict) else {"value": val}
+
+
+def sampling_info(ds: xr.Dataset) -> dict[str, Any]:
+    """Sampling rule and replicate structure.
+
+    Returns ``rule`` (attr ``sampling_rule``, or the study's ``rule``),
+    ``qmc`` (sobol/halton), ``n_replicates`` and ``replicate`` (numpy int array
+    or None).
+    """
+    rule = ds.attrs.get("sampling_rule") or study_definition(ds).get("rule") or "random"
+    rule = str(rule).lower()
+    qmc = rule in QMC_RULES
+    rep = None
+    if "replicate" in ds.variables and ds["replicate"].dims == (REALIZATION,):
+        rep = np.asarray(ds["replicate"].values).astype(np.int64)
+    n_rep = ds.attrs.get("n_replicates")
+    if n_rep is None:
+        n_rep = int(len(np.unique(rep[rep >= 0]))) if (rep is not None and qmc) else 0
+    return {"rule": rule, "qmc": qmc, "n_replicates": int(n_rep), "replicate": rep}
