@@ -1,0 +1,80 @@
+"""``uqdrill report STORE [--out DIR] [--qoi NAME ...]``: statistics and convergence report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _threshold(text: str) -> tuple[str, float]:
+    name, sep, val = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    try:
+        return name, float(val)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"threshold of {name!r} is not a number: {val!r}") from None
+
+
+def _unit_interval(text: str) -> float:
+    v = float(text)
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1), got {text}")
+    return v
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "report",
+        help="statistics and convergence report of a study store (HTML + summary.json/csv)",
+        description=(
+            "Write report.html (self-contained), summary.json and summary.csv for a study store: run "
+            "accounting, statistics with confidence intervals valid for the sampling rule, convergence "
+            "figures, PDFs/PMFs, scatter plots with rank correlations, series envelopes and one verdict "
+            "line per quantity. See docs/report.md."
+        ),
+    )
+    p.add_argument("store", metavar="STORE", help="study store (zarr directory) written by uqdrill run")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="output directory (default: <store>_report/ next to the store, .zarr dropped)")
+    p.add_argument("--qoi", metavar="NAME", nargs="+", action="extend", default=None,
+                   help="quantities / kept series to report (default: all)")
+    p.add_argument("--level", type=_unit_interval, default=0.95, help="confidence level (default 0.95)")
+    p.add_argument("--target-rel-error", type=_unit_interval, default=None, metavar="E",
+                   help="relative half-width target of the verdicts (default 0.05 = ±5 %%)")
+    p.add_argument("--threshold", type=_threshold, action="append", default=[], metavar="NAME=VALUE",
+                   help="exceedance threshold P(NAME > VALUE); repeatable (default: chosen from the data)")
+    p.add_argument("--no-bootstrap", action="store_true", help="skip the bootstrap intervals")
+    p.add_argument("--n-resamples", type=int, default=999, help="bootstrap resamples (default 999)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from uqdrill.report import build_report
+
+    if args.n_resamples < 10:
+        raise ValueError(f"--n-resamples must be at least 10, got {args.n_resamples}")
+    thresholds: dict[str, list[float]] = {}
+    for name, val in args.threshold:
+        thresholds.setdefault(name, []).append(val)
+    res = build_report(
+        args.store,
+        args.out,
+        args.qoi,
+        level=args.level,
+        target_rel_error=args.target_rel_error,
+        thresholds=thresholds,
+        bootstrap=not args.no_bootstrap,
+        n_resamples=args.n_resamples,
+    )
+    s = res["summary"]
+    a = s["accounting"]
+    fr = a["failure_rate"]
+    print(f"{a['n_total']} realisations: {a['n_ok']} ok, {a['n_failed']} failed, {a['n_pending']} pending"
+          + (f" (failure rate {100 * fr:.3g} %)" if fr == fr else ""))
+    for d in s["quantities"].values():
+        print(d["verdict"])
+    print(f"report: {res['html']}")
+    print(f"summary: {res['json']}, {res['csv']}")
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,136 @@
+"""Monte Carlo statistics and convergence report of a study store.
+
+``build_report(store)`` writes ``report.html`` (self-contained, figures as
+base64 PNG), ``summary.json`` and ``summary.csv`` into ``<store>_report/``
+next to the store (``results/quick.zarr`` -> ``results/quick_report/``).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+__all__ = ["build_report", "default_out_dir", "summarize"]
+
+
+def default_out_dir(store: str | Path) -> Path:
+    """``<store>_report`` next to the store, without the ``.zarr`` suffix."""
+    p = Path(store).resolve() if str(store) not in ("", ".") else Path.cwd()
+    stem = p.name[: -len(".zarr")] if p.name.endswith(".zarr") else p.name
+    return p.with_name(f"{stem}_report")
+
+
+def _errors(ds, top: int = 10) -> list[dict[str, Any]]:
+    from uqdrill.stats.store import STATUS_FAILED, _status
+
+    if "error" not in ds.variables:
+        return []
+    st = _status(ds)
+    if not np.any(st == STATUS_FAILED):
+        return []
+    msgs = np.asarray(ds["error"].values, dtype=object)[st == STATUS_FAILED]
+    counts: dict[str, int] = {}
+    for m in msgs:
+        s = str(m).strip()
+        line = s.splitlines()[-1] if s else "(no message)"
+        line = line[:300]
+        counts[line] = counts.get(line, 0) + 1
+    return [{"message": k, "count": v} for k, v in sorted(counts.items(), key=lambda kv: -kv[1])[:top]]
+
+
+def summarize(
+    ds,
+    qois: Iterable[str] | None = None,
+    *,
+    store: str | Path = "",
+    level: float = 0.95,
+    target_rel_error: float | None = None,
+    thresholds: Mapping[str, Iterable[float]] | None = None,
+    bootstrap: bool = True,
+    n_resamples: int = 999,
+) -> dict[str, Any]:
+    """The report's content as a dict (what summary.json holds)."""
+    from uqdrill import __version__
+    from uqdrill import stats as S
+    from uqdrill.report.html import rule_note
+
+    if target_rel_error is None:
+        target_rel_error = S.DEFAULT_TARGET_REL_ERROR
+    names, series = S.check_quantities(ds, list(qois) if qois else None)
+    info = S.sampling_info(ds)
+    thresholds = dict(thresholds or {})
+    unknown_th = [k for k in thresholds if k not in names]
+    if unknown_th:
+        raise ValueError(f"--threshold for a quantity not in the report: {', '.join(unknown_th)} "
+                         f"(reported quantities: {', '.join(names) or '(none)'})")
+    quantities = {
+        n: S.describe(ds, n, level=level, target_rel_error=target_rel_error, thresholds=thresholds.get(n),
+                      bootstrap=bootstrap, n_resamples=n_resamples)
+        for n in names
+    }
+    return {
+        "store": str(store),
+        "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "uqdrill_version_report": __version__,
+        "uqdrill_version_store": ds.attrs.get("uqdrill_version", ""),
+        "study_hash": ds.attrs.get("uqdrill_study_hash", ""),
+        "seed": ds.attrs.get("seed"),
+        "study": S.study_definition(ds),
+        "sampling": {"rule": info["rule"], "qmc": info["qmc"], "n_replicates": info["n_replicates"],
+                     "note": rule_note(info["rule"], info["n_replicates"])},
+        "accounting": S.accounting(ds),
+        "errors": _errors(ds),
+        "level": level,
+        "target_rel_error": target_rel_error,
+        "inputs": S.input_names(ds),
+        "quantities": quantities,
+        "series": {n: S.describe_series(ds, n) for n in series},
+    }
+
+
+def build_report(
+    store: str | Path,
+    out: str | Path | None = None,
+    qois: Iterable[str] | None = None,
+    *,
+    level: float = 0.95,
+    target_rel_error: float | None = None,
+    thresholds: Mapping[str, Iterable[float]] | None = None,
+    bootstrap: bool = True,
+    n_resamples: int = 999,
+    dpi: int = 80,
+) -> dict[str, Any]:
+    """Write report.html, summary.json and summary.csv; returns {"out", "html", "json", "csv", "summary"}.
+
+    ``qois`` selects scalar quantities and/or kept series by name (default:
+    all). Raises FileNotFoundError for a missing store and ValueError for an
+    unknown quantity (naming the available ones).
+    """
+    from uqdrill import stats as S
+
+    from . import figures as F
+    from .html import render_html
+    from .summary import summary_table, write_json
+
+    ds = S.open_store(store)
+    summary = summarize(ds, qois, store=store, level=level, target_rel_error=target_rel_error,
+                        thresholds=thresholds, bootstrap=bootstrap, n_resamples=n_resamples)
+    figs: dict[str, dict[str, bytes | None]] = {"convergence": {}, "distributions": {}, "sensitivity": {}, "series": {}}
+    for name, d in summary["quantities"].items():
+        figs["convergence"][name] = F.convergence_figure(ds, name, d, dpi=dpi)
+        figs["distributions"][name] = F.distribution_figure(ds, name, d, dpi=dpi)
+        figs["sensitivity"][name] = F.scatter_figure(ds, name, d, dpi=dpi)
+    for name in summary["series"]:
+        env = S.series_envelope(ds, name, quantiles=(0.05, 0.95), n_examples=5)
+        figs["series"][name] = F.series_figure(ds, name, env, dpi=dpi)
+    out_dir = Path(out) if out is not None else default_out_dir(store)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    html_path = out_dir / "report.html"
+    html_path.write_text(render_html(summary, figs), encoding="utf-8")
+    json_path = write_json(summary, out_dir / "summary.json")
+    csv_path = out_dir / "summary.csv"
+    summary_table(summary).to_csv(csv_path, index=False)
+    return {"out": out_dir, "html": html_path, "json": json_path, "csv": csv_path, "summary": summary}

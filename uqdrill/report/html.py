@@ -1,0 +1,314 @@
+"""Self-contained HTML page of a report (inline CSS, figures as base64 PNG data URIs)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from typing import Any, Mapping
+
+__all__ = ["render_html", "SECTIONS", "rule_note"]
+
+# (id, title): every report has all of them, in this order.
+SECTIONS = [
+    ("verdicts", "Verdicts"),
+    ("study", "Study definition"),
+    ("accounting", "Run accounting"),
+    ("statistics", "Statistics"),
+    ("method", "Intervals for this sampling rule"),
+    ("convergence", "Convergence"),
+    ("distributions", "Distributions"),
+    ("sensitivity", "Quantities against random inputs"),
+    ("series", "Kept time series"),
+    ("reading", "How to read this report"),
+]
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1150px;
+color:#222;line-height:1.4;padding:0 1em}
+h1{font-size:1.6em;margin-bottom:0.2em}h2{border-bottom:1px solid #ccc;padding-bottom:0.2em;margin-top:1.8em}
+table{border-collapse:collapse;margin:0.6em 0;font-size:0.9em}
+td,th{border:1px solid #ddd;padding:3px 7px;text-align:right;vertical-align:top}
+th{background:#f3f3f3}td.l,th.l{text-align:left}
+.verdict{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:0.92em;margin:0.2em 0}
+.warn{color:#a40000}.meta{color:#666;font-size:0.9em}
+figure{margin:0.8em 0}img{max-width:100%;border:1px solid #eee}
+pre{background:#f7f7f7;padding:0.6em;overflow-x:auto;font-size:0.85em}
+.note{background:#fff8e1;border-left:4px solid #f0b400;padding:0.5em 0.8em}
+"""
+
+
+def _e(x: Any) -> str:
+    return html.escape(str(x))
+
+
+def _fmt(x: Any, nd: int = 4) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return f"{x:,}"
+    if isinstance(x, float):
+        if math.isnan(x):
+            return "–"
+        if math.isinf(x):
+            return "+∞" if x > 0 else "−∞"
+        return f"{x:.{nd}g}"
+    return _e(x)
+
+
+def _pct(x: Any) -> str:
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{100 * x:.3g} %"
+
+
+def _img(png: bytes | None, alt: str) -> str:
+    if not png:
+        return ""
+    b64 = base64.b64encode(png).decode("ascii")
+    return f'<figure><img alt="{_e(alt)}" src="data:image/png;base64,{b64}"></figure>'
+
+
+def rule_note(rule: str, n_replicates: int = 0) -> str:
+    """What the intervals mean for the store's sampling rule (plain text)."""
+    if rule in ("sobol", "halton"):
+        base = (
+            f"Quasi-Monte Carlo ({rule}). Central-limit (CLT) intervals computed from the pooled points are "
+            "NOT valid: the points are not independent. Every interval reported here (mean, standard "
+            "deviation, quantiles, exceedance probabilities) is a Student t interval over the "
+            f"R = {n_replicates} independent scrambled replicates (R − 1 degrees of freedom); the pooled "
+            "CLT interval is listed for comparison only. Bootstrap and index batch means are not used "
+            "(they assume independent points); the replicate means play the role of batches and the "
+            "split-half KS check compares the first half of the replicates with the second. The number "
+            "of realisations needed for a target is obtained by adding replicates of the same size "
+            "(conservative: it ignores the faster QMC rate within a replicate)."
+        )
+        if n_replicates < 2:
+            base += " This store has fewer than 2 replicates, so no valid interval can be given."
+        return base
+    if rule == "latin_hypercube":
+        return (
+            "Latin hypercube sampling. The intervals use the iid formulas (Student t for the mean, "
+            "bootstrap, order statistics for quantiles, Clopper–Pearson for probabilities). For the mean "
+            "Latin hypercube sampling never increases the variance over independent sampling "
+            "asymptotically (Stein 1987), so the reported interval of the mean is conservative; quantile "
+            "and probability intervals are approximate. Curves against N use prefixes of the design, "
+            "which are not themselves Latin hypercubes."
+        )
+    return (
+        "Independent Monte Carlo sampling (rule random): Student t (CLT) interval for the mean, bootstrap "
+        "intervals (scipy.stats.bootstrap: BCa up to n = 5000, percentile above, 999 resamples), "
+        "distribution-free order-statistic (binomial) intervals for quantiles, Clopper–Pearson intervals "
+        "for exceedance probabilities."
+    )
+
+
+def _table(headers: list[str], rows: list[list[str]], left: int = 1) -> str:
+    h = "".join(f'<th class="{"l" if i < left else ""}">{_e(x)}</th>' for i, x in enumerate(headers))
+    body = "".join(
+        "<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{x}</td>' for i, x in enumerate(r)) + "</tr>"
+        for r in rows
+    )
+    return f"<table><tr>{h}</tr>{body}</table>"
+
+
+def _study_section(s: Mapping[str, Any]) -> str:
+    study = s.get("study") or {}
+    rows = []
+    for key in ("name", "model", "rule", "n_samples", "seed", "qois", "series", "random", "base", "settings"):
+        if key in study:
+            val = study[key]
+            txt = json.dumps(val, default=str) if not isinstance(val, str) else val
+            if len(txt) > 400:
+                txt = txt[:400] + " …"
+            rows.append([_e(key), f'<span style="font-family:monospace">{_e(txt)}</span>'])
+    meta = [
+        ["store", _e(s.get("store", ""))],
+        ["sampling rule", _e(s["sampling"]["rule"])],
+        ["replicates", _fmt(s["sampling"].get("n_replicates", 0))],
+        ["seed (store attr)", _fmt(s.get("seed"))],
+        ["created by uqdrill", _e(s.get("uqdrill_version_store", ""))],
+        ["study hash", _e(s.get("study_hash", ""))],
+    ]
+    full = json.dumps(study, indent=2, default=str)
+    return (
+        _table(["field", "value"], meta + rows, left=2)
+        + f"<details><summary>full serialised study (attr uqdrill_study)</summary><pre>{_e(full)}</pre></details>"
+    )
+
+
+def _accounting_section(s: Mapping[str, Any]) -> str:
+    a = s["accounting"]
+    rows = [[
+        _fmt(a["n_total"]), _fmt(a["n_ok"]), _fmt(a["n_failed"]), _fmt(a["n_pending"]), _pct(a["failure_rate"]),
+    ]]
+    out = _table(["realisations", "ok", "failed", "pending", "failure rate (failed / run)"], rows, left=0)
+    out += (
+        '<p class="meta">Statistics use ok realisations only (status 1 with a finite value). Failed ones are '
+        "excluded and counted; their possible effect is bounded in the statistics table (mean if they lie "
+        "in the observed range, exceedance probability between m/(n+f) and (m+f)/(n+f), quantiles between "
+        "order statistics). Pending realisations have not run and are not part of any estimate.</p>"
+    )
+    nonfin = {k: d["n_nonfinite"] for k, d in s.get("quantities", {}).items() if d.get("n_nonfinite")}
+    if nonfin:
+        out += "<p class='warn'>ok realisations with a non-finite value (treated as missing): " + ", ".join(
+            f"{_e(k)}: {v}" for k, v in nonfin.items()) + "</p>"
+    errs = s.get("errors") or []
+    if errs:
+        out += "<p>Most frequent error messages of failed realisations:</p>" + _table(
+            ["count", "message"], [[_fmt(e["count"]), f'<span style="font-family:monospace">{_e(e["message"])}</span>']
+                                   for e in errs], left=0)
+    return out
+
+
+def _stats_section(s: Mapping[str, Any]) -> str:
+    qs = s.get("quantities", {})
+    if not qs:
+        return "<p>No scalar quantity in this report.</p>"
+    lvl = f"{100 * s['level']:g} %"
+    rows = []
+    for name, d in qs.items():
+        rows.append([
+            _e(name) + (f" [{_e(d['units'])}]" if d.get("units") else ""), _e(d["kind"]), _fmt(d["n"]),
+            _fmt(d["mean"]), _fmt(d["std"]), _fmt(d["cv"], 3), _fmt(d["se"], 3),
+            f"[{_fmt(d['ci_low'])}, {_fmt(d['ci_high'])}]",
+            (f"[{_fmt(d.get('bootstrap_ci_low'))}, {_fmt(d.get('bootstrap_ci_high'))}]"
+             if "bootstrap_ci_low" in d else (f"<span class='meta'>pooled CLT, not valid: [{_fmt(d.get('clt_ci_low'))}, "
+                                             f"{_fmt(d.get('clt_ci_high'))}]</span>" if "clt_ci_low" in d else "–")),
+            f"[{_fmt(d.get('std_ci_low'))}, {_fmt(d.get('std_ci_high'))}]",
+            _pct(d["rel_half_width"]),
+            f"[{_fmt((d.get('failure_bounds_mean') or {}).get('low'))}, "
+            f"{_fmt((d.get('failure_bounds_mean') or {}).get('high'))}]" if d.get("n_missing") else "–",
+        ])
+    out = _table(
+        ["quantity", "kind", "n", "mean", "std", "CV", "std. error", f"{lvl} CI of mean",
+         f"{lvl} bootstrap CI of mean", f"{lvl} CI of std", "± rel.", "mean incl. missing*"],
+        rows,
+    )
+    out += '<p class="meta">Interval method of the mean: ' + "; ".join(
+        f"{_e(n)}: {_e(d['ci_method'])}" for n, d in qs.items()) + ". * bounds if the failed/missing "\
+        "realisations lie within the observed range.</p>"
+    # quantiles
+    qrows = []
+    for name, d in qs.items():
+        for q in d.get("quantiles", []):
+            qrows.append([_e(name), f"{q['p']:g}", _fmt(q["value"]), f"[{_fmt(q['ci_low'])}, {_fmt(q['ci_high'])}]",
+                          f"[{_fmt(q['bound_low_missing'])}, {_fmt(q['bound_high_missing'])}]", _e(q["method"])])
+    if qrows:
+        out += f"<h3>Quantiles ({lvl} intervals)</h3>" + _table(
+            ["quantity", "p", "quantile", "CI", "range incl. missing", "method"], qrows)
+    erows = []
+    for name, d in qs.items():
+        for e in d.get("exceedance", []):
+            erows.append([_e(name), f"&gt; {_fmt(e['threshold'])}", f"{_fmt(e['count'])} / {_fmt(d['n'])}",
+                          _fmt(e["p"]), f"[{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}]",
+                          f"[{_fmt(e['bound_low_missing'])}, {_fmt(e['bound_high_missing'])}]", _e(e["method"])])
+    if erows:
+        chosen = any(d.get("thresholds_chosen_from_data") for d in qs.values())
+        out += f"<h3>Exceedance probabilities P(Q &gt; t) ({lvl} intervals)</h3>" + _table(
+            ["quantity", "threshold", "count", "probability", "CI", "m/(n+f) … (m+f)/(n+f)", "method"], erows)
+        if chosen:
+            out += ('<p class="meta">Thresholds not given with --threshold are chosen from the data: t = 0 for '
+                    "counts, the rounded 90 % and 99 % sample quantiles otherwise.</p>")
+    # convergence checks
+    crows = []
+    for name, d in qs.items():
+        bm = d.get("batch_means") or {}
+        ks = d.get("ks_split_half") or {}
+        crows.append([
+            _e(name),
+            (f"{_fmt(bm.get('n_batches'))} × {_fmt(bm.get('batch_size'))}" if bm else "replicates"),
+            _fmt(bm.get("ratio"), 3) if bm else "–",
+            (f"<span class='{'warn' if bm.get('consistent') is False else ''}'>{_fmt(bm.get('pvalue'), 3)}</span>"
+             if bm else "–"),
+            _fmt(ks.get("statistic"), 3),
+            f"<span class='{'warn' if (ks.get('pvalue') or 1) < 0.01 else ''}'>{_fmt(ks.get('pvalue'), 3)}</span>",
+            _fmt(d.get("conv_final")), _fmt(d.get("required_n")), _fmt(d.get("additional_n")),
+            _fmt(d.get("dispersion_index"), 3) if d["kind"] == "count" else "–",
+        ])
+    out += "<h3>Convergence checks</h3>" + _table(
+        ["quantity", "batches", "se ratio batch/iid", "batch p", "KS split-half D", "KS p", "conv(n)",
+         f"n for ±{100 * s['target_rel_error']:g} %", "more needed", "dispersion var/mean"], crows)
+    out += ('<p class="meta">Batch means: 25 consecutive batches in index order; a ratio far from 1 (p &lt; 0.01) '
+            "means drift or dependence along the index. KS: first against second half. Dispersion index: 1 for "
+            "Poisson counts, &gt; 1 clustered.</p>")
+    return out
+
+
+def _figs(figs: Mapping[str, bytes | None], kind: str) -> str:
+    if not figs:
+        return "<p>Nothing to show.</p>"
+    return "".join(f"<h3>{_e(n)}</h3>" + _img(p, f"{kind} of {n}") for n, p in figs.items() if p)
+
+
+def _sensitivity_section(s: Mapping[str, Any], figs: Mapping[str, bytes | None]) -> str:
+    qs = s.get("quantities", {})
+    inputs = s.get("inputs", [])
+    if not inputs:
+        return "<p>The store has no random input variable.</p>"
+    rows = []
+    for name, d in qs.items():
+        rc = d.get("rank_correlations") or {}
+        rows.append([_e(name)] + [
+            f"{_fmt(rc.get(i, {}).get('rho'), 3)} <span class='meta'>(p {_fmt(rc.get(i, {}).get('pvalue'), 2)})</span>"
+            for i in inputs])
+    out = "<p>Spearman rank correlations (p-value of no association):</p>" + _table(["quantity"] + inputs, rows)
+    return out + _figs(figs, "scatter")
+
+
+def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, bytes | None]]) -> str:
+    """The full page. ``figures`` maps a section ("convergence", "distributions", "sensitivity",
+    "series") to {quantity: PNG bytes}."""
+    s = summary
+    title = f"uqdrill report — {(s.get('study') or {}).get('name', '') or s.get('store', '')}"
+    sec: dict[str, str] = {}
+    vlines = [d["verdict"] for d in s.get("quantities", {}).values()]
+    sec["verdicts"] = "".join(
+        f"<p class='verdict{' warn' if 'warning' in v or 'needed' in v or 'no valid' in v else ''}'>{_e(v)}</p>"
+        for v in vlines) or "<p>No scalar quantity.</p>"
+    sec["verdicts"] += (f"<p class='meta'>Target: ±{100 * s['target_rel_error']:g} % relative half-width of the "
+                        f"{100 * s['level']:g} % interval of the mean (change with --target-rel-error).</p>")
+    sec["study"] = _study_section(s)
+    sec["accounting"] = _accounting_section(s)
+    sec["statistics"] = _stats_section(s)
+    sec["method"] = f"<p class='note'>{_e(s['sampling']['note'])}</p>"
+    sec["convergence"] = (
+        "<p class='meta'>Running mean with its 95 % band (CLT; replicate band for QMC), conv(N) (it plateaus at "
+        "√E[Q²]: a stabilisation check, not an error bar), the standard error against N on log axes with an "
+        "N<sup>−1/2</sup> reference line, and batch (or replicate) means.</p>"
+        + _figs(figures.get("convergence", {}), "convergence"))
+    sec["distributions"] = (
+        "<p class='meta'>Kernel density (scipy gaussian_kde, Scott bandwidth) over a histogram for continuous "
+        "quantities; probability mass function with Wilson intervals and the Poisson PMF of the same mean for "
+        "integer counts.</p>" + _figs(figures.get("distributions", {}), "distribution"))
+    sec["sensitivity"] = _sensitivity_section(s, figures.get("sensitivity", {}))
+    if s.get("series"):
+        rows = [[_e(n), _fmt(d["n"]), _e(d["grid_dim"]), _fmt(d["n_grid"]),
+                 f"[{_fmt(d['grid_min'])}, {_fmt(d['grid_max'])}]", _fmt(d["conv_final"])]
+                for n, d in s["series"].items()]
+        sec["series"] = _table(["series", "n", "grid", "points", "range", "conv(n)"], rows) + (
+            "<p class='meta'>Envelopes: mean and 5–95 % pointwise quantiles over ok realisations (computed "
+            "lazily with dask, block by block); conv(N) with the trapezoidal time integral of Q².</p>"
+        ) + _figs(figures.get("series", {}), "envelope")
+    else:
+        sec["series"] = "<p>No kept time series in this store (or none selected).</p>"
+    sec["reading"] = (
+        "<ul><li><b>Verdict</b>: half-width of the interval of the mean relative to the mean; if above the "
+        "target, the additional realisations needed, from n* = (z s / (e |mean|))²." 
+        "</li><li><b>CI</b> of the mean: Student t (random), conservative iid formula (LHS), t over replicates "
+        "(QMC). The bootstrap interval is a cross-check; large disagreement means a skewed or heavy-tailed "
+        "quantity with too few realisations.</li><li><b>Running mean</b> must settle inside its band; the "
+        "<b>standard error</b> must follow the N<sup>−1/2</sup> line (faster for QMC); <b>conv(N)</b> must be "
+        "flat.</li><li><b>Batch means / KS</b>: a small p-value means the realisations are not exchangeable "
+        "along the index (drift, a bug, or a changed model).</li><li><b>Failures</b> are excluded; if the "
+        "failure rate is not small, read the bounds “incl. missing” rather than the point estimates.</li>"
+        "</ul><p>See docs/report.md.</p>"
+    )
+    body = "".join(f'<section id="{sid}"><h2>{_e(t)}</h2>{sec[sid]}</section>' for sid, t in SECTIONS)
+    meta = (f"<p class='meta'>store {_e(s.get('store', ''))} · generated {_e(s.get('generated', ''))} · "
+            f"report by uqdrill {_e(s.get('uqdrill_version_report', ''))} · {s['accounting']['n_total']:,} "
+            f"realisations</p>")
+    nav = " · ".join(f'<a href="#{sid}">{_e(t)}</a>' for sid, t in SECTIONS)
+    return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{_e(title)}</title>"
+            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>{meta}<p>{nav}</p>{body}</body></html>\n")

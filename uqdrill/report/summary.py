@@ -1,0 +1,90 @@
+"""The machine-readable report: summary.json (nested) and summary.csv (one row per quantity)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["clean_json", "write_json", "summary_table", "CSV_COLUMNS"]
+
+CSV_COLUMNS = [
+    "quantity", "kind", "units", "sampling_rule", "n", "n_ok", "n_failed", "n_pending", "n_nonfinite",
+    "failure_rate", "mean", "std", "cv", "se", "cv_of_mean", "level", "ci_low", "ci_high", "ci_method",
+    "rel_half_width", "bootstrap_ci_low", "bootstrap_ci_high", "std_ci_low", "std_ci_high",
+    "mean_low_with_missing", "mean_high_with_missing", "min", "max", "required_n", "additional_n",
+    "target_rel_error", "n_replicates", "batch_se_ratio", "batch_pvalue", "ks_statistic", "ks_pvalue",
+    "conv_final", "dispersion_index", "verdict",
+]
+
+
+def clean_json(obj: Any) -> Any:
+    """Replace NaN and +-inf by None and numpy scalars/arrays by Python values (strict JSON)."""
+    if isinstance(obj, Mapping):
+        return {str(k): clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return clean_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(summary: Mapping[str, Any], path: str | Path) -> Path:
+    path = Path(path)
+    path.write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    return path
+
+
+def _quantile_cols(d: Mapping[str, Any]) -> dict[str, Any]:
+    out = {}
+    for q in d.get("quantiles", []):
+        tag = f"q{100 * q['p']:g}".replace(".", "_")
+        out[tag] = q["value"]
+        out[f"{tag}_ci_low"] = q["ci_low"]
+        out[f"{tag}_ci_high"] = q["ci_high"]
+    for i, e in enumerate(d.get("exceedance", [])):
+        out[f"exceed{i}_threshold"] = e["threshold"]
+        out[f"exceed{i}_p"] = e["p"]
+        out[f"exceed{i}_ci_low"] = e["ci_low"]
+        out[f"exceed{i}_ci_high"] = e["ci_high"]
+        out[f"exceed{i}_bound_low_missing"] = e["bound_low_missing"]
+        out[f"exceed{i}_bound_high_missing"] = e["bound_high_missing"]
+    return out
+
+
+def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
+    """One row per scalar quantity (and per kept series, with the fields that apply)."""
+    rows = []
+    for name, d in summary.get("quantities", {}).items():
+        bm = d.get("batch_means") or {}
+        ks = d.get("ks_split_half") or {}
+        fb = d.get("failure_bounds_mean") or {}
+        row = {k: d.get(k) for k in CSV_COLUMNS}
+        row.update(
+            quantity=name,
+            mean_low_with_missing=fb.get("low"),
+            mean_high_with_missing=fb.get("high"),
+            batch_se_ratio=bm.get("ratio"),
+            batch_pvalue=bm.get("pvalue"),
+            ks_statistic=ks.get("statistic"),
+            ks_pvalue=ks.get("pvalue"),
+        )
+        row.update(_quantile_cols(d))
+        rows.append(row)
+    for name, d in summary.get("series", {}).items():
+        row = {k: d.get(k) for k in CSV_COLUMNS}
+        row.update(quantity=name, kind="series")
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return pd.DataFrame(columns=CSV_COLUMNS)
+    extra = [c for c in df.columns if c not in CSV_COLUMNS]
+    return df[CSV_COLUMNS + extra]
