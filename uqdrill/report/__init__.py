@@ -8,12 +8,15 @@ next to the store (``results/quick.zarr`` -> ``results/quick_report/``).
 from __future__ import annotations
 
 import datetime as _dt
+import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 import numpy as np
 
 __all__ = ["build_report", "default_out_dir", "summarize"]
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 
 def default_out_dir(store: str | Path) -> Path:
@@ -33,12 +36,15 @@ def _errors(ds, top: int = 10) -> list[dict[str, Any]]:
         return []
     msgs = np.asarray(ds["error"].values, dtype=object)[st == STATUS_FAILED]
     counts: dict[str, int] = {}
+    example: dict[str, str] = {}
     for m in msgs:
         s = str(m).strip()
-        line = s.splitlines()[-1] if s else "(no message)"
-        line = line[:300]
-        counts[line] = counts.get(line, 0) + 1
-    return [{"message": k, "count": v} for k, v in sorted(counts.items(), key=lambda kv: -kv[1])[:top]]
+        line = s.splitlines()[-1][:300] if s else "(no message)"
+        key = _NUMBER.sub("<n>", line)  # group messages that differ only by numbers
+        counts[key] = counts.get(key, 0) + 1
+        example.setdefault(key, line)
+    ranked = sorted(counts.items(), key=lambda kv: -kv[1])[:top]
+    return [{"message": example[k], "pattern": k, "count": v} for k, v in ranked]
 
 
 def summarize(

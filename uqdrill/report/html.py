@@ -156,7 +156,8 @@ def _accounting_section(s: Mapping[str, Any]) -> str:
             f"{_e(k)}: {v}" for k, v in nonfin.items()) + "</p>"
     errs = s.get("errors") or []
     if errs:
-        out += "<p>Most frequent error messages of failed realisations:</p>" + _table(
+        out += ("<p>Most frequent error messages of failed realisations (grouped when they differ only by "
+                "numbers; one example shown):</p>") + _table(
             ["count", "message"], [[_fmt(e["count"]), f'<span style="font-family:monospace">{_e(e["message"])}</span>']
                                    for e in errs], left=0)
     return out

@@ -33,12 +33,15 @@ def write_store(
     study: Mapping[str, Any] | None = None,
     units: Mapping[str, str] | None = None,
     chunk: int = 1000,
+    mask_non_ok: bool = True,
 ) -> Path:
     """Write a store; returns its path.
 
     ``series`` maps a name to (grid dim, grid coordinate, values of shape
     (n, len(grid))). ``status`` defaults to all ok; values of non-ok
-    realisations are replaced by the fill value NaN, as the runner leaves them.
+    realisations are replaced by the fill value NaN, as the runner leaves them
+    (``mask_non_ok=False`` keeps them, e.g. zeros that look like real values,
+    to check that ``status`` is the truth).
     """
     path = Path(path)
     n = len(next(iter(inputs.values())))
@@ -56,12 +59,12 @@ def write_store(
     for k, v in inputs.items():
         data[k] = xr.Variable(("realization",), np.asarray(v, dtype=float), {"role": "input", "units": units.get(k, "")})
     for k, v in qois.items():
-        vv = np.where(ok, np.asarray(v, dtype=float), np.nan)
+        vv = np.where(ok | (not mask_non_ok), np.asarray(v, dtype=float), np.nan)
         data[k] = xr.Variable(("realization",), vv, {"role": "qoi", "units": units.get(k, "")})
     coords: dict[str, Any] = {"realization": np.arange(n, dtype=np.int64)}
     for k, (dim, grid, v) in (series or {}).items():
         coords[dim] = xr.Variable((dim,), np.asarray(grid, dtype=float), {"units": "s" if dim == "time" else ""})
-        vv = np.where(ok[:, None], np.asarray(v, dtype=float), np.nan)
+        vv = np.where(ok[:, None] | (not mask_non_ok), np.asarray(v, dtype=float), np.nan)
         data[k] = xr.Variable(("realization", dim), vv, {"role": "series", "units": units.get(k, "")})
     data["status"] = xr.Variable(
         ("realization",), st,
