@@ -20,7 +20,7 @@ __all__ = ["Parameters", "__version__"]
 def __getattr__(name):
     # Lazy imports keep `import uqdrill` cheap (no numba compile, no dask start-up).
     if name == "simulate":
-        from .simulate import simulate
+        from .simulation import simulate
 
         return simulate
     if name in ("Study",):

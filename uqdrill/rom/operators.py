@@ -1,0 +1,170 @@
+"""Operators the nonlinear solver needs, in reduced (modal) coordinates.
+
+The nonlinear forces are local: wall shocks and friction act at nodes, the bit at
+x = L, the geometric force at the Gauss points of the elements. Instead of
+reconstructing the full 6(n+1) DOF vector at every evaluation, we keep only the rows
+of the basis each force needs (e.g. v and w at the nodes, v', w', u' at Gauss points),
+and of those rows only the columns (modes) that are not identically zero there:
+bending modes in x-y have no w component, and so on. Forces are evaluated at those
+points and projected back with the transposes of the same matrices.
+
+Everything is a contiguous float64 / int64 array so that the numba kernel and its
+NumPy twin take exactly the same inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..fe.assembly import dof
+from ..fe.element import U, V, W, TX, TY, TZ, gauss_points, interpolation
+from ..params import Parameters
+from .basis import ReducedBasis
+
+
+@dataclass
+class RowBlock:
+    """Rows of the basis at some points, restricted to the modes that are non-zero there."""
+
+    mat: np.ndarray  # (n_points, n_cols)
+    cols: np.ndarray  # (n_cols,) indices of the modes
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray, tol: float = 0.0) -> "RowBlock":
+        rows = np.atleast_2d(rows)
+        scale = np.abs(rows).max() if rows.size else 0.0
+        cols = np.flatnonzero(np.abs(rows).max(axis=0) > tol * scale) if rows.size else np.zeros(0, int)
+        return cls(np.ascontiguousarray(rows[:, cols], dtype=np.float64), cols.astype(np.int64))
+
+    def full(self, m: int) -> np.ndarray:
+        out = np.zeros((self.mat.shape[0], m))
+        out[:, self.cols] = self.mat
+        return out
+
+
+@dataclass
+class ReducedOperators:
+    m: int
+    Kr: np.ndarray  # (m, m)
+    Gr: np.ndarray  # (m, m) gyroscopic per unit spin (LHS: Omega Gr eta_dot)
+    f_const: np.ndarray  # gravity minus damping of the lifted rigid motion, projected
+    # Gauss points of the geometric force
+    gp_u: RowBlock  # u' at Gauss points
+    gp_v: RowBlock  # v'
+    gp_w: RowBlock  # w'
+    gp_EAw: np.ndarray  # EA * weight * h at each Gauss point
+    gp_first: np.ndarray  # Gauss-point indices in element 0 (reaction at x = 0)
+    gp_first_dNu0: float  # d N_u(node 0) / dx in element 0 (= -1/h)
+    # nodes
+    node_x: np.ndarray
+    nd_v: RowBlock
+    nd_w: RowBlock
+    nd_tx: RowBlock
+    nd_ty: RowBlock
+    nd_tz: RowBlock
+    node_J: np.ndarray  # lumped rho I_p * tributary length
+    contact_nodes: np.ndarray  # nodes where wall contact is evaluated
+    # bit (x = L)
+    bit_u: np.ndarray  # (m,) u at the last node
+    bit_tx: np.ndarray  # (m,) theta_x at the last node
+    # reaction rows at x = 0 (constrained DOFs u and theta_x of node 0)
+    re_Mu: np.ndarray
+    re_Ku: np.ndarray
+    re_Mt: np.ndarray
+    re_Kt: np.ndarray
+    re_lift_u: float  # row-sum of M for u at node 0 (mass in front of the lifted V0)
+    re_lift_t: float
+    # mid-span node
+    mid_node: int
+
+    @property
+    def n_gp(self) -> int:
+        return self.gp_EAw.size
+
+    @property
+    def n_nodes(self) -> int:
+        return self.node_x.size
+
+
+def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 2) -> ReducedOperators:
+    """Reduced operators of `rb` for the force-side parameters `params`.
+
+    n_gauss_nl: Gauss points per element for the geometric force (2 integrates the
+    von Karman energy of cubic slopes to O(h^4), like the element itself).
+    """
+    fe = rb.fe
+    if rb.bc != "lifting":
+        raise ValueError(
+            f"the nonlinear solver enforces the imposed motion at x = 0 by lifting; basis bc={rb.bc!r} is not supported"
+        )
+    Phi = rb.Phi
+    m = Phi.shape[1]
+    ne = fe.n_elements
+    h = float(fe.meta["element_length"])
+    phi = float(fe.meta["shear_parameter"])
+    xi, wq = gauss_points(n_gauss_nl)
+    _, dN = interpolation(xi, h, phi)  # (nq, 6, 12)
+    nq = xi.size
+    # element DOF blocks of the basis: (ne, 12, m)
+    edofs = 6 * np.arange(ne)[:, None] + np.arange(12)[None, :]
+    Pe = Phi[edofs]  # (ne, 12, m)
+    rows_u = np.einsum("qi,eim->eqm", dN[:, U, :], Pe).reshape(ne * nq, m)
+    rows_v = np.einsum("qi,eim->eqm", dN[:, V, :], Pe).reshape(ne * nq, m)
+    rows_w = np.einsum("qi,eim->eqm", dN[:, W, :], Pe).reshape(ne * nq, m)
+    sec = fe.section
+    EAw = np.tile(sec.E * sec.A * wq * h, ne)
+
+    nodes = np.arange(fe.n_nodes)
+    nd = lambda name: Phi[dof(nodes, name)]  # noqa: E731
+    J = sec.rho * sec.I_p * np.full(fe.n_nodes, h)
+    J[0] = J[-1] = 0.5 * sec.rho * sec.I_p * h
+
+    # constant load: gravity, minus mass-proportional damping of the lifted rigid motion
+    lift_v = np.zeros(fe.n_dof)
+    lift_v[dof(nodes, "u")] = params.v0
+    lift_v[dof(nodes, "theta_x")] = params.omega
+    M = fe.M
+    g_scale = 1.0
+    # fe was assembled with the structural gravity of rb.fe.params; rescale if g differs
+    if fe.params.g > 0:
+        g_scale = params.g / fe.params.g
+    f_const = g_scale * rb.f_gravity - params.c * (Phi.T @ (M @ lift_v))
+
+    u0, t0 = int(dof(0, "u")), int(dof(0, "theta_x"))
+    Mrow_u = M[u0].toarray().ravel()
+    Mrow_t = M[t0].toarray().ravel()
+    Krow_u = fe.K[u0].toarray().ravel()
+    Krow_t = fe.K[t0].toarray().ravel()
+
+    last = fe.n_nodes - 1
+    return ReducedOperators(
+        m=m,
+        Kr=np.ascontiguousarray(rb.Kr),
+        Gr=np.ascontiguousarray(rb.Gr),
+        f_const=np.ascontiguousarray(f_const),
+        gp_u=RowBlock.from_rows(rows_u, 1e-12),
+        gp_v=RowBlock.from_rows(rows_v, 1e-12),
+        gp_w=RowBlock.from_rows(rows_w, 1e-12),
+        gp_EAw=np.ascontiguousarray(EAw),
+        gp_first=np.arange(nq, dtype=np.int64),
+        gp_first_dNu0=-1.0 / h,
+        node_x=fe.x.copy(),
+        nd_v=RowBlock.from_rows(nd("v"), 1e-12),
+        nd_w=RowBlock.from_rows(nd("w"), 1e-12),
+        nd_tx=RowBlock.from_rows(nd("theta_x"), 1e-12),
+        nd_ty=RowBlock.from_rows(nd("theta_y"), 1e-12),
+        nd_tz=RowBlock.from_rows(nd("theta_z"), 1e-12),
+        node_J=J,
+        contact_nodes=np.arange(1, last, dtype=np.int64),
+        bit_u=np.ascontiguousarray(Phi[int(dof(last, "u"))]),
+        bit_tx=np.ascontiguousarray(Phi[int(dof(last, "theta_x"))]),
+        re_Mu=Mrow_u @ Phi,
+        re_Ku=Krow_u @ Phi,
+        re_Mt=Mrow_t @ Phi,
+        re_Kt=Krow_t @ Phi,
+        re_lift_u=float(Mrow_u[dof(nodes, "u")].sum()),
+        re_lift_t=float(Mrow_t[dof(nodes, "theta_x")].sum()),
+        mid_node=int(np.argmin(np.abs(fe.x - 0.5 * params.L))),
+    )
