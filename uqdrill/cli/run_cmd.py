@@ -1,0 +1,132 @@
+"""``uqdrill run STUDY.py``: run a Monte Carlo study into a zarr store."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+HELP = "run a Monte Carlo study (a study script) into a resumable zarr store"
+
+DESCRIPTION = """\
+Run the study defined by STUDY.py (a module-level `study = Study(...)`) on Dask and write
+every realisation to a zarr store (default results/<study name>.zarr). By default a
+LocalCluster with one single-threaded worker process per core is started on 127.0.0.1.
+
+An existing store is never overwritten: --resume continues it (finished realisations are
+kept, inputs are read back, not regenerated), --n-samples N extends it to N realisations
+consistently with the sampling rule. A store made by another study is refused.
+Ctrl-C (or SIGTERM) stops cleanly and keeps every finished realisation.
+"""
+
+EPILOG = """\
+examples:
+  uqdrill run studies/quick.py
+  uqdrill run studies/quick.py --resume
+  uqdrill run studies/bit_rock_uncertainty.py --n-samples 400 --store results/br.zarr
+  uqdrill run studies/friction_stiffness.py --cluster slurm
+  uqdrill run studies/quick.py --scheduler tcp://127.0.0.1:8786
+  uqdrill run studies/quick.py --target-rel-error 0.01 --qoi rop --max-samples 2000
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help=HELP, description=DESCRIPTION, epilog=EPILOG,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("study", metavar="STUDY.py", help="study script defining `study = Study(...)`")
+    p.add_argument("--store", metavar="PATH", help="zarr store (default results/<study name>.zarr)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDR",
+                       help="address of a running Dask scheduler, e.g. tcp://HOST:8786 "
+                            "('synchronous' runs in this process, for debugging)")
+    where.add_argument("--cluster", metavar="PROFILE",
+                       help="cluster profile: a name in environments/ (local, slurm, pbs, ssh) or a YAML path")
+    where.add_argument("--workers", metavar="N", type=int,
+                       help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--resume", action="store_true", help="continue an existing store")
+    p.add_argument("--n-samples", metavar="N", type=int,
+                   help="number of realisations (creates, or extends an existing store to N)")
+    p.add_argument("--target-rel-error", metavar="E", type=float,
+                   help="stopping rule: run batches until the 95%% half-width of the mean of --qoi "
+                        "is <= E * |mean|")
+    p.add_argument("--qoi", metavar="NAME", help="quantity controlled by --target-rel-error")
+    p.add_argument("--max-samples", metavar="N", type=int,
+                   help="stopping rule: at most N realisations (default 16 x the first batch)")
+    p.add_argument("--retry-failed", action="store_true", help="with --resume: run failed realisations again")
+    p.add_argument("--batch-size", metavar="K", type=int,
+                   help="realisations per Dask task (default adaptive, ~0.25 s tasks)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar / progress lines")
+    p.set_defaults(func=main)
+
+
+def _sigterm(signum, frame):  # pragma: no cover - exercised through subprocess tests
+    raise KeyboardInterrupt
+
+
+def main(args) -> int:
+    from uqdrill.study.spec import load_study
+
+    if args.target_rel_error is None and (args.qoi is not None or args.max_samples is not None):
+        raise ValueError("--qoi and --max-samples belong to the stopping rule: give --target-rel-error E too")
+    if args.target_rel_error is not None and args.qoi is None:
+        raise ValueError("--target-rel-error needs --qoi NAME")
+    for flag in ("n_samples", "workers", "max_samples", "batch_size"):
+        v = getattr(args, flag)
+        if v is not None and v <= 0:
+            raise ValueError(f"--{flag.replace('_', '-')} must be a positive integer, got {v}")
+    if args.retry_failed and not args.resume:
+        raise ValueError("--retry-failed needs --resume")
+
+    study = load_study(args.study)
+
+    def echo(msg: str) -> None:
+        print(f"uqdrill run: {msg}", file=sys.stderr, flush=True)
+
+    if args.no_progress:
+        progress = False
+    else:
+        progress = True if sys.stderr.isatty() else "log"
+    from uqdrill.study.runner import _default_store, run
+
+    store = args.store or str(_default_store(study))
+    try:
+        old = signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # pragma: no cover - not the main thread
+        old = None
+    try:
+        ds = run(study, store=store, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
+                 resume=args.resume, n_samples=args.n_samples, progress=progress,
+                 target_rel_error=args.target_rel_error, qoi=args.qoi, max_samples=args.max_samples,
+                 batch_size=args.batch_size, retry_failed=args.retry_failed, echo=echo)
+    except KeyboardInterrupt:
+        _summary(store, echo, interrupted=True, study_path=args.study)
+        raise
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+    del ds
+    _summary(store, echo, interrupted=False, study_path=args.study)
+    return 0
+
+
+def _summary(store: str, echo, interrupted: bool, study_path: str) -> None:
+    from pathlib import Path
+
+    from uqdrill.study.store import status
+
+    if not Path(store).exists():
+        return
+    try:
+        st = status(store)
+    except Exception:  # pragma: no cover
+        return
+    c = st["counts"]
+    n = st["n"]
+    line = (f"{'interrupted' if interrupted else 'done'}: {n} realisations: {c['ok']} ok, {c['failed']} failed"
+            f" ({100 * c['failed'] / n if n else 0:.1f} %), {c['pending']} pending; store {store}")
+    echo(line)
+    for msg, k in list(st["errors"].items())[:3]:
+        echo(f"  {k} x {msg[:200]}")
+    if c["pending"]:
+        extra = f" --store {store}"
+        echo(f"continue with: uqdrill run {study_path} --resume{extra}")

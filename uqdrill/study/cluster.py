@@ -1,0 +1,158 @@
+"""Dask clusters for the runner: the default LocalCluster and cluster profiles.
+
+A profile is a YAML file (``environments/<name>.yaml``) with a ``type`` and the keyword
+arguments of the cluster class::
+
+    type: local | slurm | pbs | ssh | scheduler
+    cluster: {...}      # kwargs of LocalCluster / SLURMCluster / PBSCluster / SSHCluster
+    scale: {...}        # optional: kwargs of cluster.scale(...), e.g. {jobs: 4}
+    adapt: {...}        # optional: kwargs of cluster.adapt(...), e.g. {minimum_jobs: 1, maximum_jobs: 20}
+    address: tcp://...  # type scheduler only: connect to a running scheduler
+
+dask-jobqueue (SLURM, PBS) and asyncssh (SSH) are imported only when a profile needs them.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["machine_workers", "local_cluster", "find_profile", "load_profile", "cluster_from_profile", "PROFILE_TYPES"]
+
+PROFILE_TYPES = ("local", "slurm", "pbs", "ssh", "scheduler")
+
+
+def machine_workers() -> int:
+    """Worker processes for the default LocalCluster: one per usable core."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def local_cluster(n_workers: int | None = None, **overrides: Any):
+    """A LocalCluster sized to the machine: processes, one thread each, bound to 127.0.0.1."""
+    from distributed import LocalCluster
+
+    kwargs: dict[str, Any] = dict(
+        n_workers=n_workers or machine_workers(),
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    kwargs.update(overrides)
+    if kwargs.get("n_workers") in (None, "auto"):
+        kwargs["n_workers"] = machine_workers()
+    if n_workers:
+        kwargs["n_workers"] = n_workers
+    return LocalCluster(**kwargs)
+
+
+def _search_dirs(study_file: str | None) -> list[Path]:
+    dirs = [Path.cwd() / "environments"]
+    if study_file:
+        p = Path(study_file).resolve().parent
+        dirs += [p / "environments", p.parent / "environments"]
+    import uqdrill
+
+    dirs.append(Path(uqdrill.__file__).resolve().parent.parent / "environments")
+    out: list[Path] = []
+    for d in dirs:
+        if d not in out:
+            out.append(d)
+    return out
+
+
+def find_profile(profile: str, study_file: str | None = None) -> Path:
+    """A profile path: an existing file, or ``<name>.yaml`` in an environments/ folder
+    (current directory, next to the study file or its parent, the uqdrill source tree)."""
+    p = Path(profile)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        return p
+    if p.is_file():
+        return p
+    name = p.name if p.suffix in (".yaml", ".yml") else f"{profile}.yaml"
+    tried = []
+    for d in _search_dirs(study_file):
+        cand = d / name
+        tried.append(str(cand))
+        if cand.is_file():
+            return cand
+    raise FileNotFoundError(f"cluster profile {profile!r} not found; looked for: {', '.join(tried)}")
+
+
+def load_profile(path: str | Path) -> dict[str, Any]:
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f"cluster profile {str(path)!r}: invalid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"cluster profile {str(path)!r}: expected a mapping at the top level")
+    kind = data.get("type")
+    if kind not in PROFILE_TYPES:
+        raise ValueError(f"cluster profile {str(path)!r}: type {kind!r} is not one of {', '.join(PROFILE_TYPES)}")
+    unknown = set(data) - {"type", "cluster", "scale", "adapt", "address", "description"}
+    if unknown:
+        raise ValueError(f"cluster profile {str(path)!r}: unknown key(s) {sorted(unknown)}; "
+                         "use type, cluster, scale, adapt, address, description")
+    for key in ("cluster", "scale", "adapt"):
+        if data.get(key) is not None and not isinstance(data[key], dict):
+            raise ValueError(f"cluster profile {str(path)!r}: {key!r} must be a mapping")
+    if kind == "scheduler" and not data.get("address"):
+        raise ValueError(f"cluster profile {str(path)!r}: type scheduler needs an address (tcp://HOST:PORT)")
+    data["_path"] = str(path)
+    return data
+
+
+def _need(module: str, kind: str, extra: str = "cluster"):
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"the {kind} cluster profile needs the package {module.split('.')[0]!r} "
+                         f"({exc}); install it with: pip install 'uqdrill[{extra}]'") from None
+
+
+def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
+    """Build the cluster a profile describes; returns (cluster or None, scheduler address or None)."""
+    kind = profile["type"]
+    kwargs = dict(profile.get("cluster") or {})
+    if kind == "scheduler":
+        return None, profile["address"]
+    if kind == "local":
+        return local_cluster(n_workers=workers, **kwargs), None
+    if kind in ("slurm", "pbs"):
+        jq = _need("dask_jobqueue", kind)
+        cls = jq.SLURMCluster if kind == "slurm" else jq.PBSCluster
+        try:
+            cluster = cls(**kwargs)
+        except TypeError as exc:
+            raise ValueError(f"cluster profile {profile['_path']!r}: {exc}") from None
+    elif kind == "ssh":
+        _need("asyncssh", kind)
+        from distributed import SSHCluster
+
+        if not kwargs.get("hosts"):
+            raise ValueError(f"cluster profile {profile['_path']!r}: an ssh profile needs cluster.hosts "
+                             "(first host runs the scheduler)")
+        try:
+            cluster = SSHCluster(**kwargs)
+        except TypeError as exc:
+            raise ValueError(f"cluster profile {profile['_path']!r}: {exc}") from None
+    else:  # pragma: no cover
+        raise ValueError(kind)
+    if workers:
+        cluster.scale(n=workers)
+    elif profile.get("adapt"):
+        cluster.adapt(**profile["adapt"])
+    elif profile.get("scale"):
+        cluster.scale(**profile["scale"])
+    return cluster, None
