@@ -379,6 +379,39 @@ class Study:
             out[:, list(idx)] = x.T
         return out
 
+    def _inv_safe(self, u: np.ndarray) -> np.ndarray:
+        """`inv`, row by row where chaospy fails on a batch (NaN rows where it fails)."""
+        with np.errstate(all="ignore"):
+            try:
+                return self.inv(u)
+            except Exception:
+                out = np.full(u.shape, np.nan)
+                for r in range(u.shape[0]):
+                    try:
+                        out[r] = self.inv(u[r:r + 1])[0]
+                    except Exception:
+                        pass
+                return out
+
+    def _pdf(self, x: np.ndarray, i: int) -> np.ndarray:
+        """Density of the group holding input i at points x (d, k); NaN where chaospy fails."""
+        k = x.shape[1]
+        for idx, dist in self._groups:
+            if i in idx:
+                xi = x[list(idx)]
+                out = np.full(k, np.nan)
+                with np.errstate(all="ignore"):
+                    try:
+                        return np.asarray(dist.pdf(xi), dtype=float).reshape(k)
+                    except Exception:
+                        for j in range(k):
+                            try:
+                                out[j] = float(np.asarray(dist.pdf(xi[:, j:j + 1])).ravel()[0])
+                            except Exception:
+                                pass
+                return out
+        return np.full(k, np.nan)
+
     def _fwd(self, x: np.ndarray) -> np.ndarray:
         """Rosenblatt transform of points x (d, k) -> (d, k); NaN where chaospy fails."""
         d, k = x.shape
@@ -525,49 +558,58 @@ class Study:
 
         chaospy reports finite numerical bounds even for unbounded distributions (about
         +-8.2 standard deviations for a normal). A side is taken as unbounded when the
-        (conditional) CDF at chaospy's bound is not 0 (lower) or 1 (upper), checked
-        with the other inputs at their bounds and medians so that dependent variables
-        (whose extremes occur at the extremes of what they depend on) are covered.
+        (conditional) CDF at chaospy's bound is not 0 (lower) or 1 (upper), checked with
+        the other inputs at several quantiles including their bounds, so that dependent
+        variables (whose extremes occur at the extremes of what they depend on) are covered.
         """
         if not self._groups:
             return []
-        lower, upper = self._bounds
         d = len(self.input_names)
-        median = self.inv(np.full((1, d), 0.5))[0]
-        # Conditioning points for the other inputs: at their bounds and median (a variable
-        # that depends on another reaches its extremes there) and at interior quantiles.
-        lv_x = np.stack([lower, median, upper])  # (3, d)
-        lv_u = np.array([1e-6, 0.5, 1 - 1e-6])
-        if d <= 5:
-            idx = np.array(list(itertools.product(range(3), repeat=d)), dtype=int)
-        else:
-            rows = [np.full(d, 1), np.full(d, 0), np.full(d, 2)]
-            for i in range(d):
-                for lv in (0, 2):
-                    r = np.full(d, 1)
-                    r[i] = lv
-                    rows.append(r)
-            idx = np.array(rows)
-        pts_x = lv_x[idx, np.arange(d)[None, :]]            # (k, d)
-        pts_u = self.inv(lv_u[idx])                           # (k, d)
-        base = np.concatenate([pts_x, pts_u]).T              # (d, 2k)
+        # Points in probability space: the other inputs at a few levels (bounds included,
+        # where a dependent variable reaches its extremes), input i at 0 / 0.5 / 1. Mapped
+        # through inv and back through fwd, so conditional bounds are those chaospy uses.
+        lv = np.array([0.0, 1e-6, 0.5, 1.0 - 1e-6, 1.0])
         out = []
         for i in range(d):
-            lo, hi = float(lower[i]), float(upper[i])
-            x = base.copy()
-            x[i] = lo
-            f_lo = self._fwd(x)[i]
-            x[i] = hi
-            f_hi = self._fwd(x)[i]
-            # Exactly 0 at the lower bound for a bounded support; chaospy's bound of an
-            # unbounded tail leaves ~1e-16 below it. Values exactly 0 or 1 can come from
-            # degenerate conditionings: ignored. The upper side needs a tolerance (the CDF
-            # of a bounded support may round to 1 - 1 ulp at its end), so a very light upper
-            # tail (< 1e-15, e.g. a normal's) is not seen there; its lower tail is.
-            if np.any((f_lo > 0.0) & (f_lo < 1.0)):
-                lo = -math.inf
-            if np.any((f_hi > 0.0) & (f_hi < 1.0 - 1e-15)):
-                hi = math.inf
+            others = [j for j in range(d) if j != i]
+            if len(others) <= 3:
+                combos = np.array(list(itertools.product(range(lv.size), repeat=len(others))), dtype=int)
+            else:
+                rows = [np.full(len(others), 2)] + [np.full(len(others), k) for k in (0, 1, 3, 4)]
+                for j in range(len(others)):
+                    for k in (0, 1, 3, 4):
+                        r = np.full(len(others), 2)
+                        r[j] = k
+                        rows.append(r)
+                combos = np.array(rows)
+            U = np.full((combos.shape[0], d), 0.5)
+            if others:
+                U[:, others] = lv[combos]
+            res = []
+            for q in (0.0, 0.5, 1.0):
+                Uq = U.copy()
+                Uq[:, i] = q
+                X = self._inv_safe(Uq).T  # (d, k)
+                res.append((X, self._fwd(X)[i], self._pdf(X, i)))
+            (x_lo, f_lo, p_lo), (_, _, p_mid), (x_hi, f_hi, p_hi) = res
+            lo = float(np.nanmin(x_lo[i])) if np.isfinite(x_lo[i]).any() else float(self._bounds[0][i])
+            hi = float(np.nanmax(x_hi[i])) if np.isfinite(x_hi[i]).any() else float(self._bounds[1][i])
+            # At a bounded end the CDF is 0 (lower) or 1 (upper) up to rounding (~1e-16);
+            # chaospy's finite bound of an unbounded tail leaves a tail mass there (~1e-16
+            # for a normal at 8.2 sigma, more for heavier tails) with a density that has
+            # fallen to ~0 but is positive. A tail is seen when the tail mass is clearly
+            # positive, or positive with such a vanishing density. CDF values of exactly 0
+            # or 1 (degenerate conditionings) are ignored.
+            tail_lo = f_lo
+            tail_hi = 1.0 - f_hi
+            for tail, dens, side in ((tail_lo, p_lo, "lo"), (tail_hi, p_hi, "hi")):
+                inside = (tail > 0.0) & (tail < 1.0)
+                seen = np.any(inside & (tail > 1e-15)) or np.any(
+                    inside & (dens > 0) & (dens < 1e-10 * p_mid))
+                if seen and side == "lo":
+                    lo = -math.inf
+                elif seen:
+                    hi = math.inf
             out.append((lo, hi))
         return out
 

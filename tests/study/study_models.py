@@ -1,0 +1,75 @@
+"""Cheap models with known answers for the study-runner tests."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def quadratic(v):
+    """y = a^2 + b, z = 2 a (exact)."""
+    return {"y": v["a"] ** 2 + v["b"], "z": 2.0 * v["a"]}
+
+
+def with_rng(v, rng):
+    """Uses the realisation's own stream: u is the first draw of SeedSequence(seed, spawn_key=(i,))."""
+    return {"y": v["a"], "u": rng.random()}
+
+
+def flaky(v):
+    """Fails for a > 1.1 (known subset)."""
+    if v["a"] > 1.1:
+        raise RuntimeError(f"a = {v['a']:.3f} is too large")
+    return {"y": 3.0 * v["a"]}
+
+
+def curve(v):
+    """A series on the grid x = linspace(0, 1, 5): a * x."""
+    return {"y": v["a"], "curve": v["a"] * np.linspace(0.0, 1.0, 5)}
+
+
+def bad_curve(v):
+    return {"y": v["a"], "curve": np.zeros(3)}
+
+
+def missing_qoi(v):
+    return {"not_y": 1.0}
+
+
+def busy(v, seconds=0.02):
+    time.sleep(seconds)
+    return {"y": 2.0 * v["a"]}
+
+
+class Counting:
+    """A model class: built once per worker (writes a file named by the process id on build)."""
+
+    qoi_names = ("y",)
+    units = {"y": "m"}
+
+    def __init__(self, log_dir):
+        self.log_dir = Path(log_dir)
+        (self.log_dir / f"build-{os.getpid()}-{time.monotonic_ns()}").write_text("")
+
+    def __call__(self, v):
+        return {"y": v["a"] + v.get("offset", 0.0)}
+
+
+class BrokenBuild:
+    qoi_names = ("y",)
+
+    def __init__(self):
+        raise RuntimeError("cannot assemble the model")
+
+    def __call__(self, v):  # pragma: no cover
+        return {"y": 0.0}
+
+
+def declared(v):
+    return {"y": v["a"]}
+
+
+declared.qoi_names = ("y", "w")
