@@ -32,6 +32,7 @@ GRAVITY_DIRECTIONS = ("-z", "+z", "-y", "+y")
 FRICTION_SIGNS = ("dissipative", "as_printed")
 BIT_REGULARISATIONS = ("ritto2009", "tanh")
 LEFT_END_MODELS = ("lifting",)
+STRAIN_MODELS = ("von_karman", "linear")
 
 
 def cowper_shear_factor(r_int: float, r_ext: float, nu: float) -> float:
@@ -77,6 +78,8 @@ class Parameters:
         bit_velocity_eps [m/s]: width of the smooth switch of F_BR at u_dot = 0
                                  (0 gives the sharp switch of ENOC Eq. 4)
         left_end: "lifting" (imposed motion at x = 0 by lifting)
+        strain_model: "von_karman" (default; axial strain u' + (v'^2 + w'^2)/2, the
+                      geometric stiffness) or "linear" (no geometric non-linearity)
     """
 
     rho: float = 7900.0
@@ -107,6 +110,7 @@ class Parameters:
     bit_regularisation: str = "ritto2009"
     bit_velocity_eps: float = 0.0
     left_end: str = "lifting"
+    strain_model: str = "von_karman"
     preset_name: str = field(default="enoc2014", compare=False)
 
     def __post_init__(self) -> None:
@@ -320,6 +324,7 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "friction_sign": FRICTION_SIGNS,
     "bit_regularisation": BIT_REGULARISATIONS,
     "left_end": LEFT_END_MODELS,
+    "strain_model": STRAIN_MODELS,
 }
 _RANGES: dict[str, tuple[float, bool, float, bool]] = {
     "rho": _POS,

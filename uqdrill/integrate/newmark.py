@@ -264,7 +264,7 @@ def _reaction_power(eta, etad, a, prm, re_Mu, re_Ku, re_Mt, re_Kt, gp_first, gpu
 
 @njit(cache=True)
 def run(
-    t_stop, sf, si, eta, etad, etadd, delta_prev, KG,
+    t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG,
     Kr, Gr, fconst, prm, cfg,
     gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, gp_first,
     ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, ndty_M, ndty_c, ndtz_M, ndtz_c,
@@ -273,6 +273,9 @@ def run(
     t_snap, snap_eta,
 ):
     """Advance the state (sf, si, eta, etad, etadd, delta_prev, KG) from sf[S_T] to t_stop.
+
+    Steps are not cut at t_stop (only at t_end), so the sequence of steps does not depend
+    on how the window is split into calls.
 
     Returns the status (0 ok, 1 not converged at the minimum step, 2 non-finite state).
     """
@@ -301,7 +304,9 @@ def run(
     t_end_tol = 1e-12 * max(1.0, t_stop)
     while sf[S_T] < t_stop - t_end_tol:
         t = sf[S_T]
-        dt = min(sf[S_DT], t_stop - t)
+        dt = min(sf[S_DT], t_end - t)
+        if t_end - t - dt < 1e-3 * dt:  # do not leave a sliver before t_end
+            dt = t_end - t
         # ---- predictor
         for k in range(m):
             xp[k] = eta[k] + dt * etad[k] + dt * dt * (0.5 - beta) * etadd[k]
@@ -401,7 +406,7 @@ def run(
         sf[S_PBIT] = pbit
         if dg[D_MAXR] > sf[S_MAXR]:
             sf[S_MAXR] = dg[D_MAXR]
-        if dt < sf[S_DTMINUSED]:
+        if dt < sf[S_DTMINUSED] and t_new < t_end - t_end_tol:
             sf[S_DTMINUSED] = dt
         # outputs on the uniform grid: cubic Hermite inside the step
         while si[I_KOUT] < n_out and t_out[si[I_KOUT]] <= t_new + t_end_tol:

@@ -168,7 +168,7 @@ def initialise(sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst, prm, *o
     si[nk.I_GEOAGE] = 0
 
 
-def run(t_stop, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst, prm, cfg, *rest):
+def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst, prm, cfg, *rest):
     opa = rest[:26]
     t_out, out_eta, out_etad, out_etadd, out_energy, out_shocks, node_shocks, t_snap, snap_eta = rest[26:]
     o = _Ops(eta.size, *opa)
@@ -183,7 +183,9 @@ def run(t_stop, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst, prm, c
     eps_t = 1e-12 * max(1.0, t_stop)
     while sf[nk.S_T] < t_stop - eps_t:
         t = sf[nk.S_T]
-        dt = min(sf[nk.S_DT], t_stop - t)
+        dt = min(sf[nk.S_DT], t_end - t)
+        if t_end - t - dt < 1e-3 * dt:
+            dt = t_end - t
         xp = eta + dt * etad + dt * dt * (0.5 - beta) * etadd
         xdp = etad + dt * (1 - gam) * etadd
         a = etadd.copy()
@@ -236,7 +238,8 @@ def run(t_stop, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst, prm, c
         sf[nk.S_EBIT] += 0.5 * dt * (sf[nk.S_PBIT] + pbit)
         sf[nk.S_PIN], sf[nk.S_PBIT] = pin, pbit
         sf[nk.S_MAXR] = max(sf[nk.S_MAXR], dg[nk.D_MAXR])
-        sf[nk.S_DTMINUSED] = min(sf[nk.S_DTMINUSED], dt)
+        if t_new < t_end - eps_t:
+            sf[nk.S_DTMINUSED] = min(sf[nk.S_DTMINUSED], dt)
         while si[nk.I_KOUT] < t_out.size and t_out[si[nk.I_KOUT]] <= t_new + eps_t:
             k = si[nk.I_KOUT]
             s_ = (t_out[k] - t) / dt

@@ -152,6 +152,8 @@ def integrate(
     progress=None,
     chunk: float | None = None,
     kernel: str = "numba",
+    eta0: np.ndarray | None = None,
+    etad0: np.ndarray | None = None,
 ) -> IntegrationResult:
     """Integrate from rest (elastic part) over [0, t_end]; outputs at t_out, snapshots at t_snap.
 
@@ -166,8 +168,8 @@ def integrate(
     si = np.zeros(nk.N_SI, dtype=np.int64)
     sf[nk.S_DT] = settings.dt
     sf[nk.S_DTMINUSED] = settings.dt
-    eta = np.zeros(m)
-    etad = np.zeros(m)
+    eta = np.zeros(m) if eta0 is None else np.array(eta0, dtype=float)
+    etad = np.zeros(m) if etad0 is None else np.array(etad0, dtype=float)
     etadd = np.zeros(m)
     delta_prev = np.zeros(ops.n_nodes)
     KG = np.zeros((m, m))
@@ -207,7 +209,7 @@ def integrate(
     while sf[nk.S_T] < t_end * (1 - 1e-12):
         t_stop = min(t_end, t_stop + chunk)
         status = run(
-            t_stop, sf, si, eta, etad, etadd, delta_prev, KG, ops.Kr, ops.Gr, ops.f_const, prm, cfg, *opa,
+            t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, ops.Kr, ops.Gr, ops.f_const, prm, cfg, *opa,
             t_out, out_eta, out_etad, out_etadd, out_energy, out_shocks, node_shocks, t_snap, snap_eta,
         )
         if status != nk.STATUS_OK:

@@ -95,10 +95,9 @@ def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 2) -
     von Karman energy of cubic slopes to O(h^4), like the element itself).
     """
     fe = rb.fe
-    if rb.bc != "lifting":
-        raise ValueError(
-            f"the nonlinear solver enforces the imposed motion at x = 0 by lifting; basis bc={rb.bc!r} is not supported"
-        )
+    # The solver enforces the imposed motion at x = 0 by lifting (bc "lifting"); other
+    # boundary conditions are accepted for verification (the reaction rows then refer
+    # to whatever is held at node 0).
     Phi = rb.Phi
     m = Phi.shape[1]
     ne = fe.n_elements
@@ -115,6 +114,8 @@ def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 2) -
     rows_w = np.einsum("qi,eim->eqm", dN[:, W, :], Pe).reshape(ne * nq, m)
     sec = fe.section
     EAw = np.tile(sec.E * sec.A * wq * h, ne)
+    if params.strain_model == "linear":
+        EAw = np.zeros_like(EAw)
 
     nodes = np.arange(fe.n_nodes)
     nd = lambda name: Phi[dof(nodes, name)]  # noqa: E731

@@ -1,0 +1,218 @@
+"""Geometric stiffness, gyroscopic whirl, solver agreement, reduced vs full model, kernel vs twin."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from uqdrill import Parameters
+from uqdrill.fe import assemble, dof
+from uqdrill.integrate import newmark as nk
+from uqdrill.integrate import reference as ref
+from uqdrill.integrate.solver import SimulationError, SolverSettings, integrate
+from uqdrill.rom import Bands, compute_modes, reduced_basis
+from uqdrill.rom.operators import build_operators
+from uqdrill.simulation import simulate
+
+from dyn_helpers import QUIET, model
+
+PINNED_PINNED = [(0, "u"), (0, "theta_x"), (0, "v"), (0, "w"), (-1, "v"), (-1, "w")]
+
+
+@pytest.fixture(scope="module")
+def preloaded():
+    """Pinned-pinned string with every axial mode, so a uniform strain is represented exactly."""
+    p = Parameters.preset("consistent", g=0.0)
+    fe = assemble(p, 40)
+    rb = reduced_basis(fe, Bands(bending_hz=20.0, axial_hz=1e9, torsional_hz=1.0), bc=PINNED_PINNED)
+    ops = build_operators(rb, p)
+    return p, fe, rb, ops
+
+
+def _state_with_uniform_strain(fe, rb, strain):
+    q = np.zeros(fe.n_dof)
+    q[dof(np.arange(fe.n_nodes), "u")] = strain * fe.x
+    return rb.Phi.T @ (fe.M @ q)
+
+
+def _bending_frequencies(rb, ops, eta, plane="xz"):
+    KG = np.zeros((ops.m, ops.m))
+    nk.geometric_tangent(eta, ops.gp_u.mat, ops.gp_u.cols, ops.gp_v.mat, ops.gp_v.cols, ops.gp_w.mat, ops.gp_w.cols, ops.gp_EAw, KG)
+    idx = [i for i, m in enumerate(rb.modes) if m.kind == "bending" and m.plane == plane]
+    lam = scipy.linalg.eigvalsh((rb.Kr + KG)[np.ix_(idx, idx)])
+    return lam
+
+
+def test_axial_preload_lowers_pinned_pinned_frequencies(preloaded):
+    p, fe, rb, ops = preloaded
+    P1 = math.pi**2 * p.E * p.inertia / p.L**2
+    P = 0.5 * P1
+    eta = _state_with_uniform_strain(fe, rb, -P / (p.E * p.area))
+    lam0 = _bending_frequencies(rb, ops, np.zeros(ops.m))
+    lam = _bending_frequencies(rb, ops, eta)
+    f0 = np.sqrt(lam0[:4]) / (2 * np.pi)
+    f = np.sqrt(lam[:4]) / (2 * np.pi)
+    n = np.arange(1, 5)
+    np.testing.assert_allclose(f, f0 * np.sqrt(1 - P / (n**2 * P1)), rtol=5e-3)
+
+
+def test_buckling_at_the_euler_load(preloaded):
+    p, fe, rb, ops = preloaded
+    P1 = math.pi**2 * p.E * p.inertia / p.L**2
+    for factor, stable in ((0.98, True), (1.02, False)):
+        eta = _state_with_uniform_strain(fe, rb, -factor * P1 / (p.E * p.area))
+        assert (_bending_frequencies(rb, ops, eta)[0] > 0) == stable
+
+
+def test_geometric_force_matches_its_tangent(preloaded):
+    p, fe, rb, ops = preloaded
+    rng = np.random.default_rng(3)
+    eta = rng.normal(size=ops.m) * 0.05
+    args = (ops.gp_u.mat, ops.gp_u.cols, ops.gp_v.mat, ops.gp_v.cols, ops.gp_w.mat, ops.gp_w.cols, ops.gp_EAw)
+    KG = np.zeros((ops.m, ops.m))
+    nk.geometric_tangent(eta, *args, KG)
+    dq = rng.normal(size=ops.m) * 1e-6
+    F1, F2 = np.zeros(ops.m), np.zeros(ops.m)
+    nk.geometric_force(eta + dq, *args, F1)
+    nk.geometric_force(eta - dq, *args, F2)
+    np.testing.assert_allclose(-(F1 - F2) / 2, KG @ dq, rtol=1e-6, atol=1e-9 * np.abs(KG @ dq).max())
+    np.testing.assert_allclose(KG, KG.T, atol=1e-9 * np.abs(KG).max())
+
+
+def timoshenko_whirl(p, L, spin):
+    """Backward and forward whirl of the first mode of a pinned-pinned spinning Timoshenko shaft [rad/s].
+
+    (kGA k^2 - rho A w^2)(EI k^2 + kGA - rho I w^2 -+ rho I_p spin w) - (kGA k)^2 = 0
+    """
+    k = math.pi / L
+    A, I, Ip, kGA = p.area, p.inertia, p.polar_inertia, p.shear_factor * p.G * p.area
+    out = []
+    for s in (+1.0, -1.0):
+        # expand into a quartic in w
+        a = np.poly1d([-p.rho * A, 0.0, kGA * k * k])
+        b = np.poly1d([-p.rho * I, s * p.rho * Ip * spin, p.E * I * k * k + kGA])
+        roots = (a * b - (kGA * k) ** 2).roots
+        roots = np.real(roots[(np.abs(np.imag(roots)) < 1e-6 * np.abs(roots)) & (np.real(roots) > 0)])
+        out.append(roots.min())
+    return sorted(out)
+
+
+def test_gyroscopic_whirl_splitting_matches_campbell_diagram():
+    # short, stubby rotor spun fast: forward and backward whirl split visibly
+    p = Parameters.preset("consistent", L=2.0)
+    fe = assemble(p, 24)
+    rb = reduced_basis(fe, Bands(bending_hz=5e3, axial_hz=1.0, torsional_hz=1.0), bc=PINNED_PINNED)
+    idx = [i for i, m in enumerate(rb.modes) if m.kind == "bending"]
+    K = rb.Kr[np.ix_(idx, idx)]
+    G = rb.Gr[np.ix_(idx, idx)]
+    n = len(idx)
+    for spin in (0.0, 1500.0, 3000.0):
+        A = np.block([[np.zeros((n, n)), np.eye(n)], [-K, -spin * G]])
+        w = np.sort(np.abs(np.imag(np.linalg.eigvals(A))))
+        w = w[w > 1e-6][::2][:2]  # pairs of +-i w; first two whirl frequencies
+        exact = timoshenko_whirl(p, p.L, spin)
+        np.testing.assert_allclose(w, exact, rtol=5e-3)
+    assert exact[1] / exact[0] > 1.01  # the splitting is real at 3000 rad/s
+
+
+def run_both(p, n_el, t_end, settings, bands=None):
+    rb, ops = model(p, n_el, bands)
+    t = np.arange(0, t_end + 1e-12, 1e-3)
+    a = integrate(ops, p, settings, t_end, t, kernel="numba")
+    b = integrate(ops, p, settings, t_end, t, kernel="numpy")
+    return ops, a, b
+
+
+def test_numba_kernel_matches_numpy_twin_with_shocks():
+    p = Parameters.preset("enoc2014")
+    ops, a, b = run_both(p, 20, 0.12, SolverSettings(geometric_tangent_every=3))
+    assert a.shocks_per_node.sum() > 0  # the run hits the wall
+    assert a.stats["steps"] == b.stats["steps"] and a.stats["iterations"] == b.stats["iterations"]
+    np.testing.assert_allclose(a.eta, b.eta, atol=1e-9 * np.abs(a.eta).max())
+    np.testing.assert_array_equal(a.shocks_per_node, b.shocks_per_node)
+    assert a.energy_in == pytest.approx(b.energy_in, rel=1e-9)
+
+
+def test_fixed_point_and_newton_agree_where_both_converge():
+    # mild bit (below buckling) and no wall: the fixed point converges at the nominal step
+    p = Parameters.preset("enoc2014", g=0.0, R_bh=0.5, gamma_br=2e3)
+    t = np.arange(0, 0.5 + 1e-12, 1e-3)
+    rb, ops = model(p, 16)
+    s = dict(dt=1e-3, dt_contact=1e-3, tol=1e-11, max_iter=200)
+    a = integrate(ops, p, SolverSettings(method="newton", **s), t[-1], t)
+    b = integrate(ops, p, SolverSettings(method="fixed_point", **s), t[-1], t)
+    assert b.stats["rejected_steps"] == 0 and b.stats["iterations_per_step"] > a.stats["iterations_per_step"]
+    np.testing.assert_allclose(a.eta, b.eta, atol=1e-7 * np.abs(a.eta).max())
+
+
+def test_fixed_point_fails_clearly_at_the_paper_step_with_the_paper_bit():
+    # model.md section 7: contraction factor ~50 with the bit dashpot at 2.5 ms
+    p = Parameters.preset("enoc2014", g=0.0, R_bh=0.5)
+    rb, ops = model(p, 10)
+    t = np.arange(0, 0.05 + 1e-12, 1e-3)
+    with pytest.raises(SimulationError) as exc:
+        integrate(ops, p, SolverSettings(method="fixed_point", dt_min=1e-3, dt_contact=1e-3, max_iter=50), t[-1], t)
+    assert "did not converge" in str(exc.value)
+    assert 0.0 <= exc.value.time < 0.01
+
+
+def test_reduced_model_converges_to_full_order_model_on_small_mesh():
+    # 12 elements, 50 ms: sudden bit load (axial, torsional), geometric coupling, gravity.
+    p = Parameters.preset("enoc2014")
+    n_el, t_end = 12, 0.05
+    t = np.arange(0, t_end + 1e-12, 1e-4)
+    runs = {}
+    bands = {
+        "paper-like": Bands(bending_hz=4.0, axial_hz=100.0, torsional_hz=100.0),
+        "wide": Bands(bending_hz=15.0, axial_hz=400.0, torsional_hz=400.0),
+        "full": Bands(bending_hz=1e9, axial_hz=1e9, torsional_hz=1e9),
+    }
+    for name, b in bands.items():
+        rb, ops = model(p, n_el, b)
+        r = integrate(ops, p, SolverSettings(dt=2.5e-4, dt_contact=2.5e-5), t_end, t)
+        w = r.eta[:, ops.nd_w.cols] @ ops.nd_w.mat[ops.mid_node]
+        runs[name] = (ops.m, w, r.eta @ ops.bit_u, r.etad @ ops.bit_tx)
+    m_full, *ref_series = runs["full"]
+    assert m_full == 6 * (n_el + 1) - 8  # every mode of the lifted model
+    err = {}
+    for name in ("paper-like", "wide"):
+        m, *series = runs[name]
+        assert m < m_full
+        err[name] = [np.abs(a - b).max() / np.abs(b).max() for a, b in zip(series, ref_series)]
+    # mid-span deflection, bit displacement, bit rotation speed
+    assert all(e < 1e-2 for e in err["wide"]), err
+    assert all(ew < ep for ew, ep in zip(err["wide"], err["paper-like"])), err
+
+
+def test_diverging_or_unconverged_realisation_raises_with_time_and_cause():
+    p = Parameters.preset("enoc2014")
+    with pytest.raises(SimulationError) as exc:
+        simulate(p, t_end=0.2, n_elements=10, solver=SolverSettings(max_iter=1, dt_min=1e-3, dt_contact=1e-3), progress=False)
+    msg = str(exc.value)
+    assert "simulation failed at t =" in msg and "did not converge" in msg
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        (dict(t_end=0.0), "t_end"),
+        (dict(t_end=-1.0), "t_end"),
+        (dict(t_end=float("nan")), "t_end"),
+        (dict(n_elements=2), "n_elements"),
+        (dict(t_end=0.1, output_interval=0.2), "output_interval"),
+        (dict(t_end=0.1, transient=0.1), "transient"),
+        (dict(t_end=1.0, snapshot_times=[2.0]), "snapshot_times"),
+        (dict(solver={"dt": -1.0}), "dt"),
+        (dict(solver={"method": "rk4"}), "method"),
+    ],
+)
+def test_invalid_arguments_raise_before_any_work(kwargs, words, monkeypatch):
+    import uqdrill.simulation as sim
+
+    def boom(*a, **k):  # building the model would be "work"
+        raise AssertionError("work started")
+
+    monkeypatch.setattr(sim, "Drillstring", boom)
+    with pytest.raises(ValueError, match=words):
+        sim.simulate(Parameters(), **kwargs)
