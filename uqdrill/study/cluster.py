@@ -41,14 +41,12 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",
         silence_logs=logging.ERROR,
     )
     kwargs.update(overrides)
-    if kwargs.get("n_workers") in (None, "auto"):
-        kwargs["n_workers"] = machine_workers()
-    if n_workers:
-        kwargs["n_workers"] = n_workers
+    if kwargs.get("memory_limit") is None:
+        kwargs.pop("memory_limit", None)
     return LocalCluster(**kwargs)
 
 
@@ -128,7 +126,8 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
     if kind == "scheduler":
         return None, profile["address"]
     if kind == "local":
-        return local_cluster(n_workers=workers, **kwargs), None
+        n = kwargs.pop("n_workers", None)
+        return local_cluster(n_workers=workers or (None if n == "auto" else n), **kwargs), None
     if kind in ("slurm", "pbs"):
         jq = _need("dask_jobqueue", kind)
         cls = jq.SLURMCluster if kind == "slurm" else jq.PBSCluster

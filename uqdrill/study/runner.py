@@ -359,6 +359,9 @@ class _Driver:
 
     def execute(self, todo: np.ndarray, values: np.ndarray) -> None:
         """Run realisations ``todo`` (ascending indices; ``values`` are all the store's inputs)."""
+        if self.writer.n != self.info.n:  # the store was extended
+            self.writer.flush()
+            self.writer = StoreWriter(self.info)
         self.values = values
         self._last_flush = time.monotonic()
         self.progress = _Progress(self.progress_mode, len(todo), self.study.name, self.echo)
