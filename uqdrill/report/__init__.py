@@ -121,7 +121,7 @@ def build_report(
     from .html import render_html
     from .summary import summary_table, write_json
 
-    ds = S.open_store(store)
+    ds = S.load_columns(S.open_store(store))  # 1-d columns once in memory; series stay lazy
     summary = summarize(ds, qois, store=store, level=level, target_rel_error=target_rel_error,
                         thresholds=thresholds, bootstrap=bootstrap, n_resamples=n_resamples)
     figs: dict[str, dict[str, bytes | None]] = {"convergence": {}, "distributions": {}, "sensitivity": {}, "series": {}}

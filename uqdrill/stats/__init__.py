@@ -51,6 +51,7 @@ from .store import (
     accounting,
     check_quantities,
     input_names,
+    load_columns,
     ok_mask,
     ok_values,
     open_store,
@@ -61,7 +62,7 @@ from .store import (
 )
 
 __all__ = [
-    "open_store", "accounting", "ok_mask", "ok_values", "quantity_names", "input_names",
+    "open_store", "load_columns", "accounting", "ok_mask", "ok_values", "quantity_names", "input_names",
     "series_names", "study_definition", "sampling_info", "check_quantities",
     "Interval", "values", "mean", "std", "cv", "standard_error", "normal_ci", "bootstrap_ci",
     "quantile_ci", "binomial_ci", "exceedance", "replicate_ci", "mean_ci", "required_n",

@@ -144,6 +144,7 @@ def describe(
     """
     if name not in _store.quantity_names(ds):
         _store.check_quantities(ds, [name])
+    ds = _store.load_columns(ds, ["status", "replicate", name] + _store.input_names(ds))
     acc = _store.accounting(ds, name)
     info = _store.sampling_info(ds)
     v, idx = _store.ok_values(ds, name, return_index=True)
@@ -203,8 +204,7 @@ def describe(
             d["std_ci_low"], d["std_ci_high"] = _f(sdi.low), _f(sdi.high)
             d["std_ci_method"] = sdi.method
     elif bootstrap and n >= 10:
-        bm_ = bootstrap_ci(v, statistic="mean", level=level, n_resamples=n_resamples, seed=seed)
-        bs_ = bootstrap_ci(v, statistic="std", level=level, n_resamples=n_resamples, seed=seed + 1)
+        bm_, bs_ = bootstrap_ci(v, statistic=("mean", "std"), level=level, n_resamples=n_resamples, seed=seed)
         d["bootstrap_ci_low"], d["bootstrap_ci_high"] = _f(bm_.low), _f(bm_.high)
         d["std_ci_low"], d["std_ci_high"] = _f(bs_.low), _f(bs_.high)
         d["bootstrap_method"] = bm_.method

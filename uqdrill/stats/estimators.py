@@ -220,7 +220,7 @@ def bootstrap_ci(
     data,
     name: str | None = None,
     *,
-    statistic: str | Callable = "mean",
+    statistic: str | Callable | tuple = "mean",
     level: float = 0.95,
     n_resamples: int = 999,
     method: str = "auto",
@@ -230,17 +230,27 @@ def bootstrap_ci(
     """Bootstrap interval (scipy.stats.bootstrap) of ``statistic``.
 
     ``statistic``: "mean", "std", "median" or a vectorised callable
-    ``f(x, axis)``. ``method="auto"``: BCa up to n = 5000, percentile above
+    ``f(x, axis)``; a tuple of those gives a list of intervals from the same
+    resamples (one bootstrap for several statistics). ``method="auto"``: BCa up to n = 5000, percentile above
     (the BCa jackknife is O(n^2); at large n the corrections are negligible).
     Resamples are processed in batches of at most 64 MB, so memory stays
     bounded at n = 1e5. The seed makes the interval reproducible.
     """
-    f = _STATISTICS[statistic] if isinstance(statistic, str) else statistic
-    sname = statistic if isinstance(statistic, str) else getattr(statistic, "__name__", "statistic")
+    multi = isinstance(statistic, (tuple, list))
+    stats_ = list(statistic) if multi else [statistic]
+    fs = [_STATISTICS[s] if isinstance(s, str) else s for s in stats_]
+    snames = [s if isinstance(s, str) else getattr(s, "__name__", "statistic") for s in stats_]
+    if multi:
+        def f(x, axis=-1):
+            return np.stack([g(x, axis=axis) for g in fs])
+    else:
+        f = fs[0]
     if axis is None:
         x = values(data, name)
         if x.size < 2:
-            return Interval(float("nan"), float("nan"), float("nan"), level, "bootstrap", int(x.size))
+            nan = [Interval(float("nan"), float("nan"), float("nan"), level, "bootstrap", int(x.size))
+                   for _ in fs]
+            return nan if multi else nan[0]
         rows = 1
     else:
         x = np.moveaxis(np.asarray(data, dtype=float), axis, -1)
@@ -251,7 +261,7 @@ def bootstrap_ci(
     meth = method
     if method == "auto":
         meth = "BCa" if n <= BCA_MAX_N else "percentile"
-    batch = max(1, int(BOOTSTRAP_MEMORY // (8 * n * rows)))
+    batch = max(1, int(BOOTSTRAP_MEMORY // (8 * n * rows * (1 + len(fs)))))
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     est = f(x, axis=-1)
     with np.errstate(all="ignore"), _st_warnings():
@@ -266,16 +276,24 @@ def bootstrap_ci(
             method=meth,
             rng=rng,
         )
-    ci = res.confidence_interval
-    return Interval(
-        _out(est),
-        _out(ci.low),
-        _out(ci.high),
-        level,
-        f"bootstrap {meth} ({n_resamples} resamples) of the {sname}",
-        n,
-        {"bootstrap_se": _py(_out(res.standard_error))},
-    )
+    lows, highs, ses = (np.asarray(a) for a in (res.confidence_interval.low, res.confidence_interval.high,
+                                                 res.standard_error))
+    est = np.asarray(est)
+    if not multi:
+        lows, highs, ses, est = lows[None], highs[None], ses[None], est[None]
+    out = [
+        Interval(
+            _out(est[i]),
+            _out(lows[i]),
+            _out(highs[i]),
+            level,
+            f"bootstrap {meth} ({n_resamples} resamples) of the {snames[i]}",
+            n,
+            {"bootstrap_se": _py(_out(ses[i]))},
+        )
+        for i in range(len(fs))
+    ]
+    return out if multi else out[0]
 
 
 class _st_warnings:

@@ -1,12 +1,14 @@
 """Lazy reductions of kept series (realization x grid) with dask.
 
-A store with 1e5 realisations and kept series need not fit in memory: the
-series are reduced chunk by chunk. Quantiles need every realisation of a grid
-point at once, so the data are rechunked into blocks of all realisations by a
-few grid points, each block at most ``block_bytes`` (64 MB by default).
+A store with 1e5 realisations and kept series need not fit in memory: norms,
+means and standard deviations are reduced chunk by chunk; the pointwise
+quantiles of an envelope use all ok realisations when they fit in a memory
+budget and a seeded random subsample otherwise (see :func:`series_envelope`).
 """
 
 from __future__ import annotations
+
+import warnings
 
 import dask
 import numpy as np
@@ -17,7 +19,7 @@ from .convergence import _trapezoid_weights
 
 __all__ = ["grid_dim", "series_norm2", "series_envelope"]
 
-BLOCK_BYTES = 64 * 2**20
+QUANTILE_BYTES = 64 * 2**20
 
 
 def grid_dim(ds: xr.Dataset, name: str) -> str:
@@ -54,8 +56,9 @@ def series_envelope(
     name: str,
     *,
     quantiles: tuple[float, ...] = (0.05, 0.95),
-    block_bytes: int = BLOCK_BYTES,
+    max_bytes: int = QUANTILE_BYTES,
     n_examples: int = 0,
+    seed: int = 0,
 ) -> xr.Dataset:
     """Mean, standard deviation, count and quantiles over ok realisations at each grid point.
 
@@ -63,30 +66,51 @@ def series_envelope(
     ``mean``, ``std``, ``count`` and ``q<100 p>`` (e.g. ``q05``, ``q95``), and
     with ``n_examples`` > 0 also ``examples`` (the first ok realisations).
     Non-finite values are skipped point by point.
+
+    Memory is bounded whatever the size of the series: mean, std and count
+    are exact chunk-by-chunk dask reductions (one pass); the quantiles are
+    exact when all ok realisations fit in ``max_bytes`` (64 MB: 16 000
+    realisations of 500 points), otherwise they are computed from a seeded
+    random subsample of ``max_bytes / (8 x grid points)`` realisations (at
+    least 1000), read in one pass. ``attrs["n_quantile_sample"]`` says how many
+    were used and ``attrs["quantiles_exact"]`` whether that was all of them.
     """
     dim = grid_dim(ds, name)
-    ok = ds["status"] == _store.STATUS_OK
-    da = ds[name].where(ok)
-    n_real = ds.sizes[_store.REALIZATION]
-    tchunk = int(max(1, min(ds.sizes[dim], block_bytes // max(1, 8 * n_real))))
-    lazy = {
-        "mean": da.mean(_store.REALIZATION, skipna=True),
-        "std": da.std(_store.REALIZATION, skipna=True, ddof=1),
-        "count": da.count(_store.REALIZATION),
-    }
+    ok = _store.ok_mask(ds)
+    n_ok = int(ok.sum())
+    n_grid = ds.sizes[dim]
+    da = ds[name].where(xr.DataArray(ok, dims=(_store.REALIZATION,)))
+    lazy = (
+        da.mean(_store.REALIZATION, skipna=True),
+        da.std(_store.REALIZATION, skipna=True, ddof=1),
+        da.count(_store.REALIZATION),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN grid points
+        mean, std, count = dask.compute(*lazy)
+    out = xr.Dataset({"mean": mean, "std": std, "count": count})
+    m = int(min(n_ok, max(1000, max_bytes // max(1, 8 * n_grid))))
+    ok_idx = np.flatnonzero(ok)
+    if m < n_ok:
+        pick = np.sort(np.random.default_rng(seed).choice(ok_idx, size=m, replace=False))
+    else:
+        pick = ok_idx
     if quantiles:
-        blocks = da.chunk({_store.REALIZATION: -1, dim: tchunk}) if da.chunks else da
-        q = blocks.quantile(list(quantiles), dim=_store.REALIZATION, skipna=True)
-        lazy["_q"] = q
-    computed = dict(zip(lazy, dask.compute(*lazy.values())))
-    out = xr.Dataset({k: v for k, v in computed.items() if k != "_q"})
-    if quantiles:
-        qd = computed["_q"]
-        for p in quantiles:
-            out[f"q{round(100 * p):02d}"] = qd.sel(quantile=p).drop_vars("quantile")
+        if pick.size:
+            sample = np.asarray(ds[name].isel({_store.REALIZATION: pick}).values, dtype=float)
+            sample[~np.isfinite(sample)] = np.nan
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                q = np.nanquantile(sample, list(quantiles), axis=0, overwrite_input=True)
+            del sample
+        else:
+            q = np.full((len(quantiles), n_grid), np.nan)
+        for p, row in zip(quantiles, q):
+            out[f"q{round(100 * p):02d}"] = ((dim,), row)
     if n_examples:
-        idx = np.flatnonzero(_store.ok_mask(ds))[:n_examples]
-        out["examples"] = ds[name].isel({_store.REALIZATION: idx}).load()
-    out.attrs["n_realizations"] = int(_store.ok_mask(ds).sum())
+        out["examples"] = ds[name].isel({_store.REALIZATION: ok_idx[:n_examples]}).load()
+    out.attrs["n_realizations"] = n_ok
+    out.attrs["n_quantile_sample"] = int(pick.size)
+    out.attrs["quantiles_exact"] = bool(pick.size == n_ok)
     out.attrs["grid_dim"] = dim
     return out

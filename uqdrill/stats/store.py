@@ -22,6 +22,7 @@ import xarray as xr
 
 __all__ = [
     "open_store",
+    "load_columns",
     "accounting",
     "ok_mask",
     "ok_values",
@@ -63,6 +64,29 @@ def open_store(path: str | Path) -> xr.Dataset:
             f"'{REALIZATION}' dimension (see docs/store-format.md)"
         )
     return ds
+
+
+def load_columns(ds: xr.Dataset, names: list[str] | None = None) -> xr.Dataset:
+    """Shallow copy of ``ds`` with 1-d realisation columns in memory; series stay lazy.
+
+    Default columns: ``status``, ``replicate``, every random input and every
+    scalar quantity (numeric, O(N) each: 0.8 MB per column at N = 1e5).
+    Statistics call the columns many times; loading them once avoids
+    re-reading the chunks from the store each time. The input ``ds`` is not
+    modified.
+    """
+    if names is None:
+        names = ["status", "replicate"] + input_names(ds) + quantity_names(ds)
+    names = [n for n in dict.fromkeys(names)
+             if n in ds.variables and ds[n].dims == (REALIZATION,) and ds[n].dtype.kind in "biuf"]
+    lazy = [n for n in names if not isinstance(ds[n].variable._data, np.ndarray)]
+    if not lazy:
+        return ds
+    out = ds.copy(deep=False)
+    loaded = ds[lazy].compute()
+    for n in lazy:
+        out[n] = loaded[n]
+    return out
 
 
 def _json_list(ds: xr.Dataset, key: str) -> list[str] | None:
