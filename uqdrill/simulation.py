@@ -256,7 +256,7 @@ def to_dataset(res: IntegrationResult, model: Drillstring, params: Parameters, s
         "snapshot_time": ("snapshot_time", res.t_snap, {"units": "s"}),
         "mode": ("mode", np.arange(ops.m)),
         "mode_frequency": ("mode", np.array([m.frequency_hz for m in rb.modes]), {"units": "Hz"}),
-        "mode_kind": ("mode", np.array([m.kind if m.plane is None else f"{m.kind}_{m.plane}" for m in rb.modes])),
+        "mode_kind": ("mode", np.array([m.kind if m.plane is None else f"{m.kind}_{m.plane}" for m in rb.modes], dtype=object)),
     }
     stats = dict(res.stats)
     attrs = {

@@ -47,8 +47,8 @@ N_CFG = 10
 S_T, S_DT, S_EIN, S_EBIT, S_PIN, S_PBIT, S_DTMINUSED, S_MAXR, S_ERRT = range(9)
 N_SF = 9
 # ---- integer state `si`
-I_STEPS, I_REJ, I_ITER, I_QUIET, I_KOUT, I_SHOCKS, I_STATUS, I_GEOAGE, I_KSNAP, I_REJCONT = range(10)
-N_SI = 10
+I_STEPS, I_REJ, I_ITER, I_QUIET, I_KOUT, I_SHOCKS, I_STATUS, I_GEOAGE, I_KSNAP, I_REJCONT, I_REFRESH, I_GEOTAN = range(12)
+N_SI = 12
 # ---- per-step diagnostics `dg` of the force evaluation
 D_FBR, D_TBR, D_UDBIT, D_TXDBIT, D_NCONT, D_MAXR = range(6)
 N_DG = 6
@@ -108,38 +108,110 @@ def bit_force(ud, gamma, alpha, eps):
 
 
 # --------------------------------------------------------------------------- forces
+@njit(cache=True, inline="always")
+def _gather(x, cols):
+    out = np.empty(cols.size)
+    for k in range(cols.size):
+        out[k] = x[cols[k]]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _scatter(F, cols, vals):
+    for k in range(cols.size):
+        F[cols[k]] += vals[k]
+
+
+@njit(cache=True)
+def _at_points(M, cols, x):
+    """Values at all points of a row block: M @ x[cols] (BLAS gemv)."""
+    if cols.size == 0:
+        return np.zeros(M.shape[0])
+    return np.dot(M, _gather(x, cols))
+
+
+@njit(cache=True)
+def _project(F, M, cols, f):
+    """F[cols] += M^T f: nodal / Gauss-point forces back onto the modes (BLAS gemv)."""
+    if cols.size:
+        _scatter(F, cols, np.dot(M.T, f))
+
+
+@njit(cache=True)
+def _add_block(T, ca, cb, B):
+    for k in range(ca.size):
+        for l in range(cb.size):
+            T[ca[k], cb[l]] += B[k, l]
+
+
+@njit(cache=True)
+def _weighted_gram(Ma, ca, Mb, cb, wgt, T):
+    """T[ca, cb] += Ma^T diag(wgt) Mb (BLAS gemm)."""
+    if ca.size == 0 or cb.size == 0:
+        return
+    W = np.empty_like(Mb)
+    for g in range(Mb.shape[0]):
+        for l in range(Mb.shape[1]):
+            W[g, l] = wgt[g] * Mb[g, l]
+    _add_block(T, ca, cb, np.dot(Ma.T, W))
+
+
 @njit(cache=True)
 def geometric_force(eta, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, F):
-    """F -= projected von Karman internal force (beyond the linear Kr eta)."""
-    for g in range(EAw.size):
-        up = _val(gpu_M, gpu_c, eta, g)
-        vp = _val(gpv_M, gpv_c, eta, g)
-        wp = _val(gpw_M, gpw_c, eta, g)
-        s = 0.5 * (vp * vp + wp * wp)
-        n = EAw[g] * (up + s)
-        _add(F, gpu_M, gpu_c, g, -EAw[g] * s)
-        _add(F, gpv_M, gpv_c, g, -n * vp)
-        _add(F, gpw_M, gpw_c, g, -n * wp)
+    """F -= projected von Karman internal force (beyond the linear Kr eta).
+
+    At each Gauss point: s = (v'^2 + w'^2)/2, N = EA (u' + s); internal virtual work
+    EA s du' + N (v' dv' + w' dw').
+    """
+    up = _at_points(gpu_M, gpu_c, eta)
+    vp = _at_points(gpv_M, gpv_c, eta)
+    wp = _at_points(gpw_M, gpw_c, eta)
+    ng = EAw.size
+    fu = np.empty(ng)
+    fv = np.empty(ng)
+    fw = np.empty(ng)
+    for g in range(ng):
+        s = 0.5 * (vp[g] * vp[g] + wp[g] * wp[g])
+        n = EAw[g] * (up[g] + s)
+        fu[g] = -EAw[g] * s
+        fv[g] = -n * vp[g]
+        fw[g] = -n * wp[g]
+    _project(F, gpu_M, gpu_c, fu)
+    _project(F, gpv_M, gpv_c, fv)
+    _project(F, gpw_M, gpw_c, fw)
 
 
 @njit(cache=True)
 def geometric_tangent(eta, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, KG):
-    """KG = d(internal geometric force)/d eta (symmetric)."""
+    """KG = d(internal geometric force)/d eta (symmetric).
+
+    KG = sum_g EA [de de^T - du du^T + eps (dv dv^T + dw dw^T)], de = du + v' dv + w' dw.
+    """
     KG[:, :] = 0.0
-    for g in range(EAw.size):
-        up = _val(gpu_M, gpu_c, eta, g)
-        vp = _val(gpv_M, gpv_c, eta, g)
-        wp = _val(gpw_M, gpw_c, eta, g)
-        eps = up + 0.5 * (vp * vp + wp * wp)
-        ea = EAw[g]
-        _add_outer(KG, gpu_M, gpu_c, g, gpv_M, gpv_c, g, ea * vp)
-        _add_outer(KG, gpv_M, gpv_c, g, gpu_M, gpu_c, g, ea * vp)
-        _add_outer(KG, gpu_M, gpu_c, g, gpw_M, gpw_c, g, ea * wp)
-        _add_outer(KG, gpw_M, gpw_c, g, gpu_M, gpu_c, g, ea * wp)
-        _add_outer(KG, gpv_M, gpv_c, g, gpv_M, gpv_c, g, ea * (vp * vp + eps))
-        _add_outer(KG, gpw_M, gpw_c, g, gpw_M, gpw_c, g, ea * (wp * wp + eps))
-        _add_outer(KG, gpv_M, gpv_c, g, gpw_M, gpw_c, g, ea * vp * wp)
-        _add_outer(KG, gpw_M, gpw_c, g, gpv_M, gpv_c, g, ea * vp * wp)
+    up = _at_points(gpu_M, gpu_c, eta)
+    vp = _at_points(gpv_M, gpv_c, eta)
+    wp = _at_points(gpw_M, gpw_c, eta)
+    ng = EAw.size
+    a_uv = np.empty(ng)
+    a_uw = np.empty(ng)
+    a_vv = np.empty(ng)
+    a_ww = np.empty(ng)
+    a_vw = np.empty(ng)
+    for g in range(ng):
+        eps = up[g] + 0.5 * (vp[g] * vp[g] + wp[g] * wp[g])
+        a_uv[g] = EAw[g] * vp[g]
+        a_uw[g] = EAw[g] * wp[g]
+        a_vv[g] = EAw[g] * (vp[g] * vp[g] + eps)
+        a_ww[g] = EAw[g] * (wp[g] * wp[g] + eps)
+        a_vw[g] = EAw[g] * vp[g] * wp[g]
+    _weighted_gram(gpu_M, gpu_c, gpv_M, gpv_c, a_uv, KG)
+    _weighted_gram(gpv_M, gpv_c, gpu_M, gpu_c, a_uv, KG)
+    _weighted_gram(gpu_M, gpu_c, gpw_M, gpw_c, a_uw, KG)
+    _weighted_gram(gpw_M, gpw_c, gpu_M, gpu_c, a_uw, KG)
+    _weighted_gram(gpv_M, gpv_c, gpv_M, gpv_c, a_vv, KG)
+    _weighted_gram(gpw_M, gpw_c, gpw_M, gpw_c, a_ww, KG)
+    _weighted_gram(gpv_M, gpv_c, gpw_M, gpw_c, a_vw, KG)
+    _weighted_gram(gpw_M, gpw_c, gpv_M, gpv_c, a_vw, KG)
 
 
 @njit(cache=True)
@@ -161,10 +233,16 @@ def local_forces(
     ncont = 0
     maxr = 0.0
     delta[:] = -gap
+    v_all = _at_points(ndv_M, ndv_c, eta)
+    w_all = _at_points(ndw_M, ndw_c, eta)
+    nn = v_all.size
+    fv = np.zeros(nn)
+    fw = np.zeros(nn)
+    ft = np.zeros(nn)
     for j in range(contact_nodes.size):
         i = contact_nodes[j]
-        v = _val(ndv_M, ndv_c, eta, i)
-        w = _val(ndw_M, ndw_c, eta, i)
+        v = v_all[i]
+        w = w_all[i]
         r = math.sqrt(v * v + w * w)
         if r > maxr:
             maxr = r
@@ -183,13 +261,12 @@ def local_forces(
         cd = cfs * d3
         if fm < 0.0:  # no adhesion: the Hunt-Crossley force is compressive only
             fm, kd, cd = 0.0, 0.0, 0.0
-        _add(F, ndv_M, ndv_c, i, -fm * nv)
-        _add(F, ndw_M, ndw_c, i, -fm * nw)
+        fv[i] = -fm * nv
+        fw[i] = -fm * nw
         # Coulomb torsional friction, sign regularised by tanh(w / eps)
         txd = omega + _val(ndtx_M, ndtx_c, etad, i)
         th = math.tanh(txd / epsf)
-        tq = -fsign * mufs * fm * rbh * th
-        _add(F, ndtx_M, ndtx_c, i, tq)
+        ft[i] = -fsign * mufs * fm * rbh * th
         if want_tangent:
             # radial stiffness kd n n^T + (fm / r)(I - n n^T); radial damping cd n n^T
             kvv = kd * nv * nv + fm / r * (1.0 - nv * nv)
@@ -209,16 +286,21 @@ def local_forces(
             _add_outer(KT, ndtx_M, ndtx_c, i, ndv_M, ndv_c, i, c0 * nv)
             _add_outer(KT, ndtx_M, ndtx_c, i, ndw_M, ndw_c, i, c0 * nw)
     # non-linear gyroscopic part: spin beyond Omega (lumped rotary inertia)
-    for i in range(node_J.size):
-        if node_J[i] == 0.0:
-            continue
-        txd = _val(ndtx_M, ndtx_c, etad, i)
-        if txd == 0.0:
-            continue
-        tyd = _val(ndty_M, ndty_c, etad, i)
-        tzd = _val(ndtz_M, ndtz_c, etad, i)
-        _add(F, ndty_M, ndty_c, i, -node_J[i] * txd * tzd)
-        _add(F, ndtz_M, ndtz_c, i, node_J[i] * txd * tyd)
+    if ndtx_c.size and ndty_c.size and ndtz_c.size:
+        txd_all = _at_points(ndtx_M, ndtx_c, etad)
+        tyd_all = _at_points(ndty_M, ndty_c, etad)
+        tzd_all = _at_points(ndtz_M, ndtz_c, etad)
+        fy = np.empty(nn)
+        fz = np.empty(nn)
+        for i in range(nn):
+            fy[i] = -node_J[i] * txd_all[i] * tzd_all[i]
+            fz[i] = node_J[i] * txd_all[i] * tyd_all[i]
+        _project(F, ndty_M, ndty_c, fy)
+        _project(F, ndtz_M, ndtz_c, fz)
+    if ncont:
+        _project(F, ndv_M, ndv_c, fv)
+        _project(F, ndw_M, ndw_c, fw)
+        _project(F, ndtx_M, ndtx_c, ft)
     # bit-rock interaction at x = L
     ud = prm[P_V0]
     txb = omega
@@ -290,6 +372,9 @@ def run(
     KT = np.zeros((m, m))
     CT = np.zeros((m, m))
     J = np.empty((m, m))
+    J0 = np.empty((m, m))
+    Jinv = np.empty((m, m))
+    dt_j0 = -1.0
     r = np.empty(m)
     a = np.empty(m)
     x = np.empty(m)
@@ -315,16 +400,28 @@ def run(
         if method == 0 and si[I_GEOAGE] >= geo_every:
             geometric_tangent(eta, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, KG)
             si[I_GEOAGE] = 0
+            si[I_GEOTAN] += 1
         converged = False
         it = 0
         an = 0.0
+        refresh = True  # Newton: new tangent and inverse; later iterations reuse them
+        dn_prev = np.inf
+        if dt != dt_j0:
+            # linear part of the iteration matrix, I + gamma dt D + beta dt^2 Kr
+            for k in range(m):
+                for l in range(m):
+                    J0[k, l] = gam * dt * D[k, l] + beta * dt * dt * Kr[k, l]
+                J0[k, k] += 1.0
+            dt_j0 = dt
+            if method == 1:
+                Jinv[:, :] = np.linalg.inv(J0)
         while it < maxit:
             it += 1
             for k in range(m):
                 x[k] = xp[k] + beta * dt * dt * a[k]
                 xd[k] = xdp[k] + gam * dt * a[k]
             F[:] = 0.0
-            want = method == 0
+            want = method == 0 and refresh
             if want:
                 KT[:, :] = 0.0
                 CT[:, :] = 0.0
@@ -333,23 +430,14 @@ def run(
                 x, xd, prm, ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, ndty_M, ndty_c, ndtz_M, ndtz_c,
                 node_J, contact_nodes, bit_u, bit_tx, F, KT, CT, want, delta, dg,
             )
-            rn = 0.0
-            for k in range(m):
-                s = a[k] - F[k] - fconst[k]
-                for l in range(m):
-                    s += D[k, l] * xd[l] + Kr[k, l] * x[l]
-                r[k] = s
-                rn += s * s
-            # iteration matrix
-            for k in range(m):
-                for l in range(m):
-                    J[k, l] = gam * dt * D[k, l] + beta * dt * dt * Kr[k, l]
-                J[k, k] += 1.0
-            if method == 0:
+            r[:] = a - F - fconst + np.dot(D, xd) + np.dot(Kr, x)
+            if want:
                 for k in range(m):
                     for l in range(m):
-                        J[k, l] += gam * dt * CT[k, l] + beta * dt * dt * (KT[k, l] + KG[k, l])
-            da = np.linalg.solve(J, r)
+                        J[k, l] = J0[k, l] + gam * dt * CT[k, l] + beta * dt * dt * (KT[k, l] + KG[k, l])
+                Jinv[:, :] = np.linalg.inv(J)
+                si[I_REFRESH] += 1
+            da = np.dot(Jinv, r)
             dn = 0.0
             an = 0.0
             for k in range(m):
@@ -361,6 +449,9 @@ def run(
             if math.sqrt(dn) <= tol * (math.sqrt(an) + fnorm):
                 converged = True
                 break
+            # keep the factorised tangent while it contracts fast (modified Newton)
+            refresh = dn > 1e-2 * dn_prev
+            dn_prev = dn
         si[I_ITER] += it
         if converged:
             # state at the end of the step with the converged acceleration

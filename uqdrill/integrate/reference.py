@@ -192,15 +192,20 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
         if newton and si[nk.I_GEOAGE] >= geo_every:
             KG[:, :] = geometric_tangent(eta, o)
             si[nk.I_GEOAGE] = 0
+            si[nk.I_GEOTAN] += 1
         J0 = np.eye(m) + gam * dt * D + beta * dt * dt * Kr
-        converged, it, an = False, 0, 0.0
+        Jinv = np.linalg.inv(J0)
+        converged, it, an, refresh, dn_prev = False, 0, 0.0, True, np.inf
         while it < maxit:
             it += 1
             x, xd = xp + beta * dt * dt * a, xdp + gam * dt * a
-            Fl, KT, CT, delta, dg = local_forces(x, xd, prm, o, newton)
+            want = newton and refresh
+            Fl, KT, CT, delta, dg = local_forces(x, xd, prm, o, want)
             r = a - geometric_force(x, o) - Fl - fconst + D @ xd + Kr @ x
-            J = J0 + (gam * dt * CT + beta * dt * dt * (KT + KG) if newton else 0.0)
-            da = np.linalg.solve(J, r)
+            if want:
+                Jinv = np.linalg.inv(J0 + gam * dt * CT + beta * dt * dt * (KT + KG))
+                si[nk.I_REFRESH] += 1
+            da = Jinv @ r
             a = a - da
             dn, an = float(da @ da), float(a @ a)
             if not (math.isfinite(dn) and math.isfinite(an)):
@@ -208,6 +213,8 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
             if math.sqrt(dn) <= tol * (math.sqrt(an) + fnorm):
                 converged = True
                 break
+            refresh = dn > 1e-2 * dn_prev
+            dn_prev = dn
         si[nk.I_ITER] += it
         if converged:
             x, xd = xp + beta * dt * dt * a, xdp + gam * dt * a

@@ -44,8 +44,8 @@ class SolverSettings:
     dt_min: float = 1e-8
     tol: float = 1e-8
     max_iter: int = 30
-    coarsen_after: int = 8
-    geometric_tangent_every: int = 1
+    coarsen_after: int = 4
+    geometric_tangent_every: int = 5
     n_gauss_nl: int = 2
     beta: float = 0.25
     gamma: float = 0.5
@@ -231,6 +231,8 @@ def integrate(
         "rejected_for_contact": int(si[nk.I_REJCONT]),
         "iterations": int(si[nk.I_ITER]),
         "iterations_per_step": float(si[nk.I_ITER]) / max(steps, 1),
+        "tangent_refreshes": int(si[nk.I_REFRESH]),
+        "geometric_tangents": int(si[nk.I_GEOTAN]),
         "min_step": float(sf[nk.S_DTMINUSED]),
         "wall_time": wall,
         "kernel": kernel,

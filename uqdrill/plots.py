@@ -1,0 +1,100 @@
+"""Figures of one simulation, after ENOC 2014 figures 3-6."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def open_run(path: str | Path) -> xr.Dataset:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"simulation result {str(path)!r} does not exist")
+    if path.suffix == ".nc":
+        return xr.open_dataset(path)
+    return xr.open_zarr(path, consolidated=False)
+
+
+def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
+    """Write fig3_bit.png, fig4_shocks.png, fig5_midspan.png, fig6_shapes.png into `out`."""
+    plt = _plt()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t = ds.time.values
+    files = []
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    ax[0].plot(t, ds.bit_displacement.values * 1e3, lw=0.8)
+    ax[0].set(xlabel="time (s)", ylabel="displacement (mm)", title="drill-bit displacement in x")
+    ax[1].plot(t, ds.bit_velocity.values * 1e3, lw=0.6)
+    ax[1].axhline(float(ds.rop) * 1e3, color="k", ls="--", lw=0.8, label=f"ROP {float(ds.rop)*1e3:.3g} mm/s")
+    ax[1].set(xlabel="time (s)", ylabel="velocity (mm/s)", title="drill-bit velocity in x")
+    ax[1].legend(loc="upper right", fontsize=8)
+    files.append(_save(fig, out / "fig3_bit.png"))
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    dt_bin = max(float(t[-1]) / 100.0, float(t[1] - t[0]))
+    edges = np.arange(0.0, float(t[-1]) + dt_bin, dt_bin)
+    counts, _ = np.histogram(t, bins=edges, weights=ds.shocks.values)
+    ax[0].bar(edges[:-1], counts, width=dt_bin, align="edge")
+    ax[0].set(xlabel="time (s)", ylabel=f"shocks per {dt_bin:.3g} s", title="shock evolution")
+    ax[1].bar(ds.x.values, ds.shocks_per_node.values, width=float(ds.x[1] - ds.x[0]))
+    ax[1].set(xlabel="position (m)", ylabel="number of shocks", title="shock distribution")
+    files.append(_save(fig, out / "fig4_shocks.png"))
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    ax[0].plot(t, ds.mid_w.values * 1e3, lw=0.6, label="w (z)")
+    ax[0].plot(t, ds.mid_v.values * 1e3, lw=0.6, alpha=0.7, label="v (y)")
+    ax[0].set(xlabel="time (s)", ylabel="deflection (mm)", title="beam deflection at x = L/2")
+    ax[0].legend(fontsize=8)
+    ax[1].plot(t, ds.mid_w_velocity.values, lw=0.6, label="dw/dt")
+    ax[1].plot(t, ds.mid_v_velocity.values, lw=0.6, alpha=0.7, label="dv/dt")
+    ax[1].set(xlabel="time (s)", ylabel="velocity (m/s)", title="beam velocity at x = L/2")
+    ax[1].legend(fontsize=8)
+    files.append(_save(fig, out / "fig5_midspan.png"))
+
+    ns = ds.sizes.get("snapshot_time", 0)
+    if ns:
+        cols = min(ns, 2)
+        rows = int(np.ceil(ns / cols))
+        fig, axes = plt.subplots(rows, cols, figsize=(11, 3.2 * rows), squeeze=False)
+        gap = None
+        try:
+            import json
+
+            p = json.loads(ds.attrs["parameters"])
+            gap = p["R_bh"] - p["R_ext"]
+        except Exception:
+            pass
+        for k in range(rows * cols):
+            a = axes.flat[k]
+            if k >= ns:
+                a.axis("off")
+                continue
+            a.plot(ds.x.values, ds.snapshot_w.values[k] * 1e3, lw=1.0, label="w (z)")
+            a.plot(ds.x.values, ds.snapshot_v.values[k] * 1e3, lw=0.8, alpha=0.7, label="v (y)")
+            if gap:
+                for s in (-1, 1):
+                    a.axhline(s * gap * 1e3, color="k", lw=0.8)
+            a.set(xlabel="position (m)", ylabel="deflection (mm)", title=f"time = {float(ds.snapshot_time[k]):.3f} s")
+            a.legend(fontsize=7, loc="upper left")
+        files.append(_save(fig, out / "fig6_shapes.png"))
+    return files
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return path
