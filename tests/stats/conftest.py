@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import chaospy
@@ -54,7 +55,9 @@ def make_study_store(path, *, name, model, random, n_samples, rule="random", see
         kw = {"n_replicates": n_replicates} if n_replicates else {}
         study = Study(name=name, model=model, random=random, rule=rule, n_samples=n_samples, seed=seed,
                       qois=qois, series=series, **kw)
-        run(study, store=str(path), workers=1)
+        with warnings.catch_warnings():  # expected for the flaky model
+            warnings.filterwarnings("ignore", message=r".*realisations failed", category=RuntimeWarning)
+            run(study, store=str(path), workers=1)
         return path
     names = list(random)
     d = len(names)

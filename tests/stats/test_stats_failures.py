@@ -95,6 +95,7 @@ def test_report_shows_failures(flaky_store, tmp_path):
     assert d["n_failed"] == s["accounting"]["n_failed"] > 0
     assert d["n"] == s["accounting"]["n_ok"]
     assert "failed/missing excluded" in d["verdict"]
-    assert s["errors"][0]["count"] == d["n_failed"] and "solver diverged" in s["errors"][0]["message"]
+    assert s["errors"][0]["count"] == d["n_failed"]
+    assert s["errors"][0]["message"].startswith("RuntimeError: solver diverged at a = ")
     html = res["html"].read_text()
     assert "solver diverged" in html and "failure rate" in html

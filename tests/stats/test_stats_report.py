@@ -118,3 +118,29 @@ def test_build_report_api_returns_paths_and_summary(known_store, tmp_path):
     res = build_report(known_store, tmp_path / "r", qois=["y"], bootstrap=False)
     assert res["html"].exists() and res["summary"]["quantities"]["y"]["n"] == 2000
     assert "bootstrap_ci_low" not in res["summary"]["quantities"]["y"]
+
+
+def test_report_lists_the_stopping_checks(tmp_path):
+    """A store run with the runner's stopping rule: every check is listed (optional stopping)."""
+    import chaospy
+    from conftest import RUNNER
+    import stats_models
+
+    if RUNNER is None:
+        pytest.skip("needs the study runner (uqdrill.study.run)")
+    Study, run = RUNNER
+    study = Study(name="stop", model=stats_models.known, random={
+        "a": chaospy.Gamma(4.0, scale=0.5), "u": chaospy.Uniform(0, 1), "b": chaospy.Normal(0, 0.5)},
+        n_samples=100, seed=3, qois=["rop"])
+    store = tmp_path / "stop.zarr"
+    run(study, store=str(store), workers=1, target_rel_error=0.03, qoi="rop", max_samples=3200)
+    res = build_report(store, tmp_path / "r", bootstrap=False)
+    s = res["summary"]
+    assert len(s["stopping"]) >= 2 and s["stopping"][-1]["met"]
+    d = s["quantities"]["rop"]
+    # the report's interval is the one the stopping rule used
+    last = s["stopping"][-1]
+    assert last["n_ok"] == d["n"]
+    assert (d["ci_high"] - d["ci_low"]) / 2 == pytest.approx(last["half_width"], rel=1e-9)
+    assert d["rel_half_width"] <= 0.03 and "within the ±5 % target" in d["verdict"]
+    assert "Sequential stopping checks" in res["html"].read_text()

@@ -39,12 +39,28 @@ def _errors(ds, top: int = 10) -> list[dict[str, Any]]:
     example: dict[str, str] = {}
     for m in msgs:
         s = str(m).strip()
-        line = s.splitlines()[-1][:300] if s else "(no message)"
+        lines = [ln for ln in s.splitlines() if ln.strip()]
+        # the runner writes "Type: message" first, then a shortened traceback; a plain
+        # Python traceback has the message last
+        line = (lines[-1] if lines[0].startswith("Traceback") else lines[0])[:300] if lines else "(no message)"
         key = _NUMBER.sub("<n>", line)  # group messages that differ only by numbers
         counts[key] = counts.get(key, 0) + 1
         example.setdefault(key, line)
     ranked = sorted(counts.items(), key=lambda kv: -kv[1])[:top]
     return [{"message": example[k], "pattern": k, "count": v} for k, v in ranked]
+
+
+def _json_attr(ds, key: str) -> list:
+    import json
+
+    raw = ds.attrs.get(key)
+    if raw is None:
+        return []
+    try:
+        val = json.loads(raw) if isinstance(raw, str) else raw
+    except (TypeError, ValueError):
+        return []
+    return list(val) if isinstance(val, (list, tuple)) else []
 
 
 def summarize(
@@ -89,6 +105,8 @@ def summarize(
                      "note": rule_note(info["rule"], info["n_replicates"])},
         "accounting": S.accounting(ds),
         "errors": _errors(ds),
+        "runs": _json_attr(ds, "runs"),
+        "stopping": _json_attr(ds, "stopping"),
         "level": level,
         "target_rel_error": target_rel_error,
         "inputs": S.input_names(ds),

@@ -154,6 +154,21 @@ def _accounting_section(s: Mapping[str, Any]) -> str:
     if nonfin:
         out += "<p class='warn'>ok realisations with a non-finite value (treated as missing): " + ", ".join(
             f"{_e(k)}: {v}" for k, v in nonfin.items()) + "</p>"
+    runs = s.get("runs") or []
+    if runs:
+        out += "<p>Runs of the study driver (store attribute <code>runs</code>):</p>" + _table(
+            ["started", "scheduler", "workers", "outcome", "seconds"],
+            [[_e(r.get("started", "")), _e(r.get("scheduler", "")), _fmt(r.get("workers")), _e(r.get("outcome", "")),
+              _fmt(r.get("seconds"))] for r in runs], left=2)
+    stops = s.get("stopping") or []
+    if stops:
+        out += ("<p>Sequential stopping checks (store attribute <code>stopping</code>). Stopping when an "
+                "interval is small enough makes its actual coverage somewhat below the nominal level "
+                "(optional stopping); the checks are listed so that their number can be judged:</p>") + _table(
+            ["batch", "n", "quantity", "mean", "half-width", "rel.", "target", "met", "method"],
+            [[_fmt(c.get("batch")), _fmt(c.get("n")), _e(c.get("qoi", "")), _fmt(c.get("mean")),
+              _fmt(c.get("half_width")), _pct(c.get("rel_half_width")), _pct(c.get("target")),
+              _fmt(c.get("met")), _e(c.get("method", ""))] for c in stops], left=0)
     errs = s.get("errors") or []
     if errs:
         out += ("<p>Most frequent error messages of failed realisations (grouped when they differ only by "
