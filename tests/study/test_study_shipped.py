@@ -1,0 +1,83 @@
+"""The shipped study scripts and cluster profiles are valid (no simulation is run here)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from conftest import REPO
+
+from uqdrill.study import load_study
+from uqdrill.study.cluster import cluster_from_profile, find_profile, load_profile
+
+STUDIES = ["quick", "bit_rock_uncertainty", "friction_stiffness"]
+
+
+@pytest.mark.parametrize("name", STUDIES)
+def test_shipped_study_validates_against_the_drillstring_model(name):
+    s = load_study(REPO / "studies" / f"{name}.py")
+    assert s.name == name and s.is_drillstring
+    assert "rop" in s.qoi_names()
+    for spec in s.series_specs().values():
+        assert spec["dim"] == "time" and spec["grid"][0] == 0.0
+    for lo, hi in s.supports():
+        assert lo >= 0.0
+
+
+def test_quick_study_is_small():
+    s = load_study(REPO / "studies" / "quick.py")
+    assert s.simulation["n_elements"] <= 50 and s.simulation["t_end"] <= 2.0 and s.n_samples <= 32
+
+
+def test_bit_rock_study_is_the_maximum_entropy_gamma_with_mean_180():
+    import chaospy
+
+    s = load_study(REPO / "studies" / "bit_rock_uncertainty.py")
+    assert s.input_names == ("alpha_br",)
+    dist = s.joint
+    assert float(chaospy.E(dist)) == pytest.approx(180.0)
+    assert float(chaospy.Std(dist)) / 180.0 == pytest.approx(0.10)
+    assert s.supports() == [(0.0, math.inf)]
+
+
+def test_friction_stiffness_study_randomises_mu_fs_and_k_fs1():
+    s = load_study(REPO / "studies" / "friction_stiffness.py")
+    assert set(s.input_names) == {"mu_fs", "k_fs1"}
+
+
+@pytest.mark.parametrize("name,cls", [("slurm", "SLURMCluster"), ("pbs", "PBSCluster")])
+def test_jobqueue_profiles_build_their_cluster_and_job_script(name, cls, monkeypatch):
+    pytest.importorskip("dask_jobqueue")
+    prof = load_profile(find_profile(name))
+    assert prof["type"] == name
+    kwargs = dict(prof["cluster"])
+    kwargs["scheduler_options"] = {"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0"}
+    kwargs["log_directory"] = None
+    kwargs["local_directory"] = "/tmp"
+    import dask_jobqueue
+
+    cluster = getattr(dask_jobqueue, cls)(**kwargs)  # no job is submitted before scale/adapt
+    try:
+        script = cluster.job_script()
+        assert "--lifetime 55m" in script and "source ~/venvs/uqdrill/bin/activate" in script
+        assert "--nthreads 1" in script
+    finally:
+        cluster.close()
+
+
+def test_ssh_profile_is_parsed(tmp_path):
+    prof = load_profile(find_profile("ssh"))
+    assert prof["type"] == "ssh" and prof["cluster"]["hosts"][0]
+    assert prof["cluster"]["worker_options"]["nthreads"] == 1
+
+
+def test_bad_profiles_are_rejected(tmp_path):
+    p = tmp_path / "x.yaml"
+    p.write_text("type: kubernetes\n")
+    with pytest.raises(ValueError, match="type 'kubernetes' is not one of"):
+        load_profile(p)
+    p.write_text("type: ssh\ncluster: {}\n")
+    with pytest.raises(ValueError, match="needs cluster.hosts"):
+        cluster_from_profile(load_profile(p))
+    with pytest.raises(FileNotFoundError, match="cluster profile 'nope' not found"):
+        find_profile("nope")
