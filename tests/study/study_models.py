@@ -73,3 +73,10 @@ def declared(v):
 
 
 declared.qoi_names = ("y", "w")
+
+
+def crash_worker(v):
+    """Kills its own process (a segfault-like loss of the worker) for a > 0.85."""
+    if v["a"] > 0.85:
+        os._exit(13)
+    return {"y": 2.0 * v["a"]}

@@ -245,3 +245,21 @@ def test_local_cluster_profile_from_environments(tmp_path):
     ds = run(study(n_samples=20), store=tmp_path / "p.zarr", cluster="local", workers=1)
     assert (ds.status == 1).all() and len(set(ds.worker.values)) == 1
     assert "environments/local.yaml" in json.loads(ds.attrs["runs"])[0]["scheduler"]
+
+
+def test_realisation_that_kills_its_worker_is_retried_bounded_then_recorded_failed(tmp_path):
+    import dask
+
+    s = Study(name="crash", model=m.crash_worker, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=24,
+              seed=3)
+    a = generate(s, 0, 24).values[:, 0]
+    bad = a > 0.85
+    assert 1 <= bad.sum() <= 4
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with make_client(2) as c:
+            with pytest.warns(RuntimeWarning, match="failed"):
+                ds = run(s, store=tmp_path / "crash.zarr", scheduler=c, batch_size=1, max_attempts=2)
+    np.testing.assert_array_equal(ds.status.values, np.where(bad, 2, 1))
+    assert all("worker lost: KilledWorker" in e for e in ds.error.values[bad])
+    np.testing.assert_array_equal(ds.attempts.values[bad], 2)
+    np.testing.assert_array_equal(ds.y.values[~bad], 2 * a[~bad])

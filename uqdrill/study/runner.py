@@ -673,7 +673,8 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
             pass
     import xarray as xr
 
-    ds = xr.open_zarr(path, consolidated=False)
+    # lazily indexed numpy arrays (no dask): reading it never needs the closed cluster
+    ds = xr.open_zarr(path, consolidated=False, chunks=None)
     n_failed = int((ds["status"] == FAILED).sum())
     if n_failed and not echo:
         warnings.warn(f"study {study.name!r}: {n_failed} of {ds.sizes['realization']} realisations failed "
