@@ -144,3 +144,29 @@ def test_report_lists_the_stopping_checks(tmp_path):
     assert (d["ci_high"] - d["ci_low"]) / 2 == pytest.approx(last["half_width"], rel=1e-9)
     assert d["rel_half_width"] <= 0.03 and "within the ±5 % target" in d["verdict"]
     assert "Sequential stopping checks" in res["html"].read_text()
+
+
+@pytest.mark.parametrize("case", ["all_pending", "mixed"])
+def test_report_survives_degenerate_quantities(tmp_path, case):
+    """Nothing run yet; a constant quantity; a quantity never computed; counts with a wide range."""
+    from uqdrill.stats.synthetic import write_store
+
+    n = 60
+    rng = np.random.default_rng(0)
+    status = np.zeros(n, np.int8) if case == "all_pending" else None
+    p = write_store(tmp_path / "d.zarr", inputs={"a": rng.random(n)}, status=status,
+                    qois={"const": np.ones(n), "never": np.full(n, np.nan),
+                          "many": rng.poisson(500, n).astype(float)},
+                    series={"s": ("time", np.linspace(0, 1, 4), rng.normal(size=(n, 4)))})
+    res = build_report(p, tmp_path / "r", n_resamples=99)
+    s = _strict(res["json"].read_text())
+    q = s["quantities"]
+    assert "not enough realisations (n = 0)" in q["never"]["verdict"]
+    if case == "all_pending":
+        assert s["accounting"]["n_pending"] == n and q["const"]["n"] == 0
+    else:
+        assert q["never"]["n_nonfinite"] == n and "no finite value" in q["never"]["verdict"]
+        assert q["const"]["std"] == 0 and q["const"]["mean"] == 1
+        assert q["many"]["kind"] == "count"
+    html = res["html"].read_text()
+    assert html.count("data:image/png;base64,") == 3 * 3 + 1

@@ -102,7 +102,7 @@ def summarize(
         "seed": ds.attrs.get("seed"),
         "study": S.study_definition(ds),
         "sampling": {"rule": info["rule"], "qmc": info["qmc"], "n_replicates": info["n_replicates"],
-                     "note": rule_note(info["rule"], info["n_replicates"])},
+                     "note": rule_note(info["rule"], info["n_replicates"], n_resamples)},
         "accounting": S.accounting(ds),
         "errors": _errors(ds),
         "runs": _json_attr(ds, "runs"),
@@ -149,6 +149,8 @@ def build_report(
         figs["sensitivity"][name] = F.scatter_figure(ds, name, d, dpi=dpi)
     for name in summary["series"]:
         env = S.series_envelope(ds, name, quantiles=(0.05, 0.95), n_examples=5)
+        summary["series"][name].update(n_quantile_sample=env.attrs["n_quantile_sample"],
+                                       quantiles_exact=env.attrs["quantiles_exact"])
         figs["series"][name] = F.series_figure(ds, name, env, dpi=dpi)
     out_dir = Path(out) if out is not None else default_out_dir(store)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -34,6 +34,7 @@ __all__ = [
 N_CURVE_POINTS = 400
 SCATTER_MAX_POINTS = 4000
 MAX_SCATTER_PANELS = 12
+MAX_PMF_BARS = 60
 
 
 def to_png(fig, dpi: int = 80) -> bytes:
@@ -150,6 +151,19 @@ def distribution_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi:
     fig, a = plt.subplots(figsize=(6.4, 4))
     if v.size == 0:
         a.text(0.5, 0.5, "no usable realisation", ha="center", va="center", transform=a.transAxes)
+    elif d.get("kind") == "count" and np.ptp(v) > MAX_PMF_BARS:
+        # wide range of counts: integer-aligned histogram (each bin a sum of PMF values)
+        width = int(np.ceil((np.ptp(v) + 1) / MAX_PMF_BARS))
+        edges = np.arange(v.min() - 0.5, v.max() + width + 0.5, width)
+        a.hist(v, bins=edges, density=True, color="C0", alpha=0.7, label=f"PMF grouped by {width}")
+        m = float(np.mean(v))
+        k = np.arange(int(v.min()), int(v.max()) + 1)
+        a.plot(k, _st.poisson.pmf(k, m), color="C3", lw=0.8, label=f"Poisson({m:.3g})")
+        di = d.get("dispersion_index")
+        a.set_title(f"PMF of {name} (n = {v.size}" + (f", var/mean = {di:.3g})" if di is not None else ")"))
+        a.set_xlabel(_label(name, units))
+        a.set_ylabel("probability per count")
+        a.legend(fontsize=8)
     elif d.get("kind") == "count":
         pm = S.pmf(v, level=d["level"])
         x = pm["values"]

@@ -70,7 +70,7 @@ def _img(png: bytes | None, alt: str) -> str:
     return f'<figure><img alt="{_e(alt)}" src="data:image/png;base64,{b64}"></figure>'
 
 
-def rule_note(rule: str, n_replicates: int = 0) -> str:
+def rule_note(rule: str, n_replicates: int = 0, n_resamples: int = 999) -> str:
     """What the intervals mean for the store's sampling rule (plain text)."""
     if rule in ("sobol", "halton"):
         base = (
@@ -98,7 +98,8 @@ def rule_note(rule: str, n_replicates: int = 0) -> str:
         )
     return (
         "Independent Monte Carlo sampling (rule random): Student t (CLT) interval for the mean, bootstrap "
-        "intervals (scipy.stats.bootstrap: BCa up to n = 5000, percentile above, 999 resamples), "
+        "intervals (scipy.stats.bootstrap: BCa up to n = 5000, percentile above, "
+        f"{n_resamples} resamples), "
         "distribution-free order-statistic (binomial) intervals for quantiles, Clopper–Pearson intervals "
         "for exceedance probabilities."
     )
@@ -127,7 +128,7 @@ def _study_section(s: Mapping[str, Any]) -> str:
         ["store", _e(s.get("store", ""))],
         ["sampling rule", _e(s["sampling"]["rule"])],
         ["replicates", _fmt(s["sampling"].get("n_replicates", 0))],
-        ["seed (store attr)", _fmt(s.get("seed"))],
+        ["seed (store attr)", _e(s.get("seed", ""))],
         ["created by uqdrill", _e(s.get("uqdrill_version_store", ""))],
         ["study hash", _e(s.get("study_hash", ""))],
     ]
@@ -301,11 +302,13 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
     sec["sensitivity"] = _sensitivity_section(s, figures.get("sensitivity", {}))
     if s.get("series"):
         rows = [[_e(n), _fmt(d["n"]), _e(d["grid_dim"]), _fmt(d["n_grid"]),
-                 f"[{_fmt(d['grid_min'])}, {_fmt(d['grid_max'])}]", _fmt(d["conv_final"])]
+                 f"[{_fmt(d['grid_min'])}, {_fmt(d['grid_max'])}]", _fmt(d["conv_final"]),
+                 ("all" if d.get("quantiles_exact") else f"{_fmt(d.get('n_quantile_sample'))} (random subsample)")]
                 for n, d in s["series"].items()]
-        sec["series"] = _table(["series", "n", "grid", "points", "range", "conv(n)"], rows) + (
-            "<p class='meta'>Envelopes: mean and 5–95 % pointwise quantiles over ok realisations (computed "
-            "lazily with dask, block by block); conv(N) with the trapezoidal time integral of Q².</p>"
+        sec["series"] = _table(["series", "n", "grid", "points", "range", "conv(n)", "quantiles from"], rows) + (
+            "<p class='meta'>Envelopes: pointwise mean (exact, reduced chunk by chunk with dask) and 5–95 % "
+            "pointwise quantiles over ok realisations (from all of them when they fit in a 64 MB budget, "
+            "otherwise from a seeded random subsample); conv(N) with the trapezoidal time integral of Q².</p>"
         ) + _figs(figures.get("series", {}), "envelope")
     else:
         sec["series"] = "<p>No kept time series in this store (or none selected).</p>"

@@ -74,7 +74,8 @@ def verdict(d: Mapping[str, Any], *, target_rel_error: float = DEFAULT_TARGET_RE
     """One line: "mean known to ±x % at 95 %" or "... about N more realisations needed for ±y %"."""
     name, n, lvl = d["name"], d["n"], _pct(d["level"])
     if n < 2:
-        return f"{name}: not enough realisations (n = {n}) to estimate the mean"
+        extra = (f"; {d['n_nonfinite']} ok realisations have no finite value" if d.get("n_nonfinite") else "")
+        return f"{name}: not enough realisations (n = {n}) to estimate the mean{extra}"
     lo, hi, m = d["ci_low"], d["ci_high"], d["mean"]
     if lo is None or hi is None or not (np.isfinite(lo) and np.isfinite(hi)):
         return f"{name}: no valid interval for the mean ({d['ci_method']})"
