@@ -167,7 +167,7 @@ def distribution_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi:
     elif d.get("kind") == "count":
         pm = S.pmf(v, level=d["level"])
         x = pm["values"]
-        yerr = np.vstack([pm["prob"] - pm["low"], pm["high"] - pm["prob"]])
+        yerr = np.clip(np.vstack([pm["prob"] - pm["low"], pm["high"] - pm["prob"]]), 0, None)
         a.bar(x, pm["prob"], width=0.8, color="C0", alpha=0.7, label="empirical PMF")
         a.errorbar(x, pm["prob"], yerr=yerr, fmt="none", ecolor="k", lw=0.8, capsize=2,
                    label=f"{100 * d['level']:g} % Wilson intervals")

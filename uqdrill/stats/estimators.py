@@ -380,7 +380,10 @@ def binomial_ci(k, n, *, level: float = 0.95, method: str = "clopper-pearson"):
             z = _st.norm.ppf(1 - a / 2.0)
             c = (k + z * z / 2.0) / (n + z * z)
             h = z / (n + z * z) * np.sqrt(k * (n - k) / n + z * z / 4.0)
-            lo, hi = np.clip(c - h, 0, 1), np.clip(c + h, 0, 1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ph = k / n
+            # the Wilson interval contains k/n; guard against round-off at k = 0 or k = n
+            lo, hi = np.clip(np.fmin(c - h, ph), 0, 1), np.clip(np.fmax(c + h, ph), 0, 1)
         else:
             raise ValueError(f"unknown binomial interval method {method!r} (clopper-pearson, wilson)")
         bad = n <= 0
