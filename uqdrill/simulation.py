@@ -76,7 +76,7 @@ class Drillstring:
     that share the structural ones (see `uqdrill.rom.basis.structural_key`).
     """
 
-    def __init__(self, params: Parameters, n_elements: int = 500, bands: Bands | None = None, n_gauss_nl: int = 2):
+    def __init__(self, params: Parameters, n_elements: int = 500, bands: Bands | None = None, n_gauss_nl: int = 1):
         self.params = params
         self.n_elements = int(n_elements)
         self.bands = bands or Bands()

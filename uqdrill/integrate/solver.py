@@ -46,7 +46,7 @@ class SolverSettings:
     max_iter: int = 30
     coarsen_after: int = 4
     geometric_tangent_every: int = 5
-    n_gauss_nl: int = 2
+    n_gauss_nl: int = 1
     beta: float = 0.25
     gamma: float = 0.5
 

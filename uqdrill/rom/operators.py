@@ -88,7 +88,7 @@ class ReducedOperators:
         return self.node_x.size
 
 
-def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 2) -> ReducedOperators:
+def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -> ReducedOperators:
     """Reduced operators of `rb` for the force-side parameters `params`.
 
     n_gauss_nl: Gauss points per element for the geometric force (2 integrates the
