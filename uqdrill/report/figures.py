@@ -82,7 +82,8 @@ def convergence_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: 
     if not qmc:
         a0.fill_between(rm["n"], rm["low"], rm["high"], color="C0", alpha=0.25, lw=0, label=f"{pct} band (CLT)")
     else:
-        rc = S.replicate_convergence(v, info["replicate"][idx], level=level, n_points=N_CURVE_POINTS)
+        rc = S.replicate_convergence(v, info["replicate"][idx], level=level, n_points=N_CURVE_POINTS,
+                                     powers_of_two=info["rule"] == "sobol")
         if rc["n"].size:
             a0.fill_between(rc["n"], rc["low"], rc["high"], color="C1", alpha=0.3, lw=0,
                             label=f"{pct} band over replicates")
@@ -106,16 +107,17 @@ def convergence_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: 
     a1.set_title(r"conv(N) = $\sqrt{\frac{1}{N}\sum_n Q_n^2}$ (plateau $\approx\sqrt{E Q^2}$)")
 
     if qmc:
-        rc = S.replicate_convergence(v, info["replicate"][idx], level=level, n_points=N_CURVE_POINTS)
+        rc = S.replicate_convergence(v, info["replicate"][idx], level=level, n_points=N_CURVE_POINTS,
+                                     powers_of_two=info["rule"] == "sobol")
         n_se, se, ref = rc["n"], rc["se"], rc["reference"]
-        lab = "standard error over replicates"
+        lab = "standard error over replicates" + (" (k = 2^j points each)" if info["rule"] == "sobol" else "")
     else:
         sc = S.standard_error_curve(v, n_points=N_CURVE_POINTS)
         n_se, se, ref = sc["n"], sc["se"], sc["reference"]
         lab = "standard error s/√N"
     good = np.isfinite(se) & (se > 0)
     if good.any():
-        a2.loglog(n_se[good], se[good], color="C3", label=lab)
+        a2.loglog(n_se[good], se[good], color="C3", marker="." if qmc else None, label=lab)
         a2.loglog(n_se[good], ref[good], color="k", ls="--", lw=0.8, label=r"$\propto N^{-1/2}$")
         a2.legend(fontsize=8)
     a2.set_xlabel("N")

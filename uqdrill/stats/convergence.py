@@ -233,14 +233,16 @@ def split_half_ks(
 
 
 def replicate_convergence(
-    x, replicate, *, level: float = 0.95, n_points: int | None = None
+    x, replicate, *, level: float = 0.95, n_points: int | None = None, powers_of_two: bool = False
 ) -> dict[str, np.ndarray]:
     """QMC convergence: at k points per replicate, the mean of the R replicate running means
     and its standard error from their spread, against the pooled N = R k.
 
     Only the first k_max = smallest replicate size points of each replicate
-    are used. Keys: n (pooled), k, mean, se, low, high, reference (slope -1/2
-    through the last point).
+    are used (index order within a replicate). ``powers_of_two`` evaluates at
+    k = 1, 2, 4, ... only (Sobol' points are balanced there), otherwise about
+    ``n_points`` log-spaced k. Keys: n (pooled), k, mean, se, low, high,
+    reference (slope -1/2 through the last point).
     """
     x = np.asarray(x, dtype=float)
     rep = np.asarray(replicate)
@@ -256,7 +258,10 @@ def replicate_convergence(
     if kmax < 1:
         return empty
     M = np.stack([np.cumsum(g[:kmax]) / np.arange(1, kmax + 1) for g in groups])  # R x kmax
-    idx = log_indices(kmax, n_points)
+    if powers_of_two:
+        idx = 2 ** np.arange(int(math.floor(math.log2(kmax))) + 1) - 1
+    else:
+        idx = log_indices(kmax, n_points)
     M = M[:, idx]
     k = idx + 1
     mean = M.mean(axis=0)
