@@ -86,3 +86,33 @@ def _same_model_without_sleep(study):
         return {"y": 2.0 * v["a"] + 1.0, "u": rng.random()}
 
     return model
+
+
+def test_lost_scheduler_stops_the_run_keeping_finished_results(tmp_path, procs, monkeypatch):
+    import pytest
+
+    import uqdrill.study.runner as runner
+
+    monkeypatch.setattr(runner, "SCHEDULER_LOST_SECONDS", 1.0)
+    address, sched, workers = _start_cluster(procs, tmp_path)
+    study = load_study(write_study(tmp_path, STUDY.replace("n_samples=120", "n_samples=400"), "ext.py"))
+    store = tmp_path / "lost.zarr"
+
+    def killer():
+        def some_done():
+            try:
+                return (zarr.open_group(store, mode="r")["status"][:] == 1).sum() >= 10
+            except Exception:
+                return False
+        wait_for(some_done, timeout=60, what="10 results")
+        procs.kill(sched, signal.SIGKILL)
+
+    t = threading.Thread(target=killer, daemon=True)
+    t.start()
+    with pytest.raises(ValueError, match="lost the Dask scheduler.*--resume"):
+        run(study, store=store, scheduler=address, batch_size=2)
+    t.join(timeout=5)
+    g = zarr.open_group(store, mode="r")
+    st = g["status"][:]
+    assert 10 <= (st == 1).sum() < 400
+    np.testing.assert_array_equal(g["y"][:][st == 1], 2 * g["a"][:][st == 1] + 1)

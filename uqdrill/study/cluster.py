@@ -14,8 +14,11 @@ dask-jobqueue (SLURM, PBS) and asyncssh (SSH) are imported only when a profile n
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import signal
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +50,22 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
     kwargs.update(overrides)
     if kwargs.get("memory_limit") is None:
         kwargs.pop("memory_limit", None)
-    return LocalCluster(**kwargs)
+    # Worker processes inherit an ignored SIGINT, so Ctrl-C in a terminal (sent to the whole
+    # foreground process group) reaches only the driver, which stops them cleanly.
+    with _sigint_ignored():
+        return LocalCluster(**kwargs)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def _search_dirs(study_file: str | None) -> list[Path]:

@@ -38,6 +38,8 @@ __all__ = ["run", "run_batch", "ModelFactory"]
 #: seconds a task should last (several realisations of a fast model are grouped)
 TASK_TARGET_SECONDS = 0.25
 MAX_BATCH = 1024
+#: seconds without a scheduler connection before the run stops (results so far are kept)
+SCHEDULER_LOST_SECONDS = 60.0
 _BUILD_ERROR = "model build failed"
 
 
@@ -300,7 +302,7 @@ class _Driver:
         if self.client is None:
             return 1
         now = time.monotonic()
-        if now - getattr(self, "_nt_time", -1e9) > 2.0:
+        if now - getattr(self, "_nt_time", -1e9) > 2.0 and self.client.status == "running":
             try:
                 self._nt = max(1, sum(self.client.nthreads().values()))
             except Exception:
@@ -395,6 +397,23 @@ class _Driver:
                                   self.input_names, self.qoi_names, self.series_lengths,
                                   key=key, pure=False, retries=self.retries)
 
+    def _check_connection(self) -> None:
+        """Raise when the scheduler has been unreachable for SCHEDULER_LOST_SECONDS."""
+        now = time.monotonic()
+        if now - getattr(self, "_conn_checked", -1e9) < 1.0:
+            return
+        self._conn_checked = now
+        if self.client.status == "running":
+            self._lost_since = None
+            return
+        since = getattr(self, "_lost_since", None)
+        if since is None:
+            self._lost_since = now
+        elif now - since > SCHEDULER_LOST_SECONDS:
+            raise ValueError(f"lost the Dask scheduler (client status {self.client.status!r} for "
+                             f"{now - since:.0f} s); every finished realisation is in the store, "
+                             "continue with --resume")
+
     def _execute_dask(self, todo: np.ndarray) -> None:
         from distributed import as_completed
 
@@ -457,9 +476,10 @@ class _Driver:
                     self._maybe_flush()
                 else:
                     self._maybe_flush()
+                    self._check_connection()
                     time.sleep(0.002)
         finally:
-            if inflight:
+            if inflight and client.status == "running":
                 try:
                     client.cancel(list(inflight), force=True)
                 except Exception:
