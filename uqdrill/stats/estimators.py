@@ -327,6 +327,8 @@ def quantile_ci(
     if not 0.0 < p < 1.0:
         raise ValueError(f"quantile level p must be in (0, 1), got {p}")
     x, sq = _prep(data, name, axis)
+    if x.shape[-1] == 0:
+        x = np.full(x.shape[:-1] + (1,), np.nan)  # no value at all: NaN interval
     n = _count(x)
     xs = np.sort(x, axis=-1)  # NaN last
     a = 1.0 - level
