@@ -130,7 +130,7 @@ def _assert_same_as_uninterrupted(store, study_file, tmp_path, monkeypatch):
         np.testing.assert_array_equal(ds[k].values, ref[k].values, err_msg=k)
 
 
-def test_sigkill_of_the_driver_then_resume_gives_the_uninterrupted_store(tmp_path, procs, monkeypatch):
+def test_sigkill_of_the_driver_then_resume_gives_the_uninterrupted_store(tmp_path, procs, monkeypatch, capsys):
     study_file = write_study(tmp_path, SLOW, "slow.py")
     store = tmp_path / "slow.zarr"
     cmd = [PYTHON, "-m", "uqdrill", "run", str(study_file), "--store", str(store), "--workers", "2", "--batch-size", "2"]
@@ -146,6 +146,9 @@ def test_sigkill_of_the_driver_then_resume_gives_the_uninterrupted_store(tmp_pat
     assert np.isnan(y[st == 0]).all()
     done_before = (st == 1).copy()
     fin_before = g["finished_at"][:]
+    assert main(["status", str(store)]) == 0  # the killed run looks like a running one: rate and ETA
+    out = capsys.readouterr().out
+    assert "running (or its driver was killed)" in out and "ETA" in out and f"ok       {int((st == 1).sum()):>8}" in out
     r = procs.start(cmd + ["--resume"], cwd=str(tmp_path))
     assert r.wait(timeout=120) == 0, r.stderr.read().decode()
     err = r.stderr.read().decode()

@@ -43,7 +43,9 @@ def register(subparsers) -> None:
                        help="cluster profile: a name in environments/ (local, slurm, pbs, ssh) or a YAML path")
     where.add_argument("--workers", metavar="N", type=int,
                        help="worker processes of the local cluster (default: one per core)")
-    p.add_argument("--resume", action="store_true", help="continue an existing store")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an existing store: keep finished realisations, run the pending ones "
+                        "(a missing store is created)")
     p.add_argument("--n-samples", metavar="N", type=int,
                    help="number of realisations (creates, or extends an existing store to N)")
     p.add_argument("--target-rel-error", metavar="E", type=float,

@@ -477,6 +477,7 @@ class _Driver:
                 else:
                     self._maybe_flush()
                     self._check_connection()
+                    self.progress.update(0, 0)  # "log" mode: a line every 30 s even while waiting
                     time.sleep(0.002)
         finally:
             if inflight and client.status == "running":
