@@ -62,6 +62,7 @@ def measure(ds, p):
         "fluctuation_over_mean": float(np.abs(v - mean_v).max() / abs(mean_v)),
         "min_bit_velocity": float(v.min()),
         "n_packages": len(pk),
+        "n_packages_after_1s": sum(1 for a, b in pk if a > 1.0),
         "shock_total": int(q["n_shocks"]),
         "shock_share_ends": float(ends),
         "shock_share_right_half": float(right),
@@ -112,33 +113,41 @@ def write_validation(m, ds, p, args, wall, figs, path: Path):
         )
     else:
         notes.append(f"- **ROP** agrees within {100 * abs(m['rop'] / 1.05e-3 - 1):.0f} % with the paper.")
+    late = m["n_packages_after_1s"]
     notes.append(
         f"- **Bit-velocity packages**: we count {m['n_packages']} episodes where the bit velocity departs from its mean by "
-        f"more than 10x the mean (merged when closer than 0.3 s); the largest departure is {m['fluctuation_over_mean']:.0f}x "
-        "the mean. The paper shows 17 packages reaching ~200x. In our run the large fluctuations sit in the start-up "
-        "transient (the sudden 55 kN bit load at t = 0 and the fall onto the wall); afterwards the bit velocity "
-        "fluctuates by tens of mm/s, not hundreds. The strongest candidate for the difference is the geometric "
-        "model (docs/model.md section 5): we keep the von Karman axial-bending coupling but not the theta_x-dependent "
-        "shear-strain terms of the paper's Eq. (1), which couple the spin to the lateral and axial motion."
+        f"more than 10x the mean (merged when closer than 0.3 s), {late} of them after the first second; the largest "
+        f"departure is {m['fluctuation_over_mean']:.0f}x the mean and the bit moves backwards at up to "
+        f"{-m['min_bit_velocity'] * 1e3:.0f} mm/s. The paper shows 17 packages reaching ~200x (+-300 mm/s). So the "
+        "packages and the backward motion are there, with amplitudes several times smaller. The strongest candidate "
+        "for the difference is the geometric model (docs/model.md section 5): we keep the von Karman axial-bending "
+        "coupling but not the theta_x-dependent shear-strain terms of the paper's Eq. (1), which couple the spin to "
+        "the lateral and axial motion."
     )
+    ends = m["shock_share_ends"]
+    right = m["shock_share_right_half"]
+    side = ("more on the right half, as in the paper" if right > 0.55 else
+            "fewer on the right half, unlike the paper" if right < 0.45 else
+            "an even split between the halves, where the paper sees more on the right")
     notes.append(
         f"- **Shocks**: {m['shock_total']} transitions into contact, against a few hundred in the paper's figure 4. "
         "We count every node that enters the wall between two accepted steps (model.md section 8), so a bounce of "
         "a segment that touches over several adjacent nodes counts several shocks, and a segment sliding along the "
-        "wall makes new nodes enter. The spatial pattern agrees: none near the ends "
-        f"({100 * m['shock_share_ends']:.1f} % within 5 m of them); {100 * m['shock_share_right_half']:.0f} % fall on the right half "
-        "(the paper sees more on the right half)."
+        "wall makes new nodes enter; the paper does not say how it counts. Near the ends: "
+        f"{'none' if ends == 0 else f'{100 * ends:.1f} %'} within 5 m of them (paper: none); "
+        f"{100 * right:.0f} % on the right half: {side}."
     )
     notes.append(
-        f"- **Mid-span motion**: w stays between {m['mid_w_range'][0] * 1e3:.0f} and {m['mid_w_range'][1] * 1e3:.0f} mm: the string "
-        "lies on the low side of the borehole (gravity -z) and bounces; v reaches the wall on both sides. The range "
-        "matches the paper's +-15-20 mm; our lateral speed peaks are "
-        f"{m['max_mid_lateral_velocity']:.1f} m/s, below the paper's several m/s."
+        f"- **Mid-span motion**: w between {m['mid_w_range'][0] * 1e3:.0f} and {m['mid_w_range'][1] * 1e3:.0f} mm, v between "
+        f"{m['mid_v_range'][0] * 1e3:.0f} and {m['mid_v_range'][1] * 1e3:.0f} mm (the wall is at +-15 mm): the range matches "
+        f"the paper's +-15-20 mm; lateral speed peaks of {m['max_mid_lateral_velocity']:.1f} m/s against the paper's "
+        "several m/s."
     )
-    notes.append(
-        f"- **First contact** at {m['first_contact'] * 1e3:.0f} ms: earlier than the free-fall time across the gap because the "
-        "sudden bit load at t = 0 excites the buckling-prone bending modes (compressive force above the buckling load)."
-    )
+    fc, ff = m["first_contact"], m["free_fall_time"]
+    when = ("about the free-fall time across the gap" if abs(fc / ff - 1) < 0.15 else
+            "earlier than free fall: the sudden bit load at t = 0 excites the bending modes" if fc < ff else
+            "later than free fall: the string is held by its bending stiffness near the supports")
+    notes.append(f"- **First contact** at {fc * 1e3:.0f} ms: {when} ({ff * 1e3:.0f} ms).")
     notes.append(
         f"- **Other quantities** of the run: stick-slip severity {m['stick_slip_severity']:.2f} (the bit regularisation "
         "xi(w) has a negative slope above 1 rad/s and destabilises the torsional modes), drilling efficiency "
