@@ -308,7 +308,7 @@ class _Driver:
             except Exception:
                 self._nt = getattr(self, "_nt", 1)
             self._nt_time = now
-        return self._nt
+        return getattr(self, "_nt", 1)
 
     def _batch_size(self, remaining: int) -> int:
         if self.fixed_batch:
@@ -391,7 +391,8 @@ class _Driver:
             self._maybe_flush()
 
     def _submit(self, idx: np.ndarray, attempt: int):
-        key = f"uqdrill-{self.key[:10]}-{int(idx[0])}-{len(idx)}-a{attempt}-{self.token}"
+        self._n_submitted = getattr(self, "_n_submitted", 0) + 1
+        key = f"uqdrill-{self.key[:10]}-{int(idx[0])}-{len(idx)}-a{attempt}-{self.token}-{self._n_submitted}"
         self.writer.add_attempt(idx)
         return self.client.submit(run_batch, self.key, self.blob, self.seed, idx, self._inputs(idx),
                                   self.input_names, self.qoi_names, self.series_lengths,
@@ -422,6 +423,7 @@ class _Driver:
         retry_queue: collections.deque = collections.deque()  # (idx array, attempt)
         inflight: dict[Any, tuple[np.ndarray, int]] = {}
         ac = as_completed()
+        idle = 0.001
         try:
             while True:
                 limit = self.max_in_flight or max(4, 2 * self._nthreads())
@@ -438,6 +440,7 @@ class _Driver:
                 if not inflight:
                     break
                 if ac.has_ready():
+                    idle = 0.001
                     batch = ac.next_batch(block=False)
                     finished = [f for f in batch if f.status == "finished"]
                     others = [f for f in batch if f.status != "finished"]
@@ -478,7 +481,9 @@ class _Driver:
                     self._maybe_flush()
                     self._check_connection()
                     self.progress.update(0, 0)  # "log" mode: a line every 30 s even while waiting
-                    time.sleep(0.002)
+                    # back off while nothing completes (the driver shares the cores with workers)
+                    idle = min(0.05, idle * 1.5)
+                    time.sleep(idle)
         finally:
             if inflight and client.status == "running":
                 try:
