@@ -12,7 +12,7 @@ import pytest
 from scipy import stats as st
 
 from uqdrill import stats as S
-from conftest import A_SCALE, A_SHAPE
+from stats_helpers import A_SCALE, A_SHAPE
 
 GAMMA = st.gamma(A_SHAPE, scale=A_SCALE)
 L = 0.999

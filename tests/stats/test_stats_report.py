@@ -123,7 +123,7 @@ def test_build_report_api_returns_paths_and_summary(known_store, tmp_path):
 def test_report_lists_the_stopping_checks(tmp_path):
     """A store run with the runner's stopping rule: every check is listed (optional stopping)."""
     import chaospy
-    from conftest import RUNNER
+    from stats_helpers import RUNNER
     import stats_models
 
     if RUNNER is None:
