@@ -219,11 +219,16 @@ def local_forces(
     eta, etad, prm,
     ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, ndty_M, ndty_c, ndtz_M, ndtz_c,
     node_J, contact_nodes, bit_u, bit_tx,
-    F, KT, CT, want_tangent, delta, dg,
+    F, tan_nodes, tan_coef, bit_tan, want_tangent, delta, dg,
 ):
     """Wall shock + friction at the nodes, bit-rock at x = L, non-linear gyroscopic part.
 
-    Adds the forces to F; when want_tangent, adds -dF/deta to KT and -dF/deta_d to CT.
+    Adds the forces to F. When want_tangent, records the local tangents in factored
+    form (they are low rank: three basis rows per node in contact, two at the bit):
+    tan_nodes[j] is the j-th node in contact (dg[D_NCONT] of them) and tan_coef[j] its
+    [kvv, kww, kvw, cvv, cww, cvw, ctx, c0v, c0w]: stiffness -dF/d(v, w) (radial),
+    damping -dF/d(v_dot, w_dot), friction damping -dT/d theta_x_dot and friction
+    stiffness -dT/d(v, w); bit_tan = [dF/du_dot, mu xi dF/du_dot, mu F xi'].
     delta[i] receives the indentation r - gap of every node i (-gap at the ends).
     """
     omega = prm[P_OMEGA]
@@ -268,23 +273,20 @@ def local_forces(
         th = math.tanh(txd / epsf)
         ft[i] = -fsign * mufs * fm * rbh * th
         if want_tangent:
-            # radial stiffness kd n n^T + (fm / r)(I - n n^T); radial damping cd n n^T
-            kvv = kd * nv * nv + fm / r * (1.0 - nv * nv)
-            kww = kd * nw * nw + fm / r * (1.0 - nw * nw)
-            kvw = (kd - fm / r) * nv * nw
-            _add_outer(KT, ndv_M, ndv_c, i, ndv_M, ndv_c, i, kvv)
-            _add_outer(KT, ndw_M, ndw_c, i, ndw_M, ndw_c, i, kww)
-            _add_outer(KT, ndv_M, ndv_c, i, ndw_M, ndw_c, i, kvw)
-            _add_outer(KT, ndw_M, ndw_c, i, ndv_M, ndv_c, i, kvw)
-            _add_outer(CT, ndv_M, ndv_c, i, ndv_M, ndv_c, i, cd * nv * nv)
-            _add_outer(CT, ndw_M, ndw_c, i, ndw_M, ndw_c, i, cd * nw * nw)
-            _add_outer(CT, ndv_M, ndv_c, i, ndw_M, ndw_c, i, cd * nv * nw)
-            _add_outer(CT, ndw_M, ndw_c, i, ndv_M, ndv_c, i, cd * nv * nw)
+            # radial stiffness kd n n^T + (fm / r)(I - n n^T); radial damping cd n n^T;
             # friction: d tq / d txd and d tq / d(v, w) through fm
-            _add_outer(CT, ndtx_M, ndtx_c, i, ndtx_M, ndtx_c, i, fsign * mufs * fm * rbh * (1.0 - th * th) / epsf)
+            j_ = ncont - 1
+            tan_nodes[j_] = i
             c0 = fsign * mufs * rbh * th * kd
-            _add_outer(KT, ndtx_M, ndtx_c, i, ndv_M, ndv_c, i, c0 * nv)
-            _add_outer(KT, ndtx_M, ndtx_c, i, ndw_M, ndw_c, i, c0 * nw)
+            tan_coef[j_, 0] = kd * nv * nv + fm / r * (1.0 - nv * nv)
+            tan_coef[j_, 1] = kd * nw * nw + fm / r * (1.0 - nw * nw)
+            tan_coef[j_, 2] = (kd - fm / r) * nv * nw
+            tan_coef[j_, 3] = cd * nv * nv
+            tan_coef[j_, 4] = cd * nw * nw
+            tan_coef[j_, 5] = cd * nv * nw
+            tan_coef[j_, 6] = fsign * mufs * fm * rbh * (1.0 - th * th) / epsf
+            tan_coef[j_, 7] = c0 * nv
+            tan_coef[j_, 8] = c0 * nw
     # non-linear gyroscopic part: spin beyond Omega (lumped rotary inertia)
     if ndtx_c.size and ndty_c.size and ndtz_c.size:
         txd_all = _at_points(ndtx_M, ndtx_c, etad)
@@ -313,11 +315,9 @@ def local_forces(
     tbr = mubr * fbr * xi  # = -mu |F| xi since F <= 0
     for k in range(m):
         F[k] += bit_u[k] * fbr + bit_tx[k] * tbr
-    if want_tangent:
-        for k in range(m):
-            for l in range(m):
-                CT[k, l] -= bit_u[k] * dfbr * bit_u[l]
-                CT[k, l] -= bit_tx[k] * mubr * (dfbr * xi * bit_u[l] + fbr * dxi * bit_tx[l])
+    bit_tan[0] = dfbr
+    bit_tan[1] = mubr * xi * dfbr
+    bit_tan[2] = mubr * fbr * dxi
     dg[D_FBR] = fbr
     dg[D_TBR] = tbr
     dg[D_UDBIT] = ud
@@ -327,6 +327,44 @@ def local_forces(
 
 
 # --------------------------------------------------------------------------- kernel
+@njit(cache=True)
+def _low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, bit_u, bit_tx,
+                      ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, m):
+    """U (m x r) and S (r x r) with U S U^T = gamma dt CT + beta dt^2 KT of the local forces.
+
+    Columns of U: the bit rows u(L), theta_x(L), then v, w, theta_x of each node in contact.
+    """
+    r = 2 + 3 * ncont
+    U = np.zeros((m, r))
+    S = np.zeros((r, r))
+    for k in range(m):
+        U[k, 0] = bit_u[k]
+        U[k, 1] = bit_tx[k]
+    gdt = gam * dt
+    bdt2 = beta * dt * dt
+    S[0, 0] = -gdt * bit_tan[0]
+    S[1, 0] = -gdt * bit_tan[1]
+    S[1, 1] = -gdt * bit_tan[2]
+    for j in range(ncont):
+        i = tan_nodes[j]
+        c = 2 + 3 * j
+        for k in range(ndv_c.size):
+            U[ndv_c[k], c] = ndv_M[i, k]
+        for k in range(ndw_c.size):
+            U[ndw_c[k], c + 1] = ndw_M[i, k]
+        for k in range(ndtx_c.size):
+            U[ndtx_c[k], c + 2] = ndtx_M[i, k]
+        t = tan_coef[j]
+        S[c, c] = bdt2 * t[0] + gdt * t[3]
+        S[c + 1, c + 1] = bdt2 * t[1] + gdt * t[4]
+        S[c, c + 1] = bdt2 * t[2] + gdt * t[5]
+        S[c + 1, c] = S[c, c + 1]
+        S[c + 2, c + 2] = gdt * t[6]
+        S[c + 2, c] = bdt2 * t[7]
+        S[c + 2, c + 1] = bdt2 * t[8]
+    return U, S
+
+
 @njit(cache=True)
 def _reaction_power(eta, etad, a, prm, re_Mu, re_Ku, re_Mt, re_Kt, gp_first, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw):
     """Reaction force and torque at x = 0 and the power they inject (R_u V0 + R_t Omega)."""
@@ -369,12 +407,18 @@ def run(
     c, om = prm[P_C], prm[P_OMEGA]
     D = c * np.eye(m) + om * Gr
     F = np.empty(m)
-    KT = np.zeros((m, m))
-    CT = np.zeros((m, m))
-    J = np.empty((m, m))
-    J0 = np.empty((m, m))
-    Jinv = np.empty((m, m))
-    dt_j0 = -1.0
+    nn = delta_prev.size
+    tan_nodes = np.zeros(nn, dtype=np.int64)
+    tan_coef = np.zeros((nn, 9))
+    bit_tan = np.zeros(3)
+    A = np.empty((m, m))
+    Ainv = np.empty((m, m))
+    dt_a = -1.0  # step size of the current Ainv (-1: none yet)
+    kg_new = True
+    U = np.zeros((m, 0))
+    S = np.zeros((0, 0))
+    Z = np.zeros((m, 0))
+    Minv = np.zeros((0, 0))
     r = np.empty(m)
     a = np.empty(m)
     x = np.empty(m)
@@ -397,24 +441,29 @@ def run(
             xp[k] = eta[k] + dt * etad[k] + dt * dt * (0.5 - beta) * etadd[k]
             xdp[k] = etad[k] + dt * (1.0 - gam) * etadd[k]
             a[k] = etadd[k]
-        if method == 0 and si[I_GEOAGE] >= geo_every:
+        # ---- dense part of the iteration matrix, A = I + gamma dt D + beta dt^2 (Kr + KG):
+        # rebuilt (and inverted) only when the step size or the geometric tangent changes
+        if method == 0 and (si[I_GEOAGE] >= geo_every or dt != dt_a):
             geometric_tangent(eta, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, KG)
             si[I_GEOAGE] = 0
             si[I_GEOTAN] += 1
+            kg_new = True
+        if dt != dt_a or kg_new:
+            for k in range(m):
+                for l in range(m):
+                    A[k, l] = gam * dt * D[k, l] + beta * dt * dt * Kr[k, l]
+                    if method == 0:
+                        A[k, l] += beta * dt * dt * KG[k, l]
+                A[k, k] += 1.0
+            Ainv[:, :] = np.linalg.inv(A)
+            dt_a = dt
+            kg_new = False
+            si[I_REFRESH] += 1
         converged = False
         it = 0
         an = 0.0
-        refresh = True  # Newton: new tangent and inverse; later iterations reuse them
+        refresh = True  # Newton: new local tangents at the first iteration; reused after
         dn_prev = np.inf
-        if dt != dt_j0:
-            # linear part of the iteration matrix, I + gamma dt D + beta dt^2 Kr
-            for k in range(m):
-                for l in range(m):
-                    J0[k, l] = gam * dt * D[k, l] + beta * dt * dt * Kr[k, l]
-                J0[k, k] += 1.0
-            dt_j0 = dt
-            if method == 1:
-                Jinv[:, :] = np.linalg.inv(J0)
         while it < maxit:
             it += 1
             for k in range(m):
@@ -422,22 +471,24 @@ def run(
                 xd[k] = xdp[k] + gam * dt * a[k]
             F[:] = 0.0
             want = method == 0 and refresh
-            if want:
-                KT[:, :] = 0.0
-                CT[:, :] = 0.0
             geometric_force(x, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, F)
             local_forces(
                 x, xd, prm, ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, ndty_M, ndty_c, ndtz_M, ndtz_c,
-                node_J, contact_nodes, bit_u, bit_tx, F, KT, CT, want, delta, dg,
+                node_J, contact_nodes, bit_u, bit_tx, F, tan_nodes, tan_coef, bit_tan, want, delta, dg,
             )
             r[:] = a - F - fconst + np.dot(D, xd) + np.dot(Kr, x)
             if want:
-                for k in range(m):
-                    for l in range(m):
-                        J[k, l] = J0[k, l] + gam * dt * CT[k, l] + beta * dt * dt * (KT[k, l] + KG[k, l])
-                Jinv[:, :] = np.linalg.inv(J)
-                si[I_REFRESH] += 1
-            da = np.dot(Jinv, r)
+                # Woodbury: (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U
+                U, S = _low_rank_tangent(dt, beta, gam, int(dg[D_NCONT]), tan_nodes, tan_coef, bit_tan, bit_u, bit_tx,
+                                         ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, m)
+                Z = np.dot(Ainv, U)
+                Mm = np.eye(S.shape[0]) + np.dot(np.dot(U.T, Z), S)
+                Minv = np.linalg.inv(Mm)
+            y = np.dot(Ainv, r)
+            if U.shape[1]:
+                da = y - np.dot(Z, np.dot(S, np.dot(Minv, np.dot(U.T, y))))
+            else:
+                da = y
             dn = 0.0
             an = 0.0
             for k in range(m):
@@ -461,11 +512,11 @@ def run(
             F[:] = 0.0
             local_forces(
                 x, xd, prm, ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, ndty_M, ndty_c, ndtz_M, ndtz_c,
-                node_J, contact_nodes, bit_u, bit_tx, F, KT, CT, False, delta, dg,
+                node_J, contact_nodes, bit_u, bit_tx, F, tan_nodes, tan_coef, bit_tan, False, delta, dg,
             )
         if not converged:
             si[I_REJ] += 1
-            si[I_GEOAGE] = geo_every  # refresh the geometric tangent
+            si[I_GEOAGE] = geo_every  # refresh the geometric tangent (and A)
             sf[S_DT] = 0.5 * dt
             si[I_QUIET] = 0
             if sf[S_DT] < dt_min:
@@ -574,13 +625,13 @@ def initialise(
     """Initial acceleration from the equation of motion, indentations, powers, tangent."""
     m = eta.size
     F = np.zeros(m)
-    KT = np.zeros((m, m))
-    CT = np.zeros((m, m))
+    nn = delta_prev.size
     dg = np.zeros(N_DG)
     geometric_force(eta, gpu_M, gpu_c, gpv_M, gpv_c, gpw_M, gpw_c, EAw, F)
     local_forces(
         eta, etad, prm, ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, ndty_M, ndty_c, ndtz_M, ndtz_c,
-        node_J, contact_nodes, bit_u, bit_tx, F, KT, CT, False, delta_prev, dg,
+        node_J, contact_nodes, bit_u, bit_tx, F, np.zeros(nn, dtype=np.int64), np.zeros((nn, 9)), np.zeros(3),
+        False, delta_prev, dg,
     )
     c, om = prm[P_C], prm[P_OMEGA]
     for k in range(m):

@@ -73,14 +73,12 @@ def bit_regularisation(w, kind):
 
 
 def local_forces(eta, etad, prm, o: _Ops, want_tangent):
-    """Returns F, KT, CT, delta, dg (see the kernel's `local_forces`)."""
+    """Returns F, tan, delta, dg; tan = (nodes in contact, their 9 tangent coefficients, bit tangents)."""
     m = eta.size
     om, gap = prm[nk.P_OMEGA], prm[nk.P_GAP]
     k1, k2, cfs = prm[nk.P_K1], prm[nk.P_K2], prm[nk.P_CFS]
     mufs, rbh, epsf, fsign = prm[nk.P_MUFS], prm[nk.P_RBH], prm[nk.P_EPSF], prm[nk.P_FSIGN]
     F = np.zeros(m)
-    KT = np.zeros((m, m))
-    CT = np.zeros((m, m))
     cn = o.cn
     v, w = o.Pv[cn] @ eta, o.Pw[cn] @ eta
     r = np.hypot(v, w)
@@ -89,6 +87,7 @@ def local_forces(eta, etad, prm, o: _Ops, want_tangent):
     delta[cn] = d
     on = d > 0
     idx = cn[on]
+    coef = np.zeros((idx.size, 9))
     if idx.size:
         rr, dd_ = r[on], d[on]
         nv, nw = v[on] / rr, w[on] / rr
@@ -106,16 +105,15 @@ def local_forces(eta, etad, prm, o: _Ops, want_tangent):
         th = np.tanh(txd / epsf)
         F += Ptx.T @ (-fsign * mufs * fm * rbh * th)
         if want_tangent:
-            kvv = kd * nv * nv + fm / rr * (1 - nv * nv)
-            kww = kd * nw * nw + fm / rr * (1 - nw * nw)
-            kvw = (kd - fm / rr) * nv * nw
-            KT += Pv.T @ (kvv[:, None] * Pv) + Pw.T @ (kww[:, None] * Pw)
-            KT += Pv.T @ (kvw[:, None] * Pw) + Pw.T @ (kvw[:, None] * Pv)
-            CT += Pv.T @ ((cd * nv * nv)[:, None] * Pv) + Pw.T @ ((cd * nw * nw)[:, None] * Pw)
-            CT += Pv.T @ ((cd * nv * nw)[:, None] * Pw) + Pw.T @ ((cd * nv * nw)[:, None] * Pv)
-            CT += Ptx.T @ ((fsign * mufs * fm * rbh * (1 - th * th) / epsf)[:, None] * Ptx)
             c0 = fsign * mufs * rbh * th * kd
-            KT += Ptx.T @ ((c0 * nv)[:, None] * Pv) + Ptx.T @ ((c0 * nw)[:, None] * Pw)
+            coef = np.column_stack([
+                kd * nv * nv + fm / rr * (1 - nv * nv),
+                kd * nw * nw + fm / rr * (1 - nw * nw),
+                (kd - fm / rr) * nv * nw,
+                cd * nv * nv, cd * nw * nw, cd * nv * nw,
+                fsign * mufs * fm * rbh * (1 - th * th) / epsf,
+                c0 * nv, c0 * nw,
+            ])
     # non-linear gyroscopic part
     txd = o.Ptx @ etad
     F += o.Pty.T @ (-o.J * txd * (o.Ptz @ etad)) + o.Ptz.T @ (o.J * txd * (o.Pty @ etad))
@@ -127,13 +125,33 @@ def local_forces(eta, etad, prm, o: _Ops, want_tangent):
     mubr = prm[nk.P_MUBR]
     tbr = mubr * fbr * xi
     F += o.bu * fbr + o.btx * tbr
-    if want_tangent:
-        CT -= dfbr * np.outer(o.bu, o.bu) + mubr * np.outer(o.btx, dfbr * xi * o.bu + fbr * dxi * o.btx)
+    bit_tan = np.array([dfbr, mubr * xi * dfbr, mubr * fbr * dxi])
     dg = np.zeros(nk.N_DG)
     dg[nk.D_FBR], dg[nk.D_TBR], dg[nk.D_UDBIT], dg[nk.D_TXDBIT] = fbr, tbr, ud, txb
     dg[nk.D_NCONT] = idx.size
     dg[nk.D_MAXR] = r.max() if r.size else 0.0
-    return F, KT, CT, delta, dg
+    return F, (idx, coef, bit_tan), delta, dg
+
+
+def low_rank_tangent(dt, beta, gam, tan, o: _Ops):
+    """U, S with U S U^T = gamma dt CT + beta dt^2 KT (bit rows, then v, w, theta_x per contact node)."""
+    idx, coef, bt = tan
+    g, b2 = gam * dt, beta * dt * dt
+    nc = idx.size
+    cols = [o.bu, o.btx]
+    for i in idx:
+        cols += [o.Pv[i], o.Pw[i], o.Ptx[i]]
+    U = np.column_stack(cols)
+    S = np.zeros((2 + 3 * nc, 2 + 3 * nc))
+    S[0, 0], S[1, 0], S[1, 1] = -g * bt[0], -g * bt[1], -g * bt[2]
+    for j, t in enumerate(coef):
+        c = 2 + 3 * j
+        S[c:c + 3, c:c + 3] = [
+            [b2 * t[0] + g * t[3], b2 * t[2] + g * t[5], 0.0],
+            [b2 * t[2] + g * t[5], b2 * t[1] + g * t[4], 0.0],
+            [b2 * t[7], b2 * t[8], g * t[6]],
+        ]
+    return U, S
 
 
 def reaction_power(eta, etad, a, prm, o: _Ops):
@@ -157,7 +175,7 @@ def hermite(s, dt, x0, v0, a0, x1, v1, a1):
 def initialise(sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst, prm, *opa):
     o = _Ops(eta.size, *opa)
     F = geometric_force(eta, o)
-    Fl, _, _, delta, dg = local_forces(eta, etad, prm, o, False)
+    Fl, _, delta, dg = local_forces(eta, etad, prm, o, False)
     D = prm[nk.P_C] * np.eye(eta.size) + prm[nk.P_OMEGA] * Gr
     etadd[:] = F + Fl + fconst - D @ etad - Kr @ eta
     delta_prev[:] = delta
@@ -181,6 +199,8 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
     fnorm = np.linalg.norm(fconst) + 1.0
     cn = o.cn
     eps_t = 1e-12 * max(1.0, t_stop)
+    # iteration-matrix state that lives for one call, like the kernel's local variables
+    lag = {"Ainv": None, "dt_a": -1.0, "kg_new": True, "U": np.zeros((m, 0))}
     while sf[nk.S_T] < t_stop - eps_t:
         t = sf[nk.S_T]
         dt = min(sf[nk.S_DT], t_end - t)
@@ -189,23 +209,31 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
         xp = eta + dt * etad + dt * dt * (0.5 - beta) * etadd
         xdp = etad + dt * (1 - gam) * etadd
         a = etadd.copy()
-        if newton and si[nk.I_GEOAGE] >= geo_every:
+        if newton and (si[nk.I_GEOAGE] >= geo_every or dt != lag["dt_a"]):
             KG[:, :] = geometric_tangent(eta, o)
             si[nk.I_GEOAGE] = 0
             si[nk.I_GEOTAN] += 1
-        J0 = np.eye(m) + gam * dt * D + beta * dt * dt * Kr
-        Jinv = np.linalg.inv(J0)
+            lag["kg_new"] = True
+        if dt != lag["dt_a"] or lag["kg_new"]:
+            A = np.eye(m) + gam * dt * D + beta * dt * dt * (Kr + (KG if newton else 0.0))
+            lag["Ainv"], lag["dt_a"], lag["kg_new"] = np.linalg.inv(A), dt, False
+            si[nk.I_REFRESH] += 1
+        Ainv = lag["Ainv"]
         converged, it, an, refresh, dn_prev = False, 0, 0.0, True, np.inf
         while it < maxit:
             it += 1
             x, xd = xp + beta * dt * dt * a, xdp + gam * dt * a
             want = newton and refresh
-            Fl, KT, CT, delta, dg = local_forces(x, xd, prm, o, want)
+            Fl, tan, delta, dg = local_forces(x, xd, prm, o, want)
             r = a - geometric_force(x, o) - Fl - fconst + D @ xd + Kr @ x
             if want:
-                Jinv = np.linalg.inv(J0 + gam * dt * CT + beta * dt * dt * (KT + KG))
-                si[nk.I_REFRESH] += 1
-            da = Jinv @ r
+                U, S = low_rank_tangent(dt, beta, gam, tan, o)
+                Z = Ainv @ U
+                lag["U"], lag["S"], lag["Z"] = U, S, Z
+                lag["Minv"] = np.linalg.inv(np.eye(S.shape[0]) + U.T @ Z @ S)
+            y = Ainv @ r
+            U = lag["U"]
+            da = y - lag["Z"] @ (lag["S"] @ (lag["Minv"] @ (U.T @ y))) if U.shape[1] else y
             a = a - da
             dn, an = float(da @ da), float(a @ a)
             if not (math.isfinite(dn) and math.isfinite(an)):
@@ -218,7 +246,7 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
         si[nk.I_ITER] += it
         if converged:
             x, xd = xp + beta * dt * dt * a, xdp + gam * dt * a
-            _, _, _, delta, dg = local_forces(x, xd, prm, o, False)
+            _, _, delta, dg = local_forces(x, xd, prm, o, False)
         else:
             si[nk.I_REJ] += 1
             si[nk.I_GEOAGE] = geo_every
