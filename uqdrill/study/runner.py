@@ -461,6 +461,11 @@ class _Driver:
                                 inflight.pop(f, None)
                                 f.release()
                     for f in others:
+                        if f.status not in ("error", "cancelled"):
+                            # its result was lost with a worker after it finished: the scheduler
+                            # recomputes it; wait for it again
+                            ac.add(f)
+                            continue
                         idx, attempt = inflight.pop(f)
                         try:
                             exc = f.exception(timeout=5)
