@@ -415,7 +415,7 @@ def run(
     Ainv = np.empty((m, m))
     dt_a = -1.0  # step size of the current Ainv (-1: none yet)
     kg_new = True
-    U = np.zeros((m, 0))
+    UT = np.zeros((0, m))
     S = np.zeros((0, 0))
     Z = np.zeros((m, 0))
     Minv = np.zeros((0, 0))
@@ -481,12 +481,13 @@ def run(
                 # Woodbury: (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U
                 U, S = _low_rank_tangent(dt, beta, gam, int(dg[D_NCONT]), tan_nodes, tan_coef, bit_tan, bit_u, bit_tx,
                                          ndv_M, ndv_c, ndw_M, ndw_c, ndtx_M, ndtx_c, m)
-                Z = np.dot(Ainv, U)
-                Mm = np.eye(S.shape[0]) + np.dot(np.dot(U.T, Z), S)
-                Minv = np.linalg.inv(Mm)
+                UT = np.ascontiguousarray(U.T)
+                Z = np.ascontiguousarray(np.dot(Ainv, U))
+                Mm = np.eye(S.shape[0]) + np.dot(np.dot(UT, Z), S)
+                Minv = np.ascontiguousarray(np.linalg.inv(Mm))
             y = np.dot(Ainv, r)
-            if U.shape[1]:
-                da = y - np.dot(Z, np.dot(S, np.dot(Minv, np.dot(U.T, y))))
+            if UT.shape[0]:
+                da = y - np.dot(Z, np.dot(S, np.dot(Minv, np.dot(UT, y))))
             else:
                 da = y
             dn = 0.0
