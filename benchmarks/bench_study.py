@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import shutil
 import sys
 import tempfile
@@ -46,7 +47,7 @@ def calibrate(seconds: float = 1.0) -> int:
         t0 = time.perf_counter()
         spin(n)
         dt = time.perf_counter() - t0
-        if dt > 0.2:
+        if dt > 0.5:
             return int(n * seconds / dt)
         n *= 2
 
@@ -80,18 +81,22 @@ def bench_noop(tmp: Path, n: int) -> dict:
     return {"n": n, "cold_s": cold, "cold_rate": n / cold, "warm_s": warm, "warm_rate": n / warm}
 
 
-def bench_efficiency(tmp: Path, n: int, iterations: int) -> dict:
+def bench_efficiency(tmp: Path, n: int, iterations: int, repeats: int) -> dict:
+    """Best of `repeats` alternating 1- and 2-worker runs (other work on the machine only adds time)."""
     s = Study(name="busy", model=busy_model(iterations), random={"a": chaospy.Uniform(0, 1)}, qois=["y"],
               n_samples=n, seed=2)
-    out = {"n": n}
-    for w in (1, 2):
-        with client(w) as c:
-            c.run(spin, 1000)  # warm the workers
-            t0 = time.perf_counter()
-            ds = run(s, store=tmp / f"busy{w}.zarr", scheduler=c)
-            out[f"T{w}"] = time.perf_counter() - t0
-            out[f"model{w}"] = float(ds.wall_time.mean())
-        assert int((ds.status == 1).sum()) == n
+    out = {"n": n, "repeats": repeats, "T1_all": [], "T2_all": [], "model1": math.inf, "model2": math.inf}
+    for r in range(repeats):
+        for w in (1, 2):
+            with client(w) as c:
+                c.run(spin, 1000)  # warm the workers
+                t0 = time.perf_counter()
+                ds = run(s, store=tmp / f"busy{w}_{r}.zarr", scheduler=c)
+                out[f"T{w}_all"].append(time.perf_counter() - t0)
+                out[f"model{w}"] = min(out[f"model{w}"], float(ds.wall_time.mean()))
+            assert int((ds.status == 1).sum()) == n
+    out["T1"] = min(out["T1_all"])
+    out["T2"] = min(out["T2_all"])
     out["efficiency"] = out["T1"] / (2 * out["T2"])
     return out
 
@@ -100,14 +105,15 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n-noop", type=int, default=20000)
     p.add_argument("--n-busy", type=int, default=24)
+    p.add_argument("--repeats", type=int, default=2, help="efficiency runs per worker count (best is kept)")
     p.add_argument("--write", action="store_true", help="rewrite the section in docs/performance.md")
     a = p.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_study_"))
     try:
+        iters = calibrate(1.0)  # on a quiet machine, before any cluster exists
         noop_r = bench_noop(tmp, a.n_noop)
         print(f"no-op: {noop_r}", flush=True)
-        iters = calibrate(1.0)
-        eff = bench_efficiency(tmp, a.n_busy, iters)
+        eff = bench_efficiency(tmp, a.n_busy, iters, a.repeats)
         print(f"efficiency: {eff}", flush=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -123,8 +129,8 @@ the scheduler run on the same 2 cores as the workers.
 |---|---|---|
 | no-op model, {noop_r['n']} realisations, end to end incl. LocalCluster start/stop (2 workers) | **{noop_r['cold_rate']:.0f} realisations/s** ({noop_r['cold_s']:.1f} s) | >= 200/s |
 | no-op model, same, on a running 2-worker cluster | **{noop_r['warm_rate']:.0f} realisations/s** ({noop_r['warm_s']:.1f} s) | >= 200/s |
-| CPU-bound model ~1 s/realisation ({eff['model1']:.2f} s measured), {eff['n']} realisations: 1 worker | {eff['T1']:.1f} s | |
-| same, 2 workers | {eff['T2']:.1f} s (model {eff['model2']:.2f} s/realisation) | |
+| CPU-bound model ~1 s/realisation ({eff['model1']:.2f} s measured), {eff['n']} realisations: 1 worker | {eff['T1']:.1f} s (best of {eff['repeats']}: {', '.join(f'{t:.1f}' for t in eff['T1_all'])}) | |
+| same, 2 workers | {eff['T2']:.1f} s (best of {eff['repeats']}: {', '.join(f'{t:.1f}' for t in eff['T2_all'])}; model {eff['model2']:.2f} s/realisation) | |
 | parallel efficiency 1 -> 2 workers, T1 / (2 T2) | **{100 * eff['efficiency']:.1f} %** | >= 90 % |
 
 How the overhead stays low: fast realisations are grouped into tasks of ~0.25 s (adaptive

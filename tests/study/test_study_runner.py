@@ -269,3 +269,15 @@ def test_realisation_that_kills_its_worker_is_retried_bounded_then_recorded_fail
     np.testing.assert_array_equal(ds.y.values[ok], 2 * a[ok])
     assert all("worker lost: KilledWorker" in e for e in err[~bad & ~ok]), repr(list(zip(st.tolist(), err.tolist())))
     assert ok[~bad].mean() >= 0.75
+
+
+def test_retry_failed_on_resume_runs_failed_realisations_again(tmp_path):
+    s = study(model=m.flaky, qois=["y"], n_samples=30)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        first = run(s, store=tmp_path / "rf.zarr", scheduler="synchronous").load()
+        again = run(s, store=tmp_path / "rf.zarr", scheduler="synchronous", resume=True, retry_failed=True)
+    failed = first.status.values == 2
+    assert failed.any()
+    np.testing.assert_array_equal(again.attempts.values, np.where(failed, 2, 1))
+    np.testing.assert_array_equal(again.status.values, first.status.values)  # deterministic model
