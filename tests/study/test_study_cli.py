@@ -41,6 +41,8 @@ BAD_FILES = {
                     "study = Study(name='x', model=f, random={'a': chaospy.Uniform(0, 1)}, qois=['yy'])\n",
                     r"unknown quantity of interest 'yy' \(did you mean 'y'\?\)"),
     "no study": ("x = 1\n", r"must define a module-level `study = Study"),
+    "unknown simulation setting": (HEADER + "study = Study(name='x', simulation={'t_ned': 1.0})\n",
+                                   r"simulation settings: unknown simulation setting\(s\) \['t_ned'\]"),
 }
 
 

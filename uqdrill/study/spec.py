@@ -682,6 +682,12 @@ class Study:
                     raise _fail(self.name, f"unknown quantity of interest {k!r}{_suggest(k, declared)}; "
                                 f"the model provides: {', '.join(declared)}")
         obj = self.model_class()
+        if self.model is None and hasattr(obj, "series_grid"):
+            # the drillstring model checks its simulation settings here, before any work
+            try:
+                obj.series_grid(dict(self.simulation))
+            except (ValueError, TypeError) as exc:
+                raise _fail(self.name, f"simulation settings: {exc}") from None
         series_declared = getattr(obj, "series_names", None)
         if series_declared is not None:
             for k in self._series_specs:
