@@ -42,7 +42,7 @@ class SolverSettings:
     dt: float = 2.5e-3
     dt_contact: float = 1e-4
     dt_min: float = 1e-8
-    tol: float = 1e-8
+    tol: float = 1e-6
     max_iter: int = 30
     coarsen_after: int = 4
     geometric_tangent_every: int = 5
