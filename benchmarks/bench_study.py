@@ -135,7 +135,7 @@ the scheduler run on the same 2 cores as the workers.
 
 How the overhead stays low: fast realisations are grouped into tasks of ~0.25 s (adaptive
 batch size, at most 1024 per task), at most 2 tasks per worker thread are in flight, and the
-driver writes whole zarr chunks (512 realisations for scalar outputs) at most every 0.2 s.
+driver writes whole zarr chunks (512 realisations for scalar outputs) at most every 0.5 s.
 The efficiency below 100 % is the work the driver and the scheduler do on the same 2 cores
 and the idle tail of the last tasks.
 """

@@ -362,7 +362,7 @@ class _Driver:
     def execute(self, todo: np.ndarray, values: np.ndarray) -> None:
         """Run realisations ``todo`` (ascending indices; ``values`` are all the store's inputs)."""
         if self.writer.n != self.info.n:  # the store was extended
-            self.writer.flush()
+            self.writer.flush(final=True)
             self.writer = StoreWriter(self.info)
         self.values = values
         self._last_flush = time.monotonic()
@@ -373,7 +373,7 @@ class _Driver:
             else:
                 self._execute_dask(todo)
         finally:
-            self.writer.flush()
+            self.writer.flush(final=True)
             self.progress.close()
         if self.build_error:
             raise ValueError(f"study {self.study.name!r}: {self.build_error}")
@@ -563,7 +563,7 @@ def _extend(study: Study, info: StoreInfo, target: int, echo) -> None:
 def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cluster: str | None = None,
         workers: int | None = None, resume: bool = False, n_samples: int | None = None,
         progress: bool | str = False, target_rel_error: float | None = None, qoi: str | None = None,
-        max_samples: int | None = None, *, batch_size: int | None = None, flush_interval: float = 0.2,
+        max_samples: int | None = None, *, batch_size: int | None = None, flush_interval: float = 0.5,
         max_attempts: int = 3, retries: int = 1, retry_failed: bool = False, chunk_size: int | None = None,
         max_in_flight: int | None = None, echo: Callable[[str], None] | None = None):
     """Run ``study`` into the zarr store ``store`` and return the store as an xarray Dataset.

@@ -256,7 +256,8 @@ class StoreWriter:
         self.qoi_names = list(info.qoi_names)
         self.series_names = list(info.series_names)
         self._bufs: dict[int, dict[str, np.ndarray]] = {}
-        self._dirty: set[int] = set()
+        self._dirty: set[int] = set()  # chunks with new results
+        self._soft: set[int] = set()  # chunks with only new attempt counts
         self._max_bytes = max_buffer_bytes
         self.rows_written = 0
         self.flushes = 0
@@ -280,11 +281,12 @@ class StoreWriter:
         return b
 
     def add_attempt(self, indices: Iterable[int]) -> None:
+        """Count a submission; written with the next flush of its chunk (it does not trigger one)."""
         for i in indices:
             c, r = divmod(int(i), self.chunk)
             b = self._buf(c)
             b["attempts"][r] += 1
-            self._dirty.add(c)
+            self._soft.add(c)
 
     def record(self, i: int, status: int, qoi: np.ndarray | None, series: dict[str, np.ndarray] | None,
                error: str, wall_time: float, worker: str, finished_at: float) -> None:
@@ -306,11 +308,12 @@ class StoreWriter:
     def dirty(self) -> bool:
         return bool(self._dirty)
 
-    def flush(self) -> int:
-        """Rewrite every changed chunk; returns the number of chunks written."""
-        if not self._dirty:
+    def flush(self, final: bool = False) -> int:
+        """Rewrite every changed chunk (``final``: also those with only new attempt counts);
+        returns the number of chunks written."""
+        if not self._dirty and not (final and self._soft):
             return 0
-        chunks = sorted(self._dirty)
+        chunks = sorted(self._dirty | self._soft)
         for c in chunks:
             sl = self._bounds(c)
             b = self._bufs[c]
@@ -318,6 +321,7 @@ class StoreWriter:
                 self.group[v][sl] = b[v]
             self.rows_written += sl.stop - sl.start
         self._dirty.clear()
+        self._soft.clear()
         self.flushes += 1
         self._trim()
         return len(chunks)
@@ -327,7 +331,7 @@ class StoreWriter:
         if total <= self._max_bytes:
             return
         for c in list(self._bufs):
-            if c not in self._dirty:
+            if c not in self._dirty and c not in self._soft:
                 del self._bufs[c]
 
 
