@@ -59,6 +59,14 @@ def busy_model(iterations: int):
     return model
 
 
+def _cpu() -> float:
+    """CPU seconds of this process: the driver and the in-process scheduler of the LocalCluster."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
 def client(n_workers: int):
     from distributed import Client, LocalCluster
 
@@ -90,13 +98,17 @@ def bench_efficiency(tmp: Path, n: int, iterations: int, repeats: int) -> dict:
         for w in (1, 2):
             with client(w) as c:
                 c.run(spin, 1000)  # warm the workers
+                c0 = _cpu()
                 t0 = time.perf_counter()
                 ds = run(s, store=tmp / f"busy{w}_{r}.zarr", scheduler=c)
                 out[f"T{w}_all"].append(time.perf_counter() - t0)
+                out[f"driver_cpu{w}_all"] = out.get(f"driver_cpu{w}_all", []) + [_cpu() - c0]
                 out[f"model{w}"] = min(out[f"model{w}"], float(ds.wall_time.mean()))
             assert int((ds.status == 1).sum()) == n
     out["T1"] = min(out["T1_all"])
     out["T2"] = min(out["T2_all"])
+    best = out["T2_all"].index(out["T2"])
+    out["driver_cpu2"] = out["driver_cpu2_all"][best]
     out["efficiency"] = out["T1"] / (2 * out["T2"])
     return out
 
@@ -132,12 +144,19 @@ the scheduler run on the same 2 cores as the workers.
 | CPU-bound model ~1 s/realisation ({eff['model1']:.2f} s measured), {eff['n']} realisations: 1 worker | {eff['T1']:.1f} s (best of {eff['repeats']}: {', '.join(f'{t:.1f}' for t in eff['T1_all'])}) | |
 | same, 2 workers | {eff['T2']:.1f} s (best of {eff['repeats']}: {', '.join(f'{t:.1f}' for t in eff['T2_all'])}; model {eff['model2']:.2f} s/realisation) | |
 | parallel efficiency 1 -> 2 workers, T1 / (2 T2) | **{100 * eff['efficiency']:.1f} %** | >= 90 % |
+| CPU of the driver + in-process scheduler during the best 2-worker run | {eff['driver_cpu2']:.2f} s ({100 * eff['driver_cpu2'] / eff['T2']:.0f} % of one core) | |
 
 How the overhead stays low: fast realisations are grouped into tasks of ~0.25 s (adaptive
 batch size, at most 1024 per task), at most 2 tasks per worker thread are in flight, and the
 driver writes whole zarr chunks (512 realisations for scalar outputs) at most every 0.5 s.
 The efficiency below 100 % is the work the driver and the scheduler do on the same 2 cores
+(about half of it is the LocalCluster itself: scheduler and nannies run in the driver process)
 and the idle tail of the last tasks.
+
+This is a shared virtual machine whose speed drifts (the model calibrated to 1 s alone ran at
+the "measured" time above; two CPU-bound processes at once often run 10-40 % slower each than
+one alone, which lowers T1 / (2 T2) without any framework cost). Each configuration is run
+{eff['repeats']} times, alternating, and the best time kept.
 """
     print(body)
     if a.write:

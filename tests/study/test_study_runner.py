@@ -281,3 +281,18 @@ def test_retry_failed_on_resume_runs_failed_realisations_again(tmp_path):
     assert failed.any()
     np.testing.assert_array_equal(again.attempts.values, np.where(failed, 2, 1))
     np.testing.assert_array_equal(again.status.values, first.status.values)  # deterministic model
+
+
+@pytest.mark.parametrize("progress", [True, "log"])
+def test_progress_bar_and_log_lines_show_the_failure_count(tmp_path, capsys, progress):
+    lines = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run(study(model=m.flaky, qois=["y"], n_samples=30), store=tmp_path / "p.zarr", scheduler="synchronous",
+            progress=progress, echo=lines.append)
+    err = capsys.readouterr().err
+    if progress is True:
+        assert "failed=" in err and "30/30" in err
+    else:
+        assert any(s.startswith("30/30 run: ok ") and ", failed " in s for s in lines)
+    assert any("running 't'" in s for s in lines)

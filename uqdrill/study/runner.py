@@ -266,6 +266,8 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+        elif self.mode == "log" and self.total:
+            self.echo(self.line())
 
 
 class _Driver:
