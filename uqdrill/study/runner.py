@@ -284,8 +284,8 @@ class _Driver:
         self.seed = study.seed
         self.input_names = tuple(study.input_names)
         self.qoi_names = tuple(info.qoi_names)
-        specs = study.series_specs()
-        self.series_lengths = {k: len(specs[k]["grid"]) for k in info.series_names}
+        # the store's layout is the reference (created by this study, maybe by an older model)
+        self.series_lengths = {k: int(info.group[k].shape[1]) for k in info.series_names}
         self.fixed_batch = batch_size
         self.flush_interval = flush_interval
         self.max_attempts = max_attempts
@@ -628,6 +628,8 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
     path = Path(store) if store is not None else _default_store(study)
     info = _prepare(study, path, resume, n_samples, chunk_size, say)
     n_first = info.n
+    if stopping and qoi not in info.qoi_names:
+        raise ValueError(f"qoi {qoi!r} is not in the store {str(path)!r} (it keeps: {', '.join(info.qoi_names)})")
     if stopping:
         max_samples = int(max_samples) if max_samples is not None else default_max_samples(n_first)
         if max_samples < n_first:

@@ -757,7 +757,9 @@ class Study:
             "n_replicates": self.n_replicates,
             "seed": self.seed,
             "simulation": self.simulation,
-            "qois": list(self.qoi_names()),
+            # as declared: "all the model provides" stays the same study when the model
+            # gains a quantity (the store keeps the list it was created with)
+            "qois": list(self.qois) if self.qois is not None else "model default",
             "series": self._series_dict(resolved=False),
         }
 
