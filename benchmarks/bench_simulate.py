@@ -105,11 +105,22 @@ m = ops.m
 ds = uqdrill.simulate(p, t_end=1.0, n_elements=500, model=d, progress=False, output_interval=1e-2)
 eta = ds.modal_coordinates.values[-1].copy()
 etad = np.zeros(m)
-F = np.zeros(m); KG = np.zeros((m, m)); KT = np.zeros((m, m)); CT = np.zeros((m, m))
-delta = np.zeros(ops.n_nodes); dg = np.zeros(nk.N_DG)
+F = np.zeros(m); KG = np.zeros((m, m))
+nn = ops.n_nodes
+delta = np.zeros(nn); dg = np.zeros(nk.N_DG)
+tn = np.zeros(nn, dtype=np.int64); tc = np.zeros((nn, 9)); bt = np.zeros(3)
 prm = pack_parameters(p, ops); opa = operator_args(ops)
 g = opa[:7]; nd = opa[8:22]
 J = np.eye(m) + 1e-3 * np.random.default_rng(0).random((m, m))
+# a typical low-rank update: the bit and two nodes in contact
+nc = 2
+tn[:nc] = [200, 300]
+tc[:nc] = 1e9
+lr_args = (2.5e-3, 0.25, 0.5, nc, tn, tc, bt, ops.bit_u, ops.bit_tx) + tuple(opa[8:14]) + (m,)
+def low_rank_setup():
+    U, S = nk._low_rank_tangent(*lr_args)
+    Z = np.dot(J, U)
+    return np.linalg.inv(np.eye(S.shape[0]) + np.dot(np.dot(U.T, Z), S))
 def T(f, n=3000):
     f()
     t0 = time.perf_counter()
@@ -118,10 +129,11 @@ def T(f, n=3000):
     return (time.perf_counter() - t0) / n
 print(json.dumps({
     "geometric_force": T(lambda: nk.geometric_force(eta, *g, F)),
-    "local_forces_tangent": T(lambda: nk.local_forces(eta, etad, prm, *nd, F, KT, CT, True, delta, dg)),
-    "local_forces": T(lambda: nk.local_forces(eta, etad, prm, *nd, F, KT, CT, False, delta, dg)),
+    "local_forces_tangent": T(lambda: nk.local_forces(eta, etad, prm, *nd, F, tn, tc, bt, True, delta, dg)),
+    "local_forces": T(lambda: nk.local_forces(eta, etad, prm, *nd, F, tn, tc, bt, False, delta, dg)),
     "geometric_tangent": T(lambda: nk.geometric_tangent(eta, *g, KG), 500),
     "inverse": T(lambda: np.linalg.inv(J)),
+    "low_rank_setup": T(low_rank_setup),
     "matvec": T(lambda: np.dot(J, F)),
     "m": m, "n_gauss": int(ops.n_gp), "n_nodes": int(ops.n_nodes),
 }))
@@ -142,12 +154,14 @@ def main() -> None:
     parts = _py(PARTS)
     st = run["stats"]
     it, refresh, geo, steps = st["iterations"], st["tangent_refreshes"], st["geometric_tangents"], st["steps"]
+    n_tan = steps + st["rejected_steps"]  # local tangents at the first iteration of every attempted step
     est = {
-        "geometric force (Gauss points, per iteration)": it * parts["geometric_force"],
-        "wall, friction, bit, gyroscopic forces (nodes; with tangents on refresh)": (it - refresh) * parts["local_forces"] + refresh * parts["local_forces_tangent"],
-        "iteration-matrix inverse (on refresh)": refresh * parts["inverse"],
-        "geometric tangent (every few steps)": geo * parts["geometric_tangent"],
-        "residual and update mat-vecs": it * 3 * parts["matvec"],
+        "geometric force (Gauss points, every iteration)": it * parts["geometric_force"],
+        "wall, friction, bit, gyroscopic forces (nodes; tangents at each step's first iteration)": (it - n_tan) * parts["local_forces"] + n_tan * parts["local_forces_tangent"],
+        "dense inverse of I + gamma dt D + beta dt^2 (Kr + KG) (when dt or KG changes)": refresh * parts["inverse"],
+        "geometric tangent KG (every 5 steps or when dt changes)": geo * parts["geometric_tangent"],
+        "low-rank (Woodbury) update of the contact and bit tangents (per step)": n_tan * parts["low_rank_setup"],
+        "residual and solve mat-vecs (per iteration)": it * 4 * parts["matvec"],
     }
     total = run["kernel"]
     other = total - sum(est.values())
@@ -167,7 +181,7 @@ default solver (Newton, dt 2.5 ms, contact step 0.1 ms), one core (`taskset -c 0
 | FE model + reduced basis + operators | {run['build']:.2f} s |
 | numba compile (fresh cache; cached afterwards) | {compile_s:.1f} s |
 | numba kernel vs NumPy twin on {a.twin_window:g} s ({twin['numba_steps']} steps each) | {twin['numba']:.2f} s vs {twin['numpy']:.2f} s: **{ratio:.0f}x** |
-| steps / rejected (for contact) / iterations / refreshes | {steps} / {st['rejected_steps']} ({st['rejected_for_contact']}) / {it} / {refresh} |
+| steps / rejected (for contact) / iterations / dense inverses | {steps} / {st['rejected_steps']} ({st['rejected_for_contact']}) / {it} / {refresh} |
 | smallest step | {st['min_step']:.2g} s |
 
 Where the time goes (each part timed alone on this run's state, times its count in the run):
@@ -178,9 +192,18 @@ Where the time goes (each part timed alone on this run's state, times its count 
 
 Per call: geometric force {parts['geometric_force'] * 1e6:.0f} us ({parts['n_gauss']} Gauss points),
 nodal forces {parts['local_forces'] * 1e6:.0f} us ({parts['n_nodes']} nodes; {parts['local_forces_tangent'] * 1e6:.0f} us with tangents),
-inverse of the {parts['m']}x{parts['m']} iteration matrix {parts['inverse'] * 1e6:.0f} us, geometric tangent {parts['geometric_tangent'] * 1e6:.0f} us.
-The step count is dominated by the contact refinements: every wall impact is redone at 0.1 ms
-and the step grows back over ~20 steps; the run had {q['n_shocks']:.0f} shocks.
+dense inverse of the {parts['m']}x{parts['m']} matrix {parts['inverse'] * 1e6:.0f} us, geometric tangent {parts['geometric_tangent'] * 1e6:.0f} us,
+low-rank update with the bit and two contact nodes {parts['low_rank_setup'] * 1e6:.0f} us.
+The step count ({steps / a.t_end:.0f} steps per simulated second against {1 / 2.5e-3:.0f} at the nominal step) is set by
+the contact refinements: a step in which a node enters the wall is redone at 0.1 ms and the step
+doubles back every 4 quiet steps; the run had {q['n_shocks']:.0f} shocks. Next steps, in order of gain: fewer
+refinements (e.g. refine only impacts faster than a threshold, or predict the onset time inside the
+step), then a cheaper geometric force (it is evaluated at every Gauss point on every iteration).
+
+The NumPy twin is vectorised (BLAS matrix products over all Gauss points and nodes), so its speed is
+limited by NumPy call overhead rather than by Python loops; the ratio is therefore well below the
+50x target, which presumes a loop-level twin. The kernel itself spends most of its time in
+BLAS-sized work.
 
 Targets (issue 3): floor 60 s, target 20 s (real time), aim 10 s; kernel at least 50x its NumPy twin.
 QoIs of this run: ROP {q['rop'] * 1e3:.3f} mm/s, shocks {q['n_shocks']:.0f}, WOB {q['mean_weight_on_bit'] / 1e3:.1f} kN."""
