@@ -41,8 +41,9 @@ def register(subparsers) -> None:
                             "('synchronous' runs in this process, for debugging)")
     where.add_argument("--cluster", metavar="PROFILE",
                        help="cluster profile: a name in environments/ (local, slurm, pbs, ssh) or a YAML path")
-    where.add_argument("--workers", metavar="N", type=int,
-                       help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--workers", metavar="N", type=int,
+                   help="worker processes of the local cluster (default: one per core); with --cluster: "
+                        "scale the profile's cluster to N workers; not with --scheduler")
     p.add_argument("--resume", action="store_true",
                    help="continue an existing store: keep finished realisations, run the pending ones "
                         "(a missing store is created)")
@@ -76,6 +77,9 @@ def main(args) -> int:
         v = getattr(args, flag)
         if v is not None and v <= 0:
             raise ValueError(f"--{flag.replace('_', '-')} must be a positive integer, got {v}")
+    if args.scheduler is not None and args.workers is not None:
+        raise ValueError("--workers applies to the local cluster or a --cluster profile, not to an existing "
+                         "--scheduler (scale that cluster itself)")
     if args.retry_failed and not args.resume:
         raise ValueError("--retry-failed needs --resume")
 

@@ -520,8 +520,9 @@ def _check_extension_consistent(study: Study, info: StoreInfo) -> None:
             "extending would not continue the same sampling sequence. Start a new store instead")
 
 
-def _prepare(study: Study, path: Path, resume: bool, n_samples: int | None, chunk_size: int | None,
-             echo) -> StoreInfo:
+def _plan(study: Study, path: Path, resume: bool, n_samples: int | None):
+    """Everything about the store that can be checked or computed without writing it:
+    returns (existing StoreInfo or None, sample to write or None)."""
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
@@ -537,29 +538,41 @@ def _prepare(study: Study, path: Path, resume: bool, n_samples: int | None, chun
         if n_samples is not None and target < info.n:
             raise ValueError(f"store {str(path)!r} already has {info.n} realisations; --n-samples can only "
                              f"extend it (got {target})")
-        if target > info.n:
-            _extend(study, info, target, echo)
-        return info
+        return info, (_extension_sample(study, info, target) if target > info.n else None)
     target = int(n_samples) if n_samples is not None else study.n_samples
     if study.is_qmc and target % study.n_replicates:
         raise ValueError(f"n_samples = {target} must be a multiple of n_replicates = {study.n_replicates}")
-    sample = generate(study, 0, target, block=0)
-    create_store(path, study, sample, chunk=chunk_size)
-    return StoreInfo(path)
+    return None, generate(study, 0, target, block=0)
 
 
-def _extend(study: Study, info: StoreInfo, target: int, echo) -> None:
+def _extension_sample(study: Study, info: StoreInfo, target: int):
     if study.is_qmc and target % study.n_replicates:
         raise ValueError(f"--n-samples {target} must be a multiple of n_replicates = {study.n_replicates} "
                          f"for the {study.rule!r} rule")
     _check_extension_consistent(study, info)
     block = int(np.max(info.read("sample_block"))) + 1 if info.n else 0
-    sample = generate(study, info.n, target, block=block)
+    return generate(study, info.n, target, block=block)
+
+
+def _write_plan(study: Study, path: Path, info: StoreInfo | None, sample, chunk_size, echo) -> StoreInfo:
+    if info is None:
+        create_store(path, study, sample, chunk=chunk_size)
+        return StoreInfo(path)
+    if sample is not None:
+        _apply_extension(study, info, sample, echo)
+    return info
+
+
+def _apply_extension(study: Study, info: StoreInfo, sample, echo) -> None:
     n0 = info.n
     extend_store(info, sample)
     if echo:
-        echo(f"extended {info.path} from {n0} to {target} realisations"
-             + (f" (new Latin hypercube block {block})" if study.rule == "latin_hypercube" else ""))
+        echo(f"extended {info.path} from {n0} to {info.n} realisations"
+             + (f" (new Latin hypercube block {int(sample.block[0])})" if study.rule == "latin_hypercube" else ""))
+
+
+def _extend(study: Study, info: StoreInfo, target: int, echo) -> None:
+    _apply_extension(study, info, _extension_sample(study, info, target), echo)
 
 
 def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cluster: str | None = None,
@@ -626,20 +639,21 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0):
         raise ValueError(f"workers = {workers!r} must be a positive integer")
     path = Path(store) if store is not None else _default_store(study)
-    info = _prepare(study, path, resume, n_samples, chunk_size, say)
-    n_first = info.n
-    if stopping and qoi not in info.qoi_names:
+    # every check before any work: the store is written only once the cluster is up
+    info, sample = _plan(study, path, resume, n_samples)
+    n_first = sample.stop if sample is not None else info.n
+    if stopping and info is not None and qoi not in info.qoi_names:
         raise ValueError(f"qoi {qoi!r} is not in the store {str(path)!r} (it keeps: {', '.join(info.qoi_names)})")
     if stopping:
         max_samples = int(max_samples) if max_samples is not None else default_max_samples(n_first)
         if max_samples < n_first:
             raise ValueError(f"max_samples = {max_samples} is below the {n_first} realisations of the first batch")
 
-    runs = info.json_attr("runs", [])
+    runs = info.json_attr("runs", []) if info is not None else []
     record = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "started_unix": time.time(),
               "host": platform.node(), "pid": os.getpid(), "uqdrill_version": __version__,
               "scheduler": None, "workers": None, "ended": None, "ended_unix": None, "outcome": None}
-    if __version__ != info.attrs.get("uqdrill_version"):
+    if info is not None and __version__ != info.attrs.get("uqdrill_version"):
         say(f"note: store created by uqdrill {info.attrs.get('uqdrill_version')}, running {__version__}")
     study_file = getattr(study, "_source_file", None)
     outcome = "error"
@@ -654,6 +668,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
                     pass
             else:
                 record["workers"] = 1
+            info = _write_plan(study, path, info, sample, chunk_size, say)
             runs.append(record)
             info.set_attrs(runs=json.dumps(runs))
             say(f"running {study.name!r} on {desc} into {path}")
@@ -702,7 +717,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         record["outcome"] = outcome
         record["seconds"] = round(time.monotonic() - t_start, 3)
         try:
-            if record in runs:
+            if info is not None and record in runs:
                 info.set_attrs(runs=json.dumps(runs))
         except Exception:
             pass
