@@ -296,3 +296,13 @@ def test_progress_bar_and_log_lines_show_the_failure_count(tmp_path, capsys, pro
     else:
         assert any(s.startswith("30/30 run: ok ") and ", failed " in s for s in lines)
     assert any("running 't'" in s for s in lines)
+
+
+def test_unreachable_scheduler_is_a_clear_error_and_writes_no_store(tmp_path, monkeypatch):
+    import uqdrill.study.runner as runner
+    from conftest import free_port
+
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT", "1s")
+    with pytest.raises(ValueError, match="cannot connect to the Dask scheduler"):
+        run(study(), store=tmp_path / "none.zarr", scheduler=f"tcp://127.0.0.1:{free_port()}")
+    assert not (tmp_path / "none.zarr").exists()

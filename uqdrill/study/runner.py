@@ -40,6 +40,8 @@ TASK_TARGET_SECONDS = 0.25
 MAX_BATCH = 1024
 #: seconds without a scheduler connection before the run stops (results so far are kept)
 SCHEDULER_LOST_SECONDS = 60.0
+#: how long to try to reach a --scheduler address
+CONNECT_TIMEOUT = "30s"
 _BUILD_ERROR = "model build failed"
 
 
@@ -205,7 +207,7 @@ def _client(scheduler, cluster, workers, study_file):
             cl = local_cluster(n_workers=workers)
             desc = f"LocalCluster ({len(cl.workers)} worker processes x 1 thread, 127.0.0.1)"
     try:
-        client = Client(cl) if cl is not None else Client(address, timeout="30s")
+        client = Client(cl) if cl is not None else Client(address, timeout=CONNECT_TIMEOUT)
     except OSError as exc:
         if cl is not None:
             cl.close()
