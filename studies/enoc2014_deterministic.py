@@ -103,16 +103,18 @@ def write_validation(m, ds, p, args, wall, figs, path: Path):
     table = "\n".join(f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows)
 
     notes = []
-    if abs(m["rop"] / 1.05e-3 - 1) > 0.1:
-        notes.append(
-            f"- **ROP** is {m['rop'] * 1e3:.2f} mm/s against the paper's 1.05 mm/s. The mean bit velocity over a window "
-            "equals V0 minus the rate at which the string shortens (axial compression plus the shortening "
-            "(1/2) int (v'^2 + w'^2) of the bent shape). Our string reaches a statistically steady bent shape "
-            "early and then advances at close to V0; the paper's lower value means its string kept shortening "
-            "(or moved backwards more often) over the 20 s, which is what its packages of backward motion do."
-        )
-    else:
-        notes.append(f"- **ROP** agrees within {100 * abs(m['rop'] / 1.05e-3 - 1):.0f} % with the paper.")
+    T = args.t_end
+    lag = (p.v0 - m["rop"]) * T
+    lag_paper = (p.v0 - 1.05e-3) * T
+    squeeze = m["mean_weight_on_bit"] * p.L / (p.E * p.area)
+    notes.append(
+        f"- **ROP** is {m['rop'] * 1e3:.2f} mm/s against the paper's 1.05 mm/s ({pct(m['rop'], 1.05e-3)}). Over the "
+        f"{T:g} s window the bit falls behind the imposed motion by (V0 - ROP) T = {lag * 1e3:.1f} mm; the axial "
+        f"compression under the mean weight on bit accounts for {squeeze * 1e3:.1f} mm of it, the rest is the "
+        "shortening (1/2) int (v'^2 + w'^2) dx of the bent string and the backward motions. The paper's ROP means a "
+        f"lag of {lag_paper * 1e3:.1f} mm: its string shortened more, consistent with its larger and more frequent "
+        "backward excursions (next item)."
+    )
     late = m["n_packages_after_1s"]
     notes.append(
         f"- **Bit-velocity packages**: we count {m['n_packages']} episodes where the bit velocity departs from its mean by "
