@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import shutil
 import sys
@@ -67,11 +68,20 @@ def _cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+@contextlib.contextmanager
 def client(n_workers: int):
+    """A client on a fresh LocalCluster; both closed at exit (closing a Client does not close
+    a cluster passed to it)."""
     from distributed import Client, LocalCluster
 
-    return Client(LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address="127.0.0.1:0", silence_logs=40))
+    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address="127.0.0.1:0", silence_logs=40)
+    c = Client(cluster)
+    try:
+        yield c
+    finally:
+        c.close()
+        cluster.close()
 
 
 def bench_noop(tmp: Path, n: int) -> dict:

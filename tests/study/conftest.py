@@ -5,6 +5,7 @@ Every process a test starts binds 127.0.0.1 only and is killed at teardown.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -35,24 +36,27 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@contextlib.contextmanager
 def make_client(n_workers: int):
+    """A client on a real LocalCluster; both are closed at exit (closing a Client does not
+    close a cluster passed to it)."""
     from distributed import Client, LocalCluster
 
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
                            host="127.0.0.1", silence_logs=40)
-    return Client(cluster)
+    client = Client(cluster)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
 
 
 @pytest.fixture(scope="session")
 def client2():
     """A real LocalCluster: 2 worker processes x 1 thread."""
-    client = make_client(2)
-    try:
+    with make_client(2) as client:
         yield client
-    finally:
-        cluster = client.cluster
-        client.close()
-        cluster.close()
 
 
 class Procs:
