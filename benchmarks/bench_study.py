@@ -113,12 +113,17 @@ def bench_efficiency(tmp: Path, n: int, iterations: int, repeats: int) -> dict:
                 ds = run(s, store=tmp / f"busy{w}_{r}.zarr", scheduler=c)
                 out[f"T{w}_all"].append(time.perf_counter() - t0)
                 out[f"driver_cpu{w}_all"] = out.get(f"driver_cpu{w}_all", []) + [_cpu() - c0]
+                # fraction of the run the workers spent in the model (robust to the VM's speed drift)
+                busy = float(ds.wall_time.sum()) / (w * out[f"T{w}_all"][-1])
+                out[f"busy{w}_all"] = out.get(f"busy{w}_all", []) + [busy]
                 out[f"model{w}"] = min(out[f"model{w}"], float(ds.wall_time.mean()))
             assert int((ds.status == 1).sum()) == n
     out["T1"] = min(out["T1_all"])
     out["T2"] = min(out["T2_all"])
     best = out["T2_all"].index(out["T2"])
     out["driver_cpu2"] = out["driver_cpu2_all"][best]
+    out["busy2"] = out["busy2_all"][best]
+    out["busy1"] = out["busy1_all"][out["T1_all"].index(out["T1"])]
     out["efficiency"] = out["T1"] / (2 * out["T2"])
     return out
 
@@ -154,6 +159,7 @@ the scheduler run on the same 2 cores as the workers.
 | CPU-bound model ~1 s/realisation ({eff['model1']:.2f} s measured), {eff['n']} realisations: 1 worker | {eff['T1']:.1f} s (best of {eff['repeats']}: {', '.join(f'{t:.1f}' for t in eff['T1_all'])}) | |
 | same, 2 workers | {eff['T2']:.1f} s (best of {eff['repeats']}: {', '.join(f'{t:.1f}' for t in eff['T2_all'])}; model {eff['model2']:.2f} s/realisation) | |
 | parallel efficiency 1 -> 2 workers, T1 / (2 T2) | **{100 * eff['efficiency']:.1f} %** | >= 90 % |
+| time the workers spent in the model, sum(wall_time) / (workers x T): 1 worker / 2 workers | {100 * eff['busy1']:.1f} % / **{100 * eff['busy2']:.1f} %** | |
 | CPU of the driver + in-process scheduler during the best 2-worker run | {eff['driver_cpu2']:.2f} s ({100 * eff['driver_cpu2'] / eff['T2']:.0f} % of one core) | |
 
 How the overhead stays low: fast realisations are grouped into tasks of ~0.25 s (adaptive
@@ -165,8 +171,10 @@ and the idle tail of the last tasks.
 
 This is a shared virtual machine whose speed drifts (the model calibrated to 1 s alone ran at
 the "measured" time above; two CPU-bound processes at once often run 10-40 % slower each than
-one alone, which lowers T1 / (2 T2) without any framework cost). Each configuration is run
-{eff['repeats']} times, alternating, and the best time kept.
+one alone, which lowers T1 / (2 T2) without any framework cost, or the machine speeds up
+between runs, which raises it). Each configuration is run {eff['repeats']} times, alternating,
+and the best time kept; the busy fraction of the workers (model time over worker time) is the
+framework's share independent of that drift.
 """
     print(body)
     if a.write:
