@@ -154,12 +154,13 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         except TypeError as exc:
             raise ValueError(f"cluster profile {profile['_path']!r}: {exc}") from None
     elif kind == "ssh":
-        _need("asyncssh", kind)
-        from distributed import SSHCluster
-
+        # check the profile itself before the optional package, so the error is about the file
         if not kwargs.get("hosts"):
             raise ValueError(f"cluster profile {profile['_path']!r}: an ssh profile needs cluster.hosts "
                              "(first host runs the scheduler)")
+        _need("asyncssh", kind)
+        from distributed import SSHCluster
+
         try:
             cluster = SSHCluster(**kwargs)
         except TypeError as exc:
