@@ -80,3 +80,12 @@ def crash_worker(v):
     if v["a"] > 0.85:
         os._exit(13)
     return {"y": 2.0 * v["a"]}
+
+
+def hang(v):
+    """Never returns for a > 0.8 (a stuck solver); 2 a otherwise."""
+    if v["a"] > 0.8:
+        while True:
+            time.sleep(0.05)
+    time.sleep(0.05)
+    return {"y": 2.0 * v["a"]}

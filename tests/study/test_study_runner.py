@@ -11,7 +11,7 @@ import pytest
 import study_models as m
 import xarray as xr
 import zarr
-from conftest import make_client
+from conftest import make_client, wait_for
 
 from uqdrill.study import Study, run
 from uqdrill.study.sampling import generate, realisation_rng
@@ -306,3 +306,18 @@ def test_unreachable_scheduler_is_a_clear_error_and_writes_no_store(tmp_path, mo
     with pytest.raises(ValueError, match="cannot connect to the Dask scheduler"):
         run(study(), store=tmp_path / "none.zarr", scheduler=f"tcp://127.0.0.1:{free_port()}")
     assert not (tmp_path / "none.zarr").exists()
+
+
+def test_time_limit_fails_a_hung_realisation_restarts_its_worker_and_the_study_goes_on(tmp_path):
+    s = Study(name="hang", model=m.hang, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=20, seed=2)
+    a = generate(s, 0, 20).values[:, 0]
+    bad = a > 0.8
+    assert bad.sum() == 2
+    with make_client(2) as c:
+        with pytest.warns(RuntimeWarning, match="failed"):
+            ds = run(s, store=tmp_path / "hang.zarr", scheduler=c, time_limit=1.0)
+        wait_for(lambda: len(c.nthreads()) == 2, timeout=60, what="the restarted workers")
+    np.testing.assert_array_equal(ds.status.values, np.where(bad, 2, 1))
+    assert all(e.startswith("TimeoutError: the realisation ran longer than the time limit of 1 s")
+               for e in ds.error.values[bad])
+    np.testing.assert_array_equal(ds.y.values[~bad], 2 * a[~bad])

@@ -56,6 +56,8 @@ def register(subparsers) -> None:
     p.add_argument("--max-samples", metavar="N", type=int,
                    help="stopping rule: at most N realisations (default 16 x the first batch)")
     p.add_argument("--retry-failed", action="store_true", help="with --resume: run failed realisations again")
+    p.add_argument("--time-limit", metavar="SECONDS", type=float,
+                   help="fail a realisation that runs longer (TimeoutError) and restart its worker")
     p.add_argument("--batch-size", metavar="K", type=int,
                    help="realisations per Dask task (default adaptive, ~0.25 s tasks)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar / progress lines")
@@ -73,10 +75,10 @@ def main(args) -> int:
         raise ValueError("--qoi and --max-samples belong to the stopping rule: give --target-rel-error E too")
     if args.target_rel_error is not None and args.qoi is None:
         raise ValueError("--target-rel-error needs --qoi NAME")
-    for flag in ("n_samples", "workers", "max_samples", "batch_size"):
+    for flag in ("n_samples", "workers", "max_samples", "batch_size", "time_limit"):
         v = getattr(args, flag)
         if v is not None and v <= 0:
-            raise ValueError(f"--{flag.replace('_', '-')} must be a positive integer, got {v}")
+            raise ValueError(f"--{flag.replace('_', '-')} must be positive, got {v}")
     if args.scheduler is not None and args.workers is not None:
         raise ValueError("--workers applies to the local cluster or a --cluster profile, not to an existing "
                          "--scheduler (scale that cluster itself)")
@@ -103,7 +105,8 @@ def main(args) -> int:
         ds = run(study, store=store, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
                  resume=args.resume, n_samples=args.n_samples, progress=progress,
                  target_rel_error=args.target_rel_error, qoi=args.qoi, max_samples=args.max_samples,
-                 batch_size=args.batch_size, retry_failed=args.retry_failed, echo=echo)
+                 batch_size=args.batch_size, retry_failed=args.retry_failed, time_limit=args.time_limit,
+                 echo=echo)
     except KeyboardInterrupt:
         _summary(store, echo, interrupted=True, study_path=args.study)
         raise

@@ -128,8 +128,11 @@ def _short_traceback(exc: BaseException, limit: int = 2000) -> str:
 
 def run_batch(key: str, blob: bytes, seed: int, indices: np.ndarray, values: np.ndarray,
               input_names: tuple[str, ...], qoi_names: tuple[str, ...],
-              series_lengths: dict[str, int]) -> dict[str, Any]:
-    """Run realisations ``indices`` (inputs ``values``) on this worker; never raises for model errors."""
+              series_lengths: dict[str, int], start_topic: str | None = None) -> dict[str, Any]:
+    """Run realisations ``indices`` (inputs ``values``) on this worker; never raises for model errors.
+
+    With ``start_topic`` the start of each model call is logged as a Dask event (index,
+    worker address), which the driver uses to enforce a time limit."""
     k = len(indices)
     worker = _worker_name()
     t_build = time.perf_counter()
@@ -147,6 +150,8 @@ def run_batch(key: str, blob: bytes, seed: int, indices: np.ndarray, values: np.
         i = int(indices[r])
         vals = dict(base)
         vals.update({name: float(values[r, j]) for j, name in enumerate(input_names)})
+        if start_topic:
+            _log_start(start_topic, i, worker)
         t0 = time.perf_counter()
         try:
             out = model(vals, rng=realisation_rng(seed, i)) if use_rng else model(vals)
@@ -177,6 +182,33 @@ def run_batch(key: str, blob: bytes, seed: int, indices: np.ndarray, values: np.
             errors[r] = _short_traceback(exc)
     return {"index": np.asarray(indices, dtype=np.int64), "status": status, "qoi": qoi, "series": series,
             "error": errors, "wall_time": wall, "worker": worker, "build_time": build_time}
+
+
+def _kill_worker_process(dask_worker) -> int:
+    """Runs in the nanny: SIGKILL its worker process (the nanny then starts a new one)."""
+    import signal
+
+    pid = dask_worker.pid  # Nanny.pid: the worker process
+    os.kill(pid, signal.SIGKILL)
+    return pid
+
+
+def _kill_worker(client, worker: str) -> None:
+    """Stop a worker stuck in a realisation: kill its process through its nanny (fast), or
+    ask the scheduler to restart it."""
+    try:
+        client.run(_kill_worker_process, workers=[worker], nanny=True)
+    except Exception:
+        client.restart_workers([worker], timeout=60, raise_for_error=True)
+
+
+def _log_start(topic: str, index: int, worker: str) -> None:
+    try:
+        from distributed import get_worker
+
+        get_worker().log_event(topic, [int(index), worker])
+    except Exception:  # not on a worker (synchronous): no time limit
+        pass
 
 
 # ------------------------------------------------------------------ clients
@@ -274,7 +306,7 @@ class _Progress:
 
 class _Driver:
     def __init__(self, study: Study, info: StoreInfo, client, *, batch_size, flush_interval, max_attempts,
-                 retries, progress, echo, max_in_flight):
+                 retries, progress, echo, max_in_flight, time_limit=None):
         import cloudpickle
 
         self.study = study
@@ -300,6 +332,10 @@ class _Driver:
         self.lost = 0
         self.build_error: str | None = None
         self.token = uuid.uuid4().hex[:8]
+        self.time_limit = time_limit
+        self.start_topic = f"uqdrill-start-{self.token}" if (time_limit and client is not None) else None
+        self._started: dict[int, tuple[float, str]] = {}
+        self.timed_out = 0
 
     # -- batching
     def _nthreads(self) -> int:
@@ -315,6 +351,8 @@ class _Driver:
         return getattr(self, "_nt", 1)
 
     def _batch_size(self, remaining: int) -> int:
+        if self.start_topic:
+            return 1  # a time limit is enforced per task
         if self.fixed_batch:
             return int(self.fixed_batch)
         if self.mean_wall is None:
@@ -398,9 +436,45 @@ class _Driver:
         self._n_submitted = getattr(self, "_n_submitted", 0) + 1
         key = f"uqdrill-{self.key[:10]}-{int(idx[0])}-{len(idx)}-a{attempt}-{self.token}-{self._n_submitted}"
         self.writer.add_attempt(idx)
+        for i in idx:
+            self._started.pop(int(i), None)
         return self.client.submit(run_batch, self.key, self.blob, self.seed, idx, self._inputs(idx),
-                                  self.input_names, self.qoi_names, self.series_lengths,
+                                  self.input_names, self.qoi_names, self.series_lengths, self.start_topic,
                                   key=key, pure=False, retries=self.retries)
+
+    def _on_start(self, event) -> None:
+        _, msg = event
+        self._started[int(msg[0])] = (time.monotonic(), str(msg[1]))
+
+    def _check_time_limits(self, inflight: dict) -> None:
+        """Fail realisations running longer than the time limit and restart their workers
+        (a running Python/numba call cannot be interrupted otherwise)."""
+        now = time.monotonic()
+        if now - getattr(self, "_tl_checked", -1e9) < 0.5:
+            return
+        self._tl_checked = now
+        for f, (idx, attempt) in list(inflight.items()):
+            st = self._started.get(int(idx[0]))
+            if st is None or now - st[0] <= self.time_limit or f.done():
+                continue
+            i, worker = int(idx[0]), st[1]
+            inflight.pop(f, None)
+            self._started.pop(i, None)
+            try:
+                self.client.cancel([f], force=True)
+            except Exception:
+                pass
+            msg = (f"TimeoutError: the realisation ran longer than the time limit of {self.time_limit:g} s "
+                   f"on {worker}; the worker was restarted")
+            self.writer.record(i, FAILED, None, None, msg, now - st[0], worker, time.time())
+            self.n_failed += 1
+            self.timed_out += 1
+            self.progress.update(0, 1)
+            try:
+                _kill_worker(self.client, worker)
+            except Exception as exc:
+                self.echo(f"warning: realisation {i} timed out but its worker {worker} could not be restarted "
+                          f"({type(exc).__name__}: {exc}); it may stay busy (time limits need nanny workers)")
 
     def _check_connection(self) -> None:
         """Raise when the scheduler has been unreachable for SCHEDULER_LOST_SECONDS."""
@@ -428,6 +502,8 @@ class _Driver:
         inflight: dict[Any, tuple[np.ndarray, int]] = {}
         ac = as_completed()
         idle = 0.001
+        if self.start_topic:
+            client.subscribe_topic(self.start_topic, self._on_start)
         try:
             while True:
                 limit = self.max_in_flight or max(4, 2 * self._nthreads())
@@ -465,6 +541,8 @@ class _Driver:
                                 inflight.pop(f, None)
                                 f.release()
                     for f in others:
+                        if f not in inflight:  # already settled (time limit)
+                            continue
                         if f.status not in ("error", "cancelled"):
                             # its result was lost with a worker after it finished: the scheduler
                             # recomputes it; wait for it again
@@ -486,14 +564,23 @@ class _Driver:
                     if self.build_error:
                         break
                     self._maybe_flush()
+                    if self.start_topic:
+                        self._check_time_limits(inflight)
                 else:
                     self._maybe_flush()
                     self._check_connection()
+                    if self.start_topic:
+                        self._check_time_limits(inflight)
                     self.progress.update(0, 0)  # "log" mode: a line every 30 s even while waiting
                     # back off while nothing completes (the driver shares the cores with workers)
                     idle = min(0.05, idle * 1.5)
                     time.sleep(idle)
         finally:
+            if self.start_topic and client.status == "running":
+                try:
+                    client.unsubscribe_topic(self.start_topic)
+                except Exception:
+                    pass
             if inflight and client.status == "running":
                 try:
                     client.cancel(list(inflight), force=True)
@@ -582,7 +669,8 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         progress: bool | str = False, target_rel_error: float | None = None, qoi: str | None = None,
         max_samples: int | None = None, *, batch_size: int | None = None, flush_interval: float = 0.5,
         max_attempts: int = 3, retries: int = 1, retry_failed: bool = False, chunk_size: int | None = None,
-        max_in_flight: int | None = None, echo: Callable[[str], None] | None = None):
+        max_in_flight: int | None = None, time_limit: float | None = None,
+        echo: Callable[[str], None] | None = None):
     """Run ``study`` into the zarr store ``store`` and return the store as an xarray Dataset.
 
     Parameters
@@ -620,6 +708,11 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         Dask ``retries=`` of each task (errors outside the model, which are caught).
     retry_failed
         On resume, run failed realisations again.
+    time_limit
+        Seconds a realisation may run; a longer one is recorded as failed (TimeoutError) and
+        its worker is restarted (needs nanny-managed workers: LocalCluster, `dask worker`
+        without --no-nanny, dask-jobqueue). Tasks then hold one realisation each. Not
+        enforced with ``scheduler="synchronous"``.
     """
     from uqdrill import __version__
 
@@ -638,6 +731,10 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
                              f"kept: {', '.join(study.qoi_names())}")
     elif qoi is not None or max_samples is not None:
         raise ValueError("qoi= and max_samples= belong to the stopping rule: give target_rel_error= too")
+    if time_limit is not None and not (isinstance(time_limit, (int, float)) and time_limit > 0):
+        raise ValueError(f"time_limit = {time_limit!r} must be a positive number of seconds")
+    if time_limit is not None and scheduler == "synchronous":
+        say("note: time_limit is not enforced with scheduler='synchronous'")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0):
         raise ValueError(f"workers = {workers!r} must be a positive integer")
     path = Path(store) if store is not None else _default_store(study)
@@ -676,7 +773,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
             say(f"running {study.name!r} on {desc} into {path}")
             driver = _Driver(study, info, client, batch_size=batch_size, flush_interval=flush_interval,
                              max_attempts=max_attempts, retries=retries, progress=progress, echo=say,
-                             max_in_flight=max_in_flight)
+                             max_in_flight=max_in_flight, time_limit=time_limit)
             checks = info.json_attr("stopping", [])
             batch_no = len(checks)
             while True:
