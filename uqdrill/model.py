@@ -42,7 +42,8 @@ def _settings(simulation: Mapping[str, Any]) -> dict:
             f"unknown simulation setting(s) {sorted(unknown)}; allowed: {', '.join(SIMULATION_KEYS)}"
         )
     s = {**DEFAULTS, **simulation}
-    s.setdefault("series_interval", max(s["output_interval"], s["t_end"] / 200.0))
+    # default: about 200 samples, on a multiple of the output interval
+    s.setdefault("series_interval", max(1, round(s["t_end"] / 200.0 / s["output_interval"])) * s["output_interval"])
     validate_arguments(s["t_end"], s["n_elements"], s["output_interval"], s["transient"], [])
     ratio = s["series_interval"] / s["output_interval"]
     if not (s["series_interval"] > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1):

@@ -116,3 +116,19 @@ def test_simulate_and_plot_commands(tmp_path):
 def test_simulate_command_rejects_bad_input(args, words):
     r = run_cli("simulate", *args)
     assert r.returncode != 0 and words in r.stderr
+
+
+def test_default_series_interval_is_a_multiple_of_the_output_interval():
+    for t_end in (1.5, 2.0, 0.37, 20.0):
+        grid = DrillstringModel.series_grid({"t_end": t_end, "n_elements": 10})
+        step = grid[1] - grid[0]
+        assert abs(step / 1e-3 - round(step / 1e-3)) < 1e-9 and grid[-1] <= t_end + 1e-12
+
+
+@pytest.mark.timeout(300)
+def test_last_step_stretched_onto_t_end_during_an_impact_does_not_stall():
+    # regression: a step stretched by < 1e-3 to land on t_end while a node entered the wall was
+    # rejected for contact forever (realisation 7 of studies/quick.py)
+    p = Parameters.preset("enoc2014", alpha_br=151.2020264113823, mu_fs=0.0005525133618873416)
+    ds = simulate(p, t_end=2.0, n_elements=40, transient=0.5, progress=False)
+    assert float(ds.time[-1]) == pytest.approx(2.0) and np.isfinite(float(ds.rop))

@@ -53,7 +53,8 @@ N_SI = 12
 D_FBR, D_TBR, D_UDBIT, D_TXDBIT, D_NCONT, D_MAXR = range(6)
 N_DG = 6
 
-STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NONFINITE = 0, 1, 2
+STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NONFINITE, STATUS_STUCK = 0, 1, 2, 3
+MAX_REJECTIONS_IN_A_ROW = 200
 
 
 # --------------------------------------------------------------------------- helpers
@@ -431,6 +432,7 @@ def run(
     n_out = t_out.size
     n_snap = t_snap.size
     t_end_tol = 1e-12 * max(1.0, t_stop)
+    rejected_in_a_row = 0
     while sf[S_T] < t_stop - t_end_tol:
         t = sf[S_T]
         dt = min(sf[S_DT], t_end - t)
@@ -531,12 +533,19 @@ def run(
             i = contact_nodes[j]
             if delta_prev[i] <= 0.0 and delta[i] > 0.0:
                 onset += 1
-        if onset > 0 and dt > dt_c * (1.0 + 1e-9):
+        # (the tolerance admits the last step stretched by up to 1e-3 to land on t_end)
+        if onset > 0 and dt > dt_c * (1.0 + 2e-3):
             si[I_REJ] += 1
             si[I_REJCONT] += 1
             sf[S_DT] = dt_c
             si[I_QUIET] = 0
+            rejected_in_a_row += 1
+            if rejected_in_a_row > MAX_REJECTIONS_IN_A_ROW:
+                sf[S_ERRT] = t
+                si[I_STATUS] = STATUS_STUCK
+                return STATUS_STUCK
             continue
+        rejected_in_a_row = 0
         # ---- accept the step
         t_new = t + dt
         fbr, tbr, udb, txb = dg[D_FBR], dg[D_TBR], dg[D_UDBIT], dg[D_TXDBIT]

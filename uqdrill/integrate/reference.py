@@ -199,6 +199,7 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
     fnorm = np.linalg.norm(fconst) + 1.0
     cn = o.cn
     eps_t = 1e-12 * max(1.0, t_stop)
+    rejected_in_a_row = 0
     # iteration-matrix state that lives for one call, like the kernel's local variables
     lag = {"Ainv": None, "dt_a": -1.0, "kg_new": True, "U": np.zeros((m, 0))}
     while sf[nk.S_T] < t_stop - eps_t:
@@ -259,12 +260,18 @@ def run(t_stop, t_end, sf, si, eta, etad, etadd, delta_prev, KG, Kr, Gr, fconst,
             continue
         new_contact = cn[(delta_prev[cn] <= 0.0) & (delta[cn] > 0.0)]
         onset = new_contact.size
-        if onset > 0 and dt > dt_c * (1 + 1e-9):
+        if onset > 0 and dt > dt_c * (1 + 2e-3):
             si[nk.I_REJ] += 1
             si[nk.I_REJCONT] += 1
             sf[nk.S_DT] = dt_c
             si[nk.I_QUIET] = 0
+            rejected_in_a_row += 1
+            if rejected_in_a_row > nk.MAX_REJECTIONS_IN_A_ROW:
+                sf[nk.S_ERRT] = t
+                si[nk.I_STATUS] = nk.STATUS_STUCK
+                return nk.STATUS_STUCK
             continue
+        rejected_in_a_row = 0
         t_new = t + dt
         _, _, pin = reaction_power(x, xd, a, prm, o)
         pbit = -(dg[nk.D_FBR] * dg[nk.D_UDBIT] + dg[nk.D_TBR] * dg[nk.D_TXDBIT])

@@ -139,6 +139,7 @@ class IntegrationResult:
 _CAUSES = {
     nk.STATUS_NOT_CONVERGED: "the Newmark iteration did not converge even at the minimum time step",
     nk.STATUS_NONFINITE: "the state became non-finite (diverging realisation)",
+    nk.STATUS_STUCK: "the step control made no progress (a step was rejected again and again)",
 }
 
 
