@@ -83,3 +83,13 @@ def test_modes_command_table_and_errors():
     assert r.returncode != 0 and "unknown parameter name 'nope'" in r.stderr
     r = run_cli("modes", "--elements", "1")
     assert r.returncode != 0 and "n_elements" in r.stderr
+
+
+def test_basis_is_deterministic():
+    # ARPACK starts from a random vector by default; the basis (and, through the chaotic
+    # dynamics, every result) must not depend on it
+    a = reduced_basis(assemble(Parameters.preset("enoc2014"), 500))
+    b = reduced_basis(assemble(Parameters.preset("enoc2014"), 500))
+    np.testing.assert_array_equal(a.Phi, b.Phi)
+    big = np.argmax(np.abs(a.Phi), axis=0)
+    assert np.all(a.Phi[big, np.arange(a.size)] > 0)

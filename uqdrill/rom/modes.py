@@ -113,8 +113,11 @@ def _eig_lowest(K: sp.spmatrix, M: sp.spmatrix, f_max_hz: float, k_min: int, sig
     lu = sla.splu((Kc - sigma * Mc).tocsc())
     OPinv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=float)
     k = min(max(k_min, 12), n - 2)
+    # a fixed starting vector: ARPACK's default is random, which makes the basis (signs,
+    # rounding) differ from run to run and, through the chaotic dynamics, the results too
+    v0 = np.random.default_rng(20140701).standard_normal(n)
     while True:
-        lam, vec = sla.eigsh(Kc, k=k, M=Mc, sigma=sigma, OPinv=OPinv, which="LM")
+        lam, vec = sla.eigsh(Kc, k=k, M=Mc, sigma=sigma, OPinv=OPinv, which="LM", v0=v0)
         order = np.argsort(lam)
         lam, vec = lam[order], vec[:, order]
         if lam[-1] > lam_max or k >= n - 2:
@@ -164,9 +167,11 @@ def compute_modes(
     lam, vec = lam[order], vec[:, order]
     shapes = np.zeros((fe.n_dof, lam.size))
     shapes[free, :] = vec
-    # mass normalisation on the global M
+    # mass normalisation on the global M, and a sign convention (largest entry positive)
     mnorm = np.sqrt(np.einsum("ij,ij->j", shapes, fe.M @ shapes))
     shapes /= mnorm
+    big = np.argmax(np.abs(shapes), axis=0)
+    shapes *= np.sign(shapes[big, np.arange(shapes.shape[1])])
     modes = classify(fe, shapes, lam, rigid_tol_hz)
     return ModalAnalysis(fe=fe, bc=bc, modes=modes, shapes=shapes, eigenvalues=lam)
 
