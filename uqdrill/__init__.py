@@ -31,7 +31,7 @@ def __getattr__(name):
         import importlib
 
         return importlib.import_module(".stats", __name__)
-    if name in ("DrillstringModel", "build_model"):
+    if name == "DrillstringModel":
         from . import model as _m
 
         return getattr(_m, name)

@@ -19,11 +19,11 @@ from typing import Iterable, Mapping
 import numpy as np
 import xarray as xr
 
-from .forces import bit_force, bit_regularisation
+from .forces import bit_force, bit_torque
 from .integrate.solver import IntegrationResult, SimulationError, SolverSettings, integrate
 from .params import Parameters
 from .rom.basis import Bands, ReducedBasis, cached_reduced_basis
-from .rom.operators import ReducedOperators, build_operators
+from .rom.operators import ReducedOperators, build_operators, reaction_at_origin
 
 __all__ = ["simulate", "SimulationError", "SolverSettings", "PAPER_SNAPSHOTS", "QOI_NAMES", "QOI_UNITS"]
 
@@ -158,15 +158,13 @@ def simulate(
 
 # --------------------------------------------------------------------------- results
 def _reactions(ops: ReducedOperators, params: Parameters, res: IntegrationResult):
-    c = params.c
     g = ops.gp_first
     vp = res.eta[:, ops.gp_v.cols] @ ops.gp_v.mat[g].T
     wp = res.eta[:, ops.gp_w.cols] @ ops.gp_w.mat[g].T
-    nl = ops.gp_first_dNu0 * (0.5 * (vp**2 + wp**2)) @ ops.gp_EAw[g]
-    acc = res.etadd + c * res.etad
-    ru = c * ops.re_lift_u * params.v0 + acc @ ops.re_Mu + res.eta @ ops.re_Ku + nl
-    rt = c * ops.re_lift_t * params.omega + acc @ ops.re_Mt + res.eta @ ops.re_Kt
-    return ru, rt
+    return reaction_at_origin(
+        res.eta, res.etad, res.etadd, params.c, params.v0, params.omega, ops.re_lift_u, ops.re_lift_t,
+        ops.re_Mu, ops.re_Ku, ops.re_Mt, ops.re_Kt, vp, wp, ops.gp_EAw[g], ops.gp_first_dNu0,
+    )
 
 
 def _nodal(block, eta):
@@ -182,8 +180,7 @@ def to_dataset(res: IntegrationResult, model: Drillstring, params: Parameters, s
     udb = params.v0 + res.etad @ ops.bit_u
     txdb = params.omega + res.etad @ ops.bit_tx
     fbr, _ = bit_force(udb, params.gamma_br, params.alpha_br, params.bit_velocity_eps)
-    xi, _ = bit_regularisation(txdb, params.bit_regularisation)
-    tbr = params.mu_br * fbr * xi
+    tbr = bit_torque(fbr, txdb, params.mu_br, params.bit_regularisation)
     ru, rt = _reactions(ops, params, res)
     mid = ops.mid_node
     v_all = _nodal(ops.nd_v, res.eta)  # (n_out, n_nodes)

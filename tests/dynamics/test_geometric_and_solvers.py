@@ -9,13 +9,12 @@ import scipy.linalg
 from uqdrill import Parameters
 from uqdrill.fe import assemble, dof
 from uqdrill.integrate import newmark as nk
-from uqdrill.integrate import reference as ref
 from uqdrill.integrate.solver import SimulationError, SolverSettings, integrate
-from uqdrill.rom import Bands, compute_modes, reduced_basis
+from uqdrill.rom import Bands, reduced_basis
 from uqdrill.rom.operators import build_operators
 from uqdrill.simulation import simulate
 
-from dyn_helpers import QUIET, model
+from dyn_helpers import model
 
 PINNED_PINNED = [(0, "u"), (0, "theta_x"), (0, "v"), (0, "w"), (-1, "v"), (-1, "w")]
 

@@ -1,4 +1,4 @@
-"""Wall shock (Hunt-Crossley, ENOC 2014 Eq. 2) and Coulomb torsional friction (Eq. 3)."""
+"""Wall shock (Hunt-Crossley, ENOC 2014 Eq. 2)."""
 
 from __future__ import annotations
 
@@ -20,12 +20,3 @@ def hunt_crossley(v, w, vd, wd, gap: float, k1: float, k2: float, c: float):
     dpos = np.where(on, d, 0.0)
     fm = np.where(on, np.maximum(k1 * dpos + k2 * dpos**3 + c * dpos**3 * dd, 0.0), 0.0)
     return -fm * v / rs, -fm * w / rs, fm, d
-
-
-def friction_torque(fm, theta_x_dot, mu: float, r_bh: float, eps: float, sign: str = "dissipative"):
-    """T_FS = -mu |F_FS| R_bh sgn_eps(theta_x_dot), sgn_eps = tanh(w / eps).
-
-    sign="as_printed" flips it (ENOC Eq. 3 with F_FS < 0 as printed drives the rotation).
-    """
-    s = 1.0 if sign == "dissipative" else -1.0
-    return -s * mu * np.abs(fm) * r_bh * np.tanh(np.asarray(theta_x_dot, dtype=float) / eps)

@@ -73,14 +73,6 @@ def _add(F, M, cols, i, v):
 
 
 @njit(cache=True)
-def _add_outer(T, Ma, ca, ia, Mb, cb, ib, v):
-    for k in range(ca.size):
-        a = v * Ma[ia, k]
-        for l in range(cb.size):
-            T[ca[k], cb[l]] += a * Mb[ib, l]
-
-
-@njit(cache=True)
 def bit_regularisation(w, kind):
     """xi(w) and xi'(w): Ritto et al. 2009 tanh(w) + 2w/(1+w^2) (kind 0) or tanh(w) (kind 1)."""
     th = math.tanh(w)

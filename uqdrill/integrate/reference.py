@@ -12,7 +12,12 @@ import math
 
 import numpy as np
 
+from ..forces import bit_force as _bit_force
+from ..forces import bit_regularisation as _bit_regularisation
+from ..rom.operators import reaction_at_origin
 from . import newmark as nk
+
+BIT_REGULARISATIONS = ("ritto2009", "tanh")  # kernel codes 0, 1
 
 
 def _full(M, cols, m):
@@ -50,26 +55,6 @@ def geometric_tangent(eta, o: _Ops):
     K = de.T @ (o.EAw[:, None] * de) - o.Bu.T @ (o.EAw[:, None] * o.Bu)
     K += o.Bv.T @ ((o.EAw * eps)[:, None] * o.Bv) + o.Bw.T @ ((o.EAw * eps)[:, None] * o.Bw)
     return K
-
-
-def bit_force(ud, gamma, alpha, eps):
-    if ud <= 0.0:
-        return 0.0, 0.0
-    e = math.exp(-alpha * ud)
-    f, df = gamma * (e - 1.0), -gamma * alpha * e
-    if eps > 0.0 and ud < eps:
-        s = ud / eps
-        sm, dsm = s * s * (3 - 2 * s), 6 * s * (1 - s) / eps
-        return f * sm, df * sm + f * dsm
-    return f, df
-
-
-def bit_regularisation(w, kind):
-    th = math.tanh(w)
-    if kind == 0:
-        d = 1.0 + w * w
-        return th + 2 * w / d, 1 - th * th + 2 * (1 - w * w) / d**2
-    return th, 1 - th * th
 
 
 def local_forces(eta, etad, prm, o: _Ops, want_tangent):
@@ -120,8 +105,8 @@ def local_forces(eta, etad, prm, o: _Ops, want_tangent):
     # bit
     ud = prm[nk.P_V0] + o.bu @ etad
     txb = om + o.btx @ etad
-    fbr, dfbr = bit_force(ud, prm[nk.P_GBR], prm[nk.P_ABR], prm[nk.P_BITEPS])
-    xi, dxi = bit_regularisation(txb, int(prm[nk.P_BITREG]))
+    fbr, dfbr = (float(v) for v in _bit_force(ud, prm[nk.P_GBR], prm[nk.P_ABR], prm[nk.P_BITEPS]))
+    xi, dxi = (float(v) for v in _bit_regularisation(txb, BIT_REGULARISATIONS[int(prm[nk.P_BITREG])]))
     mubr = prm[nk.P_MUBR]
     tbr = mubr * fbr * xi
     F += o.bu * fbr + o.btx * tbr
@@ -155,12 +140,12 @@ def low_rank_tangent(dt, beta, gam, tan, o: _Ops):
 
 
 def reaction_power(eta, etad, a, prm, o: _Ops):
-    re_Mu, re_Ku, re_Mt, re_Kt = o.re
-    c, v0, om = prm[nk.P_C], prm[nk.P_V0], prm[nk.P_OMEGA]
+    v0, om = prm[nk.P_V0], prm[nk.P_OMEGA]
     g = o.gp_first
-    s = 0.5 * ((o.Bv[g] @ eta) ** 2 + (o.Bw[g] @ eta) ** 2)
-    ru = c * prm[nk.P_LIFTU] * v0 + re_Mu @ (a + c * etad) + re_Ku @ eta + prm[nk.P_DNU0] * np.sum(o.EAw[g] * s)
-    rt = c * prm[nk.P_LIFTT] * om + re_Mt @ (a + c * etad) + re_Kt @ eta
+    ru, rt = reaction_at_origin(
+        eta, etad, a, prm[nk.P_C], v0, om, prm[nk.P_LIFTU], prm[nk.P_LIFTT], *o.re,
+        o.Bv[g] @ eta, o.Bw[g] @ eta, o.EAw[g], prm[nk.P_DNU0],
+    )
     return ru, rt, ru * v0 + rt * om
 
 

@@ -9,11 +9,10 @@ difference with the paper's 56).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..fe.assembly import FEModel, assemble
 from ..fe.boundary import constrained_dofs

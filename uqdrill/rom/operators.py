@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fe.assembly import dof
-from ..fe.element import U, V, W, TX, TY, TZ, gauss_points, interpolation
+from ..fe.element import U, V, W, gauss_points, interpolation
 from ..params import Parameters
 from .basis import ReducedBasis
 
@@ -88,6 +88,19 @@ class ReducedOperators:
         return self.node_x.size
 
 
+def reaction_at_origin(eta, etad, etadd, c, v0, omega, lift_u, lift_t, re_Mu, re_Ku, re_Mt, re_Kt, vp0, wp0, EAw0, dNu0):
+    """Axial reaction force and torque at x = 0 (drive on string); arrays may carry a leading time axis.
+
+    Rows of M and K at the constrained u and theta_x of node 0 (with the damping of the lifted
+    rigid motion), plus the geometric force of element 0 from the slopes vp0, wp0 at its Gauss points.
+    """
+    acc = etadd + c * etad
+    nl = dNu0 * (0.5 * (vp0**2 + wp0**2)) @ EAw0
+    ru = c * lift_u * v0 + acc @ re_Mu + eta @ re_Ku + nl
+    rt = c * lift_t * omega + acc @ re_Mt + eta @ re_Kt
+    return ru, rt
+
+
 def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -> ReducedOperators:
     """Reduced operators of `rb` for the force-side parameters `params`.
 
@@ -127,11 +140,8 @@ def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -
     lift_v[dof(nodes, "u")] = params.v0
     lift_v[dof(nodes, "theta_x")] = params.omega
     M = fe.M
-    g_scale = 1.0
-    # fe was assembled with the structural gravity of rb.fe.params; rescale if g differs
-    if fe.params.g > 0:
-        g_scale = params.g / fe.params.g
-    f_const = g_scale * rb.f_gravity - params.c * (Phi.T @ (M @ lift_v))
+    # gravity comes with the basis (g and its direction are structural parameters)
+    f_const = rb.f_gravity - params.c * (Phi.T @ (M @ lift_v))
 
     u0, t0 = int(dof(0, "u")), int(dof(0, "theta_x"))
     Mrow_u = M[u0].toarray().ravel()
