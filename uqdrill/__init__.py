@@ -19,10 +19,10 @@ __all__ = ["Parameters", "__version__"]
 
 def __getattr__(name):
     # Lazy imports keep `import uqdrill` cheap (no numba compile, no dask start-up).
-    if name == "simulate":
-        from .simulation import simulate
+    if name in ("simulate", "run_simulation"):
+        from . import simulation as _s
 
-        return simulate
+        return getattr(_s, name)
     if name in ("Study",):
         from .study import Study
 
