@@ -21,9 +21,12 @@ def open_run(path: str | Path) -> xr.Dataset:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"simulation result {str(path)!r} does not exist")
-    if path.suffix == ".nc":
-        return xr.open_dataset(path)
-    return xr.open_zarr(path, consolidated=False)
+    try:
+        if path.suffix == ".nc":
+            return xr.open_dataset(path)
+        return xr.open_zarr(path, consolidated=False)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"cannot read {str(path)!r} as a simulation (.zarr or .nc): {type(exc).__name__}: {exc}") from None
 
 
 def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:

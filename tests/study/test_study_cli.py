@@ -148,13 +148,15 @@ def test_sigkill_of_the_driver_then_resume_gives_the_uninterrupted_store(tmp_pat
     assert np.isnan(y[st == 0]).all()
     done_before = (st == 1).copy()
     fin_before = g["finished_at"][:]
-    assert main(["status", str(store)]) == 0  # the killed run looks like a running one: rate and ETA
+    assert main(["status", str(store)]) == 0  # the lock of the killed driver tells it is gone
     out = capsys.readouterr().out
-    assert "running (or its driver was killed)" in out and "ETA" in out and f"ok       {int((st == 1).sum()):>8}" in out
+    assert "its driver is gone (killed?)" in out and "not running on this host" in out, out
+    assert f"ok       {int((st == 1).sum()):>8}" in out and "ETA" not in out
     r = procs.start(cmd + ["--resume"], cwd=str(tmp_path))
     assert r.wait(timeout=120) == 0, r.stderr.read().decode()
     err = r.stderr.read().decode()
     assert f"{int(done_before.sum())} realisations already finished" in err
+    assert "took over the lock" in err and "its driver is gone" in err
     _assert_same_as_uninterrupted(store, study_file, tmp_path, monkeypatch)
     # finished realisations were not recomputed
     fin_after = zarr.open_group(store, mode="r")["finished_at"][:]

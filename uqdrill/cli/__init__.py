@@ -42,11 +42,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
-        print(f"uqdrill {args.command}: error: {exc}", file=sys.stderr)
+        print(f"uqdrill {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # disk full, read-only file system, permissions, ...
+        what = exc.strerror or str(exc) or type(exc).__name__
+        where = f": {exc.filename}" if getattr(exc, "filename", None) else ""
+        print(f"uqdrill {args.command}: error: {type(exc).__name__}: {what}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"uqdrill {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message on one line (a study-file syntax error keeps its indented source lines)."""
+    text = str(exc) or type(exc).__name__
+    return text if "\n    " in text else " ".join(text.split("\n"))
 
 
 if __name__ == "__main__":  # pragma: no cover

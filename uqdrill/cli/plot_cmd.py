@@ -15,7 +15,15 @@ def register(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..plots import open_run, plot_run
 
-    files = plot_run(open_run(args.run), args.out)
+    ds = open_run(args.run)
+    if "uqdrill_study_hash" in ds.attrs:
+        raise ValueError(f"{args.run!r} is a study store (written by `uqdrill run`), not a simulation; use "
+                         f"`uqdrill report {args.run}` for its figures")
+    missing = [k for k in ("time", "bit_displacement", "bit_velocity") if k not in ds.variables]
+    if missing:
+        raise ValueError(f"{args.run!r} is not a simulation written by `uqdrill simulate --out` (it has no "
+                         f"{', '.join(missing)})")
+    files = plot_run(ds, args.out)
     for f in files:
         print(f)
     return 0

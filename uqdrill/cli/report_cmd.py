@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 
@@ -11,9 +12,12 @@ def _threshold(text: str) -> tuple[str, float]:
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
     try:
-        return name, float(val)
+        v = float(val)
     except ValueError:
         raise argparse.ArgumentTypeError(f"threshold of {name!r} is not a number: {val!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"threshold of {name!r} must be a finite number, got {val!r}")
+    return name, v
 
 
 def _unit_interval(text: str) -> float:
@@ -57,16 +61,24 @@ def run(args) -> int:
     thresholds: dict[str, list[float]] = {}
     for name, val in args.threshold:
         thresholds.setdefault(name, []).append(val)
-    res = build_report(
-        args.store,
-        args.out,
-        args.qoi,
-        level=args.level,
-        target_rel_error=args.target_rel_error,
-        thresholds=thresholds,
-        bootstrap=not args.no_bootstrap,
-        n_resamples=args.n_resamples,
-    )
+    try:
+        res = build_report(
+            args.store,
+            args.out,
+            args.qoi,
+            level=args.level,
+            target_rel_error=args.target_rel_error,
+            thresholds=thresholds,
+            bootstrap=not args.no_bootstrap,
+            n_resamples=args.n_resamples,
+        )
+    except Exception as exc:
+        from uqdrill.store.verify import damage_error
+
+        err = damage_error(exc, args.store)
+        if err is None:
+            raise
+        raise err from None
     s = res["summary"]
     a = s["accounting"]
     fr = a["failure_rate"]

@@ -14,9 +14,12 @@ every realisation to a zarr store (default results/<study name>.zarr). By defaul
 LocalCluster with one single-threaded worker process per core is started on 127.0.0.1.
 
 An existing store is never overwritten: --resume continues it (finished realisations are
-kept, inputs are read back, not regenerated), --n-samples N extends it to N realisations
-consistently with the sampling rule. A store made by another study is refused.
-Ctrl-C (or SIGTERM) stops cleanly and keeps every finished realisation.
+kept, inputs are read back, not regenerated, damaged chunks are found and run again),
+--n-samples N extends it to N realisations consistently with the sampling rule. A store
+made by another study is refused, and so is one made by other code (the study file, a local
+module it imports, the uqdrill physics) unless --accept-code-change. One driver per store:
+a second one is refused while the first runs. Ctrl-C (or SIGTERM) stops cleanly and keeps
+every finished realisation; so does the watchdog when nothing progresses (--watchdog).
 """
 
 EPILOG = """\
@@ -60,6 +63,14 @@ def register(subparsers) -> None:
                    help="fail a realisation that runs longer (TimeoutError) and restart its worker")
     p.add_argument("--batch-size", metavar="K", type=int,
                    help="realisations per Dask task (default adaptive, ~0.25 s tasks)")
+    p.add_argument("--watchdog", metavar="SECONDS", type=float,
+                   help="stop (resumable) after SECONDS without progress: no result and no realisation running "
+                        "on a live worker (default: the cluster profile's, else 120; 0: never)")
+    p.add_argument("--accept-code-change", action="store_true",
+                   help="continue a store although the code behind its numbers changed (recorded in its run "
+                        "history); without it such a store is refused, naming what changed")
+    p.add_argument("--no-verify", action="store_true",
+                   help="continue a store without reading every chunk back first (large stores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar / progress lines")
     p.set_defaults(func=main)
 
@@ -77,8 +88,12 @@ def main(args) -> int:
         raise ValueError("--target-rel-error needs --qoi NAME")
     for flag in ("n_samples", "workers", "max_samples", "batch_size", "time_limit"):
         v = getattr(args, flag)
-        if v is not None and v <= 0:
+        if v is not None and not v > 0:
             raise ValueError(f"--{flag.replace('_', '-')} must be positive, got {v}")
+    if args.watchdog is not None and not (args.watchdog >= 0 and args.watchdog != float("inf")):
+        raise ValueError(f"--watchdog must be a number of seconds >= 0 (0: no watchdog), got {args.watchdog}")
+    if args.store is not None and not args.store.strip():
+        raise ValueError("--store is empty: give a store path (or leave --store out for results/<study name>.zarr)")
     if args.scheduler is not None and args.workers is not None:
         raise ValueError("--workers applies to the local cluster or a --cluster profile, not to an existing "
                          "--scheduler (scale that cluster itself)")
@@ -94,6 +109,7 @@ def main(args) -> int:
         progress = False
     else:
         progress = True if sys.stderr.isatty() else "log"
+    from uqdrill.study.driver import WatchdogStop
     from uqdrill.study.runner import default_store_path, run
 
     store = args.store or str(default_store_path(study))
@@ -106,9 +122,11 @@ def main(args) -> int:
                  resume=args.resume, n_samples=args.n_samples, progress=progress,
                  target_rel_error=args.target_rel_error, qoi=args.qoi, max_samples=args.max_samples,
                  batch_size=args.batch_size, retry_failed=args.retry_failed, time_limit=args.time_limit,
+                 watchdog=args.watchdog, accept_code_change=args.accept_code_change, verify=not args.no_verify,
                  echo=echo)
-    except KeyboardInterrupt:
-        _summary(store, echo, interrupted=True, study_path=args.study)
+    except (KeyboardInterrupt, WatchdogStop) as exc:
+        _summary(store, echo, interrupted=True, study_path=args.study,
+                 how="stopped" if isinstance(exc, WatchdogStop) else "interrupted")
         raise
     finally:
         if old is not None:
@@ -118,7 +136,7 @@ def main(args) -> int:
     return 0
 
 
-def _summary(store: str, echo, interrupted: bool, study_path: str) -> None:
+def _summary(store: str, echo, interrupted: bool, study_path: str, how: str = "interrupted") -> None:
     from pathlib import Path
 
     from uqdrill.store.status import status
@@ -131,7 +149,7 @@ def _summary(store: str, echo, interrupted: bool, study_path: str) -> None:
         return
     c = st["counts"]
     n = st["n"]
-    line = (f"{'interrupted' if interrupted else 'done'}: {n} realisations: {c['ok']} ok, {c['failed']} failed"
+    line = (f"{how if interrupted else 'done'}: {n} realisations: {c['ok']} ok, {c['failed']} failed"
             f" ({100 * c['failed'] / n if n else 0:.1f} %), {c['pending']} pending; store {store}")
     echo(line)
     for msg, k in list(st["errors"].items())[:3]:

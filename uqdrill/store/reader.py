@@ -52,6 +52,11 @@ def open_store(path: str | Path) -> xr.Dataset:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"store not found: {p}")
+    txn = _pending_transaction(p)
+    if txn:
+        raise ValueError(f"{p} has an unfinished extension (from {txn.get('n_from')} to {txn.get('n_to')} "
+                         "realisations: under way, or interrupted); the next `uqdrill run STUDY.py --resume` rolls "
+                         "an interrupted one back. Read it once the driver is done")
     try:
         ds = xr.open_zarr(p, consolidated=False)
     except Exception as exc:  # zarr raises several types for a non-store
@@ -62,6 +67,16 @@ def open_store(path: str | Path) -> xr.Dataset:
             f"'{REALIZATION}' dimension (see docs/store-format.md)"
         )
     return ds
+
+
+def _pending_transaction(p: Path) -> dict | None:
+    import json
+
+    try:
+        attrs = json.loads((p / "zarr.json").read_text()).get("attributes", {})
+    except (OSError, ValueError, AttributeError):
+        return None
+    return json_attr(attrs, Attr.TRANSACTION)
 
 
 def load_columns(ds: xr.Dataset, names: list[str] | None = None) -> xr.Dataset:

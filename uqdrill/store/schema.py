@@ -21,6 +21,7 @@ import numpy as np
 
 __all__ = [
     "FORMAT_VERSION",
+    "LOCK_GROUP",
     "REALIZATION",
     "Status",
     "Rule",
@@ -38,8 +39,13 @@ __all__ = [
     "Layout",
 ]
 
-#: Attribute ``uqdrill_store_format`` of every store written by this version.
-FORMAT_VERSION = 1
+#: Attribute ``uqdrill_store_format`` of every store written by this version. Format 2: every
+#: chunk carries a CRC-32C checksum and is written even when it equals the fill value; stores
+#: of format 1 are read, resumed and extended as they are (docs/store-format.md).
+FORMAT_VERSION = 2
+
+#: The group inside a store that holds its lock while a driver writes it (:mod:`uqdrill.store.lock`).
+LOCK_GROUP = "uqdrill_lock"
 
 #: The dimension along which realisations are stored (coordinate int64 0..N-1).
 REALIZATION = "realization"
@@ -167,6 +173,9 @@ class Attr:
     CREATED = "created"
     RUNS = "runs"  # JSON list: one record per `uqdrill run`
     STOPPING = "stopping"  # JSON list: the stopping-rule checks
+    CODE = "uqdrill_code"  # JSON: digests of the code that produces the numbers (format 2)
+    BLOCKS = "sample_blocks"  # JSON list of [start, stop] per sampling block (format 2)
+    TRANSACTION = "uqdrill_transaction"  # JSON: an extension under way (absent when committed)
 
 
 def json_attr(attrs: Mapping[str, Any], key: str, default: Any = None) -> Any:
@@ -204,6 +213,7 @@ class Layout:
     seed: int
     rule: str
     n_replicates: int
+    code_json: str = ""  # the study's code identity (uqdrill.study.code), JSON
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""
@@ -224,4 +234,5 @@ class Layout:
             Attr.CREATED: created,
             Attr.RUNS: "[]",
             Attr.STOPPING: "[]",
+            **({Attr.CODE: self.code_json} if self.code_json else {}),
         }

@@ -12,17 +12,20 @@ from typing import Any
 
 import numpy as np
 
+from .lock import describe_lock, is_stale, read_lock
 from .schema import Attr, Status
 from .writer import Store
 
-__all__ = ["status", "format_status", "format_check"]
+__all__ = ["status", "format_status", "format_check", "format_verify"]
 
 
-def status(path: str | Path) -> dict[str, Any]:
-    """Summary of a store: counts by status, failure rate, rate and ETA of the last run."""
+def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
+    """Summary of a store: counts by status, failure rate, rate and ETA of the last run, its lock;
+    with ``verify`` the damaged chunks (:func:`uqdrill.store.verify.verify`)."""
     store = Store.open(path, writable=False)
-    st = store.status()
-    fin = store.read("finished_at")
+    damaged: list[str] = []
+    st = _read_tolerant(store, "status", -1, damaged)
+    fin = _read_tolerant(store, "finished_at", np.nan, damaged)
     counts = {s.label: int(np.sum(st == s)) for s in Status}
     n = int(st.size)
     done = counts["ok"] + counts["failed"]
@@ -33,12 +36,17 @@ def status(path: str | Path) -> dict[str, Any]:
     eta = None
     active = False
     last_result = float(np.nanmax(fin)) if np.isfinite(fin).any() else None
+    lock = read_lock(store.path)
+    lock_info = None
+    if lock is not None:
+        stale, why = is_stale(lock)
+        lock_info = {"holder": describe_lock(lock), "stale": stale, "why": why}
     if last is not None:
         t0 = float(last.get("started_unix", math.nan))
         in_run = np.isfinite(fin) & (fin >= t0)
         k = int(in_run.sum())
         end = last.get("ended_unix")
-        active = end is None
+        active = end is None and not (lock_info and lock_info["stale"])
         t_end = float(end) if end is not None else (now if active else last_result or now)
         if k and t_end > t0:
             rate = k / (t_end - t0)
@@ -46,10 +54,24 @@ def status(path: str | Path) -> dict[str, Any]:
             eta = counts["pending"] / rate
     errors: dict[str, int] = {}
     if counts["failed"]:
-        for m in store.read("error")[st == Status.FAILED]:
+        for m in _read_tolerant(store, "error", "", damaged)[st == Status.FAILED]:
             first = str(m).splitlines()[0] if str(m) else "(no message)"
             errors[first] = errors.get(first, 0) + 1
     a = store.attrs
+    if store.transaction:
+        txn = store.transaction
+        lock_info = lock_info or {}
+        lock_info["transaction"] = (f"an extension from {txn.get('n_from')} to {txn.get('n_to')} realisations is "
+                                    + ("under way" if lock is not None and not lock_info.get("stale") else
+                                       "unfinished (interrupted): the next `uqdrill run --resume` rolls it back"))
+    verify_report = None
+    if verify:
+        from .verify import verify as verify_store
+
+        verify_report = verify_store(store).as_dict()
+        verify_report["rows_affected"] = sum(
+            min((c + 1) * store.chunk, store.n) - c * store.chunk
+            for c in sorted({d["chunk"][0] for d in verify_report["damage"] if d["rows"] is not None}))
     return {
         "path": str(store.path),
         "study": store.study_dict.get("name"),
@@ -68,7 +90,28 @@ def status(path: str | Path) -> dict[str, Any]:
         "last_result_unix": last_result,
         "errors": dict(sorted(errors.items(), key=lambda kv: -kv[1])),
         "stopping": store.json_attr(Attr.STOPPING, []),
+        "format": store.format,
+        "unreadable": damaged,
+        "lock": lock_info,
+        **({"verify": verify_report} if verify_report is not None else {}),
     }
+
+
+def _read_tolerant(store: Store, name: str, fill, damaged: list[str]) -> np.ndarray:
+    """Every committed row of ``name``; the rows of a chunk that cannot be read hold ``fill``."""
+    try:
+        return store.read(name)
+    except Exception:
+        pass
+    parts = []
+    for c in range(math.ceil(store.n / store.chunk)):
+        sl = store._bounds(c)
+        try:
+            parts.append(np.asarray(store.read(name, sl)))
+        except Exception:
+            damaged.append(f"{name} realisations {sl.start}-{sl.stop - 1}")
+            parts.append(np.full(sl.stop - sl.start, fill, dtype=object if isinstance(fill, str) else None))
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _fmt_duration(s: float | None) -> str:
@@ -95,12 +138,28 @@ def format_status(st: dict[str, Any]) -> str:
         f"pending  {c['pending']:>8}  {pct(c['pending']):5.1f} %",
     ]
     last = st["last_run"]
+    lock = st.get("lock") or {}
     if last:
-        state = "running (or its driver was killed)" if st["running"] else f"ended: {last.get('outcome', '?')}"
+        if last.get("ended_unix") is not None:
+            state = f"ended: {last.get('outcome', '?')}"
+        elif lock.get("holder") and not lock.get("stale"):
+            state = "running"
+        elif lock.get("holder"):
+            state = "its driver is gone (killed?); continue with --resume"
+        else:
+            state = "running (or its driver was killed)"
         lines.append(f"last run started {last.get('started', '?')}, {last.get('workers', '?')} worker thread(s), {state}")
         if st["last_result_unix"]:
             ago = time.time() - st["last_result_unix"]
             lines.append(f"last result {_fmt_duration(ago)} ago")
+    if st.get("unreadable"):
+        lines.append(f"damaged  unreadable chunks ({', '.join(st['unreadable'][:4])}"
+                     + (" ..." if len(st["unreadable"]) > 4 else "") + "): see `uqdrill status --verify`")
+    if lock.get("holder"):
+        lines.append(f"lock     {lock['holder']}" + (f" - stale: {lock['why']}; the next run takes it over"
+                                                     if lock.get("stale") else ""))
+    if lock.get("transaction"):
+        lines.append(f"note     {lock['transaction']}")
     rate = st["rate"]
     lines.append(f"rate     {rate:.3g} realisations/s (last run)" if rate else "rate     -")
     if st["running"] and c["pending"]:
@@ -120,3 +179,21 @@ def format_check(b: dict[str, Any]) -> str:
     """One stored stopping-rule check (an entry of the ``stopping`` attribute) as a line."""
     return (f"N = {b['n']:>6} (ok {b['n_ok']}): mean {b['qoi']} = {b['mean']:.6g} +- {b['half_width']:.3g} "
             f"(95 %, rel {b['rel_half_width']:.3g}; target {b['target']:g}) -> {'met' if b['met'] else 'not met'}")
+
+
+def format_verify(v: dict[str, Any]) -> str:
+    """The lines of ``uqdrill status --verify``."""
+    head = (f"verify   read {v['chunks']} chunks of {v['arrays']} arrays in {v['seconds']:.2g} s (store format "
+            f"{v['format']}{', CRC-32C checksums' if v['format'] >= 2 else ', no checksums: only undecodable or missing chunks are found'})")
+    if v["ok"]:
+        return head + ": no damage"
+    lines = [head + f": {len(v['damage'])} damaged chunk(s)"]
+    for d in v["damage"][:20]:
+        where = f"realisations {d['rows'][0]}-{d['rows'][1] - 1}" if d["rows"] else "the whole coordinate"
+        what = "missing" if d["kind"] == "missing" else f"unreadable: {d['detail'][:120]}"
+        lines.append(f"  {d['name']} chunk {'.'.join(map(str, d['chunk']))} ({where}): {what}")
+    if len(v["damage"]) > 20:
+        lines.append(f"  ... and {len(v['damage']) - 20} more")
+    lines.append(f"`uqdrill run STUDY.py --resume --store {v['path']}` runs the {v.get('rows_affected', '?')} "
+                 "realisation(s) of the damaged chunks again")
+    return "\n".join(lines)

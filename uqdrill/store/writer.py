@@ -1,26 +1,55 @@
 """The study store as its one writer sees it: :class:`Store` (layout: docs/store-format.md).
 
-Only the driver writes. A store is created with xarray (``to_zarr(compute=False)``:
-metadata, coordinates and the inputs; result chunks are never written until a result
-arrives, so they read as their fill value). Results are then written with region
-writes on whole chunks along ``realization`` through zarr: the store keeps the chunks
-it is filling in memory and rewrites a whole chunk (every result variable, ``status``
-last) when it changed. zarr's LocalStore writes each chunk atomically (temporary file +
-rename), so a killed driver leaves every chunk either old or new.
+Only the driver writes, holding the store's lock (:mod:`uqdrill.store.lock`). Every change
+of the store's shape is a transaction:
+
+* **creation** builds the whole store in a directory next to it
+  (``.<name>.creating-<host>-<pid>-<token>``) and renames it into place: the rename is the
+  commit point, so a store either exists complete (born locked by its creator) or not at all;
+  the remains of a killed creation are removed by the next run;
+* **extension** first writes the attribute ``uqdrill_transaction`` (from, to), then resizes
+  every realisation array and writes the new inputs, then commits by rewriting the group
+  attributes once without it (and with the new ``sample_blocks``). A store opened with a
+  transaction pending reads as its committed size, and the next writer rolls the extension
+  back (:meth:`Store.recover`): shrinking the arrays deletes the new chunks.
+
+Results are written with region writes on whole chunks along ``realization``: the store
+keeps the chunks it is filling in memory and rewrites a whole chunk (every result variable,
+``status`` last) when it changed. zarr's LocalStore writes each chunk atomically (temporary
+file + rename), so a killed driver leaves every chunk either old or new. Chunks of stores of
+format 2 carry a CRC-32C checksum; :mod:`uqdrill.store.verify` reads them all back.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import platform
+import shutil
 import time
+import uuid
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-from .schema import FORMAT_VERSION, META, META_BY_NAME, REALIZATION, Attr, Layout, Role, Status, json_attr
+from . import faults
+from .errors import StoreError, StoreWriteError
+from .lock import creating_dir, remove_stale_siblings
+from .schema import (
+    FORMAT_VERSION,
+    META,
+    META_BY_NAME,
+    REALIZATION,
+    Attr,
+    Layout,
+    Role,
+    Status,
+    json_attr,
+)
 
-__all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS"]
+__all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS", "chunk_codecs", "writing"]
 
 _TARGET_CHUNK_BYTES = 2 * 2**20
 MAX_ERROR_CHARS = 4000
@@ -29,6 +58,8 @@ MAX_ERROR_CHARS = 4000
 _RESULT_META = ("error", "warning", "wall_time", "worker", "attempts", "finished_at", "status")
 #: meta variables a store of format 1 written before they existed may lack (read as their initial value)
 _OPTIONAL_META = ("warning",)
+#: meta variables that are not results: written whole at creation and at each extension
+_ROW_META = tuple(m.name for m in META if not m.is_result)
 
 
 def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:
@@ -40,6 +71,14 @@ def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:
     return 1 << (rows.bit_length() - 1)
 
 
+def chunk_codecs() -> tuple:
+    """The bytes-to-bytes codecs of every array of a new store: zstd, then a CRC-32C checksum
+    of the compressed chunk (format 2)."""
+    from zarr.codecs import Crc32cCodec, ZstdCodec
+
+    return (ZstdCodec(level=0), Crc32cCodec())
+
+
 def _dataset(layout: Layout, sample, chunk: int, version: str):
     """The xarray Dataset that creates the store (results as lazy fill values)."""
     import dask.array as da
@@ -49,18 +88,19 @@ def _dataset(layout: Layout, sample, chunk: int, version: str):
     units = layout.units
     coords: dict[str, Any] = {REALIZATION: (REALIZATION, np.arange(n, dtype=np.int64),
                                             {"long_name": "realisation index"})}
+    encoding: dict[str, dict] = {REALIZATION: {"chunks": (chunk,), "compressors": chunk_codecs()}}
     for s in layout.series.values():
         if s.dim not in coords:
             coords[s.dim] = (s.dim, np.asarray(s.grid, dtype=np.float64),
                              {"units": units[s.dim]} if units.get(s.dim) else {})
+            encoding[s.dim] = {"compressors": chunk_codecs()}
     data: dict[str, Any] = {}
-    encoding: dict[str, dict] = {REALIZATION: {"chunks": (chunk,)}}
 
     def add(name, dims, values, attrs, fill=True):
         if units.get(name) and "units" not in attrs:
             attrs = {**attrs, "units": units[name]}
         data[name] = (dims, values, attrs)
-        encoding[name] = {"chunks": (chunk,) + tuple(np.shape(values)[1:])}
+        encoding[name] = {"chunks": (chunk,) + tuple(np.shape(values)[1:]), "compressors": chunk_codecs()}
         if not fill:
             encoding[name]["fill_value"] = None
 
@@ -82,6 +122,7 @@ def _dataset(layout: Layout, sample, chunk: int, version: str):
             add(m.name, (REALIZATION,), _initial(m.name, n, sample), dict(m.attrs), fill=False)
     ds = xr.Dataset(data, coords=coords)
     ds.attrs.update(layout.attrs(chunk, version, time.strftime("%Y-%m-%dT%H:%M:%S%z")))
+    ds.attrs[Attr.BLOCKS] = json.dumps([[0, n]])
     return ds, encoding
 
 
@@ -93,22 +134,40 @@ def _initial(name: str, n: int, sample) -> np.ndarray:
     return m.full(n)
 
 
+def _os_message(exc: OSError) -> str:
+    text = exc.strerror or str(exc) or type(exc).__name__
+    return f"{text} ({exc.filename})" if getattr(exc, "filename", None) else text
+
+
+@contextlib.contextmanager
+def writing(what: str, after: str) -> Iterator[None]:
+    """Turn an OSError of a write (disk full, read-only file system) into a StoreWriteError."""
+    try:
+        yield
+    except OSError as exc:
+        raise StoreWriteError(f"{what} failed: {_os_message(exc)}; {after}", exc) from exc
+
+
+def _zarr_config():
+    """Every chunk is written, even one equal to the fill value (so that a missing chunk is damage)."""
+    import zarr
+
+    return zarr.config.set({"array.write_empty_chunks": True})
+
+
 class Store:
     """A study store: its layout and attributes, and the only way to write it.
 
-    ``Store.create`` writes a new store, ``Store.open`` opens an existing one;
-    ``extend`` grows it, ``record`` / ``add_attempt`` buffer results per chunk and
-    ``flush`` rewrites the changed chunks.
+    ``Store.create`` writes a new store, ``Store.open`` opens an existing one; ``recover``
+    rolls back an interrupted extension, ``extend`` grows the store, ``record`` /
+    ``add_attempt`` buffer results per chunk and ``flush`` rewrites the changed chunks;
+    ``reset_rows`` makes realisations pending again (damaged chunks).
     """
 
     def __init__(self, path: str | Path, *, writable: bool = True, max_buffer_bytes: int = 256 * 2**20):
-        import zarr
-
         self.path = Path(path)
-        try:
-            self.group = zarr.open_group(self.path, mode="r+" if writable else "r", zarr_format=3)
-        except Exception as exc:
-            raise ValueError(f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
+        self.writable = writable
+        self._open_group()
         a = dict(self.group.attrs)
         if Attr.STUDY_HASH not in a:
             raise ValueError(f"{self.path} is a zarr store but not a uqdrill study store "
@@ -117,6 +176,7 @@ class Store:
         if not isinstance(fmt, int) or fmt > FORMAT_VERSION:
             raise ValueError(f"{self.path} has store format {fmt!r}; this uqdrill reads format "
                              f"{FORMAT_VERSION} and older: upgrade uqdrill to continue it")
+        self.format = int(fmt)
         self.attrs = a
         self.study_hash: str = a[Attr.STUDY_HASH]
         self.study_dict: dict = json_attr(a, Attr.STUDY, {})
@@ -124,28 +184,91 @@ class Store:
         self.qoi_names: list[str] = json_attr(a, Attr.QOI_NAMES, [])
         self.series_names: list[str] = json_attr(a, Attr.SERIES_NAMES, [])
         self.chunk = int(a[Attr.CHUNK_SIZE])
-        self.n = int(self.group["status"].shape[0])
         present = set(self.group.array_keys())
+        if "status" not in present:
+            raise StoreError(f"{self.path} is a damaged study store: it has no 'status' array")
+        self.transaction: dict | None = json_attr(a, Attr.TRANSACTION)
+        # a pending extension: the store is its committed size until `recover` rolls it back
+        self.n = int(self.transaction["n_from"]) if self.transaction else int(self._arr("status").shape[0])
         self._result_vars = [*self.qoi_names, *self.series_names,
                              *(v for v in _RESULT_META if v in present or v not in _OPTIONAL_META)]
+        self._present = present
         self._bufs: dict[int, dict[str, np.ndarray]] = {}
         self._dirty: set[int] = set()  # chunks with new results
         self._soft: set[int] = set()  # chunks with only new attempt counts
         self._max_bytes = max_buffer_bytes
         self.rows_written = 0
         self.flushes = 0
+        self.lock = None  # the StoreLock held by the driver (checked at each flush)
+
+    def _open_group(self) -> None:
+        import zarr
+
+        try:
+            with _zarr_config():
+                self.group = zarr.open_group(self.path, mode="r+" if self.writable else "r", zarr_format=3)
+        except Exception as exc:
+            raise ValueError(f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
+        self._arrays: dict[str, Any] = {}
+
+    def _arr(self, name: str):
+        """The zarr array ``name``, opened to write every chunk (also those equal to the fill value)."""
+        a = self._arrays.get(name)
+        if a is None:
+            with _zarr_config():
+                a = self.group[name]
+            self._arrays[name] = a
+        return a
+
+    def realization_arrays(self) -> list[str]:
+        """Names of every array along ``realization`` (the coordinate included)."""
+        out = []
+        for name in sorted(self._present):
+            dims = self._arr(name).metadata.dimension_names
+            if dims and dims[0] == REALIZATION:
+                out.append(name)
+        return out
 
     # ------------------------------------------------------------ create / open
     @classmethod
-    def create(cls, path: str | Path, layout: Layout, sample, *, version: str, chunk: int | None = None) -> "Store":
+    def create(cls, path: str | Path, layout: Layout, sample, *, version: str, chunk: int | None = None,
+               lock=None, echo=None) -> "Store":
         """Create a new store holding the inputs of ``sample`` (rows 0..N-1); fails if it exists.
-        ``version``: the uqdrill version writing it (attribute ``uqdrill_version``)."""
+        ``version``: the uqdrill version writing it (attribute ``uqdrill_version``); ``lock``: a
+        :class:`~uqdrill.store.lock.StoreLock` the new store is born with."""
         path = Path(path)
+        if path.exists():
+            raise FileExistsError(f"store {str(path)!r} already exists")
         if chunk is None:
             chunk = default_chunk_size(len(s.grid) for s in layout.series.values())
-        ds, encoding = _dataset(layout, sample, chunk, version)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        ds.to_zarr(path, mode="w-", compute=False, consolidated=False, zarr_format=3, encoding=encoding)
+        with writing(f"creating the store {path}", "nothing was written; free space (or choose another "
+                                                    "--store) and run again"):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            remove_stale_siblings(path, "creating", echo)
+            tmp = creating_dir(path, uuid.uuid4().hex)
+            try:
+                with faults.phase("create"):
+                    ds, encoding = _dataset(layout, sample, chunk, version)
+                    ds.to_zarr(tmp, mode="w-", compute=False, consolidated=False, zarr_format=3, encoding=encoding,
+                               write_empty_chunks=True)
+                    if lock is not None:
+                        lock.write_into(tmp)
+                    faults.point("create.rename")
+                    try:
+                        os.rename(tmp, path)  # the commit point
+                    except OSError as exc:
+                        if path.exists():
+                            raise StoreError(f"store {str(path)!r} was created by another driver meanwhile; "
+                                             "use --resume to continue it") from None
+                        raise exc
+                    faults.point("create.renamed")
+            except BaseException:
+                if lock is not None:
+                    lock.held = False
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+        if lock is not None:
+            lock.held = True
         return cls(path)
 
     @classmethod
@@ -153,8 +276,9 @@ class Store:
         return cls(path, writable=writable)
 
     # ------------------------------------------------------------ reading
-    def read(self, name: str, sl: slice = slice(None)) -> np.ndarray:
-        return np.asarray(self.group[name][sl])
+    def read(self, name: str, sl: slice | None = None) -> np.ndarray:
+        """Rows ``sl`` (default: every committed row) of variable ``name``."""
+        return np.asarray(self._arr(name)[slice(0, self.n) if sl is None else sl])
 
     def status(self) -> np.ndarray:
         return self.read("status")
@@ -175,11 +299,25 @@ class Store:
 
     @property
     def series_lengths(self) -> dict[str, int]:
-        return {k: int(self.group[k].shape[1]) for k in self.series_names}
+        return {k: int(self._arr(k).shape[1]) for k in self.series_names}
 
     def last_block(self) -> int:
         """The most recent sampling block (0 at creation, +1 per extension; -1 for an empty store)."""
         return int(np.max(self.read("sample_block"))) if self.n else -1
+
+    def blocks(self) -> list[tuple[int, int]]:
+        """``(start, stop)`` of every sampling block, in block order (attribute ``sample_blocks``;
+        derived from ``sample_block`` for stores written before it existed)."""
+        listed = self.json_attr(Attr.BLOCKS)
+        if listed:
+            return [(int(a), int(b)) for a, b in listed]
+        sb = self.read("sample_block")
+        out = []
+        for b in range(int(sb.max()) + 1 if sb.size else 0):
+            rows = np.flatnonzero(sb == b)
+            if rows.size:
+                out.append((int(rows[0]), int(rows[-1]) + 1))
+        return out
 
     # ------------------------------------------------------------ attributes
     def json_attr(self, key: str, default: Any = None) -> Any:
@@ -189,36 +327,94 @@ class Store:
         self.set_attrs(**{key: json.dumps(value)})
 
     def set_attrs(self, **attrs: Any) -> None:
-        self.group.attrs.update(attrs)
-        self.attrs.update(attrs)
+        self._put_attrs(attrs)
 
-    # ------------------------------------------------------------ extension
+    def _put_attrs(self, changes: dict[str, Any], remove: Iterable[str] = ()) -> None:
+        """Rewrite the group attributes once (one atomic write of the group's zarr.json)."""
+        new = {k: v for k, v in self.attrs.items() if k not in set(remove)}
+        new.update(changes)
+        try:
+            with writing(f"writing the attributes of {self.path}",
+                          "free space and continue with --resume"):
+                self.group.attrs.put(new)
+        except BaseException:
+            self._open_group()  # zarr cleared its copy of the attributes before the failed write
+            raise
+        self.attrs = new
+
+    # ------------------------------------------------------------ transactions
+    def recover(self, echo=None) -> bool:
+        """Roll back an interrupted extension (needs the lock); True if there was one."""
+        txn = self.transaction
+        if not txn:
+            return False
+        n0, n1 = int(txn["n_from"]), int(txn["n_to"])
+        with faults.phase("recover"), writing(f"rolling back the interrupted extension of {self.path}",
+                                               "free space and run again"):
+            for name in self.realization_arrays():
+                arr = self._arr(name)
+                if arr.shape[0] != n0:
+                    arr.resize((n0,) + tuple(arr.shape[1:]))  # deletes the new chunks
+                    faults.point("recover.resized", name)
+            self._put_attrs({}, remove=[Attr.TRANSACTION])
+        self.transaction = None
+        self.n = n0
+        if echo is not None:
+            echo(f"rolled back an interrupted extension of {self.path} from {n0} to {n1} realisations "
+                 f"(started {txn.get('started', '?')} by pid {txn.get('pid', '?')} on {txn.get('host', '?')}); "
+                 f"the store has its {n0} realisations as before")
+        return True
+
     def extend(self, sample) -> None:
-        """Grow every realisation array to ``sample.stop`` rows and write the new inputs."""
+        """Grow every realisation array to ``sample.stop`` rows and write the new inputs (a
+        transaction: complete, or rolled back by :meth:`recover`)."""
+        if self.transaction:
+            raise StoreError(f"{self.path}: an interrupted extension must be rolled back first")
         self.flush(final=True)
         self._bufs.clear()
-        g = self.group
         n0, n1 = self.n, sample.stop
         if sample.start != n0:
             raise ValueError(f"extension must start at {n0}, got {sample.start}")
-        for name in g.array_keys():
-            arr = g[name]
-            dims = arr.metadata.dimension_names
-            if dims and dims[0] == REALIZATION:
-                arr.resize((n1,) + arr.shape[1:])
+        txn = {"op": "extend", "n_from": n0, "n_to": n1, "block": int(sample.block[0]) if len(sample.block) else 0,
+               "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "host": platform.node(), "pid": os.getpid()}
+        names = self.realization_arrays()
         # written in chunk-aligned pieces: the chunk that held the old end is rewritten whole
         lo = (n0 // self.chunk) * self.chunk
         keep = n0 - lo
 
         def write(name, new_values):
-            old = np.asarray(g[name][lo:n0])
-            g[name][lo:n1] = np.concatenate([old, np.asarray(new_values, dtype=old.dtype)]) if keep else new_values
+            arr = self._arr(name)
+            old = np.asarray(arr[lo:n0])
+            new_values = np.asarray(new_values, dtype=old.dtype if old.dtype != object else object)
+            arr[lo:n1] = np.concatenate([old, new_values]) if keep else new_values
+            faults.point("extend.written", name)
 
-        write(REALIZATION, np.arange(n0, n1, dtype=np.int64))
-        for j, name in enumerate(self.input_names):
-            write(name, sample.values[:, j])
-        for name in ("replicate", "sample_block", "status", "attempts"):
-            write(name, _initial(name, n1 - n0, sample))
+        with faults.phase("extend"), writing(
+                f"extending {self.path} from {n0} to {n1} realisations",
+                f"the store keeps its {n0} realisations (the next run rolls the extension back); free space "
+                "and run the same command again"):
+            self._put_attrs({Attr.TRANSACTION: json.dumps(txn)})
+            self.transaction = txn
+            try:
+                for name in names:
+                    arr = self._arr(name)
+                    arr.resize((n1,) + tuple(arr.shape[1:]))
+                    faults.point("extend.resized", name)
+                write(REALIZATION, np.arange(n0, n1, dtype=np.int64))
+                for j, name in enumerate(self.input_names):
+                    write(name, sample.values[:, j])
+                for name in _ROW_META:
+                    if name in self._present:
+                        write(name, _initial(name, n1 - n0, sample))
+                faults.point("extend.commit")
+                blocks = [list(b) for b in self.blocks()] + [[n0, n1]]
+                self._put_attrs({Attr.BLOCKS: json.dumps(blocks)}, remove=[Attr.TRANSACTION])  # the commit point
+            except BaseException:
+                with contextlib.suppress(BaseException):
+                    self.recover()  # at once if it can; else the next run does it
+                raise
+            self.transaction = None
+        faults.point("extend.committed")
         self.n = n1
 
     # ------------------------------------------------------------ results
@@ -231,7 +427,7 @@ class Store:
             sl = self._bounds(c)
             b = {}
             for v in self._result_vars:
-                a = np.asarray(self.group[v][sl])
+                a = np.asarray(self._arr(v)[sl])
                 b[v] = a.astype(object) if META_BY_NAME.get(v) and META_BY_NAME[v].dtype == "str" else a.copy()
             self._bufs[c] = b
         return b
@@ -271,15 +467,21 @@ class Store:
         returns the number of chunks written."""
         if not self._dirty and not (final and self._soft):
             return 0
+        if self.lock is not None:
+            self.lock.check()
         chunks = sorted(self._dirty | self._soft)
-        for c in chunks:
-            sl = self._bounds(c)
-            b = self._bufs[c]
-            for v in self._result_vars:  # status last
-                self.group[v][sl] = b[v]
-            self.rows_written += sl.stop - sl.start
-        self._dirty.clear()
-        self._soft.clear()
+        with faults.phase("flush"), writing(
+                f"writing results to {self.path}",
+                "the realisations written before are in the store; free space and continue with --resume"):
+            for c in chunks:
+                sl = self._bounds(c)
+                b = self._bufs[c]
+                for v in self._result_vars:  # status last
+                    faults.point("flush.write", f"{v}:{c}")
+                    self._arr(v)[sl] = b[v]
+                self._dirty.discard(c)
+                self._soft.discard(c)
+                self.rows_written += sl.stop - sl.start
         self.flushes += 1
         self._trim()
         return len(chunks)
@@ -291,3 +493,40 @@ class Store:
         for c in list(self._bufs):
             if c not in self._dirty and c not in self._soft:
                 del self._bufs[c]
+
+    # ------------------------------------------------------------ repairs (uqdrill.store.verify)
+    def reset_rows(self, c: int, rewrite: dict[str, np.ndarray] | None = None) -> None:
+        """Make every realisation of row chunk ``c`` pending again: ``status`` 0 first, then every
+        result variable rewritten empty (NaN, ""), ``attempts`` kept where readable. ``rewrite``:
+        regenerated values of damaged input-side arrays of the chunk (written before)."""
+        sl = self._bounds(c)
+        k = sl.stop - sl.start
+        self._bufs.pop(c, None)
+        self._dirty.discard(c)
+        self._soft.discard(c)
+        with faults.phase("repair"), writing(f"repairing {self.path}", "free space and run again"):
+            self._arr("status")[sl] = np.zeros(k, dtype=np.int8)
+            faults.point("repair.status", str(c))
+            for name, values in (rewrite or {}).items():
+                self._arr(name)[sl] = values
+            for v in self._result_vars:
+                if v == "status":
+                    continue
+                arr = self._arr(v)
+                shape = (k,) + tuple(arr.shape[1:])
+                if v == "attempts":
+                    try:
+                        values = np.asarray(arr[sl])
+                    except Exception:
+                        values = np.zeros(shape, dtype=np.int16)
+                elif arr.dtype.kind in "fc":
+                    values = np.full(shape, np.nan, dtype=arr.dtype)
+                else:
+                    values = np.full(shape, "", dtype=object)
+                arr[sl] = values
+                faults.point("repair.write", f"{v}:{c}")
+
+    def rewrite_coordinate(self, name: str, values: np.ndarray) -> None:
+        """Rewrite a grid coordinate (not along ``realization``) whole."""
+        with faults.phase("repair"), writing(f"repairing {self.path}", "free space and run again"):
+            self._arr(name)[:] = values

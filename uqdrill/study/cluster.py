@@ -12,6 +12,10 @@ arguments of the cluster class::
     scale: {...}        # optional: kwargs of cluster.scale(...), e.g. {jobs: 4}
     adapt: {...}        # optional: kwargs of cluster.adapt(...), e.g. {minimum_jobs: 1, maximum_jobs: 20}
     address: tcp://...  # type scheduler only: connect to a running scheduler
+    watchdog: 1800      # optional: seconds without progress before a run stops (job queues wait)
+
+What each shipped profile exposes on the network, and how to lock it down (TLS with
+``distributed.security.Security``, the cluster's interface, ssh host keys): docs/cluster.md.
 
 dask-jobqueue (SLURM, PBS) and asyncssh (SSH) are imported only when a profile needs them.
 """
@@ -43,7 +47,11 @@ def machine_workers() -> int:
 
 
 def local_cluster(n_workers: int | None = None, **overrides: Any):
-    """A LocalCluster sized to the machine: processes, one thread each, bound to 127.0.0.1."""
+    """A LocalCluster sized to the machine: processes, one thread each, bound to 127.0.0.1.
+
+    Its scheduler has ``allowed_failures=0``: a task whose worker dies is handed back to the
+    driver at once, which runs its realisations again alone and charges the death only to the
+    realisation that was running (:mod:`uqdrill.study.driver`)."""
     from distributed import LocalCluster
 
     kwargs: dict[str, Any] = dict(
@@ -54,7 +62,9 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
         dashboard_address="127.0.0.1:0",
         silence_logs=logging.ERROR,
     )
+    scheduler_kwargs = {"allowed_failures": 0, **(overrides.pop("scheduler_kwargs", None) or {})}
     kwargs.update(overrides)
+    kwargs["scheduler_kwargs"] = scheduler_kwargs
     if kwargs.get("memory_limit") is None:
         kwargs.pop("memory_limit", None)
     # Worker processes inherit an ignored SIGINT, so Ctrl-C in a terminal (sent to the whole
@@ -121,10 +131,14 @@ def load_profile(path: str | Path) -> dict[str, Any]:
     kind = data.get("type")
     if kind not in PROFILE_TYPES:
         raise ValueError(f"cluster profile {str(path)!r}: type {kind!r} is not one of {', '.join(PROFILE_TYPES)}")
-    unknown = set(data) - {"type", "cluster", "scale", "adapt", "address", "description"}
+    unknown = set(data) - {"type", "cluster", "scale", "adapt", "address", "description", "watchdog"}
     if unknown:
         raise ValueError(f"cluster profile {str(path)!r}: unknown key(s) {sorted(unknown)}; "
-                         "use type, cluster, scale, adapt, address, description")
+                         "use type, cluster, scale, adapt, address, description, watchdog")
+    w = data.get("watchdog")
+    if w is not None and (isinstance(w, bool) or not isinstance(w, (int, float)) or w < 0):
+        raise ValueError(f"cluster profile {str(path)!r}: watchdog = {w!r} must be a number of seconds >= 0 "
+                         "(0: no watchdog)")
     for key in ("cluster", "scale", "adapt"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise ValueError(f"cluster profile {str(path)!r}: {key!r} must be a mapping")
@@ -132,6 +146,24 @@ def load_profile(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"cluster profile {str(path)!r}: type scheduler needs an address (tcp://HOST:PORT)")
     data["_path"] = str(path)
     return data
+
+
+def _check_local_keywords(kwargs: dict[str, Any], path: str) -> None:
+    """Keywords of a local profile: LocalCluster's, or the worker/nanny options it passes on."""
+    import inspect
+
+    from distributed import LocalCluster, Nanny, Worker
+
+    from .inputs import suggest
+
+    known: set[str] = set()
+    for fn in (LocalCluster.__init__, Nanny.__init__, Worker.__init__):
+        known |= {p.name for p in inspect.signature(fn).parameters.values()
+                  if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    for k in kwargs:
+        if k not in known:
+            raise ValueError(f"cluster profile {path!r}: {k!r} is not a keyword of distributed.LocalCluster "
+                             f"(nor of its workers){suggest(k, sorted(known))}")
 
 
 def _need(module: str, kind: str, extra: str = "cluster"):
@@ -152,7 +184,13 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         return None, profile["address"]
     if kind == "local":
         n = kwargs.pop("n_workers", None)
-        return local_cluster(n_workers=workers or (None if n == "auto" else n), **kwargs), None
+        _check_local_keywords(kwargs, profile["_path"])
+        try:
+            return local_cluster(n_workers=workers or (None if n == "auto" else n), **kwargs), None
+        except (TypeError, RuntimeError) as exc:
+            cause = exc.__cause__ or exc
+            raise ValueError(f"cluster profile {profile['_path']!r}: the LocalCluster did not start: "
+                             f"{type(cause).__name__}: {cause}") from None
     if kind in ("slurm", "pbs"):
         jq = _need("dask_jobqueue", kind)
         cls = jq.SLURMCluster if kind == "slurm" else jq.PBSCluster

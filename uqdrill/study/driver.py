@@ -2,17 +2,34 @@
 
 The driver (this process) is the only writer of the store. It submits realisations in
 batches with a bounded number of tasks in flight (``as_completed``), records every result
-in the :class:`~uqdrill.store.Store` and flushes it at most every ``flush_interval``
-seconds. A task lost with a dead worker is resubmitted one realisation per task (bounded by
-``max_attempts``), then recorded as failed; with a time limit a realisation running longer
-is recorded as failed and its worker restarted; a scheduler unreachable for
-:data:`SCHEDULER_LOST_SECONDS` stops the run (everything finished is in the store).
+in the :class:`~uqdrill.store.Store` and flushes it at most every ``flush_interval`` seconds.
+
+On Dask it also watches the cluster:
+
+* **Lost workers.** A task of several realisations lost with its worker is not charged to
+  any of them: each is run again *alone* (its own task, with at most one task per worker
+  thread in flight while such retries run). A task of one realisation logs its start before
+  calling the model (acknowledged by the scheduler), so a worker's death is charged to the
+  realisation that was running on it, and only to it: after ``max_attempts`` such deaths it
+  is recorded as failed (``worker lost: ...``, with the memory cause when the worker was
+  killed by its nanny for memory). Realisations lost beside it run again without a strike.
+* **Memory.** A worker paused at ``distributed.worker.memory.pause`` and a worker restarted by
+  its nanny at ``distributed.worker.memory.terminate`` are reported by a line in the progress
+  output.
+* **Watchdog.** No progress (no result, no realisation starting or running on any live,
+  unpaused worker) for ``watchdog`` seconds, no live worker among them included, stops the
+  run with a message saying why (:class:`WatchdogStop`); every finished realisation is in
+  the store and the others are pending (``--resume`` later).
+* **Time limits.** With a time limit a realisation running longer is recorded as failed
+  and its worker restarted.
+* **Lost scheduler.** A scheduler unreachable for :data:`SCHEDULER_LOST_SECONDS` stops the run.
 """
 
 from __future__ import annotations
 
 import collections
 import math
+import threading
 import time
 import uuid
 from dataclasses import dataclass
@@ -25,13 +42,28 @@ from uqdrill.store.schema import Status
 from .progress import Progress
 from .worker import BatchResult, Job, kill_worker_process, run_batch
 
-__all__ = ["Driver", "ExecutionOptions", "TimeLimit", "TASK_TARGET_SECONDS", "MAX_BATCH", "SCHEDULER_LOST_SECONDS"]
+__all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
+           "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS"]
 
 #: seconds a task should last (several realisations of a fast model are grouped)
 TASK_TARGET_SECONDS = 0.25
 MAX_BATCH = 1024
 #: seconds without a scheduler connection before the run stops (results so far are kept)
 SCHEDULER_LOST_SECONDS = 60.0
+#: default seconds without progress before the watchdog stops a run
+DEFAULT_WATCHDOG = 120.0
+#: seconds between two looks at the cluster's workers
+POLL_SECONDS = 2.0
+#: a worker whose last heartbeat is older than this does not count as running anything
+_STALE_WORKER_SECONDS = 30.0
+
+
+class WatchdogStop(ValueError):
+    """The run made no progress for the watchdog time (the message says what the cluster looked like)."""
+
+
+class SchedulerLost(ValueError):
+    """The Dask scheduler is gone."""
 
 
 @dataclass(frozen=True)
@@ -40,28 +72,43 @@ class ExecutionOptions:
 
     batch_size: int | None = None  # realisations per task (None: adaptive, tasks of ~0.25 s)
     flush_interval: float = 0.5  # seconds between store flushes while results arrive
-    max_attempts: int = 3  # submissions of a realisation lost with its worker before it fails
+    max_attempts: int = 3  # deaths of its worker while a realisation runs (alone) before it fails
     retries: int = 1  # Dask retries= of each task
     max_in_flight: int | None = None  # tasks in flight (None: 2 per worker thread, at least 4)
     time_limit: float | None = None  # seconds a realisation may run
     progress: bool | str = False  # False, True (tqdm bar) or "log" (a line every 30 s)
+    watchdog: float | None = DEFAULT_WATCHDOG  # seconds without progress before the run stops (None: never)
 
     def __post_init__(self):
         t = self.time_limit
-        if t is not None and not (isinstance(t, (int, float)) and t > 0):
+        if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0):
             raise ValueError(f"time_limit = {t!r} must be a positive number of seconds")
+        w = self.watchdog
+        if w is not None and not (isinstance(w, (int, float)) and not isinstance(w, bool) and w > 0
+                                  and math.isfinite(w)):
+            raise ValueError(f"watchdog = {w!r} must be a positive number of seconds (or None: no watchdog)")
+        m = self.max_attempts
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            raise ValueError(f"max_attempts = {m!r} must be a positive integer")
+
+    @property
+    def uncharged_limit(self) -> int:
+        """Losses of a realisation never seen running when its worker died, before it fails anyway."""
+        return 2 * self.max_attempts + 2
 
 
-class TimeLimit:
-    """A time limit on Dask: workers log the start of each realisation on a topic
-    (:attr:`Job.start_topic`), and realisations running longer than ``seconds`` are found."""
+class StartLog:
+    """The starts of one-realisation tasks, logged by the workers on a topic (:func:`run_batch`):
+    which realisation runs on which worker, for the time limit and for charging worker deaths."""
 
-    def __init__(self, client, topic: str, seconds: float):
+    def __init__(self, client, topic: str):
         self.client = client
         self.topic = topic
-        self.seconds = seconds
-        self._started: dict[int, tuple[float, str]] = {}
-        self._checked = -1e9
+        self.last_event = time.monotonic()
+        self._lock = threading.Lock()
+        self._by_key: dict[str, tuple[int, str, float]] = {}  # task key -> (index, worker, monotonic)
+        self._by_index: dict[int, tuple[float, str]] = {}  # index -> latest (monotonic, worker)
+        self._on_worker: dict[str, str] = {}  # worker -> key of the latest start there
 
     def subscribe(self) -> None:
         self.client.subscribe_topic(self.topic, self._on_start)
@@ -75,11 +122,41 @@ class TimeLimit:
 
     def _on_start(self, event) -> None:
         _, msg = event
-        self._started[int(msg[0])] = (time.monotonic(), str(msg[1]))
+        now = time.monotonic()
+        index, worker = int(msg[0]), str(msg[1])
+        key = str(msg[2]) if len(msg) > 2 else ""
+        with self._lock:
+            self._by_index[index] = (now, worker)
+            if key:
+                self._by_key[key] = (index, worker, now)
+                self._on_worker[worker] = key
+            self.last_event = now
 
-    def submitted(self, indices) -> None:
-        for i in indices:
-            self._started.pop(int(i), None)
+    def forget(self, indices, key: str | None = None) -> None:
+        with self._lock:
+            for i in indices:
+                self._by_index.pop(int(i), None)
+            if key is not None:
+                self._by_key.pop(key, None)
+
+    def running_at_death(self, key: str, dead_worker: str) -> bool:
+        """Whether task ``key`` was the one running on ``dead_worker`` (its latest start there)."""
+        with self._lock:
+            st = self._by_key.get(key)
+            return bool(st and st[1] == dead_worker and self._on_worker.get(dead_worker) == key)
+
+    def started(self, index: int) -> tuple[float, str] | None:
+        with self._lock:
+            return self._by_index.get(int(index))
+
+
+class TimeLimit:
+    """Realisations running longer than ``seconds`` (their start from the :class:`StartLog`)."""
+
+    def __init__(self, starts: StartLog, seconds: float):
+        self.starts = starts
+        self.seconds = seconds
+        self._checked = -1e9
 
     def overdue(self, inflight: dict) -> list[tuple[Any, int, str, float]]:
         """(future, index, worker, seconds running) of the tasks over the limit (at most every 0.5 s)."""
@@ -89,18 +166,142 @@ class TimeLimit:
         self._checked = now
         out = []
         for f, (idx, _) in list(inflight.items()):
-            st = self._started.get(int(idx[0]))
+            if len(idx) != 1:
+                continue
+            st = self.starts.started(int(idx[0]))
             if st is None or now - st[0] <= self.seconds or f.done():
                 continue
-            self._started.pop(int(idx[0]), None)
+            self.starts.forget(idx)
             out.append((f, int(idx[0]), st[1], now - st[0]))
         return out
+
+
+def _gib(x: float | None) -> str:
+    return "?" if not x else f"{x / 2**30:.2g} GiB"
+
+
+class ClusterWatch:
+    """What the workers do, looked at every :data:`POLL_SECONDS`: paused workers and memory kills
+    are reported (``note``), a worker executing something counts as progress."""
+
+    def __init__(self, client, note: Callable[[str], None]):
+        self.client = client
+        self.note = note
+        self.workers: dict[str, dict] = {}
+        self.paused: set[str] = set()
+        self.memory_killed: dict[str, str] = {}  # worker -> description of the nanny's restart
+        self.deaths = 0
+        self.polled = -1e9
+        self.executing_seen = -1e9
+        self.no_workers_since: float | None = None
+        self._pause = self._terminate = None
+
+    def subscribe(self) -> None:
+        try:
+            self.client.subscribe_topic("worker-restart-memory", self._on_memory_kill)
+        except Exception:  # pragma: no cover - very old distributed
+            pass
+        try:
+            import dask
+
+            self._pause = dask.config.get("distributed.worker.memory.pause", None)
+            self._terminate = dask.config.get("distributed.worker.memory.terminate", None)
+        except Exception:  # pragma: no cover
+            pass
+
+    def unsubscribe(self) -> None:
+        if self.client.status == "running":
+            try:
+                self.client.unsubscribe_topic("worker-restart-memory")
+            except Exception:
+                pass
+
+    def _on_memory_kill(self, event) -> None:
+        _, msg = event
+        try:
+            worker, rss = str(msg["worker"]), float(msg.get("rss") or 0)
+        except (TypeError, KeyError, ValueError):
+            return
+        limit = (self.workers.get(worker) or {}).get("memory_limit")
+        frac = f" ({100 * rss / limit:.0f} % of its limit {_gib(limit)})" if limit else ""
+        text = (f"the worker was restarted by its nanny for memory: {_gib(rss)}{frac} passed "
+                f"distributed.worker.memory.terminate" + (f" = {self._terminate:g}" if self._terminate else ""))
+        self.memory_killed[worker] = text
+        self.note(f"worker {worker} used too much memory ({_gib(rss)}{frac}) and was restarted by its nanny; "
+                  "the realisation it was running is charged for it")
+
+    def poll(self, force: bool = False) -> bool:
+        """Refresh the view of the workers (at most every POLL_SECONDS); False if the scheduler
+        could not be asked."""
+        now = time.monotonic()
+        if not force and now - self.polled < POLL_SECONDS:
+            return True
+        self.polled = now
+        try:
+            try:
+                info = self.client.scheduler_info(n_workers=-1)
+            except TypeError:  # older distributed: no n_workers
+                info = self.client.scheduler_info()
+        except Exception:
+            return False
+        wall = time.time()
+        new: dict[str, dict] = {}
+        for addr, w in (info.get("workers") or {}).items():
+            metrics = w.get("metrics") or {}
+            counts = metrics.get("task_counts") or {}
+            executing = counts.get("executing", metrics.get("executing", 0)) or 0
+            new[addr] = {"status": str(w.get("status", "running")), "memory": metrics.get("memory"),
+                         "memory_limit": w.get("memory_limit"), "executing": int(executing),
+                         "last_seen": w.get("last_seen"), "nthreads": w.get("nthreads", 1)}
+        for addr in set(self.workers) - set(new):
+            self.deaths += 1
+            self.paused.discard(addr)
+        for addr, w in new.items():
+            if w["status"] == "paused" and addr not in self.paused:
+                self.paused.add(addr)
+                lim = w["memory_limit"]
+                frac = f" = {100 * w['memory'] / lim:.0f} % of its limit {_gib(lim)}" if w["memory"] and lim else ""
+                self.note(f"worker {addr} is paused: its memory ({_gib(w['memory'])}{frac}) passed "
+                          "distributed.worker.memory.pause" + (f" = {self._pause:g}" if self._pause else "")
+                          + "; it starts no new realisation until its memory drops (a model that leaks memory, "
+                          "or a memory limit too low for it)")
+            elif w["status"] != "paused" and addr in self.paused:
+                self.paused.discard(addr)
+                self.note(f"worker {addr} is running again (its memory dropped below the pause threshold)")
+            fresh = w["last_seen"] is None or wall - float(w["last_seen"]) < _STALE_WORKER_SECONDS
+            if w["executing"] > 0 and fresh:
+                self.executing_seen = now
+        self.workers = new
+        if new:
+            self.no_workers_since = None
+        elif self.no_workers_since is None:
+            self.no_workers_since = now
+        return True
+
+    def alive(self, worker: str) -> bool:
+        return worker in self.workers
+
+    def diagnosis(self) -> str:
+        n = len(self.workers)
+        if not n:
+            return ("there is no live worker (the cluster lost them all, or none ever connected"
+                    + (f"; {self.deaths} worker(s) died during the run" if self.deaths else "") + ")")
+        paused = [a for a, w in self.workers.items() if w["status"] == "paused"]
+        if paused:
+            return (f"{len(paused)} of {n} worker(s) are paused for memory (distributed.worker.memory.pause): "
+                    "a model that leaks memory, or a memory limit too low for it")
+        stale = [a for a, w in self.workers.items()
+                 if w["last_seen"] is not None and time.time() - float(w["last_seen"]) > _STALE_WORKER_SECONDS]
+        if stale:
+            return f"{len(stale)} of {n} worker(s) stopped answering the scheduler"
+        return f"{n} worker(s) are connected but none runs a realisation"
 
 
 class Driver:
     """Runs a study's pending realisations into its store, serially (``client`` None) or on Dask."""
 
-    def __init__(self, study, store, client, options: ExecutionOptions, echo: Callable[[str], None]):
+    def __init__(self, study, store, client, options: ExecutionOptions, echo: Callable[[str], None],
+                 code_digest: str = ""):
         import cloudpickle
 
         self.name = study.name
@@ -109,13 +310,17 @@ class Driver:
         self.options = options
         self.echo = echo
         self.token = uuid.uuid4().hex[:8]
-        timed = bool(options.time_limit and client is not None)
-        # the store's layout is the reference (created by this study, maybe by an older model)
-        topic = f"uqdrill-start-{self.token}" if timed else None
-        self.job = Job(model_key=study.hash, model_recipe=cloudpickle.dumps(study.adapter), seed=study.seed,
-                       input_names=tuple(study.input_names), qoi_names=tuple(store.qoi_names),
-                       series_lengths=store.series_lengths, start_topic=topic)
-        self.time_limit = TimeLimit(client, topic, options.time_limit) if timed else None
+        dask = client is not None
+        topic = f"uqdrill-start-{self.token}" if dask else None
+        # the store's layout is the reference (created by this study, maybe by an older model); the
+        # workers' model cache is keyed by the study and its code
+        self.job = Job(model_key=study.hash[:32] + code_digest[:32], model_recipe=cloudpickle.dumps(study.adapter),
+                       seed=study.seed, input_names=tuple(study.input_names), qoi_names=tuple(store.qoi_names),
+                       series_lengths=store.series_lengths, start_topic=topic,
+                       allow_nonfinite=tuple(study.allow_nonfinite))
+        self.starts = StartLog(client, topic) if dask else None
+        self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
+        self.watch = ClusterWatch(client, self._note) if dask else None
         self.mean_wall: float | None = None
         self.n_ok = self.n_failed = self.lost = self.timed_out = 0
         self.build_error: str | None = None
@@ -123,6 +328,20 @@ class Driver:
         self._nt, self._nt_time = 1, -1e9
         self._conn_checked = -1e9
         self._lost_since: float | None = None
+        self._strikes: collections.Counter = collections.Counter()  # deaths of the worker while it ran
+        self._uncharged: collections.Counter = collections.Counter()  # lost beside another one
+        self._causes: dict[int, list[str]] = collections.defaultdict(list)
+        self._probation: set[int] = set()  # realisations to run alone
+        self.progress = None
+
+    def _note(self, msg: str) -> None:
+        """A line in the progress output (the bar is redrawn after it)."""
+        bar = getattr(self.progress, "bar", None)
+        if bar is not None:
+            bar.clear()
+        self.echo(msg)
+        if bar is not None:
+            bar.refresh()
 
     # ------------------------------------------------------------ one pass over realisations
     def execute(self, todo: np.ndarray) -> None:
@@ -135,8 +354,16 @@ class Driver:
                 self._execute_serial(todo)
             else:
                 self._execute_dask(todo)
-        finally:
+        except BaseException:
+            try:  # keep what arrived; the error that stopped the run is the one reported
+                self.store.flush(final=True)
+            except Exception as exc:
+                self.echo(f"warning: the last results could not be written ({type(exc).__name__}: {exc}); "
+                          "they will be run again")
+            raise
+        else:
             self.store.flush(final=True)
+        finally:
             self.progress.close()
         if self.build_error:
             raise ValueError(f"study {self.name!r}: {self.build_error}")
@@ -157,11 +384,13 @@ class Driver:
         self._todo, self._pos = todo, 0
         self._retry: collections.deque = collections.deque()  # (idx array, attempt)
         self._inflight: dict[Any, tuple[np.ndarray, int]] = {}
+        self._last_progress = time.monotonic()
         ac = as_completed()
         idle = 0.001
-        if self.time_limit:
-            self.time_limit.subscribe()
         try:
+            self.starts.subscribe()
+            self.watch.subscribe()
+            self.watch.poll(force=True)
             while True:
                 self._submit_more(ac)
                 if not self._inflight:
@@ -175,19 +404,26 @@ class Driver:
                 else:
                     self._maybe_flush()
                     self._check_connection()
+                    self._check_progress()
                     self.progress.update(0, 0)  # "log" mode: a line every 30 s even while waiting
                     # back off while nothing completes (the driver shares the cores with workers)
                     idle = min(0.05, idle * 1.5)
                     time.sleep(idle)
                 if self.time_limit:
                     self._fail_overdue()
+        except (WatchdogStop, SchedulerLost, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            if self.client.status != "running":  # ClosedClientError, CommClosedError, ... of a lost scheduler
+                raise self._lost_scheduler(f"{type(exc).__name__}: {exc}") from None
+            raise
         finally:
             self._stop_dask()
 
     def _stop_dask(self) -> None:
         client = self.client
-        if self.time_limit:
-            self.time_limit.unsubscribe()
+        self.starts.unsubscribe()
+        self.watch.unsubscribe()
         if self._inflight and client.status == "running":
             try:
                 client.cancel(list(self._inflight), force=True)
@@ -219,9 +455,14 @@ class Driver:
         b = min(b, MAX_BATCH, math.ceil(remaining / (2 * self._nthreads())))
         return max(1, b)
 
+    def _limit(self) -> int:
+        if self._probation and any(int(i[0]) in self._probation for i, _ in self._inflight.values()) or self._retry:
+            # a realisation lost with a worker runs alone on its worker: no task queued beside it
+            return max(1, self._nthreads())
+        return self.options.max_in_flight or max(4, 2 * self._nthreads())
+
     def _submit_more(self, ac) -> None:
-        limit = self.options.max_in_flight or max(4, 2 * self._nthreads())
-        while not self.build_error and len(self._inflight) < limit and (self._retry or self._pos < len(self._todo)):
+        while not self.build_error and (self._retry or self._pos < len(self._todo)) and len(self._inflight) < self._limit():
             if self._retry:
                 idx, attempt = self._retry.popleft()
             else:
@@ -237,8 +478,7 @@ class Driver:
         key = (f"uqdrill-{self.job.model_key[:10]}-{int(idx[0])}-{len(idx)}-a{attempt}-{self.token}-"
                f"{self._n_submitted}")
         self.store.add_attempt(idx)
-        if self.time_limit:
-            self.time_limit.submitted(idx)
+        self.starts.forget(idx)
         return self.client.submit(run_batch, self.job, idx, self.values[idx], key=key, pure=False,
                                   retries=self.options.retries)
 
@@ -268,7 +508,10 @@ class Driver:
             self._handle_result(res)
         for f in finished:
             if f not in unfetched:
-                self._inflight.pop(f, None)
+                idx, _ = self._inflight.pop(f, (None, None))
+                if idx is not None:
+                    self.starts.forget(idx, str(f.key))
+                    self._probation.difference_update(int(i) for i in idx)
                 f.release()
         return unfetched
 
@@ -281,24 +524,51 @@ class Driver:
             ac.add(f)
             return
         idx, attempt = self._inflight.pop(f)
+        key = str(f.key)
         try:
             exc = f.exception(timeout=5)
         except Exception as e:  # cancelled futures raise here
             exc = e
         f.release()
-        if attempt < self.options.max_attempts:
-            # resubmit one realisation per task: a realisation that kills its worker cannot
-            # take the others of its batch down again
+        self._last_progress = time.monotonic()
+        from distributed.scheduler import KilledWorker
+
+        if len(idx) > 1:
+            # lost with a worker, not known to be the cause: each runs again alone, no strike
             for i in idx:
+                self._uncharged[int(i)] += 1
+                self._probation.add(int(i))
                 self._retry.append((np.array([i], dtype=np.int64), attempt + 1))
+            self.starts.forget(idx, key)
+            return
+        i = int(idx[0])
+        self._probation.add(i)
+        if isinstance(exc, KilledWorker):
+            dead = exc.last_worker.address
+            self.watch.poll(force=True)
+            if self.starts.running_at_death(key, dead):
+                self._strikes[i] += 1
+                self._causes[i].append(dead + (f": {self.watch.memory_killed[dead]}" if dead in
+                                               self.watch.memory_killed else ""))
+            else:
+                self._uncharged[i] += 1
+        elif getattr(f, "status", "") == "cancelled" or type(exc).__name__ in ("CancelledError", "FutureCancelledError"):
+            self._uncharged[i] += 1
+        else:  # the task itself raised (not the model: run_batch catches that): a deterministic error
+            self._strikes[i] += 1
+            self._causes[i].append(f"task error {type(exc).__name__}: {exc}"[:300])
+        self.starts.forget(idx, key)
+        if self._strikes[i] >= self.options.max_attempts or self._uncharged[i] >= self.options.uncharged_limit:
+            self._record_lost(i, exc, attempt)
         else:
-            self._record_lost(idx, exc, attempt)
+            self._retry.append((np.array([i], dtype=np.int64), attempt + 1))
 
     def _handle_result(self, res: BatchResult) -> None:
         if res.build_error:
             self.build_error = res.build_error
             return
         now = time.time()
+        self._last_progress = time.monotonic()
         for r, i in enumerate(res.index):
             series = {k: v[r] for k, v in res.series.items()}
             self.store.record(int(i), int(res.status[r]), res.qoi[r], series, res.error[r],
@@ -321,11 +591,18 @@ class Driver:
         self.n_failed += len(indices)
         self.progress.update(0, len(indices))
 
-    def _record_lost(self, indices, exc: BaseException, attempts: int) -> None:
-        msg = (f"worker lost: {type(exc).__name__}: {exc} (the task was lost with its worker {attempts} "
-               f"time(s); see distributed.scheduler.allowed-failures)")
-        self._record_failed(indices, msg, math.nan, "")
-        self.lost += len(indices)
+    def _record_lost(self, i: int, exc: BaseException, attempt: int) -> None:
+        strikes, causes = self._strikes[i], self._causes.get(i, [])
+        if strikes:
+            why = (f"the realisation was running alone on its worker when the worker died, {strikes} time(s) "
+                   f"(max_attempts = {self.options.max_attempts}): " + "; ".join(causes[-3:]))
+        else:
+            why = (f"the task was lost with its worker {self._uncharged[i]} times without being seen running "
+                   "(its worker died while another realisation ran)")
+        msg = (f"worker lost: {type(exc).__name__}: {exc} ({why}; see distributed.scheduler.allowed-failures)")
+        self._record_failed([i], msg, math.nan, "")
+        self._probation.discard(i)
+        self.lost += 1
 
     def _maybe_flush(self) -> None:
         now = time.monotonic()
@@ -333,7 +610,24 @@ class Driver:
             self.store.flush()
             self._last_flush = now
 
-    # ------------------------------------------------------------ time limits, lost scheduler
+    # ------------------------------------------------------------ watchdog, time limits, lost scheduler
+    def _check_progress(self) -> None:
+        """Stop the run when nothing progressed for the watchdog time."""
+        self.watch.poll()
+        last = max(self._last_progress, self.starts.last_event, self.watch.executing_seen)
+        limit = self.options.watchdog
+        if limit is None:
+            return
+        now = time.monotonic()
+        if now - last > limit:
+            self.watch.poll(force=True)
+            done = self.n_ok + self.n_failed
+            raise WatchdogStop(
+                f"stopped by the watchdog: no progress for {now - last:.0f} s (no result, no realisation running; "
+                f"watchdog = {limit:g} s): {self.watch.diagnosis()}. {done} realisation(s) finished in this run "
+                "and are in the store, the others are pending: fix the cause and continue with --resume "
+                "(--watchdog SECONDS changes the time)")
+
     def _fail_overdue(self) -> None:
         """Fail realisations running longer than the time limit and restart their workers
         (a running Python/numba call cannot be interrupted otherwise)."""
@@ -346,6 +640,7 @@ class Driver:
             msg = (f"TimeoutError: the realisation ran longer than the time limit of {self.time_limit.seconds:g} s "
                    f"on {worker}; the worker was restarted")
             self._record_failed([i], msg, elapsed, worker)
+            self._last_progress = time.monotonic()
             self.timed_out += 1
             try:
                 self._restart_worker(worker)
@@ -361,6 +656,10 @@ class Driver:
         except Exception:
             self.client.restart_workers([worker], timeout=60, raise_for_error=True)
 
+    def _lost_scheduler(self, detail: str) -> SchedulerLost:
+        return SchedulerLost(f"lost the Dask scheduler ({detail}; client status {self.client.status!r}); every "
+                             "finished realisation is in the store, continue with --resume")
+
     def _check_connection(self) -> None:
         """Raise when the scheduler has been unreachable for SCHEDULER_LOST_SECONDS."""
         now = time.monotonic()
@@ -373,6 +672,4 @@ class Driver:
         if self._lost_since is None:
             self._lost_since = now
         elif now - self._lost_since > SCHEDULER_LOST_SECONDS:
-            raise ValueError(f"lost the Dask scheduler (client status {self.client.status!r} for "
-                             f"{now - self._lost_since:.0f} s); every finished realisation is in the store, "
-                             "continue with --resume")
+            raise self._lost_scheduler(f"unreachable for {now - self._lost_since:.0f} s")

@@ -2,6 +2,10 @@
 
 The script runs in a fresh module whose functions and classes are pickled by value, so
 a model defined in the study file reaches the Dask workers without being importable there.
+As for ``python STUDY.py``, the study file's directory is put on ``sys.path``, so that it
+can import helper modules next to it; those local modules are pickled by value too (the
+workers need not have them), and they are part of the study's code identity
+(:mod:`uqdrill.study.code`): a changed helper makes ``--resume`` refuse.
 """
 
 from __future__ import annotations
@@ -39,6 +43,9 @@ def load_study(path: str | Path) -> Study:
             caret = "\n    " + " " * (max(exc.offset, 1) - 1) + "^"
         raise ValueError(f"{path}:{exc.lineno}: syntax error in study file: {exc.msg}"
                          + (f"\n    {line}{caret}" if line else "")) from None
+    folder = str(path.resolve().parent)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
     modname = f"uqdrill_study_{re.sub(r'[^A-Za-z0-9_]', '_', path.stem)}_{next(_loaded_counter)}"
     spec = importlib.util.spec_from_loader(modname, loader=None, origin=str(path))
     module = importlib.util.module_from_spec(spec)
@@ -70,4 +77,24 @@ def load_study(path: str | Path) -> Study:
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
     object.__setattr__(study, "_source_file", str(path.resolve()))
+    _ship_local_modules(path.resolve())
     return study
+
+
+def _ship_local_modules(path: Path) -> None:
+    """Local modules the study file imports (next to it or below) travel to the workers by value."""
+    try:
+        import cloudpickle
+    except ImportError:  # pragma: no cover
+        return
+    from .code import local_modules
+
+    modules, _ = local_modules([(path, None)])
+    for name, file in modules.items():
+        mod = sys.modules.get(name)
+        if mod is None or path.parent not in file.parents:
+            continue
+        try:
+            cloudpickle.register_pickle_by_value(mod)
+        except (ValueError, TypeError):  # pragma: no cover
+            pass

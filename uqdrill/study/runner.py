@@ -10,11 +10,12 @@ run :func:`uqdrill.study.worker.run_batch`; only the driver writes the store.
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -22,14 +23,20 @@ import numpy as np
 
 from uqdrill import __version__
 from uqdrill.store import Attr, Rule, Status, Store
+from uqdrill.store.errors import StoreDamaged
+from uqdrill.store.lock import StoreLock
+from uqdrill.store.schema import REALIZATION
+from uqdrill.store.verify import verify as verify_store
+from uqdrill.store.writer import writing
 
-from .cluster import connect
-from .driver import Driver, ExecutionOptions
+from .cluster import connect, find_profile, load_profile
+from .code import CodeChanged, CodeIdentity, changes_text, compare
+from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
 from .sampling import Sample, extension, generate
 from .spec import Study
 from .stopping import StoppingRule
 
-__all__ = ["run", "default_store_path", "StorePlan", "plan_store", "grow"]
+__all__ = ["run", "default_store_path", "StorePlan", "plan_store", "grow", "repair_store"]
 
 
 def default_store_path(study: Study) -> Path:
@@ -45,6 +52,9 @@ class StorePlan:
     path: Path
     existing: Store | None  # an existing store of this study (None: a new store)
     sample: Sample | None  # rows to write: all rows of a new store, or an extension (None: none)
+    lock: StoreLock | None = None  # held for an existing store; the new store is born with it
+    code: CodeIdentity | None = None  # the code of this run
+    code_changes: list = field(default_factory=list)  # accepted changes of code (recorded in the runs)
 
     @property
     def first_total(self) -> int:
@@ -54,14 +64,30 @@ class StorePlan:
     def carry_out(self, study: Study, chunk_size: int | None, echo: Callable[[str], None]) -> Store:
         """Create the store, or extend the existing one as planned."""
         if self.existing is None:
-            return Store.create(self.path, study.store_layout(), self.sample, version=__version__, chunk=chunk_size)
+            st = Store.create(self.path, study.store_layout(), self.sample, version=__version__, chunk=chunk_size,
+                              lock=self.lock, echo=echo)
+            st.lock = self.lock
+            if self.lock is not None:
+                self.lock.start_heartbeat()
+            return st
         if self.sample is not None:
             _extend(study, self.existing, self.sample, echo)
         return self.existing
 
+    def release(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
 
-def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None) -> StorePlan:
-    """The plan for ``path``: refuses a store of another study, or one not to be touched."""
+
+def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *, accept_code_change: bool = False,
+               verify: bool = True, echo: Callable[[str], None] | None = None) -> StorePlan:
+    """The plan for ``path``: refuses a store of another study, or one not to be touched.
+
+    For an existing store it takes the store's lock (refused while another driver holds it),
+    rolls back an interrupted extension, compares the code (:mod:`uqdrill.study.code`) and,
+    with ``verify``, reads every chunk back and makes the realisations of damaged chunks
+    pending again. The caller releases the lock (:meth:`StorePlan.release`)."""
+    say = echo or (lambda msg: None)
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
@@ -69,20 +95,123 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None) ->
         target = int(n_samples) if n_samples is not None else study.n_samples
         if study.is_qmc and target % study.n_replicates:
             raise ValueError(f"n_samples = {target} must be a multiple of n_replicates = {study.n_replicates}")
-        return StorePlan(path, None, generate(study, 0, target, block=0))
+        return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path))
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     store = Store.open(path)
-    study.check_store(store)
+    changes: list = []
+    try:
+        study.check_store(store)
+    except CodeChanged as exc:  # a store of format 1 whose model function changed
+        if not accept_code_change:
+            raise
+        changes += exc.changes
     if not resume and n_samples is None:
         raise FileExistsError(
             f"store {str(path)!r} already exists ({store.n} realisations); use --resume to continue it "
             "(add --n-samples N to extend it), or choose another --store")
-    target = int(n_samples) if n_samples is not None else max(store.n, study.n_samples)
-    if n_samples is not None and target < store.n:
-        raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
-                         f"extend it (got {target})")
-    return StorePlan(path, store, extension(study, store, target) if target > store.n else None)
+    with writing(f"taking the lock of {path}", "the store is not writable here"):
+        lock = StoreLock(path).acquire(say)
+    try:
+        store.lock = lock
+        lock.start_heartbeat()
+        store.recover(say)
+        code = study.code_identity()
+        stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE))
+        if stored is not None:
+            changes += compare(stored, code)
+        if changes and not accept_code_change:
+            raise CodeChanged(
+                f"store {str(path)!r} was made by other code than this run's: {changes_text(changes)}. Resuming "
+                "would put the results of two different models in one store; use another --store (or delete this "
+                "one) to start again, or pass --accept-code-change to continue anyway (the change is recorded in "
+                "the store's run history)", changes)
+        if changes:
+            say(f"note: continuing {path} with changed code ({changes_text(changes)}), as asked with "
+                "--accept-code-change; recorded in the store's run history")
+        if verify:
+            report = verify_store(store)
+            if not report.ok:
+                repair_store(study, store, report, say)
+        target = int(n_samples) if n_samples is not None else max(store.n, study.n_samples)
+        if n_samples is not None and target < store.n:
+            raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
+                             f"extend it (got {target})")
+        sample = extension(study, store, target) if target > store.n else None
+    except BaseException:
+        lock.release()
+        raise
+    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes)
+
+
+def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str, np.ndarray]:
+    """The input-side values of rows ``sl`` (inputs, replicate, sample_block, realization), generated
+    again from the study's sampling."""
+    try:
+        blocks = store.blocks()
+    except Exception:
+        raise StoreDamaged(f"store {str(store.path)!r}: cannot regenerate the inputs of realisations "
+                           f"{sl.start}-{sl.stop - 1}: the sampling blocks are unknown (damaged sample_block); "
+                           "start a new store") from None
+    k = sl.stop - sl.start
+    out = {name: np.full(k, np.nan) for name in study.input_names}
+    out["replicate"] = np.full(k, -1, dtype=np.int32)
+    out["sample_block"] = np.full(k, -1, dtype=np.int32)
+    for b, (a, e) in enumerate(blocks):
+        lo, hi = max(a, sl.start), min(e, sl.stop)
+        if lo >= hi:
+            continue
+        smp = cache.get(b)
+        if smp is None:
+            smp = cache[b] = generate(study, a, e, block=b)
+        rows = slice(lo - a, hi - a)
+        dst = slice(lo - sl.start, hi - sl.start)
+        for j, name in enumerate(study.input_names):
+            out[name][dst] = smp.values[rows, j]
+        out["replicate"][dst] = smp.replicate[rows]
+        out["sample_block"][dst] = smp.block[rows]
+    if (out["sample_block"] < 0).any():
+        raise StoreDamaged(f"store {str(store.path)!r}: realisations {sl.start}-{sl.stop - 1} are in no sampling "
+                           "block; cannot regenerate their inputs")
+    out[REALIZATION] = np.arange(sl.start, sl.stop, dtype=np.int64)
+    return out
+
+
+def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]) -> int:
+    """Make the realisations of the damaged chunks of ``report`` (:func:`uqdrill.store.verify.verify`)
+    pending again, their damaged inputs regenerated from the study; returns their number."""
+    echo(f"{report.summary()}:")
+    for d in report.damage[:20]:
+        echo(f"  {d.line()}")
+    if len(report.damage) > 20:
+        echo(f"  ... and {len(report.damage) - 20} more")
+    input_side = {*study.input_names, "replicate", "sample_block", REALIZATION}
+    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in study.series_specs().values()}
+    cache: dict = {}
+    for d in report.damage:
+        if d.rows is None:
+            if d.name not in grids:
+                raise StoreDamaged(f"store {str(store.path)!r}: {d.line()}; uqdrill cannot rebuild this array")
+            store.rewrite_coordinate(d.name, grids[d.name])
+    rows = 0
+    for c in report.row_chunks():
+        sl = store._bounds(c)
+        damaged = {d.name for d in report.damage if d.rows is not None and d.chunk[0] == c}
+        rewrite = {}
+        if damaged & input_side:
+            values = _regenerate(study, store, sl, cache)
+            for name in study.input_names:
+                if name in damaged:
+                    continue
+                if not np.allclose(store.read(name, sl), values[name], rtol=1e-12, atol=0.0):
+                    raise StoreDamaged(
+                        f"store {str(store.path)!r}: the inputs this installation generates for realisations "
+                        f"{sl.start}-{sl.stop - 1} differ from the stored ones; cannot rebuild the damaged ones")
+            rewrite = {k: v for k, v in values.items() if k in damaged}
+        store.reset_rows(c, rewrite)
+        rows += sl.stop - sl.start
+    echo(f"the {rows} realisation(s) of the damaged chunk(s) are pending again and will be run again")
+    return rows
 
 
 def _extend(study: Study, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
@@ -109,7 +238,7 @@ class RunLog:
         self.store: Store | None = None
         self.runs: list = []
 
-    def start(self, store: Store, scheduler: str, client) -> None:
+    def start(self, store: Store, scheduler: str, client, plan: StorePlan, study: Study) -> None:
         self.record["scheduler"] = scheduler
         if client is None:
             self.record["workers"] = 1
@@ -118,9 +247,18 @@ class RunLog:
                 self.record["workers"] = sum(client.nthreads().values())
             except Exception:
                 pass
+        extra: dict = {}
+        code = plan.code or study.code_identity()
+        self.record["code_sha256"] = code.digest
+        if plan.code_changes:
+            self.record["code_change"] = {"accepted": True, "changes": plan.code_changes}
+        if plan.existing is not None and (plan.code_changes or Attr.CODE not in store.attrs):
+            extra[Attr.CODE] = code.to_json()  # the code the store continues with
+            if store.format < 2:
+                extra[Attr.STUDY_HASH] = study.legacy_hash
         self.store = store
         self.runs = store.json_attr(Attr.RUNS, []) + [self.record]
-        store.set_json_attr(Attr.RUNS, self.runs)
+        store.set_attrs(**{Attr.RUNS: json.dumps(self.runs)}, **extra)
 
     def end(self, outcome: str) -> None:
         self.record.update(ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), ended_unix=time.time(), outcome=outcome,
@@ -138,7 +276,8 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         progress: bool | str = False, target_rel_error: float | None = None, qoi: str | None = None,
         max_samples: int | None = None, *, batch_size: int | None = None, flush_interval: float = 0.5,
         max_attempts: int = 3, retries: int = 1, retry_failed: bool = False, chunk_size: int | None = None,
-        max_in_flight: int | None = None, time_limit: float | None = None,
+        max_in_flight: int | None = None, time_limit: float | None = None, watchdog: float | None = None,
+        accept_code_change: bool = False, verify: bool = True,
         echo: Callable[[str], None] | None = None):
     """Run ``study`` into the zarr store ``store`` and return the store as an xarray Dataset.
 
@@ -147,7 +286,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
     store
         Store path (default ``results/<study name>.zarr``). An existing store is refused
         unless ``resume`` (or ``n_samples``, to extend it) is given, and a store made by
-        another study always is.
+        another study always is. One driver at a time writes a store (its lock).
     scheduler
         ``None``: a LocalCluster sized to the machine (processes, one thread each); an
         address ``"tcp://host:port"``; a ``distributed.Client``; or ``"synchronous"`` (in
@@ -177,6 +316,19 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         (TimeoutError) and its worker is restarted (needs nanny-managed workers:
         LocalCluster, `dask worker` without --no-nanny, dask-jobqueue). Tasks then hold one
         realisation each. Not enforced with ``scheduler="synchronous"``.
+        ``max_attempts``: deaths of its worker while a realisation runs alone before it is
+        recorded as failed.
+    watchdog
+        Seconds without progress (no result, no realisation running on a live worker)
+        before the run stops with a message (default: the cluster profile's ``watchdog``,
+        else 120 s; 0: never). Not with ``scheduler="synchronous"``.
+    accept_code_change
+        Continue a store although the code behind its numbers changed (the study file, a
+        local module it imports, the model, the uqdrill physics); recorded in the run history.
+        Without it such a store is refused, naming what changed.
+    verify
+        Before continuing a store, read every chunk back and run again the realisations of
+        damaged or missing chunks (``uqdrill status --verify`` only reports them).
     """
     if not isinstance(study, Study):
         raise TypeError(f"run() needs a uqdrill.study.Study, got {type(study).__name__}")
@@ -188,35 +340,47 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         raise ValueError("qoi= and max_samples= belong to the stopping rule: give target_rel_error= too")
     else:
         rule = None
+    if store is not None and not str(store).strip():
+        raise ValueError("store = '' is empty: give a store path (or None for results/<study name>.zarr)")
+    if watchdog is not None and (isinstance(watchdog, bool) or not isinstance(watchdog, (int, float)) or watchdog < 0):
+        raise ValueError(f"watchdog = {watchdog!r} must be a number of seconds >= 0 (0: no watchdog)")
+    if watchdog is None and cluster is not None and scheduler is None:
+        watchdog = load_profile(find_profile(cluster, study.source_file)).get("watchdog")
+    watchdog = DEFAULT_WATCHDOG if watchdog is None else (float(watchdog) or None)
     options = ExecutionOptions(batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts,
                                retries=retries, max_in_flight=max_in_flight, time_limit=time_limit,
-                               progress=progress)
+                               progress=progress, watchdog=watchdog)
     if time_limit is not None and scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0):
         raise ValueError(f"workers = {workers!r} must be a positive integer")
     path = Path(store) if store is not None else default_store_path(study)
     # every check before any work: the store is written only once the cluster is up
-    plan = plan_store(study, path, resume, n_samples)
-    if rule is not None:
-        rule.begin(plan.first_total, plan.existing)
-    if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
-        say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
+    plan = plan_store(study, path, resume, n_samples, accept_code_change=accept_code_change, verify=verify,
+                      echo=say)
     log = RunLog()
     outcome = "error"
     try:
+        if rule is not None:
+            rule.begin(plan.first_total, plan.existing)
+        if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
+            say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
         with connect(scheduler, cluster, workers, study.source_file) as (client, desc):
             st = plan.carry_out(study, chunk_size, say)
-            log.start(st, desc, client)
+            log.start(st, desc, client, plan, study)
             say(f"running {study.name!r} on {desc} into {path}")
-            driver = Driver(study, st, client, options, say)
+            driver = Driver(study, st, client, options, say, code_digest=(plan.code or study.code_identity()).digest)
             _run_batches(study, st, driver, rule, retry_failed, say)
         outcome = "complete"
     except KeyboardInterrupt:
         outcome = "interrupted"
         raise
+    except WatchdogStop:
+        outcome = "stalled"
+        raise
     finally:
         log.end(outcome)
+        plan.release()
     return _result(study, path, warn=echo is None)
 
 

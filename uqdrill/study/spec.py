@@ -47,7 +47,12 @@ DEFAULT_N_REPLICATES = 8
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
-                    "seed", "qois", "series", "simulation")
+                    "seed", "qois", "series", "simulation", "allow_nonfinite")
+
+
+def _sha256(obj: Any) -> str:
+    canonical = json.dumps(obj, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
 
 
 def _fail(study_name: str | None, msg: str) -> ValueError:
@@ -106,6 +111,10 @@ class Study:
         Units of custom-model inputs/outputs, written to the store attrs.
     description
         Free text, kept in the store.
+    allow_nonfinite
+        Names of kept quantities or series that may legitimately be NaN or +-inf. By
+        default a realisation whose model returns a non-finite value (or None, a string,
+        a boolean) where a number is declared fails, with the quantity named in its error.
     """
 
     name: str
@@ -123,6 +132,7 @@ class Study:
     n_replicates: int | None = None
     units: Mapping[str, str] = field(default_factory=dict)
     description: str = ""
+    allow_nonfinite: Sequence[str] = ()
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
@@ -154,6 +164,14 @@ class Study:
         inputs = self._checked(RandomInputs, self.random, self.names)
         set_("_inputs", inputs)
         set_("input_names", inputs.names)
+        both = [k for k in inputs.names if k in self.base]
+        if both:
+            raise _fail(name, f"{', '.join(map(repr, both))} is both in base and in random; a name is either "
+                        "fixed (base) or random, not both")
+        allow = self.allow_nonfinite
+        if isinstance(allow, str) or not all(isinstance(k, str) for k in (allow or ())):
+            raise _fail(name, f"allow_nonfinite = {allow!r} must be a list of quantity or series names")
+        set_("allow_nonfinite", tuple(dict.fromkeys(allow or ())))
         set_("qois", self._checked(normalise_qois, self.qois))
         set_("_series_specs", self._checked(normalise_series, self.series, self._adapter.provides_series_grid))
         self._checked(check_distinct_names, self.input_names, self.qois, self._series_specs)
@@ -296,6 +314,11 @@ class Study:
         for k in self.qoi_names():
             if k in self.input_names or k in self._series_specs:
                 raise _fail(self.name, f"quantity name {k!r} clashes with an input or series name")
+        outputs = (*self.qoi_names(), *self._series_specs)
+        for k in self.allow_nonfinite:
+            if k not in outputs:
+                raise _fail(self.name, f"allow_nonfinite: {k!r} is not a kept quantity or series"
+                            f"{suggest(k, outputs)}; kept: {', '.join(outputs)}")
         self.series_specs()
         object.__setattr__(self, "_validated", True)
         return self
@@ -322,13 +345,28 @@ class Study:
             # gains a quantity (the store keeps the list it was created with)
             "qois": list(self.qois) if self.qois is not None else "model default",
             "series": series_json(self._series_specs),
+            # only when given: the hash of a study without it is what it was before the option
+            **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
         }
 
     @property
     def hash(self) -> str:
-        """sha256 of the canonical JSON of `identity()` (name, n_samples, description excluded)."""
-        canonical = json.dumps(self.identity(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(canonical.encode()).hexdigest()
+        """sha256 of the canonical JSON of `identity()` (name, n_samples, description excluded),
+        without the model's source digest: the code is identified by `code_identity()`."""
+        ident = self.identity()
+        ident["model"] = {k: v for k, v in ident["model"].items() if k != "source_sha256"}
+        return _sha256(ident)
+
+    @property
+    def legacy_hash(self) -> str:
+        """The hash of stores of format 1: `identity()` with the model function's source digest."""
+        return _sha256(self.identity())
+
+    def code_identity(self):
+        """Digests of the code behind the numbers (:mod:`uqdrill.study.code`)."""
+        from .code import code_identity
+
+        return code_identity(self)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description of the study (stored in the store attrs)."""
@@ -350,6 +388,7 @@ class Study:
             "series": series_json(self.series_specs()),
             "simulation": self.simulation,
             "units": dict(self.units),
+            **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
         }
 
     def to_json(self, indent: int | None = 2) -> str:
@@ -369,16 +408,33 @@ class Study:
             seed=self.seed,
             rule=self.rule,
             n_replicates=self.n_replicates,
+            code_json=self.code_identity().to_json(),
         )
 
     def check_store(self, store) -> None:
-        """Refuse a store (a :class:`uqdrill.store.Store`) made by another study, naming what differs."""
-        if store.study_hash == self.hash:
+        """Refuse a store (a :class:`uqdrill.store.Store`) made by another study, naming what differs.
+
+        A store of format 1 carries the legacy hash, which includes the model function's source:
+        when that is the only difference it is a change of code (:class:`~uqdrill.study.code.CodeChanged`),
+        which ``accept_code_change`` may override."""
+        legacy = getattr(store, "format", 2) < 2
+        if store.study_hash == (self.legacy_hash if legacy else self.hash):
             return
         theirs = store.study_dict
         mine = self.to_dict()
-        diffs = [k for k in _IDENTITY_FIELDS
+        fields = _IDENTITY_FIELDS if legacy else tuple(k for k in _IDENTITY_FIELDS if k != "model_source_sha256")
+        diffs = [k for k in fields
                  if json.dumps(theirs.get(k), sort_keys=True) != json.dumps(mine.get(k), sort_keys=True)]
+        if legacy and diffs == ["model_source_sha256"]:
+            from .code import CodeChanged
+
+            raise CodeChanged(
+                f"store {str(store.path)!r} was made by other code: the source of the model function "
+                f"{mine.get('model')!r} changed. Resuming would put the results of two different models in one "
+                "store; use another --store (or delete this one) to start again, or pass --accept-code-change to "
+                "continue anyway (recorded in the store's run history)",
+                [{"name": f"model {mine.get('model')}", "kind": "model", "file": "", "change": "changed",
+                  "old": str(theirs.get("model_source_sha256", "")), "new": str(mine.get("model_source_sha256", ""))}])
         what = ", ".join(diffs) if diffs else "the random-variable definitions"
         raise ValueError(
             f"store {str(store.path)!r} was made by another study ({theirs.get('name')!r}, hash "

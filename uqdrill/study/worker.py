@@ -1,15 +1,26 @@
 """What runs on a Dask worker (or in the driver with ``scheduler="synchronous"``).
 
 A task runs a batch of realisations: :func:`run_batch` builds the model once per worker
-process from the study's pickled adapter (a small cache keyed by the study hash),
-calls it once per realisation and returns the results as data. An exception in the model
-marks that realisation failed with its message; nothing here writes the store.
+process from the study's pickled adapter (a small cache keyed by the study hash and the
+code digest), calls it once per realisation and returns the results as data. Any exception
+in the model, ``SystemExit``, ``KeyboardInterrupt`` and other ``BaseException`` included, marks
+that realisation failed with its message (in the driver process, with
+``scheduler="synchronous"``, a ``KeyboardInterrupt`` is the user's Ctrl-C and stops the run).
+An output that is not a finite real number where one is declared (NaN, inf, None, a string,
+a boolean) fails the realisation with the quantity named, unless the study allows non-finite
+values for it (``Study(allow_nonfinite=[...])``). Nothing here writes the store.
+
+A task of one realisation logs its start on the run's topic and waits for the scheduler to
+acknowledge it before calling the model, so that the driver knows which realisation was
+running when a worker died (:mod:`uqdrill.study.driver`).
 """
 
 from __future__ import annotations
 
 import collections
 import inspect
+import math
+import numbers
 import os
 import platform
 import time
@@ -41,7 +52,8 @@ class Job:
     input_names: tuple[str, ...]
     qoi_names: tuple[str, ...]
     series_lengths: dict[str, int]  # the store's grid length of each kept series
-    start_topic: str | None = None  # with a time limit: log the start of each realisation here
+    start_topic: str | None = None  # on Dask: log the start of each one-realisation task here
+    allow_nonfinite: tuple[str, ...] = ()  # outputs that may be NaN or +-inf
 
 
 @dataclass
@@ -106,13 +118,28 @@ def short_traceback(exc: BaseException, limit: int = 2000) -> str:
     return text if len(text) <= limit else text[: limit - 20] + "\n... (truncated)"
 
 
-def _log_start(topic: str, index: int, worker: str) -> None:
+def _on_worker():
     try:
         from distributed import get_worker
 
-        get_worker().log_event(topic, [int(index), worker])
-    except Exception:  # not on a worker (synchronous): no time limit
-        pass
+        return get_worker()
+    except Exception:  # not on a worker (synchronous)
+        return None
+
+
+def _log_start(topic: str, index: int, worker: str) -> None:
+    """Log the start of realisation ``index`` and wait until the scheduler has it (a worker
+    killed by the model a moment later must not lose the message)."""
+    w = _on_worker()
+    if w is None:
+        return
+    msg = [int(index), worker, str(w.get_current_task())]
+    try:
+        from distributed.utils import sync
+
+        sync(w.loop, w.scheduler.log_event, topic=topic, msg=msg, callback_timeout=30)
+    except Exception:
+        w.log_event(topic, msg)
 
 
 def warning_text(out: Any) -> str:
@@ -130,6 +157,62 @@ def warning_text(out: Any) -> str:
     return "\n".join(lines)
 
 
+_NONFINITE_HINT = "(an output that may legitimately be NaN or inf is listed in Study(allow_nonfinite=[...]))"
+
+
+def _not_a_number(what: str, name: str, v: Any) -> TypeError | None:
+    """The error for a value that is not a real number (None, str, bool, complex, objects)."""
+    if v is None:
+        return TypeError(f"{what} {name!r} is None, expected a number")
+    if isinstance(v, (bool, np.bool_)):
+        return TypeError(f"{what} {name!r} is a boolean ({v!r}), expected a number")
+    if isinstance(v, (str, bytes, np.str_, np.bytes_)):
+        return TypeError(f"{what} {name!r} is a string ({str(v)[:40]!r}), expected a number "
+                         "(convert it in the model if it is one)")
+    return None
+
+
+def _scalar(name: str, v: Any, allow: bool) -> float:
+    bad = _not_a_number("quantity", name, v)
+    if bad is not None:
+        raise bad
+    if isinstance(v, numbers.Real):
+        x = float(v)
+    else:
+        a = np.asarray(v)
+        if a.dtype.kind == "b":
+            raise TypeError(f"quantity {name!r} is a boolean ({a!r}), expected a number")
+        if a.dtype.kind not in "iuf":
+            raise TypeError(f"quantity {name!r} is a {type(v).__name__} of dtype {a.dtype}, expected a real number")
+        if a.size != 1:
+            raise ValueError(f"quantity {name!r} must be a scalar, got shape {a.shape}")
+        x = float(a.reshape(()))
+    if not allow and not math.isfinite(x):
+        raise ValueError(f"quantity {name!r} is {x!r} (not finite) {_NONFINITE_HINT}")
+    return x
+
+
+def _series(name: str, v: Any, m: int, allow: bool) -> np.ndarray:
+    bad = _not_a_number("series", name, v)
+    if bad is not None:
+        raise bad
+    a = np.asarray(v)
+    if a.dtype.kind == "b":
+        raise TypeError(f"series {name!r} holds booleans, expected numbers")
+    if a.dtype.kind not in "iuf":
+        raise TypeError(f"series {name!r} has dtype {a.dtype} (None or strings in it?), expected real numbers")
+    if a.shape != (m,):
+        raise ValueError(f"series {name!r} must be 1-d of length {m} (its grid), got shape {a.shape}")
+    a = a.astype(float)
+    if not allow:
+        nonfinite = ~np.isfinite(a)
+        if nonfinite.any():
+            i = int(np.argmax(nonfinite))
+            raise ValueError(f"series {name!r} has {int(nonfinite.sum())} non-finite value(s), the first at index "
+                             f"{i}: {a[i]!r} {_NONFINITE_HINT}")
+    return a
+
+
 def _outputs(out: Any, job: Job) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The kept quantities and series of one model output, checked."""
     if not hasattr(out, "get"):
@@ -138,32 +221,31 @@ def _outputs(out: Any, job: Job) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     for j, name in enumerate(job.qoi_names):
         if name not in out:
             raise KeyError(f"the model output has no quantity {name!r} (it has: {', '.join(map(str, out))})")
-        v = np.asarray(out[name], dtype=float)
-        if v.size != 1:
-            raise ValueError(f"quantity {name!r} must be a scalar, got shape {v.shape}")
-        qoi[j] = float(v.reshape(()))
+        qoi[j] = _scalar(name, out[name], name in job.allow_nonfinite)
     series = {}
     for name, m in job.series_lengths.items():
         if name not in out:
             raise KeyError(f"the model output has no series {name!r} (it has: {', '.join(map(str, out))})")
-        v = np.asarray(out[name], dtype=float)
-        if v.shape != (m,):
-            raise ValueError(f"series {name!r} must be 1-d of length {m} (its grid), got shape {v.shape}")
-        series[name] = v
+        series[name] = _series(name, out[name], m, name in job.allow_nonfinite)
     return qoi, series
 
 
 def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
     """Run realisations ``indices`` (inputs ``values``) on this worker; never raises for model errors.
 
-    With ``job.start_topic`` the start of each model call is logged as a Dask event (index,
-    worker address), which the driver uses to enforce a time limit."""
+    With ``job.start_topic`` the start of the model call of a one-realisation task is logged
+    as a Dask event (index, worker address, task key), acknowledged by the scheduler, which the
+    driver uses to enforce a time limit and to charge a worker's death to the realisation that
+    was running."""
     k = len(indices)
     worker = _worker_name()
+    in_driver = _on_worker() is None
     t_build = time.perf_counter()
     try:
         model, base, use_rng = _get_model(job.model_key, job.model_recipe)
-    except Exception as exc:  # the model cannot be built: not a realisation failure
+    except BaseException as exc:  # the model cannot be built: not a realisation failure
+        if in_driver and isinstance(exc, KeyboardInterrupt):
+            raise
         return BatchResult(worker=worker, build_error=f"{BUILD_ERROR} on {worker}: {short_traceback(exc)}")
     res = BatchResult(
         worker=worker, index=np.asarray(indices, dtype=np.int64), status=np.full(k, Status.OK, dtype=np.int8),
@@ -174,7 +256,7 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
         i = int(indices[r])
         vals = dict(base)
         vals.update({name: float(values[r, j]) for j, name in enumerate(job.input_names)})
-        if job.start_topic:
+        if job.start_topic and k == 1:
             _log_start(job.start_topic, i, worker)
         t0 = time.perf_counter()
         try:
@@ -184,7 +266,9 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
             for name, v in series.items():
                 res.series[name][r] = v
             res.warning[r] = warning_text(out)
-        except Exception as exc:
+        except BaseException as exc:  # SystemExit, KeyboardInterrupt, ...: the model's failure
+            if in_driver and isinstance(exc, KeyboardInterrupt):
+                raise  # Ctrl-C (or SIGTERM) of `uqdrill run --scheduler synchronous`
             if not np.isfinite(res.wall_time[r]):
                 res.wall_time[r] = time.perf_counter() - t0
             res.status[r] = Status.FAILED

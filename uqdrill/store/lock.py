@@ -1,0 +1,325 @@
+"""One driver per store: the store lock (docs/store-format.md, "The lock").
+
+The lock is a small zarr group ``uqdrill_lock`` inside the store whose attribute
+``uqdrill_lock`` says who holds it: ``owner`` (user), ``host``, ``pid`` (and the process
+start time, against pid reuse), ``token``, ``started``, ``heartbeat_unix`` and the command.
+It is taken by renaming a complete lock directory into place (atomic: a second driver's
+rename fails), refreshed by a heartbeat thread every :data:`HEARTBEAT_SECONDS`, and removed
+when the run ends. A lock is *stale*, and taken over with a message, when its process is
+gone (same host: the pid no longer runs, or runs another program), or when its heartbeat
+is older than :data:`STALE_SECONDS` (another host). A driver whose lock was taken over
+stops at its next flush (:class:`StoreLockLost`).
+
+Readers (``uqdrill status``, ``uqdrill report``) never take the lock.
+"""
+
+from __future__ import annotations
+
+import getpass
+import json
+import os
+import platform
+import shutil
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Callable
+
+from . import faults
+from .errors import StoreLocked, StoreLockLost
+from .schema import LOCK_GROUP
+
+__all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "STALE_SECONDS", "read_lock", "describe_lock",
+           "is_stale", "remove_stale_siblings", "creating_dir"]
+
+#: the lock group inside the store
+LOCK_NAME = LOCK_GROUP
+_LOCK_ATTR = "uqdrill_lock"
+#: seconds between heartbeats of a held lock
+HEARTBEAT_SECONDS = 5.0
+#: a lock of another host whose heartbeat is older than this is stale
+STALE_SECONDS = 60.0
+#: a lock directory without readable metadata older than this is stale (a driver killed while taking it)
+_UNREADABLE_STALE_SECONDS = 10.0
+
+
+def _proc_start(pid: int) -> str | None:
+    """Start time of process ``pid`` (Linux: clock ticks since boot, field 22 of /proc/pid/stat)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    try:
+        return stat.rsplit(")", 1)[1].split()[19]
+    except IndexError:  # pragma: no cover
+        return None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    except OSError:  # pragma: no cover
+        return True
+    return True
+
+
+def _user() -> str:
+    try:
+        return getpass.getuser()
+    except Exception:  # pragma: no cover - no user database in a container
+        return str(os.getuid()) if hasattr(os, "getuid") else "?"
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Atomic: a temporary file in the same directory, then rename."""
+    tmp = path.with_name(f"{path.name}.tmp-{uuid.uuid4().hex[:8]}")
+    try:
+        tmp.write_bytes(json.dumps(data, indent=1).encode())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _group_json(info: dict) -> dict:
+    return {"zarr_format": 3, "node_type": "group", "attributes": {_LOCK_ATTR: info}}
+
+
+def read_lock(store: str | os.PathLike) -> dict | None:
+    """The lock record of a store (None: not locked). ``{"unreadable": True, "age": s}`` for a
+    lock directory whose metadata cannot be read."""
+    d = Path(store) / LOCK_NAME
+    try:
+        raw = (d / "zarr.json").read_text()
+        info = json.loads(raw)["attributes"][_LOCK_ATTR]
+        if not isinstance(info, dict):
+            raise ValueError
+        return info
+    except FileNotFoundError:
+        if not d.exists():
+            return None
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    try:
+        age = time.time() - d.stat().st_mtime
+    except OSError:
+        return None
+    return {"unreadable": True, "age": age}
+
+
+def is_stale(info: dict, now: float | None = None) -> tuple[bool, str]:
+    """(stale?, why) for a lock record."""
+    now = time.time() if now is None else now
+    if info.get("unreadable"):
+        age = float(info.get("age", 0.0))
+        return age > _UNREADABLE_STALE_SECONDS, f"its metadata is unreadable ({age:.0f} s old)"
+    beat = float(info.get("heartbeat_unix") or info.get("started_unix") or 0.0)
+    if info.get("host") == platform.node():
+        pid = int(info.get("pid", -1))
+        if pid <= 0 or not _pid_alive(pid):
+            return True, f"process {pid} is not running on this host"
+        start = info.get("pid_start")
+        if start is not None and _proc_start(pid) not in (None, start):
+            return True, f"process {pid} is another program now (the driver is gone)"
+        return False, "its process is running"
+    age = now - beat
+    if age > STALE_SECONDS:
+        return True, f"its heartbeat is {age:.0f} s old (stale after {STALE_SECONDS:g} s)"
+    return False, f"its heartbeat is {age:.0f} s old"
+
+
+def describe_lock(info: dict, now: float | None = None) -> str:
+    """``user on host, pid N (uqdrill run since ..., heartbeat 3 s ago)``."""
+    if info.get("unreadable"):
+        return f"an unreadable lock ({float(info.get('age', 0)):.0f} s old)"
+    now = time.time() if now is None else now
+    beat = info.get("heartbeat_unix")
+    ago = f", heartbeat {now - float(beat):.0f} s ago" if beat is not None else ""
+    what = info.get("command") or "uqdrill run"
+    return (f"{info.get('owner', '?')} on {info.get('host', '?')}, pid {info.get('pid', '?')} "
+            f"({what!s:.120}; since {info.get('started', '?')}{ago})")
+
+
+def creating_dir(store: Path, token: str) -> Path:
+    """Where a new store is built before it is renamed into place: next to it, named by the
+    host and pid of its creator (so that the remains of a killed creation are recognised)."""
+    return store.parent / f".{store.name}.creating-{platform.node()}-{os.getpid()}-{token[:8]}"
+
+
+def _creator_gone(name: str, prefix: str, mtime: float) -> bool:
+    rest = name[len(prefix):]
+    try:
+        host, pid, _ = rest.rsplit("-", 2)
+        pid_i = int(pid)
+    except ValueError:
+        return time.time() - mtime > 3600
+    if host == platform.node():
+        return not _pid_alive(pid_i) or pid_i == os.getpid()
+    return time.time() - mtime > 3600  # another host: an hour without being renamed
+
+
+def remove_stale_siblings(store: Path, kind: str, echo: Callable[[str], None] | None = None) -> None:
+    """Remove leftovers next to ``store`` whose process is gone: ``creating`` (a creation killed
+    before its rename) or ``lock`` (a lock hand-over killed half-way)."""
+    parent = store.parent
+    prefix = f".{store.name}.{kind}-"
+    try:
+        entries = [p for p in parent.iterdir() if p.name.startswith(prefix)]
+    except OSError:
+        return
+    for p in entries:
+        try:
+            mtime = p.stat().st_mtime
+        except OSError:
+            continue
+        if kind == "creating":
+            if _creator_gone(p.name, prefix, mtime):
+                shutil.rmtree(p, ignore_errors=True)
+                if echo is not None:
+                    echo(f"removed the remains of an interrupted creation of {store} ({p.name})")
+            continue
+        try:
+            info = json.loads((p / "zarr.json").read_text())["attributes"][_LOCK_ATTR]
+        except (OSError, ValueError, KeyError, TypeError):
+            info = {"unreadable": True, "age": time.time() - mtime}
+        if info.get("token") and is_stale(info)[0] or info.get("unreadable") and is_stale(info)[0]:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+class StoreLock:
+    """The lock of one store, held by this process (see the module docstring)."""
+
+    def __init__(self, store: str | os.PathLike, command: str | None = None):
+        self.store = Path(store)
+        self.token = uuid.uuid4().hex
+        now = time.time()
+        self.info: dict[str, Any] = {
+            "token": self.token, "owner": _user(), "host": platform.node(), "pid": os.getpid(),
+            "pid_start": _proc_start(os.getpid()), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "started_unix": now, "heartbeat_unix": now,
+            "command": command if command is not None else " ".join(os.path.basename(a) if i == 0 else a
+                                                                 for i, a in enumerate(sys.argv))[:300],
+        }
+        self.held = False
+        self.lost: dict | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # ------------------------------------------------------------ taking it
+    def _staged(self) -> Path:
+        """A complete lock directory next to the store, ready to be renamed into place."""
+        d = self.store.parent / f".{self.store.name}.lock-{self.token[:12]}"
+        d.mkdir()
+        _write_json(d / "zarr.json", _group_json(self.info))
+        return d
+
+    def write_into(self, directory: Path) -> None:
+        """Put the lock into a store being created (not yet visible under its name)."""
+        d = Path(directory) / LOCK_NAME
+        d.mkdir()
+        _write_json(d / "zarr.json", _group_json(self.info))
+        self.held = True
+
+    def acquire(self, echo: Callable[[str], None] | None = None) -> "StoreLock":
+        """Take the lock of an existing store; a stale lock is taken over (with a message);
+        a live one raises :class:`StoreLocked` naming its owner."""
+        remove_stale_siblings(self.store, "lock")
+        for _ in range(20):
+            staged = self._staged()
+            try:
+                faults.point("lock.rename")
+                os.rename(staged, self.store / LOCK_NAME)
+            except OSError:
+                shutil.rmtree(staged, ignore_errors=True)
+            else:
+                self.held = True
+                return self
+            info = read_lock(self.store)
+            if info is None:  # released meanwhile
+                continue
+            stale, why = is_stale(info)
+            if info.get("unreadable") and not stale:
+                time.sleep(0.2)
+                continue
+            if not stale:
+                raise StoreLocked(
+                    f"store {str(self.store)!r} is locked by another driver: {describe_lock(info)}; "
+                    f"{why}. One driver per store: wait for it to finish (`uqdrill status {self.store}`), "
+                    "or stop it; a lock whose driver is gone is taken over automatically")
+            self._take_over(info, why, echo)
+        raise StoreLocked(f"store {str(self.store)!r}: could not take its lock (other drivers keep taking it)")
+
+    def _take_over(self, info: dict, why: str, echo) -> None:
+        trash = self.store.parent / f".{self.store.name}.lock-stale-{self.token[:12]}"
+        try:
+            os.rename(self.store / LOCK_NAME, trash)
+        except OSError:  # another driver took it over first: try again
+            return
+        shutil.rmtree(trash, ignore_errors=True)
+        if echo is not None:
+            who = describe_lock(info) if not info.get("unreadable") else "an unreadable lock"
+            echo(f"note: took over the lock of {self.store}: its driver is gone ({who}; {why})")
+
+    # ------------------------------------------------------------ holding it
+    def start_heartbeat(self) -> None:
+        if self._thread is not None or not self.held:
+            return
+        self._thread = threading.Thread(target=self._beat, name="uqdrill-store-lock", daemon=True)
+        self._thread.start()
+
+    def _beat(self) -> None:
+        while not self._stop.wait(HEARTBEAT_SECONDS):
+            self.heartbeat()
+
+    def heartbeat(self) -> None:
+        """Refresh the heartbeat (or notice that the lock was taken over)."""
+        info = read_lock(self.store)
+        if info is None or info.get("token") != self.token:
+            if info is not None and not info.get("unreadable"):
+                self.lost = info
+            elif info is None:
+                self.lost = {"owner": "?", "host": "?", "pid": "?", "command": "the lock was removed"}
+            return
+        self.info["heartbeat_unix"] = time.time()
+        try:
+            _write_json(self.store / LOCK_NAME / "zarr.json", _group_json(self.info))
+        except OSError:  # disk full: the next heartbeat tries again
+            pass
+
+    def check(self) -> None:
+        """Raise :class:`StoreLockLost` if another driver took the lock over."""
+        if self.lost is not None:
+            raise StoreLockLost(
+                f"store {str(self.store)!r}: this driver's lock was taken over by {describe_lock(self.lost)}; "
+                "this driver stops (its finished realisations are in the store)")
+
+    def release(self) -> None:
+        """Stop the heartbeat and remove the lock if it is still ours."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=HEARTBEAT_SECONDS + 1)
+            self._thread = None
+        if not self.held:
+            return
+        self.held = False
+        info = read_lock(self.store)
+        if info is None or info.get("token") != self.token:
+            return
+        trash = self.store.parent / f".{self.store.name}.lock-done-{self.token[:12]}"
+        try:
+            os.rename(self.store / LOCK_NAME, trash)
+        except OSError:
+            return
+        shutil.rmtree(trash, ignore_errors=True)
+
+    def __enter__(self) -> "StoreLock":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

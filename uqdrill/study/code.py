@@ -1,0 +1,298 @@
+"""The code that produces a study's numbers, as digests (store attribute ``uqdrill_code``).
+
+A store must hold the results of one model. The study hash covers what the study declares
+(inputs, rule, seed, settings, the model's name); this module covers the code behind it:
+
+* the **study file** (when the study was loaded from one), whole: a helper function or a
+  module constant next to the model counts;
+* every **local module** the study file, or the module that defines the model, imports,
+  directly or through other local modules (local: not in the standard library, not in
+  site-packages, not uqdrill itself), and the model's own module;
+* the **model function or class** itself, by its source, when no file of it is digested
+  (a model defined interactively);
+* the **uqdrill physics** (``params``, ``model``, ``simulation``, ``fe``, ``rom``,
+  ``forces``, ``integrate``) when the study runs the drillstring or a local module imports
+  it: an upgrade of uqdrill that changes the physics is a change of the model, one that
+  changes only the stochastic side (``study``, ``store``, ``stats``, ``report``, ``cli``) is not.
+
+Each file is digested by its syntax tree (``ast.dump``): comments and formatting do not
+count, anything Python executes (code, constants, docstrings) does. Files a model reads
+(data, meshes) and compiled extensions are not digested: put what defines the model into
+the study (``base``, ``simulation``) or into a local module.
+
+``uqdrill run --resume`` (and ``--n-samples``) on a store whose code differs refuses,
+naming what changed; ``--accept-code-change`` continues anyway and records the change in
+the store's run history (docs/store-format.md).
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib.util
+import inspect
+import json
+import site
+import sys
+import sysconfig
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+__all__ = ["CodeIdentity", "code_identity", "compare", "PHYSICS_PARTS", "CodeChanged", "local_modules",
+           "is_local_file", "changes_text"]
+
+#: the parts of uqdrill that are the drillstring model
+PHYSICS_PARTS = ("params", "model", "simulation", "fe", "rom", "forces", "integrate")
+_MAX_MODULES = 500
+_DIGESTS: dict[tuple[str, int, int], str] = {}
+
+
+class CodeChanged(ValueError):
+    """The code of a store differs from the code of this run (``--accept-code-change`` overrides)."""
+
+    def __init__(self, message: str, changes: list[dict]):
+        super().__init__(message)
+        self.changes = changes
+
+
+def file_digest(path: str | Path) -> str:
+    """sha256 of a Python file's syntax tree (its bytes if it does not parse)."""
+    p = Path(path)
+    st = p.stat()
+    key = (str(p.resolve()), st.st_mtime_ns, st.st_size)
+    d = _DIGESTS.get(key)
+    if d is None:
+        raw = p.read_bytes()
+        try:
+            text = ast.dump(ast.parse(raw, filename=str(p)), annotate_fields=True, include_attributes=False)
+            d = hashlib.sha256(text.encode()).hexdigest()
+        except (SyntaxError, ValueError):
+            d = hashlib.sha256(raw).hexdigest()
+        _DIGESTS[key] = d
+    return d
+
+
+def _non_local_roots() -> list[Path]:
+    roots: set[str] = set()
+    for k in ("stdlib", "platstdlib", "purelib", "platlib"):
+        v = sysconfig.get_paths().get(k)
+        if v:
+            roots.add(v)
+    try:
+        roots.update(site.getsitepackages())
+    except AttributeError:  # pragma: no cover - virtualenv's old site module
+        pass
+    try:
+        roots.add(site.getusersitepackages())
+    except AttributeError:  # pragma: no cover
+        pass
+    import uqdrill
+
+    roots.add(str(Path(uqdrill.__file__).resolve().parent))
+    return [Path(r).resolve() for r in roots if r]
+
+
+def is_local_file(path: str | Path, roots: list[Path] | None = None) -> bool:
+    """A Python source file outside the standard library, site-packages and uqdrill."""
+    p = Path(path)
+    if p.suffix != ".py" or not p.is_file():
+        return False
+    p = p.resolve()
+    for r in roots if roots is not None else _non_local_roots():
+        if p == r or r in p.parents:
+            return False
+    return True
+
+
+def _imports(path: Path, package: str | None) -> list[str]:
+    """Module names imported anywhere in a file (``from a import b``: ``a`` and ``a.b``)."""
+    try:
+        tree = ast.parse(path.read_bytes(), filename=str(path))
+    except (SyntaxError, ValueError, OSError):
+        return []
+    names: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                if not package:
+                    continue
+                try:
+                    base = importlib.util.resolve_name("." * node.level + base, package)
+                except (ImportError, ValueError):
+                    continue
+            if base:
+                names.append(base)
+            names += [f"{base}.{a.name}" if base else a.name for a in node.names if a.name != "*"]
+    return names
+
+
+def _module_file(name: str) -> tuple[str | None, bool]:
+    """(source file, is a package) of module ``name``, without importing it when it is not yet."""
+    mod = sys.modules.get(name)
+    if mod is not None:
+        f = getattr(mod, "__file__", None)
+        return f, hasattr(mod, "__path__")
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError, AttributeError):
+        return None, False
+    if spec is None or not spec.origin or not spec.has_location:
+        return None, False
+    return spec.origin, spec.submodule_search_locations is not None
+
+
+def local_modules(start: Iterable[tuple[Path, str | None]]) -> tuple[dict[str, Path], bool]:
+    """Local modules imported, transitively, by the files ``start`` ((path, package) pairs):
+    ``{module name: file}``, and whether any of them (or a start file) imports the uqdrill physics."""
+    roots = _non_local_roots()
+    found: dict[str, Path] = {}
+    physics = False
+    todo = list(start)
+    seen_files: set[Path] = set()
+    while todo and len(found) < _MAX_MODULES:
+        path, package = todo.pop()
+        if path in seen_files:
+            continue
+        seen_files.add(path)
+        for name in _imports(path, package):
+            top = name.split(".")
+            if top[0] == "uqdrill":
+                if len(top) > 1 and top[1] in PHYSICS_PARTS:
+                    physics = True
+                continue
+            if name in found:
+                continue
+            f, is_pkg = _module_file(name)
+            if not f or not is_local_file(f, roots):
+                continue
+            found[name] = Path(f).resolve()
+            todo.append((found[name], name if is_pkg else name.rpartition(".")[0] or None))
+    return found, physics
+
+
+def physics_files() -> dict[str, Path]:
+    """``uqdrill/<part>...py`` -> file, for every file of the uqdrill physics."""
+    import uqdrill
+
+    root = Path(uqdrill.__file__).resolve().parent
+    out: dict[str, Path] = {}
+    for part in PHYSICS_PARTS:
+        p = root / part
+        files = sorted(p.rglob("*.py")) if p.is_dir() else [root / f"{part}.py"]
+        for f in files:
+            if f.is_file() and "__pycache__" not in f.parts:
+                out[f"uqdrill/{f.relative_to(root).as_posix()}"] = f
+    return out
+
+
+@dataclass
+class CodeIdentity:
+    """Digests of the code of a study: ``{name: {"kind", "file", "sha256"}}``."""
+
+    entries: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def digest(self) -> str:
+        canon = json.dumps({k: v["sha256"] for k, v in sorted(self.entries.items())}, separators=(",", ":"))
+        return hashlib.sha256(canon.encode()).hexdigest()
+
+    def to_json(self) -> str:
+        return json.dumps({"digest": self.digest, "entries": self.entries}, sort_keys=True, separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: Any) -> "CodeIdentity | None":
+        try:
+            data = json.loads(text) if isinstance(text, str) else text
+            entries = data["entries"]
+            return cls({str(k): dict(v) for k, v in entries.items()})
+        except (TypeError, ValueError, KeyError, AttributeError):
+            return None
+
+
+def _model_target(model: Any) -> Any:
+    if model is None:
+        return None
+    if inspect.isfunction(model) or inspect.isclass(model) or inspect.ismethod(model):
+        return model
+    return type(model)
+
+
+def code_identity(study) -> CodeIdentity:
+    """The code identity of ``study`` (see the module docstring)."""
+    entries: dict[str, dict[str, str]] = {}
+    start: list[tuple[Path, str | None]] = []
+    digested: set[Path] = set()
+    src = study.source_file
+    if src and Path(src).is_file():
+        p = Path(src).resolve()
+        entries["study file"] = {"kind": "study file", "file": p.name, "sha256": file_digest(p)}
+        start.append((p, None))
+        digested.add(p)
+    target = _model_target(study.model)
+    if target is not None:
+        mod = sys.modules.get(getattr(target, "__module__", "") or "")
+        mfile = getattr(mod, "__file__", None) if mod is not None else None
+        if mfile and Path(mfile).is_file() and Path(mfile).resolve() not in digested and is_local_file(mfile):
+            p = Path(mfile).resolve()
+            entries[mod.__name__] = {"kind": "module", "file": p.name, "sha256": file_digest(p)}
+            package = mod.__name__ if hasattr(mod, "__path__") else mod.__name__.rpartition(".")[0] or None
+            start.append((p, package))
+            digested.add(p)
+        elif not (mfile and Path(mfile).resolve() in digested):
+            try:
+                source = inspect.getsource(target)
+            except (OSError, TypeError):
+                source = None
+            if source is not None:
+                name = getattr(target, "__qualname__", getattr(target, "__name__", "model"))
+                entries[f"model {name}"] = {"kind": "model", "file": "",
+                                            "sha256": hashlib.sha256(source.encode()).hexdigest()}
+    modules, physics = local_modules(start)
+    for name, p in sorted(modules.items()):
+        if p in digested:
+            continue
+        digested.add(p)
+        entries[name] = {"kind": "module", "file": p.name, "sha256": file_digest(p)}
+    if study.is_drillstring or physics:
+        for name, p in physics_files().items():
+            entries[name] = {"kind": "uqdrill physics", "file": name, "sha256": file_digest(p)}
+    return CodeIdentity(entries)
+
+
+def compare(old: CodeIdentity, new: CodeIdentity) -> list[dict]:
+    """What differs: ``[{"name", "kind", "change": "changed" | "added" | "removed", "old", "new"}]``."""
+    out = []
+    for name in sorted(set(old.entries) | set(new.entries)):
+        a, b = old.entries.get(name), new.entries.get(name)
+        if a is not None and b is not None and a.get("sha256") == b.get("sha256"):
+            continue
+        change = "changed" if a is not None and b is not None else ("added" if a is None else "removed")
+        e = b or a
+        out.append({"name": name, "kind": e.get("kind", ""), "file": e.get("file", ""), "change": change,
+                    "old": (a or {}).get("sha256", "")[:16], "new": (b or {}).get("sha256", "")[:16]})
+    return out
+
+
+def changes_text(changes: list[dict], limit: int = 8) -> str:
+    """``module 'helpers' (helpers.py) changed; the study file (s.py) changed; ...``."""
+    parts = []
+    physics = [c for c in changes if c["kind"] == "uqdrill physics"]
+    for c in changes:
+        if c["kind"] == "uqdrill physics":
+            continue
+        if c["kind"] == "study file":
+            what = f"the study file ({c['file']})"
+        elif c["kind"] == "model":
+            what = f"the {c['name']}"
+        else:
+            what = f"module {c['name']!r}" + (f" ({c['file']})" if c["file"] else "")
+        verb = {"changed": "changed", "added": "is new (now imported)", "removed": "is no longer imported"}[c["change"]]
+        parts.append(f"{what} {verb}")
+    if physics:
+        files = ", ".join(c["name"] for c in physics[:limit]) + (" ..." if len(physics) > limit else "")
+        parts.append(f"the uqdrill physics changed ({files})")
+    return "; ".join(parts[:limit] + (["..."] if len(parts) > limit else []))
