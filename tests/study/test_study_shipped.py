@@ -46,14 +46,22 @@ def test_friction_stiffness_study_randomises_mu_fs_and_k_fs1():
 
 
 @pytest.mark.parametrize("name,cls", [("slurm", "SLURMCluster"), ("pbs", "PBSCluster")])
-def test_jobqueue_profiles_build_their_cluster_and_job_script(name, cls, monkeypatch):
+def test_jobqueue_profiles_build_their_cluster_and_job_script(name, cls, tmp_path):
     pytest.importorskip("dask_jobqueue")
+    import psutil
+
     prof = load_profile(find_profile(name))
-    assert prof["type"] == name
+    assert prof["type"] == name and prof["watchdog"] >= 600  # queue waits are not hangs
     kwargs = dict(prof["cluster"])
-    kwargs["scheduler_options"] = {"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0"}
+    # what the profile exposes: the cluster's interface only, TLS, no dashboard
+    assert kwargs["interface"] and kwargs["security"] is True
+    assert kwargs["scheduler_options"]["dashboard"] is False
+    assert kwargs["scheduler_options"]["dashboard_address"].startswith("127.0.0.1:")
+    # here: bind the loopback instead of the compute nodes' interface, which this machine lacks
+    kwargs["scheduler_options"] = {**kwargs["scheduler_options"], "host": "127.0.0.1"}
     kwargs["log_directory"] = None
     kwargs["local_directory"] = "/tmp"
+    kwargs["shared_temp_directory"] = str(tmp_path)
     import dask_jobqueue
 
     cluster = getattr(dask_jobqueue, cls)(**kwargs)  # no job is submitted before scale/adapt
@@ -61,14 +69,33 @@ def test_jobqueue_profiles_build_their_cluster_and_job_script(name, cls, monkeyp
         script = cluster.job_script()
         assert "--lifetime 55m" in script and "source ~/venvs/uqdrill/bin/activate" in script
         assert "--nthreads 1" in script
+        assert cluster.scheduler_address.startswith("tls://127.0.0.1:")
+        assert f"--interface {prof['cluster']['interface']}" in script and "--tls-key" in script
+        keys = [p for p in tmp_path.iterdir() if ".worker.key." in p.name]
+        assert keys and all(p.stat().st_mode & 0o077 == 0 for p in keys)  # the key is readable by you only
+        listening = {c.laddr.ip for c in psutil.Process().net_connections() if c.status == "LISTEN"}
+        assert listening <= {"127.0.0.1"}, listening
     finally:
         cluster.close()
 
 
-def test_ssh_profile_is_parsed(tmp_path):
+def test_ssh_profile_is_parsed_and_checks_host_keys(tmp_path):
     prof = load_profile(find_profile("ssh"))
     assert prof["type"] == "ssh" and prof["cluster"]["hosts"][0]
     assert prof["cluster"]["worker_options"]["nthreads"] == 1
+    assert "known_hosts" not in (prof["cluster"].get("connect_options") or {})  # asyncssh checks ~/.ssh/known_hosts
+    assert prof["cluster"]["scheduler_options"]["dashboard"] is False
+
+
+def test_a_profile_with_an_unknown_local_cluster_keyword_is_refused_before_any_work(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text("type: local\ncluster:\n  n_workers: 1\n  threads_per_workr: 1\n")
+    with pytest.raises(ValueError, match=r"'threads_per_workr' is not a keyword of distributed.LocalCluster "
+                                         r"\(nor of its workers\) \(did you mean 'threads_per_worker'"):
+        cluster_from_profile(load_profile(p))
+    p.write_text("type: local\nwatchdog: -1\n")
+    with pytest.raises(ValueError, match="watchdog = -1 must be a number of seconds"):
+        load_profile(p)
 
 
 def test_bad_profiles_are_rejected(tmp_path):

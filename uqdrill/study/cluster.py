@@ -51,8 +51,9 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
 
     Its scheduler has ``allowed_failures=0``: a task whose worker dies is handed back to the
     driver at once, which runs its realisations again alone and charges the death only to the
-    realisation that was running (:mod:`uqdrill.study.driver`)."""
-    from distributed import LocalCluster
+    realisation that was running (:mod:`uqdrill.study.driver`). A nanny whose worker died is
+    kept (it restarts the worker), see :func:`_keeping_nannies`."""
+    LocalCluster = _keeping_nannies()
 
     kwargs: dict[str, Any] = dict(
         n_workers=n_workers or machine_workers(),
@@ -71,6 +72,27 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
     # foreground process group) reaches only the driver, which stops them cleanly.
     with _sigint_ignored():
         return LocalCluster(**kwargs)
+
+
+def _keeping_nannies():
+    """LocalCluster, except that a nanny whose worker died is never closed.
+
+    distributed's SpecCluster closes a worker's nanny for good when the worker is not back
+    within ``distributed.deploy.lost-worker-timeout`` (15 s) of its death: with a model that
+    crashes its worker often, a restarting worker is sometimes down at that moment, and the
+    cluster ends up with no worker at all (the "all nannies gone" hang). On one machine the
+    nanny restarts its worker itself, so uqdrill's local cluster keeps it."""
+    from distributed import LocalCluster
+    from distributed.deploy.cluster import Cluster
+
+    class KeepingLocalCluster(LocalCluster):
+        def _update_worker_status(self, op, msg):
+            if op == "remove":
+                Cluster._update_worker_status(self, op, msg)  # no timer that closes the nanny
+                return
+            super()._update_worker_status(op, msg)
+
+    return KeepingLocalCluster
 
 
 @contextlib.contextmanager
@@ -194,10 +216,15 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
     if kind in ("slurm", "pbs"):
         jq = _need("dask_jobqueue", kind)
         cls = jq.SLURMCluster if kind == "slurm" else jq.PBSCluster
+        shared = kwargs.get("shared_temp_directory")
+        if shared:  # where the workers' temporary TLS credentials go: yours only
+            Path(os.path.expandvars(os.path.expanduser(str(shared)))).mkdir(mode=0o700, parents=True, exist_ok=True)
         try:
             cluster = cls(**kwargs)
-        except TypeError as exc:
-            raise ValueError(f"cluster profile {profile['_path']!r}: {exc}") from None
+        except (TypeError, ValueError, OSError) as exc:
+            hint = (" (the profile's `interface` must be a network interface of this machine and of the compute "
+                    "nodes: see `ip -br addr`)" if "interface" in str(exc) else "")
+            raise ValueError(f"cluster profile {profile['_path']!r}: {type(exc).__name__}: {exc}{hint}") from None
     elif kind == "ssh":
         # check the profile itself before the optional package, so the error is about the file
         if not kwargs.get("hosts"):
