@@ -1,0 +1,150 @@
+"""One driver per store: a second driver is refused naming the owner; a stale lock (its driver
+gone) is taken over with a message; a driver whose lock was taken over stops; the run history
+keeps every run."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import signal
+import textwrap
+import time
+
+import chaospy
+import fault_models as fm
+import pytest
+import zarr
+from fault_helpers import PYTHON, wait_for, write_file
+
+from uqdrill.cli import main
+from uqdrill.store import lock as lockmod
+from uqdrill.store.errors import StoreLocked, StoreLockLost
+from uqdrill.study import Study, run
+
+SLOW_STUDY = textwrap.dedent("""
+    import time
+    import chaospy
+    from uqdrill.study import Study
+
+    def model(v):
+        time.sleep(0.05)
+        return {"y": 2.0 * v["a"]}
+
+    study = Study(name="locked", model=model, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=400, seed=1)
+""")
+
+
+def _ok(store) -> int:
+    try:
+        return int((zarr.open_group(store, mode="r")["status"][:] == 1).sum())
+    except Exception:
+        return 0
+
+
+def test_a_second_driver_on_a_locked_store_exits_2_naming_the_owner(tmp_path, procs, capsys):
+    study = write_file(tmp_path / "locked.py", SLOW_STUDY)
+    store = tmp_path / "locked.zarr"
+    first = procs.start([PYTHON, "-m", "uqdrill", "run", str(study), "--store", str(store), "--scheduler",
+                         "synchronous", "--no-progress"], cwd=str(tmp_path))
+    wait_for(lambda: _ok(store) >= 5, timeout=60, what="the first driver's results")
+    before = json.loads(zarr.open_group(store, mode="r").attrs["runs"])
+    rc = main(["run", str(study), "--store", str(store), "--resume", "--scheduler", "synchronous", "--no-progress"])
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 2 and len(lines) == 1, err
+    assert lines[0].startswith(f"uqdrill run: error: store {str(store)!r} is locked by another driver: ")
+    assert f"pid {first.pid}" in lines[0] and platform.node() in lines[0] and "its process is running" in lines[0]
+    # `uqdrill status` names the holder too
+    assert main(["status", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert f"lock     " in out and f"pid {first.pid}" in out and "running" in out
+    procs.kill(first, signal.SIGTERM, group=False)  # Ctrl-C-like stop of the first driver
+    assert first.wait(timeout=60) == 130
+    runs = json.loads(zarr.open_group(store, mode="r").attrs["runs"])
+    assert len(runs) == len(before) == 1 and runs[0]["pid"] == first.pid and runs[0]["outcome"] == "interrupted"
+    assert not (store / "uqdrill_lock").exists()  # released when it stopped
+
+
+def _fake_lock(store, **info):
+    d = store / "uqdrill_lock"
+    d.mkdir()
+    record = {"token": "f" * 32, "owner": "someone", "host": "otherhost", "pid": 4242, "started": "earlier",
+              "started_unix": time.time() - 3600, "heartbeat_unix": time.time(), "command": "uqdrill run x.py"}
+    record.update(info)
+    (d / "zarr.json").write_text(json.dumps({"zarr_format": 3, "node_type": "group",
+                                             "attributes": {"uqdrill_lock": record}}))
+
+
+def _small(tmp_path):
+    s = Study(name="lk", model=fm.double, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=20, seed=2)
+    run(s, store=tmp_path / "lk.zarr", scheduler="synchronous", echo=lambda m: None)
+    return s, tmp_path / "lk.zarr"
+
+
+def test_a_live_lock_of_another_host_is_refused_and_a_stale_one_taken_over(tmp_path):
+    s, store = _small(tmp_path)
+    _fake_lock(store)  # another host, fresh heartbeat
+    with pytest.raises(StoreLocked, match=r"locked by another driver: someone on otherhost, pid 4242 "
+                                          r"\(uqdrill run x.py; since earlier, heartbeat 0 s ago\); "
+                                          r"its heartbeat is 0 s old"):
+        run(s, store=store, scheduler="synchronous", resume=True)
+    (store / "uqdrill_lock" / "zarr.json").unlink()
+    (store / "uqdrill_lock").rmdir()
+    _fake_lock(store, heartbeat_unix=time.time() - 2 * lockmod.STALE_SECONDS)
+    lines: list[str] = []
+    ds = run(s, store=store, scheduler="synchronous", resume=True, n_samples=30, echo=lines.append)
+    assert ds.sizes["realization"] == 30 and (ds.status == 1).all()
+    assert any(m.startswith(f"note: took over the lock of {store}: its driver is gone (someone on otherhost, "
+                            "pid 4242") and "heartbeat is 120 s old" in m for m in lines), lines
+    runs = json.loads(ds.attrs["runs"])
+    assert [r["outcome"] for r in runs] == ["complete", "complete"]
+
+
+def test_a_lock_of_a_dead_process_on_this_host_is_taken_over_at_once(tmp_path):
+    s, store = _small(tmp_path)
+    dead = procs_dead_pid()
+    _fake_lock(store, host=platform.node(), pid=dead)
+    lines: list[str] = []
+    run(s, store=store, scheduler="synchronous", resume=True, echo=lines.append)
+    assert any(f"process {dead} is not running on this host" in m for m in lines), lines
+    # a lock whose record cannot be read is stale once it is a few seconds old
+    (store / "uqdrill_lock").mkdir()
+    (store / "uqdrill_lock" / "zarr.json").write_text('{"zarr_format": 3, "node_type": "group", "attributes": {}}')
+    old = time.time() - 60
+    os.utime(store / "uqdrill_lock", (old, old))
+    run(s, store=store, scheduler="synchronous", resume=True, echo=lines.append)
+    assert any("its driver is gone (an unreadable lock; its metadata is unreadable" in m for m in lines), lines
+
+
+def procs_dead_pid() -> int:
+    import subprocess
+
+    p = subprocess.Popen([PYTHON, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_a_driver_whose_lock_was_taken_over_stops_at_its_next_flush(tmp_path, monkeypatch):
+    import threading
+
+    monkeypatch.setattr(lockmod, "HEARTBEAT_SECONDS", 0.1)
+    s = Study(name="lost", model=fm.slow, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=200, seed=3)
+    store = tmp_path / "lost.zarr"
+    monkeypatch.setenv("UQDRILL_FAULT_SLEEP", "0.02")
+
+    def thief():
+        wait_for(lambda: _ok(store) >= 5, timeout=60, what="results")
+        d = store / "uqdrill_lock"
+        info = json.loads((d / "zarr.json").read_text())
+        info["attributes"]["uqdrill_lock"].update(token="e" * 32, owner="thief", host="elsewhere", pid=7)
+        tmp = d / "x.tmp"
+        tmp.write_text(json.dumps(info))
+        os.replace(tmp, d / "zarr.json")
+
+    threading.Thread(target=thief, daemon=True).start()
+    with pytest.raises(StoreLockLost, match=r"lock was taken over by thief on elsewhere, pid 7"):
+        run(s, store=store, scheduler="synchronous", batch_size=1, flush_interval=0.05, echo=lambda m: None)
+    st = zarr.open_group(store, mode="r")["status"][:]
+    assert 5 <= (st == 1).sum() < 200
+    assert json.loads((store / "uqdrill_lock" / "zarr.json").read_text())["attributes"]["uqdrill_lock"]["owner"] == "thief"
