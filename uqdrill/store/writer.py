@@ -207,6 +207,8 @@ class Store:
         try:
             with _zarr_config():
                 self.group = zarr.open_group(self.path, mode="r+" if self.writable else "r", zarr_format=3)
+        except OSError as exc:
+            raise StoreError(f"cannot open the store {self.path}: {_os_message(exc)}") from None
         except Exception as exc:
             raise ValueError(f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
         self._arrays: dict[str, Any] = {}

@@ -22,6 +22,8 @@ from .spec import Study
 __all__ = ["load_study"]
 
 _loaded_counter = itertools.count()
+#: local modules imported by the study files loaded so far (imported afresh by the next load)
+_STUDY_MODULES: set[str] = set()
 
 
 def load_study(path: str | Path) -> Study:
@@ -44,8 +46,10 @@ def load_study(path: str | Path) -> Study:
         raise ValueError(f"{path}:{exc.lineno}: syntax error in study file: {exc.msg}"
                          + (f"\n    {line}{caret}" if line else "")) from None
     folder = str(path.resolve().parent)
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
+    if folder in sys.path:
+        sys.path.remove(folder)
+    sys.path.insert(0, folder)
+    _forget_local_modules(path.resolve().parent)
     modname = f"uqdrill_study_{re.sub(r'[^A-Za-z0-9_]', '_', path.stem)}_{next(_loaded_counter)}"
     spec = importlib.util.spec_from_loader(modname, loader=None, origin=str(path))
     module = importlib.util.module_from_spec(spec)
@@ -81,6 +85,27 @@ def load_study(path: str | Path) -> Study:
     return study
 
 
+def _forget_local_modules(folder: Path) -> None:
+    """Local modules under the study's folder imported before (a study loaded again in one
+    process) are imported afresh, as a new ``uqdrill run`` would: the code that runs is the
+    code on disk, the code the study identity digests."""
+    from .code import is_local_file
+
+    for name, mod in list(sys.modules.items()):
+        f = getattr(mod, "__file__", None)
+        if not f or name.startswith("uqdrill"):
+            continue
+        if name in _STUDY_MODULES:  # a helper of a study loaded before (maybe another one of that name)
+            del sys.modules[name]
+            continue
+        try:
+            p = Path(f).resolve()
+        except (OSError, RuntimeError):  # pragma: no cover
+            continue
+        if folder in p.parents and is_local_file(p):
+            del sys.modules[name]
+
+
 def _ship_local_modules(path: Path) -> None:
     """Local modules the study file imports (next to it or below) travel to the workers by value."""
     try:
@@ -90,6 +115,7 @@ def _ship_local_modules(path: Path) -> None:
     from .code import local_modules
 
     modules, _ = local_modules([(path, None)])
+    _STUDY_MODULES.update(modules)
     for name, file in modules.items():
         mod = sys.modules.get(name)
         if mod is None or path.parent not in file.parents:

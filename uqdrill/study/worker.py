@@ -209,7 +209,7 @@ def _series(name: str, v: Any, m: int, allow: bool) -> np.ndarray:
         if nonfinite.any():
             i = int(np.argmax(nonfinite))
             raise ValueError(f"series {name!r} has {int(nonfinite.sum())} non-finite value(s), the first at index "
-                             f"{i}: {a[i]!r} {_NONFINITE_HINT}")
+                             f"{i}: {float(a[i])!r} {_NONFINITE_HINT}")
     return a
 
 
