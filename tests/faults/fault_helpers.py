@@ -183,11 +183,21 @@ def make_client(n_workers: int, **kw):
 
     from uqdrill.study.cluster import local_cluster
 
+    import dask
+
     kw.setdefault("silence_logs", 50)
+    before = dict(dask.config.config)
     cluster = local_cluster(n_workers=n_workers, **kw)
     client = Client(cluster)
     try:
         yield client
     finally:
-        client.close()
-        cluster.close(timeout=30)
+        with contextlib.suppress(Exception):
+            client.close()
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=30)
+        for k in ("scheduler", "shuffle"):  # a client whose scheduler died leaves itself the default
+            if k in before:
+                dask.config.config[k] = before[k]
+            else:
+                dask.config.config.pop(k, None)

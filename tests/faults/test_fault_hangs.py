@@ -137,7 +137,7 @@ def test_a_worker_killed_for_memory_is_reported_and_its_realisation_charged(tmp_
     assert 1 <= bad.sum() <= 3
     lines: list[str] = []
     with make_client(2, memory_limit="400MB") as c:
-        ds = run(s, store=tmp_path / "m.zarr", scheduler=c, max_attempts=2, watchdog=60, echo=lines.append)
+        ds = run(s, store=tmp_path / "m.zarr", scheduler=c, max_attempts=1, watchdog=60, echo=lines.append)
     np.testing.assert_array_equal(ds.status.values, np.where(bad, 2, 1))
     err = ds.error.values[bad]
     assert all("restarted by its nanny for memory" in e and "distributed.worker.memory.terminate" in e

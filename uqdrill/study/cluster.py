@@ -272,6 +272,11 @@ def connect(scheduler=None, cluster: str | None = None, workers: int | None = No
         else:
             cl = local_cluster(n_workers=workers)
             desc = f"LocalCluster ({len(cl.workers)} worker processes x 1 thread, 127.0.0.1)"
+    import dask
+
+    # a Client sets itself as dask's default scheduler; a client that cannot close cleanly (its
+    # scheduler died) would leave it set, and later dask computations of this process would fail
+    before = {k: dask.config.config[k] for k in ("scheduler", "shuffle") if k in dask.config.config}
     try:
         client = Client(cl) if cl is not None else Client(address, timeout=CONNECT_TIMEOUT)
     except OSError as exc:
@@ -290,3 +295,8 @@ def connect(scheduler=None, cluster: str | None = None, workers: int | None = No
                 cl.close(timeout=20)
             except Exception:
                 pass
+        for k in ("scheduler", "shuffle"):
+            if k in before:
+                dask.config.config[k] = before[k]
+            else:
+                dask.config.config.pop(k, None)

@@ -237,6 +237,8 @@ class ClusterWatch:
         if not force and now - self.polled < POLL_SECONDS:
             return True
         self.polled = now
+        if self.client.status != "running":  # reconnecting: asking would block
+            return False
         try:
             try:
                 info = self.client.scheduler_info(n_workers=-1)
@@ -613,6 +615,8 @@ class Driver:
     # ------------------------------------------------------------ watchdog, time limits, lost scheduler
     def _check_progress(self) -> None:
         """Stop the run when nothing progressed for the watchdog time."""
+        if self.client.status != "running":  # the lost-scheduler check decides
+            return
         self.watch.poll()
         last = max(self._last_progress, self.starts.last_event, self.watch.executing_seen)
         limit = self.options.watchdog
