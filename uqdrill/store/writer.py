@@ -172,7 +172,7 @@ class Store:
         if Attr.STUDY_HASH not in a:
             raise ValueError(f"{self.path} is a zarr store but not a uqdrill study store "
                              f"(no {Attr.STUDY_HASH} attribute)")
-        fmt = a.get(Attr.FORMAT, FORMAT_VERSION)
+        fmt = a.get(Attr.FORMAT, 1)  # every store uqdrill writes says; one without the attribute predates format 2
         if not isinstance(fmt, int) or fmt > FORMAT_VERSION:
             raise ValueError(f"{self.path} has store format {fmt!r}; this uqdrill reads format "
                              f"{FORMAT_VERSION} and older: upgrade uqdrill to continue it")

@@ -56,6 +56,8 @@ DEFAULT_WATCHDOG = 120.0
 POLL_SECONDS = 2.0
 #: a worker whose last heartbeat is older than this does not count as running anything
 _STALE_WORKER_SECONDS = 30.0
+#: seconds to fetch finished results (a result lost with its worker is then waited for again)
+GATHER_TIMEOUT = 20.0
 
 
 class WatchdogStop(ValueError):
@@ -216,7 +218,19 @@ class ClusterWatch:
             except Exception:
                 pass
 
-    def _on_memory_kill(self, event) -> None:
+    def refresh_memory_events(self, wait: float = 0.5) -> None:
+        """Read the nannies' memory restarts from the scheduler's event log (after ``wait``)."""
+        time.sleep(wait)
+        if self.client.status != "running":
+            return
+        try:
+            events = self.client.get_events("worker-restart-memory")
+        except Exception:
+            return
+        for ev in events or ():
+            self._on_memory_kill(ev, quiet=True)
+
+    def _on_memory_kill(self, event, quiet: bool = False) -> None:
         _, msg = event
         try:
             worker, rss = str(msg["worker"]), float(msg.get("rss") or 0)
@@ -226,7 +240,10 @@ class ClusterWatch:
         frac = f" ({100 * rss / limit:.0f} % of its limit {_gib(limit)})" if limit else ""
         text = (f"the worker was restarted by its nanny for memory: {_gib(rss)}{frac} passed "
                 f"distributed.worker.memory.terminate" + (f" = {self._terminate:g}" if self._terminate else ""))
+        known = worker in self.memory_killed
         self.memory_killed[worker] = text
+        if quiet and known:
+            return
         self.note(f"worker {worker} used too much memory ({_gib(rss)}{frac}) and was restarted by its nanny; "
                   "the realisation it was running is charged for it")
 
@@ -403,6 +420,8 @@ class Driver:
                     if self.build_error:
                         break
                     self._maybe_flush()
+                    self._check_connection()
+                    self._check_progress()
                 else:
                     self._maybe_flush()
                     self._check_connection()
@@ -497,13 +516,13 @@ class Driver:
     def _collect(self, finished: list) -> list:
         """Gather and record results; returns the futures whose result could not be fetched."""
         unfetched = []
-        try:
-            results = self.client.gather(finished)
+        try:  # with a timeout: a result held by a worker that died meanwhile would be waited for forever
+            results = self.client.sync(self.client._gather, finished, callback_timeout=GATHER_TIMEOUT)
         except Exception:
             results = []
             for f in finished:
                 try:
-                    results.append(f.result())
+                    results.append(f.result(timeout=GATHER_TIMEOUT / 4))
                 except Exception:
                     unfetched.append(f)
         for res in results:
@@ -550,8 +569,7 @@ class Driver:
             self.watch.poll(force=True)
             if self.starts.running_at_death(key, dead):
                 self._strikes[i] += 1
-                self._causes[i].append(dead + (f": {self.watch.memory_killed[dead]}" if dead in
-                                               self.watch.memory_killed else ""))
+                self._causes[i].append(dead)
             else:
                 self._uncharged[i] += 1
         elif getattr(f, "status", "") == "cancelled" or type(exc).__name__ in ("CancelledError", "FutureCancelledError"):
@@ -596,8 +614,13 @@ class Driver:
     def _record_lost(self, i: int, exc: BaseException, attempt: int) -> None:
         strikes, causes = self._strikes[i], self._causes.get(i, [])
         if strikes:
+            if any(c.startswith(("tcp://", "tls://", "inproc://", "ucx://")) and c not in self.watch.memory_killed
+                   for c in causes[-3:]):
+                self.watch.refresh_memory_events()  # the nanny's event may arrive after the worker's death
+            texts = [c + (f": {self.watch.memory_killed[c]}" if c in self.watch.memory_killed else "")
+                     for c in causes[-3:]]
             why = (f"the realisation was running alone on its worker when the worker died, {strikes} time(s) "
-                   f"(max_attempts = {self.options.max_attempts}): " + "; ".join(causes[-3:]))
+                   f"(max_attempts = {self.options.max_attempts}): " + "; ".join(texts))
         else:
             why = (f"the task was lost with its worker {self._uncharged[i]} times without being seen running "
                    "(its worker died while another realisation ran)")
