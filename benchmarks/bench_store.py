@@ -130,7 +130,10 @@ def main(argv=None) -> int:
     from _perfdoc import stamp, update_section
 
     mb = r["bytes"] / 1e6
-    body = f"""{stamp()}
+    import os
+
+    load = os.getloadavg()[0]
+    body = f"""{stamp()} Load average at the end: {load:.1f} (a shared machine: other jobs ran).
 
 `benchmarks/bench_store.py`: a store of {r['n']} realisations, 11 quantities and one series of
 {r['t']} points (random values, {mb:.0f} MB stored, chunks of {r['chunk']} realisations), written
