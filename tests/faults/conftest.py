@@ -17,15 +17,6 @@ except Exception:  # pragma: no cover
     pass
 
 
-@pytest.fixture
-def procs():
-    pr = Procs()
-    try:
-        yield pr
-    finally:
-        pr.close()
-
-
 @pytest.fixture(scope="module")
 def forkserver(tmp_path_factory):
     pr = Procs()

@@ -4,16 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
-import signal
-import socket
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
+from processes import Procs, free_port, wait_for  # noqa: F401  (tests/processes.py, shared with tests/study)
 
 PYTHON = sys.executable
 HERE = Path(__file__).resolve().parent
@@ -56,60 +53,6 @@ SWEEP_STUDY = textwrap.dedent('''
 def write_file(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(cond, timeout: float, interval: float = 0.05, what: str = "condition"):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        v = cond()
-        if v:
-            return v
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
-class Procs:
-    """Processes in their own session; every one is killed (whole group) at the end."""
-
-    def __init__(self):
-        self.procs: list[subprocess.Popen] = []
-
-    def start(self, args, **kw) -> subprocess.Popen:
-        kw.setdefault("stdout", subprocess.PIPE)
-        kw.setdefault("stderr", subprocess.PIPE)
-        env = dict(os.environ)
-        env.update(kw.pop("env", {}))
-        env.setdefault("PYTHONUNBUFFERED", "1")
-        p = subprocess.Popen(args, start_new_session=True, env=env, **kw)
-        self.procs.append(p)
-        return p
-
-    def kill(self, p: subprocess.Popen, sig=signal.SIGKILL, group: bool = True) -> None:
-        try:
-            if group:
-                os.killpg(p.pid, sig)
-            else:
-                p.send_signal(sig)
-        except ProcessLookupError:
-            pass
-
-    def close(self) -> None:
-        for p in self.procs:
-            self.kill(p, signal.SIGKILL)
-        for p in self.procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:  # pragma: no cover
-                pass
-            for f in (p.stdin, p.stdout, p.stderr):
-                if f:
-                    f.close()
 
 
 class ForkServer:

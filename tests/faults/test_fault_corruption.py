@@ -9,7 +9,6 @@ import json
 import shutil
 import textwrap
 
-import numpy as np
 import pytest
 import zarr
 from fault_helpers import assert_same_store, store_arrays, write_file
@@ -78,7 +77,8 @@ def test_a_damaged_chunk_is_found_by_verify_and_run_again_by_resume(reference, c
     kind = "missing" if how == "delete" else "unreadable: ValueError: Stored and computed checksum do not match"
     assert f"  {name} chunk {c}" in out and kind in out, out
     assert "--resume" in out and "CRC-32C checksums" in out
-    rc = main(["run", str(study_file), "--store", str(store), "--resume", "--scheduler", "synchronous", "--no-progress"])
+    rc = main(["run", str(study_file), "--store", str(store), "--resume", "--scheduler", "synchronous",
+               "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 0, err
     assert f"{name} chunk {c}" in err and "are pending again and will be run again" in err

@@ -58,7 +58,7 @@ def test_a_second_driver_on_a_locked_store_exits_2_naming_the_owner(tmp_path, pr
     # `uqdrill status` names the holder too
     assert main(["status", str(store)]) == 0
     out = capsys.readouterr().out
-    assert f"lock     " in out and f"pid {first.pid}" in out and "running" in out
+    assert "lock     " in out and f"pid {first.pid}" in out and "running" in out
     procs.kill(first, signal.SIGTERM, group=False)  # Ctrl-C-like stop of the first driver
     assert first.wait(timeout=60) == 130
     runs = json.loads(zarr.open_group(store, mode="r").attrs["runs"])
@@ -147,4 +147,5 @@ def test_a_driver_whose_lock_was_taken_over_stops_at_its_next_flush(tmp_path, mo
         run(s, store=store, scheduler="synchronous", batch_size=1, flush_interval=0.05, echo=lambda m: None)
     st = zarr.open_group(store, mode="r")["status"][:]
     assert 5 <= (st == 1).sum() < 200
-    assert json.loads((store / "uqdrill_lock" / "zarr.json").read_text())["attributes"]["uqdrill_lock"]["owner"] == "thief"
+    holder = json.loads((store / "uqdrill_lock" / "zarr.json").read_text())["attributes"]["uqdrill_lock"]
+    assert holder["owner"] == "thief"

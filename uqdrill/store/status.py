@@ -183,8 +183,9 @@ def format_check(b: dict[str, Any]) -> str:
 
 def format_verify(v: dict[str, Any]) -> str:
     """The lines of ``uqdrill status --verify``."""
-    head = (f"verify   read {v['chunks']} chunks of {v['arrays']} arrays in {v['seconds']:.2g} s (store format "
-            f"{v['format']}{', CRC-32C checksums' if v['format'] >= 2 else ', no checksums: only undecodable or missing chunks are found'})")
+    sums = "CRC-32C checksums" if v["format"] >= 2 else "no checksums: only undecodable or missing chunks are found"
+    head = (f"verify   read {v['chunks']} chunks of {v['arrays']} arrays in {v['seconds']:.2g} s "
+            f"(store format {v['format']}, {sums})")
     if v["ok"]:
         return head + ": no damage"
     lines = [head + f": {len(v['damage'])} damaged chunk(s)"]

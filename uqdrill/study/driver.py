@@ -483,7 +483,8 @@ class Driver:
         return self.options.max_in_flight or max(4, 2 * self._nthreads())
 
     def _submit_more(self, ac) -> None:
-        while not self.build_error and (self._retry or self._pos < len(self._todo)) and len(self._inflight) < self._limit():
+        while (not self.build_error and (self._retry or self._pos < len(self._todo))
+               and len(self._inflight) < self._limit()):
             if self._retry:
                 idx, attempt = self._retry.popleft()
             else:
@@ -572,7 +573,7 @@ class Driver:
                 self._causes[i].append(dead)
             else:
                 self._uncharged[i] += 1
-        elif getattr(f, "status", "") == "cancelled" or type(exc).__name__ in ("CancelledError", "FutureCancelledError"):
+        elif f.status == "cancelled" or type(exc).__name__ in ("CancelledError", "FutureCancelledError"):
             self._uncharged[i] += 1
         else:  # the task itself raised (not the model: run_batch catches that): a deterministic error
             self._strikes[i] += 1
