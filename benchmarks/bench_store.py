@@ -11,7 +11,8 @@ drillstring's outputs at their default chunking) is written through ``uqdrill.st
    its CRC-32C checked, in MB/s of stored (compressed) data and in realisations/s;
 2. an extension by N/10 realisations (the transaction: journal, resize, new rows, commit) and
    the roll-back of an interrupted one;
-3. the same flushes into a store without the CRC-32C codec, for the cost of the checksum.
+3. the same writes into a store without the CRC-32C codec, for the cost of the checksum
+   (alternating, best of 3).
 """
 
 from __future__ import annotations
@@ -69,10 +70,21 @@ def bench(tmp: Path, n: int, t: int) -> dict:
     s = _study(n, t)
     layout = s.store_layout()
     out: dict = {"n": n, "t": t}
-    rng = np.random.default_rng(0)
-    st = Store.create(tmp / "crc.zarr", layout, generate(s, 0, n), version="bench")
+    from zarr.codecs import ZstdCodec
+
+    orig = writer.chunk_codecs
+    out["write_s"] = out["write_plain_s"] = np.inf
+    for rep in range(3):  # alternating, best of 3: the machine's speed drifts
+        for key, codecs in (("write_s", orig), ("write_plain_s", lambda: (ZstdCodec(level=0),))):
+            path = tmp / ("crc.zarr" if key == "write_s" else "plain.zarr")
+            shutil.rmtree(path, ignore_errors=True)
+            writer.chunk_codecs = codecs
+            try:
+                st = Store.create(path, layout, generate(s, 0, n), version="bench")
+            finally:
+                writer.chunk_codecs = orig
+            out[key] = min(out[key], _fill(st, n, t, np.random.default_rng(0)))
     out["chunk"] = st.chunk
-    out["write_s"] = _fill(st, n, t, rng)
     out["bytes"] = _size(tmp / "crc.zarr")
     best = None
     for _ in range(3):
@@ -102,16 +114,6 @@ def bench(tmp: Path, n: int, t: int) -> dict:
         faults.set_hook(None)
     out["extend_rollback_s"] = time.perf_counter() - t0
     assert Store.open(tmp / "crc.zarr").n == n + n // 10
-    # the same without the checksum codec
-    orig = writer.chunk_codecs
-    try:
-        from zarr.codecs import ZstdCodec
-
-        writer.chunk_codecs = lambda: (ZstdCodec(level=0),)
-        st = Store.create(tmp / "plain.zarr", layout, generate(s, 0, n), version="bench")
-        out["write_plain_s"] = _fill(st, n, t, np.random.default_rng(0))
-    finally:
-        writer.chunk_codecs = orig
     return out
 
 
@@ -141,8 +143,8 @@ through `uqdrill.store.Store`.
 
 | measure | value |
 |---|---|
-| writing every row (record + flush per chunk), CRC-32C on every chunk | {r['write_s']:.2f} s |
-| same without the CRC-32C codec | {r['write_plain_s']:.2f} s |
+| writing every row (record + flush per chunk), CRC-32C on every chunk, best of 3 | {r['write_s']:.2f} s |
+| same without the CRC-32C codec, best of 3 | {r['write_plain_s']:.2f} s |
 | `verify` (every `--resume`, `uqdrill status --verify`): {r['chunks']} chunks read back, best of 3 | **{r['verify_s']:.2f} s** ({mb / r['verify_s']:.0f} MB/s, {r['n'] / r['verify_s']:.0f} realisations/s) |
 | extension by {r['n'] // 10} realisations (journal, resize, new rows, commit) | {r['extend_s']:.3f} s |
 | an extension interrupted before its commit, with its roll-back | {r['extend_rollback_s']:.3f} s |
