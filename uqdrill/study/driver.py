@@ -16,9 +16,10 @@ On Dask it also watches the cluster:
 * **Memory.** A worker paused at ``distributed.worker.memory.pause`` and a worker restarted by
   its nanny at ``distributed.worker.memory.terminate`` are reported by a line in the progress
   output.
-* **Watchdog.** No progress (no result, no realisation starting or running on any live,
-  unpaused worker) for ``watchdog`` seconds, no live worker among them included, stops the
-  run with a message saying why (:class:`WatchdogStop`); every finished realisation is in
+* **Watchdog.** No progress (no result, no realisation starting, none running on a worker
+  the scheduler still has) for ``watchdog`` seconds, no live worker among them included (and
+  workers paused for memory once their running realisations are done), stops the run with a
+  message saying why (:class:`WatchdogStop`); every finished realisation is in
   the store and the others are pending (``--resume`` later).
 * **Time limits.** With a time limit a realisation running longer is recorded as failed
   and its worker restarted.
@@ -146,6 +147,15 @@ class StartLog:
         with self._lock:
             st = self._by_key.get(key)
             return bool(st and st[1] == dead_worker and self._on_worker.get(dead_worker) == key)
+
+    def running(self, keys, alive) -> bool:
+        """Whether one of the tasks ``keys`` has started on a worker in ``alive`` (and not finished)."""
+        with self._lock:
+            for k in keys:
+                st = self._by_key.get(str(k))
+                if st is not None and st[1] in alive:
+                    return True
+        return False
 
     def started(self, index: int) -> tuple[float, str] | None:
         with self._lock:
@@ -642,11 +652,15 @@ class Driver:
         if self.client.status != "running":  # the lost-scheduler check decides
             return
         self.watch.poll()
+        now = time.monotonic()
+        if self.starts.running((f.key for f in self._inflight), self.watch.workers):
+            # a realisation runs on a worker the scheduler still has (its heartbeats may lag while
+            # the model holds the GIL, e.g. a first numba compilation): that is progress
+            self._last_progress = now
         last = max(self._last_progress, self.starts.last_event, self.watch.executing_seen)
         limit = self.options.watchdog
         if limit is None:
             return
-        now = time.monotonic()
         if now - last > limit:
             self.watch.poll(force=True)
             done = self.n_ok + self.n_failed

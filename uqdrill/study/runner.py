@@ -95,7 +95,8 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
         target = int(n_samples) if n_samples is not None else study.n_samples
         if study.is_qmc and target % study.n_replicates:
             raise ValueError(f"n_samples = {target} must be a multiple of n_replicates = {study.n_replicates}")
-        return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path))
+        return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path),
+                         code=study.code_identity())
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     store = Store.open(path)
