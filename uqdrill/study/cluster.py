@@ -12,6 +12,10 @@ arguments of the cluster class::
     scale: {...}        # optional: kwargs of cluster.scale(...), e.g. {jobs: 4}
     adapt: {...}        # optional: kwargs of cluster.adapt(...), e.g. {minimum_jobs: 1, maximum_jobs: 20}
     address: tcp://...  # type scheduler only: connect to a running scheduler
+    watchdog: 1800      # optional: seconds without progress before a run stops (job queues wait)
+
+What each shipped profile exposes on the network, and how to lock it down (TLS with
+``distributed.security.Security``, the cluster's interface, ssh host keys): docs/cluster.md.
 
 dask-jobqueue (SLURM, PBS) and asyncssh (SSH) are imported only when a profile needs them.
 """
@@ -43,8 +47,13 @@ def machine_workers() -> int:
 
 
 def local_cluster(n_workers: int | None = None, **overrides: Any):
-    """A LocalCluster sized to the machine: processes, one thread each, bound to 127.0.0.1."""
-    from distributed import LocalCluster
+    """A LocalCluster sized to the machine: processes, one thread each, bound to 127.0.0.1.
+
+    Its scheduler has ``allowed_failures=0``: a task whose worker dies is handed back to the
+    driver at once, which runs its realisations again alone and charges the death only to the
+    realisation that was running (:mod:`uqdrill.study.driver`). A nanny whose worker died is
+    kept (it restarts the worker), see :func:`_keeping_nannies`."""
+    LocalCluster = _keeping_nannies()
 
     kwargs: dict[str, Any] = dict(
         n_workers=n_workers or machine_workers(),
@@ -54,13 +63,36 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
         dashboard_address="127.0.0.1:0",
         silence_logs=logging.ERROR,
     )
+    scheduler_kwargs = {"allowed_failures": 0, **(overrides.pop("scheduler_kwargs", None) or {})}
     kwargs.update(overrides)
+    kwargs["scheduler_kwargs"] = scheduler_kwargs
     if kwargs.get("memory_limit") is None:
         kwargs.pop("memory_limit", None)
     # Worker processes inherit an ignored SIGINT, so Ctrl-C in a terminal (sent to the whole
     # foreground process group) reaches only the driver, which stops them cleanly.
     with _sigint_ignored():
         return LocalCluster(**kwargs)
+
+
+def _keeping_nannies():
+    """LocalCluster, except that a nanny whose worker died is never closed.
+
+    distributed's SpecCluster closes a worker's nanny for good when the worker is not back
+    within ``distributed.deploy.lost-worker-timeout`` (15 s) of its death: with a model that
+    crashes its worker often, a restarting worker is sometimes down at that moment, and the
+    cluster ends up with no worker at all (the "all nannies gone" hang). On one machine the
+    nanny restarts its worker itself, so uqdrill's local cluster keeps it."""
+    from distributed import LocalCluster
+    from distributed.deploy.cluster import Cluster
+
+    class KeepingLocalCluster(LocalCluster):
+        def _update_worker_status(self, op, msg):
+            if op == "remove":
+                Cluster._update_worker_status(self, op, msg)  # no timer that closes the nanny
+                return
+            super()._update_worker_status(op, msg)
+
+    return KeepingLocalCluster
 
 
 @contextlib.contextmanager
@@ -121,10 +153,14 @@ def load_profile(path: str | Path) -> dict[str, Any]:
     kind = data.get("type")
     if kind not in PROFILE_TYPES:
         raise ValueError(f"cluster profile {str(path)!r}: type {kind!r} is not one of {', '.join(PROFILE_TYPES)}")
-    unknown = set(data) - {"type", "cluster", "scale", "adapt", "address", "description"}
+    unknown = set(data) - {"type", "cluster", "scale", "adapt", "address", "description", "watchdog"}
     if unknown:
         raise ValueError(f"cluster profile {str(path)!r}: unknown key(s) {sorted(unknown)}; "
-                         "use type, cluster, scale, adapt, address, description")
+                         "use type, cluster, scale, adapt, address, description, watchdog")
+    w = data.get("watchdog")
+    if w is not None and (isinstance(w, bool) or not isinstance(w, (int, float)) or w < 0):
+        raise ValueError(f"cluster profile {str(path)!r}: watchdog = {w!r} must be a number of seconds >= 0 "
+                         "(0: no watchdog)")
     for key in ("cluster", "scale", "adapt"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise ValueError(f"cluster profile {str(path)!r}: {key!r} must be a mapping")
@@ -132,6 +168,24 @@ def load_profile(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"cluster profile {str(path)!r}: type scheduler needs an address (tcp://HOST:PORT)")
     data["_path"] = str(path)
     return data
+
+
+def _check_local_keywords(kwargs: dict[str, Any], path: str) -> None:
+    """Keywords of a local profile: LocalCluster's, or the worker/nanny options it passes on."""
+    import inspect
+
+    from distributed import LocalCluster, Nanny, Worker
+
+    from .inputs import suggest
+
+    known: set[str] = set()
+    for fn in (LocalCluster.__init__, Nanny.__init__, Worker.__init__):
+        known |= {p.name for p in inspect.signature(fn).parameters.values()
+                  if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    for k in kwargs:
+        if k not in known:
+            raise ValueError(f"cluster profile {path!r}: {k!r} is not a keyword of distributed.LocalCluster "
+                             f"(nor of its workers){suggest(k, sorted(known))}")
 
 
 def _need(module: str, kind: str, extra: str = "cluster"):
@@ -152,14 +206,25 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         return None, profile["address"]
     if kind == "local":
         n = kwargs.pop("n_workers", None)
-        return local_cluster(n_workers=workers or (None if n == "auto" else n), **kwargs), None
+        _check_local_keywords(kwargs, profile["_path"])
+        try:
+            return local_cluster(n_workers=workers or (None if n == "auto" else n), **kwargs), None
+        except (TypeError, RuntimeError) as exc:
+            cause = exc.__cause__ or exc
+            raise ValueError(f"cluster profile {profile['_path']!r}: the LocalCluster did not start: "
+                             f"{type(cause).__name__}: {cause}") from None
     if kind in ("slurm", "pbs"):
         jq = _need("dask_jobqueue", kind)
         cls = jq.SLURMCluster if kind == "slurm" else jq.PBSCluster
+        shared = kwargs.get("shared_temp_directory")
+        if shared:  # where the workers' temporary TLS credentials go: yours only
+            Path(os.path.expandvars(os.path.expanduser(str(shared)))).mkdir(mode=0o700, parents=True, exist_ok=True)
         try:
             cluster = cls(**kwargs)
-        except TypeError as exc:
-            raise ValueError(f"cluster profile {profile['_path']!r}: {exc}") from None
+        except (TypeError, ValueError, OSError) as exc:
+            hint = (" (the profile's `interface` must be a network interface of this machine and of the compute "
+                    "nodes: see `ip -br addr`)" if "interface" in str(exc) else "")
+            raise ValueError(f"cluster profile {profile['_path']!r}: {type(exc).__name__}: {exc}{hint}") from None
     elif kind == "ssh":
         # check the profile itself before the optional package, so the error is about the file
         if not kwargs.get("hosts"):
@@ -207,6 +272,11 @@ def connect(scheduler=None, cluster: str | None = None, workers: int | None = No
         else:
             cl = local_cluster(n_workers=workers)
             desc = f"LocalCluster ({len(cl.workers)} worker processes x 1 thread, 127.0.0.1)"
+    import dask
+
+    # a Client sets itself as dask's default scheduler; a client that cannot close cleanly (its
+    # scheduler died) would leave it set, and later dask computations of this process would fail
+    before = {k: dask.config.config[k] for k in ("scheduler", "shuffle") if k in dask.config.config}
     try:
         client = Client(cl) if cl is not None else Client(address, timeout=CONNECT_TIMEOUT)
     except OSError as exc:
@@ -225,3 +295,8 @@ def connect(scheduler=None, cluster: str | None = None, workers: int | None = No
                 cl.close(timeout=20)
             except Exception:
                 pass
+        for k in ("scheduler", "shuffle"):
+            if k in before:
+                dask.config.config[k] = before[k]
+            else:
+                dask.config.config.pop(k, None)
