@@ -40,6 +40,8 @@ __all__ = [
     "stopping_checks",
     "failure_messages",
     "warning_messages",
+    "saltelli_info",
+    "base_rows",
 ]
 
 
@@ -265,3 +267,48 @@ def run_records(ds: xr.Dataset) -> list[dict[str, Any]]:
 def stopping_checks(ds: xr.Dataset) -> list[dict[str, Any]]:
     """The stopping-rule checks (attribute ``stopping``), in order."""
     return _json_list(ds, Attr.STOPPING)
+
+
+# ---------------------------------------------------------------- pick-freeze (saltelli) stores
+def saltelli_info(ds: xr.Dataset) -> dict[str, Any] | None:
+    """The pick-freeze structure of a ``saltelli`` store, or None for any other store.
+
+    ``base`` ("sobol" or "random"), ``second_order``, ``tuple_size`` k, ``matrices`` (label of
+    each ``saltelli_matrix`` value: A, B, AB_<input> ..., BA_<input> ...), ``n_replicates``,
+    and the columns ``matrix`` (int64: 0 A, 1 B, 2+i AB_i, 2+d+i BA_i), ``point`` (int64: the
+    base point, i.e. the tuple, of each row) and ``replicate`` (int64, -1 for random base points).
+    """
+    rule = str(ds.attrs.get(Attr.RULE) or study_definition(ds).get("rule") or "").lower()
+    if rule != Rule.SALTELLI:
+        return None
+    meta = json_attr(ds.attrs, Attr.SALTELLI, None)
+    if not isinstance(meta, dict) or "saltelli_matrix" not in ds.variables or "saltelli_point" not in ds.variables:
+        raise ValueError("the store says sampling_rule 'saltelli' but lacks its pick-freeze layout (attribute "
+                         f"{Attr.SALTELLI!r}, variables 'saltelli_matrix' and 'saltelli_point'); see "
+                         "docs/store-format.md")
+    rep = (np.asarray(ds["replicate"].values).astype(np.int64) if "replicate" in ds.variables
+           else np.full(ds.sizes[REALIZATION], -1, dtype=np.int64))
+    return {
+        "base": str(meta.get("base", Rule.SOBOL)),
+        "second_order": bool(meta.get("second_order", False)),
+        "tuple_size": int(meta["tuple_size"]),
+        "matrices": list(meta.get("matrices", [])),
+        "n_replicates": int(ds.attrs.get(Attr.N_REPLICATES) or 0),
+        "matrix": np.asarray(ds["saltelli_matrix"].values).astype(np.int64),
+        "point": np.asarray(ds["saltelli_point"].values).astype(np.int64),
+        "replicate": rep,
+    }
+
+
+def base_rows(ds: xr.Dataset) -> xr.Dataset:
+    """The rows whose inputs are an ordinary sample of the inputs, for moments and distributions.
+
+    Any store but a saltelli one: ``ds`` itself. A saltelli store: its A and B rows (matrices 0
+    and 1), 2 N rows for N base points; the AB_i / BA_i rows repeat the columns of A and B and
+    are left to the sensitivity estimators.
+    """
+    info = saltelli_info(ds)
+    if info is None:
+        return ds
+    keep = np.flatnonzero(info["matrix"] <= 1)
+    return ds.isel({REALIZATION: keep})

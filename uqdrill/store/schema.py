@@ -30,6 +30,8 @@ __all__ = [
     "Role",
     "MetaVariable",
     "META",
+    "SALTELLI_META",
+    "SaltelliLayout",
     "META_VARIABLES",
     "VARIABLE_NAME",
     "Attr",
@@ -64,6 +66,8 @@ class Rule(enum.StrEnum):
     LATIN_HYPERCUBE = "latin_hypercube"
     SOBOL = "sobol"
     HALTON = "halton"
+    #: the pick-freeze design of variance-based sensitivity (matrices A, B, AB_i; Saltelli 2010)
+    SALTELLI = "saltelli"
 
 
 RULES: tuple[str, ...] = tuple(r.value for r in Rule)
@@ -98,6 +102,8 @@ class MetaVariable:
     dtype: str  # numpy dtype; "str" for variable-length strings
     initial: Any
     attrs: Mapping[str, Any] = field(default_factory=dict)
+    #: for ``initial == "sample"``: the attribute of the input sample holding the new rows
+    sample_field: str | None = None
 
     @property
     def is_result(self) -> bool:
@@ -132,17 +138,34 @@ META: tuple[MetaVariable, ...] = (
     MetaVariable("attempts", "int16", 0, {
         "role": Role.META.value, "long_name": "times the realisation was submitted"}),
     MetaVariable("replicate", "int32", "sample", {
-        "role": Role.META.value, "long_name": "independent scrambled QMC replicate (-1: not QMC)"}),
+        "role": Role.META.value, "long_name": "independent scrambled QMC replicate (-1: not QMC)"},
+        sample_field="replicate"),
     MetaVariable("sample_block", "int32", "sample", {
-        "role": Role.META.value, "long_name": "sampling block: 0 at creation, +1 per extension"}),
+        "role": Role.META.value, "long_name": "sampling block: 0 at creation, +1 per extension"},
+        sample_field="block"),
     MetaVariable("finished_at", "float64", "result", {
         "role": Role.META.value, "units": _FINISHED_UNITS, "calendar": "proleptic_gregorian",
         "long_name": "time the driver received the result"}),
 )
-META_BY_NAME: dict[str, MetaVariable] = {m.name: m for m in META}
+
+#: The meta variables of a ``saltelli`` store only (after those of `META`): which matrix of the
+#: pick-freeze design a row belongs to and which base point (tuple) it is part of. Row
+#: ``t * k + m`` (k = `SaltelliLayout.tuple_size`) is matrix m of base point t.
+SALTELLI_META: tuple[MetaVariable, ...] = (
+    MetaVariable("saltelli_matrix", "int16", "sample", {
+        "role": Role.META.value,
+        "long_name": "matrix of the pick-freeze design: 0 A, 1 B, 2+i AB_i (A with input i from B), "
+                     "2+d+i BA_i (B with input i from A; second order only); names in attr saltelli"},
+        sample_field="matrix"),
+    MetaVariable("saltelli_point", "int64", "sample", {
+        "role": Role.META.value,
+        "long_name": "base point (pick-freeze tuple) of the row: 0, 1, ... in design order"},
+        sample_field="point"),
+)
+META_BY_NAME: dict[str, MetaVariable] = {m.name: m for m in META + SALTELLI_META}
 
 #: Names no input, quantity, series or dimension of a study may take.
-META_VARIABLES: tuple[str, ...] = tuple(m.name for m in META) + (REALIZATION,)
+META_VARIABLES: tuple[str, ...] = tuple(m.name for m in META + SALTELLI_META) + (REALIZATION,)
 
 #: What a variable or dimension name must look like (a Python identifier).
 VARIABLE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -167,6 +190,7 @@ class Attr:
     CREATED = "created"
     RUNS = "runs"  # JSON list: one record per `uqdrill run`
     STOPPING = "stopping"  # JSON list: the stopping-rule checks
+    SALTELLI = "saltelli"  # JSON (saltelli stores only): base rule, second order, tuple size, matrix names
 
 
 def json_attr(attrs: Mapping[str, Any], key: str, default: Any = None) -> Any:
@@ -191,6 +215,30 @@ class SeriesLayout:
 
 
 @dataclass(frozen=True)
+class SaltelliLayout:
+    """The pick-freeze structure of a ``saltelli`` store (attribute ``saltelli``)."""
+
+    base: str  # "sobol" (scrambled Sobol' base points) or "random"
+    second_order: bool
+    input_names: tuple[str, ...]
+
+    @property
+    def tuple_size(self) -> int:
+        """Rows per base point: A, B, the d AB_i (and the d BA_i with second order)."""
+        d = len(self.input_names)
+        return 2 + d * (2 if self.second_order else 1)
+
+    def matrix_names(self) -> list[str]:
+        """Label of each value of ``saltelli_matrix``: A, B, AB_<input> ..., BA_<input> ..."""
+        names = ["A", "B"] + [f"AB_{k}" for k in self.input_names]
+        return names + ([f"BA_{k}" for k in self.input_names] if self.second_order else [])
+
+    def to_json(self) -> str:
+        return json.dumps({"base": self.base, "second_order": self.second_order, "tuple_size": self.tuple_size,
+                           "matrices": self.matrix_names()})
+
+
+@dataclass(frozen=True)
 class Layout:
     """What a new store holds besides the meta variables, as the study layer declares it."""
 
@@ -204,6 +252,12 @@ class Layout:
     seed: int
     rule: str
     n_replicates: int
+    saltelli: SaltelliLayout | None = None  # the pick-freeze structure of a saltelli store
+
+    @property
+    def meta(self) -> tuple[MetaVariable, ...]:
+        """The meta variables of a new store of this layout."""
+        return META + (SALTELLI_META if self.saltelli is not None else ())
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""
@@ -224,4 +278,5 @@ class Layout:
             Attr.CREATED: created,
             Attr.RUNS: "[]",
             Attr.STOPPING: "[]",
+            **({Attr.SALTELLI: self.saltelli.to_json()} if self.saltelli is not None else {}),
         }

@@ -18,7 +18,8 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from .schema import FORMAT_VERSION, META, META_BY_NAME, REALIZATION, Attr, Layout, Role, Status, json_attr
+from .schema import (FORMAT_VERSION, META_BY_NAME, REALIZATION, SALTELLI_META, Attr, Layout, Role, Status,
+                     json_attr)
 
 __all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS"]
 
@@ -75,7 +76,7 @@ def _dataset(layout: Layout, sample, chunk: int, version: str):
     for k, s in layout.series.items():
         long_name = f"time series {k}" if s.dim == "time" else f"series {k}"
         add(k, (REALIZATION, s.dim), placeholder(n, len(s.grid)), {"role": Role.SERIES.value, "long_name": long_name})
-    for m in META:
+    for m in layout.meta:
         if m.is_result:
             add(m.name, (REALIZATION,), placeholder(n), dict(m.attrs))
         else:
@@ -89,7 +90,7 @@ def _initial(name: str, n: int, sample) -> np.ndarray:
     """New rows of a meta variable that is not a result."""
     m = META_BY_NAME[name]
     if m.initial == "sample":
-        return np.asarray(sample.replicate if name == "replicate" else sample.block, dtype=m.dtype)
+        return np.asarray(getattr(sample, m.sample_field), dtype=m.dtype)
     return m.full(n)
 
 
@@ -217,7 +218,8 @@ class Store:
         write(REALIZATION, np.arange(n0, n1, dtype=np.int64))
         for j, name in enumerate(self.input_names):
             write(name, sample.values[:, j])
-        for name in ("replicate", "sample_block", "status", "attempts"):
+        sampled = [m.name for m in SALTELLI_META if m.name in g.array_keys()]
+        for name in ("replicate", "sample_block", *sampled, "status", "attempts"):
             write(name, _initial(name, n1 - n0, sample))
         self.n = n1
 

@@ -67,8 +67,9 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None) ->
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
     if not path.exists():
         target = int(n_samples) if n_samples is not None else study.n_samples
-        if study.is_qmc and target % study.n_replicates:
-            raise ValueError(f"n_samples = {target} must be a multiple of n_replicates = {study.n_replicates}")
+        if target % study.sample_round:
+            raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for the "
+                             f"{study.rule!r} rule ({study.round_description()})")
         return StorePlan(path, None, generate(study, 0, target, block=0))
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
@@ -182,6 +183,10 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         raise TypeError(f"run() needs a uqdrill.study.Study, got {type(study).__name__}")
     study.validate()
     say = echo or (lambda msg: None)
+    if target_rel_error is not None and study.is_saltelli:
+        raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
+                         "quantity and is not available for the 'saltelli' design; grow it with --n-samples "
+                         "(whole rounds of pick-freeze tuples) and read the sensitivity intervals in the report")
     if target_rel_error is not None:
         rule = StoppingRule(study, target_rel_error, qoi, max_samples)
     elif qoi is not None or max_samples is not None:

@@ -20,6 +20,17 @@ Streams (all derived from the root seed ``s``):
   extension (a multiple of R) continues every sequence and the replicates stay balanced.
   Sobol' points keep their balance properties when the points per replicate are a power
   of 2.
+* ``saltelli`` (the pick-freeze design of variance-based sensitivity, Saltelli 2010): base
+  points (a, b) in [0, 1)^(2d) -- a scrambled Sobol' sequence of dimension 2d in R =
+  ``n_replicates`` replicates scrambled from ``SeedSequence(s, spawn_key=(SALTELLI_TAG, r))``,
+  or with base ``random`` the stream ``Generator(PCG64(SeedSequence(s, spawn_key=(SALTELLI_TAG,))))``,
+  2d draws per base point. Base point t is the tuple of rows ``t*k .. t*k+k-1``
+  (k = 2 + d, or 2 + 2d with second order): A = a, B = b, AB_i = a with column i from b,
+  then BA_i = b with column i from a; with Sobol' points, t is point ``t // R`` of replicate
+  ``t % R``. Store variables ``saltelli_matrix`` (0 A, 1 B, 2+i AB_i, 2+d+i BA_i) and
+  ``saltelli_point`` (t) tell them apart; sizes are multiples of k R, and an extension
+  appends whole rounds of tuples, continuing every sequence. The first d and the last d
+  columns of one Sobol' sequence are the usual way to draw A and B together (Saltelli 2010).
 * Inside a realisation: ``SeedSequence(s, spawn_key=(i,))`` (passed to the model as
   ``rng`` when it accepts one). The tags make the sampling streams distinct from these.
 
@@ -39,10 +50,12 @@ import numpy as np
 
 from uqdrill.store.schema import Rule
 
-__all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "LHS_TAG", "QMC_TAG"]
+__all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "LHS_TAG", "QMC_TAG",
+           "SALTELLI_TAG", "pick_freeze"]
 
 LHS_TAG = 0x4C48_5300  # "LHS"
 QMC_TAG = 0x514D_4300  # "QMC"
+SALTELLI_TAG = 0x5341_4C00  # "SAL"
 _U_MIN = 2.0**-53
 _U_MAX = 1.0 - 2.0**-53
 
@@ -56,6 +69,8 @@ class Sample:
     values: np.ndarray  # (n, d) inputs
     replicate: np.ndarray  # (n,) int32, -1 when not QMC
     block: np.ndarray  # (n,) int32
+    matrix: np.ndarray | None = None  # (n,) int16, saltelli only: 0 A, 1 B, 2+i AB_i, 2+d+i BA_i
+    point: np.ndarray | None = None  # (n,) int64, saltelli only: the base point (tuple) of each row
 
     @property
     def stop(self) -> int:
@@ -110,6 +125,55 @@ def _qmc_uniforms(study, start: int, stop: int, block: int):
     return u, replicate
 
 
+def pick_freeze(study, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+    """(matrix, base point) of rows ``start .. stop-1`` of a saltelli design."""
+    k = study.tuple_size
+    rows = np.arange(start, stop, dtype=np.int64)
+    return (rows % k).astype(np.int16), rows // k
+
+
+def _saltelli_base(study, t0: int, t1: int) -> tuple[np.ndarray, np.ndarray]:
+    """Base points t0 .. t1-1 in [0, 1)^(2d) and their replicate ids (-1 for random points)."""
+    from scipy.stats import qmc
+
+    d = len(study.input_names)
+    if study.sensitivity["base"] == Rule.RANDOM:
+        bitgen = np.random.PCG64(np.random.SeedSequence(study.seed, spawn_key=(SALTELLI_TAG,)))
+        bitgen.advance(t0 * 2 * d)
+        return np.random.Generator(bitgen).random((t1 - t0, 2 * d)), np.full(t1 - t0, -1, dtype=np.int32)
+    R = study.n_replicates
+    m0, m1 = t0 // R, t1 // R
+    ab = np.empty((t1 - t0, 2 * d))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*balance properties of Sobol.*")
+        for r in range(R):
+            rng = np.random.default_rng(np.random.SeedSequence(study.seed, spawn_key=(SALTELLI_TAG, r)))
+            eng = qmc.Sobol(2 * d, scramble=True, rng=rng)
+            if m0:
+                eng.fast_forward(m0)
+            ab[r::R] = eng.random(m1 - m0)
+    return ab, np.tile(np.arange(R, dtype=np.int32), m1 - m0)
+
+
+def _saltelli_uniforms(study, start: int, stop: int, block: int):
+    k, d = study.tuple_size, len(study.input_names)
+    if start % study.sample_round or stop % study.sample_round:
+        raise ValueError(f"the saltelli design comes in rounds of {study.sample_round} realisations "
+                         f"({k} per base point x {max(study.n_replicates, 1)} replicate(s)): "
+                         f"{start} and {stop} must be multiples of it")
+    ab, rep = _saltelli_base(study, start // k, stop // k)
+    a, b = ab[:, :d], ab[:, d:]
+    u = np.empty((len(ab), k, d))
+    u[:, 0], u[:, 1] = a, b
+    for i in range(d):
+        u[:, 2 + i] = a
+        u[:, 2 + i, i] = b[:, i]
+        if study.sensitivity["second_order"]:
+            u[:, 2 + d + i] = b
+            u[:, 2 + d + i, i] = a[:, i]
+    return u.reshape(-1, d), np.repeat(rep, k)
+
+
 @dataclass(frozen=True)
 class Design:
     """A sampling rule: its uniforms, and how a store of it grows."""
@@ -118,8 +182,10 @@ class Design:
     uniforms: Callable
     #: an extension continues the same sequence (so the last stored rows can be regenerated)
     continues: bool
-    #: points come in rounds of ``n_replicates`` (sizes must be multiples of it)
+    #: sizes must be multiples of ``study.sample_round`` (QMC replicates, pick-freeze tuples)
     in_rounds: bool
+    #: ``(study, start, stop) -> (matrix, base point)`` of the rows of a pick-freeze design
+    pick_freeze: Callable | None = None
 
 
 DESIGNS: dict[str, Design] = {
@@ -127,6 +193,7 @@ DESIGNS: dict[str, Design] = {
     Rule.LATIN_HYPERCUBE: Design(_lhs_uniforms, continues=False, in_rounds=False),
     Rule.SOBOL: Design(_qmc_uniforms, continues=True, in_rounds=True),
     Rule.HALTON: Design(_qmc_uniforms, continues=True, in_rounds=True),
+    Rule.SALTELLI: Design(_saltelli_uniforms, continues=True, in_rounds=True, pick_freeze=pick_freeze),
 }
 
 
@@ -159,17 +226,20 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
             study.adapter.check_sample(study.input_names, values, start)
         except ValueError as exc:
             raise ValueError(f"study {study.name!r}: {exc}") from None
+    matrix = point = None
+    if DESIGNS[study.rule].pick_freeze is not None:
+        matrix, point = DESIGNS[study.rule].pick_freeze(study, start, stop)
     return Sample(start=start, u=u, values=values, replicate=replicate,
-                  block=np.full(n, block, dtype=np.int32))
+                  block=np.full(n, block, dtype=np.int32), matrix=matrix, point=point)
 
 
 def extension(study, store, target: int) -> Sample:
     """The rows that grow ``store`` (a :class:`uqdrill.store.Store` of ``study``) to
     ``target`` realisations, continuing its sampling: a new block after its last one."""
     design = DESIGNS[study.rule]
-    if design.in_rounds and target % study.n_replicates:
-        raise ValueError(f"--n-samples {target} must be a multiple of n_replicates = {study.n_replicates} "
-                         f"for the {study.rule!r} rule")
+    if design.in_rounds and target % study.sample_round:
+        raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for the "
+                         f"{study.rule!r} rule ({study.round_description()})")
     _check_continues(study, store, design)
     return generate(study, store.n, target, block=store.last_block() + 1)
 
@@ -179,7 +249,7 @@ def _check_continues(study, store, design: Design) -> None:
     n = store.n
     if not design.continues or not study.input_names:
         return
-    k = study.n_replicates if design.in_rounds else min(n, 4)
+    k = study.sample_round if design.in_rounds else min(n, 4)
     block = int(store.read("sample_block", slice(n - 1, n))[0])
     again = generate(study, n - k, n, block=block).values
     stored = np.column_stack([store.read(name, slice(n - k, n)) for name in study.input_names])

@@ -35,7 +35,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from uqdrill.store.schema import QMC_RULES, RULES, Layout, Rule, SeriesLayout
+from uqdrill.store.schema import QMC_RULES, RULES, Layout, Rule, SaltelliLayout, SeriesLayout
 
 from .adapters import DrillstringAdapter, ModelAdapter, adapter_for
 from .inputs import RandomInputs, suggest
@@ -47,7 +47,10 @@ DEFAULT_N_REPLICATES = 8
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
-                    "seed", "qois", "series", "simulation")
+                    "seed", "qois", "series", "simulation", "sensitivity")
+#: keys of ``Study(sensitivity={...})`` and their defaults
+SENSITIVITY_DEFAULTS = {"base": Rule.SOBOL.value, "second_order": False}
+SENSITIVITY_BASES = (Rule.SOBOL.value, Rule.RANDOM.value)
 
 
 def _fail(study_name: str | None, msg: str) -> ValueError:
@@ -84,7 +87,18 @@ class Study:
         Names of the components of ``random`` when it is a single joint distribution.
     rule
         ``random`` (iid Monte Carlo), ``latin_hypercube``, ``sobol`` or ``halton``
-        (scrambled quasi-Monte Carlo in ``n_replicates`` independent replicates).
+        (scrambled quasi-Monte Carlo in ``n_replicates`` independent replicates), or
+        ``saltelli``: the pick-freeze design of variance-based sensitivity analysis
+        (matrices A, B and AB_i per base point; see ``sensitivity``).
+    sensitivity
+        Sobol' sensitivity indices by pick-freeze sampling (docs/sensitivity.md). ``True`` with
+        ``rule="sobol"`` (scrambled Sobol' base points) or ``rule="random"`` (iid base points)
+        makes the study a ``saltelli`` design with those base points; or a dict
+        ``{"base": "sobol" | "random", "second_order": bool}`` (defaults ``"sobol"``, ``False``)
+        with ``rule="saltelli"`` (or the base rule). Each base point costs d + 2 realisations
+        (2 d + 2 with second order); ``n_samples`` counts realisations and must be a multiple
+        of that times ``n_replicates`` (Sobol' base: default 1 replicate). The random inputs
+        must be independent.
     n_samples
         Number of realisations (can be extended later with ``--n-samples``).
     seed
@@ -101,7 +115,9 @@ class Study:
         Drillstring parameter preset (``enoc2014`` default, or ``consistent``).
     n_replicates
         Number of independent scrambled replicates for QMC rules (default 8);
-        ``n_samples`` must be a multiple of it.
+        ``n_samples`` must be a multiple of it. For a ``saltelli`` design with Sobol' base
+        points: default 1 (bootstrap intervals); with 2 or more, intervals over the replicates
+        are reported too.
     units
         Units of custom-model inputs/outputs, written to the store attrs.
     description
@@ -123,6 +139,7 @@ class Study:
     n_replicates: int | None = None
     units: Mapping[str, str] = field(default_factory=dict)
     description: str = ""
+    sensitivity: Any = None
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
@@ -161,6 +178,8 @@ class Study:
         self._checked(self._adapter.check_inputs, inputs)
         if self.rule in QMC_RULES and not self.input_names:
             raise _fail(name, f"the {self.rule!r} rule needs at least one random variable")
+        if self.rule == Rule.SALTELLI:
+            self._check_saltelli(inputs)
         set_("_validated", False)
 
     def _checked(self, fn, *args):
@@ -170,12 +189,64 @@ class Study:
         except ValueError as exc:
             raise _fail(self.name, str(exc)) from None
 
+    def _normalise_sensitivity(self) -> None:
+        """``sensitivity`` -> None or {"base", "second_order"}; a sensitivity study's rule -> saltelli."""
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        sens, rule, name = self.sensitivity, self.rule, self.name
+        if sens is None or sens is False:
+            if rule != Rule.SALTELLI:
+                set_("sensitivity", None)
+                return
+            sens = {}
+        elif sens is True:
+            sens = {}
+        elif not isinstance(sens, Mapping):
+            raise _fail(name, f"sensitivity = {sens!r} must be True, False or a dict with keys "
+                        f"{', '.join(map(repr, SENSITIVITY_DEFAULTS))}")
+        unknown = sorted(set(map(str, sens)) - set(SENSITIVITY_DEFAULTS))
+        if unknown:
+            raise _fail(name, f"sensitivity: unknown key(s) {unknown}; allowed: {', '.join(SENSITIVITY_DEFAULTS)}")
+        sens = {**SENSITIVITY_DEFAULTS, **({"base": rule} if rule in SENSITIVITY_BASES else {}), **dict(sens)}
+        if rule not in (Rule.SALTELLI, *SENSITIVITY_BASES) or sens["base"] not in SENSITIVITY_BASES:
+            bad = rule if rule not in (Rule.SALTELLI, *SENSITIVITY_BASES) else sens["base"]
+            raise _fail(name, f"sensitivity: the pick-freeze design draws its base points with the 'sobol' "
+                        f"(scrambled Sobol') or 'random' rule, not {bad!r}; use rule='saltelli' with "
+                        "sensitivity={'base': 'sobol' | 'random'}, or rule='sobol' / 'random' with sensitivity=True")
+        if rule in SENSITIVITY_BASES and sens["base"] != rule:
+            raise _fail(name, f"sensitivity: base {sens['base']!r} contradicts rule {rule!r}")
+        if not isinstance(sens["second_order"], bool):
+            raise _fail(name, f"sensitivity: second_order = {sens['second_order']!r} must be True or False")
+        set_("sensitivity", {"base": str(sens["base"]), "second_order": sens["second_order"]})
+        set_("rule", Rule.SALTELLI.value)
+
+    def _check_saltelli(self, inputs: RandomInputs) -> None:
+        """A pick-freeze design: independent inputs, and sizes in whole rounds of tuples."""
+        name = self.name
+        if not inputs.names:
+            raise _fail(name, "the 'saltelli' design needs at least one random variable")
+        for idx, dist in inputs.groups:
+            dep = len(idx) > 1 and bool(getattr(dist, "stochastic_dependent", True))
+            if dep:
+                which = [inputs.names[i] for i in idx]
+                raise _fail(name, f"the 'saltelli' design (Sobol' indices by pick-freeze) needs independent random "
+                            f"inputs, but {', '.join(map(repr, which))} are dependent in {dist!r}: swapping one "
+                            "input between the matrices A and B is valid only for independent inputs. Declare "
+                            "independent distributions, or study the dependent ones through their independent "
+                            "parameters")
+        if self.n_samples % self.sample_round:
+            k = self.tuple_size
+            lo = max(1, self.n_samples // self.sample_round) * self.sample_round
+            raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for the "
+                        f"'saltelli' design ({self.round_description()}); e.g. {lo} = {lo // k} base points, "
+                        f"or {lo + self.sample_round}")
+
     def _normalise_sizes(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
         name = self.name
         if self.rule not in RULES:
             raise _fail(name, f"unknown sampling rule {self.rule!r}{suggest(str(self.rule), RULES)}; "
                         f"choose one of {', '.join(map(repr, RULES))}")
+        self._normalise_sensitivity()
         set_("rule", str(Rule(self.rule)))
         n = self.n_samples
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
@@ -195,9 +266,17 @@ class Study:
                 raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of n_replicates = "
                             f"{self.n_replicates} for the {self.rule!r} rule (each replicate gets "
                             "n_samples / n_replicates points)")
+        elif self.rule == Rule.SALTELLI and self.sensitivity["base"] == Rule.SOBOL:
+            r = 1 if self.n_replicates is None else self.n_replicates
+            if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
+                raise _fail(name, f"n_replicates = {r!r} must be an integer >= 1 for the 'saltelli' design with "
+                            "Sobol' base points (independent scrambled replicates of the base points)")
+            set_("n_replicates", int(r))
         else:
             if self.n_replicates not in (None, 0, 1):
-                raise _fail(name, f"n_replicates applies to the QMC rules {QMC_RULES} only, not {self.rule!r}")
+                what = "'saltelli' with random base points" if self.rule == Rule.SALTELLI else repr(self.rule)
+                raise _fail(name, f"n_replicates applies to the QMC rules {QMC_RULES} and to the 'saltelli' "
+                            f"design with Sobol' base points only, not {what}")
             set_("n_replicates", 0)
 
     # ------------------------------------------------------------ derived views
@@ -224,6 +303,42 @@ class Study:
     @property
     def is_qmc(self) -> bool:
         return self.rule in QMC_RULES
+
+    @property
+    def is_saltelli(self) -> bool:
+        """A pick-freeze sensitivity design (rule ``saltelli``)."""
+        return self.rule == Rule.SALTELLI
+
+    @property
+    def tuple_size(self) -> int:
+        """Realisations per base point of a saltelli design (d + 2, or 2 d + 2 with second order); 1 otherwise."""
+        if not self.is_saltelli:
+            return 1
+        return self.saltelli_layout().tuple_size
+
+    @property
+    def sample_round(self) -> int:
+        """Sizes (n_samples, extensions) are multiples of this: R for QMC rules, tuple size x R for saltelli."""
+        if self.is_qmc:
+            return self.n_replicates
+        if self.is_saltelli:
+            return self.tuple_size * max(1, self.n_replicates)
+        return 1
+
+    def round_description(self) -> str:
+        if self.is_saltelli:
+            d = len(self.input_names)
+            per = f"2 + {'2 x ' if self.sensitivity['second_order'] else ''}{d} inputs = {self.tuple_size}"
+            return (f"{per} realisations per base point"
+                    + (f" x {self.n_replicates} replicates" if self.n_replicates > 1 else ""))
+        return f"n_replicates = {self.n_replicates}" if self.is_qmc else "any size"
+
+    def saltelli_layout(self) -> SaltelliLayout | None:
+        """The pick-freeze structure of a saltelli design (None for other rules)."""
+        if not self.is_saltelli:
+            return None
+        return SaltelliLayout(base=self.sensitivity["base"], second_order=self.sensitivity["second_order"],
+                              input_names=tuple(self.input_names))
 
     @property
     def source_file(self) -> str | None:
@@ -322,6 +437,8 @@ class Study:
             # gains a quantity (the store keeps the list it was created with)
             "qois": list(self.qois) if self.qois is not None else "model default",
             "series": series_json(self._series_specs),
+            # only for sensitivity designs: the hash of every other study stays what it was
+            **({"sensitivity": self.sensitivity} if self.sensitivity is not None else {}),
         }
 
     @property
@@ -350,6 +467,7 @@ class Study:
             "series": series_json(self.series_specs()),
             "simulation": self.simulation,
             "units": dict(self.units),
+            "sensitivity": self.sensitivity,
         }
 
     def to_json(self, indent: int | None = 2) -> str:
@@ -369,6 +487,7 @@ class Study:
             seed=self.seed,
             rule=self.rule,
             n_replicates=self.n_replicates,
+            saltelli=self.saltelli_layout(),
         )
 
     def check_store(self, store) -> None:
@@ -388,6 +507,8 @@ class Study:
     def summary(self) -> str:
         lines = [f"study {self.name!r}: {self.n_samples} samples, rule {self.rule!r}"
                  + (f" ({self.n_replicates} replicates)" if self.n_replicates else "")
+                 + (f", {self.sensitivity['base']} base points, {self.n_samples // self.tuple_size} tuples of "
+                    f"{self.tuple_size}" if self.is_saltelli else "")
                  + f", seed {self.seed}",
                  "  model: " + self._adapter.identity()["qualname"]]
         for c in self._inputs.to_list():
