@@ -46,6 +46,15 @@ def register(subparsers) -> None:
                    help="exceedance threshold P(NAME > VALUE); repeatable (default: chosen from the data)")
     p.add_argument("--no-bootstrap", action="store_true", help="skip the bootstrap intervals")
     p.add_argument("--n-resamples", type=int, default=999, help="bootstrap resamples (default 999)")
+    sur = p.add_mutually_exclusive_group()
+    sur.add_argument("--surrogate", dest="surrogate", action="store_true", default=None,
+                     help="fit a polynomial chaos expansion per quantity and show its Sobol' indices and Q^2 "
+                          "(default: for stores of the saltelli design only)")
+    sur.add_argument("--no-surrogate", dest="surrogate", action="store_false",
+                     help="no polynomial chaos fit, not even for a saltelli store")
+    p.add_argument("--incomplete", choices=("drop_tuple", "pairwise"), default="drop_tuple",
+                   help="saltelli stores: leave out a pick-freeze tuple with any missing realisation (drop_tuple, "
+                        "default) or use, for each input, every tuple whose A, B and AB_i are present (pairwise)")
     p.set_defaults(func=run)
 
 
@@ -66,6 +75,8 @@ def run(args) -> int:
         thresholds=thresholds,
         bootstrap=not args.no_bootstrap,
         n_resamples=args.n_resamples,
+        surrogate=args.surrogate,
+        incomplete=args.incomplete,
     )
     s = res["summary"]
     a = s["accounting"]
@@ -74,6 +85,10 @@ def run(args) -> int:
           + (f" (failure rate {100 * fr:.3g} %)" if fr == fr else ""))
     for d in s["quantities"].values():
         print(d["verdict"])
+    from uqdrill.report.sensitivity import sensitivity_verdicts
+
+    for line in sensitivity_verdicts(s.get("sensitivity") or {}):
+        print(line)
     print(f"report: {res['html']}")
     print(f"summary: {res['json']}, {res['csv']}")
     sys.stdout.flush()

@@ -68,8 +68,14 @@ def summarize(
     thresholds: Mapping[str, Iterable[float]] | None = None,
     bootstrap: bool = True,
     n_resamples: int = 999,
+    surrogate: bool | None = None,
+    incomplete: str = "drop_tuple",
 ) -> dict[str, Any]:
-    """The report's content as a dict (what summary.json holds)."""
+    """The report's content as a dict (what summary.json holds).
+
+    ``surrogate``: fit a polynomial chaos expansion per quantity for the sensitivity section
+    (None: for saltelli stores only). ``incomplete``: how incomplete pick-freeze tuples are
+    treated (:func:`uqdrill.stats.sensitivity.sobol_indices`)."""
     from uqdrill import __version__
     from uqdrill import stats as S
     from uqdrill.report.html import rule_note
@@ -77,8 +83,12 @@ def summarize(
 
     if target_rel_error is None:
         target_rel_error = S.DEFAULT_TARGET_REL_ERROR
+    from .sensitivity import sensitivity_summary
+
     names, series = S.check_quantities(ds, list(qois) if qois else None)
     info = S.sampling_info(ds)
+    full = ds
+    ds = reader.base_rows(ds)  # saltelli stores: moments from the A and B rows
     thresholds = dict(thresholds or {})
     unknown_th = [k for k in thresholds if k not in names]
     if unknown_th:
@@ -100,9 +110,9 @@ def summarize(
         "study": S.study_definition(ds),
         "sampling": {"rule": info["rule"], "qmc": info["qmc"], "n_replicates": info["n_replicates"],
                      "note": rule_note(info["rule"], info["n_replicates"], n_resamples)},
-        "accounting": S.accounting(ds),
-        "errors": _errors(ds),
-        "warnings": _warnings(ds),
+        "accounting": S.accounting(full),
+        "errors": _errors(full),
+        "warnings": _warnings(full),
         "runs": reader.run_records(ds),
         "stopping": reader.stopping_checks(ds),
         "level": level,
@@ -110,6 +120,8 @@ def summarize(
         "inputs": S.input_names(ds),
         "quantities": quantities,
         "series": {n: S.describe_series(ds, n) for n in series},
+        "sensitivity": sensitivity_summary(full, names, level=level, n_resamples=n_resamples, surrogate=surrogate,
+                                           incomplete=incomplete),
     }
 
 
@@ -124,6 +136,8 @@ def build_report(
     bootstrap: bool = True,
     n_resamples: int = 999,
     dpi: int = 80,
+    surrogate: bool | None = None,
+    incomplete: str = "drop_tuple",
 ) -> dict[str, Any]:
     """Write report.html, summary.json and summary.csv; returns {"out", "html", "json", "csv", "summary"}.
 
@@ -137,10 +151,17 @@ def build_report(
     from .html import render_html
     from .summary import summary_table, write_json
 
-    ds = S.load_columns(S.open_store(store))  # 1-d columns once in memory; series stay lazy
-    summary = summarize(ds, qois, store=store, level=level, target_rel_error=target_rel_error,
-                        thresholds=thresholds, bootstrap=bootstrap, n_resamples=n_resamples)
-    figs: dict[str, dict[str, bytes | None]] = {"convergence": {}, "distributions": {}, "sensitivity": {}, "series": {}}
+    from uqdrill.store import reader
+
+    from .sensitivity import sensitivity_figures
+
+    full = S.load_columns(S.open_store(store))  # 1-d columns once in memory; series stay lazy
+    summary = summarize(full, qois, store=store, level=level, target_rel_error=target_rel_error,
+                        thresholds=thresholds, bootstrap=bootstrap, n_resamples=n_resamples, surrogate=surrogate,
+                        incomplete=incomplete)
+    ds = reader.base_rows(full)
+    figs: dict[str, dict[str, bytes | None]] = {"convergence": {}, "distributions": {}, "sensitivity": {}, "series": {},
+                                                "sobol": sensitivity_figures(summary["sensitivity"], dpi=dpi)}
     for name, d in summary["quantities"].items():
         figs["convergence"][name] = F.convergence_figure(ds, name, d, dpi=dpi)
         figs["distributions"][name] = F.distribution_figure(ds, name, d, dpi=dpi)

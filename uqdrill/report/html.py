@@ -21,6 +21,7 @@ SECTIONS = [
     ("method", "Intervals for this sampling rule"),
     ("convergence", "Convergence"),
     ("distributions", "Distributions"),
+    ("sobol", "Sensitivity indices"),
     ("sensitivity", "Quantities against random inputs"),
     ("series", "Kept time series"),
     ("reading", "How to read this report"),
@@ -89,6 +90,14 @@ def rule_note(rule: str, n_replicates: int = 0, n_resamples: int = 999) -> str:
         if n_replicates < 2:
             base += " This store has fewer than 2 replicates, so no valid interval can be given."
         return base
+    if rule == Rule.SALTELLI:
+        return (
+            "Pick-freeze design of variance-based sensitivity analysis (rule saltelli): per base point the "
+            "matrices A, B and AB_i (A with input i from B). The moments, quantiles and probabilities of this "
+            "report use the A and B rows only (2 N realisations, an ordinary sample of the inputs; the AB_i "
+            "rows repeat their columns) with the iid formulas, which are conservative for Sobol' base points. "
+            "The Sobol' indices and their intervals are in the section 'Sensitivity indices'."
+        )
     if rule == Rule.LATIN_HYPERCUBE:
         return (
             "Latin hypercube sampling. The intervals use the iid formulas (Student t for the mean, "
@@ -119,9 +128,14 @@ def _table(headers: list[str], rows: list[list[str]], left: int = 1) -> str:
 def _study_section(s: Mapping[str, Any]) -> str:
     study = s.get("study") or {}
     rows = []
-    for key in ("name", "model", "rule", "n_samples", "seed", "qois", "series", "random", "base", "settings"):
-        if key in study:
+    for key in ("name", "model", "rule", "sensitivity", "n_samples", "seed", "qois", "series", "random", "base",
+                "simulation", "settings"):
+        if key in study and study[key] not in (None, {}, []):
             val = study[key]
+            if key == "series" and isinstance(val, dict):
+                # a grid of hundreds of points belongs in the full block below, not in the table
+                val = {k: ({**v, "grid": _grid_text(v.get("grid"))} if isinstance(v, dict) else v)
+                       for k, v in val.items()}
             txt = json.dumps(val, default=str) if not isinstance(val, str) else val
             if len(txt) > 400:
                 txt = txt[:400] + " …"
@@ -139,6 +153,12 @@ def _study_section(s: Mapping[str, Any]) -> str:
         _table(["field", "value"], meta + rows, left=2)
         + f"<details><summary>full serialised study (attr uqdrill_study)</summary><pre>{_e(full)}</pre></details>"
     )
+
+
+def _grid_text(grid) -> str:
+    if not isinstance(grid, list) or not grid:
+        return "from the model"
+    return f"{len(grid)} points {grid[0]:g} … {grid[-1]:g}"
 
 
 def _accounting_section(s: Mapping[str, Any]) -> str:
@@ -190,8 +210,31 @@ def _accounting_section(s: Mapping[str, Any]) -> str:
     return out
 
 
+def _display_quantities(qs: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """The quantities converted to the units an engineer reads (first display unit), and notes
+    giving the other display units and the SI units kept in the store."""
+    from .units import convert_description, display_units
+
+    out, notes = {}, []
+    for name, d in qs.items():
+        conv = display_units(name, d.get("units", ""))
+        if not conv:
+            out[name] = d
+            continue
+        (u0, f0), others = conv[0], conv[1:]
+        out[name] = convert_description(d, u0, f0)
+        extra = "".join(f"; in {u}: mean {_fmt(_mul(d.get('mean'), f))}, CI [{_fmt(_mul(d.get('ci_low'), f))}, "
+                        f"{_fmt(_mul(d.get('ci_high'), f))}]" for u, f in others)
+        notes.append(f"{_e(name)} shown in {_e(u0)} (stored in {_e(d.get('units', ''))}){extra}")
+    return out, notes
+
+
+def _mul(x, f):
+    return x * f if isinstance(x, (int, float)) and not isinstance(x, bool) else x
+
+
 def _stats_section(s: Mapping[str, Any]) -> str:
-    qs = s.get("quantities", {})
+    qs, unit_notes = _display_quantities(s.get("quantities", {}))
     if not qs:
         return "<p>No scalar quantity in this report.</p>"
     lvl = f"{100 * s['level']:g} %"
@@ -214,6 +257,9 @@ def _stats_section(s: Mapping[str, Any]) -> str:
          f"{lvl} bootstrap CI of mean", f"{lvl} CI of std", "± rel.", "mean incl. missing*"],
         rows,
     )
+    if unit_notes:
+        out += ('<p class="meta">Units: ' + "; ".join(unit_notes) + ". The store, summary.json and summary.csv "
+                "keep SI units.</p>")
     out += '<p class="meta">Interval method of the mean: ' + "; ".join(
         f"{_e(n)}: {_e(d['ci_method'])}" for n, d in qs.items()) + ". * bounds if the failed/missing "\
         "realisations lie within the observed range.</p>"
@@ -311,6 +357,13 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
         "quantities; probability mass function with Wilson intervals and the Poisson PMF of the same mean for "
         "integer counts.</p>" + _figs(figures.get("distributions", {}), "distribution"))
     sec["sensitivity"] = _sensitivity_section(s, figures.get("sensitivity", {}))
+    from .sensitivity import sensitivity_html, sensitivity_verdicts
+
+    sec["sobol"] = sensitivity_html(s.get("sensitivity") or {"note": "not computed"}, figures.get("sobol", {}),
+                                    level=s.get("level", 0.95))
+    sens_lines = sensitivity_verdicts(s.get("sensitivity") or {})
+    if sens_lines:
+        sec["verdicts"] += "".join(f"<p class='verdict'>{_e(v)}</p>" for v in sens_lines)
     if s.get("series"):
         rows = [[_e(n), _fmt(d["n"]), _e(d["grid_dim"]), _fmt(d["n_grid"]),
                  f"[{_fmt(d['grid_min'])}, {_fmt(d['grid_max'])}]", _fmt(d["conv_final"]),
