@@ -157,7 +157,7 @@ def _lstsq(Phi: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
 def _validate(Phi, y, how: str, k: int, seed: int) -> dict[str, Any]:
     var = float(np.var(y))
     if how == "loo":
-        _, res, h = _lstsq(Phi, y)
+        c, res, h = _lstsq(Phi, y)
         with np.errstate(all="ignore"):
             e = res / (1.0 - h)
         mse = float(np.mean(e**2))
@@ -173,8 +173,9 @@ def _validate(Phi, y, how: str, k: int, seed: int) -> dict[str, Any]:
             sq[test] = (y[test] - Phi[test] @ c) ** 2
         mse = float(np.mean(sq))
         method = f"{k}-fold cross-validation (seeded random folds)"
+        c = None
     q2 = 1.0 - mse / var if var > 0 else float("nan")
-    return {"q2": q2, "rmse": math.sqrt(mse), "method": method}
+    return {"q2": q2, "rmse": math.sqrt(mse), "method": method, "_c": c}
 
 
 class PCE:
@@ -308,6 +309,15 @@ def fit(store, qoi: str, degree: int | str = "auto", *, study=None, joint=None, 
     ``"kfold"`` (``k`` folds). Raises ValueError for an unknown quantity, a bad option,
     dependent inputs, or too few usable realisations for the degree.
     """
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the QR factorisations are small, and several threads only contend
+    with threadpool_limits(1):
+        return _fit(store, qoi, degree, study=study, joint=joint, validation=validation, k=k,
+                    max_degree=max_degree, seed=seed)
+
+
+def _fit(store, qoi, degree, *, study, joint, validation, k, max_degree, seed) -> PCE:
     from uqdrill.store import reader
 
     ds = reader.open_store(store) if isinstance(store, (str, Path)) else store
@@ -358,7 +368,9 @@ def fit(store, qoi: str, degree: int | str = "auto", *, study=None, joint=None, 
         elif auto and val["q2"] < best[0]["q2"] - 0.05:
             break  # clearly over-fitting: higher degrees only get worse
     val, expansion, polys, Phi = best
-    c, _, _ = _lstsq(Phi, y)
+    c = val.pop("_c")
+    if c is None:
+        c, _, _ = _lstsq(Phi, y)
     history = None
     if auto:
         history = "degree chosen by validation Q^2 among 1.." + str(candidates[-1])
