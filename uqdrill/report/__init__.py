@@ -99,6 +99,14 @@ def summarize(
                       bootstrap=bootstrap, n_resamples=n_resamples)
         for n in names
     }
+    salt = reader.saltelli_info(full)
+    if salt is not None:
+        k = salt["tuple_size"]
+        for d in quantities.values():
+            add = d.get("additional_n")
+            more = (f"; that is about {-(-add // 2):,} more base points ({-(-add // 2) * k:,} realisations)"
+                    if isinstance(add, int) and add > 0 else "")
+            d["verdict"] += f" [moments from the A and B rows of the saltelli design, 2 per base point of {k}{more}]"
     made_by = reader.provenance(ds)
     return {
         "store": str(store),

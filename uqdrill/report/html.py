@@ -136,7 +136,7 @@ def _study_section(s: Mapping[str, Any]) -> str:
                 # a grid of hundreds of points belongs in the full block below, not in the table
                 val = {k: ({**v, "grid": _grid_text(v.get("grid"))} if isinstance(v, dict) else v)
                        for k, v in val.items()}
-            txt = json.dumps(val, default=str) if not isinstance(val, str) else val
+            txt = json.dumps(val, default=str, ensure_ascii=False) if not isinstance(val, str) else val
             if len(txt) > 400:
                 txt = txt[:400] + " …"
             rows.append([_e(key), f'<span style="font-family:monospace">{_e(txt)}</span>'])

@@ -68,6 +68,7 @@ def status(path: str | Path) -> dict[str, Any]:
         "last_result_unix": last_result,
         "errors": dict(sorted(errors.items(), key=lambda kv: -kv[1])),
         "stopping": store.json_attr(Attr.STOPPING, []),
+        "saltelli": store.json_attr(Attr.SALTELLI, None),
     }
 
 
@@ -89,7 +90,9 @@ def format_status(st: dict[str, Any]) -> str:
         f"store    {st['path']}",
         f"study    {st['study']}  (rule {st['rule']}, seed {st['seed']}"
         + (f", {st['n_replicates']} replicates" if st.get("n_replicates") else "") + f", uqdrill {st['version']})",
-        f"total    {n}",
+        f"total    {n}" + (f"  ({n // st['saltelli']['tuple_size']} base points x {st['saltelli']['tuple_size']}: "
+                           f"{', '.join(st['saltelli']['matrices'][:3])}, ...; {st['saltelli']['base']} base points)"
+                           if isinstance(st.get("saltelli"), dict) and st["saltelli"].get("tuple_size") else ""),
         f"ok       {c['ok']:>8}  {pct(c['ok']):5.1f} %",
         f"failed   {c['failed']:>8}  {pct(c['failed']):5.1f} %   (failure rate {100 * st['failure_rate']:.1f} % of finished)",
         f"pending  {c['pending']:>8}  {pct(c['pending']):5.1f} %",
