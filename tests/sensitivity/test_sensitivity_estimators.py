@@ -117,27 +117,44 @@ def test_replicate_intervals_of_scrambled_sobol_designs_cover_95_percent_of_the_
         assert np.all((cover >= 0.9) & (cover <= 0.99)), (key, cover)
 
 
-def test_bootstrap_over_sobol_base_points_is_conservative():
-    """Treating scrambled Sobol' points as iid overstates the error: coverage at least nominal."""
+def test_bootstrap_over_sobol_base_points_is_near_nominal_or_conservative():
+    """Treating scrambled Sobol' points as iid: about nominal for S_3 = 0, conservative elsewhere."""
     first, total, _ = ishigami_indices()
-    fA, fB, fAB = _pick_freeze_arrays(ishigami, 3, 256, 100, np.random.default_rng(5), -PI, PI, sobol=True)
+    fA, fB, fAB = _pick_freeze_arrays(ishigami, 3, 256, 200, np.random.default_rng(5), -PI, PI, sobol=True)
     r = indices_ci(fA, fB, fAB, seed=3)
+    covers = []
     for key, exact in (("first", first), ("total", total)):
         cover = np.mean((r["low"][key] <= exact) & (exact <= r["high"][key]), axis=0)
-        assert np.all(cover >= 0.95), (key, cover)
+        assert np.all(cover >= 0.9), (key, cover)
+        covers.append(cover)
+    assert np.mean(covers) >= 0.95
 
 
 def test_estimators_are_the_published_formulas():
     rng = np.random.default_rng(0)
     fA, fB = rng.normal(size=50), rng.normal(size=50)
     fAB, fBA = rng.normal(size=(2, 50)), rng.normal(size=(2, 50))
-    r = indices(fA, fB, fAB, fBA)
+    r = indices(fA + 1e3, fB + 1e3, fAB + 1e3, fBA + 1e3)  # centred: a constant shift changes nothing
+    c = np.mean(np.r_[fA, fB])
+    fA, fB, fAB, fBA = fA - c, fB - c, fAB - c, fBA - c
     V = np.var(np.r_[fA, fB], ddof=1)
     np.testing.assert_allclose(r["first"], [np.mean(fB * (fAB[i] - fA)) / V for i in range(2)])
     np.testing.assert_allclose(r["total"], [np.mean((fA - fAB[i]) ** 2) / (2 * V) for i in range(2)])
     s01 = np.mean(fBA[0] * fAB[1] - fA * fB) / V - r["first"][0] - r["first"][1]
     np.testing.assert_allclose(r["second"][0, 1], s01)
     np.testing.assert_allclose(r["second"][1, 0], s01)
+
+
+def test_a_large_mean_does_not_spoil_the_first_order_estimates():
+    """Ishigami + 1e4: the same indices and intervals as Ishigami (the estimators centre the values)."""
+    s = ishigami_study(512)
+    a = sobol_indices(design_dataset(s, ishigami), "y", convergence=False)
+    b = sobol_indices(design_dataset(s, lambda **x: ishigami(**x) + 1e4), "y", convergence=False)
+    for key in ("first", "total"):
+        for k in ("x1", "x2", "x3"):
+            assert b[key][k]["value"] == pytest.approx(a[key][k]["value"], abs=1e-6)
+            assert b[key][k]["high"] - b[key][k]["low"] == pytest.approx(a[key][k]["high"] - a[key][k]["low"],
+                                                                         rel=1e-3)
 
 
 def test_replicates_give_the_main_interval_and_the_bootstrap_stays_beside_it():

@@ -86,6 +86,7 @@ def test_the_store_holds_the_tuples_and_the_failures_are_accounted_for(tmp_path,
     js = json.loads(res["json"].read_text())["sensitivity"]["quantities"]["y"]
     y = ds.y.values.reshape(-1, 5)
     ok = np.all(np.isfinite(y), axis=1)
+    y = y - np.nanmean(np.r_[y[ok, 0], y[ok, 1]])  # the estimators centre by the pooled A, B mean
     V = np.var(np.r_[y[ok, 0], y[ok, 1]], ddof=1)
     assert js["sampling"]["first"]["x2"]["value"] == pytest.approx(np.mean(y[ok, 1] * (y[ok, 3] - y[ok, 0])) / V)
     assert js["sampling"]["total"]["x3"]["value"] == pytest.approx(np.mean((y[ok, 0] - y[ok, 4]) ** 2) / (2 * V))

@@ -103,6 +103,12 @@ def summarize(
     if salt is not None:
         k = salt["tuple_size"]
         for d in quantities.values():
+            if salt["base"] == "sobol":
+                # consecutive Sobol' points are not independent batches (their means vary less than iid)
+                d["batch_means"] = None
+                d["batch_means_note"] = ("index batches of Sobol' base points are not independent: no batch-means "
+                                         "check for this saltelli design")
+                d["verdict"] = S.verdict(d, target_rel_error=target_rel_error)
             add = d.get("additional_n")
             more = (f"; that is about {-(-add // 2):,} more base points ({-(-add // 2) * k:,} realisations)"
                     if isinstance(add, int) and add > 0 else "")

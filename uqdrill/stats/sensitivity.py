@@ -2,8 +2,10 @@
 
 For N base points the design evaluates the model on the matrices A, B (N x d, independent
 samples of the inputs) and AB_i (A with column i taken from B), i = 1..d; with second order
-also BA_i (B with column i from A). With f_A = f(A) etc. and V the variance of the pooled
-[f_A, f_B] (ddof = 1):
+also BA_i (B with column i from A). With f_A = f(A) etc., every value centred by the mean of
+the pooled [f_A, f_B] (the first-order estimator is not invariant to a constant shift c: its
+variance grows like c^2, which ruins it for a quantity whose mean is large against its
+spread), and V the variance of the pooled [f_A, f_B] (ddof = 1):
 
 * first order (Saltelli et al. 2010, Table 2 (b)):   S_i  = mean(f_B (f_ABi - f_A)) / V
 * total effect (Jansen 1999; Saltelli 2010 (f)):     ST_i = mean((f_A - f_ABi)^2) / (2 V)
@@ -78,8 +80,11 @@ def _variance(fA, fB):
 
 
 def first_order(fA, fB, fABi, axis: int = -1):
-    """S_i = mean(f_B (f_ABi - f_A)) / V (Saltelli et al. 2010); arrays along ``axis``."""
+    """S_i = mean(f_B (f_ABi - f_A)) / V (Saltelli et al. 2010), values centred by the pooled mean of
+    f_A and f_B; arrays along ``axis``."""
     fA, fB, fABi = (np.moveaxis(np.asarray(a, dtype=float), axis, -1) for a in (fA, fB, fABi))
+    c = np.mean(np.concatenate([fA, fB], axis=-1), axis=-1, keepdims=True)
+    fA, fB, fABi = fA - c, fB - c, fABi - c
     with np.errstate(all="ignore"):
         return np.mean(fB * (fABi - fA), axis=-1) / _variance(fA, fB)
 
@@ -92,9 +97,11 @@ def total_order(fA, fB, fABi, axis: int = -1):
 
 
 def second_order(fA, fB, fABi, fABj, fBAi, axis: int = -1):
-    """S_ij = mean(f_BAi f_ABj - f_A f_B) / V - S_i - S_j (Saltelli 2002)."""
+    """S_ij = mean(f_BAi f_ABj - f_A f_B) / V - S_i - S_j (Saltelli 2002), centred values."""
     fA, fB, fABi, fABj, fBAi = (np.moveaxis(np.asarray(a, dtype=float), axis, -1)
                                 for a in (fA, fB, fABi, fABj, fBAi))
+    c = np.mean(np.concatenate([fA, fB], axis=-1), axis=-1, keepdims=True)
+    fA, fB, fABi, fABj, fBAi = fA - c, fB - c, fABi - c, fABj - c, fBAi - c
     with np.errstate(all="ignore"):
         closed = np.mean(fBAi * fABj - fA * fB, axis=-1) / _variance(fA, fB)
     return closed - first_order(fA, fB, fABi) - first_order(fA, fB, fABj)
@@ -109,6 +116,12 @@ def indices(fA, fB, fAB, fBA=None) -> dict[str, np.ndarray]:
     """
     fA, fB, fAB = (np.asarray(a, dtype=float) for a in (fA, fB, fAB))
     d = fAB.shape[-2]
+    # centred by the pooled mean of f_A and f_B: the first-order estimator is not invariant to a
+    # constant shift c (its variance grows like c^2), the others are unchanged in expectation
+    c = np.mean(np.concatenate([fA, fB], axis=-1), axis=-1, keepdims=True)
+    fA, fB, fAB = fA - c, fB - c, fAB - c[..., None, :]
+    if fBA is not None:
+        fBA = np.asarray(fBA, dtype=float) - c[..., None, :]
     A, B = fA[..., None, :], fB[..., None, :]
     with np.errstate(all="ignore"):
         V = _variance(fA, fB)
@@ -116,7 +129,6 @@ def indices(fA, fB, fAB, fBA=None) -> dict[str, np.ndarray]:
         total = 0.5 * np.mean((A - fAB) ** 2, axis=-1) / V[..., None]
         second = None
         if fBA is not None:
-            fBA = np.asarray(fBA, dtype=float)
             second = np.full(fA.shape[:-1] + (d, d), np.nan)
             for i in range(d):
                 for j in range(i + 1, d):
@@ -509,7 +521,7 @@ def sensitivity_verdict(d: Mapping[str, Any]) -> str:
         line += f"; next {k} (total {total[k]['value']:.2f} ± {hw(total[k]):.2f})"
     s = d.get("sum_first")
     if s is not None:
-        line += f"; interactions {100 * max(0.0, 1.0 - s):.0f} %"
+        line += f"; interactions {100 * min(1.0, max(0.0, 1.0 - s)):.0f} %"
     line += f" ({lvl}, {acc.get('n_complete', d.get('n_base_points'))} base points)"
     if acc.get("n_incomplete"):
         line += (f" [{acc['n_incomplete']} of {acc['n_tuples']} tuples incomplete "
