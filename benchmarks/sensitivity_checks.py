@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sensitivity"))
 from sens_helpers import design_dataset, g_function, g_indices, ishigami, ishigami_indices  # noqa: E402
 
-from _perfdoc import machine  # noqa: E402
+from uqdrill.provenance import machine  # noqa: E402
 from uqdrill import surrogate  # noqa: E402
 from uqdrill.stats.sensitivity import indices_ci, replicate_indices_ci, sobol_indices  # noqa: E402
 from uqdrill.study import Study  # noqa: E402
