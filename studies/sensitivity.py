@@ -57,3 +57,75 @@ study = Study(
           "max_lateral_displacement"],
     simulation={"n_elements": 40, "t_end": 3.0, "transient": 1.5},
 )
+
+
+# ---------------------------------------------------------------- docs/sensitivity.md from the run
+def _write_docs() -> None:
+    """Write the section "The drillstring study: results" of docs/sensitivity.md from the store and
+    its report (run `uqdrill report results/sensitivity.zarr` first)."""
+    import json
+    import subprocess
+    from pathlib import Path
+
+    import numpy as np
+    import xarray as xr
+
+    from uqdrill.provenance import machine, update_markdown_section
+
+    root = Path(__file__).resolve().parents[1]
+    store = root / "results" / "sensitivity.zarr"
+    summary = json.loads((root / "results" / "sensitivity_report" / "summary.json").read_text())
+    ds = xr.open_zarr(store, consolidated=False)
+    runs = json.loads(ds.attrs["runs"])
+    wall = np.asarray(ds.wall_time.values, dtype=float)
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=True).stdout.strip()
+    except Exception:  # pragma: no cover - not a checkout
+        commit = "?"
+    sens = summary["sensitivity"]["quantities"]
+    acc = summary["accounting"]
+    k = json.loads(ds.attrs["saltelli"])["tuple_size"]
+    started = runs[0]["started"][:10] if runs else "?"
+    lines = [
+        f"Run of `uqdrill run studies/sensitivity.py` (uqdrill at commit {commit}), {started}, {machine()}, "
+        f"2 worker processes at nice 10 on a machine shared with other jobs: {acc['n_total']:,} realisations "
+        f"({acc['n_total'] // k} base points x {k}), {acc['n_ok']:,} ok, {acc['n_failed']:,} failed; driver wall "
+        f"time {sum(r.get('seconds') or 0 for r in runs) / 60:.1f} min over {len(runs)} run(s); model time per "
+        f"realisation {np.nanmean(wall):.2f} s (median {np.nanmedian(wall):.2f} s, max {np.nanmax(wall):.2f} s). "
+        f"Report: `uqdrill report results/sensitivity.zarr`.",
+        "",
+        "Verdicts of the report:",
+        "",
+    ]
+    for name, q in sens.items():
+        v = q["sampling"]["verdict"]
+        p = q.get("pce") or {}
+        if p.get("q2") is not None:
+            v += f"; PCE degree {p['degree']}: Q² = {p['q2']:.3f}"
+        lines.append(f"* `{v}`")
+    for name, q in sens.items():
+        s, p = q["sampling"], q.get("pce") or {}
+        lines += ["", f"**{name}** ({s['ci_method']}; PCE degree {p.get('degree', '–')}, "
+                      f"Q² = {p['q2']:.3f})" if p.get("q2") is not None else f"**{name}** ({s['ci_method']})", "",
+                  "| input | S_i | 95 % interval | ST_i | 95 % interval | PCE S_i | PCE ST_i |",
+                  "|---|---|---|---|---|---|---|"]
+        for inp in s["inputs"]:
+            f, t = s["first"][inp], s["total"][inp]
+            pf = f"{p['first'][inp]:.3f}" if p.get("q2") is not None else "–"
+            pt = f"{p['total'][inp]:.3f}" if p.get("q2") is not None else "–"
+            lines.append(f"| {inp} | {f['value']:.3f} | [{f['low']:.3f}, {f['high']:.3f}] | {t['value']:.3f} | "
+                         f"[{t['low']:.3f}, {t['high']:.3f}] | {pf} | {pt} |")
+    y = {n: np.asarray(ds[n].values, dtype=float).reshape(-1, k) for n in sens}
+    same = {n: int(np.sum(y[n][:, 2 + s_i] == y[n][:, 0])) for n in sens
+            for s_i in [list(sens[n]["sampling"]["inputs"]).index("c_fs")]}
+    lines += ["", "Tuples in which changing c_fs alone (A -> AB_c_fs) left the quantity bit for bit unchanged: "
+              + ", ".join(f"{n} {c} of {acc['n_total'] // k}" for n, c in same.items()) + "."]
+    rop = summary["quantities"]["rop"]
+    lines += ["", f"Mean ROP over the window (A and B rows): {rop['mean'] * 3600:.3f} m/h "
+                  f"({rop['mean'] * 1000:.4f} mm/s), against the imposed feed v0 = 5 m/h at the top."]
+    update_markdown_section(root / "docs" / "sensitivity.md", "The drillstring study: results", "\n".join(lines))
+
+
+if __name__ == "__main__":
+    _write_docs()
