@@ -167,3 +167,15 @@ def test_bad_sensitivity_studies_are_refused_before_any_work():
     # the hash of a study without sensitivity is unchanged by the new field
     plain = Study(name="p", model=f, random={"a": U}, qois=["y"])
     assert "sensitivity" not in plain.identity()
+
+
+def test_the_shipped_drillstring_sensitivity_study_is_a_valid_sobol_design():
+    from conftest import REPO
+
+    s = load_study(REPO / "studies" / "sensitivity.py")
+    assert s.is_drillstring and s.is_saltelli and s.sensitivity == {"base": "sobol", "second_order": False}
+    assert set(s.input_names) == {"mu_fs", "k_fs1", "c_fs", "alpha_br", "gamma_br", "mu_br", "c"}
+    assert {"rop", "n_shocks", "stick_slip_severity", "efficiency"} <= set(s.qoi_names())
+    assert s.tuple_size == 9 and s.n_samples == 128 * 9
+    assert s.simulation["transient"] > 0  # the start-up is cut from the quantities
+    assert all(lo >= 0.0 for lo, hi in s.supports())

@@ -10,6 +10,8 @@ from typing import Any, Mapping
 
 from uqdrill.store.schema import Rule, Status, is_qmc
 
+from .sensitivity import sensitivity_html, sensitivity_verdicts
+
 __all__ = ["render_html", "SECTIONS", "rule_note"]
 
 # (id, title): every report has all of them, in this order.
@@ -341,6 +343,8 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
     sec["verdicts"] = "".join(
         f"<p class='verdict{' warn' if 'warning' in v or 'needed' in v or 'no valid' in v else ''}'>{_e(v)}</p>"
         for v in vlines) or "<p>No scalar quantity.</p>"
+    sens_lines = sensitivity_verdicts(s.get("sensitivity") or {})
+    sec["verdicts"] += "".join(f"<p class='verdict'>{_e(v)}</p>" for v in sens_lines)
     sec["verdicts"] += (f"<p class='meta'>Target: ±{100 * s['target_rel_error']:g} % relative half-width of the "
                         f"{100 * s['level']:g} % interval of the mean (change with --target-rel-error).</p>")
     sec["study"] = _study_section(s)
@@ -357,13 +361,8 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
         "quantities; probability mass function with Wilson intervals and the Poisson PMF of the same mean for "
         "integer counts.</p>" + _figs(figures.get("distributions", {}), "distribution"))
     sec["sensitivity"] = _sensitivity_section(s, figures.get("sensitivity", {}))
-    from .sensitivity import sensitivity_html, sensitivity_verdicts
-
     sec["sobol"] = sensitivity_html(s.get("sensitivity") or {"note": "not computed"}, figures.get("sobol", {}),
                                     level=s.get("level", 0.95))
-    sens_lines = sensitivity_verdicts(s.get("sensitivity") or {})
-    if sens_lines:
-        sec["verdicts"] += "".join(f"<p class='verdict'>{_e(v)}</p>" for v in sens_lines)
     if s.get("series"):
         rows = [[_e(n), _fmt(d["n"]), _e(d["grid_dim"]), _fmt(d["n_grid"]),
                  f"[{_fmt(d['grid_min'])}, {_fmt(d['grid_max'])}]", _fmt(d["conv_final"]),

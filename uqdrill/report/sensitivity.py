@@ -221,7 +221,7 @@ def sensitivity_html(sens: Mapping[str, Any], figs: Mapping[str, bytes | None], 
     out.append(
         "<p class='meta'>Sampling indices: first order after Saltelli et al. (2010), total effect after Jansen "
         "(1999), from the pick-freeze tuples (A, B, AB_i) of the design; intervals by bootstrap over base points "
-        "(conservative for Sobol' base points) or, with several scrambled replicates, Student t over them. "
+        "(near nominal to conservative for Sobol' base points) or, with several scrambled replicates, Student t over them. "
         "Convergence: the same estimators on the first N base points with percentile bootstrap bands. PCE "
         "indices: from the coefficients of an orthonormal polynomial chaos expansion of the study's input "
         "distribution (Sudret 2008). Indices are relative to the input distributions of the study; an unimportant "
