@@ -110,12 +110,15 @@ def _write_docs() -> None:
                       f"Q² = {p['q2']:.3f})" if p.get("q2") is not None else f"**{name}** ({s['ci_method']})", "",
                   "| input | S_i | 95 % interval | ST_i | 95 % interval | PCE S_i | PCE ST_i |",
                   "|---|---|---|---|---|---|---|"]
+        def num(x):  # an interval is undefined (None) when the bootstrap resamples are all equal (c_fs)
+            return "–" if x is None else f"{x:.3f}"
+
         for inp in s["inputs"]:
             f, t = s["first"][inp], s["total"][inp]
-            pf = f"{p['first'][inp]:.3f}" if p.get("q2") is not None else "–"
-            pt = f"{p['total'][inp]:.3f}" if p.get("q2") is not None else "–"
-            lines.append(f"| {inp} | {f['value']:.3f} | [{f['low']:.3f}, {f['high']:.3f}] | {t['value']:.3f} | "
-                         f"[{t['low']:.3f}, {t['high']:.3f}] | {pf} | {pt} |")
+            pf = num(p["first"][inp]) if p.get("q2") is not None else "–"
+            pt = num(p["total"][inp]) if p.get("q2") is not None else "–"
+            lines.append(f"| {inp} | {num(f['value'])} | [{num(f['low'])}, {num(f['high'])}] | {num(t['value'])} | "
+                         f"[{num(t['low'])}, {num(t['high'])}] | {pf} | {pt} |")
     y = {n: np.asarray(ds[n].values, dtype=float).reshape(-1, k) for n in sens}
     same = {n: int(np.sum(y[n][:, 2 + s_i] == y[n][:, 0])) for n in sens
             for s_i in [list(sens[n]["sampling"]["inputs"]).index("c_fs")]}
