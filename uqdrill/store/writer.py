@@ -42,6 +42,7 @@ from .schema import (
     META,
     META_BY_NAME,
     REALIZATION,
+    SALTELLI_META,
     Attr,
     Layout,
     Role,
@@ -59,7 +60,7 @@ _RESULT_META = ("error", "warning", "wall_time", "worker", "attempts", "finished
 #: meta variables a store of format 1 written before they existed may lack (read as their initial value)
 _OPTIONAL_META = ("warning",)
 #: meta variables that are not results: written whole at creation and at each extension
-_ROW_META = tuple(m.name for m in META if not m.is_result)
+_ROW_META = tuple(m.name for m in META + SALTELLI_META if not m.is_result)  # those present in a store
 
 
 def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:
@@ -115,7 +116,7 @@ def _dataset(layout: Layout, sample, chunk: int, version: str):
     for k, s in layout.series.items():
         long_name = f"time series {k}" if s.dim == "time" else f"series {k}"
         add(k, (REALIZATION, s.dim), placeholder(n, len(s.grid)), {"role": Role.SERIES.value, "long_name": long_name})
-    for m in META:
+    for m in layout.meta:
         if m.is_result:
             add(m.name, (REALIZATION,), placeholder(n), dict(m.attrs))
         else:
@@ -130,7 +131,7 @@ def _initial(name: str, n: int, sample) -> np.ndarray:
     """New rows of a meta variable that is not a result."""
     m = META_BY_NAME[name]
     if m.initial == "sample":
-        return np.asarray(sample.replicate if name == "replicate" else sample.block, dtype=m.dtype)
+        return np.asarray(getattr(sample, m.sample_field), dtype=m.dtype)
     return m.full(n)
 
 
