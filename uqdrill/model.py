@@ -4,6 +4,12 @@
 worker (FE model, reduced basis, numba kernel) and called once per realisation with
 the random parameter values; parameters that do not change the structure (friction,
 wall, bit-rock, imposed motion, damping) reuse the same reduced basis.
+
+With ``model_uncertainty={"stiffness": delta_K, "mass": delta_M}`` the reduced matrices of
+each realisation are random (nonparametric approach, `uqdrill.rom.random_reduced`): their
+germs are drawn from the realisation's ``rng`` and applied to the reduced operators built
+for its parameters; the FE model and the basis are not rebuilt. All dispersions zero: the
+deterministic model, bit for bit.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .params import Parameters
+from .rom.random_reduced import DISPERSION_INPUTS, ModelUncertainty, randomise
 from .simulation import QOI_NAMES, QOI_UNITS, Drillstring, SimulationSettings, run_simulation, warnings_of
 
 SERIES_UNITS = {
@@ -45,17 +52,28 @@ def _settings(simulation: Mapping[str, Any]) -> SimulationSettings:
 
 
 class DrillstringModel:
-    """Callable model for studies: ``model(values, rng=None) -> {qoi: float, series: array}``."""
+    """Callable model for studies: ``model(values, rng=None) -> {qoi: float, series: array}``.
+
+    model_uncertainty: None, or the dispersions of the random reduced matrices and the
+    axial-correction option (`uqdrill.rom.random_reduced.ModelUncertainty`, or a dict of its
+    fields). A dispersion can also come with each call, as the value
+    ``values["dispersion_stiffness"]`` (``"dispersion_mass"``): a random variable of the study.
+    With a non-zero dispersion the call needs ``rng`` (the realisation's stream).
+    """
 
     qoi_names = QOI_NAMES
     series_names = tuple(SERIES_UNITS)
-    units = {**{k: v[0] for k, v in QOI_UNITS.items()}, **SERIES_UNITS}
+    units = {**{k: v[0] for k, v in QOI_UNITS.items()}, **SERIES_UNITS,
+             **{k: "1" for k in DISPERSION_INPUTS}}
 
-    def __init__(self, base: Parameters, **simulation):
+    def __init__(self, base: Parameters, *, model_uncertainty: Mapping[str, Any] | ModelUncertainty | None = None,
+                 **simulation):
         self.base = base
         self.settings = _settings(simulation)
         s = self.settings
+        self.uncertainty = ModelUncertainty.from_mapping(model_uncertainty)
         self.drillstring = Drillstring(base, s.n_elements, s.bands, s.solver.n_gauss_nl)
+        self.uncertainty.check_sizes(self.drillstring.ops)
 
     @staticmethod
     def series_grid(simulation: Mapping[str, Any]) -> np.ndarray:
@@ -64,10 +82,41 @@ class DrillstringModel:
     def parameters(self, values: Mapping[str, Any]) -> Parameters:
         return self.base.replace(**{k: (float(v) if isinstance(v, (np.floating, np.integer)) else v) for k, v in values.items()})
 
+    def realisation(self, values: Mapping[str, Any], rng=None) -> tuple[Parameters, Drillstring, Any]:
+        """(parameters, built model, its random operators or None) of one realisation.
+
+        The dispersions of the call are the model's, replaced by ``values["dispersion_*"]``
+        when given; when one is non-zero the random matrices are drawn from ``rng`` and applied
+        to the operators of these parameters (`uqdrill.rom.random_reduced.randomise`).
+        """
+        values = dict(values)
+        drawn = {DISPERSION_INPUTS[k]: values.pop(k) for k in list(values) if k in DISPERSION_INPUTS}
+        mu = self.uncertainty.with_values(drawn) if drawn else self.uncertainty
+        params = self.parameters(values)
+        if not mu.active:
+            return params, self.drillstring, None
+        model = self.drillstring.for_parameters(params)
+        rand = randomise(model.ops, mu, rng)
+        model.ops = rand.ops
+        return params, model, rand
+
+    def outputs(self, values: Mapping[str, Any], rng=None, settings: SimulationSettings | None = None):
+        """The `SimulationOutputs` of one realisation (its random matrices described in
+        ``attrs["model_uncertainty"]``)."""
+        s = settings or self.settings
+        params, model, rand = self.realisation(values, rng)
+        out = run_simulation(params, settings=s, progress=False, model=model)
+        if rand is not None:
+            out.attrs["model_uncertainty"] = rand.to_json()
+        return out
+
+    def dataset(self, values: Mapping[str, Any], rng=None, settings: SimulationSettings | None = None):
+        """The full simulation Dataset of one realisation (`outputs` as an xarray.Dataset)."""
+        return self.outputs(values, rng, settings).to_dataset()
+
     def __call__(self, values: Mapping[str, Any], rng=None) -> dict[str, Any]:
         s = dataclasses.replace(self.settings, snapshot_times=())
-        params = self.parameters(values)
-        ds = run_simulation(params, settings=s, progress=False, model=self.drillstring)
+        ds = self.outputs(values, rng, settings=s)
         out: dict[str, Any] = {k: float(ds[k]) for k in QOI_NAMES}
         step = s.series_step
         n = s.series_grid().size

@@ -98,6 +98,7 @@ def summarize(
         "study_hash": made_by["study_hash"],
         "seed": made_by["seed"],
         "study": S.study_definition(ds),
+        "model_uncertainty": reader.model_uncertainty(ds),
         "sampling": {"rule": info["rule"], "qmc": info["qmc"], "n_replicates": info["n_replicates"],
                      "note": rule_note(info["rule"], info["n_replicates"], n_resamples)},
         "accounting": S.accounting(ds),

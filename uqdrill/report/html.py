@@ -137,7 +137,33 @@ def _study_section(s: Mapping[str, Any]) -> str:
     full = json.dumps(study, indent=2, default=str)
     return (
         _table(["field", "value"], meta + rows, left=2)
+        + _model_uncertainty_table(s.get("model_uncertainty") or {})
         + f"<details><summary>full serialised study (attr uqdrill_study)</summary><pre>{_e(full)}</pre></details>"
+    )
+
+
+def _model_uncertainty_table(mu: Mapping[str, Any]) -> str:
+    """The dispersions of the random reduced matrices (attr model_uncertainty), or ""."""
+    if not mu:
+        return ""
+    sizes = mu.get("matrix_size") or {}
+    bounds = mu.get("admissible_dispersion") or {}
+    cov = mu.get("frequency_cov_first_order") or {}
+    rows = []
+    for k in ("stiffness", "mass"):
+        v = mu.get(k)
+        if isinstance(v, Mapping):
+            disp = f"random variable {_e(v.get('random_variable', ''))}"
+        elif v:
+            disp = _fmt(v)
+        else:
+            disp = "0 (nominal matrix)"
+        rows.append([_e(k), disp, _fmt(sizes.get(k)), _fmt(bounds.get(k)), _pct(cov[k]) if k in cov else "—"])
+    return (
+        "<p><b>Model uncertainty</b>: random reduced matrices, nonparametric approach (Soize), germs of the "
+        f"ensemble SG+ drawn per realisation; axial correction {_e(mu.get('axial_correction', ''))} "
+        "(docs/model-uncertainty.md).</p>"
+        + _table(["matrix", "dispersion δ", "size n", "admissible δ <", "frequency CoV ≈ δ/√(2(n+1))"], rows)
     )
 
 

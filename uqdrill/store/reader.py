@@ -34,6 +34,7 @@ __all__ = [
     "series_names",
     "check_quantities",
     "study_definition",
+    "model_uncertainty",
     "sampling_info",
     "provenance",
     "run_records",
@@ -225,6 +226,13 @@ def study_definition(ds: xr.Dataset) -> dict[str, Any]:
         return {}
     val = json_attr(ds.attrs, Attr.STUDY, {"raw": str(raw)})
     return val if isinstance(val, dict) else {"value": val}
+
+
+def model_uncertainty(ds: xr.Dataset) -> dict[str, Any]:
+    """The model uncertainty of the study (attr ``model_uncertainty``: dispersions of the random
+    reduced matrices, matrix sizes), parsed; {} when the study declared none."""
+    val = json_attr(ds.attrs, Attr.MODEL_UNCERTAINTY, {})
+    return val if isinstance(val, dict) else {}
 
 
 def sampling_info(ds: xr.Dataset) -> dict[str, Any]:

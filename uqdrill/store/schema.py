@@ -167,6 +167,7 @@ class Attr:
     CREATED = "created"
     RUNS = "runs"  # JSON list: one record per `uqdrill run`
     STOPPING = "stopping"  # JSON list: the stopping-rule checks
+    MODEL_UNCERTAINTY = "model_uncertainty"  # JSON: dispersions of the random reduced matrices (absent: none)
 
 
 def json_attr(attrs: Mapping[str, Any], key: str, default: Any = None) -> Any:
@@ -204,9 +205,12 @@ class Layout:
     seed: int
     rule: str
     n_replicates: int
+    #: JSON description of the model uncertainty (random reduced matrices); "" for none
+    model_uncertainty: str = ""
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""
+        extra = {Attr.MODEL_UNCERTAINTY: self.model_uncertainty} if self.model_uncertainty else {}
         return {
             Attr.TITLE: f"uqdrill study {self.study_name}",
             Attr.FORMAT: FORMAT_VERSION,
@@ -224,4 +228,5 @@ class Layout:
             Attr.CREATED: created,
             Attr.RUNS: "[]",
             Attr.STOPPING: "[]",
+            **extra,
         }

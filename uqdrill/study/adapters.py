@@ -14,6 +14,13 @@ layer asks about it:
 * :class:`FunctionAdapter`: a callable, called with ``{**base, **random values}``;
 * :class:`ClassAdapter`: a class, instantiated once per worker as ``cls(**simulation)``.
 
+Model uncertainty (``Study(model_uncertainty={"stiffness": 0.1, "mass": 0.05})``, the random
+reduced matrices of the nonparametric approach) is a property of the drillstring:
+:func:`normalise_model_uncertainty` checks the declaration (a dispersion may be a number or a
+chaospy distribution, which becomes the random input ``dispersion_<matrix>``), the
+drillstring adapter checks the dispersions against the size of the reduced matrices before any
+work and builds the model with them (docs/model-uncertainty.md).
+
 An adapter is also the picklable recipe a worker builds the model from (:meth:`build`),
 once per worker process. A new kind of model (a surrogate, a model with random reduced
 matrices) is a new adapter here, chosen in :func:`adapter_for`.
@@ -35,7 +42,7 @@ from uqdrill.store.schema import VARIABLE_NAME
 from .inputs import RandomInputs, format_interval, format_number, suggest
 
 __all__ = ["ModelAdapter", "FunctionAdapter", "ClassAdapter", "DrillstringAdapter", "adapter_for",
-           "DRILLSTRING_MODEL"]
+           "DRILLSTRING_MODEL", "normalise_model_uncertainty"]
 
 DRILLSTRING_MODEL = "uqdrill.model.DrillstringModel"
 
@@ -124,13 +131,101 @@ class ClassAdapter(ModelAdapter):
         return self.model(**self.simulation), self.base
 
 
-class DrillstringAdapter(ModelAdapter):
-    """The drillstring: ``DrillstringModel(Parameters.preset(preset, **base), **simulation)``."""
+def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+    """``Study(model_uncertainty=...)`` -> (its JSON-ready normal form or None, random inputs).
 
-    def __init__(self, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str):
+    The normal form lists every matrix: a fixed dispersion as a number, a random one as
+    ``{"random_variable": "dispersion_<matrix>"}``; and ``axial_correction``. The random inputs
+    are ``{"dispersion_<matrix>": chaospy distribution}``. ValueError for a custom model, an
+    unknown key or a dispersion outside [0, 1) (the size-dependent bound is checked by
+    :meth:`DrillstringAdapter.check_settings`).
+    """
+    if model_uncertainty is None or (isinstance(model_uncertainty, Mapping) and not model_uncertainty):
+        return None, {}
+    if model is not None:
+        raise ValueError("model_uncertainty (random reduced matrices) applies to the drillstring model only "
+                         "(model=None); a custom model draws its own randomness from rng=")
+    import chaospy
+
+    from uqdrill.rom.random_reduced import DISPERSION_INPUTS, MATRICES, ModelUncertainty
+
+    if not isinstance(model_uncertainty, Mapping):
+        raise ValueError(f"model_uncertainty must be a dict of matrix name -> dispersion, e.g. "
+                         f"{{'stiffness': 0.1, 'mass': 0.05}}, got {type(model_uncertainty).__name__}")
+    fixed = dict(model_uncertainty)
+    random: dict[str, Any] = {}
+    by_matrix = {v: k for k, v in DISPERSION_INPUTS.items()}
+    for k, v in model_uncertainty.items():
+        if k in MATRICES and isinstance(v, chaospy.Distribution):
+            if len(v) != 1:
+                raise ValueError(f"model_uncertainty[{k!r}]: a dispersion is one random variable, got a "
+                                 f"{len(v)}-variate distribution")
+            random[by_matrix[k]] = v
+            fixed[k] = 0.0
+    mu = ModelUncertainty.from_mapping(fixed)  # names, types, [0, 1)
+    normal: dict[str, Any] = mu.to_dict()
+    for name in random:
+        normal[DISPERSION_INPUTS[name]] = {"random_variable": name}
+    return normal, random
+
+
+class DrillstringAdapter(ModelAdapter):
+    """The drillstring: ``DrillstringModel(Parameters.preset(preset, **base), model_uncertainty=..., **simulation)``."""
+
+    def __init__(self, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str,
+                 model_uncertainty: Mapping[str, Any] | None = None):
         super().__init__(None, base, simulation)
         self.preset = preset
         self._base_parameters = None
+        #: normal form of `normalise_model_uncertainty` (None: deterministic matrices)
+        self.model_uncertainty = dict(model_uncertainty) if model_uncertainty else None
+        self._dispersion_supports: dict[str, tuple[float, float]] = {}
+
+    # ------------------------------------------------------------ model uncertainty
+    def _fixed_uncertainty(self) -> dict[str, Any] | None:
+        """What the model is built with: random dispersions as 0 (each call brings its value)."""
+        if not self.model_uncertainty:
+            return None
+        return {k: (0.0 if isinstance(v, Mapping) else v) for k, v in self.model_uncertainty.items()}
+
+    def _random_dispersions(self) -> dict[str, str]:
+        """{input name: matrix} of the dispersions declared as random variables."""
+        from uqdrill.rom.random_reduced import DISPERSION_INPUTS
+
+        mu = self.model_uncertainty or {}
+        return {n: k for n, k in DISPERSION_INPUTS.items() if isinstance(mu.get(k), Mapping)}
+
+    def model_uncertainty_record(self) -> dict[str, Any] | None:
+        """What the store records about the model uncertainty: the dispersions, the matrix sizes of
+        the base parameters and their admissible bounds, the expected frequency CoV, the germs."""
+        if not self.model_uncertainty:
+            return None
+        from uqdrill.random_matrices import admissible_dispersion
+        from uqdrill.rom.random_reduced import MATRICES, matrix_sizes
+
+        sizes = matrix_sizes(self._base_operators())
+        rec: dict[str, Any] = {
+            "approach": "nonparametric probabilistic approach (Soize 2000, 2005): random reduced matrices "
+                        "[A] = [L_A]^T [G(delta)] [L_A], germs [G] of the ensemble SG+",
+            **self.model_uncertainty,
+            "matrix_size": sizes,
+            "admissible_dispersion": {k: admissible_dispersion(sizes[k]) for k in MATRICES},
+            "germs": "per realisation i, from its stream SeedSequence(seed, spawn_key=(i,)): one child stream "
+                     "per matrix, stiffness then mass",
+            "documentation": "docs/model-uncertainty.md",
+        }
+        rec["frequency_cov_first_order"] = {
+            k: rec[k] / math.sqrt(2 * (sizes[k] + 1)) for k in MATRICES if not isinstance(rec[k], Mapping)}
+        return rec
+
+    def _base_operators(self):
+        from uqdrill.model import _settings
+        from uqdrill.rom.basis import cached_reduced_basis
+        from uqdrill.rom.operators import build_operators
+
+        s = _settings(dict(self.simulation))
+        rb = cached_reduced_basis(self.base_parameters, s.n_elements, s.bands)
+        return build_operators(rb, self.base_parameters, s.solver.n_gauss_nl)
 
     def declaring(self):
         try:
@@ -179,10 +274,27 @@ class DrillstringAdapter(ModelAdapter):
 
     def check_inputs(self, inputs: RandomInputs) -> None:
         from uqdrill.params import Parameters
+        from uqdrill.rom.random_reduced import DISPERSION_INPUTS
 
         numeric = Parameters.numeric_field_names()
         known = Parameters.field_names()
+        dispersions = self._random_dispersions()
+        supports = dict(zip(inputs.names, inputs.supports()))
         for k in inputs.names:
+            if k in DISPERSION_INPUTS:
+                if k not in dispersions:
+                    raise ValueError(f"random variable {k!r} is the dispersion of the random reduced "
+                                     f"{DISPERSION_INPUTS[k]} matrix: declare it as model_uncertainty="
+                                     f"{{{DISPERSION_INPUTS[k]!r}: <chaospy distribution>}}")
+                lo, hi = supports[k]
+                if not (lo >= 0.0 and hi < 1.0):
+                    raise ValueError(
+                        f"model_uncertainty[{DISPERSION_INPUTS[k]!r}]: the support of {inputs.describe(k)} is "
+                        f"{format_interval(lo, True, hi, True)}, which leaves the admissible range "
+                        "[0, sqrt((n+1)/(n+5))) of a dispersion (below 1 for any n); use e.g. chaospy.Uniform "
+                        "or chaospy.Beta on a sub-interval")
+                self._dispersion_supports[k] = (lo, hi)
+                continue
             if k not in known:
                 raise ValueError(f"random variable {k!r} is not a drillstring parameter{suggest(k, known)}; "
                                  f"parameters: {', '.join(numeric)}")
@@ -190,6 +302,8 @@ class DrillstringAdapter(ModelAdapter):
                 raise ValueError(f"random variable {k!r} is a choice parameter, it cannot be random")
         for i, (lo_s, hi_s) in enumerate(inputs.supports()):
             k = inputs.names[i]
+            if k in DISPERSION_INPUTS:
+                continue
             low, low_inc, high, high_inc = Parameters.allowed_range(k)
             # Support [lo_s, hi_s]; an end point equal to an excluded bound has probability 0.
             if lo_s < low or hi_s > high:
@@ -213,6 +327,28 @@ class DrillstringAdapter(ModelAdapter):
                 model.series_grid(dict(self.simulation))
             except (ValueError, TypeError) as exc:
                 raise ValueError(f"simulation settings: {exc}") from None
+        if self.model_uncertainty:
+            self._check_dispersions()
+
+    def _check_dispersions(self) -> None:
+        """Every dispersion (fixed, or the support of a random one) inside the admissible range of
+        its matrix size for the base parameters (the reduced basis is built for that: ~0.1 s)."""
+        from uqdrill.random_matrices import admissible_dispersion, check_dispersion
+        from uqdrill.rom.random_reduced import MATRICES, matrix_sizes
+
+        sizes = matrix_sizes(self._base_operators())
+        random = {k: n for n, k in self._random_dispersions().items()}
+        for k in MATRICES:
+            if k in random:
+                hi = self._dispersion_supports.get(random[k], (0.0, 0.0))[1]
+                bound = admissible_dispersion(sizes[k])
+                if not hi < bound:
+                    raise ValueError(
+                        f"model_uncertainty[{k!r}]: the support of the random dispersion {random[k]!r} reaches "
+                        f"{format_number(hi)}, outside the admissible range [0, {bound:.6g}) = [0, sqrt((n+1)/(n+5))) "
+                        f"for the {sizes[k]} x {sizes[k]} reduced {k} matrix")
+            else:
+                check_dispersion(self.model_uncertainty[k], sizes[k], f"model_uncertainty[{k!r}]")
 
     def check_sample(self, names: Sequence[str], values: np.ndarray, start: int) -> None:
         """Every row must give valid `Parameters` (ranges and cross-field rules)."""
@@ -220,7 +356,15 @@ class DrillstringAdapter(ModelAdapter):
 
         if values.shape[1] == 0:
             return
+        dispersions = self._random_dispersions()
         for j, k in enumerate(names):
+            if k in dispersions:
+                v = values[:, j]
+                bad = ~((v >= 0.0) & (v < 1.0))
+                if bad.any():
+                    i = int(np.argmax(bad))
+                    raise ValueError(f"realisation {start + i} has {k} = {v[i]!r}, outside [0, 1)")
+                continue
             ok = Parameters.within_range(k, values[:, j])
             if not ok.all():
                 i = int(np.argmin(ok))
@@ -228,18 +372,26 @@ class DrillstringAdapter(ModelAdapter):
         base = self.base_parameters
         for i in range(values.shape[0]):
             try:
-                base.replace(**{k: float(values[i, j]) for j, k in enumerate(names)})
+                base.replace(**{k: float(values[i, j]) for j, k in enumerate(names) if k not in dispersions})
             except ValueError as exc:
                 raise ValueError(f"realisation {start + i} gives invalid parameters: {exc}") from None
 
     def build(self):
-        return self.declaring()(self.base_parameters, **self.simulation), {}
+        mu = self._fixed_uncertainty()
+        if mu is None:
+            return self.declaring()(self.base_parameters, **self.simulation), {}
+        return self.declaring()(self.base_parameters, model_uncertainty=mu, **self.simulation), {}
 
 
-def adapter_for(model: Any, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str) -> ModelAdapter:
-    """The adapter of ``Study(model=...)``: the drillstring for None, else a class or a function."""
+def adapter_for(model: Any, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str,
+                model_uncertainty: Mapping[str, Any] | None = None) -> ModelAdapter:
+    """The adapter of ``Study(model=...)``: the drillstring for None, else a class or a function.
+
+    model_uncertainty: the normal form of :func:`normalise_model_uncertainty` (drillstring only)."""
     if model is None:
-        return DrillstringAdapter(base, simulation, preset)
+        return DrillstringAdapter(base, simulation, preset, model_uncertainty)
+    if model_uncertainty:
+        raise ValueError("model_uncertainty (random reduced matrices) applies to the drillstring model only")
     if inspect.isclass(model):
         return ClassAdapter(model, base, simulation)
     return FunctionAdapter(model, base, simulation)

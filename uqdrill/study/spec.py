@@ -37,7 +37,7 @@ import numpy as np
 
 from uqdrill.store.schema import QMC_RULES, RULES, Layout, Rule, SeriesLayout
 
-from .adapters import DrillstringAdapter, ModelAdapter, adapter_for
+from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
 from .inputs import RandomInputs, suggest
 from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series, series_json
 
@@ -47,7 +47,7 @@ DEFAULT_N_REPLICATES = 8
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
-                    "seed", "qois", "series", "simulation")
+                    "seed", "qois", "series", "simulation", "model_uncertainty")
 
 
 def _fail(study_name: str | None, msg: str) -> ValueError:
@@ -106,6 +106,13 @@ class Study:
         Units of custom-model inputs/outputs, written to the store attrs.
     description
         Free text, kept in the store.
+    model_uncertainty
+        Drillstring only: random reduced matrices of the nonparametric approach (Soize),
+        ``{"stiffness": delta_K, "mass": delta_M}`` (dispersions in [0, sqrt((n+1)/(n+5))),
+        n the size of the reduced matrix; optional ``"axial_correction": "nominal" | "off"``).
+        A dispersion may be a chaospy distribution: it becomes the random input
+        ``dispersion_stiffness`` (``dispersion_mass``) of the study. The germs of realisation i
+        come from its stream ``SeedSequence(seed, spawn_key=(i,))``. docs/model-uncertainty.md.
     """
 
     name: str
@@ -123,6 +130,7 @@ class Study:
     n_replicates: int | None = None
     units: Mapping[str, str] = field(default_factory=dict)
     description: str = ""
+    model_uncertainty: Mapping[str, Any] | None = None
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
@@ -149,9 +157,11 @@ class Study:
             set_("units", {str(k): str(v) for k, v in self.units.items()})
         except ValueError as exc:
             raise _fail(name, str(exc)) from None
-        set_("_adapter", adapter_for(self.model, self.base, self.simulation, self.preset))
+        mu, mu_random = self._checked(normalise_model_uncertainty, self.model_uncertainty, self.model)
+        set_("_model_uncertainty", mu)
+        set_("_adapter", self._checked(adapter_for, self.model, self.base, self.simulation, self.preset, mu))
 
-        inputs = self._checked(RandomInputs, self.random, self.names)
+        inputs = self._checked(RandomInputs, self._with_dispersions(mu_random), self.names)
         set_("_inputs", inputs)
         set_("input_names", inputs.names)
         set_("qois", self._checked(normalise_qois, self.qois))
@@ -162,6 +172,18 @@ class Study:
         if self.rule in QMC_RULES and not self.input_names:
             raise _fail(name, f"the {self.rule!r} rule needs at least one random variable")
         set_("_validated", False)
+
+    def _with_dispersions(self, mu_random: Mapping[str, Any]) -> Any:
+        """``random`` with the dispersions declared as random variables (``dispersion_<matrix>``)."""
+        if not mu_random:
+            return self.random
+        if self.random is not None and not isinstance(self.random, Mapping):
+            raise _fail(self.name, "a random dispersion in model_uncertainty needs random= as a dict "
+                        "(name -> distribution), not a single joint distribution")
+        clash = sorted(set(mu_random) & set(self.random or {}))
+        if clash:
+            raise _fail(self.name, f"random variable(s) {clash} are set by model_uncertainty; remove them from random=")
+        return {**(self.random or {}), **mu_random}
 
     def _checked(self, fn, *args):
         """``fn(*args)``, its ValueError prefixed with the study name."""
@@ -322,6 +344,8 @@ class Study:
             # gains a quantity (the store keeps the list it was created with)
             "qois": list(self.qois) if self.qois is not None else "model default",
             "series": series_json(self._series_specs),
+            # only when declared: studies without model uncertainty keep their hash
+            **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
         }
 
     @property
@@ -350,7 +374,20 @@ class Study:
             "series": series_json(self.series_specs()),
             "simulation": self.simulation,
             "units": dict(self.units),
+            **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
         }
+
+    @property
+    def model_uncertainty_spec(self) -> dict[str, Any] | None:
+        """The declared model uncertainty in normal form (numbers, or ``{"random_variable": name}``),
+        or None."""
+        return dict(self._model_uncertainty) if self._model_uncertainty else None
+
+    def model_uncertainty_record(self) -> dict[str, Any] | None:
+        """What the store records about the model uncertainty (dispersions, matrix sizes), or None."""
+        if not self._model_uncertainty:
+            return None
+        return self._checked(self._adapter.model_uncertainty_record)
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(self.to_dict(), indent=indent, sort_keys=False)
@@ -369,6 +406,7 @@ class Study:
             seed=self.seed,
             rule=self.rule,
             n_replicates=self.n_replicates,
+            model_uncertainty=json.dumps(self.model_uncertainty_record()) if self._model_uncertainty else "",
         )
 
     def check_store(self, store) -> None:
@@ -392,6 +430,9 @@ class Study:
                  "  model: " + self._adapter.identity()["qualname"]]
         for c in self._inputs.to_list():
             lines.append(f"  random {', '.join(c['names'])}: {c['distribution']}")
+        if self._model_uncertainty:
+            lines.append("  model uncertainty (random reduced matrices): "
+                         + ", ".join(f"{k} {v}" for k, v in self._model_uncertainty.items()))
         return "\n".join(lines)
 
     def __repr__(self) -> str:

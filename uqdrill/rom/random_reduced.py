@@ -1,0 +1,419 @@
+"""Model uncertainty of the drillstring ROM: random reduced matrices (nonparametric approach).
+
+The reduced stiffness and mass matrices of a built model (`uqdrill.rom.operators.ReducedOperators`)
+become random matrices of the ensemble SG+ (`uqdrill.random_matrices`): with the nominal
+reduced matrices Kr = [L_K]^T [L_K] (diag omega^2) and Mr = I,
+
+    [K] = [L_K]^T [G_K(delta_K)] [L_K],        [M] = [G_M(delta_M)].
+
+What "the same model with random reduced matrices" means for every other operator the
+kernel takes is fixed by one statement (docs/model-uncertainty.md): the random reduced
+matrices are the restriction to the basis of rank-n modifications of the finite-element
+operators,
+
+    M~ = M + M Phi ([M] - I) Phi^T M,        K~ = K + K Phi Kr^-1 ([K] - Kr) Kr^-1 Phi^T K,
+
+which leave the M- (K-) orthogonal complement of the basis untouched. Hence:
+
+* loads proportional to the mass follow the random mass: gravity (Phi^T M g) and the damping
+  of the lifted rigid motion (C = c M acts on the absolute velocity), i.e. f_const -> [M] f_const;
+  the mass couplings of the lifted motion m_lu = Phi^T M e_u -> [M] m_lu, its rigid masses
+  e^T M e -> e^T M e + m^T ([M] - I) m;
+* the rigid motions (axial translation, rotation: the lifted motion) have no stiffness and keep
+  none (K e = 0 gives K~ e = 0); a basis with rigid modes gets a semi-definite [K] with the
+  same null space (`uqdrill.random_matrices.factor`);
+* the reaction rows at x = 0 are read from the reduced forces: re_M -> [M] re_M,
+  re_K -> [K] Kr^-1 re_K (so the static reaction to a load is the load, as in the nominal
+  model), re_lift -> re_lift + re_M^T ([M] - I) m;
+* the damping stays C = c M, now with the random mass (no separate damping dispersion: the
+  kernel's damping is c times the mass); the gyroscopic matrix Gr, the lumped spin inertia
+  and the point rows of the basis (its kinematics) stay nominal;
+* the static axial correction keeps the slaving of the dropped axial modes defined on the
+  nominal axial family (`axial_correction="nominal"`, its energy is a function of the state
+  only, so the energy balance holds), or drops it (`"off"`).
+
+The kernel assumes a unit reduced mass, so a random [M] is followed by a change of reduced
+coordinates eta = C xi with C^T [M] C = I, applied to every operator: Kr -> C^T [K] C,
+Gr -> C^T Gr C, force and row vectors v -> C^T v, point rows B -> B C. C is block upper
+triangular in the order (other, torsional, bending x-y, bending x-z, axial), so the axial rows
+u' involve the axial coordinates only, and within the axial block it is rotated so that the
+nominal slaving Lambda^-1 becomes diagonal again (the kernel's ``ax_lam_inv``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Mapping
+
+import numpy as np
+import scipy.linalg as sl
+
+from ..random_matrices import admissible_dispersion, check_dispersion, factor, sample_germ
+from .operators import ReducedOperators, RowBlock
+
+__all__ = [
+    "MATRICES",
+    "AXIAL_CORRECTIONS",
+    "DISPERSION_INPUTS",
+    "ModelUncertainty",
+    "RandomReducedMatrices",
+    "RandomisedOperators",
+    "RandomMatrixError",
+    "families",
+    "draw",
+    "apply",
+    "randomise",
+    "natural_frequencies",
+    "tracked_frequencies",
+]
+
+#: the reduced matrices that can be random, in the order their germs are drawn
+MATRICES = ("stiffness", "mass")
+AXIAL_CORRECTIONS = ("nominal", "off")
+#: study input names of dispersions declared as random variables -> matrix
+DISPERSION_INPUTS = {f"dispersion_{k}": k for k in MATRICES}
+_DAMPING_NOTE = ("the damping of this model is C = c M (ENOC 2014): it is random through the random mass "
+                 "('mass'); an independent damping dispersion would need a full damping matrix in the kernel")
+
+
+class RandomMatrixError(ValueError):
+    """Random reduced matrices that cannot be used (not positive-definite to working precision)."""
+
+
+@dataclass(frozen=True)
+class ModelUncertainty:
+    """Dispersions of the random reduced matrices and how the ROM follows them.
+
+    stiffness, mass: dispersion parameters delta_K, delta_M of the SG+ germs (0: nominal matrix).
+    Each must lie in [0, sqrt((n+1)/(n+5))) for the n x n matrix; that bound is checked
+    against the basis size by `check_sizes` (here: in [0, 1), the bound for n -> inf).
+    axial_correction: "nominal" (default): the static axial correction keeps its nominal
+    slaving of the dropped axial modes; "off": the geometric force without it.
+    """
+
+    stiffness: float = 0.0
+    mass: float = 0.0
+    axial_correction: str = "nominal"
+
+    def __post_init__(self):
+        for k in MATRICES:
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+                raise ValueError(f"model_uncertainty[{k!r}] = {v!r} must be a dispersion in [0, sqrt((n+1)/(n+5))) "
+                                 "(n: the size of the reduced matrix; below 1 for any n)")
+            if not 0.0 <= float(v) < 1.0:
+                raise ValueError(f"model_uncertainty[{k!r}] = {v!r} is outside the admissible range "
+                                 "[0, sqrt((n+1)/(n+5))) of the SG+ ensemble (below 1 for any n)")
+            object.__setattr__(self, k, float(v))
+        if self.axial_correction not in AXIAL_CORRECTIONS:
+            raise ValueError(f"model_uncertainty['axial_correction'] = {self.axial_correction!r} unknown; "
+                             f"choose one of {AXIAL_CORRECTIONS}")
+
+    @classmethod
+    def from_mapping(cls, d: Mapping[str, Any] | "ModelUncertainty" | None) -> "ModelUncertainty":
+        """From ``{"stiffness": 0.1, "mass": 0.05, "axial_correction": "nominal"}``; unknown keys
+        are refused naming the allowed ones."""
+        if d is None:
+            return cls()
+        if isinstance(d, ModelUncertainty):
+            return d
+        if not isinstance(d, Mapping):
+            raise ValueError(f"model_uncertainty must be a dict of matrix name -> dispersion, got {type(d).__name__}")
+        allowed = MATRICES + ("axial_correction",)
+        for k in d:
+            if k == "damping":
+                raise ValueError(f"model_uncertainty['damping']: {_DAMPING_NOTE}; allowed keys: {', '.join(allowed)}")
+            if k not in allowed:
+                import difflib
+
+                close = difflib.get_close_matches(str(k), allowed, n=2)
+                hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
+                raise ValueError(f"model_uncertainty: unknown key {k!r}{hint}; allowed: {', '.join(allowed)} "
+                                 "(the random reduced matrices and the axial-correction option)")
+        return cls(**dict(d))
+
+    @property
+    def active(self) -> bool:
+        return any(getattr(self, k) > 0 for k in MATRICES)
+
+    def dispersions(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in MATRICES}
+
+    def with_values(self, values: Mapping[str, float]) -> "ModelUncertainty":
+        """A copy with some dispersions replaced (``{"stiffness": 0.12}``)."""
+        return replace(self, **{k: float(v) for k, v in values.items()})
+
+    def check_sizes(self, ops: ReducedOperators) -> dict[str, int]:
+        """ValueError unless every dispersion is admissible for its matrix size; returns the sizes."""
+        sizes = matrix_sizes(ops)
+        for k in MATRICES:
+            check_dispersion(getattr(self, k), sizes[k], f"model_uncertainty[{k!r}]")
+        return sizes
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def matrix_sizes(ops: ReducedOperators) -> dict[str, int]:
+    """The germ sizes: the rank of the nominal reduced stiffness (elastic part) and the basis size."""
+    return {"stiffness": _stiffness_factor(ops).shape[0], "mass": ops.m}
+
+
+def _stiffness_factor(ops: ReducedOperators) -> np.ndarray:
+    return factor(ops.Kr, "the nominal reduced stiffness matrix")
+
+
+def families(ops: ReducedOperators) -> dict[str, np.ndarray]:
+    """Columns (modes) of the basis by family, read from the point rows they appear in.
+
+    axial: the columns of the u' rows; torsional: theta_x at the nodes; bending_xy: v', v,
+    theta_z; bending_xz: w', w, theta_y; other: the rest (none for the drillstring basis).
+    """
+    m = ops.m
+    taken = np.zeros(m, dtype=bool)
+    out: dict[str, np.ndarray] = {}
+    groups = (("axial", (ops.gp_u,)), ("torsional", (ops.nd_tx,)), ("bending_xy", (ops.gp_v, ops.nd_v, ops.nd_tz)),
+              ("bending_xz", (ops.gp_w, ops.nd_w, ops.nd_ty)))
+    for name, blocks in groups:
+        mask = np.zeros(m, dtype=bool)
+        for b in blocks:
+            mask[b.cols] = True
+        mask &= ~taken
+        out[name] = np.flatnonzero(mask)
+        taken |= mask
+    out["other"] = np.flatnonzero(~taken)
+    return out
+
+
+@dataclass
+class RandomReducedMatrices:
+    """One realisation of the random reduced matrices, in the nominal modal coordinates eta.
+
+    stiffness, mass: [K], [M] (None: the nominal one); germ_*: the germs [G] they came from.
+    """
+
+    dispersions: dict[str, float]
+    stiffness: np.ndarray | None = None
+    mass: np.ndarray | None = None
+    germ_stiffness: np.ndarray | None = None
+    germ_mass: np.ndarray | None = None
+    sizes: dict[str, int] = field(default_factory=dict)
+
+
+def _child_streams(rng: np.random.Generator, k: int) -> list[np.random.Generator]:
+    """k independent streams derived from ``rng`` (one draw of entropy each, in order)."""
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"model uncertainty needs rng = a numpy.random.Generator (the study passes the "
+                         f"realisation's stream), got {type(rng).__name__}")
+    ent = rng.integers(0, 2**63, size=(k, 4), dtype=np.int64)
+    return [np.random.default_rng(np.random.SeedSequence([int(x) for x in row])) for row in ent]
+
+
+def draw(ops: ReducedOperators, uncertainty: ModelUncertainty, rng: np.random.Generator) -> RandomReducedMatrices:
+    """Draw [K] and [M] of one realisation from ``rng``.
+
+    ``rng`` gives one child stream per matrix of `MATRICES`, always both and in that order, so
+    the stiffness germ of a realisation does not depend on whether the mass is random.
+    """
+    sizes = uncertainty.check_sizes(ops)
+    streams = _child_streams(rng, len(MATRICES))
+    out = RandomReducedMatrices(dispersions=uncertainty.dispersions(), sizes=sizes)
+    if uncertainty.stiffness > 0:
+        L = _stiffness_factor(ops)
+        G = sample_germ(L.shape[0], uncertainty.stiffness, streams[0])
+        K = L.T @ G @ L
+        out.germ_stiffness, out.stiffness = G, 0.5 * (K + K.T)
+    if uncertainty.mass > 0:
+        G = sample_germ(ops.m, uncertainty.mass, streams[1])
+        out.germ_mass, out.mass = G, G  # nominal Mr = I: [M] = [G_M]
+    return out
+
+
+def _coordinates(M: np.ndarray, fam: Mapping[str, np.ndarray], lam_inv_axial: np.ndarray | None):
+    """C (m, m) with C^T M C = I, block upper triangular in the family order; and the diagonal
+    slaving of the axial block in xi (or None).
+
+    Rows of eta of a family involve xi of that family and the later ones only; the axial
+    block is last and rotated so that C_AA^-1 Lambda_A^-1 C_AA^-T is diagonal.
+    """
+    m = M.shape[0]
+    try:
+        cf = sl.cho_factor(M, lower=False)
+    except sl.LinAlgError:
+        raise RandomMatrixError("the random reduced mass matrix is not positive-definite to working precision "
+                                "(Cholesky failed)") from None
+    H = sl.cho_solve(cf, np.eye(m))
+    H = 0.5 * (H + H.T)
+    order = [fam["other"], fam["torsional"], fam["bending_xy"], fam["bending_xz"], fam["axial"]]
+    perm = np.concatenate(order).astype(np.int64)
+    Hp = H[np.ix_(perm, perm)]
+    try:
+        Lr = sl.cholesky(Hp[::-1, ::-1], lower=True)
+    except sl.LinAlgError:
+        raise RandomMatrixError("the inverse of the random reduced mass matrix is not positive-definite to working "
+                                "precision") from None
+    Cp = np.ascontiguousarray(Lr[::-1, ::-1])  # upper triangular, Cp Cp^T = Hp
+    ax = None
+    nA = fam["axial"].size
+    if lam_inv_axial is not None and lam_inv_axial.size:
+        S0 = Cp[m - nA:, m - nA:]
+        N = sl.solve_triangular(S0, np.diag(lam_inv_axial), lower=False)
+        N = sl.solve_triangular(S0, N.T, lower=False)  # S0^-1 Lambda^-1 S0^-T
+        E, Q = sl.eigh(0.5 * (N + N.T))
+        if E.min() <= 0:
+            raise RandomMatrixError("the axial slaving is not positive-definite in the random coordinates")
+        Cp[:, m - nA:] = Cp[:, m - nA:] @ Q
+        ax = E
+    C = np.empty((m, m))
+    C[np.ix_(perm, perm)] = Cp
+    return C, ax
+
+
+def _rows(block: RowBlock, C: np.ndarray, m: int) -> RowBlock:
+    return RowBlock.from_rows(block.full(m) @ C, 1e-12)
+
+
+def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | None = None,
+          axial_correction: str = "nominal") -> tuple[ReducedOperators, np.ndarray | None]:
+    """The operators of ``ops`` (nominal) with the random reduced stiffness ``K`` and mass ``M``.
+
+    K, M are in the nominal modal coordinates eta (None: nominal). Returns the new operators
+    and C (eta = C xi, None when the mass is nominal: then xi = eta). RandomMatrixError when a
+    matrix is not positive-definite to working precision.
+    """
+    if axial_correction not in AXIAL_CORRECTIONS:
+        raise ValueError(f"axial_correction = {axial_correction!r} unknown; choose one of {AXIAL_CORRECTIONS}")
+    m = ops.m
+    for name, A in (("stiffness", K), ("mass", M)):
+        if A is not None:
+            A = np.asarray(A, dtype=float)
+            if A.shape != (m, m) or not np.all(np.isfinite(A)):
+                raise RandomMatrixError(f"the random reduced {name} matrix must be a finite {m} x {m} matrix")
+    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
+    Kn = np.asarray(ops.Kr, dtype=float)
+    Kp = Kn if K is None else 0.5 * (np.asarray(K, float) + np.asarray(K, float).T)
+    re_Ku, re_Kt = np.asarray(ops.re_Ku, float), np.asarray(ops.re_Kt, float)
+    if K is not None:
+        # the reaction's elastic part is a functional of the reduced elastic force Kr eta
+        Lk = _stiffness_factor(ops)
+        wu = sl.lstsq(Lk, sl.lstsq(Lk.T, re_Ku)[0])[0]  # Kr^+ re_Ku through its factor
+        wt = sl.lstsq(Lk, sl.lstsq(Lk.T, re_Kt)[0])[0]
+        re_Ku, re_Kt = Kp @ wu, Kp @ wt
+    new: dict[str, Any] = {}
+    lam_inv = np.asarray(ops.ax_lam_inv, float)
+    if axial_correction == "off":
+        lam_inv = np.zeros(0)
+    if M is None:
+        new.update(Kr=f64(Kp), re_Ku=f64(re_Ku), re_Kt=f64(re_Kt), ax_lam_inv=f64(lam_inv))
+        return replace(ops, **new), None
+    Mp = 0.5 * (np.asarray(M, float) + np.asarray(M, float).T)
+    D = Mp - np.eye(m)
+    m_lu, m_lt = np.asarray(ops.m_lu, float), np.asarray(ops.m_lt, float)
+    re_Mu, re_Mt = np.asarray(ops.re_Mu, float), np.asarray(ops.re_Mt, float)
+    scal = dict(
+        mass_u=float(ops.mass_u + m_lu @ D @ m_lu),
+        mass_t=float(ops.mass_t + m_lt @ D @ m_lt),
+        re_lift_u=float(ops.re_lift_u + re_Mu @ D @ m_lu),
+        re_lift_t=float(ops.re_lift_t + re_Mt @ D @ m_lt),
+    )
+    vec = dict(
+        f_const=Mp @ ops.f_const,  # gravity and the damping of the lifted motion: mass-proportional loads
+        f_gravity=Mp @ ops.f_gravity,
+        m_lu=Mp @ m_lu,
+        m_lt=Mp @ m_lt,
+        re_Mu=Mp @ re_Mu,
+        re_Mt=Mp @ re_Mt,
+        re_Ku=re_Ku,
+        re_Kt=re_Kt,
+        bit_u=np.asarray(ops.bit_u, float),
+        bit_tx=np.asarray(ops.bit_tx, float),
+    )
+    fam = families(ops)  # its axial family is the columns of the u' rows, in their order
+    C, ax = _coordinates(Mp, fam, lam_inv if lam_inv.size else None)
+    new.update({k: f64(C.T @ v) for k, v in vec.items()})
+    new.update(scal)
+    new["Kr"] = f64(0.5 * ((C.T @ Kp @ C) + (C.T @ Kp @ C).T))
+    G = C.T @ np.asarray(ops.Gr, float) @ C
+    new["Gr"] = f64(0.5 * (G - G.T))
+    for name in ("gp_v", "gp_w", "nd_v", "nd_w", "nd_tx", "nd_ty", "nd_tz"):
+        new[name] = _rows(getattr(ops, name), C, m)
+    # u' rows: the axial columns only, in the order of the slaving
+    A = fam["axial"]
+    full_u = ops.gp_u.full(m) @ C
+    if A.size and np.abs(np.delete(full_u, A, axis=1)).max(initial=0.0) > 0.0:
+        raise RandomMatrixError("the change of coordinates mixed the axial rows with other families")
+    new["gp_u"] = RowBlock(f64(full_u[:, A]), A.astype(np.int64))
+    new["ax_lam_inv"] = f64(ax if ax is not None else np.zeros(0))
+    return replace(ops, **new), C
+
+
+@dataclass
+class RandomisedOperators:
+    """The operators of one realisation with its random matrices and coordinates."""
+
+    ops: ReducedOperators
+    matrices: RandomReducedMatrices
+    C: np.ndarray | None  # eta = C xi (None: xi = eta)
+    uncertainty: ModelUncertainty
+
+    def describe(self) -> dict[str, Any]:
+        """What a simulation records about its random matrices (JSON-ready)."""
+        out: dict[str, Any] = {"approach": "nonparametric (Soize): random reduced matrices of the ensemble SG+",
+                               **self.uncertainty.to_dict(), "matrix_size": dict(self.matrices.sizes),
+                               "coordinates": "nominal modal" if self.C is None else
+                               "xi with eta = C xi, C^T [M] C = I (modal_coordinates hold xi)"}
+        for k in MATRICES:
+            G = getattr(self.matrices, f"germ_{k}")
+            if G is not None:
+                n = G.shape[0]
+                out[f"germ_{k}_frobenius_deviation"] = float(np.linalg.norm(G - np.eye(n)) / math.sqrt(n))
+        return out
+
+    def to_json(self) -> str:
+        return json.dumps(self.describe())
+
+
+def randomise(ops: ReducedOperators, uncertainty: ModelUncertainty | Mapping[str, Any],
+              rng: np.random.Generator) -> RandomisedOperators:
+    """Draw the random matrices of one realisation from ``rng`` and apply them to ``ops``."""
+    mu = ModelUncertainty.from_mapping(uncertainty)
+    mats = draw(ops, mu, rng)
+    new, C = apply(ops, mats.stiffness, mats.mass, mu.axial_correction)
+    return RandomisedOperators(new, mats, C, mu)
+
+
+# --------------------------------------------------------------------------- natural frequencies
+def natural_frequencies(K: np.ndarray, M: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies [Hz] (ascending) and M-orthonormal modes (columns) of K x = omega^2 M x."""
+    lam, X = sl.eigh(K) if M is None else sl.eigh(K, M)
+    return np.sqrt(np.clip(lam, 0.0, None)) / (2 * math.pi), X
+
+
+def tracked_frequencies(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | None = None) -> dict[str, float]:
+    """First bending, axial and torsional natural frequencies [Hz] of the ROM with [K], [M].
+
+    ``ops``: the nominal operators (their Kr is the nominal stiffness, Mr = I). first_bending:
+    the lowest frequency whose mode lies mainly (modal assurance > 1/2) in the bending
+    families; first_axial / first_torsional: the mode with the largest modal assurance with
+    the nominal first axial / torsional mode, MAC_ik = (x_i^T [M] e_k)^2 / (e_k^T [M] e_k). The
+    bending share of a mode x is sum_bending x_k^2 / sum_k x_k^2 (its nominal kinetic energy).
+    """
+    Kn = np.asarray(ops.Kr, float)
+    Kp = Kn if K is None else K
+    Mp = np.eye(ops.m) if M is None else M
+    f, X = natural_frequencies(Kp, Mp)
+    mac = (Mp @ X) ** 2 / np.diag(Mp)[:, None]  # (k, i): (e_k^T M x_i)^2 / M_kk, sums to 1 over i
+    fam = families(ops)
+    lam_n = np.diag(Kn)
+    out = {}
+    bend = np.concatenate([fam["bending_xy"], fam["bending_xz"]])
+    share = (X[bend] ** 2).sum(axis=0) / (X**2).sum(axis=0)  # share of the nominal kinetic energy
+    i = int(np.flatnonzero(share > 0.5)[0]) if np.any(share > 0.5) else int(np.argmax(share))
+    out["first_bending"] = float(f[i])
+    for name in ("axial", "torsional"):
+        cols = fam[name]
+        k = int(cols[np.argmin(lam_n[cols])])
+        out[f"first_{name}"] = float(f[int(np.argmax(mac[k]))])
+    return out
