@@ -20,8 +20,9 @@ from typing import Any, Mapping
 import numpy as np
 
 from .params import Parameters
-from .rom.random_reduced import DISPERSION_INPUTS, ModelUncertainty, randomise
-from .simulation import QOI_NAMES, QOI_UNITS, Drillstring, SimulationSettings, run_simulation, warnings_of
+from .rom.random_reduced import DISPERSION_INPUTS, ModelUncertainty, RandomMatrixError, randomise
+from .simulation import (QOI_NAMES, QOI_UNITS, Drillstring, SimulationError, SimulationSettings, run_simulation,
+                         warnings_of)
 
 SERIES_UNITS = {
     "bit_displacement": "m",
@@ -96,7 +97,11 @@ class DrillstringModel:
         if not mu.active:
             return params, self.drillstring, None
         model = self.drillstring.for_parameters(params)
-        rand = randomise(model.ops, mu, rng)
+        try:
+            rand = randomise(model.ops, mu, rng)
+        except RandomMatrixError as exc:
+            raise SimulationError(f"random reduced matrices of this realisation unusable: {exc}",
+                                  cause="random reduced matrices") from exc
         model.ops = rand.ops
         return params, model, rand
 

@@ -15,10 +15,12 @@ operators,
 
 which leave the M- (K-) orthogonal complement of the basis untouched. Hence:
 
-* loads proportional to the mass follow the random mass: gravity (Phi^T M g) and the damping
-  of the lifted rigid motion (C = c M acts on the absolute velocity), i.e. f_const -> [M] f_const;
-  the mass couplings of the lifted motion m_lu = Phi^T M e_u -> [M] m_lu, its rigid masses
-  e^T M e -> e^T M e + m^T ([M] - I) m;
+* the mass couplings of the lifted motion m_lu = Phi^T M e_u -> [M] m_lu, its rigid masses
+  e^T M e -> e^T M e + m^T ([M] - I) m, and with them the damping of the lifted rigid motion
+  (C = c M acts on the absolute velocity): c (V0 m_lu + Omega m_lt) -> [M] c (...);
+* gravity, a load vector, stays nominal (`gravity="nominal"`, default: the reduced load vector
+  of the nonparametric approach is deterministic), or follows the random mass
+  (`gravity="random_mass"`: the weight Phi^T M~ g = [M] Phi^T M g of the mass operator M~);
 * the rigid motions (axial translation, rotation: the lifted motion) have no stiffness and keep
   none (K e = 0 gives K~ e = 0); a basis with rigid modes gets a semi-definite [K] with the
   same null space (`uqdrill.random_matrices.factor`);
@@ -56,6 +58,8 @@ from .operators import ReducedOperators, RowBlock
 __all__ = [
     "MATRICES",
     "AXIAL_CORRECTIONS",
+    "GRAVITY_MODELS",
+    "OPTIONS",
     "DISPERSION_INPUTS",
     "ModelUncertainty",
     "RandomReducedMatrices",
@@ -72,6 +76,9 @@ __all__ = [
 #: the reduced matrices that can be random, in the order their germs are drawn
 MATRICES = ("stiffness", "mass")
 AXIAL_CORRECTIONS = ("nominal", "off")
+GRAVITY_MODELS = ("nominal", "random_mass")
+#: the options of `ModelUncertainty` besides the dispersions
+OPTIONS = ("axial_correction", "gravity")
 #: study input names of dispersions declared as random variables -> matrix
 DISPERSION_INPUTS = {f"dispersion_{k}": k for k in MATRICES}
 _DAMPING_NOTE = ("the damping of this model is C = c M (ENOC 2014): it is random through the random mass "
@@ -91,11 +98,14 @@ class ModelUncertainty:
     against the basis size by `check_sizes` (here: in [0, 1), the bound for n -> inf).
     axial_correction: "nominal" (default): the static axial correction keeps its nominal
     slaving of the dropped axial modes; "off": the geometric force without it.
+    gravity: "nominal" (default): the reduced gravity load is deterministic; "random_mass":
+    it is the weight of the random mass, [M] Phi^T f_g.
     """
 
     stiffness: float = 0.0
     mass: float = 0.0
     axial_correction: str = "nominal"
+    gravity: str = "nominal"
 
     def __post_init__(self):
         for k in MATRICES:
@@ -110,18 +120,20 @@ class ModelUncertainty:
         if self.axial_correction not in AXIAL_CORRECTIONS:
             raise ValueError(f"model_uncertainty['axial_correction'] = {self.axial_correction!r} unknown; "
                              f"choose one of {AXIAL_CORRECTIONS}")
+        if self.gravity not in GRAVITY_MODELS:
+            raise ValueError(f"model_uncertainty['gravity'] = {self.gravity!r} unknown; choose one of {GRAVITY_MODELS}")
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any] | "ModelUncertainty" | None) -> "ModelUncertainty":
-        """From ``{"stiffness": 0.1, "mass": 0.05, "axial_correction": "nominal"}``; unknown keys
-        are refused naming the allowed ones."""
+        """From ``{"stiffness": 0.1, "mass": 0.05, "axial_correction": "nominal", "gravity": "nominal"}``;
+        unknown keys are refused naming the allowed ones."""
         if d is None:
             return cls()
         if isinstance(d, ModelUncertainty):
             return d
         if not isinstance(d, Mapping):
             raise ValueError(f"model_uncertainty must be a dict of matrix name -> dispersion, got {type(d).__name__}")
-        allowed = MATRICES + ("axial_correction",)
+        allowed = MATRICES + OPTIONS
         for k in d:
             if k == "damping":
                 raise ValueError(f"model_uncertainty['damping']: {_DAMPING_NOTE}; allowed keys: {', '.join(allowed)}")
@@ -131,7 +143,7 @@ class ModelUncertainty:
                 close = difflib.get_close_matches(str(k), allowed, n=2)
                 hint = f" (did you mean {', '.join(map(repr, close))}?)" if close else ""
                 raise ValueError(f"model_uncertainty: unknown key {k!r}{hint}; allowed: {', '.join(allowed)} "
-                                 "(the random reduced matrices and the axial-correction option)")
+                                 "(the random reduced matrices and the options)")
         return cls(**dict(d))
 
     @property
@@ -163,6 +175,13 @@ def matrix_sizes(ops: ReducedOperators) -> dict[str, int]:
 
 def _stiffness_factor(ops: ReducedOperators) -> np.ndarray:
     return factor(ops.Kr, "the nominal reduced stiffness matrix")
+
+
+def _solve_nominal(L: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Kr^+ v for Kr = L^T L (L upper triangular square, or rank-revealing rectangular)."""
+    if L.shape[0] == L.shape[1]:
+        return sl.solve_triangular(L, sl.solve_triangular(L, v, trans="T", lower=False), lower=False)
+    return sl.lstsq(L, sl.lstsq(L.T, v)[0])[0]
 
 
 def families(ops: ReducedOperators) -> dict[str, np.ndarray]:
@@ -244,8 +263,8 @@ def _coordinates(M: np.ndarray, fam: Mapping[str, np.ndarray], lam_inv_axial: np
     except sl.LinAlgError:
         raise RandomMatrixError("the random reduced mass matrix is not positive-definite to working precision "
                                 "(Cholesky failed)") from None
-    H = sl.cho_solve(cf, np.eye(m))
-    H = 0.5 * (H + H.T)
+    Ri = sl.solve_triangular(cf[0], np.eye(m), lower=False)  # M = R^T R, M^-1 = R^-1 R^-T
+    H = Ri @ Ri.T
     order = [fam["other"], fam["torsional"], fam["bending_xy"], fam["bending_xz"], fam["axial"]]
     perm = np.concatenate(order).astype(np.int64)
     Hp = H[np.ix_(perm, perm)]
@@ -276,7 +295,7 @@ def _rows(block: RowBlock, C: np.ndarray, m: int) -> RowBlock:
 
 
 def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | None = None,
-          axial_correction: str = "nominal") -> tuple[ReducedOperators, np.ndarray | None]:
+          axial_correction: str = "nominal", gravity: str = "nominal") -> tuple[ReducedOperators, np.ndarray | None]:
     """The operators of ``ops`` (nominal) with the random reduced stiffness ``K`` and mass ``M``.
 
     K, M are in the nominal modal coordinates eta (None: nominal). Returns the new operators
@@ -285,6 +304,8 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
     """
     if axial_correction not in AXIAL_CORRECTIONS:
         raise ValueError(f"axial_correction = {axial_correction!r} unknown; choose one of {AXIAL_CORRECTIONS}")
+    if gravity not in GRAVITY_MODELS:
+        raise ValueError(f"gravity = {gravity!r} unknown; choose one of {GRAVITY_MODELS}")
     m = ops.m
     for name, A in (("stiffness", K), ("mass", M)):
         if A is not None:
@@ -298,9 +319,7 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
     if K is not None:
         # the reaction's elastic part is a functional of the reduced elastic force Kr eta
         Lk = _stiffness_factor(ops)
-        wu = sl.lstsq(Lk, sl.lstsq(Lk.T, re_Ku)[0])[0]  # Kr^+ re_Ku through its factor
-        wt = sl.lstsq(Lk, sl.lstsq(Lk.T, re_Kt)[0])[0]
-        re_Ku, re_Kt = Kp @ wu, Kp @ wt
+        re_Ku, re_Kt = Kp @ _solve_nominal(Lk, re_Ku), Kp @ _solve_nominal(Lk, re_Kt)
     new: dict[str, Any] = {}
     lam_inv = np.asarray(ops.ax_lam_inv, float)
     if axial_correction == "off":
@@ -318,9 +337,12 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
         re_lift_u=float(ops.re_lift_u + re_Mu @ D @ m_lu),
         re_lift_t=float(ops.re_lift_t + re_Mt @ D @ m_lt),
     )
+    f_g = np.asarray(ops.f_gravity, float)
+    lift_damping = f_g - np.asarray(ops.f_const, float)  # c (V0 m_lu + Omega m_lt): follows the mass
+    f_g_new = Mp @ f_g if gravity == "random_mass" else f_g
     vec = dict(
-        f_const=Mp @ ops.f_const,  # gravity and the damping of the lifted motion: mass-proportional loads
-        f_gravity=Mp @ ops.f_gravity,
+        f_const=f_g_new - Mp @ lift_damping,
+        f_gravity=f_g_new,
         m_lu=Mp @ m_lu,
         m_lt=Mp @ m_lt,
         re_Mu=Mp @ re_Mu,
@@ -377,10 +399,16 @@ class RandomisedOperators:
 
 def randomise(ops: ReducedOperators, uncertainty: ModelUncertainty | Mapping[str, Any],
               rng: np.random.Generator) -> RandomisedOperators:
-    """Draw the random matrices of one realisation from ``rng`` and apply them to ``ops``."""
+    """Draw the random matrices of one realisation from ``rng`` and apply them to ``ops``.
+
+    Runs with one BLAS thread (like the kernel), so the operators do not depend on the
+    thread count of the machine or worker."""
+    from threadpoolctl import threadpool_limits
+
     mu = ModelUncertainty.from_mapping(uncertainty)
-    mats = draw(ops, mu, rng)
-    new, C = apply(ops, mats.stiffness, mats.mass, mu.axial_correction)
+    with threadpool_limits(limits=1):
+        mats = draw(ops, mu, rng)
+        new, C = apply(ops, mats.stiffness, mats.mass, mu.axial_correction, mu.gravity)
     return RandomisedOperators(new, mats, C, mu)
 
 
