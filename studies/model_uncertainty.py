@@ -1,0 +1,340 @@
+"""Model uncertainty: random reduced matrices (nonparametric approach) of the ENOC 2014 drillstring.
+
+    uqdrill run studies/model_uncertainty.py        # one case: stiffness dispersion 0.1
+    python studies/model_uncertainty.py              # every case, then docs/model-uncertainty-results.md
+
+The reduced stiffness (and mass) matrices of the ROM are random matrices of the ensemble SG+
+(Soize 2000, 2005; docs/model-uncertainty.md), their germs drawn per realisation; every other
+parameter keeps its ENOC 2014 value, so the spread of the results is the effect of the model
+uncertainty alone. Cases (`CASES`): stiffness dispersion delta_K = 0.05, 0.1, 0.2 and mass
+dispersion delta_M = 0.05, 40 realisations each, 40 elements over 3 s (the first second, the
+start-up, is cut from the scalar quantities), plus the deterministic run (delta = 0).
+
+Run as a script it runs every case into results/model_uncertainty_<case>.zarr (resuming what is
+there), computes the random natural frequencies (first bending, axial, torsional) of the paper's
+500-element ROM and of the study's ROM from the same germs, the SG+ ensemble checks, and writes
+docs/model-uncertainty-results.md from these numbers (nothing typed in).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from uqdrill.study import Study
+
+SIMULATION = {"n_elements": 40, "t_end": 3.0, "transient": 1.0, "series_interval": 0.01}
+QOIS = ["rop", "n_shocks", "stick_slip_severity", "mean_weight_on_bit", "efficiency", "energy_error"]
+N_SAMPLES = 40
+SEED = 2013
+#: case name -> model_uncertainty
+DISPERSIONS = {
+    "K0.05": {"stiffness": 0.05},
+    "K0.1": {"stiffness": 0.1},
+    "K0.2": {"stiffness": 0.2},
+    "M0.05": {"mass": 0.05},
+}
+
+
+def case_study(case: str, n_samples: int = N_SAMPLES) -> Study:
+    mu = DISPERSIONS[case]
+    return Study(
+        name=f"model_uncertainty_{case}",
+        description=f"ENOC 2014 drillstring with random reduced matrices {mu} (nonparametric approach, SG+ germs); "
+                    "40 elements, 3 s, 1 s transient",
+        preset="enoc2014",
+        random=None,
+        rule="random",
+        n_samples=n_samples,
+        seed=SEED,
+        qois=QOIS,
+        series=["bit_velocity", "bit_rotation_speed"],
+        simulation=SIMULATION,
+        model_uncertainty=mu,
+    )
+
+
+CASES = {case: case_study(case) for case in DISPERSIONS}
+study = CASES["K0.1"]
+
+# --------------------------------------------------------------------------- the run (python studies/...)
+ROOT = Path(__file__).resolve().parents[1]
+LABELS = {"first_bending": "first bending", "first_axial": "first axial", "first_torsional": "first torsional"}
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except Exception:
+        return "unknown"
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{platform.node()} ({cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}, Python {platform.python_version()})"
+
+
+def ensemble_checks(n_samples: int = 2000) -> list[dict]:
+    """Sample mean, dispersion, positivity and inverse moments of SG+ germs for n = 10 and 55."""
+    from uqdrill.random_matrices import germ_moments, measured_dispersion, sample_germ
+
+    rows = []
+    for n in (10, 55):
+        for delta in (0.1, 0.5, 0.8):
+            G = sample_germ(n, delta, np.random.default_rng(n * 1000 + int(delta * 100)), size=n_samples)
+            m = germ_moments(n, delta)
+            mean = G.mean(axis=0)
+            sd = np.sqrt(np.where(np.eye(n, dtype=bool), m["var_diagonal"], m["var_off_diagonal"]) / n_samples)
+            Gi = np.linalg.inv(G)
+            f2 = np.einsum("kij,kij->k", Gi, Gi)
+            rows.append({
+                "n": n, "delta": delta, "measured": measured_dispersion(G),
+                "max_z_mean": float(np.abs((mean - np.eye(n)) / sd).max()),
+                "min_eig": float(np.linalg.eigvalsh(G).min()),
+                "inv_diag_mean": float(Gi[:, np.arange(n), np.arange(n)].mean()), "inv_mean_theory": m["inverse_mean"],
+                "inv_f2": float(f2.mean()), "inv_f2_se": float(f2.std() / math.sqrt(n_samples)),
+                "inv_f2_theory": m["inverse_frobenius_mean"],
+            })
+    return rows
+
+
+def perturbation(lam: np.ndarray, k: int, delta: float, pair=None) -> tuple[float, float | None]:
+    """E[omega]/omega and CoV to second order (see tests/uncertainty/test_random_rom.py)."""
+    n = lam.size
+    s2 = delta**2 / (n + 1)
+    others = [j for j in range(n) if j != k and (pair is None or j not in pair)]
+    S = float(np.sum(lam[others] / (lam[k] - lam[others])))
+    if pair is None:
+        return 1 + s2 * (S / 2 - 0.25), math.sqrt(s2 / 2)
+    return 1 - 0.5 * math.sqrt(s2 * math.pi / 2) + 0.5 * s2 * S - 3 * s2 / 8, None
+
+
+def frequency_table(ops, mu: dict, n: int, seed: int) -> dict:
+    """Random first frequencies of `ops` with `mu`, germs from the realisation streams of `seed`."""
+    from threadpoolctl import threadpool_limits
+
+    from uqdrill.rom.random_reduced import families, randomise, tracked_frequencies
+    from uqdrill.study.sampling import realisation_rng
+
+    nom = tracked_frequencies(ops)
+    with threadpool_limits(limits=1):
+        samples = []
+        for i in range(n):
+            r = randomise(ops, mu, realisation_rng(seed, i))
+            samples.append(tracked_frequencies(ops, r.matrices.stiffness, r.matrices.mass))
+    lam = np.diag(ops.Kr)
+    fam = families(ops)
+    bend = np.concatenate([fam["bending_xy"], fam["bending_xz"]])
+    pair = [int(j) for j in bend[np.argsort(lam[bend])[:2]]]
+    kidx = {"first_bending": pair[0], "first_axial": int(fam["axial"][np.argmin(lam[fam["axial"]])]),
+            "first_torsional": int(fam["torsional"][np.argmin(lam[fam["torsional"]])])}
+    out = {}
+    for name, f0 in nom.items():
+        x = np.array([s[name] for s in samples])
+        row = {"nominal": f0, "mean": float(x.mean()), "se": float(x.std(ddof=1) / math.sqrt(n)),
+               "cov": float(x.std(ddof=1) / x.mean()), "q05": float(np.quantile(x, 0.05)), "q95": float(np.quantile(x, 0.95))}
+        if set(mu) <= {"stiffness"} and mu.get("stiffness", 0) > 0:
+            th, cov = perturbation(lam, kidx[name], mu["stiffness"], pair if name == "first_bending" else None)
+            row["theory_mean"] = th * f0
+            row["theory_cov"] = cov
+        out[name] = row
+    out["_n"] = n
+    out["_size"] = ops.m
+    return out
+
+
+def qoi_table(ds, name: str) -> dict:
+    from scipy import stats
+
+    ok = ds.status.values == 1
+    x = np.asarray(ds[name].values, dtype=float)[ok]
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n == 0:
+        return {"n": 0}
+    half = float(stats.t.ppf(0.975, n - 1) * x.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+    return {"n": n, "mean": float(x.mean()), "half": half, "std": float(x.std(ddof=1)) if n > 1 else float("nan"),
+            "q05": float(np.quantile(x, 0.05)), "q95": float(np.quantile(x, 0.95)), "min": float(x.min()),
+            "max": float(x.max())}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n-samples", type=int, default=N_SAMPLES)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--frequency-samples", type=int, default=2000)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "model-uncertainty-results.md"))
+    ap.add_argument("--results", default=str(ROOT / "results"))
+    args = ap.parse_args(argv)
+
+    import uqdrill
+    from uqdrill.model import DrillstringModel
+    from uqdrill.params import Parameters
+    from uqdrill.rom.basis import Bands, reduced_basis
+    from uqdrill.fe.assembly import assemble
+    from uqdrill.rom.operators import build_operators
+    from uqdrill.simulation import quantities
+    from uqdrill.study import run
+
+    t_start = time.perf_counter()
+    started = datetime.datetime.now().astimezone()
+    p = Parameters.preset("enoc2014")
+    results = Path(args.results)
+    results.mkdir(parents=True, exist_ok=True)
+
+    # the deterministic reference (delta = 0)
+    t0 = time.perf_counter()
+    nominal_ds = DrillstringModel(p, **SIMULATION).dataset({})
+    nominal = quantities(nominal_ds)
+    t_nominal = time.perf_counter() - t0
+    print(f"nominal run: {t_nominal:.1f} s", flush=True)
+
+    stores, walls = {}, {}
+    for case in DISPERSIONS:
+        s = case_study(case, args.n_samples)
+        path = results / f"{s.name}.zarr"
+        t0 = time.perf_counter()
+        ds = run(s, store=path, workers=args.workers, resume=path.exists(), progress="log")
+        walls[case] = time.perf_counter() - t0
+        stores[case] = ds
+        print(f"{case}: {walls[case]:.0f} s, {int((ds.status.values == 1).sum())} ok", flush=True)
+
+    # random natural frequencies: the paper's ROM (500 elements) and the study's ROM from its germs
+    t0 = time.perf_counter()
+    ops500 = build_operators(reduced_basis(assemble(p, 500), Bands()), p)
+    ops40 = build_operators(reduced_basis(assemble(p, SIMULATION["n_elements"]), Bands()), p)
+    freq500 = {case: frequency_table(ops500, mu, args.frequency_samples, SEED + 1) for case, mu in DISPERSIONS.items()}
+    freq40 = {case: frequency_table(ops40, mu, args.n_samples, SEED) for case, mu in DISPERSIONS.items()}
+    ens = ensemble_checks()
+    t_freq = time.perf_counter() - t0
+    wall = time.perf_counter() - t_start
+    write_page(Path(args.out), args, started, wall, walls, t_nominal, t_freq, nominal, nominal_ds, stores, freq500,
+               freq40, ens, uqdrill.__version__)
+    print(f"wrote {args.out} ({wall:.0f} s)")
+    return 0
+
+
+QOI_ROWS = [("rop", "ROP [mm/s]", 1e3, ".3f"), ("n_shocks", "shocks in the window", 1, ".0f"),
+            ("stick_slip_severity", "stick-slip severity", 1, ".2f"), ("mean_weight_on_bit", "mean WOB [kN]", 1e-3, ".1f"),
+            ("efficiency", "efficiency", 1, ".3f")]
+
+
+def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nominal_ds, stores, freq500, freq40, ens,
+               version):
+    def f(x, fmt=".4g"):
+        return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+    L = []
+    L.append("# Model uncertainty: results of studies/model_uncertainty.py\n")
+    L.append(f"Generated by `python studies/model_uncertainty.py` on {started:%Y-%m-%d %H:%M %Z}, machine "
+             f"{_machine()}, uqdrill {version} (commit {_git_commit()}); total wall time {wall / 60:.1f} min "
+             f"({args.workers} Dask workers, run with `nice -n 10` beside other jobs). Every number below comes "
+             "from that run. The method and its decisions: [model-uncertainty.md](model-uncertainty.md).\n")
+
+    L.append("## 1. The SG+ ensemble\n")
+    L.append("2000 germs per line (`uqdrill.random_matrices.sample_germ`): measured dispersion "
+             "sqrt(mean ||G - I||_F^2 / n) against the declared delta, largest |z| of the sample mean of the "
+             "n(n+1)/2 entries against I (z: over the theoretical standard error), smallest eigenvalue of all "
+             "samples, mean diagonal of G^-1 against the theory 1/(1 - delta^2), and the mean of ||G^-1||_F^2 "
+             "against its inverse-Wishart closed form.\n")
+    L.append("| n | delta | measured delta | max \\|z\\| of the mean | min eigenvalue | mean diag G^-1 | theory | "
+             "mean \\|\\|G^-1\\|\\|_F^2 (± se) | theory |")
+    L.append("|---|---|---|---|---|---|---|---|---|")
+    for r in ens:
+        L.append(f"| {r['n']} | {r['delta']:g} | {r['measured']:.4f} | {r['max_z_mean']:.2f} | {r['min_eig']:.3g} | "
+                 f"{r['inv_diag_mean']:.4f} | {r['inv_mean_theory']:.4f} | {r['inv_f2']:.4g} ± {r['inv_f2_se']:.2g} | "
+                 f"{r['inv_f2_theory']:.4g} |")
+    L.append("")
+
+    L.append("## 2. Random natural frequencies\n")
+    for title, freq, note in (
+        (f"The paper's ROM (500 elements, n = {freq500['K0.1']['_size']} reduced coordinates), "
+         f"{freq500['K0.1']['_n']} germs per dispersion", freq500, ""),
+        (f"The study's ROM ({SIMULATION['n_elements']} elements, n = {freq40['K0.1']['_size']}), the germs of the "
+         f"{freq40['K0.1']['_n']} realisations of each case", freq40, ""),
+    ):
+        L.append(f"### {title}\n")
+        L.append("First bending: the lowest frequency of a bending mode (the pair of the two planes splits); first "
+                 "axial / torsional: the random mode with the largest modal assurance with the nominal one. Theory "
+                 "(stiffness only): second-order perturbation of the eigenvalues of Kr^(1/2) G Kr^(1/2) "
+                 "(docs/model-uncertainty.md); its CoV delta/sqrt(2(n+1)) for a non-degenerate mode.\n")
+        L.append("| case | frequency | nominal [Hz] | mean [Hz] (± se) | theory mean | CoV | theory CoV | 5 % | 95 % |")
+        L.append("|---|---|---|---|---|---|---|---|---|")
+        for case, tab in freq.items():
+            for name, lab in LABELS.items():
+                r = tab[name]
+                tcov = "–" if r.get("theory_cov") is None else f"{100 * r['theory_cov']:.2f} %"
+                L.append(f"| {case} | {lab} | {r['nominal']:.5g} | {r['mean']:.5g} ± {r['se']:.2g} | "
+                         f"{f(r.get('theory_mean'), '.5g')} | {100 * r['cov']:.2f} % | {tcov} | "
+                         f"{r['q05']:.5g} | {r['q95']:.5g} |")
+        L.append("")
+
+    L.append("## 3. The study: quantities of interest\n")
+    L.append(f"{N_SAMPLES if not stores else int(next(iter(stores.values())).sizes['realization'])} realisations per case, "
+             f"{SIMULATION['n_elements']} elements, window [{SIMULATION['transient']:g}, {SIMULATION['t_end']:g}] s, "
+             "every parameter at its ENOC 2014 value. Mean ± the half-width of its 95 % Student interval, "
+             "standard deviation, 5-95 % range. The deterministic run (delta = 0) on the left.\n")
+    L.append("| quantity | delta = 0 | " + " | ".join(stores) + " |")
+    L.append("|---|---|" + "---|" * len(stores))
+    for name, lab, scale, fmt in QOI_ROWS:
+        cells = []
+        for case, ds in stores.items():
+            q = qoi_table(ds, name)
+            cells.append(f"{q['mean'] * scale:{fmt}} ± {q['half'] * scale:{fmt}} (sd {q['std'] * scale:{fmt}}; "
+                         f"{q['q05'] * scale:{fmt}} .. {q['q95'] * scale:{fmt}})" if q["n"] else "–")
+        L.append(f"| {lab} | {nominal[name] * scale:{fmt}} | " + " | ".join(cells) + " |")
+    L.append("")
+    L.append("| case | ok | failed | wall time | largest energy residual [J] | median energy residual [J] |")
+    L.append("|---|---|---|---|---|---|")
+    L.append(f"| delta = 0 | 1 | 0 | {t_nominal:.0f} s | {nominal['energy_error']:.3g} | {nominal['energy_error']:.3g} |")
+    for case, ds in stores.items():
+        st = ds.status.values
+        e = np.asarray(ds.energy_error.values, float)[st == 1]
+        L.append(f"| {case} | {int((st == 1).sum())} | {int((st == 2).sum())} | {walls[case]:.0f} s | "
+                 f"{f(float(e.max()) if e.size else None, '.3g')} | {f(float(np.median(e)) if e.size else None, '.3g')} |")
+    e_in = float(nominal_ds.work_imposed[-1])
+    L.append(f"\nEnergy injected at x = 0 by the deterministic run over the 3 s: {e_in:.4g} J. The energy residual "
+             "(mechanical energy change minus all works, computed by the kernel from the transformed operators) is the "
+             "certificate that the random operators are consistent (docs/model.md).\n")
+
+    # observations computed from the run
+    L.append("## 4. What the numbers say\n")
+    wob0 = nominal["mean_weight_on_bit"]
+    for case, ds in stores.items():
+        ok = ds.status.values == 1
+        wob = np.asarray(ds.mean_weight_on_bit.values, float)[ok]
+        rop = np.asarray(ds.rop.values, float)[ok]
+        ss = np.asarray(ds.stick_slip_severity.values, float)[ok]
+        L.append(f"- {case}: {100 * np.mean(wob > 1.5 * wob0):.0f} % of the realisations have a mean WOB above 1.5 times "
+                 f"the deterministic {wob0 / 1e3:.1f} kN (bit bouncing); ROP below the deterministic value in "
+                 f"{100 * np.mean(rop < nominal['rop']):.0f} %, stick-slip severity above it in "
+                 f"{100 * np.mean(ss > nominal['stick_slip_severity']):.0f} %.")
+    k01 = freq500["K0.1"]
+    L.append(f"- The frequencies move little: with delta_K = 0.1 the CoV of the first axial frequency of the paper's ROM "
+             f"is {100 * k01['first_axial']['cov']:.2f} % (theory {100 * k01['first_axial']['theory_cov']:.2f} %), "
+             f"while the quantities of interest above spread far more: the random matrices also couple the mode "
+             "families that the straight-tube model keeps apart (axial, torsional, the two bending planes), and the "
+             "drilling dynamics (bit law, impacts) is sensitive to those couplings (docs/model-uncertainty.md).")
+    L.append("")
+    path.write_text("\n".join(L) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
