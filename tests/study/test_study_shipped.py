@@ -81,3 +81,12 @@ def test_bad_profiles_are_rejected(tmp_path):
         cluster_from_profile(load_profile(p))
     with pytest.raises(FileNotFoundError, match="cluster profile 'nope' not found"):
         find_profile("nope")
+
+
+def test_model_uncertainty_study_declares_random_reduced_matrices():
+    s = load_study(REPO / "studies" / "model_uncertainty.py")
+    assert s.is_drillstring and s.input_names == ()
+    assert s.model_uncertainty_spec == {"stiffness": 0.1, "mass": 0.0, "axial_correction": "nominal", "gravity": "nominal"}
+    assert {"rop", "n_shocks", "stick_slip_severity"} <= set(s.qoi_names())
+    rec = s.model_uncertainty_record()
+    assert rec["matrix_size"]["stiffness"] == rec["matrix_size"]["mass"] == 56  # 40 elements
