@@ -101,21 +101,11 @@ def ensemble_checks(n_samples: int = 2000) -> list[dict]:
     return rows
 
 
-def perturbation(lam: np.ndarray, k: int, delta: float, pair=None) -> tuple[float, float | None]:
-    """E[omega]/omega and CoV to second order (see tests/uncertainty/test_random_rom.py)."""
-    n = lam.size
-    s2 = delta**2 / (n + 1)
-    others = [j for j in range(n) if j != k and (pair is None or j not in pair)]
-    S = float(np.sum(lam[others] / (lam[k] - lam[others])))
-    if pair is None:
-        return 1 + s2 * (S / 2 - 0.25), math.sqrt(s2 / 2)
-    return 1 - 0.5 * math.sqrt(s2 * math.pi / 2) + 0.5 * s2 * S - 3 * s2 / 8, None
-
-
 def frequency_table(ops, mu: dict, n: int, seed: int) -> dict:
     """Random first frequencies of `ops` with `mu`, germs from the realisation streams of `seed`."""
     from threadpoolctl import threadpool_limits
 
+    from uqdrill.random_matrices import frequency_perturbation
     from uqdrill.rom.random_reduced import families, randomise, tracked_frequencies
     from uqdrill.study.sampling import realisation_rng
 
@@ -137,7 +127,7 @@ def frequency_table(ops, mu: dict, n: int, seed: int) -> dict:
         row = {"nominal": f0, "mean": float(x.mean()), "se": float(x.std(ddof=1) / math.sqrt(n)),
                "cov": float(x.std(ddof=1) / x.mean()), "q05": float(np.quantile(x, 0.05)), "q95": float(np.quantile(x, 0.95))}
         if set(mu) <= {"stiffness"} and mu.get("stiffness", 0) > 0:
-            th, cov = perturbation(lam, kidx[name], mu["stiffness"], pair if name == "first_bending" else None)
+            th, cov = frequency_perturbation(lam, kidx[name], mu["stiffness"], pair if name == "first_bending" else None)
             row["theory_mean"] = th * f0
             row["theory_cov"] = cov
         out[name] = row

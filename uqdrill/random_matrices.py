@@ -40,6 +40,7 @@ __all__ = [
     "wishart_parameters",
     "germ_moments",
     "measured_dispersion",
+    "frequency_perturbation",
 ]
 
 
@@ -186,3 +187,28 @@ def measured_dispersion(G: np.ndarray) -> float:
     n = G.shape[-1]
     d = G - np.eye(n)
     return float(np.sqrt(np.mean(np.einsum("kij,kij->k", d, d)) / n))
+
+
+def frequency_perturbation(lam: np.ndarray, k: int, delta: float, pair: Any = None) -> tuple[float, float | None]:
+    """Mean ratio E[omega_k] / omega_k and CoV of a natural frequency of Lambda^(1/2) [G] Lambda^(1/2).
+
+    Second-order perturbation theory in the germ fluctuation E = G - I, E[E_jk^2] = s2 (1 + [j = k]),
+    s2 = delta^2 / (n + 1), for the eigenvalues ``lam`` (the nominal diagonal stiffness, unit mass):
+
+    * non-degenerate mode k: lambda_k(K) = lambda_k (1 + E_kk + sum_j E_kj^2 lambda_j / (lambda_k - lambda_j)),
+      so E[omega_k] / omega_k = 1 + s2 (S / 2 - 1/4) and CoV = sqrt(s2 / 2),
+      S = sum_{j != k} lambda_j / (lambda_k - lambda_j);
+    * the lowest of a degenerate pair ``pair`` (k in it): the lowest eigenvalue of the 2 x 2 block,
+      1 + (E11 + E22)/2 - sqrt(((E11 - E22)/2)^2 + E12^2) + s2 S', whose mean is a Rayleigh mean:
+      E[omega_min] / omega = 1 - sqrt(s2 pi / 2) / 2 + s2 S' / 2 - 3 s2 / 8 (S' over the other
+      modes); CoV None (not a closed form here).
+    """
+    lam = np.asarray(lam, dtype=float)
+    n = lam.size
+    s2 = check_dispersion(delta, n) ** 2 / (n + 1)
+    skip = {int(k)} | ({int(j) for j in pair} if pair is not None else set())
+    others = np.array([j for j in range(n) if j not in skip], dtype=int)
+    S = float(np.sum(lam[others] / (lam[k] - lam[others]))) if others.size else 0.0
+    if pair is None:
+        return 1.0 + s2 * (S / 2 - 0.25), math.sqrt(s2 / 2)
+    return 1.0 - 0.5 * math.sqrt(s2 * math.pi / 2) + 0.5 * s2 * S - 3.0 * s2 / 8, None

@@ -22,6 +22,7 @@ from threadpoolctl import threadpool_limits
 from uqdrill import Parameters
 from uqdrill.fe import assemble
 from uqdrill.fe.assembly import dof
+from uqdrill.random_matrices import frequency_perturbation
 from uqdrill.rom import Bands, reduced_basis
 from uqdrill.rom.operators import build_operators
 from uqdrill.rom.random_reduced import (
@@ -162,25 +163,6 @@ def test_unusable_random_matrices_raise_a_clear_error(rom12):
 
 
 # --------------------------------------------------------------------------- random frequencies
-def _perturbation(lam, k, delta, pair=None):
-    """E[omega_k] / omega_k and CoV(omega_k) to second order in the germ fluctuation.
-
-    [K] = Lambda^(1/2) (I + E) Lambda^(1/2), E[E_jk^2] = s2 (1 + [j = k]), s2 = delta^2 / (n + 1).
-    Non-degenerate mode k: lambda_k(K) = lambda_k (1 + E_kk + sum_j E_kj^2 lambda_j / (lambda_k - lambda_j)),
-    so E[omega]/omega = 1 + s2 (S/2 - 1/4), CoV = sqrt(s2 / 2), S = sum_j lambda_j / (lambda_k - lambda_j).
-    Degenerate pair (first bending of the two planes): lowest eigenvalue of the 2 x 2 block,
-    1 + (E11 + E22)/2 - sqrt(((E11 - E22)/2)^2 + E12^2) + s2 S': E[omega_min]/omega =
-    1 - sqrt(s2 pi / 2) / 2 + s2 S'/2 - 3 s2 / 8 (a Rayleigh mean; S' over the other modes).
-    """
-    n = lam.size
-    s2 = delta**2 / (n + 1)
-    others = [j for j in range(n) if j != k and (pair is None or j not in pair)]
-    S = float(np.sum(lam[others] / (lam[k] - lam[others])))
-    if pair is None:
-        return 1 + s2 * (S / 2 - 0.25), math.sqrt(s2 / 2)
-    return 1 - 0.5 * math.sqrt(s2 * math.pi / 2) + 0.5 * s2 * S - 3 * s2 / 8, None
-
-
 def _sample(ops, delta, n, seed):
     nom = tracked_frequencies(ops)
     with threadpool_limits(limits=1):
@@ -196,10 +178,11 @@ def frequencies(ops40):
 
 def test_random_frequencies_follow_the_perturbation_theory_of_the_ensemble(ops40, frequencies):
     """What is compared: the sample mean of each random frequency over its nominal value, with
-    the second-order perturbation theory of the eigenvalues of Lambda^(1/2) G Lambda^(1/2) (which
-    is not 1: the first bending pair splits, lowering its mean at first order in delta; every
-    mode is pushed by the others at second order); tolerance 4 standard errors plus 2 s2 for
-    the neglected higher orders. The CoV: sqrt(s2/2) = delta / sqrt(2 (n + 1)) for the
+    the second-order perturbation theory of the eigenvalues of Lambda^(1/2) G Lambda^(1/2)
+    (`uqdrill.random_matrices.frequency_perturbation`; the same spectra are compared with an
+    independent Wishart Monte Carlo below). It is not 1: the first bending pair splits, lowering
+    its mean at first order in delta, and every mode is pushed by the others at second order.
+    Tolerance: 4 standard errors plus 2 s2 for the neglected higher orders. The CoV: sqrt(s2/2) = delta / sqrt(2 (n + 1)) for the
     non-degenerate modes."""
     lam = np.diag(ops40.Kr)
     fam = families(ops40)
@@ -211,9 +194,9 @@ def test_random_frequencies_follow_the_perturbation_theory_of_the_ensemble(ops40
     n = lam.size
     for delta, f in frequencies.items():
         s2 = delta**2 / (n + 1)
-        for name, (mean, cov) in (("first_bending", _perturbation(lam, pair[0], delta, pair)),
-                                  ("first_axial", _perturbation(lam, ka, delta)),
-                                  ("first_torsional", _perturbation(lam, kt, delta))):
+        for name, (mean, cov) in (("first_bending", frequency_perturbation(lam, pair[0], delta, pair)),
+                                  ("first_axial", frequency_perturbation(lam, ka, delta)),
+                                  ("first_torsional", frequency_perturbation(lam, kt, delta))):
             x = f[name]
             se = x.std(ddof=1) / math.sqrt(x.size)
             assert abs(x.mean() - mean) < 4 * se + 2 * s2, (delta, name, x.mean(), mean, se)
