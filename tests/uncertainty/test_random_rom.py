@@ -115,11 +115,33 @@ def test_the_change_of_coordinates_changes_no_physical_quantity(rom12):
     # the static axial correction slaves the same strain with the same energy (nominal slaving)
     for a, b in zip(_slaving(o, xi), _slaving(ops, eta)):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-20)
+    # the kernel's geometric force (modal tensors of the transformed rows): same energy, and the
+    # generalised force transforms as C^T F; the gyroscopic tensor force alike
+    from uqdrill.integrate import newmark
+    from uqdrill.integrate.solver import kernel_operators
+
+    geo = []
+    for op, x in ((ops, eta), (o, xi)):
+        F, axq = np.zeros(ops.m), np.zeros(op.gp_u.cols.size)
+        geo.append((newmark.geometric_force(x, kernel_operators(op, P), F, axq), F))
+    assert o.geo_Tv.size and geo[1][0] == pytest.approx(geo[0][0], rel=1e-9)
+    np.testing.assert_allclose(geo[1][1], C.T @ geo[0][1], rtol=1e-8, atol=1e-10 * np.abs(geo[0][1]).max())
+
+    def gyro(op, xd):
+        tx, ty, tz = xd[op.nd_tx.cols], xd[op.nd_ty.cols], xd[op.nd_tz.cols]
+        F = np.zeros(ops.m)
+        F[op.nd_ty.cols] -= np.einsum("kab,a,b->k", op.gyro_G, tx, tz)
+        F[op.nd_tz.cols] += np.einsum("kab,a,k->b", op.gyro_G, tx, ty)
+        return F
+
+    np.testing.assert_allclose(gyro(o, xid), C.T @ gyro(ops, etad), rtol=1e-8, atol=1e-10 * np.abs(gyro(ops, etad)).max())
     # u' rows still involve the axial coordinates only; the frequencies are those of (K, M)
     np.testing.assert_array_equal(o.gp_u.cols, ops.gp_u.cols)
     np.testing.assert_allclose(np.linalg.eigvalsh(o.Kr), sl.eigh(K, M, eigvals_only=True), rtol=1e-6)
-    # "off": no slaving
-    assert randomise(ops, {"mass": 0.1, "axial_correction": "off"}, np.random.default_rng(0)).ops.ax_lam_inv.size == 0
+    # "off": no slaving, and no modal tensors of the corrected geometric energy
+    for mu in ({"mass": 0.1, "axial_correction": "off"}, {"stiffness": 0.1, "axial_correction": "off"}):
+        off = randomise(ops, mu, np.random.default_rng(0)).ops
+        assert off.ax_lam_inv.size == 0 and off.geo_Tv.size == 0 and off.gyro_G.size
 
 
 def test_random_stiffness_keeps_the_static_reaction_equal_to_the_load(rom12):

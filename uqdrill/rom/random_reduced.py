@@ -53,7 +53,7 @@ import numpy as np
 import scipy.linalg as sl
 
 from ..random_matrices import admissible_dispersion, check_dispersion, factor, sample_germ
-from .operators import ReducedOperators, RowBlock
+from .operators import ReducedOperators, RowBlock, modal_tensors
 
 __all__ = [
     "MATRICES",
@@ -324,8 +324,11 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
     lam_inv = np.asarray(ops.ax_lam_inv, float)
     if axial_correction == "off":
         lam_inv = np.zeros(0)
+    empty3 = np.zeros((0, 0, 0))
     if M is None:
         new.update(Kr=f64(Kp), re_Ku=f64(re_Ku), re_Kt=f64(re_Kt), ax_lam_inv=f64(lam_inv))
+        if not lam_inv.size:  # the modal tensors of the geometric energy belong to the correction
+            new.update(geo_Tv=empty3, geo_Tw=empty3)
         return replace(ops, **new), None
     Mp = 0.5 * (np.asarray(M, float) + np.asarray(M, float).T)
     D = Mp - np.eye(m)
@@ -368,6 +371,12 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
         raise RandomMatrixError("the change of coordinates mixed the axial rows with other families")
     new["gp_u"] = RowBlock(f64(full_u[:, A]), A.astype(np.int64))
     new["ax_lam_inv"] = f64(ax if ax is not None else np.zeros(0))
+    # the modal tensors of the polynomial forces, from the transformed rows (multilinear in them)
+    Tv, Tw, Gy = modal_tensors(new["gp_u"], new["gp_v"], new["gp_w"], ops.gp_EAw, new["nd_tx"], new["nd_ty"],
+                               new["nd_tz"], ops.node_J)
+    has_geo = np.asarray(ops.geo_Tv).size > 0 and new["ax_lam_inv"].size > 0
+    new.update(geo_Tv=Tv if has_geo else empty3, geo_Tw=Tw if has_geo else empty3,
+               gyro_G=Gy if np.asarray(ops.gyro_G).size else empty3)
     return replace(ops, **new), C
 
 
