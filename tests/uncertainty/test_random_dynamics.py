@@ -58,7 +58,8 @@ def test_energy_balance_of_random_realisations_is_as_tight_as_the_nominal_one(mu
 
 def test_without_impacts_the_random_model_conserves_energy_to_rounding():
     quiet = P.replace(g=1e-6)  # no sag, no wall contact: the balance is exact up to the Newton tolerance
-    ds = DrillstringModel(quiet, model_uncertainty={"stiffness": 0.3, "mass": 0.3}, **SIM).dataset({}, np.random.default_rng(2))
+    m = DrillstringModel(quiet, model_uncertainty={"stiffness": 0.3, "mass": 0.3}, **SIM)
+    ds = m.dataset({}, np.random.default_rng(2))
     assert int(ds.n_shocks) == 0
     assert float(ds.energy_error) < 1e-8 * float(ds.work_imposed[-1])
 

@@ -204,8 +204,8 @@ def test_random_frequencies_follow_the_perturbation_theory_of_the_ensemble(ops40
     (`uqdrill.random_matrices.frequency_perturbation`; the same spectra are compared with an
     independent Wishart Monte Carlo below). It is not 1: the first bending pair splits, lowering
     its mean at first order in delta, and every mode is pushed by the others at second order.
-    Tolerance: 4 standard errors plus 2 s2 for the neglected higher orders. The CoV: sqrt(s2/2) = delta / sqrt(2 (n + 1)) for the
-    non-degenerate modes."""
+    Tolerance: 4 standard errors plus 2 s2 for the neglected higher orders. The CoV:
+    sqrt(s2/2) = delta / sqrt(2 (n + 1)) for the non-degenerate modes."""
     lam = np.diag(ops40.Kr)
     fam = families(ops40)
     ka = int(fam["axial"][np.argmin(lam[fam["axial"]])])

@@ -36,7 +36,8 @@ which leave the M- (K-) orthogonal complement of the basis untouched. Hence:
 
 The kernel assumes a unit reduced mass, so a random [M] is followed by a change of reduced
 coordinates eta = C xi with C^T [M] C = I, applied to every operator: Kr -> C^T [K] C,
-Gr -> C^T Gr C, force and row vectors v -> C^T v, point rows B -> B C. C is block upper
+Gr -> C^T Gr C, force and row vectors v -> C^T v, point rows B -> B C, and the modal tensors
+of the polynomial forces recomputed from the transformed rows. C is block upper
 triangular in the order (other, torsional, bending x-y, bending x-z, axial), so the axial rows
 u' involve the axial coordinates only, and within the axial block it is rotated so that the
 nominal slaving Lambda^-1 becomes diagonal again (the kernel's ``ax_lam_inv``).

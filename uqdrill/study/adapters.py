@@ -135,8 +135,8 @@ def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tu
     """``Study(model_uncertainty=...)`` -> (its JSON-ready normal form or None, random inputs).
 
     The normal form lists every matrix: a fixed dispersion as a number, a random one as
-    ``{"random_variable": "dispersion_<matrix>"}``; and ``axial_correction``. The random inputs
-    are ``{"dispersion_<matrix>": chaospy distribution}``. ValueError for a custom model, an
+    ``{"random_variable": "dispersion_<matrix>"}``; and the options ``axial_correction``,
+    ``gravity``. The random inputs are ``{"dispersion_<matrix>": chaospy distribution}``. ValueError for a custom model, an
     unknown key or a dispersion outside [0, 1) (the size-dependent bound is checked by
     :meth:`DrillstringAdapter.check_settings`).
     """

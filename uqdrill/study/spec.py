@@ -109,7 +109,8 @@ class Study:
     model_uncertainty
         Drillstring only: random reduced matrices of the nonparametric approach (Soize),
         ``{"stiffness": delta_K, "mass": delta_M}`` (dispersions in [0, sqrt((n+1)/(n+5))),
-        n the size of the reduced matrix; optional ``"axial_correction": "nominal" | "off"``).
+        n the size of the reduced matrix; options ``"axial_correction": "nominal" | "off"``,
+        ``"gravity": "nominal" | "random_mass"``).
         A dispersion may be a chaospy distribution: it becomes the random input
         ``dispersion_stiffness`` (``dispersion_mass``) of the study. The germs of realisation i
         come from its stream ``SeedSequence(seed, spawn_key=(i,))``. docs/model-uncertainty.md.
