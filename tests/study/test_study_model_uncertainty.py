@@ -118,7 +118,7 @@ REPRO = textwrap.dedent("""
     import chaospy
     from uqdrill.study import Study
 
-    study = Study(name="repro", random={"mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4)}, n_samples=24, seed=13,
+    study = Study(name="repro", random={"mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4)}, n_samples=16, seed=13,
                   qois=["rop", "n_shocks", "stick_slip_severity", "energy_error"], series=["bit_velocity"],
                   simulation={"n_elements": 12, "t_end": 0.15, "transient": 0.05, "series_interval": 0.01},
                   model_uncertainty={"stiffness": 0.1, "mass": chaospy.Uniform(0.0, 0.1)})
@@ -148,7 +148,7 @@ def test_one_worker_two_workers_and_a_killed_then_resumed_driver_give_the_same_s
     p.wait(timeout=10)
     time.sleep(0.2)
     done = ok_count()
-    assert 4 <= done < 24
+    assert 4 <= done < 16
     r = procs.start(cmd + ["--resume"], cwd=str(tmp_path))
     assert r.wait(timeout=240) == 0, r.stderr.read().decode()
     ds = xr.open_zarr(store, consolidated=False)

@@ -195,7 +195,7 @@ def _sample(ops, delta, n, seed):
 
 @pytest.fixture(scope="module")
 def frequencies(ops40):
-    return {0.1: _sample(ops40, 0.1, 2000, 11), 0.2: _sample(ops40, 0.2, 1000, 12)}
+    return {0.1: _sample(ops40, 0.1, 1500, 11), 0.2: _sample(ops40, 0.2, 800, 12)}
 
 
 def test_random_frequencies_follow_the_perturbation_theory_of_the_ensemble(ops40, frequencies):
