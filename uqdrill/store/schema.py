@@ -200,6 +200,7 @@ class Attr:
     BLOCKS = "sample_blocks"  # JSON list of [start, stop] per sampling block (format 2)
     TRANSACTION = "uqdrill_transaction"  # JSON: an extension under way (absent when committed)
     SALTELLI = "saltelli"  # JSON (saltelli stores only): base rule, second order, tuple size, matrix names
+    MODEL_UNCERTAINTY = "model_uncertainty"  # JSON: dispersions of the random reduced matrices (absent: none)
 
 
 def json_attr(attrs: Mapping[str, Any], key: str, default: Any = None) -> Any:
@@ -268,9 +269,12 @@ class Layout:
     def meta(self) -> tuple[MetaVariable, ...]:
         """The meta variables of a new store of this layout."""
         return META + (SALTELLI_META if self.saltelli is not None else ())
+    #: JSON description of the model uncertainty (random reduced matrices); "" for none
+    model_uncertainty: str = ""
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""
+        extra = {Attr.MODEL_UNCERTAINTY: self.model_uncertainty} if self.model_uncertainty else {}
         return {
             Attr.TITLE: f"uqdrill study {self.study_name}",
             Attr.FORMAT: FORMAT_VERSION,
@@ -290,4 +294,5 @@ class Layout:
             Attr.STOPPING: "[]",
             **({Attr.CODE: self.code_json} if self.code_json else {}),
             **({Attr.SALTELLI: self.saltelli.to_json()} if self.saltelli is not None else {}),
+            **extra,
         }

@@ -37,7 +37,7 @@ import numpy as np
 
 from uqdrill.store.schema import QMC_RULES, RULES, Layout, Rule, SaltelliLayout, SeriesLayout
 
-from .adapters import DrillstringAdapter, ModelAdapter, adapter_for
+from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
 from .inputs import RandomInputs, suggest
 from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series, series_json
 
@@ -47,7 +47,8 @@ DEFAULT_N_REPLICATES = 8
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
-                    "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity")
+                    "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity",
+                    "model_uncertainty")
 #: keys of ``Study(sensitivity={...})`` and their defaults
 SENSITIVITY_DEFAULTS = {"base": Rule.SOBOL.value, "second_order": False}
 SENSITIVITY_BASES = (Rule.SOBOL.value, Rule.RANDOM.value)
@@ -131,6 +132,14 @@ class Study:
         Names of kept quantities or series that may legitimately be NaN or +-inf. By
         default a realisation whose model returns a non-finite value (or None, a string,
         a boolean) where a number is declared fails, with the quantity named in its error.
+    model_uncertainty
+        Drillstring only: random reduced matrices of the nonparametric approach (Soize),
+        ``{"stiffness": delta_K, "mass": delta_M}`` (dispersions in [0, sqrt((n+1)/(n+5))),
+        n the size of the reduced matrix; options ``"axial_correction": "nominal" | "off"``,
+        ``"gravity": "nominal" | "random_mass"``).
+        A dispersion may be a chaospy distribution: it becomes the random input
+        ``dispersion_stiffness`` (``dispersion_mass``) of the study. The germs of realisation i
+        come from its stream ``SeedSequence(seed, spawn_key=(i,))``. docs/model-uncertainty.md.
     """
 
     name: str
@@ -150,6 +159,7 @@ class Study:
     description: str = ""
     allow_nonfinite: Sequence[str] = ()
     sensitivity: Any = None
+    model_uncertainty: Mapping[str, Any] | None = None
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
@@ -176,9 +186,11 @@ class Study:
             set_("units", {str(k): str(v) for k, v in self.units.items()})
         except ValueError as exc:
             raise _fail(name, str(exc)) from None
-        set_("_adapter", adapter_for(self.model, self.base, self.simulation, self.preset))
+        mu, mu_random = self._checked(normalise_model_uncertainty, self.model_uncertainty, self.model)
+        set_("_model_uncertainty", mu)
+        set_("_adapter", self._checked(adapter_for, self.model, self.base, self.simulation, self.preset, mu))
 
-        inputs = self._checked(RandomInputs, self.random, self.names)
+        inputs = self._checked(RandomInputs, self._with_dispersions(mu_random), self.names)
         set_("_inputs", inputs)
         set_("input_names", inputs.names)
         both = [k for k in inputs.names if k in self.base]
@@ -199,6 +211,18 @@ class Study:
         if self.rule == Rule.SALTELLI:
             self._check_saltelli(inputs)
         set_("_validated", False)
+
+    def _with_dispersions(self, mu_random: Mapping[str, Any]) -> Any:
+        """``random`` with the dispersions declared as random variables (``dispersion_<matrix>``)."""
+        if not mu_random:
+            return self.random
+        if self.random is not None and not isinstance(self.random, Mapping):
+            raise _fail(self.name, "a random dispersion in model_uncertainty needs random= as a dict "
+                        "(name -> distribution), not a single joint distribution")
+        clash = sorted(set(mu_random) & set(self.random or {}))
+        if clash:
+            raise _fail(self.name, f"random variable(s) {clash} are set by model_uncertainty; remove them from random=")
+        return {**(self.random or {}), **mu_random}
 
     def _checked(self, fn, *args):
         """``fn(*args)``, its ValueError prefixed with the study name."""
@@ -464,6 +488,8 @@ class Study:
             **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
             # only for sensitivity designs: the hash of every other study stays what it was
             **({"sensitivity": self.sensitivity} if self.sensitivity is not None else {}),
+            # only when declared: studies without model uncertainty keep their hash
+            **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
         }
 
     @property
@@ -507,7 +533,20 @@ class Study:
             "units": dict(self.units),
             **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
             "sensitivity": self.sensitivity,
+            **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
         }
+
+    @property
+    def model_uncertainty_spec(self) -> dict[str, Any] | None:
+        """The declared model uncertainty in normal form (numbers, or ``{"random_variable": name}``),
+        or None."""
+        return dict(self._model_uncertainty) if self._model_uncertainty else None
+
+    def model_uncertainty_record(self) -> dict[str, Any] | None:
+        """What the store records about the model uncertainty (dispersions, matrix sizes), or None."""
+        if not self._model_uncertainty:
+            return None
+        return self._checked(self._adapter.model_uncertainty_record)
 
     def to_json(self, indent: int | None = 2) -> str:
         return json.dumps(self.to_dict(), indent=indent, sort_keys=False)
@@ -528,6 +567,7 @@ class Study:
             n_replicates=self.n_replicates,
             code_json=self.code_identity().to_json(),
             saltelli=self.saltelli_layout(),
+            model_uncertainty=json.dumps(self.model_uncertainty_record()) if self._model_uncertainty else "",
         )
 
     def check_store(self, store) -> None:
@@ -569,6 +609,9 @@ class Study:
                  "  model: " + self._adapter.identity()["qualname"]]
         for c in self._inputs.to_list():
             lines.append(f"  random {', '.join(c['names'])}: {c['distribution']}")
+        if self._model_uncertainty:
+            lines.append("  model uncertainty (random reduced matrices): "
+                         + ", ".join(f"{k} {v}" for k, v in self._model_uncertainty.items()))
         return "\n".join(lines)
 
     def __repr__(self) -> str:
