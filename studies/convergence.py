@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 import uqdrill
-from uqdrill.integrate.solver import SolverSettings
+from uqdrill.integrate.solver import BEFORE_AUDIT, SolverSettings
 from uqdrill.provenance import load_average, machine, update_markdown_section
 from uqdrill.rom import Bands
 from uqdrill.simulation import simulate
@@ -97,9 +97,9 @@ def cases(groups):
                                       shock_separation=sep, shock_release=rel)
     if "scheme" in groups:
         yield "scheme", dict(name="trapezoidal wall (before the audit)", n_elements=250,
-                             solver={"wall_scheme": "trapezoidal"}, bands={"static_correction": False})
+                             solver=BEFORE_AUDIT, bands={"static_correction": False})
         yield "scheme", dict(name="trapezoidal wall, release refined", n_elements=250,
-                             solver={"wall_scheme": "trapezoidal", "refine_release": True}, bands={"static_correction": False})
+                             solver={**BEFORE_AUDIT, "refine_release": True}, bands={"static_correction": False})
         yield "scheme", dict(name="discrete-gradient wall, no static correction", n_elements=250,
                              bands={"static_correction": False})
         yield "scheme", dict(name="discrete-gradient wall + static correction (default)", n_elements=250)
@@ -112,7 +112,7 @@ def cases(groups):
     if "paper" in groups:
         yield "paper", dict(name="paper run (default)", t_end=20.0)
         yield "paper", dict(name="paper run, trapezoidal wall (before the audit)", t_end=20.0,
-                            solver={"wall_scheme": "trapezoidal"}, bands={"static_correction": False})
+                            solver=BEFORE_AUDIT, bands={"static_correction": False})
 
 
 def _rel(a, b):

@@ -22,7 +22,7 @@ import numpy as np
 
 import uqdrill
 from uqdrill.plots import plot_run
-from uqdrill.integrate.solver import SolverSettings
+from uqdrill.integrate.solver import BEFORE_AUDIT, SolverSettings
 from uqdrill.provenance import machine
 from uqdrill.rom import Bands
 from uqdrill.simulation import quantities, simulate
@@ -215,7 +215,7 @@ The dynamics is chaotic (wall impacts, buckling, stick-slip): the same run with 
 Newton tolerance (1e-7 instead of 1e-6) follows another trajectory after a few seconds. Numbers that
 barely move between the two runs are properties of the model; numbers that move are properties of
 one trajectory and call for statistics over realisations (which is what the Monte Carlo layer does).
-The "trapezoidal" column is the same run with the plain trapezoidal wall (`wall_scheme="trapezoidal"`) and
+The "trapezoidal" column is the same run with the plain trapezoidal wall and the contact settings of before the audit (`uqdrill.integrate.solver.BEFORE_AUDIT`: 0.1 ms contact step, geometric tangent every 5 steps) and
 no static axial correction; "previous release" also drops the start-up phase (`t_startup=0`): the scheme
 of the release before the energy audit.
 
@@ -285,13 +285,13 @@ def main(argv=None):
                                         progress=False, snapshot_times=[]), p)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # its energy residual is above the bound: that is the point
-        ds_tr = simulate(p, t_end=args.t_end, n_elements=args.elements, solver=SolverSettings(wall_scheme="trapezoidal"),
+        ds_tr = simulate(p, t_end=args.t_end, n_elements=args.elements, solver=SolverSettings(**BEFORE_AUDIT),
                          bands=Bands(static_correction=False), progress=False, snapshot_times=[])
     runs["trapezoidal"] = measure(ds_tr, p)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         runs["previous release"] = measure(simulate(
-            p, t_end=args.t_end, n_elements=args.elements, solver=SolverSettings(wall_scheme="trapezoidal", t_startup=0.0),
+            p, t_end=args.t_end, n_elements=args.elements, solver=SolverSettings(**BEFORE_AUDIT, t_startup=0.0),
             bands=Bands(static_correction=False), progress=False, snapshot_times=[]), p)
     tr_fig = plot_bit_velocity_comparison(ds, ds_tr, docs / "figures" / "enoc2014_bit_velocity_schemes.png")
     write_validation(m, ds, p, args, wall, copied + [tr_fig], docs / "validation.md", runs)

@@ -17,6 +17,11 @@ from . import newmark as nk
 
 METHODS = ("newton", "fixed_point")
 WALL_SCHEMES = ("discrete_gradient", "trapezoidal")
+#: Solver settings of the kernel before the contact audit (issue 8), for comparisons only: the
+#: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps. (With
+#: today's 0.25 ms contact step the trapezoidal wall injects ~6x more energy per release and the
+#: 20 s paper run turns into a different, far more violent and slower simulation.)
+BEFORE_AUDIT = {"wall_scheme": "trapezoidal", "dt_contact": 1e-4, "geometric_tangent_every": 5}
 
 
 class SimulationError(RuntimeError):
