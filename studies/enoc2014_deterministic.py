@@ -109,11 +109,16 @@ SENSITIVITY = [
 ]
 
 
+def _change(a, b) -> str:
+    """Relative change of a against b; "–" when b is 0 (e.g. no packages in either run)."""
+    if not b:
+        return "+0 %" if a == b else "–"
+    return f"{100 * (a / b - 1):+.0f} %"
+
+
 def write_validation(m, ds, p, args, wall, figs, path: Path, runs: dict):
     st = json.loads(ds.attrs["solver_stats"])
-
-    def pct(a, b):
-        return f"{100 * (a / b - 1):+.0f} %"
+    pct = _change
 
     rows = [
         ("mean bit velocity (ROP)", "1.05 mm/s", f"{m['rop'] * 1e3:.3f} mm/s", pct(m["rop"], 1.05e-3)),
@@ -205,7 +210,7 @@ def write_validation(m, ds, p, args, wall, figs, path: Path, runs: dict):
     head = " | ".join(["quantity"] + names + ["change (tol 1e-7)"])
     rows2 = "\n".join(
         "| " + " | ".join([label] + [f"{runs[n][k] * sc:{fmt}}" for n in names]
-                          + [f"{100 * (runs['tol 1e-7'][k] / m[k] - 1) if m[k] else float('nan'):+.0f} %"]) + " |"
+                          + [_change(runs['tol 1e-7'][k], m[k])]) + " |"
         for k, label, sc, fmt in SENSITIVITY
     )
     sens = f"""
