@@ -10,8 +10,8 @@ A store must hold the results of one model. The study hash covers what the study
   site-packages, not uqdrill itself), and the model's own module;
 * the **model function or class** itself, by its source, when no file of it is digested
   (a model defined interactively);
-* the **uqdrill physics** (``params``, ``model``, ``simulation``, ``determinism``, ``fe``,
-  ``rom``, ``forces``, ``integrate``) when the study runs the drillstring or a local module imports
+* the **uqdrill physics** (``params``, ``model``, ``simulation``, ``determinism``,
+  ``random_matrices`` (model uncertainty), ``fe``, ``rom``, ``forces``, ``integrate``) when the study runs the drillstring or a local module imports
   it: an upgrade of uqdrill that changes the physics is a change of the model, one that
   changes only the stochastic side (``study``, ``store``, ``stats``, ``report``, ``cli``) is not.
 
@@ -43,7 +43,8 @@ __all__ = ["CodeIdentity", "code_identity", "compare", "PHYSICS_PARTS", "CodeCha
            "is_local_file", "changes_text"]
 
 #: the parts of uqdrill that are the drillstring model
-PHYSICS_PARTS = ("params", "model", "simulation", "determinism", "fe", "rom", "forces", "integrate")
+PHYSICS_PARTS = ("params", "model", "simulation", "determinism", "random_matrices", "fe", "rom", "forces",
+                 "integrate")
 _MAX_MODULES = 500
 _DIGESTS: dict[tuple[str, int, int], str] = {}
 
