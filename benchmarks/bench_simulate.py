@@ -258,6 +258,8 @@ def ensemble_table(ens: dict) -> str:
 
 
 def whole_process(t_end: float, repeat: int) -> tuple[list[float], float]:
+    """Wall time of each run and the peak RSS of the largest one, each child's own (os.wait4:
+    RUSAGE_CHILDREN would report the largest child this benchmark ever waited for)."""
     walls, peak = [], 0.0
     env = dict(os.environ)
     env.update(ONE_CORE_ENV)
@@ -265,10 +267,16 @@ def whole_process(t_end: float, repeat: int) -> tuple[list[float], float]:
         cmd = [sys.executable, "-m", "uqdrill", "simulate", "--t-end", str(t_end), "--no-progress"]
         if sys.platform.startswith("linux"):
             cmd = ["taskset", "-c", "0"] + cmd
-        t0 = time.perf_counter()
-        subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
-        walls.append(time.perf_counter() - t0)
-        peak = max(peak, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
+        with tempfile.TemporaryFile() as err:
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=err)
+            _, status, usage = os.wait4(proc.pid, 0)
+            walls.append(time.perf_counter() - t0)
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            if proc.returncode:
+                err.seek(0)
+                raise RuntimeError(f"{' '.join(cmd)} failed: {err.read().decode(errors='replace')[-2000:]}")
+        peak = max(peak, usage.ru_maxrss / 1024)  # kB on Linux
     return walls, peak
 
 
