@@ -40,6 +40,8 @@ DISPERSIONS = {
     "K0.1": {"stiffness": 0.1},
     "K0.2": {"stiffness": 0.2},
     "M0.05": {"mass": 0.05},
+    # one germ per mode family (axial, torsional, the two bending planes): no couplings between them
+    "K0.1f": {"stiffness": 0.1, "germs": "families"},
 }
 
 
@@ -129,6 +131,12 @@ def frequency_table(ops, mu: dict, n: int, seed: int) -> dict:
                "q95": float(np.quantile(x, 0.95))}
         if set(mu) <= {"stiffness"} and mu.get("stiffness", 0) > 0:
             th, cov = frequency_perturbation(lam, kidx[name], mu["stiffness"], pair if name == "first_bending" else None)
+            row["theory_mean"] = th * f0
+            row["theory_cov"] = cov
+        elif set(mu) <= {"stiffness", "germs"} and mu.get("germs") == "families" and name != "first_bending":
+            # one germ per family: the theory of the family's own block (its size n_f)
+            cols = fam["axial" if name == "first_axial" else "torsional"]
+            th, cov = frequency_perturbation(lam[cols], int(np.flatnonzero(cols == kidx[name])[0]), mu["stiffness"])
             row["theory_mean"] = th * f0
             row["theory_cov"] = cov
         out[name] = row
@@ -261,7 +269,9 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
         L.append("First bending: the lowest frequency of a bending mode (the pair of the two planes splits); first "
                  "axial / torsional: the random mode with the largest modal assurance with the nominal one. Theory "
                  "(stiffness only): second-order perturbation of the eigenvalues of Kr^(1/2) G Kr^(1/2) "
-                 "(docs/model-uncertainty.md); its CoV delta/sqrt(2(n+1)) for a non-degenerate mode.\n")
+                 "(docs/model-uncertainty.md); its CoV delta/sqrt(2(n+1)) for a non-degenerate mode. Case K0.1f "
+                 "(`germs=\"families\"`): one germ per mode family, the theory of the family's block (n = n_f); "
+                 "its first bending frequency is the lower of two independent ones (no closed form here).\n")
         L.append("| case | frequency | nominal [Hz] | mean [Hz] (± se) | theory mean | CoV | theory CoV | 5 % | 95 % |")
         L.append("|---|---|---|---|---|---|---|---|---|")
         for case, tab in freq.items():
@@ -326,6 +336,17 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
              f"while the quantities of interest above spread far more: the random matrices also couple the mode "
              "families that the straight-tube model keeps apart (axial, torsional, the two bending planes), and the "
              "drilling dynamics (bit law, impacts) is sensitive to those couplings (docs/model-uncertainty.md).")
+    if "K0.1f" in stores and "K0.1" in stores:
+        def wob_mean(case):
+            ds = stores[case]
+            return float(np.nanmean(np.asarray(ds.mean_weight_on_bit.values, float)[ds.status.values == 1]))
+        f01 = freq500.get("K0.1f", {}).get("first_axial", {})
+        L.append(f"- One germ per mode family (K0.1f: the same delta_K = 0.1, no coupling between the families): the "
+                 f"first axial frequency of the paper's ROM spreads more (CoV {100 * f01.get('cov', float('nan')):.2f} % "
+                 f"against {100 * k01['first_axial']['cov']:.2f} % with one germ for the whole matrix), while the mean "
+                 f"WOB is {wob_mean('K0.1f') / 1e3:.1f} kN (K0.1: {wob_mean('K0.1') / 1e3:.1f} kN, deterministic "
+                 f"{wob0 / 1e3:.1f} kN): compare the two columns above to see what the couplings between the families "
+                 "do to the drilling quantities.")
     L.append("")
     path.write_text("\n".join(L) + "\n", encoding="utf-8")
 

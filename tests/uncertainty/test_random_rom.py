@@ -30,6 +30,7 @@ from uqdrill.rom.random_reduced import (
     RandomMatrixError,
     apply,
     families,
+    family_blocks,
     randomise,
     tracked_frequencies,
 )
@@ -182,6 +183,52 @@ def test_unusable_random_matrices_raise_a_clear_error(rom12):
         ModelUncertainty.from_mapping({"stifness": 0.1})
     with pytest.raises(ValueError, match=r"model_uncertainty\['stiffness'\] = 0\.97 is outside .*n = 52"):
         ModelUncertainty(stiffness=0.97).check_sizes(ops)
+
+
+def test_germs_by_family_keep_the_families_uncoupled_and_spread_each_like_its_own_size(ops40):
+    """germs="families": one SG+ germ per mode family. Entries between families stay nominal
+    (zero: the straight tube keeps axial, torsional and the two bending planes apart), each
+    block is an SG+ matrix of its own size (measured dispersion within 5 % of delta over 400
+    draws), and the first axial and torsional frequencies spread like delta / sqrt(2 (n_f + 1))
+    with n_f their family's size (within 12 %), more than with one germ for the whole matrix."""
+    delta = 0.2
+    blocks = family_blocks(ops40)
+    assert sum(b.size for b in blocks) == ops40.m and len(blocks) == 4
+    fam = families(ops40)
+    lam = np.diag(ops40.Kr)
+    nom = tracked_frequencies(ops40)
+    dev = {i: [] for i in range(len(blocks))}
+    freq = {"first_axial": [], "first_torsional": []}
+    with threadpool_limits(limits=1):
+        for i in range(400):
+            r = randomise(ops40, {"stiffness": delta, "germs": "families"}, realisation_rng(5, i))
+            K, G = r.matrices.stiffness, r.matrices.germ_stiffness
+            for a, ca in enumerate(blocks):
+                g = G[np.ix_(ca, ca)]
+                dev[a].append(np.linalg.norm(g - np.eye(ca.size)) ** 2 / ca.size)
+                for cb in blocks[a + 1:]:
+                    assert not np.any(K[np.ix_(ca, cb)]) and not np.any(G[np.ix_(ca, cb)])
+            if i < 300:
+                f = tracked_frequencies(ops40, K)
+                for k in freq:
+                    freq[k].append(f[k] / nom[k])
+    for a, ca in enumerate(blocks):
+        assert math.sqrt(np.mean(dev[a])) == pytest.approx(delta, rel=0.05), ca.size
+    for name, family in (("first_axial", "axial"), ("first_torsional", "torsional")):
+        n_f = fam[family].size
+        cov = np.std(freq[name], ddof=1)
+        assert cov == pytest.approx(delta / math.sqrt(2 * (n_f + 1)), rel=0.12), (name, n_f)
+        assert cov > 1.3 * delta / math.sqrt(2 * (lam.size + 1))
+    # the admissible range is the smallest family's, and the option is checked
+    n_min = min(b.size for b in blocks)
+    bound = math.sqrt((n_min + 1) / (n_min + 5))
+    with pytest.raises(ValueError, match=rf"n = {n_min}"):
+        ModelUncertainty(stiffness=(bound + 1) / 2, germs="families").check_sizes(ops40)
+    with pytest.raises(ValueError, match=r"'germs'.*choose one of \('full', 'families'\)"):
+        ModelUncertainty(stiffness=0.1, germs="blocks")
+    # the default is left out of the normal form (studies declared before the option keep their hash)
+    assert "germs" not in ModelUncertainty(stiffness=0.1).to_dict()
+    assert ModelUncertainty(stiffness=0.1, germs="families").to_dict()["germs"] == "families"
 
 
 # --------------------------------------------------------------------------- random frequencies

@@ -30,6 +30,14 @@ which leave the M- (K-) orthogonal complement of the basis untouched. Hence:
 * the damping stays C = c M, now with the random mass (no separate damping dispersion: the
   kernel's damping is c times the mass); the gyroscopic matrix Gr, the lumped spin inertia
   and the point rows of the basis (its kinematics) stay nominal;
+* ``germs="full"`` (default, Soize's approach as published): one germ per matrix, which
+  couples every pair of modes, also across the mode families (axial, torsional, the two bending
+  planes) that the straight-tube model keeps apart. Because an off-diagonal entry of [K] scales
+  like delta / sqrt(n + 1) sqrt(lambda_j lambda_k), a soft bending mode (0.05 Hz) picks up a
+  coupling to a stiff axial mode (12.7 Hz) of order delta / sqrt(n + 1) * 12.7 / 0.05 times its own
+  stiffness: the eigenvalues move little, the mode shapes mix strongly. ``germs="families"``
+  draws one independent germ per family (block-diagonal [G], blocks in the order of `families`):
+  the families stay uncoupled and each frequency spreads like delta / sqrt(2 (n_f + 1));
 * the static axial correction keeps the slaving of the dropped axial modes defined on the
   nominal axial family (`axial_correction="nominal"`, its energy is a function of the state
   only, so the energy balance holds), or drops it (`"off"`).
@@ -67,6 +75,8 @@ __all__ = [
     "RandomisedOperators",
     "RandomMatrixError",
     "families",
+    "family_blocks",
+    "GERM_STRUCTURES",
     "draw",
     "apply",
     "randomise",
@@ -78,8 +88,10 @@ __all__ = [
 MATRICES = ("stiffness", "mass")
 AXIAL_CORRECTIONS = ("nominal", "off")
 GRAVITY_MODELS = ("nominal", "random_mass")
+#: structure of the germs: one per matrix ("full") or one per mode family ("families")
+GERM_STRUCTURES = ("full", "families")
 #: the options of `ModelUncertainty` besides the dispersions
-OPTIONS = ("axial_correction", "gravity")
+OPTIONS = ("axial_correction", "gravity", "germs")
 #: study input names of dispersions declared as random variables -> matrix
 DISPERSION_INPUTS = {f"dispersion_{k}": k for k in MATRICES}
 _DAMPING_NOTE = ("the damping of this model is C = c M (ENOC 2014): it is random through the random mass "
@@ -101,12 +113,17 @@ class ModelUncertainty:
     slaving of the dropped axial modes; "off": the geometric force without it.
     gravity: "nominal" (default): the reduced gravity load is deterministic; "random_mass":
     it is the weight of the random mass, [M] Phi^T f_g.
+    germs: "full" (default): one SG+ germ per matrix, coupling every mode; "families": one
+    independent germ per mode family (axial, torsional, bending x-y, bending x-z), so the
+    random matrices keep the families uncoupled (the admissible range is then that of the
+    smallest family).
     """
 
     stiffness: float = 0.0
     mass: float = 0.0
     axial_correction: str = "nominal"
     gravity: str = "nominal"
+    germs: str = "full"
 
     def __post_init__(self):
         for k in MATRICES:
@@ -123,6 +140,8 @@ class ModelUncertainty:
                              f"choose one of {AXIAL_CORRECTIONS}")
         if self.gravity not in GRAVITY_MODELS:
             raise ValueError(f"model_uncertainty['gravity'] = {self.gravity!r} unknown; choose one of {GRAVITY_MODELS}")
+        if self.germs not in GERM_STRUCTURES:
+            raise ValueError(f"model_uncertainty['germs'] = {self.germs!r} unknown; choose one of {GERM_STRUCTURES}")
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any] | "ModelUncertainty" | None) -> "ModelUncertainty":
@@ -160,18 +179,31 @@ class ModelUncertainty:
 
     def check_sizes(self, ops: ReducedOperators) -> dict[str, int]:
         """ValueError unless every dispersion is admissible for its matrix size; returns the sizes."""
-        sizes = matrix_sizes(ops)
+        sizes = matrix_sizes(ops, self.germs)
         for k in MATRICES:
             check_dispersion(getattr(self, k), sizes[k], f"model_uncertainty[{k!r}]")
         return sizes
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if d["germs"] == "full":  # the default is left out: studies declared before the option keep their hash
+            del d["germs"]
+        return d
 
 
-def matrix_sizes(ops: ReducedOperators) -> dict[str, int]:
-    """The germ sizes: the rank of the nominal reduced stiffness (elastic part) and the basis size."""
+def matrix_sizes(ops: ReducedOperators, germs: str = "full") -> dict[str, int]:
+    """The germ size that bounds each dispersion: with ``germs="full"`` the rank of the nominal
+    reduced stiffness (elastic part) and the basis size; with ``"families"`` the size of the
+    smallest family block (`family_blocks`)."""
+    if germs == "families":
+        n = min(b.size for b in family_blocks(ops))
+        return {"stiffness": n, "mass": n}
     return {"stiffness": _stiffness_factor(ops).shape[0], "mass": ops.m}
+
+
+def family_blocks(ops: ReducedOperators) -> list[np.ndarray]:
+    """The non-empty column sets of `families`, in its order: the blocks of ``germs="families"``."""
+    return [c for c in families(ops).values() if c.size]
 
 
 def _stiffness_factor(ops: ReducedOperators) -> np.ndarray:
@@ -240,6 +272,8 @@ def draw(ops: ReducedOperators, uncertainty: ModelUncertainty, rng: np.random.Ge
     sizes = uncertainty.check_sizes(ops)
     streams = _child_streams(rng, len(MATRICES))
     out = RandomReducedMatrices(dispersions=uncertainty.dispersions(), sizes=sizes)
+    if uncertainty.germs == "families":
+        return _draw_by_family(ops, uncertainty, streams, out)
     if uncertainty.stiffness > 0:
         L = _stiffness_factor(ops)
         G = sample_germ(L.shape[0], uncertainty.stiffness, streams[0])
@@ -248,6 +282,30 @@ def draw(ops: ReducedOperators, uncertainty: ModelUncertainty, rng: np.random.Ge
     if uncertainty.mass > 0:
         G = sample_germ(ops.m, uncertainty.mass, streams[1])
         out.germ_mass, out.mass = G, G  # nominal Mr = I: [M] = [G_M]
+    return out
+
+
+def _draw_by_family(ops: ReducedOperators, uncertainty: ModelUncertainty, streams, out: RandomReducedMatrices):
+    """``germs="families"``: block-diagonal germs, one SG+ germ per family block, drawn in the
+    order of `family_blocks` from the matrix's stream; entries between families stay nominal."""
+    blocks = family_blocks(ops)
+    if uncertainty.stiffness > 0:
+        G = np.eye(ops.m)
+        K = np.array(ops.Kr, dtype=float, copy=True)
+        for cols in blocks:
+            ix = np.ix_(cols, cols)
+            L = factor(ops.Kr[ix], "a family block of the nominal reduced stiffness matrix")
+            g = sample_germ(L.shape[0], uncertainty.stiffness, streams[0])
+            if L.shape[0] != cols.size:  # a family with rigid modes: its germ acts on the range
+                raise RandomMatrixError("germs='families' needs a positive-definite stiffness block per family")
+            G[ix] = g
+            K[ix] = L.T @ g @ L
+        out.germ_stiffness, out.stiffness = G, 0.5 * (K + K.T)
+    if uncertainty.mass > 0:
+        G = np.eye(ops.m)
+        for cols in blocks:
+            G[np.ix_(cols, cols)] = sample_germ(cols.size, uncertainty.mass, streams[1])
+        out.germ_mass, out.mass = G, G
     return out
 
 

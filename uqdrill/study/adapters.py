@@ -203,17 +203,20 @@ class DrillstringAdapter(ModelAdapter):
         from uqdrill.random_matrices import admissible_dispersion
         from uqdrill.rom.random_reduced import MATRICES, matrix_sizes
 
-        sizes = matrix_sizes(self._base_operators())
+        sizes = matrix_sizes(self._base_operators(), self.model_uncertainty.get("germs", "full"))
         rec: dict[str, Any] = {
             "approach": "nonparametric probabilistic approach (Soize 2000, 2005): random reduced matrices "
                         "[A] = [L_A]^T [G(delta)] [L_A], germs [G] of the ensemble SG+",
             **self.model_uncertainty,
             "matrix_size": sizes,
             "admissible_dispersion": {k: admissible_dispersion(sizes[k]) for k in MATRICES},
-            "germs": "per realisation i, from its stream SeedSequence(seed, spawn_key=(i,)): one child stream "
-                     "per matrix, stiffness then mass",
+            "germs": self.model_uncertainty.get("germs", "full"),
+            "germ_streams": "per realisation i, from its stream SeedSequence(seed, spawn_key=(i,)): one child "
+                            "stream per matrix, stiffness then mass (with germs='families', the family blocks "
+                            "in turn from it)",
             "documentation": "docs/model-uncertainty.md",
         }
+        # with germs="families" the sizes are those of the smallest family: the largest CoV
         rec["frequency_cov_first_order"] = {
             k: rec[k] / math.sqrt(2 * (sizes[k] + 1)) for k in MATRICES if not isinstance(rec[k], Mapping)}
         return rec
@@ -336,7 +339,7 @@ class DrillstringAdapter(ModelAdapter):
         from uqdrill.random_matrices import admissible_dispersion, check_dispersion
         from uqdrill.rom.random_reduced import MATRICES, matrix_sizes
 
-        sizes = matrix_sizes(self._base_operators())
+        sizes = matrix_sizes(self._base_operators(), self.model_uncertainty.get("germs", "full"))
         random = {k: n for n, k in self._random_dispersions().items()}
         for k in MATRICES:
             if k in random:
