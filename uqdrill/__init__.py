@@ -5,14 +5,8 @@ Hunt-Crossley wall shocks, torsional friction, bit-rock interaction, reduced-ord
 Newmark). Stochastic layer: chaospy random variables, Dask execution, xarray/zarr stores.
 """
 
-from importlib import metadata as _metadata
-
 from .params import Parameters
-
-try:
-    __version__ = _metadata.version("uqdrill")
-except _metadata.PackageNotFoundError:  # running from a source tree
-    __version__ = "0.0.0+unknown"
+from .version import __version__
 
 __all__ = ["Parameters", "__version__"]
 

@@ -393,7 +393,7 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
 
     Releases the state arrays of `res` (eta, etad on the output grid) once the fields are
     computed, unless settings.keep_modal_coordinates keeps them as `modal_coordinates`."""
-    from . import __version__
+    from .version import __version__
 
     ops, rb, s = model.ops, model.basis, settings
     transient = s.transient

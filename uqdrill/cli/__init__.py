@@ -17,7 +17,7 @@ _COMMAND_MODULES = ("modes", "simulate", "plot", "run", "status", "report", "sur
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from uqdrill import __version__
+    from uqdrill.version import __version__
 
     parser = argparse.ArgumentParser(
         prog="uqdrill",

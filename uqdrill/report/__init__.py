@@ -76,7 +76,7 @@ def summarize(
     ``surrogate``: fit a polynomial chaos expansion per quantity for the sensitivity section
     (None: for saltelli stores only). ``incomplete``: how incomplete pick-freeze tuples are
     treated (:func:`uqdrill.stats.sensitivity.sobol_indices`)."""
-    from uqdrill import __version__
+    from uqdrill.version import __version__
     from uqdrill import stats as S
     from uqdrill.report.html import rule_note
     from uqdrill.store import reader

@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from uqdrill import __version__
+from uqdrill.version import __version__
 from uqdrill.store import Attr, Rule, Status, Store
 from uqdrill.store.errors import StoreDamaged
 from uqdrill.store.lock import StoreLock
