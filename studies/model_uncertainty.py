@@ -79,6 +79,19 @@ def _git_commit() -> str:
         return "unknown"
 
 
+def _complete_store(path: Path, study: Study):
+    """The store at ``path`` when it is this study's and every realisation has finished; else None.
+
+    A complete store is only read (its numbers were computed by the code its run records name),
+    so that a change of the page writer or of uqdrill since does not force a rerun."""
+    from uqdrill.store.reader import open_store, status_codes
+    from uqdrill.store.schema import Attr, Status
+
+    ds = open_store(path)
+    same = ds.attrs.get(Attr.STUDY_HASH) == study.hash and int(ds.sizes["realization"]) == study.n_samples
+    return ds if same and not np.any(status_codes(ds) == int(Status.PENDING)) else None
+
+
 def ensemble_checks(n_samples: int = 2000) -> list[dict]:
     """Sample mean, dispersion, positivity and inverse moments of SG+ germs for n = 10 and 55."""
     from uqdrill.random_matrices import germ_moments, measured_dispersion, sample_germ
@@ -198,7 +211,9 @@ def main(argv=None) -> int:
         s = case_study(case, args.n_samples)
         path = results / f"{s.name}.zarr"
         t0 = time.perf_counter()
-        ds = run(s, store=path, workers=args.workers, resume=path.exists(), progress="log")
+        ds = _complete_store(path, s) if path.exists() else None
+        if ds is None:  # new, or unfinished: run it (a store of other code refuses to resume, naming the change)
+            ds = run(s, store=path, workers=args.workers, resume=path.exists(), progress="log")
         stores[case] = ds
         # wall time of every `run` on the store (a resumed store: the runs that computed it)
         walls[case] = sum(float(r.get("seconds") or 0.0) for r in run_records(ds))
@@ -324,11 +339,14 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
         ss = np.asarray(ds.stick_slip_severity.values, float)[ok]
         win = ds.time.values >= SIMULATION["transient"]
         off = np.mean(np.asarray(ds.bit_velocity.values, float)[ok][:, win] <= 0.0, axis=1)
-        L.append(f"- {case}: {100 * np.mean(wob > 1.5 * wob0):.0f} % of the realisations have a mean WOB above 1.5 times "
+        high = np.mean(wob > 1.5 * wob0)
+        why = (", so the large mean WOB comes from impacts of a bouncing bit" if high > 0.1 and off.mean() > off0 + 0.05
+               else "")
+        L.append(f"- {case}: {100 * high:.0f} % of the realisations have a mean WOB above 1.5 times "
                  f"the deterministic {wob0 / 1e3:.1f} kN; the bit is off bottom (velocity <= 0, no WOB) during "
                  f"{100 * off.mean():.0f} % of the window on average (deterministic run: {100 * off0:.0f} %, same "
-                 f"{SIMULATION['series_interval'] * 1e3:g} ms grid), so the large mean WOB comes from impacts of a "
-                 f"bouncing bit; ROP below the deterministic value in {100 * np.mean(rop < nominal['rop']):.0f} %, "
+                 f"{SIMULATION['series_interval'] * 1e3:g} ms grid){why}; ROP below the deterministic value in "
+                 f"{100 * np.mean(rop < nominal['rop']):.0f} %, "
                  f"stick-slip severity above it in {100 * np.mean(ss > nominal['stick_slip_severity']):.0f} %.")
     k01 = freq500["K0.1"]
     L.append(f"- The frequencies move little: with delta_K = 0.1 the CoV of the first axial frequency of the paper's ROM "
@@ -340,13 +358,22 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
         def wob_mean(case):
             ds = stores[case]
             return float(np.nanmean(np.asarray(ds.mean_weight_on_bit.values, float)[ds.status.values == 1]))
+
+        def sd(case, name):
+            ds = stores[case]
+            return float(np.nanstd(np.asarray(ds[name].values, float)[ds.status.values == 1], ddof=1))
         f01 = freq500.get("K0.1f", {}).get("first_axial", {})
         L.append(f"- One germ per mode family (K0.1f: the same delta_K = 0.1, no coupling between the families): the "
                  f"first axial frequency of the paper's ROM spreads more (CoV {100 * f01.get('cov', float('nan')):.2f} % "
                  f"against {100 * k01['first_axial']['cov']:.2f} % with one germ for the whole matrix), while the mean "
                  f"WOB is {wob_mean('K0.1f') / 1e3:.1f} kN (K0.1: {wob_mean('K0.1') / 1e3:.1f} kN, deterministic "
-                 f"{wob0 / 1e3:.1f} kN): compare the two columns above to see what the couplings between the families "
-                 "do to the drilling quantities.")
+                 f"{wob0 / 1e3:.1f} kN) and the standard deviation of ROP {sd('K0.1f', 'rop') * 1e3:.3f} mm/s (K0.1: "
+                 f"{sd('K0.1', 'rop') * 1e3:.3f} mm/s)."
+                 + (" What moves the drilling quantities under one germ for the whole matrix is therefore the coupling "
+                    "it puts between the mode families (above all the soft bending modes and the stiff axial ones, "
+                    "docs/model-uncertainty.md section 1), not the spread of the natural frequencies: choose `germs` "
+                    "knowingly." if sd('K0.1f', 'rop') < 0.5 * sd('K0.1', 'rop')
+                    and f01.get('cov', 0.0) > k01['first_axial']['cov'] else ""))
     L.append("")
     path.write_text("\n".join(L) + "\n", encoding="utf-8")
 
