@@ -169,7 +169,9 @@ def test_ctrl_c_stops_cleanly_keeping_finished_realisations(tmp_path, procs, mon
     study_file = write_study(tmp_path, SLOW, "slow.py")
     store = tmp_path / "int.zarr"
     cmd = [PYTHON, "-m", "uqdrill", "run", str(study_file), "--store", str(store), "--workers", "1"]
-    p = procs.start(cmd, cwd=str(tmp_path))
+    # 0.1 s per realisation (16 s in all): on a loaded machine the first results become visible
+    # late, and Ctrl-C must still land in the middle of the run
+    p = procs.start(cmd, cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0.1"})
     wait_for(lambda: _ok_count(store) >= 10, timeout=60, what="10 finished realisations")
     procs.kill(p, signal.SIGINT, group=False)  # Ctrl-C to the driver
     assert p.wait(timeout=60) == 130
