@@ -171,7 +171,10 @@ def test_ctrl_c_stops_cleanly_keeping_finished_realisations(tmp_path, procs, mon
     cmd = [PYTHON, "-m", "uqdrill", "run", str(study_file), "--store", str(store), "--workers", "1"]
     # 0.1 s per realisation (16 s in all): on a loaded machine the first results become visible
     # late, and Ctrl-C must still land in the middle of the run
-    p = procs.start(cmd, cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0.1"})
+    # SIGINT at its default (Python's KeyboardInterrupt): a suite started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and so would the driver
+    p = procs.start(cmd, cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0.1"},
+                    preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wait_for(lambda: _ok_count(store) >= 10, timeout=60, what="10 finished realisations")
     procs.kill(p, signal.SIGINT, group=False)  # Ctrl-C to the driver
     assert p.wait(timeout=60) == 130

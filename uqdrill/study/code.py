@@ -35,6 +35,7 @@ import json
 import site
 import sys
 import sysconfig
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -57,6 +58,24 @@ class CodeChanged(ValueError):
         self.changes = changes
 
 
+_PARSE_LOCK = threading.Lock()
+
+
+def _parse(source: bytes, filename: str) -> ast.Module:
+    """``ast.parse`` that survives CPython's spurious "AST constructor recursion depth mismatch"
+    SystemError (python/cpython#106905: the AST state's depth counter is shared between threads,
+    so a parse racing another thread's, e.g. in an in-process Dask cluster, can trip it). Our
+    own parses are serialised; a parse tripped by another thread's is retried."""
+    for attempt in range(5):
+        try:
+            with _PARSE_LOCK:
+                return ast.parse(source, filename=filename)
+        except SystemError as exc:
+            if "recursion depth mismatch" not in str(exc) or attempt == 4:
+                raise
+    raise AssertionError("unreachable")
+
+
 def file_digest(path: str | Path) -> str:
     """sha256 of a Python file's syntax tree (its bytes if it does not parse)."""
     p = Path(path)
@@ -66,7 +85,7 @@ def file_digest(path: str | Path) -> str:
     if d is None:
         raw = p.read_bytes()
         try:
-            text = ast.dump(ast.parse(raw, filename=str(p)), annotate_fields=True, include_attributes=False)
+            text = ast.dump(_parse(raw, str(p)), annotate_fields=True, include_attributes=False)
             d = hashlib.sha256(text.encode()).hexdigest()
         except (SyntaxError, ValueError):
             d = hashlib.sha256(raw).hexdigest()
@@ -109,7 +128,7 @@ def is_local_file(path: str | Path, roots: list[Path] | None = None) -> bool:
 def _imports(path: Path, package: str | None) -> list[str]:
     """Module names imported anywhere in a file (``from a import b``: ``a`` and ``a.b``)."""
     try:
-        tree = ast.parse(path.read_bytes(), filename=str(path))
+        tree = _parse(path.read_bytes(), str(path))
     except (SyntaxError, ValueError, OSError):
         return []
     names: list[str] = []
