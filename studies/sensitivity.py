@@ -89,7 +89,8 @@ def _write_docs() -> None:
     started = runs[0]["started"][:10] if runs else "?"
     lines = [
         f"Run of `uqdrill run studies/sensitivity.py` (uqdrill at commit {commit}), {started}, {machine()}, "
-        f"2 worker processes at nice 10 on a machine shared with other jobs: {acc['n_total']:,} realisations "
+        f"{runs[-1].get('workers', '?') if runs else '?'} worker processes on a machine shared with other jobs: "
+        f"{acc['n_total']:,} realisations "
         f"({acc['n_total'] // k} base points x {k}), {acc['n_ok']:,} ok, {acc['n_failed']:,} failed; driver wall "
         f"time {sum(r.get('seconds') or 0 for r in runs) / 60:.1f} min over {len(runs)} run(s); model time per "
         f"realisation {np.nanmean(wall):.2f} s (median {np.nanmedian(wall):.2f} s, max {np.nanmax(wall):.2f} s). "
