@@ -43,6 +43,8 @@ __all__ = [
     "warning_messages",
     "saltelli_info",
     "base_rows",
+    "design_info",
+    "design_names",
 ]
 
 
@@ -320,6 +322,39 @@ def saltelli_info(ds: xr.Dataset) -> dict[str, Any] | None:
         "matrix": np.asarray(ds["saltelli_matrix"].values).astype(np.int64),
         "point": np.asarray(ds["saltelli_point"].values).astype(np.int64),
         "replicate": rep,
+    }
+
+
+# ---------------------------------------------------------------- design (optimisation) stores
+def design_names(ds: xr.Dataset) -> list[str]:
+    """The design variables of an optimisation store ([] for any other store)."""
+    meta = json_attr(ds.attrs, Attr.DESIGN, None)
+    return [str(k) for k in meta.get("variables", [])] if isinstance(meta, dict) else []
+
+
+def design_info(ds: xr.Dataset) -> dict[str, Any] | None:
+    """The design grid of an optimisation store, or None for any other store.
+
+    ``names`` (design variables), ``bounds`` (p, 2), ``shape`` (grid points per variable),
+    ``n_points`` D, ``points`` (D, p), the declared ``objective`` and ``constraints``, and the
+    columns ``point`` (int64: the design-grid point of each row) and ``sample`` (int64: its
+    common-random-numbers sample). Rows are sample-major: row = sample * D + point."""
+    meta = json_attr(ds.attrs, Attr.DESIGN, None)
+    if meta is None:
+        return None
+    if not isinstance(meta, dict) or "design_point" not in ds.variables or "design_sample" not in ds.variables:
+        raise ValueError(f"the store has an attribute {Attr.DESIGN!r} but lacks its layout (variables "
+                         "'design_point' and 'design_sample'); see docs/store-format.md")
+    return {
+        "names": [str(k) for k in meta["variables"]],
+        "bounds": np.asarray(meta["bounds"], dtype=float).reshape(-1, 2),
+        "shape": [int(k) for k in meta["shape"]],
+        "n_points": int(meta["n_points"]),
+        "points": np.asarray(meta["points"], dtype=float).reshape(int(meta["n_points"]), -1),
+        "objective": meta.get("objective"),
+        "constraints": meta.get("constraints") or [],
+        "point": np.asarray(ds["design_point"].values).astype(np.int64),
+        "sample": np.asarray(ds["design_sample"].values).astype(np.int64),
     }
 
 

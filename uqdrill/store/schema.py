@@ -33,6 +33,8 @@ __all__ = [
     "META",
     "SALTELLI_META",
     "SaltelliLayout",
+    "DESIGN_META",
+    "DesignLayout",
     "META_VARIABLES",
     "VARIABLE_NAME",
     "Attr",
@@ -93,6 +95,8 @@ class Role(enum.StrEnum):
     QOI = "qoi"
     SERIES = "series"
     META = "meta"
+    #: the value of a design variable (optimisation studies): a column of the row, like an input
+    DESIGN = "design"
 
 
 @dataclass(frozen=True)
@@ -168,10 +172,27 @@ SALTELLI_META: tuple[MetaVariable, ...] = (
         "long_name": "base point (pick-freeze tuple) of the row: 0, 1, ... in design order"},
         sample_field="point"),
 )
-META_BY_NAME: dict[str, MetaVariable] = {m.name: m for m in META + SALTELLI_META}
+
+#: The meta variables of a store with design variables (optimisation studies; after those of `META`):
+#: which point of the design grid a row is evaluated at and which common-random-numbers sample it
+#: uses. Rows are sample-major: row ``i * D + d`` (D = `DesignLayout.n_points`) is sample i at
+#: design point d; its random inputs are sample i's, its random stream ``SeedSequence(seed,
+#: spawn_key=(i,))``.
+DESIGN_META: tuple[MetaVariable, ...] = (
+    MetaVariable("design_point", "int32", "sample", {
+        "role": Role.META.value,
+        "long_name": "index of the design-grid point of the row (0 .. D-1; the grid is in attr design)"},
+        sample_field="design_point"),
+    MetaVariable("design_sample", "int64", "sample", {
+        "role": Role.META.value,
+        "long_name": "common-random-numbers sample of the row: its random inputs and stream are those of "
+                     "sample i at every design point"},
+        sample_field="design_sample"),
+)
+META_BY_NAME: dict[str, MetaVariable] = {m.name: m for m in META + SALTELLI_META + DESIGN_META}
 
 #: Names no input, quantity, series or dimension of a study may take.
-META_VARIABLES: tuple[str, ...] = tuple(m.name for m in META + SALTELLI_META) + (REALIZATION,)
+META_VARIABLES: tuple[str, ...] = tuple(m.name for m in META + SALTELLI_META + DESIGN_META) + (REALIZATION,)
 
 #: What a variable or dimension name must look like (a Python identifier).
 VARIABLE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -200,6 +221,7 @@ class Attr:
     BLOCKS = "sample_blocks"  # JSON list of [start, stop] per sampling block (format 2)
     TRANSACTION = "uqdrill_transaction"  # JSON: an extension under way (absent when committed)
     SALTELLI = "saltelli"  # JSON (saltelli stores only): base rule, second order, tuple size, matrix names
+    DESIGN = "design"  # JSON (stores with design variables only): variables, bounds, grid, objective, constraints
     MODEL_UNCERTAINTY = "model_uncertainty"  # JSON: dispersions of the random reduced matrices (absent: none)
 
 
@@ -249,6 +271,31 @@ class SaltelliLayout:
 
 
 @dataclass(frozen=True)
+class DesignLayout:
+    """The design grid of an optimisation store (attribute ``design``): a tensor grid over the design
+    variables, point d of the grid is ``points[d]``; rows are sample-major (row = i * D + d)."""
+
+    names: tuple[str, ...]
+    bounds: tuple[tuple[float, float], ...]
+    shape: tuple[int, ...]  # grid points per variable
+    points: np.ndarray  # (D, p): the grid, C order over `shape` (the last variable fastest)
+    #: the optimisation problem as declared (objective, constraints, solver settings); not part of the
+    #: store's identity: rewritten with the running study's at each run start
+    problem: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_points(self) -> int:
+        return int(self.points.shape[0])
+
+    def to_json(self) -> str:
+        return json.dumps({"variables": list(self.names), "bounds": [list(map(float, b)) for b in self.bounds],
+                           "shape": list(self.shape), "n_points": self.n_points,
+                           "points": [list(map(float, r)) for r in self.points],
+                           "layout": "sample-major: row = design_sample * n_points + design_point",
+                           **dict(self.problem)})
+
+
+@dataclass(frozen=True)
 class Layout:
     """What a new store holds besides the meta variables, as the study layer declares it."""
 
@@ -268,9 +315,12 @@ class Layout:
     @property
     def meta(self) -> tuple[MetaVariable, ...]:
         """The meta variables of a new store of this layout."""
-        return META + (SALTELLI_META if self.saltelli is not None else ())
+        return (META + (SALTELLI_META if self.saltelli is not None else ())
+                + (DESIGN_META if self.design is not None else ()))
     #: JSON description of the model uncertainty (random reduced matrices); "" for none
     model_uncertainty: str = ""
+    #: the design grid of an optimisation study (None: no design variables)
+    design: DesignLayout | None = None
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""
@@ -294,5 +344,6 @@ class Layout:
             Attr.STOPPING: "[]",
             **({Attr.CODE: self.code_json} if self.code_json else {}),
             **({Attr.SALTELLI: self.saltelli.to_json()} if self.saltelli is not None else {}),
+            **({Attr.DESIGN: self.design.to_json()} if self.design is not None else {}),
             **extra,
         }

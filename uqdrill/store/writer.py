@@ -42,6 +42,7 @@ from .schema import (
     META,
     META_BY_NAME,
     REALIZATION,
+    DESIGN_META,
     SALTELLI_META,
     Attr,
     Layout,
@@ -60,7 +61,7 @@ _RESULT_META = ("error", "warning", "wall_time", "worker", "attempts", "finished
 #: meta variables a store of format 1 written before they existed may lack (read as their initial value)
 _OPTIONAL_META = ("warning",)
 #: meta variables that are not results: written whole at creation and at each extension
-_ROW_META = tuple(m.name for m in META + SALTELLI_META if not m.is_result)  # those present in a store
+_ROW_META = tuple(m.name for m in META + SALTELLI_META + DESIGN_META if not m.is_result)  # those present in a store
 
 
 def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:
@@ -111,6 +112,10 @@ def _dataset(layout: Layout, sample, chunk: int, version: str):
     for j, k in enumerate(layout.input_names):
         add(k, (REALIZATION,), sample.values[:, j].astype(np.float64),
             {"role": Role.INPUT.value, "long_name": f"random input {k}"})
+    if layout.design is not None:  # the design variables: columns of the row, like the inputs
+        for j, k in enumerate(layout.design.names):
+            add(k, (REALIZATION,), np.asarray(sample.design[:, j], dtype=np.float64),
+                {"role": Role.DESIGN.value, "long_name": f"design variable {k} (the value of the row's design point)"})
     for k in layout.qoi_names:
         add(k, (REALIZATION,), placeholder(n), {"role": Role.QOI.value, "long_name": f"quantity of interest {k}"})
     for k, s in layout.series.items():
@@ -184,6 +189,9 @@ class Store:
         self.input_names: list[str] = json_attr(a, Attr.INPUT_NAMES, [])
         self.qoi_names: list[str] = json_attr(a, Attr.QOI_NAMES, [])
         self.series_names: list[str] = json_attr(a, Attr.SERIES_NAMES, [])
+        design = json_attr(a, Attr.DESIGN, None)
+        #: the design variables of an optimisation store (columns of each row), [] otherwise
+        self.design_names: list[str] = list(design.get("variables", [])) if isinstance(design, dict) else []
         self.chunk = int(a[Attr.CHUNK_SIZE])
         present = set(self.group.array_keys())
         if "status" not in present:
@@ -291,6 +299,13 @@ class Store:
         if not self.input_names:
             return np.zeros((self.n, 0))
         return np.column_stack([self.read(k) for k in self.input_names])
+
+    def model_inputs(self) -> np.ndarray:
+        """What the model receives per row: the random inputs, then the design variables (n, d + p)."""
+        names = [*self.input_names, *self.design_names]
+        if not names:
+            return np.zeros((self.n, 0))
+        return np.column_stack([self.read(k) for k in names])
 
     def unfinished(self, include_failed: bool = False) -> np.ndarray:
         """Indices (ascending) of the realisations still to run."""
@@ -406,6 +421,8 @@ class Store:
                 write(REALIZATION, np.arange(n0, n1, dtype=np.int64))
                 for j, name in enumerate(self.input_names):
                     write(name, sample.values[:, j])
+                for j, name in enumerate(self.design_names):
+                    write(name, sample.design[:, j])
                 for name in _ROW_META:
                     if name in self._present:
                         write(name, _initial(name, n1 - n0, sample))

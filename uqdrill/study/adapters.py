@@ -111,6 +111,10 @@ class ModelAdapter:
     def check_settings(self) -> None:
         """At validation: the simulation settings (before any work)."""
 
+    def check_design(self, design: Mapping[str, Sequence[float]]) -> None:
+        """At study construction: the design variables ``{name: [lower, upper]}`` against what the model
+        accepts (a custom model accepts any name)."""
+
     def check_sample(self, names: Sequence[str], values: np.ndarray, start: int) -> None:
         """Every row of a generated sample (rows ``start`` ...) is a valid model input."""
 
@@ -318,6 +322,25 @@ class DrillstringAdapter(ModelAdapter):
                     "support lies inside the range (e.g. chaospy.Gamma or chaospy.LogNormal for a "
                     "positive quantity, chaospy.Uniform/Beta/TruncNormal for a bounded one)",
                 )
+
+    def check_design(self, design: Mapping[str, Sequence[float]]) -> None:
+        """Design variables are numeric `Parameters` fields; both bounds inside the field's allowed range."""
+        from uqdrill.params import Parameters
+
+        numeric = Parameters.numeric_field_names()
+        known = Parameters.field_names()
+        for k, (lo, hi) in design.items():
+            if k not in known:
+                raise ValueError(f"design variable {k!r} is not a drillstring parameter{suggest(k, known)}; "
+                                 f"parameters: {', '.join(numeric)}")
+            if k not in numeric:
+                raise ValueError(f"design variable {k!r} is a choice parameter; design variables are numbers")
+            low, low_inc, high, high_inc = Parameters.allowed_range(k)
+            ok = Parameters.within_range(k, np.array([lo, hi]))
+            if not ok.all():
+                raise ValueError(f"design[{k!r}] = ({format_number(lo)}, {format_number(hi)}) leaves the allowed range "
+                                 f"of {k!r}: {format_interval(low, low_inc, high, high_inc)} (SI units: "
+                                 f"{self.units().get(k, '?')})")
 
     def check_settings(self) -> None:
         model = self.declaring()

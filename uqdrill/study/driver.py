@@ -344,9 +344,9 @@ class Driver:
         # the store's layout is the reference (created by this study, maybe by an older model); the
         # workers' model cache is keyed by the study and its code
         self.job = Job(model_key=study.hash[:32] + code_digest[:32], model_recipe=cloudpickle.dumps(study.adapter),
-                       seed=study.seed, input_names=tuple(study.input_names), qoi_names=tuple(store.qoi_names),
-                       series_lengths=store.series_lengths, start_topic=topic,
-                       allow_nonfinite=tuple(study.allow_nonfinite))
+                       seed=study.seed, input_names=(*study.input_names, *store.design_names),
+                       qoi_names=tuple(store.qoi_names), series_lengths=store.series_lengths, start_topic=topic,
+                       allow_nonfinite=tuple(study.allow_nonfinite), stream_rows=study.n_design)
         self.starts = StartLog(client, topic) if dask else None
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None
@@ -375,7 +375,7 @@ class Driver:
     # ------------------------------------------------------------ one pass over realisations
     def execute(self, todo: np.ndarray) -> None:
         """Run realisations ``todo`` (ascending indices) with the inputs stored for them."""
-        self.values = self.store.inputs()
+        self.values = self.store.model_inputs()  # the random inputs, then the design variables
         self._last_flush = time.monotonic()
         self.progress = Progress(self.options.progress, len(todo), self.name, self.echo)
         try:

@@ -159,6 +159,12 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
     out = {name: np.full(k, np.nan) for name in study.input_names}
     out["replicate"] = np.full(k, -1, dtype=np.int32)
     out["sample_block"] = np.full(k, -1, dtype=np.int32)
+    lay = study.design_layout()
+    if lay is not None:
+        for name in lay.names:
+            out[name] = np.full(k, np.nan)
+        out["design_point"] = np.full(k, -1, dtype=np.int32)
+        out["design_sample"] = np.full(k, -1, dtype=np.int64)
     for b, (a, e) in enumerate(blocks):
         lo, hi = max(a, sl.start), min(e, sl.stop)
         if lo >= hi:
@@ -172,6 +178,11 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
             out[name][dst] = smp.values[rows, j]
         out["replicate"][dst] = smp.replicate[rows]
         out["sample_block"][dst] = smp.block[rows]
+        if lay is not None:
+            for j, name in enumerate(lay.names):
+                out[name][dst] = smp.design[rows, j]
+            out["design_point"][dst] = smp.design_point[rows]
+            out["design_sample"][dst] = smp.design_sample[rows]
     if (out["sample_block"] < 0).any():
         raise StoreDamaged(f"store {str(store.path)!r}: realisations {sl.start}-{sl.stop - 1} are in no sampling "
                            "block; cannot regenerate their inputs")
@@ -188,6 +199,8 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
     if len(report.damage) > 20:
         echo(f"  ... and {len(report.damage) - 20} more")
     input_side = {*study.input_names, "replicate", "sample_block", REALIZATION}
+    if study.is_design:
+        input_side |= {*study.design_layout().names, "design_point", "design_sample"}
     grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in study.series_specs().values()}
     cache: dict = {}
     for d in report.damage:
@@ -254,6 +267,8 @@ class RunLog:
         self.record["code_sha256"] = code.digest
         if plan.code_changes:
             self.record["code_change"] = {"accepted": True, "changes": plan.code_changes}
+        if study.is_design:  # the objective and constraints of this run (the grid is the store's: same hash)
+            extra[Attr.DESIGN] = study.design_layout().to_json()
         if plan.existing is not None and (plan.code_changes or Attr.CODE not in store.attrs):
             extra[Attr.CODE] = code.to_json()  # the code the store continues with
             if store.format < 2:
@@ -336,6 +351,11 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         raise TypeError(f"run() needs a uqdrill.study.Study, got {type(study).__name__}")
     study.validate()
     say = echo or (lambda msg: None)
+    if target_rel_error is not None and study.is_design:
+        raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
+                         "quantity over all rows and is not available for a design study; grow it with "
+                         "--n-samples (whole samples of the design grid) and read the interval of the optimum in "
+                         "the report")
     if target_rel_error is not None and study.is_saltelli:
         raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
                          "quantity and is not available for the 'saltelli' design; grow it with --n-samples "

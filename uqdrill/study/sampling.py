@@ -71,6 +71,9 @@ class Sample:
     block: np.ndarray  # (n,) int32
     matrix: np.ndarray | None = None  # (n,) int16, saltelli only: 0 A, 1 B, 2+i AB_i, 2+d+i BA_i
     point: np.ndarray | None = None  # (n,) int64, saltelli only: the base point (tuple) of each row
+    design: np.ndarray | None = None  # (n, p), design studies only: the design variables of each row
+    design_point: np.ndarray | None = None  # (n,) int32: the design-grid point of each row
+    design_sample: np.ndarray | None = None  # (n,) int64: the common-random-numbers sample of each row
 
     @property
     def stop(self) -> int:
@@ -78,7 +81,8 @@ class Sample:
 
 
 def realisation_rng(seed: int, index: int) -> np.random.Generator:
-    """The random stream of realisation ``index`` (independent of workers and order)."""
+    """The random stream of realisation ``index`` (independent of workers and order); in a design
+    study the index is the row's common-random-numbers sample, the same at every design point."""
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(index),)))
 
 
@@ -205,6 +209,8 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
     """
     if not 0 <= start < stop:
         raise ValueError(f"empty or negative sample range {start}:{stop}")
+    if study.design_layout() is not None:
+        return _design_rows(study, start, stop, block)
     d = len(study.input_names)
     n = stop - start
     replicate = None
@@ -233,11 +239,40 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
                   block=np.full(n, block, dtype=np.int32), matrix=matrix, point=point)
 
 
+def _design_rows(study, start: int, stop: int, block: int) -> Sample:
+    """Rows ``start .. stop-1`` of a design study: sample-major, row = i * D + d.
+
+    Samples i = start // D .. stop // D - 1 are drawn by the study's rule exactly as rows of a
+    study without design variables (so the random inputs of sample i do not depend on the design
+    grid), then every sample is repeated at the D points of the grid (common random numbers)."""
+    lay = study.design_layout()
+    D = lay.n_points
+    if start % D or stop % D:
+        raise ValueError(f"a design study comes in whole samples of {D} rows (one per design point): "
+                         f"{start} and {stop} must be multiples of {D}")
+    i0, i1 = start // D, stop // D
+    base = generate(study.without_design(), i0, i1, block)
+    n = stop - start
+    values = np.repeat(base.values, D, axis=0)
+    if values.shape[1]:
+        names = (*study.input_names, *lay.names)
+        both = np.column_stack([values, np.tile(lay.points, (i1 - i0, 1))])
+        try:
+            study.adapter.check_sample(names, both, start)
+        except ValueError as exc:
+            raise ValueError(f"study {study.name!r}: {exc}") from None
+    return Sample(start=start, u=np.repeat(base.u, D, axis=0), values=values,
+                  replicate=np.repeat(base.replicate, D), block=np.full(n, block, dtype=np.int32),
+                  design=np.tile(lay.points, (i1 - i0, 1)),
+                  design_point=np.tile(np.arange(D, dtype=np.int32), i1 - i0),
+                  design_sample=np.repeat(np.arange(i0, i1, dtype=np.int64), D))
+
+
 def extension(study, store, target: int) -> Sample:
     """The rows that grow ``store`` (a :class:`uqdrill.store.Store` of ``study``) to
     ``target`` realisations, continuing its sampling: a new block after its last one."""
     design = DESIGNS[study.rule]
-    if design.in_rounds and target % study.sample_round:
+    if (design.in_rounds or study.design_layout() is not None) and target % study.sample_round:
         raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for the "
                          f"{study.rule!r} rule ({study.round_description()})")
     _check_continues(study, store, design)
@@ -249,7 +284,7 @@ def _check_continues(study, store, design: Design) -> None:
     n = store.n
     if not design.continues or not study.input_names:
         return
-    k = study.sample_round if design.in_rounds else min(n, 4)
+    k = study.sample_round if (design.in_rounds or study.design_layout() is not None) else min(n, 4)
     block = int(store.read("sample_block", slice(n - 1, n))[0])
     again = generate(study, n - k, n, block=block).values
     stored = np.column_stack([store.read(name, slice(n - k, n)) for name in study.input_names])

@@ -29,13 +29,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from uqdrill.store.schema import QMC_RULES, RULES, Layout, Rule, SaltelliLayout, SeriesLayout
+from uqdrill.store.schema import (META_VARIABLES, QMC_RULES, RULES, VARIABLE_NAME, DesignLayout, Layout, Rule,
+                                  SaltelliLayout, SeriesLayout)
 
 from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
 from .inputs import RandomInputs, suggest
@@ -48,7 +50,9 @@ _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
                     "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity",
-                    "model_uncertainty")
+                    "model_uncertainty", "design", "design_grid")
+#: default points per design variable of the design grid
+DEFAULT_DESIGN_GRID = 5
 #: keys of ``Study(sensitivity={...})`` and their defaults
 SENSITIVITY_DEFAULTS = {"base": Rule.SOBOL.value, "second_order": False}
 SENSITIVITY_BASES = (Rule.SOBOL.value, Rule.RANDOM.value)
@@ -140,6 +144,24 @@ class Study:
         A dispersion may be a chaospy distribution: it becomes the random input
         ``dispersion_stiffness`` (``dispersion_mass``) of the study. The germs of realisation i
         come from its stream ``SeedSequence(seed, spawn_key=(i,))``. docs/model-uncertainty.md.
+    design
+        Design variables of a robust optimisation (docs/optimisation.md): ``{name: (lower, upper)}``
+        in SI (drillstring: `Parameters` fields, e.g. ``{"omega": (45 * RPM, 60 * RPM), "v0": (10 *
+        M_PER_H, 30 * M_PER_H)}``). The model receives them like inputs. Every design point of the
+        grid is evaluated with the same random inputs and per-realisation streams (common random
+        numbers): row ``i * D + d`` is sample i at grid point d, so ``n_samples`` counts rows and is a
+        multiple of D (times ``n_replicates`` for QMC rules).
+    design_grid
+        Points per design variable of the tensor design grid (bounds included): an int for every
+        variable (default 5) or ``{name: int}``; each >= 2.
+    objective
+        The statistic to optimise: ``{"quantity": q, "statistic": s, ..., "sense": "max" | "min"}``,
+        s one of ``mean``, ``std``, ``mean_minus_k_std`` (``k``), ``mean_plus_k_std`` (``k``),
+        ``quantile`` (``q``), ``exceedance`` (``threshold``: P(Q > threshold)). Not part of the store's
+        identity (it can change between runs of the same store).
+    constraints
+        A list of ``{"quantity", "statistic", ..., "upper": b, "lower": a}`` (either bound), e.g.
+        ``{"quantity": "stick_slip_severity", "statistic": "exceedance", "threshold": 2, "upper": 0.1}``.
     """
 
     name: str
@@ -160,6 +182,10 @@ class Study:
     allow_nonfinite: Sequence[str] = ()
     sensitivity: Any = None
     model_uncertainty: Mapping[str, Any] | None = None
+    design: Mapping[str, Any] | None = None
+    design_grid: Any = None
+    objective: Mapping[str, Any] | None = None
+    constraints: Sequence[Mapping[str, Any]] = ()
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
@@ -210,7 +236,95 @@ class Study:
             raise _fail(name, f"the {self.rule!r} rule needs at least one random variable")
         if self.rule == Rule.SALTELLI:
             self._check_saltelli(inputs)
+        self._normalise_design()
         set_("_validated", False)
+
+    def _normalise_design(self) -> None:
+        """``design``, ``design_grid``, ``objective``, ``constraints`` -> normal form (or None), checked."""
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        name, design = self.name, self.design
+        set_("_design_layout", None)
+        set_("_without_design", None)
+        if design is None or (isinstance(design, Mapping) and not design):
+            for k in ("design_grid", "objective"):
+                if getattr(self, k) is not None:
+                    raise _fail(name, f"{k} is given but no design variables: declare design={{name: (lower, "
+                                "upper)}} (docs/optimisation.md)")
+            if self.constraints:
+                raise _fail(name, "constraints are given but no design variables: declare design={name: (lower, "
+                            "upper)} (docs/optimisation.md)")
+            set_("design", None)
+            set_("constraints", ())
+            return
+        if not isinstance(design, Mapping):
+            raise _fail(name, f"design must be a dict {{name: (lower, upper)}} in SI units, got {design!r}")
+        if self.rule == Rule.SALTELLI:
+            raise _fail(name, "design variables cannot be combined with the 'saltelli' sensitivity design; run the "
+                        "sensitivity study at a fixed design (base=...) instead")
+        norm: dict[str, list[float]] = {}
+        for k, b in design.items():
+            if not isinstance(k, str) or not VARIABLE_NAME.match(k):
+                raise _fail(name, f"design variable name {k!r} is not a valid identifier")
+            if k in META_VARIABLES:
+                raise _fail(name, f"design variable name {k!r} is reserved (a store variable)")
+            if k in self.input_names or k in self.base:
+                where = "random" if k in self.input_names else "base"
+                raise _fail(name, f"design variable {k!r} is also in {where}; a name is a design variable, a random "
+                            "input or a fixed value, not two of them")
+            if (isinstance(b, (str, bytes)) or not isinstance(b, (Sequence, np.ndarray)) or len(b) != 2):
+                raise _fail(name, f"design[{k!r}] = {b!r} must be a pair (lower, upper) in SI units")
+            try:
+                lo, hi = float(b[0]), float(b[1])
+            except (TypeError, ValueError):
+                raise _fail(name, f"design[{k!r}] = {b!r} must be a pair of numbers (lower, upper)") from None
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                raise _fail(name, f"design[{k!r}] = ({lo!r}, {hi!r}): the bounds must be finite numbers")
+            if not lo < hi:
+                raise _fail(name, f"design[{k!r}] = ({lo!r}, {hi!r}): the bounds are reversed or equal; the "
+                            f"allowed range is lower < upper")
+            norm[k] = [lo, hi]
+        self._checked(self._adapter.check_design, norm)
+        grid = DEFAULT_DESIGN_GRID if self.design_grid is None else self.design_grid
+        if isinstance(grid, Mapping):
+            unknown = sorted(set(map(str, grid)) - set(norm))
+            if unknown:
+                raise _fail(name, f"design_grid: unknown design variable(s) {unknown}; the design variables are "
+                            f"{', '.join(norm)}")
+            sizes = {k: grid.get(k, DEFAULT_DESIGN_GRID) for k in norm}
+        else:
+            sizes = {k: grid for k in norm}
+        for k, m in sizes.items():
+            if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 2:
+                raise _fail(name, f"design_grid[{k!r}] = {m!r} must be an integer >= 2 (points per design variable, "
+                            "bounds included)")
+        sizes = {k: int(m) for k, m in sizes.items()}
+        from uqdrill.stats.optimisation import Problem
+
+        try:
+            problem = Problem.from_spec(self.objective, self.constraints)
+        except ValueError as exc:
+            raise _fail(name, str(exc)) from None
+        if self.qois is not None:
+            try:
+                problem.check_quantities(list(self.qois))
+            except ValueError as exc:
+                raise _fail(name, str(exc)) from None
+        set_("design", norm)
+        set_("design_grid", sizes)
+        pd = problem.to_dict()
+        set_("objective", pd["objective"])
+        set_("constraints", tuple(pd["constraints"]))
+        set_("_problem", problem)
+        axes = [np.linspace(lo, hi, sizes[k]) for k, (lo, hi) in norm.items()]
+        pts = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+        set_("_design_layout", DesignLayout(names=tuple(norm), bounds=tuple(tuple(b) for b in norm.values()),
+                                            shape=tuple(sizes.values()), points=pts, problem=pd))
+        D = len(pts)
+        if self.n_samples % self.sample_round:
+            lo = max(1, self.n_samples // self.sample_round) * self.sample_round
+            raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for a design "
+                        f"study ({self.round_description()}): n_samples counts rows, one per sample and design "
+                        f"point; e.g. {lo} = {lo // D} samples at each of the {D} design points")
 
     def _with_dispersions(self, mu_random: Mapping[str, Any]) -> Any:
         """``random`` with the dispersions declared as random variables (``dispersion_<matrix>``)."""
@@ -361,13 +475,19 @@ class Study:
     @property
     def sample_round(self) -> int:
         """Sizes (n_samples, extensions) are multiples of this: R for QMC rules, tuple size x R for saltelli."""
+        D = self._design_layout.n_points if getattr(self, "_design_layout", None) is not None else 1
         if self.is_qmc:
-            return self.n_replicates
+            return self.n_replicates * D
         if self.is_saltelli:
             return self.tuple_size * max(1, self.n_replicates)
-        return 1
+        return D
 
     def round_description(self) -> str:
+        lay = getattr(self, "_design_layout", None)
+        if lay is not None:
+            return (f"{lay.n_points} design points ({' x '.join(map(str, lay.shape))} grid over "
+                    f"{', '.join(lay.names)}) per sample" + (f" x n_replicates = {self.n_replicates}"
+                                                             if self.is_qmc else ""))
         if self.is_saltelli:
             d = len(self.input_names)
             per = f"2 + {'2 x ' if self.sensitivity['second_order'] else ''}{d} inputs = {self.tuple_size}"
@@ -381,6 +501,34 @@ class Study:
             return None
         return SaltelliLayout(base=self.sensitivity["base"], second_order=self.sensitivity["second_order"],
                               input_names=tuple(self.input_names))
+
+    def design_layout(self) -> DesignLayout | None:
+        """The design grid of an optimisation study (None without design variables)."""
+        return self._design_layout
+
+    @property
+    def is_design(self) -> bool:
+        return self._design_layout is not None
+
+    @property
+    def problem(self):
+        """The optimisation problem (:class:`uqdrill.stats.optimisation.Problem`), or None."""
+        return getattr(self, "_problem", None) if self.is_design else None
+
+    @property
+    def n_design(self) -> int:
+        """Design points D (1 without design variables)."""
+        return self._design_layout.n_points if self.is_design else 1
+
+    def without_design(self) -> "Study":
+        """The same study without design variables: what draws the random inputs of its samples
+        (sample i of a design study has the inputs of realisation i of this one)."""
+        if self._without_design is None:
+            D = self.n_design
+            object.__setattr__(self, "_without_design", dataclasses.replace(
+                self, design=None, design_grid=None, objective=None, constraints=(),
+                n_samples=max(1, self.n_samples // D)))
+        return self._without_design
 
     @property
     def source_file(self) -> str | None:
@@ -451,14 +599,19 @@ class Study:
                     raise _fail(self.name, f"unknown series {k!r}{suggest(k, series_declared)}; "
                                 f"the model provides: {', '.join(series_declared)}")
         for k in self.qoi_names():
-            if k in self.input_names or k in self._series_specs:
-                raise _fail(self.name, f"quantity name {k!r} clashes with an input or series name")
+            if k in self.input_names or k in self._series_specs or k in (self.design or {}):
+                raise _fail(self.name, f"quantity name {k!r} clashes with an input, design variable or series name")
         outputs = (*self.qoi_names(), *self._series_specs)
         for k in self.allow_nonfinite:
             if k not in outputs:
                 raise _fail(self.name, f"allow_nonfinite: {k!r} is not a kept quantity or series"
                             f"{suggest(k, outputs)}; kept: {', '.join(outputs)}")
         self.series_specs()
+        if self.is_design:
+            try:
+                self._problem.check_quantities(list(self.qoi_names()))
+            except ValueError as exc:
+                raise _fail(self.name, str(exc)) from None
         object.__setattr__(self, "_validated", True)
         return self
 
@@ -490,6 +643,8 @@ class Study:
             **({"sensitivity": self.sensitivity} if self.sensitivity is not None else {}),
             # only when declared: studies without model uncertainty keep their hash
             **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
+            # only for design studies (the objective and constraints are not part of the identity)
+            **({"design": self.design, "design_grid": self.design_grid} if self.is_design else {}),
         }
 
     @property
@@ -534,6 +689,8 @@ class Study:
             **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
             "sensitivity": self.sensitivity,
             **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
+            **({"design": self.design, "design_grid": self.design_grid, "objective": self.objective,
+                "constraints": list(self.constraints)} if self.is_design else {}),
         }
 
     @property
@@ -568,6 +725,7 @@ class Study:
             code_json=self.code_identity().to_json(),
             saltelli=self.saltelli_layout(),
             model_uncertainty=json.dumps(self.model_uncertainty_record()) if self._model_uncertainty else "",
+            design=self._design_layout,
         )
 
     def check_store(self, store) -> None:
@@ -609,6 +767,11 @@ class Study:
                  "  model: " + self._adapter.identity()["qualname"]]
         for c in self._inputs.to_list():
             lines.append(f"  random {', '.join(c['names'])}: {c['distribution']}")
+        if self.is_design:
+            lay = self._design_layout
+            lines.append(f"  design: {', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in self.design.items())}, "
+                         f"{' x '.join(map(str, lay.shape))} grid = {lay.n_points} points, "
+                         f"{self.n_samples // lay.n_points} samples each (common random numbers)")
         if self._model_uncertainty:
             lines.append("  model uncertainty (random reduced matrices): "
                          + ", ".join(f"{k} {v}" for k, v in self._model_uncertainty.items()))

@@ -54,6 +54,9 @@ class Job:
     series_lengths: dict[str, int]  # the store's grid length of each kept series
     start_topic: str | None = None  # on Dask: log the start of each one-realisation task here
     allow_nonfinite: tuple[str, ...] = ()  # outputs that may be NaN or +-inf
+    #: rows per common-random-numbers sample (design studies: D design points; 1 otherwise): the
+    #: random stream of row r is that of sample r // stream_rows
+    stream_rows: int = 1
 
 
 @dataclass
@@ -260,7 +263,7 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
             _log_start(job.start_topic, i, worker)
         t0 = time.perf_counter()
         try:
-            out = model(vals, rng=realisation_rng(job.seed, i)) if use_rng else model(vals)
+            out = model(vals, rng=realisation_rng(job.seed, i // job.stream_rows)) if use_rng else model(vals)
             res.wall_time[r] = time.perf_counter() - t0
             res.qoi[r], series = _outputs(out, job)
             for name, v in series.items():
