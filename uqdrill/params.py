@@ -67,7 +67,10 @@ class Parameters:
     Wall shock (Hunt-Crossley) and torsional friction
         k_fs1 [N/m], k_fs2 [N/m^3], c_fs [(N/m^3)/(m/s)], mu_fs [-]
     Bit-rock interaction
-        gamma_br [N], alpha_br [s/m], mu_br [-]
+        gamma_br [N], alpha_br [s/m], mu_br [-], bit_torque_length [m]: the length that makes
+        mu_BR xi(theta_x_dot) a length in T_BR = -mu_BR |F_BR| xi l (ENOC 2014 Eq. 5 prints xi
+        dimensionless although it "takes into account the dimension of length": an implicit 1 m,
+        the default, which reproduces the paper's TOB of 3.03 kN m)
     Optional section overrides (None: derived from the radii)
         A [m^2], I [m^4], I_p [m^4], kappa [-]
     Modelling switches
@@ -100,6 +103,7 @@ class Parameters:
     gamma_br: float = 250e3
     alpha_br: float = 180.0
     mu_br: float = 0.04
+    bit_torque_length: float = 1.0
     A: float | None = 5500e-6 * math.pi
     I: float | None = None
     I_p: float | None = None
@@ -351,6 +355,7 @@ _RANGES: dict[str, tuple[float, bool, float, bool]] = {
     "gamma_br": _NONNEG,
     "alpha_br": _NONNEG,
     "mu_br": _NONNEG,
+    "bit_torque_length": _POS,
     "A": _POS,
     "I": _POS,
     "I_p": _POS,
@@ -380,6 +385,7 @@ PARAMETER_UNITS: dict[str, str] = {
     "gamma_br": "N",
     "alpha_br": "s/m",
     "mu_br": "1",
+    "bit_torque_length": "m",
     "A": "m^2",
     "I": "m^4",
     "I_p": "m^4",

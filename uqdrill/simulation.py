@@ -49,6 +49,8 @@ QOI_UNITS = {
     "max_lateral_displacement": ("m", "maximum radial displacement sqrt(v^2 + w^2) over nodes and window"),
     "stick_slip_severity": ("1", "(max - min) / mean of the bit rotation speed over the window"),
     "efficiency": ("1", "energy dissipated at the bit / energy injected at x = 0 over the window"),
+    "axial_efficiency": ("1", "axial drilling work at the bit, integral of -F_BR u_dot_bit dt, / energy injected at "
+                              "x = 0 over the window (Ritto et al. 2013's output/input power ratio; docs/model.md)"),
     "mean_weight_on_bit": ("N", "mean weight on bit -F_BR over the window"),
     "mean_torque_on_bit": ("N m", "mean torque on bit -T_BR over the window"),
     "energy_error": ("J", "largest |residual| of the energy balance over the run (a numerical-accuracy certificate)"),
@@ -402,7 +404,7 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
     udb = params.v0 + res.etad @ ops.bit_u
     txdb = params.omega + res.etad @ ops.bit_tx
     fbr, _ = bit_force(udb, params.gamma_br, params.alpha_br, params.bit_velocity_eps)
-    tbr = bit_torque(fbr, txdb, params.mu_br, params.bit_regularisation)
+    tbr = bit_torque(fbr, txdb, params.mu_br, params.bit_regularisation, params.bit_torque_length)
     win = t >= transient - 1e-12
     i0 = int(np.argmax(win))
     n_contact, maxr, compression, shortening, mean_n = _point_fields(ops, params, res, win)
@@ -433,6 +435,9 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
     e_in = col["energy_injected"][-1] - col["energy_injected"][i0]
     e_bit = -(col["work_bit"][-1] - col["work_bit"][i0])
     efficiency = e_bit / e_in if e_in > 0 else float("nan")
+    # the axial (drilling) part of the bit work, by the trapezoidal rule on the output grid
+    e_axial = float(np.trapezoid(-(fbr * udb)[win], tw))
+    axial_efficiency = e_axial / e_in if e_in > 0 else float("nan")
     speeds = ep_speed[in_win]
     qoi = {
         "rop": float(rop),
@@ -443,6 +448,7 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
         "max_lateral_displacement": maxr,
         "stick_slip_severity": severity,
         "efficiency": float(efficiency),
+        "axial_efficiency": float(axial_efficiency),
         "mean_weight_on_bit": float(np.mean(-fbr[win])),
         "mean_torque_on_bit": float(np.mean(-tbr[win])),
         "energy_error": float(res.energy_error),

@@ -38,10 +38,11 @@ def bit_regularisation(w, kind="ritto2009"):
     return _bit_reg(np.asarray(w, dtype=float), _kind(kind))
 
 
-def bit_torque(f_br, w, mu_br: float, kind="ritto2009"):
-    """T_BR = -mu_BR |F_BR| xi(theta_x_dot) [N m] (ENOC Eq. 5)."""
+def bit_torque(f_br, w, mu_br: float, kind="ritto2009", length: float = 1.0):
+    """T_BR = -mu_BR |F_BR| xi(theta_x_dot) l [N m] (ENOC Eq. 5), l = `Parameters.bit_torque_length`
+    (the paper's implicit 1 m by default; mu_BR * 1.0 is mu_BR exactly)."""
     xi, _ = bit_regularisation(w, kind)
-    return -mu_br * np.abs(np.asarray(f_br, dtype=float)) * xi
+    return -(mu_br * length) * np.abs(np.asarray(f_br, dtype=float)) * xi
 
 
 def hunt_crossley(v, w, vd, wd, gap: float, k1: float, k2: float, c: float):

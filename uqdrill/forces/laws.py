@@ -116,7 +116,9 @@ def bit_regularisation(w, kind):
 def bit_torque(f, xi, dxi, mu):
     """Bit-rock torque (ENOC 2014 Eq. 5) T = -mu |F| xi = mu F xi (F <= 0), with dT/dF and dT/dtxd.
 
-    xi, dxi: the regularisation xi(txd) and its derivative (`bit_regularisation`).
+    xi, dxi: the regularisation xi(txd) and its derivative (`bit_regularisation`). mu [m] is the
+    torque coefficient mu_BR l: the friction coefficient times `Parameters.bit_torque_length` l (the
+    length the paper leaves implicit, 1 m by default; `integrate.solver.kernel_operators` forms it).
     """
     return mu * f * xi, mu * xi, mu * f * dxi
 

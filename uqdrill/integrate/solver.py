@@ -125,7 +125,9 @@ def kernel_operators(ops: ReducedOperators, p: Parameters) -> kc.Operators:
         c=float(p.c), omega=float(p.omega), v0=float(p.v0), k1=float(p.k_fs1), k2=float(p.k_fs2),
         cfs=float(p.c_fs), mufs=float(p.mu_fs), rbh=float(p.R_bh), gap=float(p.gap), epsf=float(p.friction_eps),
         fsign=1.0 if p.friction_sign == "dissipative" else -1.0,
-        gbr=float(p.gamma_br), abr=float(p.alpha_br), mubr=float(p.mu_br),
+        # the bit-torque coefficient mu_BR l [m] (T_BR = mu_BR l F_BR xi; l = bit_torque_length, 1 m by default:
+        # mu_BR * 1.0 is mu_BR exactly, so default runs are unchanged bit for bit)
+        gbr=float(p.gamma_br), abr=float(p.alpha_br), mubr=float(p.mu_br) * float(p.bit_torque_length),
         bitreg=float(BIT_REGULARISATION_CODES[p.bit_regularisation]), biteps=float(p.bit_velocity_eps),
     )
 
