@@ -85,10 +85,14 @@ def summarize(
         target_rel_error = S.DEFAULT_TARGET_REL_ERROR
     from .sensitivity import sensitivity_summary
 
+    from .optimisation import described_rows, optimisation_summary
+
     names, series = S.check_quantities(ds, list(qois) if qois else None)
     info = S.sampling_info(ds)
     full = ds
     ds = reader.base_rows(ds)  # saltelli stores: moments from the A and B rows
+    opt = optimisation_summary(full, level=level, n_bootstrap=min(n_resamples, 200))
+    ds = described_rows(ds, opt)  # design stores: the grid point nearest to the optimum
     thresholds = dict(thresholds or {})
     unknown_th = [k for k in thresholds if k not in names]
     if unknown_th:
@@ -113,6 +117,11 @@ def summarize(
             more = (f"; that is about {-(-add // 2):,} more base points ({-(-add // 2) * k:,} realisations)"
                     if isinstance(add, int) and add > 0 else "")
             d["verdict"] += f" [moments from the A and B rows of the saltelli design, 2 per base point of {k}{more}]"
+    if opt and "describe_point" in opt:
+        d_pt = opt["points"][opt["describe_point"]]
+        at = ", ".join(f"{k} = {d_pt[k]:.4g}" for k in opt["variables"])
+        for d in quantities.values():
+            d["verdict"] += f" [at the design point nearest to the optimum: {at}]"
     made_by = reader.provenance(ds)
     return {
         "store": str(store),
@@ -135,8 +144,9 @@ def summarize(
         "inputs": S.input_names(ds),
         "quantities": quantities,
         "series": {n: S.describe_series(ds, n) for n in series},
-        "sensitivity": sensitivity_summary(full, names, level=level, n_resamples=n_resamples, surrogate=surrogate,
-                                           incomplete=incomplete),
+        "sensitivity": sensitivity_summary(ds if opt else full, names, level=level, n_resamples=n_resamples,
+                                           surrogate=surrogate, incomplete=incomplete),
+        "optimisation": opt,
     }
 
 
@@ -174,9 +184,13 @@ def build_report(
     summary = summarize(full, qois, store=store, level=level, target_rel_error=target_rel_error,
                         thresholds=thresholds, bootstrap=bootstrap, n_resamples=n_resamples, surrogate=surrogate,
                         incomplete=incomplete)
-    ds = reader.base_rows(full)
+    from .optimisation import described_rows, optimisation_figures
+
+    ds = described_rows(reader.base_rows(full), summary.get("optimisation"))
     figs: dict[str, dict[str, bytes | None]] = {"convergence": {}, "distributions": {}, "sensitivity": {}, "series": {},
-                                                "sobol": sensitivity_figures(summary["sensitivity"], dpi=dpi)}
+                                                "sobol": sensitivity_figures(summary["sensitivity"], dpi=dpi),
+                                                "optimisation": optimisation_figures(summary.get("optimisation"),
+                                                                                     dpi=dpi)}
     for name, d in summary["quantities"].items():
         figs["convergence"][name] = F.convergence_figure(ds, name, d, dpi=dpi)
         figs["distributions"][name] = F.distribution_figure(ds, name, d, dpi=dpi)

@@ -10,6 +10,7 @@ from typing import Any, Mapping
 
 from uqdrill.store.schema import Rule, Status, is_qmc
 
+from .optimisation import optimisation_html
 from .sensitivity import sensitivity_html, sensitivity_verdicts
 
 __all__ = ["render_html", "SECTIONS", "rule_note"]
@@ -23,6 +24,7 @@ SECTIONS = [
     ("method", "Intervals for this sampling rule"),
     ("convergence", "Convergence"),
     ("distributions", "Distributions"),
+    ("optimisation", "Robust optimisation"),
     ("sobol", "Sensitivity indices"),
     ("sensitivity", "Quantities against random inputs"),
     ("series", "Kept time series"),
@@ -369,6 +371,8 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
     sec["verdicts"] = "".join(
         f"<p class='verdict{' warn' if 'warning' in v or 'needed' in v or 'no valid' in v else ''}'>{_e(v)}</p>"
         for v in vlines) or "<p>No scalar quantity.</p>"
+    if (s.get("optimisation") or {}).get("verdict"):
+        sec["verdicts"] = f"<p class='verdict'>{_e(s['optimisation']['verdict'])}</p>" + sec["verdicts"]
     sens_lines = sensitivity_verdicts(s.get("sensitivity") or {})
     sec["verdicts"] += "".join(f"<p class='verdict'>{_e(v)}</p>" for v in sens_lines)
     sec["verdicts"] += (f"<p class='meta'>Target: ±{100 * s['target_rel_error']:g} % relative half-width of the "
@@ -387,6 +391,7 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
         "quantities; probability mass function with Wilson intervals and the Poisson PMF of the same mean for "
         "integer counts.</p>" + _figs(figures.get("distributions", {}), "distribution"))
     sec["sensitivity"] = _sensitivity_section(s, figures.get("sensitivity", {}))
+    sec["optimisation"] = optimisation_html(s.get("optimisation"), figures.get("optimisation", {}))
     sec["sobol"] = sensitivity_html(s.get("sensitivity") or {"note": "not computed"}, figures.get("sobol", {}),
                                     level=s.get("level", 0.95))
     if s.get("series"):

@@ -39,6 +39,9 @@ def clean_json(obj: Any) -> Any:
 
 def write_json(summary: Mapping[str, Any], path: str | Path) -> Path:
     path = Path(path)
+    opt = summary.get("optimisation")
+    if isinstance(opt, Mapping) and "_result" in opt:  # the solver's object, kept for the figures only
+        summary = {**summary, "optimisation": {k: v for k, v in opt.items() if k != "_result"}}
     path.write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
     return path
 

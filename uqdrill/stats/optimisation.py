@@ -362,6 +362,38 @@ class OptimumResult:
     boot_value: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     estimates: Any = field(repr=False, default=None)
     surrogate: Mapping[str, Any] = field(default_factory=dict)
+    bounds: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    _surrogates: Any = field(repr=False, default=None)
+
+    def surface(self, n: int = 61) -> dict[str, np.ndarray]:
+        """The surrogates on a regular grid of ``n`` points per design variable (for maps): ``axes`` (list of
+        1-d arrays, SI), ``objective`` and ``constraint_<j>`` (arrays of shape (n,) * p), ``feasible``
+        (bool, every constraint satisfied by its surrogate), and the interval half-widths of the grid
+        estimates interpolated the same way (``<name>_half_width``)."""
+        from scipy.interpolate import RBFInterpolator
+
+        p = len(self.names)
+        axes01 = [np.linspace(0.0, 1.0, n)] * p
+        mesh = np.stack([g.ravel() for g in np.meshgrid(*axes01, indexing="ij")], axis=1)
+        Y = self._surrogates(mesh)
+        shape = (n,) * p
+        out: dict[str, Any] = {"axes": [_unscaled(np.column_stack([a] * p), self.bounds)[:, j]
+                                        for j, a in enumerate(axes01)]}
+        out["objective"] = Y[:, 0].reshape(shape)
+        feas = np.ones(mesh.shape[0], dtype=bool)
+        for j, c in enumerate(self.problem.constraints):
+            out[f"constraint_{j}"] = Y[:, 1 + j].reshape(shape)
+            feas &= np.asarray(c.slack(Y[:, 1 + j])) >= 0
+        out["feasible"] = feas.reshape(shape)
+        est = self.estimates
+        if est is not None:
+            z = _scaled(np.column_stack([est[k].values for k in self.names]), self.bounds)
+            for key in ["objective", *(f"constraint_{j}" for j in range(len(self.problem.constraints)))]:
+                hw = est[f"{key}_half_width"].values
+                ok = np.isfinite(hw)
+                if ok.sum() >= p + 1:
+                    out[f"{key}_half_width"] = RBFInterpolator(z[ok], hw[ok], kernel="linear").__call__(mesh).reshape(shape)
+        return out
 
     def as_dict(self) -> dict[str, Any]:
         f = lambda v: float(v) if v is not None and np.isfinite(v) else None  # noqa: E731
@@ -486,9 +518,9 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
             starts = [starts_hint] + starts
         sur = _Surrogates(z, values, prob, kernel, smoothing, degree)
         zs, v, ok = sur.solve(starts)
-        return values, feas, zs, v, ok
+        return values, feas, zs, v, ok, sur
 
-    values, feas, zs, v, ok = solve(mats)
+    values, feas, zs, v, ok, sur0 = solve(mats)
     gi = int(feas[0]) if feas.size else -1
     x = _unscaled(zs, bounds)
     est = design_estimates(ds, prob, level=level, n_bootstrap=max(n_bootstrap, 2), seed=seed, n_samples=n_samples)
@@ -498,16 +530,13 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         for b in range(n_bootstrap):
             mb = {q: m[idx[b]] for q, m in mats.items()}
             try:
-                _, _, zb, vb, okb = solve(mb, zs)
+                _, _, zb, vb, okb, sur_b = solve(mb, zs)
             except ValueError:
                 continue
             n_feas += bool(okb)
             boot_x.append(_unscaled(zb, bounds))
             boot_v.append(vb[0])
-            # the constraints' statistics at the estimated optimum, under the resample
-            sur_b = _Surrogates(z, {k: st.columns(mb[st.quantity]) for k, st in stats.items()}, prob, kernel,
-                                smoothing, degree)
-            boot_c.append(sur_b(zs)[0, 1:])
+            boot_c.append(sur_b(zs)[0, 1:])  # the constraints' statistics at the estimated optimum, resampled
     a = (1 - level) / 2
     p = points.shape[1]
     if boot_x:
@@ -536,7 +565,7 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         grid_value=float(values["objective"][gi]) if gi >= 0 else math.nan, x_interval=x_int,
         value_interval=(float(v_int[0]), float(v_int[1])), constraint_intervals=[(float(a_), float(b_)) for a_, b_ in c_int],
         active=active, binding=binding, level=level, n_bootstrap=len(boot_x), n_bootstrap_feasible=n_feas,
-        n_samples=n, boot_x=bx, boot_value=bv, estimates=est,
+        n_samples=n, boot_x=bx, boot_value=bv, estimates=est, bounds=bounds, _surrogates=sur0,
         surrogate={"method": "scipy.interpolate.RBFInterpolator", "kernel": kernel, "smoothing": smoothing,
                    "degree": degree, "coordinates": "design variables scaled to [0, 1]",
                    "refinement": "scipy.optimize.minimize SLSQP, multi-start from the best grid points"})
