@@ -1,0 +1,224 @@
+"""Robust optimisation of the rate of penetration over rotation speed and feed velocity (issue 14).
+
+    uqdrill run studies/robust_rop.py                 # -> results/robust_rop.zarr (the study below)
+    uqdrill report results/robust_rop.zarr            # maps, optimum and its interval, convergence
+    python studies/robust_rop.py                      # both bit-torque lengths, reports, docs/optimisation.md
+    python studies/robust_rop.py --reduced            # the same, a reduced size (~10 min on 2 cores)
+
+Design variables: the imposed rotation speed Omega in [45, 60] rpm and feed velocity V0 in
+[10, 30] m/h (the ranges of the literature's efficiency map), on a 4 x 5 grid. Random inputs, the
+same at every design point (common random numbers): the wall friction mu_FS ~ U(2.5e-4, 7.5e-4)
+(+-50 % around ENOC 2014 Table 1), the bit-rock alpha_BR ~ Gamma (mean 180 s/m, CoV 10 %, the
+maximum-entropy model of bit_rock_uncertainty.py) and mu_BR ~ U(0.03, 0.05).
+
+Problem: maximise the robust ROP E[ROP] - std[ROP] subject to P(stick_slip_severity > 5) <= 0.2
+and E[max_impact_speed] <= 1 m/s. The same store also answers other problems (the objective and
+constraints are not part of its identity): `python studies/robust_rop.py` also maximises the mean
+axial efficiency (the literature's output/input power ratio) under the same constraints, and runs
+the whole study again with the bit-torque length l = 0.1 m (the paper's implicit 1 m against a
+bit-radius scale) to show how the map and the optimum depend on it.
+
+Size (full): 20 design points x 96 samples = 1920 realisations per length, 40 elements over 3 s
+(quantities over [1.5, 3] s), ~1.5 s per realisation: about 25 min per length, about an hour for
+both on 2 cores. `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
+over 2 s (quantities over [1, 2] s), in stores of their own (`robust_rop_reduced*`).
+"""
+
+from __future__ import annotations
+
+import chaospy
+
+from uqdrill.params import M_PER_H, RPM
+from uqdrill.study import Study
+
+DESIGN = {"omega": (45 * RPM, 60 * RPM), "v0": (10 * M_PER_H, 30 * M_PER_H)}
+GRID = {"omega": 4, "v0": 5}
+N_PER_POINT = 96
+SIMULATION = {"n_elements": 40, "t_end": 3.0, "transient": 1.5}
+OBJECTIVE = {"quantity": "rop", "statistic": "mean_minus_k_std", "k": 1.0, "sense": "max"}
+CONSTRAINTS = [
+    {"quantity": "stick_slip_severity", "statistic": "exceedance", "threshold": 5.0, "upper": 0.2},
+    {"quantity": "max_impact_speed", "statistic": "mean", "upper": 1.0},
+]
+#: the literature's map: the mean axial efficiency, same constraints (answered from the same store)
+EFFICIENCY_OBJECTIVE = {"quantity": "axial_efficiency", "statistic": "mean", "sense": "max"}
+QOIS = ["rop", "stick_slip_severity", "max_impact_speed", "n_shocks", "efficiency", "axial_efficiency",
+        "mean_weight_on_bit", "mean_torque_on_bit"]
+REDUCED = {"grid": {"omega": 4, "v0": 4}, "n_per_point": {1.0: 24, 0.1: 16},
+           "simulation": {"n_elements": 24, "t_end": 2.0, "transient": 1.0}}
+
+
+def make_study(name: str = "robust_rop", *, grid=GRID, n_per_point: int = N_PER_POINT, simulation=SIMULATION,
+               bit_torque_length: float = 1.0) -> Study:
+    n_points = 1
+    for m in grid.values():
+        n_points *= m
+    return Study(
+        name=name,
+        description=f"robust ROP over Omega in [45, 60] rpm and V0 in [10, 30] m/h, {n_per_point} common-random-"
+                    f"numbers samples per design point, bit_torque_length {bit_torque_length:g} m",
+        random={"mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4), "alpha_br": chaospy.Gamma(100.0, scale=1.8),
+                "mu_br": chaospy.Uniform(0.03, 0.05)},
+        base={} if bit_torque_length == 1.0 else {"bit_torque_length": bit_torque_length},
+        design=DESIGN, design_grid=dict(grid), objective=OBJECTIVE, constraints=CONSTRAINTS,
+        qois=QOIS, n_samples=n_per_point * n_points, seed=2014, simulation=dict(simulation),
+    )
+
+
+study = make_study()
+
+
+# ---------------------------------------------------------------- both lengths, reports, docs/optimisation.md
+def _studies(reduced: bool) -> dict[float, Study]:
+    if not reduced:
+        return {1.0: study, 0.1: make_study("robust_rop_l01", bit_torque_length=0.1)}
+    r = REDUCED
+    return {l: make_study("robust_rop_reduced" + ("" if l == 1.0 else "_l01"), grid=r["grid"],
+                          n_per_point=r["n_per_point"][l], simulation=r["simulation"], bit_torque_length=l)
+            for l in (1.0, 0.1)}
+
+
+def _fmt_point(d, names=("omega", "v0")) -> str:
+    conv = {"omega": (1 / RPM, "rpm"), "v0": (1 / M_PER_H, "m/h")}
+    return ", ".join(f"{k} = {d[k] * conv[k][0]:.1f} {conv[k][1]}" for k in names if d.get(k) is not None)
+
+
+def _fmt_interval(lo_hi, k) -> str:
+    f = 1 / RPM if k == "omega" else 1 / M_PER_H
+    return f"[{lo_hi[0] * f:.1f}, {lo_hi[1] * f:.1f}]"
+
+
+def _table(est, keys, labels, scale) -> list[str]:
+    """A markdown table of grid estimates (rows omega, columns v0)."""
+    om = sorted(set(np.round(est.omega.values / RPM, 6)))
+    vv = sorted(set(np.round(est.v0.values / M_PER_H, 6)))
+    lines = []
+    for key in keys:
+        lines += ["", f"{labels[key]} (± interval half-width), rows Omega [rpm], columns V0 [m/h]:", "",
+                  "| Omega \\ V0 | " + " | ".join(f"{v:g}" for v in vv) + " |", "|---" * (len(vv) + 1) + "|"]
+        for o in om:
+            cells = []
+            for v in vv:
+                d = int(np.flatnonzero(np.isclose(est.omega.values / RPM, o) & np.isclose(est.v0.values / M_PER_H, v))[0])
+                cells.append(f"{est[key].values[d] * scale[key]:.3g} ± {est[key + '_half_width'].values[d] * scale[key]:.2g}")
+            lines.append(f"| {o:g} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def main(argv=None) -> None:
+    import argparse
+    import json
+    import subprocess
+    import time
+    from pathlib import Path
+
+    from uqdrill.provenance import machine, update_markdown_section
+    from uqdrill.report import build_report
+    from uqdrill.report.optimisation import optimisation_figures, optimisation_summary
+    from uqdrill.stats import open_store
+    from uqdrill.stats.optimisation import Problem, design_estimates, optimise
+    from uqdrill.study import run
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--reduced", action="store_true", help="the reduced size (docs run)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-run", action="store_true", help="only the reports and the docs, from existing stores")
+    args = ap.parse_args(argv)
+    root = Path(__file__).resolve().parents[1]
+    studies = _studies(args.reduced)
+    seconds = {}
+    for l, s in studies.items():
+        path = root / "results" / f"{s.name}.zarr"
+        if not args.no_run:
+            t0 = time.monotonic()
+            run(s, store=path, workers=args.workers, resume=path.exists(), progress="log", echo=print)
+            seconds[l] = time.monotonic() - t0
+        build_report(path, n_resamples=199)
+    try:
+        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=True).stdout.strip()
+    except Exception:  # pragma: no cover
+        commit = "?"
+    figdir = root / "docs" / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    tag = "robust_rop_reduced" if args.reduced else "robust_rop"
+    lines = []
+    s1 = studies[1.0]
+    lay = s1.design_layout()
+    sim = s1.simulation
+    lines += [
+        f"Run of `python studies/robust_rop.py{' --reduced' if args.reduced else ''}` (uqdrill at commit {commit}), "
+        f"{time.strftime('%Y-%m-%d')}, {machine()}, {args.workers} worker processes at nice 10 on a machine shared with "
+        "other jobs.",
+        "",
+        ("**Reduced size, not the shipped one**: " if args.reduced else "") +
+        f"{' x '.join(map(str, lay.shape))} design grid over (Omega, V0), "
+        + ", ".join(f"{s.n_samples // s.n_design} samples per point for l = {l:g} m ({s.n_samples} realisations)"
+                    for l, s in studies.items())
+        + f"; {sim['n_elements']} elements over {sim['t_end']:g} s, quantities over [{sim['transient']:g}, "
+        f"{sim['t_end']:g}] s. Driver time: "
+        + (", ".join(f"{seconds[l] / 60:.1f} min (l = {l:g} m)" for l in seconds) if seconds else "not measured (--no-run)")
+        + ". With so few samples the intervals below are wide: they are the honest Monte Carlo uncertainty of this "
+        "run, not of the method.",
+    ]
+    eff_rows = []
+    for l, s in studies.items():
+        path = root / "results" / f"{s.name}.zarr"
+        ds = open_store(path)
+        opt = optimisation_summary(ds, n_bootstrap=200, convergence_bootstrap=50)
+        figs = optimisation_figures(opt, dpi=70)
+        for k, png in figs.items():
+            (figdir / f"{tag}_l{str(l).replace('.', '')}_{k}.png").write_bytes(png)
+        r = opt["result"]
+        acc_failed = sum(p["n_failed"] for p in opt["points"])
+        lines += ["", f"### Bit-torque length l = {l:g} m ({s.name})", "",
+                  f"Report: `uqdrill report results/{s.name}.zarr`. Failed realisations: {acc_failed}.", "",
+                  f"* Problem: maximise {opt['labels']['objective']} subject to "
+                  + "; ".join(c["label"] for c in r["constraints"]) + ".",
+                  f"* Optimum: {_fmt_point(r['optimum'])} (95 % intervals: Omega "
+                  f"{_fmt_interval(r['optimum_interval']['omega'], 'omega')} rpm, V0 "
+                  f"{_fmt_interval(r['optimum_interval']['v0'], 'v0')} m/h); robust ROP "
+                  f"{r['value'] * 3600:.2f} m/h [{r['value_interval'][0] * 3600:.2f}, {r['value_interval'][1] * 3600:.2f}]"
+                  f"; feasible: {'yes' if r['feasible'] else 'NO'}; active constraints: "
+                  + (", ".join(c["label"] for c in r["constraints"] if c["active"]) or "none") + ".",
+                  f"* Best grid point: {_fmt_point(r['grid_optimum'] or {})}.",
+                  "* Constraints at the optimum: " + "; ".join(
+                      f"{c['label']}: {c['value']:.3g} [{c['interval'][0]:.3g}, {c['interval'][1]:.3g}]"
+                      for c in r["constraints"]) + ".",
+                  "", f"![maps, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_maps.png)", "",
+                  f"![half-widths, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_half_widths.png)", ""]
+        if "convergence" in figs:
+            lines += [f"![convergence, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_convergence.png)", ""]
+        conv = [c for c in opt["convergence"] if "optimum" in c]
+        if conv:
+            lines += ["Convergence of the optimum with N (samples per design point): " + "; ".join(
+                f"N = {c['n_samples']}: {_fmt_point(c['optimum'])}, robust ROP {c['value'] * 3600:.2f} m/h"
+                for c in conv) + "."]
+        prob_eff = Problem.from_spec(EFFICIENCY_OBJECTIVE, CONSTRAINTS)
+        est = design_estimates(ds, prob_eff, n_bootstrap=200)
+        labels = {"objective": "E[axial_efficiency] [%]", "constraint_0": "P(stick_slip_severity > 5)",
+                  "constraint_1": "E[max_impact_speed] [m/s]"}
+        lines += _table(est, ["objective", "constraint_0"], labels,
+                        {"objective": 100.0, "constraint_0": 1.0, "constraint_1": 1.0})
+        est_rop = design_estimates(ds, Problem.from_spec({"quantity": "rop", "statistic": "mean"}), n_bootstrap=200)
+        lines += _table(est_rop, ["objective"], {"objective": "E[ROP] [m/h]"}, {"objective": 3600.0})
+        eo = optimise(ds, prob_eff, n_bootstrap=200).as_dict()
+        eff_rows.append((l, eo))
+    lines += ["", "### The efficiency map against the literature", "",
+              "Maximising the mean axial efficiency (the output/input power ratio of the literature) under the same "
+              "constraints, from the same stores:", ""]
+    for l, eo in eff_rows:
+        lines.append(f"* l = {l:g} m: optimum {_fmt_point(eo['optimum'])} (Omega "
+                     f"{_fmt_interval(eo['optimum_interval']['omega'], 'omega')} rpm, V0 "
+                     f"{_fmt_interval(eo['optimum_interval']['v0'], 'v0')} m/h), E[axial_efficiency] = "
+                     f"{100 * eo['value']:.2f} % [{100 * eo['value_interval'][0]:.2f}, {100 * eo['value_interval'][1]:.2f}]"
+                     f"; feasible: {'yes' if eo['feasible'] else 'NO'}.")
+    (root / "results" / f"{tag}_efficiency.json").write_text(json.dumps({str(l): eo for l, eo in eff_rows}, indent=1))
+    update_markdown_section(root / "docs" / "optimisation.md", "Results of studies/robust_rop.py", "\n".join(lines))
+    print(f"wrote docs/optimisation.md and docs/figures/{tag}_*.png")
+
+
+import numpy as np  # noqa: E402  (used by the docs writer only)
+
+if __name__ == "__main__":
+    main()
