@@ -95,7 +95,15 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
         "lock": lock_info,
         **({"verify": verify_report} if verify_report is not None else {}),
         "saltelli": store.json_attr(Attr.SALTELLI, None),
+        "design": _design_brief(store.json_attr(Attr.DESIGN, None)),
     }
+
+
+def _design_brief(design: Any) -> dict[str, Any] | None:
+    """The design grid of an optimisation store without its points (None for other stores)."""
+    if not isinstance(design, dict):
+        return None
+    return {k: design.get(k) for k in ("variables", "bounds", "shape", "n_points")}
 
 
 def _read_tolerant(store: Store, name: str, fill, damaged: list[str]) -> np.ndarray:
@@ -135,7 +143,10 @@ def format_status(st: dict[str, Any]) -> str:
         + (f", {st['n_replicates']} replicates" if st.get("n_replicates") else "") + f", uqdrill {st['version']})",
         f"total    {n}" + (f"  ({n // st['saltelli']['tuple_size']} base points x {st['saltelli']['tuple_size']}: "
                            f"{', '.join(st['saltelli']['matrices'][:3])}, ...; {st['saltelli']['base']} base points)"
-                           if isinstance(st.get("saltelli"), dict) and st["saltelli"].get("tuple_size") else ""),
+                           if isinstance(st.get("saltelli"), dict) and st["saltelli"].get("tuple_size") else "")
+        + (f"  ({n // st['design']['n_points']} common-random-numbers samples x {st['design']['n_points']} design "
+           f"points: {' x '.join(map(str, st['design']['shape']))} grid over {', '.join(st['design']['variables'])})"
+           if isinstance(st.get("design"), dict) and st["design"].get("n_points") else ""),
         f"ok       {c['ok']:>8}  {pct(c['ok']):5.1f} %",
         f"failed   {c['failed']:>8}  {pct(c['failed']):5.1f} %   (failure rate {100 * st['failure_rate']:.1f} % of finished)",
         f"pending  {c['pending']:>8}  {pct(c['pending']):5.1f} %",
