@@ -26,6 +26,8 @@ over 2 s (quantities over [1, 2] s), in stores of their own (`robust_rop_reduced
 
 from __future__ import annotations
 
+import math
+
 import chaospy
 
 from uqdrill.params import M_PER_H, RPM
@@ -103,6 +105,31 @@ def _table(est, keys, labels, scale) -> list[str]:
                 cells.append(f"{est[key].values[d] * scale[key]:.3g} ± {est[key + '_half_width'].values[d] * scale[key]:.2g}")
             lines.append(f"| {o:g} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _shape_of_map(est, l: float) -> str:
+    """Where the mean axial efficiency of the grid grows, and the steady-drilling estimate beside it."""
+    om = np.round(est.omega.values / RPM, 6)
+    vv = np.round(est.v0.values / M_PER_H, 6)
+    E = est.objective.values
+    oms, vvs = sorted(set(om)), sorted(set(vv))
+    M = np.array([[E[(om == o) & (vv == v)][0] for v in vvs] for o in oms])
+    up_v = bool(np.all(np.diff(M, axis=1) > 0))
+    down_o = bool(np.all(np.diff(M, axis=0) < 0))
+    i, j = np.unravel_index(np.argmax(M), M.shape)
+    interior = 0 < i < len(oms) - 1 and 0 < j < len(vvs) - 1
+
+    def steady(o, v):  # V0 / (V0 + mu_BR xi(Omega) Omega l), mu_BR at its mean 0.04
+        w = o * RPM
+        xi = math.tanh(w) + 2 * w / (1 + w * w)
+        return v * M_PER_H / (v * M_PER_H + 0.04 * xi * w * l)
+
+    return (f"the grid map of E[axial_efficiency] {'increases with V0 at every Omega' if up_v else 'is not monotone in V0'} "
+            f"and {'decreases with Omega at every V0' if down_o else 'is not monotone in Omega'}; its largest grid value "
+            f"{100 * M[i, j]:.2f} % is at Omega = {oms[i]:g} rpm, V0 = {vvs[j]:g} m/h ({'interior' if interior else 'on the boundary'}). "
+            f"Steady-drilling estimate V0 / (V0 + mu_BR xi(Omega) Omega l) at the corners (45, 10), (45, 30), (60, 10), "
+            f"(60, 30): {', '.join(f'{100 * steady(o, v):.2f} %' for o, v in ((45, 10), (45, 30), (60, 10), (60, 30)))}; "
+            f"measured there: {100 * M[0, 0]:.2f} %, {100 * M[0, -1]:.2f} %, {100 * M[-1, 0]:.2f} %, {100 * M[-1, -1]:.2f} %.")
 
 
 def main(argv=None) -> None:
@@ -203,10 +230,13 @@ def main(argv=None) -> None:
         est_rop = design_estimates(ds, Problem.from_spec({"quantity": "rop", "statistic": "mean"}), n_bootstrap=200)
         lines += _table(est_rop, ["objective"], {"objective": "E[ROP] [m/h]"}, {"objective": 3600.0})
         eo = optimise(ds, prob_eff, n_bootstrap=200).as_dict()
+        eo["shape"] = _shape_of_map(est, l)
         eff_rows.append((l, eo))
     lines += ["", "### The efficiency map against the literature", "",
               "Maximising the mean axial efficiency (the output/input power ratio of the literature) under the same "
               "constraints, from the same stores:", ""]
+    for l, eo in eff_rows:
+        lines.append(f"* l = {l:g} m: {eo['shape']}")
     for l, eo in eff_rows:
         lines.append(f"* l = {l:g} m: optimum {_fmt_point(eo['optimum'])} (Omega "
                      f"{_fmt_interval(eo['optimum_interval']['omega'], 'omega')} rpm, V0 "

@@ -207,3 +207,13 @@ def test_problem_round_trips_and_labels():
     assert p.objective.label() == "E[rop] - 2 std"
     assert [c.label() for c in p.constraints] == ["P(stick_slip_severity > 2) <= 0.1", "q0.9[max_impact_speed] <= 1.5"]
     assert SIGMA_Z == 0.2
+
+
+def test_the_stopping_rule_is_refused_for_a_design_study_and_replace_keeps_the_design(tmp_path):
+    s = _study(n_per_point=2)
+    with pytest.raises(ValueError, match="not available for a design study"):
+        run(s, store=tmp_path / "s.zarr", scheduler="synchronous", target_rel_error=0.1, qoi="y")
+    assert not (tmp_path / "s.zarr").exists()
+    t = s.replace(n_samples=45 * 3)
+    assert t.hash == s.hash and t.design == s.design and t.n_design == 45 and t.problem == s.problem
+    assert "9 x 5 grid = 45 points, 3 samples each" in t.summary()

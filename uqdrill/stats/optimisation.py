@@ -553,7 +553,8 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
     binding, active = [], []
     for j, c in enumerate(prob.constraints):
         val = v[1 + j]
-        scale = max(abs(c.upper or 0.0), abs(c.lower or 0.0), 1e-12)
+        spread = float(np.nanmax(values[f"constraint_{j}"]) - np.nanmin(values[f"constraint_{j}"]))
+        scale = max(abs(c.upper or 0.0), abs(c.lower or 0.0), spread if np.isfinite(spread) else 0.0, 1e-12)
         bnd = bool(abs(float(np.atleast_1d(c.slack(val))[0])) <= 1e-4 * scale)
         lo, hi = c_int[j]
         inside = any(b is not None and np.isfinite(lo) and lo <= b <= hi for b in (c.lower, c.upper))
