@@ -102,8 +102,16 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
     r = opt["_result"]
     names = opt["variables"]
     keys = ["objective", *(f"constraint_{j}" for j in range(len(r.problem.constraints)))]
+    from .units import display_units
+
     surf = r.surface(61 if len(names) == 2 else 201)
-    pts = np.array([[p[k] for k in names] for p in opt["points"]])
+    conv_u = [(display_units(k, opt["units"].get(k, "")) or [(opt["units"].get(k, ""), 1.0)])[0] for k in names]
+    fac = np.array([f for _, f in conv_u])
+    unit = [u for u, _ in conv_u]
+    pts = np.array([[p[k] for k in names] for p in opt["points"]]) * fac
+    xopt = np.asarray(r.x) * fac
+    xint = np.asarray(r.x_interval) * fac[:, None]
+    surf["axes"] = [a * f for a, f in zip(surf["axes"], fac)]
     figs: dict[str, bytes] = {}
     ncol = len(keys)
     if len(names) == 2:
@@ -126,12 +134,12 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
                     a.contourf(X, Y, (~surf["feasible"]).astype(float), levels=[0.5, 1.5], colors="none",
                                hatches=["//"])
                 a.plot(pts[:, 0], pts[:, 1], "k.", ms=3)
-                (l0, h0), (l1, h1) = r.x_interval
+                (l0, h0), (l1, h1) = xint
                 if np.isfinite([l0, h0, l1, h1]).all():
                     a.add_patch(plt.Rectangle((l0, l1), h0 - l0, h1 - l1, fill=False, ec="r", lw=1.2))
-                a.plot(*r.x, marker="*", color="r", ms=13, mec="k")
-                a.set_xlabel(f"{names[0]} [{opt['units'].get(names[0], '')}]")
-                a.set_ylabel(f"{names[1]} [{opt['units'].get(names[1], '')}]")
+                a.plot(*xopt, marker="*", color="r", ms=13, mec="k")
+                a.set_xlabel(f"{names[0]} [{unit[0]}]")
+                a.set_ylabel(f"{names[1]} [{unit[1]}]")
                 title = opt["labels"][key]
                 a.set_title(title if kind == "maps" else f"half-width of {title}", fontsize=9)
             fig.tight_layout()
@@ -149,10 +157,10 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
                 for b in (c.lower, c.upper):
                     if b is not None:
                         a.axhline(b, color="r", lw=0.8, ls="--")
-            a.axvline(r.x[0], color="r")
-            if np.isfinite(r.x_interval[0]).all():
-                a.axvspan(*r.x_interval[0], color="r", alpha=0.15)
-            a.set_xlabel(names[0])
+            a.axvline(xopt[0], color="r")
+            if np.isfinite(xint[0]).all():
+                a.axvspan(*xint[0], color="r", alpha=0.15)
+            a.set_xlabel(f"{names[0]} [{unit[0]}]")
             a.set_title(opt["labels"][key], fontsize=9)
         fig.tight_layout()
         figs["maps"] = to_png(fig, dpi)
@@ -160,14 +168,14 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
     if len(conv) >= 2:
         n = np.array([c["n_samples"] for c in conv], dtype=float)
         fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.0 * (len(names) + 1), 3.4), squeeze=False)
-        for a, k in zip(axes[0], names):
-            v = np.array([c["optimum"][k] for c in conv], dtype=float)
-            lo = np.array([c["optimum_interval"][k][0] for c in conv], dtype=float)
-            hi = np.array([c["optimum_interval"][k][1] for c in conv], dtype=float)
+        for a, k, f, u in zip(axes[0], names, fac, unit):
+            v = np.array([c["optimum"][k] for c in conv], dtype=float) * f
+            lo = np.array([c["optimum_interval"][k][0] for c in conv], dtype=float) * f
+            hi = np.array([c["optimum_interval"][k][1] for c in conv], dtype=float) * f
             a.errorbar(n, v, yerr=np.clip(np.vstack([v - lo, hi - v]), 0, None), fmt="o-", capsize=3)
             a.set_xscale("log", base=2)
             a.set_xlabel("samples N (per design point)")
-            a.set_title(f"optimum {k}", fontsize=9)
+            a.set_title(f"optimum {k} [{u}]", fontsize=9)
         a = axes[0, -1]
         v = np.array([c["value"] for c in conv], dtype=float)
         lo = np.array([c["value_interval"][0] for c in conv], dtype=float)

@@ -16,6 +16,9 @@ __all__ = ["display_units", "convert_description", "DISPLAY_BY_NAME", "DISPLAY_B
 DISPLAY_BY_NAME: dict[str, list[tuple[str, float]]] = {
     "rop": [("m/h", 3600.0), ("mm/s", 1000.0)],
     "max_lateral_displacement": [("mm", 1000.0)],
+    # the imposed motion (design variables of docs/optimisation.md): rpm and m/h
+    "omega": [("rpm", 30.0 / 3.141592653589793)],
+    "v0": [("m/h", 3600.0)],
 }
 #: SI units -> [(display units, factor)] for quantities not named above
 DISPLAY_BY_UNITS: dict[str, list[tuple[str, float]]] = {
