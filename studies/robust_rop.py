@@ -153,14 +153,15 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1]
     studies = _studies(args.reduced)
-    seconds = {}
+    seconds, started = {}, {}
     for l, s in studies.items():
         path = root / "results" / f"{s.name}.zarr"
         if not args.no_run:
-            t0 = time.monotonic()
             run(s, store=path, workers=args.workers, resume=path.exists(), progress="log", echo=print)
-            seconds[l] = time.monotonic() - t0
         build_report(path, n_resamples=199)
+        runs = json.loads(open_store(path).attrs.get("runs", "[]"))
+        seconds[l] = sum(r.get("seconds") or 0 for r in runs)
+        started[l] = runs[0]["started"] if runs else "?"
     try:
         commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, check=True).stdout.strip()
@@ -174,17 +175,18 @@ def main(argv=None) -> None:
     lay = s1.design_layout()
     sim = s1.simulation
     lines += [
-        f"Run of `python studies/robust_rop.py{' --reduced' if args.reduced else ''}` (uqdrill at commit {commit}), "
-        f"{time.strftime('%Y-%m-%d')}, {machine()}, {args.workers} worker processes at nice 10 on a machine shared with "
-        "other jobs.",
+        f"Run of `python studies/robust_rop.py{' --reduced' if args.reduced else ''}` (stores started "
+        + ", ".join(f"{started[l]} (l = {l:g} m)" for l in started)
+        + f"; this section written at commit {commit}, {time.strftime('%Y-%m-%d')}), {machine()}, {args.workers} worker "
+        "processes at nice 10 on a machine shared with other jobs.",
         "",
         ("**Reduced size, not the shipped one**: " if args.reduced else "") +
         f"{' x '.join(map(str, lay.shape))} design grid over (Omega, V0), "
         + ", ".join(f"{s.n_samples // s.n_design} samples per point for l = {l:g} m ({s.n_samples} realisations)"
                     for l, s in studies.items())
         + f"; {sim['n_elements']} elements over {sim['t_end']:g} s, quantities over [{sim['transient']:g}, "
-        f"{sim['t_end']:g}] s. Driver time: "
-        + (", ".join(f"{seconds[l] / 60:.1f} min (l = {l:g} m)" for l in seconds) if seconds else "not measured (--no-run)")
+        f"{sim['t_end']:g}] s. Driver time (the stores' run records): "
+        + ", ".join(f"{seconds[l] / 60:.1f} min (l = {l:g} m)" for l in seconds)
         + ". With so few samples the intervals below are wide: they are the honest Monte Carlo uncertainty of this "
         "run, not of the method.",
     ]
