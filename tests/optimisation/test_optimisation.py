@@ -94,6 +94,9 @@ def test_the_optimiser_finds_the_known_optimum_within_its_interval_with_a_bindin
     d = r.as_dict()
     assert d["constraints"][0]["label"] == "P(z > 1) <= 0.1" and d["n_samples"] == 200
     assert json.dumps(d)  # JSON-ready
+    # the surrogate check: the quadratic mean is reproduced exactly, the probability within its interval
+    loo = d["surrogate"]["leave_one_out"]
+    assert loo["objective"]["ratio"] < 1e-6 and loo["constraint_0"]["ratio"] < 1.0
     # the grid optimum is the best feasible grid point
     assert r.grid_index >= 0 and p_z(r.grid_x[0]) <= P_MAX + 0.05
 

@@ -77,6 +77,12 @@ def _verdict(o: Mapping[str, Any]) -> str:
            f"over {r['n_samples']:,} CRN samples); active constraints: {', '.join(act) if act else 'none'}")
     if not r["feasible"]:
         txt = "warning: no feasible design found (the least infeasible point is reported); " + txt
+    loo = (r.get("surrogate") or {}).get("leave_one_out") or {}
+    rough = [o["labels"].get(k, k) for k, v in loo.items() if isinstance(v.get("ratio"), float) and v["ratio"] > 1]
+    if rough:
+        txt += (f"; note: the surrogate's leave-one-out error exceeds the half-width at the optimum for "
+                f"{', '.join(rough)} (interpolation error between grid points, or the noise of the estimates it "
+                "interpolates: a finer grid or more samples)")
     return txt
 
 
@@ -224,6 +230,15 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
         out.append(_table(["constraint", "value at the optimum", f"{lvl} interval", "binding", "active"],
                           [[_e(c["label"]), _num(c["value"]), f"[{_num(c['interval'][0])}, {_num(c['interval'][1])}]",
                             "yes" if c["binding"] else "no", "yes" if c["active"] else "no"] for c in r["constraints"]]))
+    loo = (r.get("surrogate") or {}).get("leave_one_out") or {}
+    if loo:
+        out.append("<p>Surrogate check, leave-one-out over the grid points (each left out, the surrogate refitted "
+                   "on the others; pessimistic at the boundary):</p>" + _table(
+            ["statistic", "rms error", "max |error|", "half-width at the optimum", "ratio"],
+            [[_e(opt["labels"].get(k, k)), _num(v["rms_error"], 3), _num(v["max_abs_error"], 3),
+              _num(v["half_width_at_optimum"], 3),
+              f"<span class='{'warn' if isinstance(v['ratio'], float) and v['ratio'] > 1 else ''}'>"
+              f"{_num(v['ratio'], 3)}</span>"] for k, v in loo.items()]))
     out.append(_img(figs.get("maps"), "maps of the objective and constraints"))
     out.append(_img(figs.get("half_widths"), "interval half-widths of the grid estimates"))
     conv = opt.get("convergence") or []
@@ -248,7 +263,8 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
         "when the refined optimum sits on its bound, active when binding or when its interval at the optimum contains "
         "the bound. The maps show the surrogates (feasible region unhatched; white lines: the bounds; dots: grid "
         "points; star: the optimum; red box: its interval). The interval does not include the surrogate's "
-        "interpolation error between grid points: refine the grid if the maps vary sharply between them. "
+        "interpolation error between grid points (the leave-one-out table measures it): refine the grid when "
+        "it is not small against the half-widths. "
         "The statistics in the other sections of this report are those of the design point nearest to the "
         "optimum. See docs/optimisation.md.</p>")
     return "".join(out)

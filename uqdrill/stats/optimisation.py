@@ -550,6 +550,9 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         x_int = np.full((p, 2), np.nan)
         v_int = (math.nan, math.nan)
         c_int = [(math.nan, math.nan)] * len(prob.constraints)
+    ref = {"objective": (v_int[1] - v_int[0]) / 2,
+           **{f"constraint_{j}": (hi_ - lo_) / 2 for j, (lo_, hi_) in enumerate(c_int)}}
+    loo = _leave_one_out(z, values, ref, prob, kernel, smoothing, degree)
     binding, active = [], []
     for j, c in enumerate(prob.constraints):
         val = v[1 + j]
@@ -569,7 +572,46 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         n_samples=n, boot_x=bx, boot_value=bv, estimates=est, bounds=bounds, _surrogates=sur0,
         surrogate={"method": "scipy.interpolate.RBFInterpolator", "kernel": kernel, "smoothing": smoothing,
                    "degree": degree, "coordinates": "design variables scaled to [0, 1]",
-                   "refinement": "scipy.optimize.minimize SLSQP, multi-start from the best grid points"})
+                   "refinement": "scipy.optimize.minimize SLSQP, multi-start from the best grid points",
+                   "leave_one_out": loo})
+
+
+def _leave_one_out(z, values, ref: Mapping[str, float], prob: Problem, kernel, smoothing, degree
+                   ) -> dict[str, dict[str, float]]:
+    """The surrogates' leave-one-out error at the grid points, against the Monte Carlo half-width at the optimum.
+
+    Each grid point is left out in turn, the surrogate refitted on the others and evaluated there: the
+    rms of these errors measures the interpolation error between grid points plus the noise of the
+    left-out estimate (pessimistic at the boundary, where leaving a point out means extrapolating).
+    ``ratio`` = rms / the half-width of the statistic's interval at the optimum (``ref``): well below 1, the
+    interval of the optimum is not spoiled by the surrogate; above 1, refine the grid (or add samples
+    when the estimates are noisy)."""
+    from scipy.interpolate import RBFInterpolator
+
+    out = {}
+    for key in ["objective", *(f"constraint_{j}" for j in range(len(prob.constraints)))]:
+        y = values[key]
+        ok = np.flatnonzero(np.isfinite(y))
+        errs = []
+        p = z.shape[1]
+        for i in ok:
+            rest = ok[ok != i]
+            kw = {"kernel": kernel, "smoothing": smoothing}
+            deg = degree
+            if deg == "auto":
+                deg = 2 if rest.size >= (p + 1) * (p + 2) // 2 + 1 else None
+            if deg is not None:
+                kw["degree"] = int(deg)
+            try:
+                errs.append(float(RBFInterpolator(z[rest], y[rest], **kw)(z[i:i + 1])[0] - y[i]))
+            except Exception:  # too few points left for the polynomial tail
+                continue
+        hw = float(ref.get(key, float("nan")))
+        rms = float(np.sqrt(np.mean(np.square(errs)))) if errs else float("nan")
+        out[key] = {"rms_error": rms, "max_abs_error": float(np.max(np.abs(errs))) if errs else float("nan"),
+                    "half_width_at_optimum": hw,
+                    "ratio": rms / hw if np.isfinite(hw) and hw > 0 else float("nan")}
+    return out
 
 
 def optimum_convergence(ds, problem: Problem | Mapping[str, Any] | None = None, *, n_steps: int = 4,
