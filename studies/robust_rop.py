@@ -215,7 +215,7 @@ def main(argv=None) -> None:
                       f"{c['label']}: {c['value']:.3g} [{c['interval'][0]:.3g}, {c['interval'][1]:.3g}]"
                       for c in r["constraints"]) + ".",
                   "* Surrogate check (leave-one-out rms error / half-width of the interval at the optimum): " + ", ".join(
-                      f"{opt['labels'].get(k, k)} {v['ratio']:.2f}" for k, v in r["surrogate"]["leave_one_out"].items()
+                      f"{opt['labels'].get(k, k)}: {v['ratio']:.2f}" for k, v in r["surrogate"]["leave_one_out"].items()
                       if v.get("ratio") is not None and np.isfinite(v["ratio"])) + " (above 1: a finer grid or more samples).",
                   "", f"![maps, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_maps.png)", "",
                   f"![half-widths, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_half_widths.png)", ""]
