@@ -216,7 +216,7 @@ def main(argv=None) -> None:
                       for c in r["constraints"]) + ".",
                   "* Surrogate check (leave-one-out rms error / half-width of the interval at the optimum): " + ", ".join(
                       f"{opt['labels'].get(k, k)}: {v['ratio']:.2f}" for k, v in r["surrogate"]["leave_one_out"].items()
-                      if v.get("ratio") is not None and np.isfinite(v["ratio"])) + " (above 1: a finer grid or more samples).",
+                      if v.get("ratio") is not None and np.isfinite(v["ratio"])) + " (above 0.5: the interpolation between grid points matters; a finer grid or more samples).",
                   "", f"![maps, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_maps.png)", "",
                   f"![half-widths, l = {l:g} m](figures/{tag}_l{str(l).replace('.', '')}_half_widths.png)", ""]
         if "convergence" in figs:

@@ -220,3 +220,24 @@ def test_the_stopping_rule_is_refused_for_a_design_study_and_replace_keeps_the_d
     t = s.replace(n_samples=45 * 3)
     assert t.hash == s.hash and t.design == s.design and t.n_design == 45 and t.problem == s.problem
     assert "9 x 5 grid = 45 points, 3 samples each" in t.summary()
+
+
+def test_a_quantile_objective_over_one_design_variable_finds_the_closed_form_optimum(tmp_path):
+    """max q_0.2[y](x1) at x2 = 0.4: y is normal with mean -(x1 - 0.8)^2 and variance 0.09 (1 + x1)^2 + 0.05^2, so
+    q_0.2 = mean + z_0.2 sd; the optimum is interior (x1* ~ 0.675) and the exceedance constraint is slack there."""
+    from scipy.optimize import minimize_scalar
+    from scipy.stats import norm
+
+    def q(x):
+        return mean_y(x, 0.4) + norm.ppf(0.2) * np.sqrt(0.09 * (1 + x) ** 2 + 0.05 ** 2)
+
+    x_star = minimize_scalar(lambda x: -q(x), bounds=(0, 1), method="bounded", options={"xatol": 1e-10}).x
+    assert p_z(x_star) < P_MAX
+    st = Study(name="oned", model=analytic, random={"a": chaospy.Normal(0, 1)}, qois=["y", "z", "w"],
+               design={"x1": (0.0, 1.0)}, design_grid=7, base={"x2": 0.4},
+               objective={"quantity": "y", "statistic": "quantile", "q": 0.2, "sense": "max"},
+               constraints=[CONSTRAINTS[0]], n_samples=7 * 60, seed=1)
+    ds = run(st, store=tmp_path / "oned.zarr", scheduler="synchronous")
+    r = optimise(ds, n_bootstrap=100)
+    assert r.feasible and r.x_interval[0, 0] <= x_star <= r.x_interval[0, 1], (x_star, r.x, r.x_interval)
+    assert r.value_interval[0] <= q(x_star) <= r.value_interval[1]

@@ -16,7 +16,11 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["optimisation_summary", "optimisation_figures", "optimisation_html", "described_rows"]
+__all__ = ["optimisation_summary", "optimisation_figures", "optimisation_html", "described_rows", "LOO_WARN"]
+
+#: the leave-one-out error of a surrogate, relative to the half-width at the optimum, above which the
+#: report warns that the interpolation between grid points may move the optimum by as much as the sampling
+LOO_WARN = 0.5
 
 
 def _e(x: Any) -> str:
@@ -78,9 +82,9 @@ def _verdict(o: Mapping[str, Any]) -> str:
     if not r["feasible"]:
         txt = "warning: no feasible design found (the least infeasible point is reported); " + txt
     loo = (r.get("surrogate") or {}).get("leave_one_out") or {}
-    rough = [o["labels"].get(k, k) for k, v in loo.items() if isinstance(v.get("ratio"), float) and v["ratio"] > 1]
+    rough = [o["labels"].get(k, k) for k, v in loo.items() if isinstance(v.get("ratio"), float) and v["ratio"] > LOO_WARN]
     if rough:
-        txt += (f"; note: the surrogate's leave-one-out error exceeds the half-width at the optimum for "
+        txt += (f"; note: the surrogate's leave-one-out error exceeds {LOO_WARN:g} x the half-width at the optimum for "
                 f"{', '.join(rough)} (interpolation error between grid points, or the noise of the estimates it "
                 "interpolates: a finer grid or more samples)")
     return txt
@@ -237,7 +241,7 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
             ["statistic", "rms error", "max |error|", "half-width at the optimum", "ratio"],
             [[_e(opt["labels"].get(k, k)), _num(v["rms_error"], 3), _num(v["max_abs_error"], 3),
               _num(v["half_width_at_optimum"], 3),
-              f"<span class='{'warn' if isinstance(v['ratio'], float) and v['ratio'] > 1 else ''}'>"
+              f"<span class='{'warn' if isinstance(v['ratio'], float) and v['ratio'] > LOO_WARN else ''}'>"
               f"{_num(v['ratio'], 3)}</span>"] for k, v in loo.items()]))
     out.append(_img(figs.get("maps"), "maps of the objective and constraints"))
     out.append(_img(figs.get("half_widths"), "interval half-widths of the grid estimates"))

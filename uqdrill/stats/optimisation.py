@@ -583,9 +583,9 @@ def _leave_one_out(z, values, ref: Mapping[str, float], prob: Problem, kernel, s
     Each grid point is left out in turn, the surrogate refitted on the others and evaluated there: the
     rms of these errors measures the interpolation error between grid points plus the noise of the
     left-out estimate (pessimistic at the boundary, where leaving a point out means extrapolating).
-    ``ratio`` = rms / the half-width of the statistic's interval at the optimum (``ref``): well below 1, the
-    interval of the optimum is not spoiled by the surrogate; above 1, refine the grid (or add samples
-    when the estimates are noisy)."""
+    ``ratio`` = rms / the half-width of the statistic's interval at the optimum (``ref``): well below 1 (the
+    report warns above 0.5), the interval of the optimum is not spoiled by the surrogate; otherwise refine
+    the grid (or add samples when the estimates are noisy)."""
     from scipy.interpolate import RBFInterpolator
 
     out = {}
