@@ -175,3 +175,20 @@ def test_damaged_design_columns_are_regenerated_on_resume(tmp_path, monkeypatch,
     after = _arrays(store)
     for k in ref:
         np.testing.assert_array_equal(after[k], ref[k], err_msg=k)
+
+
+def test_ctrl_c_then_resume_gives_the_uninterrupted_store(tmp_path, procs, monkeypatch):
+    f = _write(tmp_path, 12 * 30)
+    store = tmp_path / "c.zarr"
+    cmd = [PYTHON, "-m", "uqdrill", "run", str(f), "--store", str(store), "--scheduler", "synchronous",
+           "--no-progress", "--batch-size", "3"]
+    p = procs.start(cmd, cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0.02"})
+    wait_for(lambda: _ok(store) >= 30, timeout=120, what="30 finished rows")
+    procs.kill(p, signal.SIGINT, group=False)  # Ctrl-C to the driver
+    assert p.wait(timeout=60) == 130
+    assert 30 <= _ok(store) < 360
+    r = procs.start(cmd + ["--resume"], cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0"})
+    assert r.wait(timeout=120) == 0, r.stderr.read().decode()
+    monkeypatch.setenv("UQDRILL_TEST_SLEEP", "0")
+    assert _run([f, "--store", tmp_path / "ref.zarr"]) == 0
+    _assert_same(store, tmp_path / "ref.zarr")
