@@ -19,8 +19,9 @@ the whole study again with the bit-torque length l = 0.1 m (the paper's implicit
 bit-radius scale) to show how the map and the optimum depend on it.
 
 Size (full): 20 design points x 96 samples = 1920 realisations per length, 40 elements over 3 s
-(quantities over [1.5, 3] s), ~1.5 s per realisation: about 25 min per length, about an hour for
-both on 2 cores. `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
+(quantities over [1.5, 3] s), 0.7-2.7 s per realisation in single runs at the corners of the design
+space: an estimated 20-40 min per length, about an hour for both on 2 cores (not measured: the docs
+run is the reduced one, whose realisations took 1.3 s on 2 loaded cores against 0.5-0.9 s alone). `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
 over 2 s (quantities over [1, 2] s), in stores of their own (`robust_rop_reduced*`).
 """
 
@@ -153,13 +154,15 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     root = Path(__file__).resolve().parents[1]
     studies = _studies(args.reduced)
-    seconds, started = {}, {}
+    seconds, started, wall = {}, {}, {}
     for l, s in studies.items():
         path = root / "results" / f"{s.name}.zarr"
         if not args.no_run:
             run(s, store=path, workers=args.workers, resume=path.exists(), progress="log", echo=print)
         build_report(path, n_resamples=199)
-        runs = json.loads(open_store(path).attrs.get("runs", "[]"))
+        ds_ = open_store(path)
+        runs = json.loads(ds_.attrs.get("runs", "[]"))
+        wall[l] = float(np.nanmean(np.asarray(ds_.wall_time.values, dtype=float)))
         seconds[l] = sum(r.get("seconds") or 0 for r in runs)
         started[l] = runs[0]["started"] if runs else "?"
     try:
@@ -187,6 +190,7 @@ def main(argv=None) -> None:
         + f"; {sim['n_elements']} elements over {sim['t_end']:g} s, quantities over [{sim['transient']:g}, "
         f"{sim['t_end']:g}] s. Driver time (the stores' run records): "
         + ", ".join(f"{seconds[l] / 60:.1f} min (l = {l:g} m)" for l in seconds)
+        + "; mean model time per realisation " + ", ".join(f"{wall[l]:.2f} s (l = {l:g} m)" for l in wall)
         + ". With so few samples the intervals below are wide: they are the honest Monte Carlo uncertainty of this "
         "run, not of the method.",
     ]
