@@ -13,8 +13,6 @@ is x1* = 1 - 0.2 z_0.9, x2* = 0.4, E[y]* = -(x1* - 0.8)^2.
 
 from __future__ import annotations
 
-import math
-
 from scipy.stats import norm
 
 SIGMA_Z = 0.2
@@ -39,11 +37,6 @@ def p_z(x1):
     return 1.0 - norm.cdf((1.0 - x1) / SIGMA_Z)
 
 
-def independent(v):
-    """The same model called with explicit independent randomness (the CRN comparison)."""
-    return analytic(v, v["_rng"])
-
-
 def stop_after(v, rng):
     """analytic, slowed down (for the kill tests: UQDRILL_TEST_SLEEP seconds per row)."""
     import os
@@ -52,5 +45,3 @@ def stop_after(v, rng):
     time.sleep(float(os.environ.get("UQDRILL_TEST_SLEEP", "0")))
     return analytic(v, rng)
 
-
-_ = math

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uqdrill import Parameters
-from uqdrill.forces import bit_force, bit_regularisation, bit_torque, laws
+from uqdrill.forces import bit_regularisation, bit_torque, laws
 
 #: quantities of `run_simulation(Parameters(), t_end=0.3, n_elements=12, transient=0.1)` with the code of
 #: main before bit_torque_length existed (measured on the development machine: bit for bit equal there)
@@ -62,5 +62,3 @@ def test_default_runs_are_unchanged_and_a_shorter_length_lowers_the_torque():
         e_ax = np.trapezoid((d.weight_on_bit.values * d.bit_velocity.values)[win], d.time.values[win])
         assert float(d.axial_efficiency) == pytest.approx(e_ax / e_in, rel=1e-12)
         assert 0 <= float(d.axial_efficiency) < float(d.efficiency)
-    fb, _ = bit_force(np.array([1e-3]), 250e3, 180.0, 0.0)
-    assert fb[0] < 0

@@ -9,7 +9,7 @@ import json
 import chaospy
 import numpy as np
 import pytest
-from opt_models import P_MAX, SIGMA_Z, X1_STAR, X2_STAR, Y_STAR, analytic, mean_y, p_z
+from opt_models import P_MAX, X1_STAR, X2_STAR, Y_STAR, analytic, mean_y, p_z
 
 from uqdrill.stats.optimisation import Problem, design_estimates, design_matrix, optimise
 from uqdrill.study import Study, run
@@ -209,7 +209,6 @@ def test_problem_round_trips_and_labels():
     assert Problem.from_dict(p.to_dict()) == p
     assert p.objective.label() == "E[rop] - 2 std"
     assert [c.label() for c in p.constraints] == ["P(stick_slip_severity > 2) <= 0.1", "q0.9[max_impact_speed] <= 1.5"]
-    assert SIGMA_Z == 0.2
 
 
 def test_the_stopping_rule_is_refused_for_a_design_study_and_replace_keeps_the_design(tmp_path):

@@ -45,7 +45,8 @@ def optimisation_summary(ds, *, level: float = 0.95, n_bootstrap: int = 200, con
     if info is None:
         return None
     out: dict[str, Any] = {"variables": info["names"], "bounds": info["bounds"].tolist(), "shape": info["shape"],
-                           "n_points": info["n_points"], "units": {k: ds[k].attrs.get("units", "") for k in info["names"]}}
+                           "n_points": info["n_points"],
+                           "units": {k: ds[k].attrs.get("units", "") for k in info["names"]}}
     try:
         r = optimise(ds, level=level, n_bootstrap=n_bootstrap, seed=seed)
     except ValueError as exc:
@@ -82,7 +83,8 @@ def _verdict(o: Mapping[str, Any]) -> str:
     if not r["feasible"]:
         txt = "warning: no feasible design found (the least infeasible point is reported); " + txt
     loo = (r.get("surrogate") or {}).get("leave_one_out") or {}
-    rough = [o["labels"].get(k, k) for k, v in loo.items() if isinstance(v.get("ratio"), float) and v["ratio"] > LOO_WARN]
+    rough = [o["labels"].get(k, k) for k, v in loo.items()
+             if isinstance(v.get("ratio"), float) and v["ratio"] > LOO_WARN]
     if rough:
         txt += (f"; note: the surrogate's leave-one-out error exceeds {LOO_WARN:g} x the half-width at the optimum for "
                 f"{', '.join(rough)} (interpolation error between grid points, or the noise of the estimates it "

@@ -87,7 +87,8 @@ class Statistic:
         allowed = {"quantity", "statistic", *defaults, *extra}
         unknown = sorted(set(map(str, spec)) - allowed)
         if unknown:
-            raise _fail(where, f"unknown key(s) {unknown} for statistic {name!r}; allowed: {', '.join(sorted(allowed))}")
+            raise _fail(where, f"unknown key(s) {unknown} for statistic {name!r}; "
+                        f"allowed: {', '.join(sorted(allowed))}")
         params = {}
         for k, dv in defaults.items():
             v = spec.get(k, dv)
@@ -392,7 +393,8 @@ class OptimumResult:
                 hw = est[f"{key}_half_width"].values
                 ok = np.isfinite(hw)
                 if ok.sum() >= p + 1:
-                    out[f"{key}_half_width"] = RBFInterpolator(z[ok], hw[ok], kernel="linear").__call__(mesh).reshape(shape)
+                    rbf = RBFInterpolator(z[ok], hw[ok], kernel="linear")
+                    out[f"{key}_half_width"] = rbf(mesh).reshape(shape)
         return out
 
     def as_dict(self) -> dict[str, Any]:
@@ -483,7 +485,8 @@ def _grid_best(values: dict[str, np.ndarray], prob: Problem, k: int = 3) -> tupl
 
 
 def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: float = 0.95, n_bootstrap: int = 200,
-             seed: int = 0, kernel: str = "thin_plate_spline", smoothing: float = 0.0, degree: int | str | None = "auto",
+             seed: int = 0, kernel: str = "thin_plate_spline", smoothing: float = 0.0,
+             degree: int | str | None = "auto",
              n_samples: int | None = None, n_starts: int = 3) -> OptimumResult:
     """Solve the design problem of a design store (or ``problem``): grid map, surrogate refinement,
     CRN-bootstrap interval of the optimum and its active constraints (module docstring).
@@ -567,7 +570,8 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         problem=prob, names=list(info["names"]), x=x, value=float(v[0]), constraints=[float(c) for c in v[1:]],
         feasible=bool(ok), grid_index=gi, grid_x=points[gi] if gi >= 0 else np.full(p, np.nan),
         grid_value=float(values["objective"][gi]) if gi >= 0 else math.nan, x_interval=x_int,
-        value_interval=(float(v_int[0]), float(v_int[1])), constraint_intervals=[(float(a_), float(b_)) for a_, b_ in c_int],
+        value_interval=(float(v_int[0]), float(v_int[1])),
+        constraint_intervals=[(float(a_), float(b_)) for a_, b_ in c_int],
         active=active, binding=binding, level=level, n_bootstrap=len(boot_x), n_bootstrap_feasible=n_feas,
         n_samples=n, boot_x=bx, boot_value=bv, estimates=est, bounds=bounds, _surrogates=sur0,
         surrogate={"method": "scipy.interpolate.RBFInterpolator", "kernel": kernel, "smoothing": smoothing,
