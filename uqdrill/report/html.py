@@ -133,7 +133,7 @@ def _study_section(s: Mapping[str, Any]) -> str:
     study = s.get("study") or {}
     rows = []
     for key in ("name", "model", "rule", "sensitivity", "n_samples", "seed", "qois", "series", "random", "base",
-                "simulation", "settings"):
+                "simulation", "settings", "design", "design_grid", "objective", "constraints"):
         if key in study and study[key] not in (None, {}, []):
             val = study[key]
             if key == "series" and isinstance(val, dict):
