@@ -116,7 +116,8 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
     keys = ["objective", *(f"constraint_{j}" for j in range(len(r.problem.constraints)))]
     from .units import display_units
 
-    surf = r.surface(61 if len(names) == 2 else 201)
+    # maps for one or two design variables; with more, only the convergence figure (the tables hold the rest)
+    surf = r.surface(61 if len(names) == 2 else 201) if len(names) <= 2 else {"axes": []}
     conv_u = [(display_units(k, opt["units"].get(k, "")) or [(opt["units"].get(k, ""), 1.0)])[0] for k in names]
     fac = np.array([f for _, f in conv_u])
     unit = [u for u, _ in conv_u]
