@@ -182,7 +182,10 @@ def test_ctrl_c_then_resume_gives_the_uninterrupted_store(tmp_path, procs, monke
     store = tmp_path / "c.zarr"
     cmd = [PYTHON, "-m", "uqdrill", "run", str(f), "--store", str(store), "--scheduler", "synchronous",
            "--no-progress", "--batch-size", "3"]
-    p = procs.start(cmd, cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0.02"})
+    # SIGINT at its default (KeyboardInterrupt): a suite started in the background by a non-interactive
+    # shell inherits SIGINT ignored, and so would the driver; 0.05 s per row so that Ctrl-C lands mid-run
+    p = procs.start(cmd, cwd=str(tmp_path), env={"UQDRILL_TEST_SLEEP": "0.05"},
+                    preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wait_for(lambda: _ok(store) >= 30, timeout=120, what="30 finished rows")
     procs.kill(p, signal.SIGINT, group=False)  # Ctrl-C to the driver
     assert p.wait(timeout=60) == 130
