@@ -181,7 +181,7 @@ def main(argv=None) -> None:
         f"Run of `python studies/robust_rop.py{' --reduced' if args.reduced else ''}` (stores started "
         + ", ".join(f"{started[l]} (l = {l:g} m)" for l in started)
         + f"; this section written at commit {commit}, {time.strftime('%Y-%m-%d')}), {machine()}, {args.workers} worker "
-        "processes at nice 10 on a machine shared with other jobs.",
+        "processes on a machine shared with other jobs (wall times are upper bounds).",
         "",
         ("**Reduced size, not the shipped one**: " if args.reduced else "") +
         f"{' x '.join(map(str, lay.shape))} design grid over (Omega, V0), "
@@ -191,8 +191,8 @@ def main(argv=None) -> None:
         f"{sim['t_end']:g}] s. Driver time (the stores' run records): "
         + ", ".join(f"{seconds[l] / 60:.1f} min (l = {l:g} m)" for l in seconds)
         + "; mean model time per realisation " + ", ".join(f"{wall[l]:.2f} s (l = {l:g} m)" for l in wall)
-        + ". With so few samples the intervals below are wide: they are the honest Monte Carlo uncertainty of this "
-        "run, not of the method.",
+        + (". With so few samples the intervals below are wide: they are the honest Monte Carlo uncertainty of this "
+           "run, not of the method." if args.reduced else "."),
     ]
     eff_rows = []
     for l, s in studies.items():
