@@ -54,6 +54,16 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def ok_count(store) -> int:
+    """Realisations recorded ok in a study store so far (0 while it does not exist yet)."""
+    import zarr
+
+    try:
+        return int((zarr.open_group(store, mode="r")["status"][:] == 1).sum())
+    except Exception:
+        return 0
+
+
 def wait_for(cond, timeout: float, interval: float = 0.05, what: str = "condition"):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:

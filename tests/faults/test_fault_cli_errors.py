@@ -11,6 +11,7 @@ import threading
 import pytest
 import zarr
 from fault_helpers import make_client, wait_for, write_file
+from processes import ok_count
 
 from uqdrill.cli import main
 
@@ -79,12 +80,7 @@ def test_a_scheduler_that_dies_is_one_error_line_and_the_results_are_kept(tmp_pa
         address = c.scheduler.address
 
         def kill_scheduler():
-            def some_done():
-                try:
-                    return (zarr.open_group(store, mode="r")["status"][:] == 1).sum() >= 10
-                except Exception:
-                    return False
-            wait_for(some_done, timeout=60, what="10 results")
+            wait_for(lambda: ok_count(store) >= 10, timeout=60, what="10 results")
             c.cluster.close(timeout=5)
 
         threading.Thread(target=kill_scheduler, daemon=True).start()

@@ -13,6 +13,7 @@ import fault_models as fm
 import numpy as np
 import pytest
 from fault_helpers import make_client
+from processes import ok_count
 
 from uqdrill.study import Study, run
 from uqdrill.study.driver import WatchdogStop
@@ -67,13 +68,8 @@ def test_no_live_workers_stops_the_run_after_the_watchdog_time(tmp_path, monkeyp
     lines: list[str] = []
     with make_client(2) as c:
         def retire():
-            def ok_count():
-                try:
-                    return (zarr.open_group(store, mode="r")["status"][:] == 1).sum()
-                except Exception:
-                    return 0
             t0 = time.monotonic()
-            while ok_count() < 10 and time.monotonic() - t0 < 60:
+            while ok_count(store) < 10 and time.monotonic() - t0 < 60:
                 time.sleep(0.05)
             c.cluster.scale(0)  # every worker and its nanny gone, none comes back
 

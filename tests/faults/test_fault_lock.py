@@ -16,6 +16,7 @@ import fault_models as fm
 import pytest
 import zarr
 from fault_helpers import PYTHON, wait_for, write_file
+from processes import ok_count
 
 from uqdrill.cli import main
 from uqdrill.store import lock as lockmod
@@ -35,11 +36,7 @@ SLOW_STUDY = textwrap.dedent("""
 """)
 
 
-def _ok(store) -> int:
-    try:
-        return int((zarr.open_group(store, mode="r")["status"][:] == 1).sum())
-    except Exception:
-        return 0
+_ok = ok_count
 
 
 def test_a_second_driver_on_a_locked_store_exits_2_naming_the_owner(tmp_path, procs, capsys):

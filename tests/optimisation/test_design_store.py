@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import zarr
-from processes import wait_for
+from processes import ok_count, wait_for
 
 from uqdrill.cli import main
 
@@ -66,11 +66,7 @@ def _run(args):
     return main(["run", *map(str, args), "--scheduler", "synchronous", "--no-progress"])
 
 
-def _ok(store):
-    try:
-        return int((zarr.open_group(store, mode="r")["status"][:] == 1).sum())
-    except Exception:
-        return 0
+_ok = ok_count
 
 
 def test_extension_with_n_samples_equals_the_store_created_at_that_size(tmp_path, monkeypatch):

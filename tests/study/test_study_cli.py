@@ -13,6 +13,7 @@ import pytest
 import xarray as xr
 import zarr
 from conftest import PYTHON, REPO, wait_for, write_study
+from processes import ok_count
 
 from uqdrill.cli import main
 from uqdrill.study import load_study, run
@@ -116,11 +117,7 @@ SLOW = HEADER + textwrap.dedent("""
 """)
 
 
-def _ok_count(store) -> int:
-    try:
-        return int((zarr.open_group(store, mode="r")["status"][:] == 1).sum())
-    except Exception:
-        return 0
+_ok_count = ok_count
 
 
 def _assert_same_as_uninterrupted(store, study_file, tmp_path, monkeypatch):

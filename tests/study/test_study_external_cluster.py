@@ -10,6 +10,7 @@ import threading
 import numpy as np
 import zarr
 from conftest import PYTHON, free_port, wait_for, write_study
+from processes import ok_count
 
 from uqdrill.study import load_study, run
 
@@ -56,12 +57,7 @@ def test_study_against_a_scheduler_address_survives_a_killed_worker(tmp_path, pr
     killed = threading.Event()
 
     def killer():
-        def some_done():
-            try:
-                return (zarr.open_group(store, mode="r")["status"][:] == 1).sum() >= 20
-            except Exception:
-                return False
-        wait_for(some_done, timeout=60, what="20 results")
+        wait_for(lambda: ok_count(store) >= 20, timeout=60, what="20 results")
         procs.kill(workers[0], signal.SIGKILL)
         killed.set()
 
@@ -99,12 +95,7 @@ def test_lost_scheduler_stops_the_run_keeping_finished_results(tmp_path, procs, 
     store = tmp_path / "lost.zarr"
 
     def killer():
-        def some_done():
-            try:
-                return (zarr.open_group(store, mode="r")["status"][:] == 1).sum() >= 10
-            except Exception:
-                return False
-        wait_for(some_done, timeout=60, what="10 results")
+        wait_for(lambda: ok_count(store) >= 10, timeout=60, what="10 results")
         procs.kill(sched, signal.SIGKILL)
 
     t = threading.Thread(target=killer, daemon=True)
