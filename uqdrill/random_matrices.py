@@ -36,6 +36,8 @@ __all__ = [
     "check_dispersion",
     "sample_germ",
     "factor",
+    "numerical_rank",
+    "FACTOR_RTOL",
     "random_matrix",
     "wishart_parameters",
     "germ_moments",
@@ -104,35 +106,74 @@ def sample_germ(n: int, delta: float, rng: np.random.Generator, size: int | None
     return G[0] if size is None else G
 
 
-def factor(A: np.ndarray, name: str = "matrix", rtol: float = 1e-10) -> np.ndarray:
-    """[L_A] (r, n) with [A] = [L_A]^T [L_A] for a symmetric positive-(semi)definite [A].
+#: Default relative tolerance of `factor`: an eigenvalue at or below ``rtol`` times the largest
+#: is a zero of the matrix (its null space, e.g. a rigid-body mode of a stiffness).
+FACTOR_RTOL = 1e-10
+#: Eigenvalues within this factor of the tolerance (``rtol / AMBIGUITY`` .. ``rtol * AMBIGUITY``
+#: times the largest) make the rank ambiguous: `factor` refuses such a matrix rather than let
+#: rounding decide its rank.
+FACTOR_AMBIGUITY = 10.0
 
-    Positive-definite: the upper Cholesky factor (r = n). Semi-definite (a rank below n, e.g.
-    a stiffness matrix with rigid-body modes): Lambda_e^(1/2) V_e^T from the eigenvectors of the
-    eigenvalues above ``rtol`` times the largest (r = rank), so the random matrix keeps the
-    null space of [A] (rigid-body modes stay without stiffness). ValueError for a matrix that
-    is not symmetric or has a negative eigenvalue.
+
+def numerical_rank(A: np.ndarray, name: str = "matrix", rtol: float = FACTOR_RTOL) -> tuple[int, np.ndarray, np.ndarray]:
+    """(rank, eigenvalues, eigenvectors) of a symmetric positive-(semi)definite [A], the rank decided
+    from the eigenvalues: those above ``rtol`` times the largest count.
+
+    The decision never depends on rounding: an eigenvalue within a factor `FACTOR_AMBIGUITY`
+    of the threshold is refused (ValueError naming the matrix, the eigenvalue and the
+    tolerance), so every eigenvalue counted as zero is at least ten times below the threshold
+    and every one counted as positive ten times above it, far beyond the rounding of an
+    eigensolver (about n eps times the largest eigenvalue, 1e-14 for n = 57). ValueError for a
+    matrix that is not square, finite and symmetric, or that has an eigenvalue below
+    ``-rtol * FACTOR_AMBIGUITY`` times the largest (not semi-definite); eigenvalues of either
+    sign within the tolerance band are the rounding of zeros.
     """
     import scipy.linalg as sl
 
     A = np.asarray(A, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] == 0:
         raise ValueError(f"{name} must be a non-empty square matrix, got shape {A.shape}")
+    if not (isinstance(rtol, (int, float)) and 0.0 < rtol < 1e-2):
+        raise ValueError(f"rtol = {rtol!r} must be a number in (0, 0.01)")
     scale = float(np.abs(A).max())
     if not np.isfinite(scale) or scale == 0.0:
         raise ValueError(f"{name} must be finite and non-zero")
     if np.abs(A - A.T).max() > 1e-10 * scale:
         raise ValueError(f"{name} is not symmetric (largest asymmetry {np.abs(A - A.T).max():.3g})")
-    A = 0.5 * (A + A.T)
-    try:
-        return sl.cholesky(A, lower=False)
-    except sl.LinAlgError:
-        pass
-    lam, V = sl.eigh(A)
+    lam, V = sl.eigh(0.5 * (A + A.T))
     top = float(lam.max())
-    if lam.min() < -rtol * top:
+    if top <= 0.0 or lam.min() <= -rtol * FACTOR_AMBIGUITY * top:
         raise ValueError(f"{name} is not positive semi-definite (eigenvalue {lam.min():.6g}, largest {top:.6g})")
-    keep = lam > rtol * top
+    ratio = lam / top
+    grey = (np.abs(ratio) > rtol / FACTOR_AMBIGUITY) & (np.abs(ratio) < rtol * FACTOR_AMBIGUITY)
+    if grey.any():
+        raise ValueError(f"the rank of {name} is ambiguous: eigenvalue {lam[grey][0]:.6g} is "
+                         f"{ratio[grey][0]:.3g} times the largest, within a factor {FACTOR_AMBIGUITY:g} of the "
+                         f"tolerance rtol = {rtol:g} that separates zero eigenvalues from positive ones; "
+                         "pass an rtol that the spectrum clears")
+    return int(np.count_nonzero(ratio > rtol)), lam, V
+
+
+def factor(A: np.ndarray, name: str = "matrix", rtol: float = FACTOR_RTOL) -> np.ndarray:
+    """[L_A] (r, n) with [A] = [L_A]^T [L_A] for a symmetric positive-(semi)definite [A].
+
+    The rank r is decided first, from the eigenvalues (`numerical_rank`: those above ``rtol``
+    times the largest, with an ambiguous spectrum refused), never by whether a Cholesky
+    factorisation happens to succeed on this machine's rounding. Full rank (r = n): the upper
+    Cholesky factor. Rank below n (e.g. a stiffness matrix with rigid-body modes):
+    Lambda_e^(1/2) V_e^T from the eigenvectors of the r positive eigenvalues, so the random
+    matrix keeps the null space of [A] (rigid-body modes stay without stiffness).
+    """
+    import scipy.linalg as sl
+
+    r, lam, V = numerical_rank(A, name, rtol)
+    A = np.asarray(A, dtype=float)
+    if r == A.shape[0]:
+        try:
+            return sl.cholesky(0.5 * (A + A.T), lower=False)
+        except sl.LinAlgError:  # positive-definite by its spectrum but too ill-conditioned for Cholesky
+            pass
+    keep = lam / float(lam.max()) > rtol
     return np.sqrt(lam[keep])[:, None] * V[:, keep].T
 
 

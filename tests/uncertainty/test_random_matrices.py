@@ -20,6 +20,7 @@ from uqdrill.random_matrices import (
     factor,
     germ_moments,
     measured_dispersion,
+    numerical_rank,
     random_matrix,
     sample_germ,
     wishart_parameters,
@@ -140,3 +141,44 @@ def test_semi_definite_matrix_keeps_its_null_space():
         assert np.linalg.eigvalsh(K)[2:].min() > 0
     with pytest.raises(ValueError, match="not positive semi-definite"):
         factor(-A)
+
+
+@pytest.mark.parametrize("jitter", [0.0, 1e-15, 1e-13])
+def test_rank_of_random_semi_definite_matrices_is_decided_by_the_spectrum_not_by_rounding(jitter):
+    """Property: 300 random semi-definite matrices (sizes 5-14, 1-3 zero eigenvalues, the zeros
+    computed as they round or pushed to +-jitter times the largest on purpose, as on another
+    CPU): the factor always has the rank n - k, reproduces [A] and annihilates its null space.
+    (Trying Cholesky first gave rank n on 71 of 300 on an AMD EPYC: the zeros rounded positive.)"""
+    rng = np.random.default_rng(22)
+    for _ in range(300):
+        n = int(rng.integers(5, 15))
+        k = int(rng.integers(1, 4))
+        lam = np.concatenate([np.zeros(k), 10.0 ** rng.uniform(-3, 3, n - k)])
+        lam[k] = 1e3
+        lam[:k] = jitter * 1e3 * rng.choice([-1.0, 1.0], size=k)
+        V = np.linalg.qr(rng.standard_normal((n, n)))[0]
+        A = (V * lam) @ V.T
+        A = 0.5 * (A + A.T)
+        rank, _, _ = numerical_rank(A)
+        L = factor(A)
+        assert rank == n - k and L.shape == (n - k, n), (n, k)
+        np.testing.assert_allclose(L.T @ L, A, atol=1e-9 * 1e3)
+        np.testing.assert_allclose(L @ V[:, :k], 0.0, atol=1e-9 * np.sqrt(1e3))
+
+
+def test_positive_definite_matrix_keeps_its_cholesky_factor_and_full_rank():
+    rng = np.random.default_rng(5)
+    B = rng.standard_normal((7, 7))
+    A = B @ B.T + 0.1 * np.eye(7)
+    L = factor(A)
+    assert L.shape == (7, 7) and np.allclose(np.triu(L), L)
+    np.testing.assert_allclose(L.T @ L, A, rtol=1e-12, atol=1e-12)
+
+
+def test_an_eigenvalue_near_the_rank_tolerance_is_refused_not_guessed():
+    V = np.linalg.qr(np.random.default_rng(1).standard_normal((5, 5)))[0]
+    A = (V * np.array([3e-10, 1.0, 2.0, 3.0, 4.0])) @ V.T  # 7.5e-11 of the largest: rtol 1e-10 +- a decade
+    with pytest.raises(ValueError, match=r"rank of stiffness is ambiguous.*rtol = 1e-10"):
+        factor(A, "stiffness")
+    assert factor(A, "stiffness", rtol=1e-6).shape == (4, 5)  # a tolerance the spectrum clears
+    assert factor(A, "stiffness", rtol=1e-13).shape == (5, 5)
