@@ -9,7 +9,11 @@ from uqdrill import Parameters
 from uqdrill.forces import bit_regularisation, bit_torque, laws
 
 #: quantities of `run_simulation(Parameters(), t_end=0.3, n_elements=12, transient=0.1)` with the code of
-#: main before bit_torque_length existed (measured on the development machine: bit for bit equal there)
+#: main before bit_torque_length existed, recorded on an Intel Xeon (OpenBLAS SkylakeX). Another CPU or
+#: library set rounds differently (an AMD EPYC gives rop -0.00044993272661351637, 1.5e-13 apart), so these
+#: constants are compared at `ACROSS_MACHINES`, far above rounding over 0.3 s and far below any change of
+#: the physics; the bit-for-bit claim is made within this environment (two runs compared to each other).
+ACROSS_MACHINES = 1e-7
 BEFORE = {"rop": -0.0004499327266141707, "efficiency": 1.1123605633868625,
           "mean_torque_on_bit": 499.0531861643434, "stick_slip_severity": 0.91219717068282, "n_shocks": 33.0}
 
@@ -46,7 +50,10 @@ def test_default_runs_are_unchanged_and_a_shorter_length_lowers_the_torque():
 
     ds = run_simulation(Parameters(), t_end=0.3, n_elements=12, transient=0.1).to_dataset()
     for k, v in BEFORE.items():
-        assert float(ds[k]) == pytest.approx(v, rel=1e-12, abs=0), k
+        if k == "n_shocks":  # a count: a shock at its detection threshold may round either way elsewhere
+            assert abs(float(ds[k]) - v) <= 1, k
+        else:
+            assert float(ds[k]) == pytest.approx(v, rel=ACROSS_MACHINES, abs=0), k
     same = run_simulation(Parameters(bit_torque_length=1.0), t_end=0.3, n_elements=12, transient=0.1).to_dataset()
     np.testing.assert_array_equal(same.torque_on_bit.values, ds.torque_on_bit.values)
     short = run_simulation(Parameters(bit_torque_length=0.1), t_end=0.3, n_elements=12, transient=0.1).to_dataset()

@@ -44,7 +44,7 @@ def test_store_follows_the_documented_layout(tmp_path):
     assert ds.realization.dtype == np.int64 and list(ds.realization.values) == list(range(40))
     roles = {k: ds[k].attrs["role"] for k in ds.data_vars}
     assert roles == {"a": "input", "b": "input", "y": "qoi", "curve": "series", "status": "meta", "error": "meta", "warning": "meta",
-                     "wall_time": "meta", "worker": "meta", "attempts": "meta", "replicate": "meta",
+                     "wall_time": "meta", "worker": "meta", "environment": "meta", "attempts": "meta", "replicate": "meta",
                      "sample_block": "meta", "finished_at": "meta"}
     assert ds.status.dtype == np.int8 and ds.status.attrs["flag_meanings"] == "pending ok failed"
     assert ds.attempts.dtype == np.int16 and ds.replicate.dtype == np.int32

@@ -138,6 +138,7 @@ def summarize(
         "errors": _errors(full),
         "warnings": _warnings(full),
         "runs": reader.run_records(ds),
+        "machines": reader.machines(full),
         "stopping": reader.stopping_checks(ds),
         "level": level,
         "target_rel_error": target_rel_error,

@@ -214,6 +214,13 @@ def _accounting_section(s: Mapping[str, Any]) -> str:
             ["started", "scheduler", "workers", "outcome", "seconds"],
             [[_e(r.get("started", "")), _e(r.get("scheduler", "")), _fmt(r.get("workers")), _e(r.get("outcome", "")),
               _fmt(r.get("seconds"))] for r in runs], left=2)
+    mach = s.get("machines") or {}
+    if mach.get("mixed"):
+        out += f"<p class='warn'>{_e(mach['mixed'])}:</p><ul>" + "".join(
+            f"<li><code>{_e(line)}</code></li>" for line in mach.get("lines", [])) + "</ul>"
+    elif mach.get("lines"):
+        out += f"<p class='meta'>Computed on one kind of machine and library set: <code>{_e(mach['lines'][0])}</code>" \
+               " (rows are reproducible bit for bit there; on another kind, statistically).</p>"
     stops = s.get("stopping") or []
     if stops:
         out += ("<p>Sequential stopping checks (store attribute <code>stopping</code>). Stopping when an "

@@ -38,6 +38,7 @@ __all__ = [
     "sampling_info",
     "provenance",
     "run_records",
+    "machines",
     "stopping_checks",
     "failure_messages",
     "warning_messages",
@@ -277,6 +278,21 @@ def provenance(ds: xr.Dataset) -> dict[str, Any]:
     """Who made the store: package version, study hash, root seed."""
     return {"version": ds.attrs.get(Attr.VERSION, ""), "study_hash": ds.attrs.get(Attr.STUDY_HASH, ""),
             "seed": ds.attrs.get(Attr.SEED)}
+
+
+def machines(ds: xr.Dataset) -> dict[str, Any]:
+    """Which kinds of machine and library set computed the ok rows (`uqdrill.store.provenance`):
+    ``counts`` {kind: ok rows}, ``lines`` (one description per kind) and ``mixed`` (the warning
+    when more than one kind computed rows, else None). Stores older than the record: empty."""
+    from . import provenance as prov
+
+    if "environment" not in ds.variables:
+        return {"counts": {}, "lines": [], "mixed": None}
+    counts = prov.count_kinds(np.asarray(ds["environment"].values)[np.asarray(ds["status"].values) == Status.OK])
+    described = json_attr(ds.attrs, Attr.ENVIRONMENTS, {}) or {}
+    described = described if isinstance(described, dict) else {}
+    return {"counts": counts, "lines": prov.describe_kinds({a: described[a] for a in counts if a in described}),
+            "mixed": prov.mixed_message(counts)}
 
 
 def _json_list(ds: xr.Dataset, key: str) -> list:

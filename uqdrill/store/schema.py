@@ -145,6 +145,10 @@ META: tuple[MetaVariable, ...] = (
         "role": Role.META.value, "units": "s", "long_name": "seconds spent in the model call"}),
     MetaVariable("worker", "str", "", {
         "role": Role.META.value, "long_name": "address of the worker that ran the realisation"}),
+    MetaVariable("environment", "str", "", {
+        "role": Role.META.value,
+        "long_name": "kind of machine and library set that computed the realisation: a key of attr "
+                     "environments (uqdrill.store.provenance); empty for a failure recorded by the driver"}),
     MetaVariable("attempts", "int16", 0, {
         "role": Role.META.value, "long_name": "times the realisation was submitted"}),
     MetaVariable("replicate", "int32", "sample", {
@@ -223,6 +227,8 @@ class Attr:
     SALTELLI = "saltelli"  # JSON (saltelli stores only): base rule, second order, tuple size, matrix names
     DESIGN = "design"  # JSON (stores with design variables only): variables, bounds, grid, objective, constraints
     MODEL_UNCERTAINTY = "model_uncertainty"  # JSON: dispersions of the random reduced matrices (absent: none)
+    #: JSON: {kind: {cpu, blas, versions, hosts}} of every machine and library set that computed rows
+    ENVIRONMENTS = "environments"
 
 
 def json_attr(attrs: Mapping[str, Any], key: str, default: Any = None) -> Any:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from . import provenance
 from .lock import describe_lock, is_stale, read_lock
 from .schema import Attr, Status
 from .writer import Store
@@ -57,6 +58,10 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
         for m in _read_tolerant(store, "error", "", damaged)[st == Status.FAILED]:
             first = str(m).splitlines()[0] if str(m) else "(no message)"
             errors[first] = errors.get(first, 0) + 1
+    env_counts: dict[str, int] = {}
+    if "environment" in store._present:
+        env = _read_tolerant(store, "environment", "", damaged)
+        env_counts = provenance.count_kinds(env[st == Status.OK])
     a = store.attrs
     if store.transaction:
         txn = store.transaction
@@ -96,6 +101,10 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
         **({"verify": verify_report} if verify_report is not None else {}),
         "saltelli": store.json_attr(Attr.SALTELLI, None),
         "design": _design_brief(store.json_attr(Attr.DESIGN, None)),
+        "environments": env_counts,
+        "environment_lines": provenance.describe_kinds(
+            {k: v for k, v in (store.json_attr(Attr.ENVIRONMENTS, {}) or {}).items() if k in env_counts}),
+        "mixed_machines": provenance.mixed_message(env_counts),
     }
 
 
@@ -174,6 +183,10 @@ def format_status(st: dict[str, Any]) -> str:
                                                      if lock.get("stale") else ""))
     if lock.get("transaction"):
         lines.append(f"note     {lock['transaction']}")
+    for line in st.get("environment_lines") or []:
+        lines.append(f"machine  {line}")
+    if st.get("mixed_machines"):
+        lines.append(f"warning  {st['mixed_machines']}")
     rate = st["rate"]
     lines.append(f"rate     {rate:.3g} realisations/s (last run)" if rate else "rate     -")
     if st["running"] and c["pending"]:

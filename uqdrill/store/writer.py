@@ -57,9 +57,9 @@ _TARGET_CHUNK_BYTES = 2 * 2**20
 MAX_ERROR_CHARS = 4000
 #: written for every result, in this order after the quantities and series: status last, so a
 #: chunk whose status says ok has its values written before it
-_RESULT_META = ("error", "warning", "wall_time", "worker", "attempts", "finished_at", "status")
-#: meta variables a store of format 1 written before they existed may lack (read as their initial value)
-_OPTIONAL_META = ("warning",)
+_RESULT_META = ("error", "warning", "wall_time", "worker", "environment", "attempts", "finished_at", "status")
+#: meta variables a store written before they existed may lack (read as their initial value)
+_OPTIONAL_META = ("warning", "environment")
 #: meta variables that are not results: written whole at creation and at each extension
 _ROW_META = tuple(m.name for m in META + SALTELLI_META + DESIGN_META if not m.is_result)  # those present in a store
 
@@ -344,6 +344,24 @@ class Store:
     def set_json_attr(self, key: str, value: Any) -> None:
         self.set_attrs(**{key: json.dumps(value)})
 
+    def note_environment(self, kind: str, info: dict, host: str) -> bool:
+        """Add machine kind ``kind`` (and its host) to attribute ``environments``; True when that
+        changed the store (a new kind or a new host: rare, so the attribute write is cheap)."""
+        if not kind:
+            return False
+        envs = self.json_attr(Attr.ENVIRONMENTS, {})
+        envs = envs if isinstance(envs, dict) else {}
+        entry = envs.get(kind)
+        if isinstance(entry, dict) and host in entry.get("hosts", []):
+            return False
+        if not isinstance(entry, dict):
+            entry = {k: v for k, v in info.items() if k != "host"}
+            entry["hosts"] = []
+        entry["hosts"] = sorted({*entry.get("hosts", []), host})[:64]
+        envs[kind] = entry
+        self.set_json_attr(Attr.ENVIRONMENTS, envs)
+        return True
+
     def set_attrs(self, **attrs: Any) -> None:
         self._put_attrs(attrs)
 
@@ -460,7 +478,8 @@ class Store:
             self._soft.add(c)
 
     def record(self, i: int, status: int, qoi: np.ndarray | None, series: dict[str, np.ndarray] | None,
-               error: str, wall_time: float, worker: str, finished_at: float, warning: str = "") -> None:
+               error: str, wall_time: float, worker: str, finished_at: float, warning: str = "",
+               environment: str = "") -> None:
         """Buffer the result of realisation ``i`` (written by the next `flush`)."""
         c, r = divmod(int(i), self.chunk)
         b = self._buf(c)
@@ -474,6 +493,8 @@ class Store:
             b["warning"][r] = warning[:MAX_ERROR_CHARS]
         b["wall_time"][r] = wall_time
         b["worker"][r] = worker
+        if "environment" in b:
+            b["environment"][r] = environment
         b["finished_at"][r] = finished_at
         b["status"][r] = status
         self._dirty.add(c)

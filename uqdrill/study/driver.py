@@ -352,6 +352,8 @@ class Driver:
         self.watch = ClusterWatch(client, self._note) if dask else None
         self.mean_wall: float | None = None
         self.n_ok = self.n_failed = self.lost = self.timed_out = 0
+        #: ok realisations of this run by machine kind (`uqdrill.store.provenance`)
+        self.environments: collections.Counter = collections.Counter()
         self.build_error: str | None = None
         self._n_submitted = 0
         self._nt, self._nt_time = 1, -1e9
@@ -600,12 +602,17 @@ class Driver:
             return
         now = time.time()
         self._last_progress = time.monotonic()
+        if res.environment:  # before its rows: a row never names a kind the store does not describe
+            self.store.note_environment(res.environment, res.environment_info,
+                                        str(res.environment_info.get("host", "")))
         for r, i in enumerate(res.index):
             series = {k: v[r] for k, v in res.series.items()}
             self.store.record(int(i), int(res.status[r]), res.qoi[r], series, res.error[r],
                               float(res.wall_time[r]), res.worker, now,
-                              warning=res.warning[r] if r < len(res.warning) else "")
+                              warning=res.warning[r] if r < len(res.warning) else "", environment=res.environment)
         ok = int(np.sum(res.status == Status.OK))
+        if ok and res.environment:
+            self.environments[res.environment] += ok
         failed = int(np.sum(res.status == Status.FAILED))
         self.n_ok += ok
         self.n_failed += failed

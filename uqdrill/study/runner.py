@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from uqdrill.version import __version__
-from uqdrill.store import Attr, Rule, Status, Store
+from uqdrill.store import Attr, Rule, Status, Store, provenance
 from uqdrill.store.errors import StoreDamaged
 from uqdrill.store.lock import StoreLock
 from uqdrill.store.schema import REALIZATION
@@ -248,6 +248,7 @@ class RunLog:
     def __init__(self):
         self.record = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "started_unix": time.time(),
                        "host": platform.node(), "pid": os.getpid(), "uqdrill_version": __version__,
+                       "driver_environment": provenance.kind(),
                        "scheduler": None, "workers": None, "ended": None, "ended_unix": None, "outcome": None}
         self.t0 = time.monotonic()
         self.store: Store | None = None
@@ -277,7 +278,9 @@ class RunLog:
         self.runs = store.json_attr(Attr.RUNS, []) + [self.record]
         store.set_attrs(**{Attr.RUNS: json.dumps(self.runs)}, **extra)
 
-    def end(self, outcome: str) -> None:
+    def end(self, outcome: str, environments: dict | None = None) -> None:
+        if environments:  # ok realisations of this run by machine kind (attribute environments)
+            self.record["environments"] = dict(environments)
         self.record.update(ended=time.strftime("%Y-%m-%dT%H:%M:%S%z"), ended_unix=time.time(), outcome=outcome,
                            seconds=round(time.monotonic() - self.t0, 3))
         if self.store is not None:
@@ -386,6 +389,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
                       echo=say)
     log = RunLog()
     outcome = "error"
+    driver = None
     try:
         if rule is not None:
             rule.begin(plan.first_total, plan.existing)
@@ -405,7 +409,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         outcome = "stalled"
         raise
     finally:
-        log.end(outcome)
+        log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
     return _result(study, path, warn=echo is None)
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from uqdrill.store import provenance
 from uqdrill.store.schema import Status
 
 from .sampling import realisation_rng
@@ -73,6 +74,9 @@ class BatchResult:
     wall_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
     build_time: float = 0.0
     build_error: str | None = None
+    #: the kind of machine and library set that computed the batch (`uqdrill.store.provenance`)
+    environment: str = ""
+    environment_info: dict = field(default_factory=dict)
 
 
 def _accepts_rng(fn) -> bool:
@@ -254,7 +258,8 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
         worker=worker, index=np.asarray(indices, dtype=np.int64), status=np.full(k, Status.OK, dtype=np.int8),
         qoi=np.full((k, len(job.qoi_names)), np.nan),
         series={name: np.full((k, m), np.nan) for name, m in job.series_lengths.items()},
-        error=[""] * k, warning=[""] * k, wall_time=np.full(k, np.nan), build_time=time.perf_counter() - t_build)
+        error=[""] * k, warning=[""] * k, wall_time=np.full(k, np.nan), build_time=time.perf_counter() - t_build,
+        environment=provenance.kind(), environment_info=provenance.environment())
     for r in range(k):
         i = int(indices[r])
         vals = dict(base)
