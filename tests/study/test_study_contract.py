@@ -21,7 +21,7 @@ def test_every_numeric_parameter_has_its_units():
 
 def test_status_values_and_meta_variables_are_the_documented_ones():
     assert [(s.label, int(s)) for s in Status] == [("pending", 0), ("ok", 1), ("failed", 2)]
-    assert [v.name for v in META] == ["status", "error", "warning", "wall_time", "worker", "attempts", "replicate",
+    assert [v.name for v in META] == ["status", "error", "warning", "wall_time", "worker", "environment", "attempts", "replicate",
                                       "sample_block", "finished_at"]
     assert "realization" in META_VARIABLES
 
