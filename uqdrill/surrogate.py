@@ -27,8 +27,10 @@ whose components depend on each other is refused).
 
 The joint distribution is the study's: pass ``study=`` (a :class:`uqdrill.study.Study`) or
 ``joint=`` (a chaospy distribution with the inputs in store order); otherwise it is rebuilt
-from the store's serialised study (each distribution's chaospy repr, evaluated in chaospy's
-namespace and accepted only when it reproduces the same repr).
+from the store's serialised study: each distribution's declarative record (an allowed chaospy
+class and numbers, :mod:`uqdrill.distributions`), or for older stores its chaospy repr read by
+the same closed grammar; nothing stored is evaluated, and the result is accepted only when it
+reproduces the stored repr.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ def joint_from_store(ds) -> Any:
     """The chaospy joint distribution of a store's random inputs, rebuilt from the serialised study."""
     import chaospy
 
+    from uqdrill.distributions import RecordError, from_entry
     from uqdrill.store import reader
 
     study = reader.study_definition(ds)
@@ -64,19 +67,16 @@ def joint_from_store(ds) -> Any:
     entries = study.get("random") or []
     if not names:
         raise ValueError("the store has no random input: a surrogate needs at least one")
-    namespace = {k: getattr(chaospy, k) for k in dir(chaospy) if not k.startswith("_")}
-    namespace.update(inf=math.inf, nan=math.nan, array=np.array)
     dists, got = [], []
     for e in entries:
         text = e.get("distribution", "") if isinstance(e, Mapping) else ""
         keys = list(e.get("names", [])) if isinstance(e, Mapping) else []
         try:
-            dist = eval(text, {"__builtins__": {}}, namespace)  # noqa: S307 (chaospy reprs only)
-        except Exception as exc:
-            raise ValueError(f"cannot rebuild the distribution of {keys} from its stored description {text!r} "
-                             f"({type(exc).__name__}: {exc}); pass study= (uqdrill surrogate --study STUDY.py) "
-                             "or joint=") from None
-        if repr(dist) != text or len(dist) != len(keys):
+            dist = from_entry(e)
+        except RecordError as exc:
+            raise ValueError(f"cannot rebuild the distribution of {keys} from the store: {exc}; pass study= "
+                             "(uqdrill surrogate --study STUDY.py) or joint=") from None
+        if len(dist) != len(keys):
             raise ValueError(f"the stored description {text!r} of {keys} does not rebuild the same distribution; "
                              "pass study= (uqdrill surrogate --study STUDY.py) or joint=")
         dists.append(dist)

@@ -175,7 +175,8 @@ def test_hash_ignores_name_size_and_description_but_not_what_defines_the_inputs(
 
 def test_study_serialises_to_json_with_supports():
     d = json.loads(custom(series={"curve": {"dim": "x", "grid": np.linspace(0, 1, 5), "units": "m"}}).to_json())
-    assert d["random"][0] == {"names": ["a"], "distribution": "Normal(mu=1, sigma=0.1)", "support": [["-inf", "inf"]]}
+    assert d["random"][0] == {"names": ["a"], "distribution": "Normal(mu=1, sigma=0.1)", "support": [["-inf", "inf"]],
+                              "chaospy": {"type": "Normal", "args": [], "kwargs": {"mu": 1, "sigma": 0.1}}}
     assert d["series"]["curve"]["grid"] == [0.0, 0.25, 0.5, 0.75, 1.0]
     assert d["model"] == "quadratic" and len(d["model_source_sha256"]) == 16
 

@@ -273,15 +273,21 @@ class RandomInputs:
         return "?"
 
     def to_list(self) -> list[dict[str, Any]]:
-        """JSON-ready entries: names, chaospy repr, support."""
+        """JSON-ready entries: names, chaospy repr, support, declarative record (``chaospy``)."""
+        from uqdrill.distributions import record_of
+
         supports = self.supports()
         out = []
         i = 0
         for keys, dist in self.components:
+            record = record_of(dist)
             out.append({
                 "names": list(keys),
                 "distribution": repr(dist),
                 "support": [[format_number(a), format_number(b)] for a, b in supports[i:i + len(keys)]],
+                # the declarative record a reader rebuilds it from (uqdrill.distributions); absent
+                # when chaospy's repr does not describe it faithfully
+                **({"chaospy": record} if record is not None else {}),
             })
             i += len(keys)
         return out

@@ -48,6 +48,14 @@ __all__ = ["Study", "DEFAULT_N_REPLICATES"]
 DEFAULT_N_REPLICATES = 8
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
+def _comparable(key: str, value: Any) -> Any:
+    """A field of the serialised study as compared with a store's: the random inputs without
+    their declarative record (stores written before it lack it; the text says the same)."""
+    if key == "random" and isinstance(value, list):
+        return [{k: v for k, v in e.items() if k != "chaospy"} if isinstance(e, dict) else e for e in value]
+    return value
+
+
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
                     "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity",
                     "model_uncertainty", "design", "design_grid")
@@ -741,7 +749,8 @@ class Study:
         mine = self.to_dict()
         fields = _IDENTITY_FIELDS if legacy else tuple(k for k in _IDENTITY_FIELDS if k != "model_source_sha256")
         diffs = [k for k in fields
-                 if json.dumps(theirs.get(k), sort_keys=True) != json.dumps(mine.get(k), sort_keys=True)]
+                 if json.dumps(_comparable(k, theirs.get(k)), sort_keys=True)
+                 != json.dumps(_comparable(k, mine.get(k)), sort_keys=True)]
         if legacy and diffs == ["model_source_sha256"]:
             from .code import CodeChanged
 
