@@ -2,8 +2,10 @@
 
 The script runs in a fresh module whose functions and classes are pickled by value, so
 a model defined in the study file reaches the Dask workers without being importable there.
-As for ``python STUDY.py``, the study file's directory is put on ``sys.path``, so that it
-can import helper modules next to it; those local modules are pickled by value too (the
+The study file's directory is put on ``sys.path`` (last: after the standard library and
+site-packages, so a study or helper named like one of their modules, ``random.py``, does not
+replace it in the driver or the workers; a helper the study imports under such a name is
+refused in one line), so that it can import helper modules next to it; those local modules are pickled by value too (the
 workers need not have them), and they are part of the study's code identity
 (:mod:`uqdrill.study.code`): a changed helper makes ``--resume`` refuse.
 """
@@ -24,6 +26,8 @@ __all__ = ["load_study"]
 _loaded_counter = itertools.count()
 #: local modules imported by the study files loaded so far (imported afresh by the next load)
 _STUDY_MODULES: set[str] = set()
+#: folders of study files this module put on sys.path
+_STUDY_FOLDERS: set[str] = set()
 
 
 def load_study(path: str | Path) -> Study:
@@ -46,10 +50,12 @@ def load_study(path: str | Path) -> Study:
         raise ValueError(f"{path}:{exc.lineno}: syntax error in study file: {exc.msg}"
                          + (f"\n    {line}{caret}" if line else "")) from None
     folder = str(path.resolve().parent)
-    if folder in sys.path:
-        sys.path.remove(folder)
-    sys.path.insert(0, folder)
+    # after the standard library and site-packages: a study file or a helper named like one of
+    # their modules (random.py, queue.py) must not replace it, here or in the workers (which
+    # inherit sys.path); one the study imports by that name is refused below
+    _put_on_path(folder)
     _forget_local_modules(path.resolve().parent)
+    _refuse_shadowing(path)
     modname = f"uqdrill_study_{re.sub(r'[^A-Za-z0-9_]', '_', path.stem)}_{next(_loaded_counter)}"
     spec = importlib.util.spec_from_loader(modname, loader=None, origin=str(path))
     module = importlib.util.module_from_spec(spec)
@@ -85,6 +91,50 @@ def load_study(path: str | Path) -> Study:
     return study
 
 
+def _put_on_path(folder: str) -> None:
+    """``folder`` after every other entry of ``sys.path`` but before the folders of studies
+    loaded earlier (a later study's helper of the same name is its own). A folder the
+    interpreter put there itself (a script's folder) stays where it is."""
+    if folder in sys.path and folder not in _STUDY_FOLDERS:
+        return
+    while folder in sys.path:
+        sys.path.remove(folder)
+    ours = [i for i, p in enumerate(sys.path) if p in _STUDY_FOLDERS]
+    sys.path.insert(ours[0] if ours else len(sys.path), folder)
+    _STUDY_FOLDERS.add(folder)
+
+
+def _refuse_shadowing(path: Path) -> None:
+    """A module next to the study file that the study imports under the name of a module of the
+    standard library or site-packages would not be the one imported (that one comes first on
+    ``sys.path``): refused in one line, naming both."""
+    from .code import _imports, is_local_file
+
+    folder = path.resolve().parent
+    for name in dict.fromkeys(n.split(".")[0] for n in _imports(path, None)):
+        local = next((p for p in (folder / f"{name}.py", folder / name / "__init__.py") if p.is_file()), None)
+        if local is None or local.resolve() == path.resolve():
+            continue
+        mod = sys.modules.get(name)
+        origin = getattr(mod, "__file__", None) if mod is not None else None
+        if mod is None:
+            try:
+                spec = importlib.util.find_spec(name)
+            except (ImportError, ValueError):
+                continue
+            origin = spec.origin if spec is not None else None
+            if spec is not None and origin in (None, "built-in", "frozen"):
+                origin = origin or "built-in"
+        if origin is None or (origin not in ("built-in", "frozen") and Path(origin).resolve() == local.resolve()):
+            continue
+        if origin not in ("built-in", "frozen") and is_local_file(origin):
+            continue
+        where = "the standard library" if name in sys.stdlib_module_names else "an installed package"
+        raise ValueError(f"{path}: the study imports {name!r}, but {local.relative_to(folder)} next to it has the "
+                         f"name of a module of {where} ({origin}), which Python imports instead; rename "
+                         f"{local.relative_to(folder)}")
+
+
 def _forget_local_modules(folder: Path) -> None:
     """Local modules under the study's folder imported before (a study loaded again in one
     process) are imported afresh, as a new ``uqdrill run`` would: the code that runs is the
@@ -93,8 +143,8 @@ def _forget_local_modules(folder: Path) -> None:
 
     for name, mod in list(sys.modules.items()):
         f = getattr(mod, "__file__", None)
-        if not f or name.startswith("uqdrill"):
-            continue
+        if not f or name.startswith("uqdrill") or name in ("__main__", "__mp_main__"):
+            continue  # the running script (a driver next to the study) is not a helper of it
         if name in _STUDY_MODULES:  # a helper of a study loaded before (maybe another one of that name)
             del sys.modules[name]
             continue
