@@ -15,6 +15,13 @@ A store must hold the results of one model. The study hash covers what the study
   it: an upgrade of uqdrill that changes the physics is a change of the model, one that
   changes only the stochastic side (``study``, ``store``, ``stats``, ``report``, ``cli``) is not.
 
+* every **module loaded at run time** by the model (``importlib.import_module``,
+  ``__import__``, an import inside a function of a module not scanned): the workers record
+  the local modules that appeared in ``sys.modules`` while they built the model and ran its
+  realisations (:func:`loaded_local_modules`), the driver adds them to the store's identity
+  (kind ``"module loaded at run time"``), and ``--resume`` digests the module of that name
+  again (found as the model would import it, without importing it) and compares.
+
 Each file is digested by its syntax tree (``ast.dump``): comments and formatting do not
 count, anything Python executes (code, constants, docstrings) does. Files a model reads
 (data, meshes) and compiled extensions are not digested: put what defines the model into
@@ -41,7 +48,10 @@ from pathlib import Path
 from typing import Any, Iterable
 
 __all__ = ["CodeIdentity", "code_identity", "compare", "PHYSICS_PARTS", "CodeChanged", "local_modules",
-           "is_local_file", "changes_text"]
+           "is_local_file", "changes_text", "RUNTIME_KIND", "loaded_local_modules", "with_runtime_modules"]
+
+#: kind of the identity entry of a module the model loaded at run time
+RUNTIME_KIND = "module loaded at run time"
 
 #: the parts of uqdrill that are the drillstring model
 PHYSICS_PARTS = ("params", "model", "simulation", "determinism", "random_matrices", "fe", "rom", "forces",
@@ -91,6 +101,16 @@ def file_digest(path: str | Path) -> str:
             d = hashlib.sha256(raw).hexdigest()
         _DIGESTS[key] = d
     return d
+
+
+_ROOTS: list[Path] | None = None
+
+
+def _cached_roots() -> list[Path]:
+    global _ROOTS
+    if _ROOTS is None:
+        _ROOTS = _non_local_roots()
+    return _ROOTS
 
 
 def _non_local_roots() -> list[Path]:
@@ -283,6 +303,45 @@ def code_identity(study) -> CodeIdentity:
     return CodeIdentity(entries)
 
 
+def loaded_local_modules(names: Iterable[str]) -> dict[str, dict[str, str]]:
+    """Identity entries of the local modules among ``names`` (keys of ``sys.modules``): what a
+    worker records of the modules that appeared while it ran a model."""
+    roots = _cached_roots()
+    out: dict[str, dict[str, str]] = {}
+    for name in names:
+        if name in ("__main__", "__mp_main__") or name.startswith(("uqdrill.", "uqdrill_study_")) or name == "uqdrill":
+            continue
+        f = getattr(sys.modules.get(name), "__file__", None)
+        if not f:
+            continue
+        try:
+            if not is_local_file(f, roots):
+                continue
+            p = Path(f).resolve()
+            out[name] = {"kind": RUNTIME_KIND, "file": p.name, "sha256": file_digest(p)}
+        except OSError:  # the file went away
+            continue
+    return out
+
+
+def with_runtime_modules(code: CodeIdentity, stored: CodeIdentity | None) -> CodeIdentity:
+    """``code`` (this run's static identity) plus, for each module the store records as loaded at
+    run time, the digest of the module of that name now (found on ``sys.path`` as the model
+    would import it; absent when it is not found, which :func:`compare` reports as removed)."""
+    if stored is None:
+        return code
+    entries = dict(code.entries)
+    roots = _cached_roots()
+    for name, e in stored.entries.items():
+        if e.get("kind") != RUNTIME_KIND or name in entries:
+            continue
+        f, _ = _module_file(name)
+        if f and is_local_file(f, roots):
+            p = Path(f).resolve()
+            entries[name] = {"kind": RUNTIME_KIND, "file": p.name, "sha256": file_digest(p)}
+    return CodeIdentity(entries)
+
+
 def compare(old: CodeIdentity, new: CodeIdentity) -> list[dict]:
     """What differs: ``[{"name", "kind", "change": "changed" | "added" | "removed", "old", "new"}]``."""
     out = []
@@ -308,6 +367,11 @@ def changes_text(changes: list[dict], limit: int = 8) -> str:
             what = f"the study file ({c['file']})"
         elif c["kind"] == "model":
             what = f"the {c['name']}"
+        elif c["kind"] == RUNTIME_KIND:
+            what = f"module {c['name']!r} ({c['file'] + ', ' if c['file'] else ''}loaded at run time)"
+            if c["change"] == "removed":
+                parts.append(f"{what} is not found any more")
+                continue
         else:
             what = f"module {c['name']!r}" + (f" ({c['file']})" if c["file"] else "")
         verb = {"changed": "changed", "added": "is new (now imported)", "removed": "is no longer imported"}[c["change"]]

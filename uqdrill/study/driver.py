@@ -351,6 +351,10 @@ class Driver:
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None
         self.mean_wall: float | None = None
+        #: local modules the workers saw the model load at run time (code identity entries), and
+        #: who is told of new ones (the runner adds them to the store's code identity)
+        self.runtime_modules: dict[str, dict] = {}
+        self.on_modules: Callable[[dict], None] | None = None
         self.n_ok = self.n_failed = self.lost = self.timed_out = 0
         self.build_error: str | None = None
         self._n_submitted = 0
@@ -598,6 +602,13 @@ class Driver:
         if res.build_error:
             self.build_error = res.build_error
             return
+        modules = getattr(res, "modules", None)
+        if modules:
+            new = {k: v for k, v in modules.items() if k not in self.runtime_modules}
+            if new:
+                self.runtime_modules.update(new)
+                if self.on_modules is not None:
+                    self.on_modules(new)
         now = time.time()
         self._last_progress = time.monotonic()
         for r, i in enumerate(res.index):

@@ -30,7 +30,7 @@ from uqdrill.store.verify import verify as verify_store
 from uqdrill.store.writer import writing
 
 from .cluster import connect, find_profile, load_profile
-from .code import CodeChanged, CodeIdentity, changes_text, compare
+from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
 from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
 from .sampling import Sample, extension, generate
 from .spec import Study
@@ -118,8 +118,9 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
         store.lock = lock
         lock.start_heartbeat()
         store.recover(say)
-        code = study.code_identity()
         stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE))
+        # the modules the model loaded at run time in earlier runs, digested again now
+        code = with_runtime_modules(study.code_identity(), stored)
         if stored is not None:
             changes += compare(stored, code)
         if changes and not accept_code_change:
@@ -395,7 +396,9 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
             st = plan.carry_out(study, chunk_size, say)
             log.start(st, desc, client, plan, study)
             say(f"running {study.name!r} on {desc} into {path}")
-            driver = Driver(study, st, client, options, say, code_digest=(plan.code or study.code_identity()).digest)
+            code = plan.code or study.code_identity()
+            driver = Driver(study, st, client, options, say, code_digest=code.digest)
+            driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
             _run_batches(study, st, driver, rule, retry_failed, say)
         outcome = "complete"
     except KeyboardInterrupt:
@@ -408,6 +411,15 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         log.end(outcome)
         plan.release()
     return _result(study, path, warn=echo is None)
+
+
+def _record_runtime_modules(store: Store, entries: dict) -> None:
+    """Add the modules the workers saw the model load at run time to the store's code identity
+    (names it does not hold yet: an entry written at the start of this run is this run's code)."""
+    stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE)) or CodeIdentity({})
+    new = {k: v for k, v in entries.items() if k not in stored.entries}
+    if new:
+        store.set_attrs(**{Attr.CODE: CodeIdentity({**stored.entries, **new}).to_json()})
 
 
 def _run_batches(study: Study, store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,

@@ -23,6 +23,7 @@ import math
 import numbers
 import os
 import platform
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -73,6 +74,9 @@ class BatchResult:
     wall_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
     build_time: float = 0.0
     build_error: str | None = None
+    #: code identity entries of the local modules loaded while building and running the model
+    #: (``importlib.import_module``, ``__import__``): uqdrill.study.code.loaded_local_modules
+    modules: dict = field(default_factory=dict)
 
 
 def _accepts_rng(fn) -> bool:
@@ -88,7 +92,32 @@ def _accepts_rng(fn) -> bool:
     return False
 
 
+#: per model key: the names in sys.modules before the model was first built in this process, and
+#: the identity entries of the local modules loaded since (recorded after each task)
+_BASELINE: dict[str, set[str]] = {}
+_LOADED: dict[str, dict[str, dict]] = {}
+
+
+def _loaded_modules(key: str) -> dict:
+    """The local modules that appeared in ``sys.modules`` since the model ``key`` was first built here."""
+    base = _BASELINE.get(key)
+    if base is None:
+        return {}
+    seen = _LOADED.setdefault(key, {})
+    new = [n for n in list(sys.modules) if n not in base and n not in seen]
+    if new:
+        from .code import loaded_local_modules
+
+        try:
+            seen.update(loaded_local_modules(new))
+        except Exception:  # noqa: BLE001 - recording must never fail a task
+            pass
+        base.update(n for n in new if n not in seen)
+    return dict(seen)
+
+
 def _get_model(key: str, recipe: bytes):
+    _BASELINE.setdefault(key, set(sys.modules))
     entry = _MODELS.get(key)
     if entry is None:
         import cloudpickle
@@ -279,6 +308,7 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
             for name in res.series:
                 res.series[name][r] = np.nan
             res.error[r] = short_traceback(exc)
+    res.modules = _loaded_modules(job.model_key)
     return res
 
 
