@@ -113,6 +113,52 @@ def _cached_roots() -> list[Path]:
     return _ROOTS
 
 
+#: keywords of ``Study(...)`` that do not change the results (not in the study hash either): a
+#: study file that edits only them is the same code
+NON_RESULT_KEYWORDS = ("n_samples", "description", "objective", "constraints")
+
+
+def study_file_digest(path: str | Path) -> str:
+    """:func:`file_digest` of a study file whose ``Study(...)`` calls have the values of
+    :data:`NON_RESULT_KEYWORDS` blanked, and so have the module-level assignments of names used
+    only there (``objective=OBJECTIVE``): editing them is not a change of the model."""
+    p = Path(path)
+    st = p.stat()
+    key = ("study", str(p.resolve()), st.st_mtime_ns, st.st_size)
+    d = _DIGESTS.get(key)  # type: ignore[call-overload]
+    if d is None:
+        raw = p.read_bytes()
+        try:
+            tree = _parse(raw, str(p))
+        except (SyntaxError, ValueError):
+            return file_digest(p)
+        names: list[str] = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and (getattr(node.func, "id", None) == "Study"
+                                               or getattr(node.func, "attr", None) == "Study"):
+                for kw in node.keywords:
+                    if kw.arg in NON_RESULT_KEYWORDS:
+                        if isinstance(kw.value, ast.Name):
+                            names.append(kw.value.id)
+                        kw.value = ast.Constant(value=None)
+        loads = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+                loads[node.id] = loads.get(node.id, 0) + 1
+        only_there = {n for n in names if loads.get(n, 0) == 0}  # their one use was just blanked
+        for node in tree.body:
+            if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) \
+                    and node.targets[0].id in only_there:
+                node.value = ast.Constant(value=None)
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) \
+                    and node.target.id in only_there and node.value is not None:
+                node.value = ast.Constant(value=None)
+        text = ast.dump(tree, annotate_fields=True, include_attributes=False)
+        d = hashlib.sha256(text.encode()).hexdigest()
+        _DIGESTS[key] = d  # type: ignore[index]
+    return d
+
+
 def _non_local_roots() -> list[Path]:
     roots: set[str] = set()
     for k in ("stdlib", "platstdlib", "purelib", "platlib"):
@@ -269,7 +315,9 @@ def code_identity(study) -> CodeIdentity:
     src = study.source_file
     if src and Path(src).is_file():
         p = Path(src).resolve()
-        entries["study file"] = {"kind": "study file", "file": p.name, "sha256": file_digest(p)}
+        entries["study file"] = {"kind": "study file", "file": p.name, "sha256": study_file_digest(p),
+                                 # what stores written before study_file_digest hold
+                                 "sha256_full": file_digest(p)}
         start.append((p, None))
         digested.add(p)
     target = _model_target(study.model)
@@ -347,8 +395,8 @@ def compare(old: CodeIdentity, new: CodeIdentity) -> list[dict]:
     out = []
     for name in sorted(set(old.entries) | set(new.entries)):
         a, b = old.entries.get(name), new.entries.get(name)
-        if a is not None and b is not None and a.get("sha256") == b.get("sha256"):
-            continue
+        if a is not None and b is not None and a.get("sha256") in (b.get("sha256"), b.get("sha256_full")):
+            continue  # the same (an older store digested the whole study file)
         change = "changed" if a is not None and b is not None else ("added" if a is None else "removed")
         e = b or a
         out.append({"name": name, "kind": e.get("kind", ""), "file": e.get("file", ""), "change": change,
