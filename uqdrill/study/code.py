@@ -15,6 +15,13 @@ A store must hold the results of one model. The study hash covers what the study
   it: an upgrade of uqdrill that changes the physics is a change of the model, one that
   changes only the stochastic side (``study``, ``store``, ``stats``, ``report``, ``cli``) is not.
 
+* every **module loaded at run time** by the model (``importlib.import_module``,
+  ``__import__``, an import inside a function of a module not scanned): the workers record
+  the local modules that appeared in ``sys.modules`` while they built the model and ran its
+  realisations (:func:`loaded_local_modules`), the driver adds them to the store's identity
+  (kind ``"module loaded at run time"``), and ``--resume`` digests the module of that name
+  again (found as the model would import it, without importing it) and compares.
+
 Each file is digested by its syntax tree (``ast.dump``): comments and formatting do not
 count, anything Python executes (code, constants, docstrings) does. Files a model reads
 (data, meshes) and compiled extensions are not digested: put what defines the model into
@@ -41,7 +48,10 @@ from pathlib import Path
 from typing import Any, Iterable
 
 __all__ = ["CodeIdentity", "code_identity", "compare", "PHYSICS_PARTS", "CodeChanged", "local_modules",
-           "is_local_file", "changes_text"]
+           "is_local_file", "changes_text", "RUNTIME_KIND", "loaded_local_modules", "with_runtime_modules"]
+
+#: kind of the identity entry of a module the model loaded at run time
+RUNTIME_KIND = "module loaded at run time"
 
 #: the parts of uqdrill that are the drillstring model
 PHYSICS_PARTS = ("params", "model", "simulation", "determinism", "random_matrices", "fe", "rom", "forces",
@@ -90,6 +100,62 @@ def file_digest(path: str | Path) -> str:
         except (SyntaxError, ValueError):
             d = hashlib.sha256(raw).hexdigest()
         _DIGESTS[key] = d
+    return d
+
+
+_ROOTS: list[Path] | None = None
+
+
+def _cached_roots() -> list[Path]:
+    global _ROOTS
+    if _ROOTS is None:
+        _ROOTS = _non_local_roots()
+    return _ROOTS
+
+
+#: keywords of ``Study(...)`` that do not change the results (not in the study hash either): a
+#: study file that edits only them is the same code
+NON_RESULT_KEYWORDS = ("n_samples", "description", "objective", "constraints")
+
+
+def study_file_digest(path: str | Path) -> str:
+    """:func:`file_digest` of a study file whose ``Study(...)`` calls have the values of
+    :data:`NON_RESULT_KEYWORDS` blanked, and so have the module-level assignments of names used
+    only there (``objective=OBJECTIVE``): editing them is not a change of the model."""
+    p = Path(path)
+    st = p.stat()
+    key = ("study", str(p.resolve()), st.st_mtime_ns, st.st_size)
+    d = _DIGESTS.get(key)  # type: ignore[call-overload]
+    if d is None:
+        raw = p.read_bytes()
+        try:
+            tree = _parse(raw, str(p))
+        except (SyntaxError, ValueError):
+            return file_digest(p)
+        names: list[str] = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Call) and (getattr(node.func, "id", None) == "Study"
+                                               or getattr(node.func, "attr", None) == "Study"):
+                for kw in node.keywords:
+                    if kw.arg in NON_RESULT_KEYWORDS:
+                        if isinstance(kw.value, ast.Name):
+                            names.append(kw.value.id)
+                        kw.value = ast.Constant(value=None)
+        loads = {}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Load):
+                loads[node.id] = loads.get(node.id, 0) + 1
+        only_there = {n for n in names if loads.get(n, 0) == 0}  # their one use was just blanked
+        for node in tree.body:
+            if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name) \
+                    and node.targets[0].id in only_there:
+                node.value = ast.Constant(value=None)
+            elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) \
+                    and node.target.id in only_there and node.value is not None:
+                node.value = ast.Constant(value=None)
+        text = ast.dump(tree, annotate_fields=True, include_attributes=False)
+        d = hashlib.sha256(text.encode()).hexdigest()
+        _DIGESTS[key] = d  # type: ignore[index]
     return d
 
 
@@ -249,7 +315,9 @@ def code_identity(study) -> CodeIdentity:
     src = study.source_file
     if src and Path(src).is_file():
         p = Path(src).resolve()
-        entries["study file"] = {"kind": "study file", "file": p.name, "sha256": file_digest(p)}
+        entries["study file"] = {"kind": "study file", "file": p.name, "sha256": study_file_digest(p),
+                                 # what stores written before study_file_digest hold
+                                 "sha256_full": file_digest(p)}
         start.append((p, None))
         digested.add(p)
     target = _model_target(study.model)
@@ -283,13 +351,52 @@ def code_identity(study) -> CodeIdentity:
     return CodeIdentity(entries)
 
 
+def loaded_local_modules(names: Iterable[str]) -> dict[str, dict[str, str]]:
+    """Identity entries of the local modules among ``names`` (keys of ``sys.modules``): what a
+    worker records of the modules that appeared while it ran a model."""
+    roots = _cached_roots()
+    out: dict[str, dict[str, str]] = {}
+    for name in names:
+        if name in ("__main__", "__mp_main__") or name.startswith(("uqdrill.", "uqdrill_study_")) or name == "uqdrill":
+            continue
+        f = getattr(sys.modules.get(name), "__file__", None)
+        if not f:
+            continue
+        try:
+            if not is_local_file(f, roots):
+                continue
+            p = Path(f).resolve()
+            out[name] = {"kind": RUNTIME_KIND, "file": p.name, "sha256": file_digest(p)}
+        except OSError:  # the file went away
+            continue
+    return out
+
+
+def with_runtime_modules(code: CodeIdentity, stored: CodeIdentity | None) -> CodeIdentity:
+    """``code`` (this run's static identity) plus, for each module the store records as loaded at
+    run time, the digest of the module of that name now (found on ``sys.path`` as the model
+    would import it; absent when it is not found, which :func:`compare` reports as removed)."""
+    if stored is None:
+        return code
+    entries = dict(code.entries)
+    roots = _cached_roots()
+    for name, e in stored.entries.items():
+        if e.get("kind") != RUNTIME_KIND or name in entries:
+            continue
+        f, _ = _module_file(name)
+        if f and is_local_file(f, roots):
+            p = Path(f).resolve()
+            entries[name] = {"kind": RUNTIME_KIND, "file": p.name, "sha256": file_digest(p)}
+    return CodeIdentity(entries)
+
+
 def compare(old: CodeIdentity, new: CodeIdentity) -> list[dict]:
     """What differs: ``[{"name", "kind", "change": "changed" | "added" | "removed", "old", "new"}]``."""
     out = []
     for name in sorted(set(old.entries) | set(new.entries)):
         a, b = old.entries.get(name), new.entries.get(name)
-        if a is not None and b is not None and a.get("sha256") == b.get("sha256"):
-            continue
+        if a is not None and b is not None and a.get("sha256") in (b.get("sha256"), b.get("sha256_full")):
+            continue  # the same (an older store digested the whole study file)
         change = "changed" if a is not None and b is not None else ("added" if a is None else "removed")
         e = b or a
         out.append({"name": name, "kind": e.get("kind", ""), "file": e.get("file", ""), "change": change,
@@ -308,6 +415,11 @@ def changes_text(changes: list[dict], limit: int = 8) -> str:
             what = f"the study file ({c['file']})"
         elif c["kind"] == "model":
             what = f"the {c['name']}"
+        elif c["kind"] == RUNTIME_KIND:
+            what = f"module {c['name']!r} ({c['file'] + ', ' if c['file'] else ''}loaded at run time)"
+            if c["change"] == "removed":
+                parts.append(f"{what} is not found any more")
+                continue
         else:
             what = f"module {c['name']!r}" + (f" ({c['file']})" if c["file"] else "")
         verb = {"changed": "changed", "added": "is new (now imported)", "removed": "is no longer imported"}[c["change"]]
