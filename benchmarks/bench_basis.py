@@ -15,8 +15,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _perfdoc import stamp, update_section  # noqa: E402
 
 from uqdrill import Parameters  # noqa: E402
-from uqdrill.fe import assemble  # noqa: E402
-from uqdrill.rom import reduced_basis  # noqa: E402
+from uqdrill.physics.fe import assemble  # noqa: E402
+from uqdrill.physics.rom import reduced_basis  # noqa: E402
 
 
 def main() -> None:

@@ -56,7 +56,7 @@ COMPILE = """
 import json, time
 t0 = time.perf_counter()
 import uqdrill
-from uqdrill.simulation import run_simulation
+from uqdrill.physics.simulation import run_simulation
 t1 = time.perf_counter()
 run_simulation(t_end=0.01, n_elements=10, progress=False)
 t2 = time.perf_counter()
@@ -69,8 +69,8 @@ KERNEL = """
 import json, time
 import numpy as np
 import uqdrill
-from uqdrill.simulation import Drillstring, SimulationSettings
-from uqdrill.integrate.solver import integrate
+from uqdrill.physics.simulation import Drillstring, SimulationSettings
+from uqdrill.physics.integrate.solver import integrate
 p = uqdrill.Parameters.preset("enoc2014")
 t0 = time.perf_counter()
 d = Drillstring(p, 500)
@@ -87,8 +87,8 @@ TWIN = """
 import json, time
 import numpy as np
 import uqdrill
-from uqdrill.simulation import Drillstring
-from uqdrill.integrate.solver import integrate, SolverSettings
+from uqdrill.physics.simulation import Drillstring
+from uqdrill.physics.integrate.solver import integrate, SolverSettings
 p = uqdrill.Parameters.preset("enoc2014")
 d = Drillstring(p, 500)
 t = np.arange(0, {w} + 1e-12, 1e-3)
@@ -111,9 +111,9 @@ import json, time
 import numpy as np
 from numba import njit
 import uqdrill
-from uqdrill.simulation import Drillstring, run_simulation
-from uqdrill.integrate import newmark as nk, contract as kc
-from uqdrill.integrate.solver import kernel_operators
+from uqdrill.physics.simulation import Drillstring, run_simulation
+from uqdrill.physics.integrate import newmark as nk, contract as kc
+from uqdrill.physics.integrate.solver import kernel_operators
 p = uqdrill.Parameters.preset("enoc2014")
 d = Drillstring(p, 500)
 ops = kernel_operators(d.ops, p)
@@ -212,8 +212,8 @@ print(json.dumps({{"wall": wall, "ok": ok, "model_seconds": float(ds.wall_time.v
 CASES = """
 import json
 from uqdrill import Parameters
-from uqdrill.integrate.solver import SolverSettings
-from uqdrill.simulation import run_simulation
+from uqdrill.physics.integrate.solver import SolverSettings
+from uqdrill.physics.simulation import run_simulation
 out = {}
 for n in (100, 250, 500):
     for tol in (1e-6, 1e-7):
@@ -230,8 +230,8 @@ ENSEMBLE = """
 import json
 import numpy as np
 from uqdrill import Parameters
-from uqdrill.integrate.solver import SolverSettings
-from uqdrill.simulation import run_simulation
+from uqdrill.physics.integrate.solver import SolverSettings
+from uqdrill.physics.simulation import run_simulation
 Q = ("rop", "n_shocks", "mean_impact_speed", "stick_slip_severity", "efficiency")
 settings = {"before (contact step 0.1 ms, tangent every 5 steps)": dict(dt_contact=1e-4, geometric_tangent_every=5),
             "this kernel (defaults)": {}, "this kernel, tol 1e-7": dict(tol=1e-7)}

@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 
 import uqdrill
-from uqdrill.integrate.solver import BEFORE_AUDIT, SolverSettings
+from uqdrill.physics.integrate.solver import BEFORE_AUDIT, SolverSettings
 from uqdrill.provenance import load_average, machine, update_markdown_section
-from uqdrill.rom import Bands
-from uqdrill.simulation import simulate
+from uqdrill.physics.rom import Bands
+from uqdrill.physics.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "convergence"

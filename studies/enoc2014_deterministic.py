@@ -22,10 +22,10 @@ import numpy as np
 
 import uqdrill
 from uqdrill.plots import plot_run
-from uqdrill.integrate.solver import BEFORE_AUDIT, SolverSettings
+from uqdrill.physics.integrate.solver import BEFORE_AUDIT, SolverSettings
 from uqdrill.provenance import machine
-from uqdrill.rom import Bands
-from uqdrill.simulation import quantities, simulate
+from uqdrill.physics.rom import Bands
+from uqdrill.physics.simulation import quantities, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -220,7 +220,7 @@ The dynamics is chaotic (wall impacts, buckling, stick-slip): the same run with 
 Newton tolerance (1e-7 instead of 1e-6) follows another trajectory after a few seconds. Numbers that
 barely move between the two runs are properties of the model; numbers that move are properties of
 one trajectory and call for statistics over realisations (which is what the Monte Carlo layer does).
-The "trapezoidal" column is the same run with the plain trapezoidal wall and the contact settings of before the audit (`uqdrill.integrate.solver.BEFORE_AUDIT`: 0.1 ms contact step, geometric tangent every 5 steps) and
+The "trapezoidal" column is the same run with the plain trapezoidal wall and the contact settings of before the audit (`uqdrill.physics.integrate.solver.BEFORE_AUDIT`: 0.1 ms contact step, geometric tangent every 5 steps) and
 no static axial correction; "previous release" also drops the start-up phase (`t_startup=0`): the scheme
 of the release before the energy audit.
 

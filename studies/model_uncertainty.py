@@ -94,7 +94,7 @@ def _complete_store(path: Path, study: Study):
 
 def ensemble_checks(n_samples: int = 2000) -> list[dict]:
     """Sample mean, dispersion, positivity and inverse moments of SG+ germs for n = 10 and 55."""
-    from uqdrill.random_matrices import germ_moments, measured_dispersion, sample_germ
+    from uqdrill.physics.random_matrices import germ_moments, measured_dispersion, sample_germ
 
     rows = []
     for n in (10, 55):
@@ -120,8 +120,8 @@ def frequency_table(ops, mu: dict, n: int, seed: int) -> dict:
     """Random first frequencies of `ops` with `mu`, germs from the realisation streams of `seed`."""
     from threadpoolctl import threadpool_limits
 
-    from uqdrill.random_matrices import frequency_perturbation
-    from uqdrill.rom.random_reduced import families, randomise, tracked_frequencies
+    from uqdrill.physics.random_matrices import frequency_perturbation
+    from uqdrill.physics.rom.random_reduced import families, randomise, tracked_frequencies
     from uqdrill.study.sampling import realisation_rng
 
     nom = tracked_frequencies(ops)
@@ -183,12 +183,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import uqdrill
-    from uqdrill.model import DrillstringModel
-    from uqdrill.params import Parameters
-    from uqdrill.rom.basis import Bands, reduced_basis
-    from uqdrill.fe.assembly import assemble
-    from uqdrill.rom.operators import build_operators
-    from uqdrill.simulation import quantities
+    from uqdrill.physics.model import DrillstringModel
+    from uqdrill.physics.params import Parameters
+    from uqdrill.physics.rom.basis import Bands, reduced_basis
+    from uqdrill.physics.fe.assembly import assemble
+    from uqdrill.physics.rom.operators import build_operators
+    from uqdrill.physics.simulation import quantities
     from uqdrill.store.reader import run_records
     from uqdrill.study import run
 
@@ -259,7 +259,7 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
              "decisions: [model-uncertainty.md](model-uncertainty.md).\n")
 
     L.append("## 1. The SG+ ensemble\n")
-    L.append("2000 germs per line (`uqdrill.random_matrices.sample_germ`): measured dispersion "
+    L.append("2000 germs per line (`uqdrill.physics.random_matrices.sample_germ`): measured dispersion "
              "sqrt(mean ||G - I||_F^2 / n) against the declared delta, largest |z| of the sample mean of the "
              "n(n+1)/2 entries against I (z: over the theoretical standard error), smallest eigenvalue of all "
              "samples, mean diagonal of G^-1 against the theory 1/(1 - delta^2), and the mean of ||G^-1||_F^2 "

@@ -31,7 +31,7 @@ import math
 
 import chaospy
 
-from uqdrill.params import M_PER_H, RPM
+from uqdrill.physics.params import M_PER_H, RPM
 from uqdrill.study import Study
 
 DESIGN = {"omega": (45 * RPM, 60 * RPM), "v0": (10 * M_PER_H, 30 * M_PER_H)}

@@ -5,8 +5,11 @@ Hunt-Crossley wall shocks, torsional friction, bit-rock interaction, reduced-ord
 Newmark). Stochastic layer: chaospy random variables, Dask execution, xarray/zarr stores.
 """
 
-from .params import Parameters
+from . import _moved
+from .physics.params import Parameters
 from .version import __version__
+
+_moved.install()  # the physics' old import paths (uqdrill.params, uqdrill.integrate, ...) for one release
 
 __all__ = ["Parameters", "__version__"]
 
@@ -14,7 +17,7 @@ __all__ = ["Parameters", "__version__"]
 def __getattr__(name):
     # Lazy imports keep `import uqdrill` cheap (no numba compile, no dask start-up).
     if name in ("simulate", "run_simulation"):
-        from . import simulation as _s
+        from .physics import simulation as _s
 
         return getattr(_s, name)
     if name in ("Study",):
@@ -26,7 +29,7 @@ def __getattr__(name):
 
         return importlib.import_module(".stats", __name__)
     if name == "DrillstringModel":
-        from . import model as _m
+        from .physics import model as _m
 
         return getattr(_m, name)
     raise AttributeError(f"module 'uqdrill' has no attribute {name!r}")

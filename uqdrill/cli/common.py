@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..params import Parameters, parse_assignment
+from ..physics.params import Parameters, parse_assignment
 
 
 def add_parameter_options(p: argparse.ArgumentParser) -> None:

@@ -22,8 +22,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..fe import assemble
-    from ..rom import Bands, reduced_basis
+    from ..physics.fe import assemble
+    from ..physics.rom import Bands, reduced_basis
 
     if args.max_modes is not None and args.max_modes < 1:
         raise ValueError(f"--max-modes = {args.max_modes} must be >= 1")

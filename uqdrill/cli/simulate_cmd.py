@@ -28,8 +28,8 @@ def register(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..integrate.solver import SimulationError, SolverSettings
-    from ..simulation import QOI_NAMES, run_simulation
+    from ..physics.integrate.solver import SimulationError, SolverSettings
+    from ..physics.simulation import QOI_NAMES, run_simulation
 
     params = parameters_from_args(args)
     if args.out and Path(args.out).suffix not in (".zarr", ".nc"):
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
               f"in {st['wall_time']:.1f} s ({st['steps']} steps, {st['rejected_steps']} rejected, min step {st['min_step']:.2g} s)")
         for k, v in q.items():
             print(f"  {k:<26} {v:.6g} {outputs.variables[k][2]['units']}")
-        from ..simulation import warnings_of
+        from ..physics.simulation import warnings_of
 
         for w in warnings_of(outputs):
             print(f"warning: {w['name']}: {w['message']}")

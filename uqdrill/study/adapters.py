@@ -7,7 +7,7 @@ against them. An adapter wraps one kind of model and answers every question the 
 layer asks about it:
 
 * :class:`DrillstringAdapter` (``Study(model=None)``, the default): the drillstring,
-  :class:`uqdrill.model.DrillstringModel` built from ``Parameters.preset(preset, **base)``
+  :class:`uqdrill.physics.model.DrillstringModel` built from ``Parameters.preset(preset, **base)``
   and the ``simulation`` settings; random and base names are `Parameters` fields,
   their units come with the parameters, quantities, series, units and the series time
   grid are read from the model class;
@@ -151,7 +151,7 @@ def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tu
                          "(model=None); a custom model draws its own randomness from rng=")
     import chaospy
 
-    from uqdrill.rom.random_reduced import DISPERSION_INPUTS, MATRICES, ModelUncertainty
+    from uqdrill.physics.rom.random_reduced import DISPERSION_INPUTS, MATRICES, ModelUncertainty
 
     if not isinstance(model_uncertainty, Mapping):
         raise ValueError(f"model_uncertainty must be a dict of matrix name -> dispersion, e.g. "
@@ -194,7 +194,7 @@ class DrillstringAdapter(ModelAdapter):
 
     def _random_dispersions(self) -> dict[str, str]:
         """{input name: matrix} of the dispersions declared as random variables."""
-        from uqdrill.rom.random_reduced import DISPERSION_INPUTS
+        from uqdrill.physics.rom.random_reduced import DISPERSION_INPUTS
 
         mu = self.model_uncertainty or {}
         return {n: k for n, k in DISPERSION_INPUTS.items() if isinstance(mu.get(k), Mapping)}
@@ -204,8 +204,8 @@ class DrillstringAdapter(ModelAdapter):
         the base parameters and their admissible bounds, the expected frequency CoV, the germs."""
         if not self.model_uncertainty:
             return None
-        from uqdrill.random_matrices import admissible_dispersion
-        from uqdrill.rom.random_reduced import MATRICES, matrix_sizes
+        from uqdrill.physics.random_matrices import admissible_dispersion
+        from uqdrill.physics.rom.random_reduced import MATRICES, matrix_sizes
 
         sizes = matrix_sizes(self._base_operators(), self.model_uncertainty.get("germs", "full"))
         rec: dict[str, Any] = {
@@ -226,9 +226,9 @@ class DrillstringAdapter(ModelAdapter):
         return rec
 
     def _base_operators(self):
-        from uqdrill.model import _settings
-        from uqdrill.rom.basis import cached_reduced_basis
-        from uqdrill.rom.operators import build_operators
+        from uqdrill.physics.model import _settings
+        from uqdrill.physics.rom.basis import cached_reduced_basis
+        from uqdrill.physics.rom.operators import build_operators
 
         s = _settings(dict(self.simulation))
         rb = cached_reduced_basis(self.base_parameters, s.n_elements, s.bands)
@@ -236,7 +236,7 @@ class DrillstringAdapter(ModelAdapter):
 
     def declaring(self):
         try:
-            from uqdrill.model import DrillstringModel
+            from uqdrill.physics.model import DrillstringModel
         except ImportError as exc:
             raise ValueError(f"the drillstring model {DRILLSTRING_MODEL} is not available "
                              f"({type(exc).__name__}: {exc}); pass model=callable for a custom model") from None
@@ -246,7 +246,7 @@ class DrillstringAdapter(ModelAdapter):
         return {"qualname": DRILLSTRING_MODEL, "source_sha256": ""}
 
     def units(self) -> dict[str, str]:
-        from uqdrill.params import PARAMETER_UNITS
+        from uqdrill.physics.params import PARAMETER_UNITS
 
         # the series of the drillstring are on its time grid, in seconds
         return {**PARAMETER_UNITS, "time": "s", **super().units()}
@@ -267,7 +267,7 @@ class DrillstringAdapter(ModelAdapter):
 
     @property
     def base_parameters(self):
-        from uqdrill.params import Parameters
+        from uqdrill.physics.params import Parameters
 
         if self._base_parameters is None:
             self._base_parameters = Parameters.preset(self.preset, **self.base)
@@ -280,8 +280,8 @@ class DrillstringAdapter(ModelAdapter):
             raise ValueError(f"base parameters: {exc}") from None
 
     def check_inputs(self, inputs: RandomInputs) -> None:
-        from uqdrill.params import Parameters
-        from uqdrill.rom.random_reduced import DISPERSION_INPUTS
+        from uqdrill.physics.params import Parameters
+        from uqdrill.physics.rom.random_reduced import DISPERSION_INPUTS
 
         numeric = Parameters.numeric_field_names()
         known = Parameters.field_names()
@@ -328,7 +328,7 @@ class DrillstringAdapter(ModelAdapter):
 
     def check_design(self, design: Mapping[str, Sequence[float]]) -> None:
         """Design variables are numeric `Parameters` fields; both bounds inside the field's allowed range."""
-        from uqdrill.params import Parameters
+        from uqdrill.physics.params import Parameters
 
         numeric = Parameters.numeric_field_names()
         known = Parameters.field_names()
@@ -359,8 +359,8 @@ class DrillstringAdapter(ModelAdapter):
     def _check_dispersions(self) -> None:
         """Every dispersion (fixed, or the support of a random one) inside the admissible range of
         its matrix size for the base parameters (the reduced basis is built for that: ~0.1 s)."""
-        from uqdrill.random_matrices import admissible_dispersion, check_dispersion
-        from uqdrill.rom.random_reduced import MATRICES, matrix_sizes
+        from uqdrill.physics.random_matrices import admissible_dispersion, check_dispersion
+        from uqdrill.physics.rom.random_reduced import MATRICES, matrix_sizes
 
         sizes = matrix_sizes(self._base_operators(), self.model_uncertainty.get("germs", "full"))
         random = {k: n for n, k in self._random_dispersions().items()}
@@ -378,7 +378,7 @@ class DrillstringAdapter(ModelAdapter):
 
     def check_sample(self, names: Sequence[str], values: np.ndarray, start: int) -> None:
         """Every row must give valid `Parameters` (ranges and cross-field rules)."""
-        from uqdrill.params import Parameters
+        from uqdrill.physics.params import Parameters
 
         if values.shape[1] == 0:
             return

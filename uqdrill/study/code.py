@@ -10,9 +10,10 @@ A store must hold the results of one model. The study hash covers what the study
   site-packages, not uqdrill itself), and the model's own module;
 * the **model function or class** itself, by its source, when no file of it is digested
   (a model defined interactively);
-* the **uqdrill physics** (``params``, ``model``, ``simulation``, ``determinism``,
-  ``random_matrices`` (model uncertainty), ``fe``, ``rom``, ``forces``, ``integrate``) when the study runs the drillstring or a local module imports
-  it: an upgrade of uqdrill that changes the physics is a change of the model, one that
+* the **uqdrill physics** (every file of :mod:`uqdrill.physics`: ``params``, ``model``,
+  ``simulation``, ``determinism``, ``random_matrices`` (model uncertainty), ``fe``, ``rom``,
+  ``forces``, ``integrate``) when the study runs the drillstring or a local module imports
+  it (by its path or by an old one, :mod:`uqdrill._moved`): an upgrade of uqdrill that changes the physics is a change of the model, one that
   changes only the stochastic side (``study``, ``store``, ``stats``, ``report``, ``cli``) is not.
 
 * every **module loaded at run time** by the model (``importlib.import_module``,
@@ -247,7 +248,7 @@ def local_modules(start: Iterable[tuple[Path, str | None]]) -> tuple[dict[str, P
         for name in _imports(path, package):
             top = name.split(".")
             if top[0] == "uqdrill":
-                if len(top) > 1 and top[1] in PHYSICS_PARTS:
+                if len(top) > 1 and (top[1] in PHYSICS_PARTS or top[1] == "physics"):
                     physics = True
                 continue
             if name in found:
@@ -261,18 +262,34 @@ def local_modules(start: Iterable[tuple[Path, str | None]]) -> tuple[dict[str, P
 
 
 def physics_files() -> dict[str, Path]:
-    """``uqdrill/<part>...py`` -> file, for every file of the uqdrill physics."""
-    import uqdrill
+    """``uqdrill/physics/...py`` -> file, for every file of the uqdrill physics."""
+    import uqdrill.physics
 
-    root = Path(uqdrill.__file__).resolve().parent
-    out: dict[str, Path] = {}
-    for part in PHYSICS_PARTS:
-        p = root / part
-        files = sorted(p.rglob("*.py")) if p.is_dir() else [root / f"{part}.py"]
-        for f in files:
-            if f.is_file() and "__pycache__" not in f.parts:
-                out[f"uqdrill/{f.relative_to(root).as_posix()}"] = f
-    return out
+    root = Path(uqdrill.physics.__file__).resolve().parent
+    return {f"uqdrill/physics/{f.relative_to(root).as_posix()}": f for f in sorted(root.rglob("*.py"))
+            if f.is_file() and "__pycache__" not in f.parts}
+
+
+def _physics_entry(name: str, path: Path) -> dict[str, str]:
+    """The identity entry of a physics file; ``sha256_before_move``: the digest the file had
+    before the move under ``uqdrill/physics/`` (`code_moves`), while it is unchanged since."""
+    from .code_moves import PHYSICS_MOVE
+
+    d = file_digest(path)
+    entry = {"kind": "uqdrill physics", "file": name, "sha256": d}
+    after, before = PHYSICS_MOVE.get(name, (None, None))
+    if after == d:
+        entry["sha256_before_move"] = before or "absent"
+    return entry
+
+
+def _current_key(name: str) -> str:
+    """The key of a physics entry of a store made before the move (``uqdrill/<part>/...``) as it
+    is named now (``uqdrill/physics/<part>/...``); other keys unchanged."""
+    parts = name.split("/")
+    if len(parts) >= 2 and parts[0] == "uqdrill" and parts[1].removesuffix(".py") in PHYSICS_PARTS:
+        return "uqdrill/physics/" + "/".join(parts[1:])
+    return name
 
 
 @dataclass
@@ -347,7 +364,7 @@ def code_identity(study) -> CodeIdentity:
         entries[name] = {"kind": "module", "file": p.name, "sha256": file_digest(p)}
     if study.is_drillstring or physics:
         for name, p in physics_files().items():
-            entries[name] = {"kind": "uqdrill physics", "file": name, "sha256": file_digest(p)}
+            entries[name] = _physics_entry(name, p)
     return CodeIdentity(entries)
 
 
@@ -393,10 +410,14 @@ def with_runtime_modules(code: CodeIdentity, stored: CodeIdentity | None) -> Cod
 def compare(old: CodeIdentity, new: CodeIdentity) -> list[dict]:
     """What differs: ``[{"name", "kind", "change": "changed" | "added" | "removed", "old", "new"}]``."""
     out = []
-    for name in sorted(set(old.entries) | set(new.entries)):
-        a, b = old.entries.get(name), new.entries.get(name)
+    olds = {_current_key(k): v for k, v in old.entries.items()}
+    moved = any(k != _current_key(k) for k in old.entries)  # a store made before the physics move
+    for name in sorted(set(olds) | set(new.entries)):
+        a, b = olds.get(name), new.entries.get(name)
         if a is not None and b is not None and a.get("sha256") in (b.get("sha256"), b.get("sha256_full")):
             continue  # the same (an older store digested the whole study file)
+        if moved and b is not None and (a or {}).get("sha256", "absent") == b.get("sha256_before_move"):
+            continue  # the same file before and after the move of the physics (imports and paths only)
         change = "changed" if a is not None and b is not None else ("added" if a is None else "removed")
         e = b or a
         out.append({"name": name, "kind": e.get("kind", ""), "file": e.get("file", ""), "change": change,

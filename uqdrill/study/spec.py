@@ -85,7 +85,7 @@ class Study:
     name
         Study name (letters, digits, ``_ . -``); the default store is ``results/<name>.zarr``.
     model
-        ``None`` (default): the drillstring model ``uqdrill.model.DrillstringModel``;
+        ``None`` (default): the drillstring model ``uqdrill.physics.model.DrillstringModel``;
         random-variable and base names are `Parameters` field names. Otherwise a
         callable ``f(values: dict) -> dict`` (optionally ``f(values, rng=Generator)``)
         with its own input and output names, or a class (``cls(**simulation)`` once per

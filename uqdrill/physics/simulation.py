@@ -5,10 +5,10 @@
 
 The settings of a simulation (window, mesh, output grid, solver, reduced basis, shock
 counting, energy bound) are one validated dataclass, `SimulationSettings`, shared by
-`simulate()` and the study model (`uqdrill.model.DrillstringModel`).
+`simulate()` and the study model (`uqdrill.physics.model.DrillstringModel`).
 
 The finite-element model and its reduced basis depend only on the structural parameters
-and are cached (`uqdrill.rom.cached_reduced_basis`), so a study that varies friction,
+and are cached (`uqdrill.physics.rom.cached_reduced_basis`), so a study that varies friction,
 wall or bit-rock parameters builds them once per worker.
 """
 
@@ -76,7 +76,7 @@ class SimulationSettings:
     the window of the scalar quantities of interest; output_interval [s]: output grid;
     snapshot_times [s]: deformed-shape snapshots (None: the paper's instants in the window);
     series_interval [s]: grid of the series a study keeps (a multiple of output_interval; None:
-    about 200 samples); solver: `SolverSettings`; bands: `uqdrill.rom.Bands` of the reduced
+    about 200 samples); solver: `SolverSettings`; bands: `uqdrill.physics.rom.Bands` of the reduced
     basis; shock_separation [m] and shock_release [m]: the impact-episode definition (an entry
     starts an episode when no node within shock_separation is engaged; a node stays engaged
     until its indentation falls below -shock_release); energy_bound [J]: a run whose energy
@@ -128,7 +128,7 @@ class SimulationSettings:
         if not isinstance(self.solver, SolverSettings):
             raise ValueError(f"simulation setting 'solver' must be a SolverSettings or a dict of its fields, got {type(self.solver).__name__}")
         if not isinstance(self.bands, Bands):
-            raise ValueError(f"simulation setting 'bands' must be a uqdrill.rom.Bands or a dict of its fields, got {type(self.bands).__name__}")
+            raise ValueError(f"simulation setting 'bands' must be a uqdrill.physics.rom.Bands or a dict of its fields, got {type(self.bands).__name__}")
         _positive("shock_separation", self.shock_separation)
         _positive("shock_release", self.shock_release)
         _positive("energy_bound", self.energy_bound)
@@ -198,7 +198,7 @@ class Drillstring:
     """A built drillstring model (FE model, reduced basis, operators) ready to integrate.
 
     Building it costs the eigen-solution; `for_parameters(params)` reuses it for any
-    parameters that share the structural ones (see `uqdrill.rom.basis.structural_key`).
+    parameters that share the structural ones (see `uqdrill.physics.rom.basis.structural_key`).
     """
 
     def __init__(self, params: Parameters, n_elements: int = 500, bands: Bands | None = None, n_gauss_nl: int = 1):
@@ -395,7 +395,7 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
 
     Releases the state arrays of `res` (eta, etad on the output grid) once the fields are
     computed, unless settings.keep_modal_coordinates keeps them as `modal_coordinates`."""
-    from .version import __version__
+    from ..version import __version__
 
     ops, rb, s = model.ops, model.basis, settings
     transient = s.transient

@@ -2,7 +2,7 @@
 
 Default bands (ENOC 2014): every rigid mode, bending modes up to 10 Hz, axial and
 torsional modes up to 200 Hz. With the default left-end treatment (lifting, see
-`uqdrill.fe.boundary`) there is no rigid mode and the `enoc2014` preset gives
+`uqdrill.physics.fe.boundary`) there is no rigid mode and the `enoc2014` preset gives
 17 + 17 bending + 8 axial + 13 torsional = 55 modes (docs/model.md explains the
 difference with the paper's 56). With the static correction (`Bands.static_correction`),
 two static correction vectors are added: the static response of the string to a unit

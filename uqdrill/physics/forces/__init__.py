@@ -1,6 +1,6 @@
 """Local force laws: wall shock, torsional friction, bit-rock interaction.
 
-The laws are written once, as scalar functions, in `uqdrill.forces.laws`; the compiled kernel
+The laws are written once, as scalar functions, in `uqdrill.physics.forces.laws`; the compiled kernel
 compiles them, the NumPy twin calls them as they are. The functions below are their
 vectorised forms (NumPy arrays in, arrays out) for post-processing and tests.
 """

@@ -17,8 +17,8 @@ Scalar state lives in two arrays, ``State.sf`` (float) and ``State.si`` (int), i
 ``S_*`` and ``I_*`` constants below; the energy columns of ``Outputs.energy`` by ``E_*``.
 Everything is float64 / int64 (int8 for flags) and C-contiguous.
 
-To add a force: write its law in `uqdrill.forces.laws`, its point rows in
-`uqdrill.rom.operators`, add the rows to ``Operators`` here, evaluate it in
+To add a force: write its law in `uqdrill.physics.forces.laws`, its point rows in
+`uqdrill.physics.rom.operators`, add the rows to ``Operators`` here, evaluate it in
 `newmark.local_forces` and `reference.local_forces`, and give its work a column in ``E_*``.
 """
 

@@ -2,9 +2,9 @@
 
 Every function here is plain scalar Python (``math`` only, no NumPy, no numba, and no call of
 another function of this module, so that each one compiles on its own). The compiled
-kernel (`uqdrill.integrate.newmark`) compiles these very functions with ``numba.njit``; the
-NumPy twin (`uqdrill.integrate.reference`) calls them uncompiled; post-processing uses the
-vectorised wrappers of `uqdrill.forces`. Adding or changing a force law is one edit here.
+kernel (`uqdrill.physics.integrate.newmark`) compiles these very functions with ``numba.njit``; the
+NumPy twin (`uqdrill.physics.integrate.reference`) calls them uncompiled; post-processing uses the
+vectorised wrappers of `uqdrill.physics.forces`. Adding or changing a force law is one edit here.
 
 Sign conventions: forces and torques are those acting *on the string*; magnitudes are >= 0.
 """

@@ -6,7 +6,7 @@ the random parameter values; parameters that do not change the structure (fricti
 wall, bit-rock, imposed motion, damping) reuse the same reduced basis.
 
 With ``model_uncertainty={"stiffness": delta_K, "mass": delta_M}`` the reduced matrices of
-each realisation are random (nonparametric approach, `uqdrill.rom.random_reduced`): their
+each realisation are random (nonparametric approach, `uqdrill.physics.rom.random_reduced`): their
 germs are drawn from the realisation's ``rng`` and applied to the reduced operators built
 for its parameters; the FE model and the basis are not rebuilt. All dispersions zero: the
 deterministic model, bit for bit.
@@ -56,7 +56,7 @@ class DrillstringModel:
     """Callable model for studies: ``model(values, rng=None) -> {qoi: float, series: array}``.
 
     model_uncertainty: None, or the dispersions of the random reduced matrices and the
-    axial-correction option (`uqdrill.rom.random_reduced.ModelUncertainty`, or a dict of its
+    axial-correction option (`uqdrill.physics.rom.random_reduced.ModelUncertainty`, or a dict of its
     fields). A dispersion can also come with each call, as the value
     ``values["dispersion_stiffness"]`` (``"dispersion_mass"``): a random variable of the study.
     With a non-zero dispersion the call needs ``rng`` (the realisation's stream).
@@ -88,7 +88,7 @@ class DrillstringModel:
 
         The dispersions of the call are the model's, replaced by ``values["dispersion_*"]``
         when given; when one is non-zero the random matrices are drawn from ``rng`` and applied
-        to the operators of these parameters (`uqdrill.rom.random_reduced.randomise`).
+        to the operators of these parameters (`uqdrill.physics.rom.random_reduced.randomise`).
         """
         values = dict(values)
         drawn = {DISPERSION_INPUTS[k]: values.pop(k) for k in list(values) if k in DISPERSION_INPUTS}

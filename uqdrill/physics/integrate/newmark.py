@@ -1,6 +1,6 @@
 """Compiled Newmark time integration of the reduced drillstring model (numba).
 
-Contract (the five groups are NamedTuples of `uqdrill.integrate.contract`)::
+Contract (the five groups are NamedTuples of `uqdrill.physics.integrate.contract`)::
 
     status = run(t_stop, t_end, state, ops, cfg, out)
     initialise(state, ops, cfg)
@@ -11,7 +11,7 @@ Unknowns: reduced coordinates eta(t) of the elastic motion; the imposed motion i
     eta_dd + (c I + Omega Gr) eta_d + Kr eta = F(eta, eta_d) + fconst
 
 F collects the nonlinear forces, evaluated at points and projected with the rows of the
-basis there (`uqdrill.rom.operators`):
+basis there (`uqdrill.physics.rom.operators`):
 
 * geometric (von Karman) force at the Gauss points, N = EA (u' + s), s = (v'^2 + w'^2)/2,
   optionally with the static correction of the truncated axial family (N = EA (u' + c),
@@ -20,7 +20,7 @@ basis there (`uqdrill.rom.operators`):
 * bit-rock force and torque at x = L;
 * the non-linear part of the gyroscopic force (spin beyond Omega).
 
-The force laws themselves are `uqdrill.forces.laws`, compiled here.
+The force laws themselves are `uqdrill.physics.forces.laws`, compiled here.
 
 Each step solves the Newmark (gamma = 1/2, beta = 1/4) equations for the new acceleration
 by Newton iterations (contact, friction and bit tangents as a low-rank Woodbury update of the
@@ -33,7 +33,7 @@ back to the nominal step after quiet steps. Every accepted step updates the ener
 their residual) and the impact episodes. Outputs are written on a uniform time grid by cubic
 Hermite interpolation inside each step.
 
-The NumPy twin `uqdrill.integrate.reference` implements the same algorithm with array
+The NumPy twin `uqdrill.physics.integrate.reference` implements the same algorithm with array
 operations and is the oracle of the tests.
 """
 

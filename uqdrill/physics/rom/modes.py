@@ -1,7 +1,7 @@
 """Linear modes of the drillstring and their classification.
 
 The conservative eigenproblem K phi = omega^2 M phi is solved on the free DOFs
-(boundary conditions of `uqdrill.fe.boundary`) with scipy's sparse shift-invert
+(boundary conditions of `uqdrill.physics.fe.boundary`) with scipy's sparse shift-invert
 Lanczos (`eigsh`, sigma slightly negative so that rigid modes are found too).
 
 When the linear model is uncoupled between the DOF families (axial u, torsion

@@ -1,7 +1,7 @@
 """Model uncertainty of the drillstring ROM: random reduced matrices (nonparametric approach).
 
-The reduced stiffness and mass matrices of a built model (`uqdrill.rom.operators.ReducedOperators`)
-become random matrices of the ensemble SG+ (`uqdrill.random_matrices`): with the nominal
+The reduced stiffness and mass matrices of a built model (`uqdrill.physics.rom.operators.ReducedOperators`)
+become random matrices of the ensemble SG+ (`uqdrill.physics.random_matrices`): with the nominal
 reduced matrices Kr = [L_K]^T [L_K] (diag omega^2) and Mr = I,
 
     [K] = [L_K]^T [G_K(delta_K)] [L_K],        [M] = [G_M(delta_M)].
@@ -23,7 +23,7 @@ which leave the M- (K-) orthogonal complement of the basis untouched. Hence:
   (`gravity="random_mass"`: the weight Phi^T M~ g = [M] Phi^T M g of the mass operator M~);
 * the rigid motions (axial translation, rotation: the lifted motion) have no stiffness and keep
   none (K e = 0 gives K~ e = 0); a basis with rigid modes gets a semi-definite [K] with the
-  same null space (`uqdrill.random_matrices.factor`);
+  same null space (`uqdrill.physics.random_matrices.factor`);
 * the reaction rows at x = 0 are read from the reduced forces: re_M -> [M] re_M,
   re_K -> [K] Kr^-1 re_K (so the static reaction to a load is the load, as in the nominal
   model), re_lift -> re_lift + re_M^T ([M] - I) m;

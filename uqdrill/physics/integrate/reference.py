@@ -1,9 +1,9 @@
-"""Plain NumPy twin of the compiled Newmark kernel (`uqdrill.integrate.newmark`).
+"""Plain NumPy twin of the compiled Newmark kernel (`uqdrill.physics.integrate.newmark`).
 
-Same contract (`uqdrill.integrate.contract`), same algorithm, written with array operations
+Same contract (`uqdrill.physics.integrate.contract`), same algorithm, written with array operations
 instead of compiled loops: the geometric force and the nodal kinematics are evaluated at all
 Gauss points / nodes at once with dense (full-column) rows, the local force laws of
-`uqdrill.forces.laws` are called as plain Python on the nodes in contact. Tests use it as the
+`uqdrill.physics.forces.laws` are called as plain Python on the nodes in contact. Tests use it as the
 oracle of the kernel; benchmarks report the speed ratio. It is not meant to be fast.
 """
 

@@ -1,0 +1,74 @@
+"""The physics moved under uqdrill/physics/: old import paths and old stores keep working."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+import warnings
+
+import pytest
+
+from uqdrill.study.code import CodeIdentity, compare, physics_files
+from uqdrill.study.code_moves import PHYSICS_MOVE
+
+OLD_PATHS = ["uqdrill.params", "uqdrill.fe", "uqdrill.fe.assembly", "uqdrill.rom.random_reduced", "uqdrill.forces.laws",
+             "uqdrill.integrate", "uqdrill.integrate.solver", "uqdrill.integrate.newmark", "uqdrill.simulation",
+             "uqdrill.model", "uqdrill.random_matrices", "uqdrill.determinism"]
+
+
+@pytest.mark.parametrize("old", OLD_PATHS)
+def test_an_old_import_path_warns_and_gives_the_module_of_the_new_path_itself(old):
+    code = (f"import warnings, importlib; warnings.simplefilter('always')\n"
+            f"with warnings.catch_warnings(record=True) as w:\n"
+            f"    a = importlib.import_module({old!r})\n"
+            f"b = importlib.import_module({old.replace('uqdrill.', 'uqdrill.physics.', 1)!r})\n"
+            f"assert a is b, (a, b)\n"
+            f"assert a.__spec__.name == b.__name__ == {old.replace('uqdrill.', 'uqdrill.physics.', 1)!r}\n"
+            f"assert any(issubclass(x.category, DeprecationWarning) and 'moved to uqdrill.physics' in str(x.message) "
+            f"for x in w), [str(x.message) for x in w]\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def test_from_old_module_import_names_and_monkeypatching_see_one_object(monkeypatch):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from uqdrill.params import Parameters as old
+        old_sim = importlib.import_module("uqdrill.simulation")
+    from uqdrill.physics import simulation as new_sim
+    from uqdrill.physics.params import Parameters
+
+    assert old is Parameters
+    monkeypatch.setattr(old_sim, "QOI_NAMES", ("patched",))
+    assert new_sim.QOI_NAMES == ("patched",)
+
+
+def _pre_move_identity() -> CodeIdentity:
+    """The physics entries a store made before the move holds: old keys, pre-move digests."""
+    from uqdrill.study.code import file_digest
+
+    entries = {}
+    for name, p in physics_files().items():
+        after, before = PHYSICS_MOVE.get(name, (None, None))
+        d = file_digest(p)
+        if name in PHYSICS_MOVE:
+            assert d == after, f"{name} changed since the move: its row of PHYSICS_MOVE is inert now"
+            if before is None:
+                continue  # new with the move
+            d = before
+        old_key = name.replace("uqdrill/physics/", "uqdrill/", 1)
+        entries[old_key] = {"kind": "uqdrill physics", "file": old_key, "sha256": d}
+    return CodeIdentity(entries)
+
+
+def test_a_store_made_before_the_move_continues_and_a_real_change_is_still_one():
+    from uqdrill.study.code import _physics_entry
+
+    now = CodeIdentity({name: _physics_entry(name, p) for name, p in physics_files().items()})
+    old = _pre_move_identity()
+    assert compare(old, now) == []
+    changed = CodeIdentity({**old.entries, "uqdrill/integrate/newmark.py": {
+        "kind": "uqdrill physics", "file": "uqdrill/integrate/newmark.py", "sha256": "0" * 64}})
+    diff = compare(changed, now)
+    assert [d["name"] for d in diff] == ["uqdrill/physics/integrate/newmark.py"] and diff[0]["change"] == "changed"
