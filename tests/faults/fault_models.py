@@ -85,3 +85,13 @@ def outputs(v):
     if k == 7:
         curve = np.array([None, 1.0, 2.0], dtype=object)
     return {"y": y, "curve": curve}
+
+
+def never_returns(v):
+    """For a > 0.8 (all with UQDRILL_FAULT_HANG_ALL=1): does not return (sleeps, for at most 120 s
+    so that a test's worker is not kept forever); 2 a otherwise."""
+    if v["a"] > 0.8 or os.environ.get("UQDRILL_FAULT_HANG_ALL") == "1":
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 120:
+            time.sleep(0.05)
+    return {"y": 2.0 * v["a"]}

@@ -21,6 +21,15 @@ On Dask it also watches the cluster:
   workers paused for memory once their running realisations are done), stops the run with a
   message saying why (:class:`WatchdogStop`); every finished realisation is in
   the store and the others are pending (``--resume`` later).
+* **Hangs.** A running task counts as progress only while it is not *long-running*: running
+  longer than :data:`LONG_RUNNING_FACTOR` times the median wall time of the realisations
+  finished so far in this run (times its number of realisations), and at least the watchdog
+  time (:data:`LONG_RUNNING_MIN` without a watchdog), or :data:`DEFAULT_LONG_RUNNING` seconds
+  while none has finished. A long-running task is reported by one line (realisations, worker,
+  time); the watchdog then stops the run after ``watchdog`` more seconds unless something
+  progresses, naming the realisations (a model that never returns). With a time limit such a
+  realisation is recorded as failed instead. (The synchronous driver cannot watch its own
+  model call: use Dask for a model that may hang.)
 * **Time limits.** With a time limit a realisation running longer is recorded as failed
   and its worker restarted.
 * **Lost scheduler.** A scheduler unreachable for :data:`SCHEDULER_LOST_SECONDS` stops the run.
@@ -44,7 +53,8 @@ from .progress import Progress
 from .worker import BatchResult, Job, kill_worker_process, run_batch
 
 __all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
-           "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS"]
+           "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS", "LONG_RUNNING_FACTOR",
+           "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
 
 #: seconds a task should last (several realisations of a fast model are grouped)
 TASK_TARGET_SECONDS = 0.25
@@ -59,6 +69,15 @@ POLL_SECONDS = 2.0
 _STALE_WORKER_SECONDS = 30.0
 #: seconds to fetch finished results (a result lost with its worker is then waited for again)
 GATHER_TIMEOUT = 20.0
+#: a task running longer than this many times the median wall time of the realisations finished
+#: so far (times its number of realisations) is long-running: reported, and no longer progress
+LONG_RUNNING_FACTOR = 20.0
+#: before any realisation has finished, seconds after which a running task is long-running
+DEFAULT_LONG_RUNNING = 1800.0
+#: the least time a task runs before it is long-running (without a watchdog; with one, the watchdog time)
+LONG_RUNNING_MIN = 60.0
+#: wall times kept for the median (the latest ones)
+_WALLS_KEPT = 2001
 
 
 class WatchdogStop(ValueError):
@@ -112,6 +131,7 @@ class StartLog:
         self._by_key: dict[str, tuple[int, str, float]] = {}  # task key -> (index, worker, monotonic)
         self._by_index: dict[int, tuple[float, str]] = {}  # index -> latest (monotonic, worker)
         self._on_worker: dict[str, str] = {}  # worker -> key of the latest start there
+        self._tasks: dict[str, tuple[int, int, str, float]] = {}  # key -> (first index, n, worker, monotonic)
 
     def subscribe(self) -> None:
         self.client.subscribe_topic(self.topic, self._on_start)
@@ -128,7 +148,13 @@ class StartLog:
         now = time.monotonic()
         index, worker = int(msg[0]), str(msg[1])
         key = str(msg[2]) if len(msg) > 2 else ""
+        n = int(msg[3]) if len(msg) > 3 else 1
         with self._lock:
+            if key:
+                self._tasks[key] = (index, n, worker, now)
+            self.last_event = now
+            if n > 1:  # a batch: only for the hang detection
+                return
             self._by_index[index] = (now, worker)
             if key:
                 self._by_key[key] = (index, worker, now)
@@ -141,6 +167,7 @@ class StartLog:
                 self._by_index.pop(int(i), None)
             if key is not None:
                 self._by_key.pop(key, None)
+                self._tasks.pop(key, None)
 
     def running_at_death(self, key: str, dead_worker: str) -> bool:
         """Whether task ``key`` was the one running on ``dead_worker`` (its latest start there)."""
@@ -156,6 +183,17 @@ class StartLog:
                 if st is not None and st[1] in alive:
                     return True
         return False
+
+    def running_tasks(self, keys, alive) -> list[tuple[str, int, int, str, float]]:
+        """(key, first index, number of realisations, worker, start) of the tasks ``keys`` started
+        on a worker in ``alive``."""
+        out = []
+        with self._lock:
+            for k in keys:
+                st = self._tasks.get(str(k))
+                if st is not None and st[2] in alive:
+                    out.append((str(k), *st))
+        return out
 
     def started(self, index: int) -> tuple[float, str] | None:
         with self._lock:
@@ -205,6 +243,7 @@ class ClusterWatch:
         self.deaths = 0
         self.polled = -1e9
         self.executing_seen = -1e9
+        self.executing_at: dict[str, float] = {}  # worker -> last poll that saw it executing
         self.no_workers_since: float | None = None
         self._pause = self._terminate = None
 
@@ -300,6 +339,7 @@ class ClusterWatch:
             fresh = w["last_seen"] is None or wall - float(w["last_seen"]) < _STALE_WORKER_SECONDS
             if w["executing"] > 0 and fresh:
                 self.executing_seen = now
+                self.executing_at[addr] = now
         self.workers = new
         if new:
             self.no_workers_since = None
@@ -361,6 +401,8 @@ class Driver:
         self._uncharged: collections.Counter = collections.Counter()  # lost beside another one
         self._causes: dict[int, list[str]] = collections.defaultdict(list)
         self._probation: set[int] = set()  # realisations to run alone
+        self._walls: collections.deque = collections.deque(maxlen=_WALLS_KEPT)  # for the median
+        self._long: dict[str, tuple[int, int, str, float]] = {}  # long-running tasks reported
         self.progress = None
 
     def _note(self, msg: str) -> None:
@@ -610,6 +652,7 @@ class Driver:
         self.n_ok += ok
         self.n_failed += failed
         w = res.wall_time[np.isfinite(res.wall_time)]
+        self._walls.extend(float(x) for x in w[-_WALLS_KEPT:])
         if w.size:
             m = float(np.mean(w))
             self.mean_wall = m if self.mean_wall is None else 0.7 * self.mean_wall + 0.3 * m
@@ -653,22 +696,69 @@ class Driver:
             return
         self.watch.poll()
         now = time.monotonic()
-        if self.starts.running((f.key for f in self._inflight), self.watch.workers):
-            # a realisation runs on a worker the scheduler still has (its heartbeats may lag while
-            # the model holds the GIL, e.g. a first numba compilation): that is progress
-            self._last_progress = now
-        last = max(self._last_progress, self.starts.last_event, self.watch.executing_seen)
+        inflight = {str(f.key) for f in self._inflight}
+        for key in [k for k in self._long if k not in inflight]:
+            del self._long[key]
+        long_workers = set()
+        for key, i0, n, worker, t0 in self.starts.running_tasks(inflight, self.watch.workers):
+            if now - t0 <= self._long_after(n):
+                # a realisation runs on a worker the scheduler still has (its heartbeats may lag while
+                # the model holds the GIL, e.g. a first numba compilation): that is progress
+                self._last_progress = now
+                continue
+            long_workers.add(worker)
+            if key not in self._long:
+                self._long[key] = (i0, n, worker, t0)
+                self._note(f"{self._task_text(i0, n)} has been running for {now - t0:.0f} s on {worker}, longer "
+                           f"than {self._long_rule(n)}: it no longer counts as progress"
+                           + (f" (the watchdog stops the run in {self.options.watchdog:g} s unless something "
+                              "finishes; --time-limit SECONDS records such realisations as failed instead)"
+                              if self.options.watchdog else ""))
+        executing = max((t for w, t in self.watch.executing_at.items() if w not in long_workers), default=-1e9)
+        last = max(self._last_progress, self.starts.last_event, executing)
         limit = self.options.watchdog
         if limit is None:
             return
         if now - last > limit:
             self.watch.poll(force=True)
             done = self.n_ok + self.n_failed
+            long = [v for k, v in self._long.items() if k in inflight]
+            if long and not self.watch.paused:
+                shown = "; ".join(f"{self._task_text(i0, n)} for {now - t0:.0f} s on {w}" for i0, n, w, t0 in long[:5])
+                more = f" and {len(long) - 5} more task(s)" if len(long) > 5 else ""
+                why = (f"{len(long)} task(s) running far longer than the others ({shown}{more}; long-running: "
+                       f"{self._long_rule(long[0][1])}): a model that never returns? (--time-limit SECONDS records "
+                       "such realisations as failed and goes on)")
+            else:
+                why = self.watch.diagnosis()
             raise WatchdogStop(
                 f"stopped by the watchdog: no progress for {now - last:.0f} s (no result, no realisation running; "
-                f"watchdog = {limit:g} s): {self.watch.diagnosis()}. {done} realisation(s) finished in this run "
+                f"watchdog = {limit:g} s): {why}. {done} realisation(s) finished in this run "
                 "and are in the store, the others are pending: fix the cause and continue with --resume "
                 "(--watchdog SECONDS changes the time)")
+
+    def _median_wall(self) -> float | None:
+        return float(np.median(np.fromiter(self._walls, float))) if self._walls else None
+
+    def _long_after(self, n: int) -> float:
+        """Seconds after which a running task of ``n`` realisations is long-running."""
+        med = self._median_wall()
+        floor = self.options.watchdog or LONG_RUNNING_MIN
+        return max(floor, DEFAULT_LONG_RUNNING if med is None else LONG_RUNNING_FACTOR * med * n)
+
+    def _long_rule(self, n: int) -> str:
+        med = self._median_wall()
+        floor = (f"the watchdog time {self.options.watchdog:g} s" if self.options.watchdog
+                 else f"{LONG_RUNNING_MIN:g} s")
+        if med is None:
+            return f"the {DEFAULT_LONG_RUNNING:g} s allowed before any realisation has finished (and {floor})"
+        per = f" x {n} realisations" if n > 1 else ""
+        return (f"{self._long_after(n):.0f} s = the larger of {LONG_RUNNING_FACTOR:g} x the median wall time "
+                f"{med:.3g} s of the {len(self._walls)} realisation(s) finished{per} and {floor}")
+
+    @staticmethod
+    def _task_text(i0: int, n: int) -> str:
+        return f"realisation {i0}" if n == 1 else f"the task of realisations {i0}..{i0 + n - 1}"
 
     def _fail_overdue(self) -> None:
         """Fail realisations running longer than the time limit and restart their workers

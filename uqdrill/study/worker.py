@@ -145,6 +145,18 @@ def _log_start(topic: str, index: int, worker: str) -> None:
         w.log_event(topic, msg)
 
 
+def _log_batch_start(topic: str, index: int, worker: str, k: int) -> None:
+    """Log the start of a task of ``k`` realisations (the first ``index``), not waited for: the
+    driver's hang detection (a task running far longer than its realisations take)."""
+    w = _on_worker()
+    if w is None:
+        return
+    try:
+        w.log_event(topic, [int(index), worker, str(w.get_current_task()), int(k)])
+    except Exception:
+        pass
+
+
 def warning_text(out: Any) -> str:
     """The warnings of a model output (key ``"warnings"``: a list of {"name", "message"} dicts or
     strings), one ``name: message`` per line; "" when none."""
@@ -255,6 +267,8 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
         qoi=np.full((k, len(job.qoi_names)), np.nan),
         series={name: np.full((k, m), np.nan) for name, m in job.series_lengths.items()},
         error=[""] * k, warning=[""] * k, wall_time=np.full(k, np.nan), build_time=time.perf_counter() - t_build)
+    if job.start_topic and k > 1:
+        _log_batch_start(job.start_topic, int(indices[0]), worker, k)
     for r in range(k):
         i = int(indices[r])
         vals = dict(base)
