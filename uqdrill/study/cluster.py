@@ -31,11 +31,14 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["machine_workers", "local_cluster", "find_profile", "load_profile", "cluster_from_profile", "connect",
-           "PROFILE_TYPES", "CONNECT_TIMEOUT"]
+           "PROFILE_TYPES", "CONNECT_TIMEOUT", "PROBE_SECONDS", "probe_scheduler"]
 
 PROFILE_TYPES = ("local", "slurm", "pbs", "ssh", "scheduler")
 #: how long to try to reach a --scheduler address
 CONNECT_TIMEOUT = "30s"
+#: seconds a server reached at a --scheduler address has to answer like a Dask scheduler (its
+#: handshake is sent at once, unasked)
+PROBE_SECONDS = 10.0
 
 
 def machine_workers() -> int:
@@ -248,6 +251,78 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
     return cluster, None
 
 
+def _recv(sock, n: int, deadline: float) -> bytes:
+    import time
+
+    data = b""
+    while len(data) < n:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        sock.settimeout(left)
+        try:
+            chunk = sock.recv(n - len(data))
+        except (TimeoutError, OSError):
+            break
+        if not chunk:
+            break
+        data += chunk
+    return data
+
+
+def _what_answered(data: bytes) -> str:
+    text = data.decode("latin-1")
+    if text.startswith("HTTP/"):
+        lines = text.split("\r\n")
+        server = next((ln.split(":", 1)[1].strip() for ln in lines if ln.lower().startswith("server:")), "")
+        return (f"an HTTP server ({lines[0].strip()[:60]}" + (f", Server: {server[:60]}" if server else "")
+                + "), e.g. a dashboard: the scheduler's own port is usually 8786")
+    shown = "".join(c if 32 <= ord(c) < 127 else "." for c in text[:40])
+    return f"something that sent {len(data)} byte(s) {shown!r} (not the Dask protocol)"
+
+
+def probe_scheduler(address: str, seconds: float = PROBE_SECONDS) -> None:
+    """Check within ``seconds`` that a ``tcp://`` address is a Dask scheduler, before a Client
+    waits on it: a Dask comm sends its handshake as soon as it accepts a connection, a frame
+    count and lengths first. ValueError naming what answered otherwise (an HTTP server, other
+    bytes, silence). Other protocols (tls://, ...) and an unreachable address are left to the Client."""
+    import socket
+    import struct
+    import time
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, loc = parse_address(address)
+        host, port = parse_host_port(loc)
+    except Exception:
+        return
+    if scheme != "tcp" or not port:
+        return
+    deadline = time.monotonic() + seconds
+    try:
+        sock = socket.create_connection((host, int(port)), timeout=seconds)
+    except OSError:
+        return
+    with sock:
+        data = _recv(sock, 16, deadline)
+        if len(data) == 16:
+            total, nframes = struct.unpack("<QQ", data)
+            if 1 <= nframes <= 64 and 8 + 8 * nframes <= total < 2**26:
+                return
+            raise ValueError(f"{address} is not a Dask scheduler: it answered {_what_answered(data)}")
+        if data:
+            raise ValueError(f"{address} is not a Dask scheduler: it answered {_what_answered(data)}")
+        try:  # silent, as a web server is until asked: ask it
+            sock.sendall(b"HEAD / HTTP/1.0\r\nHost: " + str(host).encode() + b"\r\n\r\n")
+            reply = _recv(sock, 512, time.monotonic() + 3.0)
+        except OSError:
+            reply = b""
+    what = (_what_answered(reply) if reply else
+            "nothing (the connection was accepted, then silence or a close)")
+    raise ValueError(f"{address} is not a Dask scheduler: within {seconds:g} s it answered {what}")
+
+
 @contextlib.contextmanager
 def connect(scheduler=None, cluster: str | None = None, workers: int | None = None, study_file: str | None = None):
     """Yield (client or None for synchronous, description); close what was started here."""
@@ -277,6 +352,8 @@ def connect(scheduler=None, cluster: str | None = None, workers: int | None = No
     # a Client sets itself as dask's default scheduler; a client that cannot close cleanly (its
     # scheduler died) would leave it set, and later dask computations of this process would fail
     before = {k: dask.config.config[k] for k in ("scheduler", "shuffle") if k in dask.config.config}
+    if cl is None:
+        probe_scheduler(address)
     try:
         client = Client(cl) if cl is not None else Client(address, timeout=CONNECT_TIMEOUT)
     except OSError as exc:
