@@ -32,7 +32,7 @@ from .errors import StoreLocked, StoreLockLost
 from .schema import LOCK_GROUP
 
 __all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "STALE_SECONDS", "read_lock", "describe_lock",
-           "is_stale", "remove_stale_siblings", "creating_dir"]
+           "is_stale", "remove_stale_siblings", "creating_dir", "broken_lock", "remove_broken_lock"]
 
 #: the lock group inside the store
 LOCK_NAME = LOCK_GROUP
@@ -111,6 +111,48 @@ def read_lock(store: str | os.PathLike) -> dict | None:
     except OSError:
         return None
     return {"unreadable": True, "age": age}
+
+
+def broken_lock(store: str | os.PathLike) -> str | None:
+    """A message naming the remedy when the store's lock metadata (``uqdrill_lock/zarr.json``) is
+    not valid JSON, which zarr cannot open the store with; None when it is absent or valid."""
+    path = Path(store) / LOCK_NAME / "zarr.json"
+    try:
+        json.loads(path.read_bytes().decode())
+        return None
+    except OSError:
+        return None
+    except (ValueError, UnicodeDecodeError) as exc:
+        why = f"{type(exc).__name__}: {exc}"
+    return (f"store {str(store)!r}: its lock metadata {str(path)!r} is not valid JSON ({why}), so zarr cannot open "
+            f"the store (its data is not affected); a live driver rewrites it every {HEARTBEAT_SECONDS:g} s, so once "
+            f"it is older than {_UNREADABLE_STALE_SECONDS:g} s no driver holds it: `uqdrill run STUDY.py --resume` "
+            f"removes it, or remove the directory {str(Path(store) / LOCK_NAME)!r} yourself")
+
+
+def remove_broken_lock(store: str | os.PathLike, echo: Callable[[str], None] | None = None) -> bool:
+    """Remove a lock whose metadata is not valid JSON once it is older than the heartbeat of a
+    live driver would let it be (a driver rewrites its lock atomically every heartbeat)."""
+    store = Path(store)
+    if broken_lock(store) is None:
+        return False
+    d = store / LOCK_NAME
+    try:
+        age = time.time() - (d / "zarr.json").stat().st_mtime
+    except OSError:
+        return False
+    if age <= _UNREADABLE_STALE_SECONDS:
+        return False
+    trash = store.parent / f".{store.name}.lock-stale-{uuid.uuid4().hex[:12]}"
+    try:
+        os.rename(d, trash)
+    except OSError:
+        return False
+    shutil.rmtree(trash, ignore_errors=True)
+    if echo is not None:
+        echo(f"note: removed the lock of {store}: its metadata was not valid JSON and no driver had rewritten it "
+             f"for {age:.0f} s")
+    return True
 
 
 def is_stale(info: dict, now: float | None = None) -> tuple[bool, str]:

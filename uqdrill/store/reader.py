@@ -62,9 +62,19 @@ def open_store(path: str | Path) -> xr.Dataset:
         raise ValueError(f"{p} has an unfinished extension (from {txn.get('n_from')} to {txn.get('n_to')} "
                          "realisations: under way, or interrupted); the next `uqdrill run STUDY.py --resume` rolls "
                          "an interrupted one back. Read it once the driver is done")
+    from .lock import broken_lock
+
+    broken = broken_lock(p)
+    if broken:
+        raise ValueError(broken)
     try:
         ds = xr.open_zarr(p, consolidated=False)
     except Exception as exc:  # zarr raises several types for a non-store
+        from .lock import broken_lock
+
+        broken = broken_lock(p)
+        if broken:
+            raise ValueError(broken) from None
         raise ValueError(f"{p} is not a readable zarr store ({type(exc).__name__}: {exc})") from exc
     if "status" not in ds.variables or REALIZATION not in ds.dims:
         raise ValueError(

@@ -173,6 +173,11 @@ class Store:
     def __init__(self, path: str | Path, *, writable: bool = True, max_buffer_bytes: int = 256 * 2**20):
         self.path = Path(path)
         self.writable = writable
+        from .lock import broken_lock
+
+        broken = broken_lock(self.path)  # before zarr reads every member's metadata
+        if broken:
+            raise ValueError(broken)
         self._open_group()
         a = dict(self.group.attrs)
         if Attr.STUDY_HASH not in a:
@@ -193,7 +198,14 @@ class Store:
         #: the design variables of an optimisation store (columns of each row), [] otherwise
         self.design_names: list[str] = list(design.get("variables", [])) if isinstance(design, dict) else []
         self.chunk = int(a[Attr.CHUNK_SIZE])
-        present = set(self.group.array_keys())
+        try:
+            present = set(self.group.array_keys())
+        except ValueError as exc:  # the metadata of a member is not JSON (zarr reads them all)
+            from .lock import broken_lock
+
+            raise ValueError(broken_lock(self.path)
+                             or f"{self.path}: the metadata of an array is unreadable ({type(exc).__name__}: {exc})"
+                             ) from None
         if "status" not in present:
             raise StoreError(f"{self.path} is a damaged study store: it has no 'status' array")
         self.transaction: dict | None = json_attr(a, Attr.TRANSACTION)
@@ -219,7 +231,10 @@ class Store:
         except OSError as exc:
             raise StoreError(f"cannot open the store {self.path}: {_os_message(exc)}") from None
         except Exception as exc:
-            raise ValueError(f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
+            from .lock import broken_lock
+
+            raise ValueError(broken_lock(self.path)
+                             or f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
         self._arrays: dict[str, Any] = {}
 
     def _arr(self, name: str):

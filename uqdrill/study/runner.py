@@ -100,6 +100,9 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
                          code=study.code_identity())
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
+    from uqdrill.store.lock import remove_broken_lock
+
+    remove_broken_lock(path, say)  # a lock zarr cannot read, no driver behind it
     store = Store.open(path)
     changes: list = []
     try:
