@@ -99,6 +99,8 @@ def sensitivity_figures(sens: Mapping[str, Any], *, dpi: int = 80) -> dict[str, 
         s, p = q.get("sampling"), q.get("pce") or {}
         if not s and p.get("q2") is None:
             continue
+        if s and s.get("variance") is not None and s["variance"] <= 0:
+            continue  # a constant quantity: no index to draw (its verdict says so)
         inputs = s["inputs"] if s else list(p["first"])
         x = np.arange(len(inputs))
         ncols = 3 if s and s.get("convergence") else 1
@@ -138,7 +140,8 @@ def sensitivity_figures(sens: Mapping[str, Any], *, dpi: int = 80) -> dict[str, 
                 for i, k in enumerate(inputs):
                     ax.plot(n, val[:, i], marker=".", color=f"C{i % 10}", label=k)
                     ax.fill_between(n, lo[:, i], hi[:, i], color=f"C{i % 10}", alpha=0.12, lw=0)
-                ax.set_xscale("log", base=2)
+                if np.any(n > 0) and np.any(np.isfinite(val)):
+                    ax.set_xscale("log", base=2)
                 ax.set_xlabel("base points N")
                 ax.set_title(f"{key}-order indices against N" if key == "first" else "total indices against N",
                              fontsize=10)

@@ -168,6 +168,9 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
             out[name] = np.full(k, np.nan)
         out["design_point"] = np.full(k, -1, dtype=np.int32)
         out["design_sample"] = np.full(k, -1, dtype=np.int64)
+    if study.is_saltelli:
+        out["saltelli_matrix"] = np.full(k, -1, dtype=np.int16)
+        out["saltelli_point"] = np.full(k, -1, dtype=np.int64)
     for b, (a, e) in enumerate(blocks):
         lo, hi = max(a, sl.start), min(e, sl.stop)
         if lo >= hi:
@@ -186,6 +189,9 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
                 out[name][dst] = smp.design[rows, j]
             out["design_point"][dst] = smp.design_point[rows]
             out["design_sample"][dst] = smp.design_sample[rows]
+        if study.is_saltelli:
+            out["saltelli_matrix"][dst] = smp.matrix[rows]
+            out["saltelli_point"][dst] = smp.point[rows]
     if (out["sample_block"] < 0).any():
         raise StoreDamaged(f"store {str(store.path)!r}: realisations {sl.start}-{sl.stop - 1} are in no sampling "
                            "block; cannot regenerate their inputs")
@@ -204,6 +210,8 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
     input_side = {*study.input_names, "replicate", "sample_block", REALIZATION}
     if study.is_design:
         input_side |= {*study.design_layout().names, "design_point", "design_sample"}
+    if study.is_saltelli:
+        input_side |= {"saltelli_matrix", "saltelli_point"}
     grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in study.series_specs().values()}
     cache: dict = {}
     for d in report.damage:
