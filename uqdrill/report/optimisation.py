@@ -71,6 +71,18 @@ def optimisation_summary(ds, *, level: float = 0.95, n_bootstrap: int = 200, con
     return out
 
 
+def _samples(r: Mapping[str, Any], where: str) -> str:
+    """The common-random-numbers samples the estimates rest on: those finished at each design point
+    where the store is not complete (a run stopped half-way), else the store's."""
+    n, done = r["n_samples"], r.get("n_ok_per_point")
+    if done and done[1] < n:
+        k = f"{done[0]:,}" if done[0] == done[1] else f"{done[0]:,}-{done[1]:,}"
+        if where == "verdict":
+            return f"the CRN samples finished: {k} per design point (of {n:,} in the store)"
+        return f"{k} finished common-random-numbers samples per design point (of {n:,} in the store)"
+    return f"{n:,} CRN samples" if where == "verdict" else f"{n:,} common-random-numbers samples each"
+
+
 def _verdict(o: Mapping[str, Any]) -> str:
     r = o["result"]
     names, lvl = o["variables"], f"{100 * r['level']:g} %"
@@ -79,7 +91,7 @@ def _verdict(o: Mapping[str, Any]) -> str:
     act = [c["label"] for c in r["constraints"] if c["active"]]
     txt = (f"optimum of {o['labels']['objective']} ({r['problem']['objective']['sense']}): {where}; value "
            f"{_num(r['value'])} [{_num(r['value_interval'][0])}, {_num(r['value_interval'][1])}] ({lvl}, bootstrap "
-           f"over {r['n_samples']:,} CRN samples); active constraints: {', '.join(act) if act else 'none'}")
+           f"over {_samples(r, 'verdict')}); active constraints: {', '.join(act) if act else 'none'}")
     if not r["feasible"]:
         txt = "warning: no feasible design found (the least infeasible point is reported); " + txt
     loo = (r.get("surrogate") or {}).get("leave_one_out") or {}
@@ -260,7 +272,7 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
     fails = sum(p["n_failed"] for p in opt["points"])
     out.append(
         f"<p class='meta'>{opt['n_points']} design points ({' × '.join(map(str, opt['shape']))} grid over "
-        f"{', '.join(names)}), {r['n_samples']:,} common-random-numbers samples each ({fails:,} failed rows, missing at "
+        f"{', '.join(names)}), {_samples(r, 'meta')} ({fails:,} failed rows, missing at "
         "their design point only). Estimates at the grid points, then surrogates "
         f"({_e(r['surrogate'].get('method'))}, kernel {_e(r['surrogate'].get('kernel'))}, degree "
         f"{_e(r['surrogate'].get('degree'))}, over the design scaled to [0, 1]) refined by "

@@ -365,6 +365,8 @@ class OptimumResult:
     surrogate: Mapping[str, Any] = field(default_factory=dict)
     bounds: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
     _surrogates: Any = field(repr=False, default=None)
+    #: (fewest, most) samples finished ok at a design point, over the points and the problem's quantities
+    n_ok_per_point: tuple[int, int] | None = None
 
     def surface(self, n: int = 61) -> dict[str, np.ndarray]:
         """The surrogates on a regular grid of ``n`` points per design variable (for maps): ``axes`` (list of
@@ -416,6 +418,7 @@ class OptimumResult:
                                                             self.constraint_intervals, self.binding, self.active)],
             "level": self.level, "n_bootstrap": self.n_bootstrap,
             "n_bootstrap_feasible": self.n_bootstrap_feasible, "n_samples": self.n_samples,
+            "n_ok_per_point": list(self.n_ok_per_point) if self.n_ok_per_point is not None else None,
             "surrogate": dict(self.surrogate),
         }
 
@@ -523,6 +526,8 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         zs, v, ok = sur.solve(starts)
         return values, feas, zs, v, ok, sur
 
+    per_point = np.min([np.isfinite(m).sum(axis=0) for m in mats.values()], axis=0)
+    done = (int(per_point.min()), int(per_point.max()))
     values, feas, zs, v, ok, sur0 = solve(mats)
     gi = int(feas[0]) if feas.size else -1
     x = _unscaled(zs, bounds)
@@ -574,6 +579,7 @@ def optimise(ds, problem: Problem | Mapping[str, Any] | None = None, *, level: f
         constraint_intervals=[(float(a_), float(b_)) for a_, b_ in c_int],
         active=active, binding=binding, level=level, n_bootstrap=len(boot_x), n_bootstrap_feasible=n_feas,
         n_samples=n, boot_x=bx, boot_value=bv, estimates=est, bounds=bounds, _surrogates=sur0,
+        n_ok_per_point=done,
         surrogate={"method": "scipy.interpolate.RBFInterpolator", "kernel": kernel, "smoothing": smoothing,
                    "degree": degree, "coordinates": "design variables scaled to [0, 1]",
                    "refinement": "scipy.optimize.minimize SLSQP, multi-start from the best grid points",
