@@ -23,6 +23,8 @@ format 2 carry a CRC-32C checksum; :mod:`uqdrill.store.verify` reads them all ba
 from __future__ import annotations
 
 import contextlib
+import errno
+import itertools
 import json
 import os
 import platform
@@ -384,11 +386,24 @@ class Store:
         n0, n1 = int(txn["n_from"]), int(txn["n_to"])
         with faults.phase("recover"), writing(f"rolling back the interrupted extension of {self.path}",
                                                "free space and run again"):
-            for name in self.realization_arrays():
-                arr = self._arr(name)
-                if arr.shape[0] != n0:
-                    arr.resize((n0,) + tuple(arr.shape[1:]))  # deletes the new chunks
-                    faults.point("recover.resized", name)
+            # the extension's chunk files first: on a full disk that frees the space the metadata
+            # rewrites below need (a resize writes zarr.json before it deletes chunks)
+            for attempt in range(6):
+                try:
+                    for name in self.realization_arrays():
+                        self._delete_chunks_beyond(name, n0)
+                    for name in self.realization_arrays():
+                        arr = self._arr(name)
+                        if arr.shape[0] != n0:
+                            arr.resize((n0,) + tuple(arr.shape[1:]))  # deletes the new chunks
+                            faults.point("recover.resized", name)
+                    break
+                except OSError as exc:
+                    # right after a failed extension, chunk writes still under way may fill the
+                    # space the deletions freed: delete again once they are over
+                    if exc.errno != errno.ENOSPC or attempt == 5:
+                        raise
+                    time.sleep(0.1 * (attempt + 1))
             self._put_attrs({}, remove=[Attr.TRANSACTION])
         self.transaction = None
         self.n = n0
@@ -397,6 +412,21 @@ class Store:
                  f"(started {txn.get('started', '?')} by pid {txn.get('pid', '?')} on {txn.get('host', '?')}); "
                  f"the store has its {n0} realisations as before")
         return True
+
+    def _delete_chunks_beyond(self, name: str, n0: int) -> None:
+        """Delete the chunk files of array ``name`` that hold only rows >= ``n0``."""
+        arr = self._arr(name)
+        n1 = int(arr.shape[0])
+        ch = tuple(arr.chunks)
+        first = -(-n0 // ch[0])
+        rest = [range(-(-int(s) // c)) for s, c in zip(arr.shape[1:], ch[1:])]
+        for c in range(first, -(-n1 // ch[0])):
+            for coords in itertools.product(*rest):
+                f = self.path / name / arr.metadata.encode_chunk_key((c, *coords))
+                try:
+                    f.unlink()
+                except FileNotFoundError:
+                    pass
 
     def extend(self, sample) -> None:
         """Grow every realisation array to ``sample.stop`` rows and write the new inputs (a
@@ -444,9 +474,15 @@ class Store:
                 faults.point("extend.commit")
                 blocks = [list(b) for b in self.blocks()] + [[n0, n1]]
                 self._put_attrs({Attr.BLOCKS: json.dumps(blocks)}, remove=[Attr.TRANSACTION])  # the commit point
-            except BaseException:
+            except BaseException as exc:
+                rolled = False
                 with contextlib.suppress(BaseException):
-                    self.recover()  # at once if it can; else the next run does it
+                    rolled = self.recover()  # at once if it can; else the next run does it
+                if rolled and isinstance(exc, OSError):
+                    raise StoreWriteError(
+                        f"extending {self.path} from {n0} to {n1} realisations failed: {_os_message(exc)}; rolled "
+                        f"back at once: the store has its {n0} realisations and the extension's chunks are deleted; "
+                        "free space and run the same command again", exc) from exc
                 raise
             self.transaction = None
         faults.point("extend.committed")
