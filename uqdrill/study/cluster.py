@@ -31,9 +31,11 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["machine_workers", "local_cluster", "find_profile", "load_profile", "cluster_from_profile", "connect",
-           "PROFILE_TYPES", "CONNECT_TIMEOUT", "PROBE_SECONDS", "probe_scheduler"]
+           "PROFILE_TYPES", "CONNECT_TIMEOUT", "LOCAL_HTTP_ROUTES", "PROBE_SECONDS", "probe_scheduler"]
 
 PROFILE_TYPES = ("local", "slurm", "pbs", "ssh", "scheduler")
+#: the HTTP routes of the local cluster's scheduler (docs/cluster.md, "What listens where")
+LOCAL_HTTP_ROUTES = ("distributed.http.health", "distributed.http.scheduler.prometheus")
 #: how long to try to reach a --scheduler address
 CONNECT_TIMEOUT = "30s"
 #: seconds a server reached at a --scheduler address has to answer like a Dask scheduler (its
@@ -73,7 +75,11 @@ def local_cluster(n_workers: int | None = None, **overrides: Any):
         kwargs.pop("memory_limit", None)
     # Worker processes inherit an ignored SIGINT, so Ctrl-C in a terminal (sent to the whole
     # foreground process group) reaches only the driver, which stops them cleanly.
-    with _sigint_ignored():
+    import dask
+
+    # the scheduler's HTTP server (127.0.0.1) serves the health check and the Prometheus metrics
+    # only: not distributed's info pages (worker logs, call stacks), JSON API, proxy, statics
+    with _sigint_ignored(), dask.config.set({"distributed.scheduler.http.routes": list(LOCAL_HTTP_ROUTES)}):
         return LocalCluster(**kwargs)
 
 
