@@ -192,7 +192,8 @@ class Study:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
         name = self.name
         if not isinstance(name, str) or not _STUDY_NAME_RE.match(name):
-            raise _fail(None, f"name {name!r} must be a non-empty string of letters, digits, '_', '.', '-'")
+            raise _fail(None, f"name {name!r} must be a non-empty string of ASCII letters (A-Z, a-z: no accents such "
+                              "as é or ü), digits, '_', '.', '-', starting with a letter or digit")
         self._normalise_sizes()
         if self.model is not None and not callable(self.model):
             raise _fail(name, f"model = {self.model!r} is not callable")
