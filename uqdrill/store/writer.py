@@ -23,6 +23,8 @@ format 2 carry a CRC-32C checksum; :mod:`uqdrill.store.verify` reads them all ba
 from __future__ import annotations
 
 import contextlib
+import errno
+import itertools
 import json
 import os
 import platform
@@ -173,6 +175,11 @@ class Store:
     def __init__(self, path: str | Path, *, writable: bool = True, max_buffer_bytes: int = 256 * 2**20):
         self.path = Path(path)
         self.writable = writable
+        from .lock import broken_lock
+
+        broken = broken_lock(self.path)  # before zarr reads every member's metadata
+        if broken:
+            raise ValueError(broken)
         self._open_group()
         a = dict(self.group.attrs)
         if Attr.STUDY_HASH not in a:
@@ -193,7 +200,14 @@ class Store:
         #: the design variables of an optimisation store (columns of each row), [] otherwise
         self.design_names: list[str] = list(design.get("variables", [])) if isinstance(design, dict) else []
         self.chunk = int(a[Attr.CHUNK_SIZE])
-        present = set(self.group.array_keys())
+        try:
+            present = set(self.group.array_keys())
+        except ValueError as exc:  # the metadata of a member is not JSON (zarr reads them all)
+            from .lock import broken_lock
+
+            raise ValueError(broken_lock(self.path)
+                             or f"{self.path}: the metadata of an array is unreadable ({type(exc).__name__}: {exc})"
+                             ) from None
         if "status" not in present:
             raise StoreError(f"{self.path} is a damaged study store: it has no 'status' array")
         self.transaction: dict | None = json_attr(a, Attr.TRANSACTION)
@@ -219,7 +233,10 @@ class Store:
         except OSError as exc:
             raise StoreError(f"cannot open the store {self.path}: {_os_message(exc)}") from None
         except Exception as exc:
-            raise ValueError(f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
+            from .lock import broken_lock
+
+            raise ValueError(broken_lock(self.path)
+                             or f"{self.path} is not a zarr v3 study store ({type(exc).__name__}: {exc})") from None
         self._arrays: dict[str, Any] = {}
 
     def _arr(self, name: str):
@@ -387,11 +404,24 @@ class Store:
         n0, n1 = int(txn["n_from"]), int(txn["n_to"])
         with faults.phase("recover"), writing(f"rolling back the interrupted extension of {self.path}",
                                                "free space and run again"):
-            for name in self.realization_arrays():
-                arr = self._arr(name)
-                if arr.shape[0] != n0:
-                    arr.resize((n0,) + tuple(arr.shape[1:]))  # deletes the new chunks
-                    faults.point("recover.resized", name)
+            # the extension's chunk files first: on a full disk that frees the space the metadata
+            # rewrites below need (a resize writes zarr.json before it deletes chunks)
+            for attempt in range(6):
+                try:
+                    for name in self.realization_arrays():
+                        self._delete_chunks_beyond(name, n0)
+                    for name in self.realization_arrays():
+                        arr = self._arr(name)
+                        if arr.shape[0] != n0:
+                            arr.resize((n0,) + tuple(arr.shape[1:]))  # deletes the new chunks
+                            faults.point("recover.resized", name)
+                    break
+                except OSError as exc:
+                    # right after a failed extension, chunk writes still under way may fill the
+                    # space the deletions freed: delete again once they are over
+                    if exc.errno != errno.ENOSPC or attempt == 5:
+                        raise
+                    time.sleep(0.1 * (attempt + 1))
             self._put_attrs({}, remove=[Attr.TRANSACTION])
         self.transaction = None
         self.n = n0
@@ -400,6 +430,21 @@ class Store:
                  f"(started {txn.get('started', '?')} by pid {txn.get('pid', '?')} on {txn.get('host', '?')}); "
                  f"the store has its {n0} realisations as before")
         return True
+
+    def _delete_chunks_beyond(self, name: str, n0: int) -> None:
+        """Delete the chunk files of array ``name`` that hold only rows >= ``n0``."""
+        arr = self._arr(name)
+        n1 = int(arr.shape[0])
+        ch = tuple(arr.chunks)
+        first = -(-n0 // ch[0])
+        rest = [range(-(-int(s) // c)) for s, c in zip(arr.shape[1:], ch[1:])]
+        for c in range(first, -(-n1 // ch[0])):
+            for coords in itertools.product(*rest):
+                f = self.path / name / arr.metadata.encode_chunk_key((c, *coords))
+                try:
+                    f.unlink()
+                except FileNotFoundError:
+                    pass
 
     def extend(self, sample) -> None:
         """Grow every realisation array to ``sample.stop`` rows and write the new inputs (a
@@ -447,9 +492,15 @@ class Store:
                 faults.point("extend.commit")
                 blocks = [list(b) for b in self.blocks()] + [[n0, n1]]
                 self._put_attrs({Attr.BLOCKS: json.dumps(blocks)}, remove=[Attr.TRANSACTION])  # the commit point
-            except BaseException:
+            except BaseException as exc:
+                rolled = False
                 with contextlib.suppress(BaseException):
-                    self.recover()  # at once if it can; else the next run does it
+                    rolled = self.recover()  # at once if it can; else the next run does it
+                if rolled and isinstance(exc, OSError):
+                    raise StoreWriteError(
+                        f"extending {self.path} from {n0} to {n1} realisations failed: {_os_message(exc)}; rolled "
+                        f"back at once: the store has its {n0} realisations and the extension's chunks are deleted; "
+                        "free space and run the same command again", exc) from exc
                 raise
             self.transaction = None
         faults.point("extend.committed")
