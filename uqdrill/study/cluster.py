@@ -191,8 +191,12 @@ def _check_local_keywords(kwargs: dict[str, Any], path: str) -> None:
 def _need(module: str, kind: str, extra: str = "cluster"):
     import importlib
 
+    import warnings
+
     try:
-        return importlib.import_module(module)
+        with warnings.catch_warnings():  # asyncssh's import warns about DSA keys (cryptography)
+            warnings.simplefilter("ignore")
+            return importlib.import_module(module)
     except ImportError as exc:
         raise ValueError(f"the {kind} cluster profile needs the package {module.split('.')[0]!r} "
                          f"({exc}); install it with: pip install 'uqdrill[{extra}]'") from None
@@ -219,12 +223,28 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         shared = kwargs.get("shared_temp_directory")
         if shared:  # where the workers' temporary TLS credentials go: yours only
             Path(os.path.expandvars(os.path.expanduser(str(shared)))).mkdir(mode=0o700, parents=True, exist_ok=True)
+        from .jobqueue import explain, start_jobs
+
         try:
             cluster = cls(**kwargs)
-        except (TypeError, ValueError, OSError) as exc:
-            hint = (" (the profile's `interface` must be a network interface of this machine and of the compute "
-                    "nodes: see `ip -br addr`)" if "interface" in str(exc) else "")
-            raise ValueError(f"cluster profile {profile['_path']!r}: {type(exc).__name__}: {exc}{hint}") from None
+        except Exception as exc:  # distributed wraps the cause in RuntimeError("Cluster failed to start")
+            raise ValueError(explain(profile, exc)) from None
+        # the first jobs are submitted and the first worker awaited here, before the store is used:
+        # a refused job, a wrong account or partition, a worker that cannot start is one named error
+        if workers:
+            n_jobs = -(-workers // cluster._dummy_job.worker_processes)
+        elif profile.get("adapt"):
+            n_jobs = max(1, int(profile["adapt"].get("minimum_jobs") or 0))
+        elif profile.get("scale"):
+            sc = profile["scale"]
+            n_jobs = max(1, int(sc.get("jobs") or 0), -(-int(sc.get("n") or 0) // cluster._dummy_job.worker_processes))
+        else:
+            n_jobs = 1
+        try:
+            start_jobs(cluster, profile, n_jobs, timeout=profile.get("watchdog"))
+        except BaseException:
+            cluster.close(timeout=20)
+            raise
     elif kind == "ssh":
         # check the profile itself before the optional package, so the error is about the file
         if not kwargs.get("hosts"):
@@ -233,10 +253,12 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         _need("asyncssh", kind)
         from distributed import SSHCluster
 
+        from .jobqueue import explain
+
         try:
             cluster = SSHCluster(**kwargs)
-        except TypeError as exc:
-            raise ValueError(f"cluster profile {profile['_path']!r}: {exc}") from None
+        except Exception as exc:  # TypeError, OSError, RuntimeError("Cluster failed to start")
+            raise ValueError(explain(profile, exc)) from None
     else:  # pragma: no cover
         raise ValueError(kind)
     if workers:
