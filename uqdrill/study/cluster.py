@@ -225,6 +225,8 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
             Path(os.path.expandvars(os.path.expanduser(str(shared)))).mkdir(mode=0o700, parents=True, exist_ok=True)
         from .jobqueue import explain, start_jobs
 
+        # as on the local cluster: a task whose worker died comes back to the driver at once
+        kwargs["scheduler_options"] = {"allowed_failures": 0, **(kwargs.get("scheduler_options") or {})}
         try:
             cluster = cls(**kwargs)
         except Exception as exc:  # distributed wraps the cause in RuntimeError("Cluster failed to start")
@@ -243,7 +245,7 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         try:
             start_jobs(cluster, profile, n_jobs, timeout=profile.get("watchdog"))
         except BaseException:
-            cluster.close(timeout=20)
+            _close_failed(cluster)
             raise
     elif kind == "ssh":
         # check the profile itself before the optional package, so the error is about the file
@@ -268,6 +270,19 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
     elif profile.get("scale"):
         cluster.scale(**profile["scale"])
     return cluster, None
+
+
+def _close_failed(cluster) -> None:
+    """Close a job-queue cluster whose start failed, cancelling the jobs it submitted."""
+    from distributed.core import Status
+
+    for job in list(getattr(cluster, "_created", ())):  # a job whose submission failed never ran
+        if job.status == Status.created:
+            job.status = Status.failed
+    try:
+        cluster.close(timeout=20)
+    except Exception:  # pragma: no cover - the error that brought us here is the one to show
+        pass
 
 
 @contextlib.contextmanager
