@@ -78,8 +78,8 @@ def profile(tmp_path):
             subprocess.run(["scancel", "-n", job], capture_output=True, timeout=30)
 
 
-def jobs(job_name: str, states: str = "all") -> list[tuple[str, str]]:
-    """(job id, state) of the test's jobs still known to SLURM."""
+def jobs(job_name: str, states: str = "PENDING,CONFIGURING,RUNNING") -> list[tuple[str, str]]:
+    """(job id, state) of the test's jobs waiting or running (finished ones are not listed)."""
     out = subprocess.run(["squeue", "-h", "-n", job_name, "-t", states, "-o", "%i %T"], capture_output=True,
                          text=True, timeout=30)
     return [tuple(line.split()) for line in out.stdout.splitlines() if line.strip()]
