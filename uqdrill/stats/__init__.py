@@ -13,6 +13,10 @@ Typical use::
 Every estimator takes ``(ds, name)`` (ok realisations only, index order) or
 an array (NaN = missing), and most take ``axis=`` to evaluate many repeated
 studies at once. See docs/report.md for the meaning of each statistic.
+
+Within one trajectory (the error of a time average, the spin-up, the window) and
+across replicate trajectories (intrinsic against parametric variance):
+``stats.timeaverage`` and ``stats.intrinsic``, arrays in and out (docs/time-averages.md).
 """
 
 from uqdrill.store.reader import (
@@ -61,6 +65,7 @@ from .estimators import (
     usable_values,
 )
 from .series import series_envelope, series_norm2
+from . import intrinsic, timeaverage  # noqa: E402  (array-in estimators of issue 18: docs/time-averages.md)
 
 __all__ = [
     "open_store", "load_columns", "accounting", "ok_mask", "ok_values", "quantity_names", "input_names",
