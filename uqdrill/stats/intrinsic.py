@@ -113,7 +113,8 @@ class VarianceSplit:
     """Estimates and intervals of the split. Each of parametric, intrinsic, total and
     intrinsic_share is a (estimate, low, high) tuple; q2_single / q2_means are the Q^2
     bounds (:func:`q2_bound`) for single replicates and for the R_n-replicate means, as
-    (estimate, low, high) from the share's interval."""
+    (estimate, low, high) from the share's interval. Nothing is clipped: a negative V_p
+    estimate (no detectable input effect) gives a share above 1."""
 
     parametric: tuple
     intrinsic: tuple
