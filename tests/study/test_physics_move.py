@@ -57,8 +57,7 @@ def _pre_move_identity() -> CodeIdentity:
             if before is None:
                 continue  # new with the move
             d = before
-        old_key = name.replace("uqdrill/physics/", "uqdrill/", 1)
-        entries[old_key] = {"kind": "uqdrill physics", "file": old_key, "sha256": d}
+        entries[name] = {"kind": "uqdrill physics", "file": name, "sha256": d}
     return CodeIdentity(entries)
 
 
@@ -71,4 +70,4 @@ def test_a_store_made_before_the_move_continues_and_a_real_change_is_still_one()
     changed = CodeIdentity({**old.entries, "uqdrill/integrate/newmark.py": {
         "kind": "uqdrill physics", "file": "uqdrill/integrate/newmark.py", "sha256": "0" * 64}})
     diff = compare(changed, now)
-    assert [d["name"] for d in diff] == ["uqdrill/physics/integrate/newmark.py"] and diff[0]["change"] == "changed"
+    assert [d["name"] for d in diff] == ["uqdrill/integrate/newmark.py"] and diff[0]["change"] == "changed"

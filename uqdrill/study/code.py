@@ -262,12 +262,21 @@ def local_modules(start: Iterable[tuple[Path, str | None]]) -> tuple[dict[str, P
 
 
 def physics_files() -> dict[str, Path]:
-    """``uqdrill/physics/...py`` -> file, for every file of the uqdrill physics."""
+    """Identity name -> file, for every file of the uqdrill physics (:mod:`uqdrill.physics`).
+
+    A file is named by its path below ``uqdrill/physics/`` with the prefix ``uqdrill/``
+    (``uqdrill/integrate/newmark.py``): the names stores have held since the code identity
+    exists, kept through the move of the physics into its folder, so that a store made before
+    continues. The package's own ``__init__.py`` is ``uqdrill/physics/__init__.py``."""
     import uqdrill.physics
 
     root = Path(uqdrill.physics.__file__).resolve().parent
-    return {f"uqdrill/physics/{f.relative_to(root).as_posix()}": f for f in sorted(root.rglob("*.py"))
-            if f.is_file() and "__pycache__" not in f.parts}
+    out: dict[str, Path] = {}
+    for f in sorted(root.rglob("*.py")):
+        if f.is_file() and "__pycache__" not in f.parts:
+            rel = f.relative_to(root).as_posix()
+            out["uqdrill/physics/__init__.py" if rel == "__init__.py" else f"uqdrill/{rel}"] = f
+    return out
 
 
 def _physics_entry(name: str, path: Path) -> dict[str, str]:
@@ -281,15 +290,6 @@ def _physics_entry(name: str, path: Path) -> dict[str, str]:
     if after == d:
         entry["sha256_before_move"] = before or "absent"
     return entry
-
-
-def _current_key(name: str) -> str:
-    """The key of a physics entry of a store made before the move (``uqdrill/<part>/...``) as it
-    is named now (``uqdrill/physics/<part>/...``); other keys unchanged."""
-    parts = name.split("/")
-    if len(parts) >= 2 and parts[0] == "uqdrill" and parts[1].removesuffix(".py") in PHYSICS_PARTS:
-        return "uqdrill/physics/" + "/".join(parts[1:])
-    return name
 
 
 @dataclass
@@ -410,8 +410,10 @@ def with_runtime_modules(code: CodeIdentity, stored: CodeIdentity | None) -> Cod
 def compare(old: CodeIdentity, new: CodeIdentity) -> list[dict]:
     """What differs: ``[{"name", "kind", "change": "changed" | "added" | "removed", "old", "new"}]``."""
     out = []
-    olds = {_current_key(k): v for k, v in old.entries.items()}
-    moved = any(k != _current_key(k) for k in old.entries)  # a store made before the physics move
+    olds = old.entries
+    # a store made before the physics move: no entry of the physics package's own __init__.py
+    moved = "uqdrill/physics/__init__.py" not in olds and any(
+        v.get("kind") == "uqdrill physics" for v in olds.values())
     for name in sorted(set(olds) | set(new.entries)):
         a, b = olds.get(name), new.entries.get(name)
         if a is not None and b is not None and a.get("sha256") in (b.get("sha256"), b.get("sha256_full")):
