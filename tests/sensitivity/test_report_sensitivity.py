@@ -9,16 +9,22 @@ from html import unescape
 import numpy as np
 
 from uqdrill.report import build_report
-from uqdrill.report.units import convert_description, display_units
+from uqdrill.report.units import convert_description
 from uqdrill.store.synthetic import write_store
 
 
-def test_display_units_are_chosen_by_quantity_then_by_si_units():
-    assert display_units("rop", "m/s") == [("m/h", 3600.0), ("mm/s", 1000.0)]
-    assert display_units("mean_impact_speed", "m/s") == []  # impact speeds stay in m/s
-    assert display_units("mean_weight_on_bit", "N") == [("kN", 1e-3)]
-    assert display_units("mean_torque_on_bit", "N m") == [("kN m", 1e-3)]
-    assert display_units("n_shocks", "1") == [] and display_units("efficiency", "1") == []
+def test_display_units_are_the_drillstring_defaults_and_a_custom_model_as_declared():
+    from uqdrill.units import display_unit
+
+    assert display_unit("rop", "m/s", drillstring=True) == ("m/h", 3600.0)
+    assert display_unit("mean_impact_speed", "m/s", drillstring=True) == ("m/s", 1.0)  # impact speeds stay in m/s
+    assert display_unit("mean_weight_on_bit", "N", drillstring=True) == ("kN", 1e-3)
+    assert display_unit("mean_torque_on_bit", "N m", drillstring=True) == ("kN m", 1e-3)
+    assert display_unit("n_shocks", "1", drillstring=True) == ("1", 1.0)
+    # a custom model's quantity is never converted by its name
+    assert display_unit("rop", "m/s", drillstring=False) == ("m/s", 1.0)
+    assert display_unit("rop", "m/h", drillstring=False) == ("m/h", 1.0)
+    assert display_unit("rop", "", drillstring=False) == ("", 1.0)
     d = {"mean": 1e-3, "std": 2e-4, "cv": 0.2, "ci_low": 9e-4, "ci_high": 1.1e-3, "n": 10, "rel_half_width": 0.1,
          "quantiles": [{"p": 0.5, "value": 1e-3, "ci_low": 8e-4, "ci_high": 1.2e-3, "bound_low_missing": 7e-4,
                         "bound_high_missing": 1.3e-3}], "exceedance": [{"threshold": 2e-3}]}
@@ -39,7 +45,8 @@ def test_report_shows_engineer_units_and_keeps_si_in_summary_json(tmp_path):
     store = write_store(tmp_path / "u.zarr", inputs={"a": a}, qois={"rop": rop, "mean_torque_on_bit": tob},
                         series={"bit_velocity": ("time", grid, np.outer(rop, np.ones(grid.size)))},
                         units={"rop": "m/s", "mean_torque_on_bit": "N m"},
-                        study={"series": {"bit_velocity": {"dim": "time", "grid": grid.tolist()}}})
+                        study={"model": "uqdrill.model.DrillstringModel",
+                               "series": {"bit_velocity": {"dim": "time", "grid": grid.tolist()}}})
     res = build_report(store, out=tmp_path / "rep")
     html = res["html"].read_text()
     s = json.loads(res["json"].read_text())
@@ -48,7 +55,7 @@ def test_report_shows_engineer_units_and_keeps_si_in_summary_json(tmp_path):
     assert "rop [m/h]" in html and "mean_torque_on_bit [kN m]" in html
     m_h = f"{np.mean(rop) * 3600:.4g}"
     assert f"<td class=\"\">{m_h}</td>" in html
-    assert f"rop shown in m/h (stored in m/s); in mm/s: mean {np.mean(rop) * 1000:.4g}" in html
+    assert "rop shown in m/h (stored in m/s)" in html
     # the 201-point grid is summarised in the table and given in full only in the collapsed block
     table, details = html.split("<details>", 1)
     study_section = table.split('id="study"', 1)[1]

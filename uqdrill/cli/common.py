@@ -18,12 +18,31 @@ def add_parameter_options(p: argparse.ArgumentParser) -> None:
         metavar="NAME=VALUE",
         action="append",
         default=[],
-        help="override one parameter (SI units; repeatable), e.g. --set mu_fs=0.001",
+        help="override one parameter (repeatable); a bare number is SI, a unit may be given: --set mu_fs=0.001, "
+             "--set omega=50rpm, --set v0=5m/h",
     )
 
 
+def assignment(text: str):
+    """``name=value`` of --set; the value may carry a unit (``omega=50rpm``, ``v0=5m/h``), converted to SI
+    by pint; a bare number is SI. (In the CLI, not in uqdrill.physics: the physics' code identity stays.)"""
+    from ..physics.params import PARAMETER_UNITS
+    from ..units import parse_value
+
+    try:
+        return parse_assignment(text)
+    except ValueError:
+        name, sep, raw = (x.strip() for x in text.partition("="))
+        if not sep or name not in PARAMETER_UNITS:
+            raise
+        try:
+            return name, parse_value(raw, PARAMETER_UNITS[name], what=f"parameter {name!r}")
+        except ValueError as exc:
+            raise ValueError(f"{exc} (a bare number is in SI units: {PARAMETER_UNITS[name]})") from None
+
+
 def parameters_from_args(args: argparse.Namespace) -> Parameters:
-    changes = dict(parse_assignment(a) for a in args.assignments)
+    changes = dict(assignment(a) for a in args.assignments)
     if getattr(args, "params", None):
         return Parameters.load(args.params).replace(**changes)
     return Parameters.preset(args.preset, **changes)

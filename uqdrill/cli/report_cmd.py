@@ -7,14 +7,27 @@ import math
 import sys
 
 
-def _threshold(text: str) -> tuple[str, float]:
+def _threshold(text: str) -> tuple[str, float | str]:
+    """NAME=VALUE: a bare number (in the stored unit, SI for the drillstring) or a number with a unit
+    (``rop=3m/h``), converted when the store's unit is known."""
     name, sep, val = text.partition("=")
+    name, val = name.strip(), val.strip()
     if not sep or not name:
         raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
     try:
         v = float(val)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"threshold of {name!r} is not a number: {val!r}") from None
+        from uqdrill.units import registry
+
+        try:
+            q = registry().parse_expression(val)
+            mag = float(getattr(q, "magnitude", q))
+        except Exception:
+            raise argparse.ArgumentTypeError(f"threshold of {name!r} is not a number or a number with a unit "
+                                             f"(e.g. {name}=3m/h): {val!r}") from None
+        if not math.isfinite(mag):
+            raise argparse.ArgumentTypeError(f"threshold of {name!r} must be a finite number, got {val!r}")
+        return name, val
     if not math.isfinite(v):
         raise argparse.ArgumentTypeError(f"threshold of {name!r} must be a finite number, got {val!r}")
     return name, v
@@ -47,7 +60,8 @@ def register(subparsers) -> None:
     p.add_argument("--target-rel-error", type=_unit_interval, default=None, metavar="E",
                    help="relative half-width target of the verdicts (default 0.05 = ±5 %%)")
     p.add_argument("--threshold", type=_threshold, action="append", default=[], metavar="NAME=VALUE",
-                   help="exceedance threshold P(NAME > VALUE); repeatable (default: chosen from the data)")
+                   help="exceedance threshold P(NAME > VALUE); repeatable (default: chosen from the data). A bare "
+                        "number is in the stored unit (SI for the drillstring); give a unit for another: rop=3m/h")
     p.add_argument("--no-bootstrap", action="store_true", help="skip the bootstrap intervals")
     p.add_argument("--n-resamples", type=int, default=999, help="bootstrap resamples (default 999)")
     sur = p.add_mutually_exclusive_group()
@@ -67,7 +81,7 @@ def run(args) -> int:
 
     if args.n_resamples < 10:
         raise ValueError(f"--n-resamples must be at least 10, got {args.n_resamples}")
-    thresholds: dict[str, list[float]] = {}
+    thresholds: dict[str, list[float | str]] = {}
     for name, val in args.threshold:
         thresholds.setdefault(name, []).append(val)
     try:

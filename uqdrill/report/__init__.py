@@ -58,6 +58,36 @@ def _warnings(ds) -> dict[str, Any]:
                                                 for k, v in sorted(by_name.items(), key=lambda kv: -kv[1])]}
 
 
+def _stored_thresholds(thresholds: Mapping[str, Iterable[Any]], display: Mapping[str, Any]
+                       ) -> tuple[dict[str, list[float]], list[str]]:
+    """--threshold values in the stored unit: ``"3m/h"`` converted by pint, a bare number taken as stored
+    (SI for the drillstring), with a note when the display unit differs."""
+    from uqdrill.units import parse_value
+
+    out: dict[str, list[float]] = {}
+    notes = []
+    for name, vals in thresholds.items():
+        t = display.get(name) or {}
+        stored, shown, f = t.get("stored", ""), t.get("units", ""), float(t.get("factor", 1.0))
+        for v in vals:
+            x = parse_value(v, stored, what=f"--threshold {name}")
+            bare = not isinstance(v, str) or _is_number(v)
+            if bare and f != 1.0:
+                notes.append(f"--threshold {name}={v} is a bare number, read in the stored unit {stored} "
+                             f"(= {x * f:.4g} {shown}); write {name}={x * f:.4g}{shown.replace(' ', '*')} to give it "
+                             f"in {shown}")
+            out.setdefault(name, []).append(x)
+    return out, notes
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def summarize(
     ds,
     qois: Iterable[str] | None = None,
@@ -86,6 +116,7 @@ def summarize(
     from .sensitivity import sensitivity_summary
 
     from .optimisation import described_rows, optimisation_summary
+    from .units import convert_description, display_table, factor_of, units_of
 
     names, series = S.check_quantities(ds, list(qois) if qois else None)
     info = S.sampling_info(ds)
@@ -98,28 +129,38 @@ def summarize(
     if unknown_th:
         raise ValueError(f"--threshold for a quantity not in the report: {', '.join(unknown_th)} "
                          f"(reported quantities: {', '.join(names) or '(none)'})")
+    display = display_table(full)
+    thresholds, threshold_notes = _stored_thresholds(thresholds, display)
     quantities = {
         n: S.describe(ds, n, level=level, target_rel_error=target_rel_error, thresholds=thresholds.get(n),
                       bootstrap=bootstrap, n_resamples=n_resamples)
         for n in names
     }
+
+    def shown_verdict(n, d):  # the verdict's numbers in the display unit
+        return S.verdict(convert_description(d, units_of(display, n), factor_of(display, n)),
+                         target_rel_error=target_rel_error)
+
+    for n, d in quantities.items():
+        d["verdict"] = shown_verdict(n, d)
     salt = reader.saltelli_info(full)
     if salt is not None:
         k = salt["tuple_size"]
-        for d in quantities.values():
+        for qn, d in quantities.items():
             if salt["base"] == "sobol":
                 # consecutive Sobol' points are not independent batches (their means vary less than iid)
                 d["batch_means"] = None
                 d["batch_means_note"] = ("index batches of Sobol' base points are not independent: no batch-means "
                                          "check for this saltelli design")
-                d["verdict"] = S.verdict(d, target_rel_error=target_rel_error)
+                d["verdict"] = shown_verdict(qn, d)
             add = d.get("additional_n")
             more = (f"; that is about {-(-add // 2):,} more base points ({-(-add // 2) * k:,} realisations)"
                     if isinstance(add, int) and add > 0 else "")
             d["verdict"] += f" [moments from the A and B rows of the saltelli design, 2 per base point of {k}{more}]"
     if opt and "describe_point" in opt:
         d_pt = opt["points"][opt["describe_point"]]
-        at = ", ".join(f"{k} = {d_pt[k]:.4g}" for k in opt["variables"])
+        at = ", ".join(f"{k} = {d_pt[k] * factor_of(display, k):.4g} {units_of(display, k)}".rstrip()
+                       for k in opt["variables"])
         for d in quantities.values():
             d["verdict"] += f" [at the design point nearest to the optimum: {at}]"
     made_by = reader.provenance(ds)
@@ -148,6 +189,8 @@ def summarize(
         "sensitivity": sensitivity_summary(ds if opt else full, names, level=level, n_resamples=n_resamples,
                                            surrogate=surrogate, incomplete=incomplete),
         "optimisation": opt,
+        "display_units": display,
+        "threshold_notes": threshold_notes,
     }
 
 
@@ -187,12 +230,21 @@ def build_report(
                         incomplete=incomplete)
     from .optimisation import described_rows, optimisation_figures
 
-    ds = described_rows(reader.base_rows(full), summary.get("optimisation"))
+    from .units import convert_description, to_display
+
+    table = summary.get("display_units") or {}
+    ds = to_display(described_rows(reader.base_rows(full), summary.get("optimisation")), table)
+
+    def shown(name, d):
+        t = table.get(name) or {}
+        return convert_description(d, t.get("units", d.get("units", "")), float(t.get("factor", 1.0)))
+
     figs: dict[str, dict[str, bytes | None]] = {"convergence": {}, "distributions": {}, "sensitivity": {}, "series": {},
                                                 "sobol": sensitivity_figures(summary["sensitivity"], dpi=dpi),
                                                 "optimisation": optimisation_figures(summary.get("optimisation"),
                                                                                      dpi=dpi)}
     for name, d in summary["quantities"].items():
+        d = shown(name, d)
         figs["convergence"][name] = F.convergence_figure(ds, name, d, dpi=dpi)
         figs["distributions"][name] = F.distribution_figure(ds, name, d, dpi=dpi)
         figs["sensitivity"][name] = F.scatter_figure(ds, name, d, dpi=dpi)

@@ -247,22 +247,20 @@ def _accounting_section(s: Mapping[str, Any]) -> str:
     return out
 
 
-def _display_quantities(qs: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
-    """The quantities converted to the units an engineer reads (first display unit), and notes
-    giving the other display units and the SI units kept in the store."""
-    from .units import convert_description, display_units
+def _display_quantities(s: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """The quantities in their display units (summary["display_units"]) and notes giving the stored units."""
+    from .units import convert_description
 
+    table = s.get("display_units") or {}
     out, notes = {}, []
-    for name, d in qs.items():
-        conv = display_units(name, d.get("units", ""))
-        if not conv:
+    for name, d in (s.get("quantities") or {}).items():
+        t = table.get(name) or {}
+        u, f, stored = t.get("units", d.get("units", "")), float(t.get("factor", 1.0)), t.get("stored", "")
+        if f == 1.0 and u == d.get("units", ""):
             out[name] = d
             continue
-        (u0, f0), others = conv[0], conv[1:]
-        out[name] = convert_description(d, u0, f0)
-        extra = "".join(f"; in {u}: mean {_fmt(_mul(d.get('mean'), f))}, CI [{_fmt(_mul(d.get('ci_low'), f))}, "
-                        f"{_fmt(_mul(d.get('ci_high'), f))}]" for u, f in others)
-        notes.append(f"{_e(name)} shown in {_e(u0)} (stored in {_e(d.get('units', ''))}){extra}")
+        out[name] = convert_description(d, u, f)
+        notes.append(f"{_e(name)} shown in {_e(u)} (stored in {_e(stored)})")
     return out, notes
 
 
@@ -271,7 +269,7 @@ def _mul(x, f):
 
 
 def _stats_section(s: Mapping[str, Any]) -> str:
-    qs, unit_notes = _display_quantities(s.get("quantities", {}))
+    qs, unit_notes = _display_quantities(s)
     if not qs:
         return "<p>No scalar quantity in this report.</p>"
     lvl = f"{100 * s['level']:g} %"
@@ -296,7 +294,10 @@ def _stats_section(s: Mapping[str, Any]) -> str:
     )
     if unit_notes:
         out += ('<p class="meta">Units: ' + "; ".join(unit_notes) + ". The store, summary.json and summary.csv "
-                "keep SI units.</p>")
+                "keep the stored (SI) units. Values typed without a unit (--threshold, --set, Study base) are read "
+                "in the stored unit; give the unit to use another (rop=3m/h).</p>")
+    for note in s.get("threshold_notes") or []:
+        out += f"<p class='warn'>{_e(note)}</p>"
     out += '<p class="meta">Interval method of the mean: ' + "; ".join(
         f"{_e(n)}: {_e(d['ci_method'])}" for n, d in qs.items()) + ". * bounds if the failed/missing "\
         "realisations lie within the observed range.</p>"

@@ -62,6 +62,7 @@ def optimisation_summary(ds, *, level: float = 0.95, n_bootstrap: int = 200, con
                      for d in range(info["n_points"])]
     out["labels"] = {"objective": r.problem.objective.label(),
                      **{f"constraint_{j}": c.label() for j, c in enumerate(r.problem.constraints)}}
+    out["display"], out["display_labels"] = _display(ds, info["names"], r.problem)
     out["convergence"] = optimum_convergence(ds, r.problem, n_bootstrap=convergence_bootstrap, level=level, seed=seed)
     pts = np.asarray(info["points"])
     span = np.where(info["bounds"][:, 1] > info["bounds"][:, 0], info["bounds"][:, 1] - info["bounds"][:, 0], 1.0)
@@ -71,19 +72,93 @@ def optimisation_summary(ds, *, level: float = 0.95, n_bootstrap: int = 200, con
     return out
 
 
+def _display(ds, names, problem) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
+    """Display unit and factor of every design variable, of the objective and of each constraint (a
+    probability has none), and their labels with the bounds in display units."""
+    from .units import display_table
+
+    table = display_table(ds)
+
+    def of(name):
+        t = table.get(name) or {}
+        return {"units": t.get("units", ""), "factor": float(t.get("factor", 1.0))}
+
+    def stat(st):
+        return {"units": "", "factor": 1.0} if st.is_probability else of(st.quantity)
+
+    def label(st, d):
+        p = st.params
+        if st.is_probability:
+            u, f = of(st.quantity)["units"], of(st.quantity)["factor"]
+            return f"P({st.quantity} > {p['threshold'] * f:g}{(' ' + u) if u else ''})"
+        return st.label() + (f" [{d['units']}]" if d["units"] else "")
+
+    disp = {k: of(k) for k in names}
+    disp["objective"] = stat(problem.objective)
+    labels = {"objective": label(problem.objective, disp["objective"])}
+    for j, c in enumerate(problem.constraints):
+        d = disp[f"constraint_{j}"] = stat(c.statistic)
+        s_ = label(c.statistic, d)
+        lo = None if c.lower is None else c.lower * d["factor"]
+        hi = None if c.upper is None else c.upper * d["factor"]
+        labels[f"constraint_{j}"] = (f"{lo:g} <= {s_} <= {hi:g}" if lo is not None and hi is not None
+                                     else f"{s_} <= {hi:g}" if hi is not None else f"{s_} >= {lo:g}")
+    return disp, labels
+
+
+def shown(o: Mapping[str, Any]) -> dict[str, Any]:
+    """The optimisation result (o["result"]) with the optimum, intervals, values and constraints in display
+    units and their labels, for the report and the command line."""
+    import copy
+
+    r = copy.deepcopy(o["result"])
+    disp = o.get("display") or {}
+    lab = {**(o.get("labels") or {}), **(o.get("display_labels") or {})}
+
+    def f(k):
+        return float((disp.get(k) or {}).get("factor", 1.0))
+
+    def sc(x, k):
+        return x * f(k) if isinstance(x, (int, float)) and not isinstance(x, bool) else x
+
+    for k in o["variables"]:
+        r["optimum"][k] = sc(r["optimum"][k], k)
+        r["optimum_interval"][k] = [sc(x, k) for x in r["optimum_interval"][k]]
+        if r.get("grid_optimum"):
+            r["grid_optimum"][k] = sc(r["grid_optimum"][k], k)
+    r["value"] = sc(r["value"], "objective")
+    r["value_interval"] = [sc(x, "objective") for x in r["value_interval"]]
+    r["grid_value"] = sc(r.get("grid_value"), "objective")
+    for j, c in enumerate(r["constraints"]):
+        key = f"constraint_{j}"
+        c["value"] = sc(c["value"], key)
+        c["interval"] = [sc(x, key) for x in c["interval"]]
+        c["label"] = lab.get(key, c["label"])
+    r["labels"] = lab
+    r["units"] = {k: (disp.get(k) or {}).get("units", (o.get("units") or {}).get(k, "")) for k in o["variables"]}
+    r["units"]["objective"] = (disp.get("objective") or {}).get("units", "")
+    return r
+
+
+def _x(v, f):
+    return v * f if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+
+
 def _verdict(o: Mapping[str, Any]) -> str:
-    r = o["result"]
+    r = shown(o)
     names, lvl = o["variables"], f"{100 * r['level']:g} %"
-    where = ", ".join(f"{k} = {_num(r['optimum'][k])} [{_num(r['optimum_interval'][k][0])}, "
+    u = r["units"]
+    where = ", ".join(f"{k} = {_num(r['optimum'][k])} {u[k]} [{_num(r['optimum_interval'][k][0])}, "
                       f"{_num(r['optimum_interval'][k][1])}]" for k in names)
     act = [c["label"] for c in r["constraints"] if c["active"]]
-    txt = (f"optimum of {o['labels']['objective']} ({r['problem']['objective']['sense']}): {where}; value "
-           f"{_num(r['value'])} [{_num(r['value_interval'][0])}, {_num(r['value_interval'][1])}] ({lvl}, bootstrap "
-           f"over {r['n_samples']:,} CRN samples); active constraints: {', '.join(act) if act else 'none'}")
+    txt = (f"optimum of {r['labels']['objective']} ({r['problem']['objective']['sense']}): {where}; value "
+           f"{_num(r['value'])} {u['objective']} [{_num(r['value_interval'][0])}, {_num(r['value_interval'][1])}] "
+           f"({lvl}, bootstrap over {r['n_samples']:,} CRN samples); active constraints: "
+           f"{', '.join(act) if act else 'none'}")
     if not r["feasible"]:
         txt = "warning: no feasible design found (the least infeasible point is reported); " + txt
     loo = (r.get("surrogate") or {}).get("leave_one_out") or {}
-    rough = [o["labels"].get(k, k) for k, v in loo.items()
+    rough = [r["labels"].get(k, k) for k, v in loo.items()
              if isinstance(v.get("ratio"), float) and v["ratio"] > LOO_WARN]
     if rough:
         txt += (f"; note: the surrogate's leave-one-out error exceeds {LOO_WARN:g} x the half-width at the optimum for "
@@ -114,13 +189,16 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
     r = opt["_result"]
     names = opt["variables"]
     keys = ["objective", *(f"constraint_{j}" for j in range(len(r.problem.constraints)))]
-    from .units import display_units
+    disp = opt.get("display") or {}
+    labels = {**opt["labels"], **(opt.get("display_labels") or {})}
+    kfac = {k: float((disp.get(k) or {}).get("factor", 1.0)) for k in keys}
 
     # maps for one or two design variables; with more, only the convergence figure (the tables hold the rest)
     surf = r.surface(61 if len(names) == 2 else 201) if len(names) <= 2 else {"axes": []}
-    conv_u = [(display_units(k, opt["units"].get(k, "")) or [(opt["units"].get(k, ""), 1.0)])[0] for k in names]
-    fac = np.array([f for _, f in conv_u])
-    unit = [u for u, _ in conv_u]
+    surf = {k: (v * kfac[k.removesuffix("_half_width")] if k.removesuffix("_half_width") in kfac and v is not None
+                else v) for k, v in surf.items()}
+    fac = np.array([float((disp.get(k) or {}).get("factor", 1.0)) for k in names])
+    unit = [(disp.get(k) or {}).get("units", opt["units"].get(k, "")) for k in names]
     pts = np.array([[p[k] for k in names] for p in opt["points"]]) * fac
     xopt = np.asarray(r.x) * fac
     xint = np.asarray(r.x_interval) * fac[:, None]
@@ -142,7 +220,7 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
                     c = r.problem.constraints[int(key.split("_")[1])]
                     for b in (c.lower, c.upper):
                         if b is not None:
-                            a.contour(X, Y, Z, levels=[b], colors="w", linewidths=1.5)
+                            a.contour(X, Y, Z, levels=[b * kfac[key]], colors="w", linewidths=1.5)
                 if kind == "maps":
                     a.contourf(X, Y, (~surf["feasible"]).astype(float), levels=[0.5, 1.5], colors="none",
                                hatches=["//"])
@@ -153,7 +231,7 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
                 a.plot(*xopt, marker="*", color="r", ms=13, mec="k")
                 a.set_xlabel(f"{names[0]} [{unit[0]}]")
                 a.set_ylabel(f"{names[1]} [{unit[1]}]")
-                title = opt["labels"][key]
+                title = labels[key]
                 a.set_title(title if kind == "maps" else f"half-width of {title}", fontsize=9)
             fig.tight_layout()
             figs[kind] = to_png(fig, dpi)
@@ -162,19 +240,19 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
         fig, axes = plt.subplots(1, ncol, figsize=(4.6 * ncol, 3.6), squeeze=False)
         for a, key in zip(axes[0], keys):
             a.plot(x, surf[key], "C0-", lw=1)
-            est = np.array([p[key] for p in opt["points"]])
-            hw = np.array([p[f"{key}_half_width"] for p in opt["points"]])
+            est = np.array([p[key] for p in opt["points"]]) * kfac[key]
+            hw = np.array([p[f"{key}_half_width"] for p in opt["points"]]) * kfac[key]
             a.errorbar(pts[:, 0], est, yerr=hw, fmt="k.", capsize=2)
             if key != "objective":
                 c = r.problem.constraints[int(key.split("_")[1])]
                 for b in (c.lower, c.upper):
                     if b is not None:
-                        a.axhline(b, color="r", lw=0.8, ls="--")
+                        a.axhline(b * kfac[key], color="r", lw=0.8, ls="--")
             a.axvline(xopt[0], color="r")
             if np.isfinite(xint[0]).all():
                 a.axvspan(*xint[0], color="r", alpha=0.15)
             a.set_xlabel(f"{names[0]} [{unit[0]}]")
-            a.set_title(opt["labels"][key], fontsize=9)
+            a.set_title(labels[key], fontsize=9)
         fig.tight_layout()
         figs["maps"] = to_png(fig, dpi)
     conv = [c for c in opt.get("convergence") or [] if "optimum" in c]
@@ -190,13 +268,13 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
             a.set_xlabel("samples N (per design point)")
             a.set_title(f"optimum {k} [{u}]", fontsize=9)
         a = axes[0, -1]
-        v = np.array([c["value"] for c in conv], dtype=float)
-        lo = np.array([c["value_interval"][0] for c in conv], dtype=float)
-        hi = np.array([c["value_interval"][1] for c in conv], dtype=float)
+        v = np.array([c["value"] for c in conv], dtype=float) * kfac["objective"]
+        lo = np.array([c["value_interval"][0] for c in conv], dtype=float) * kfac["objective"]
+        hi = np.array([c["value_interval"][1] for c in conv], dtype=float) * kfac["objective"]
         a.errorbar(n, v, yerr=np.clip(np.vstack([v - lo, hi - v]), 0, None), fmt="o-", color="C3", capsize=3)
         a.set_xscale("log", base=2)
         a.set_xlabel("samples N (per design point)")
-        a.set_title(f"optimal {opt['labels']['objective']}", fontsize=9)
+        a.set_title(f"optimal {labels['objective']}", fontsize=9)
         fig.tight_layout()
         figs["convergence"] = to_png(fig, dpi)
     return figs
@@ -224,14 +302,20 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
                 "<code>Study(design={...}, objective={...}, constraints=[...])</code> (docs/optimisation.md).</p>")
     if "result" not in opt:
         return f"<p class='warn'>The optimisation could not be solved: {_e(opt.get('error', ''))}</p>"
-    r = opt["result"]
+    r = shown(opt)
     names = opt["variables"]
+    disp = opt.get("display") or {}
+
+    def fk(k):
+        return float((disp.get(k) or {}).get("factor", 1.0))
+
     lvl = f"{100 * r['level']:g} %"
     out = [f"<p class='verdict{' warn' if not r['feasible'] else ''}'>{_e(opt['verdict'])}</p>"]
     rows = [[_e(k), _num(r["optimum"][k]), f"[{_num(r['optimum_interval'][k][0])}, {_num(r['optimum_interval'][k][1])}]",
-             _num((r["grid_optimum"] or {}).get(k)), _e(opt["units"].get(k, ""))] for k in names]
-    rows.append([_e(opt["labels"]["objective"]), _num(r["value"]),
-                 f"[{_num(r['value_interval'][0])}, {_num(r['value_interval'][1])}]", _num(r["grid_value"]), ""])
+             _num((r["grid_optimum"] or {}).get(k)), _e(r["units"].get(k, ""))] for k in names]
+    rows.append([_e(r["labels"]["objective"]), _num(r["value"]),
+                 f"[{_num(r['value_interval'][0])}, {_num(r['value_interval'][1])}]", _num(r["grid_value"]),
+                 _e(r["units"]["objective"])])
     out.append(_table(["", "optimum (refined)", f"{lvl} interval", "best grid point", "units"], rows))
     if r["constraints"]:
         out.append(_table(["constraint", "value at the optimum", f"{lvl} interval", "binding", "active"],
@@ -242,8 +326,8 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
         out.append("<p>Surrogate check, leave-one-out over the grid points (each left out, the surrogate refitted "
                    "on the others; pessimistic at the boundary):</p>" + _table(
             ["statistic", "rms error", "max |error|", "half-width at the optimum", "ratio"],
-            [[_e(opt["labels"].get(k, k)), _num(v["rms_error"], 3), _num(v["max_abs_error"], 3),
-              _num(v["half_width_at_optimum"], 3),
+            [[_e(r["labels"].get(k, k)), _num(_x(v["rms_error"], fk(k)), 3), _num(_x(v["max_abs_error"], fk(k)), 3),
+              _num(_x(v["half_width_at_optimum"], fk(k)), 3),
               f"<span class='{'warn' if isinstance(v['ratio'], float) and v['ratio'] > LOO_WARN else ''}'>"
               f"{_num(v['ratio'], 3)}</span>"] for k, v in loo.items()]))
     out.append(_img(figs.get("maps"), "maps of the objective and constraints"))
@@ -252,9 +336,11 @@ def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | 
     if conv:
         out.append("<p>Convergence of the optimum with the number of samples N:</p>" + _table(
             ["N", *names, "value", "feasible"],
-            [[f"{c['n_samples']:,}", *(f"{_num(c['optimum'][k])} [{_num(c['optimum_interval'][k][0])}, "
-                                       f"{_num(c['optimum_interval'][k][1])}]" if "optimum" in c else "–" for k in names),
-              f"{_num(c['value'])} [{_num(c['value_interval'][0])}, {_num(c['value_interval'][1])}]" if "value" in c
+            [[f"{c['n_samples']:,}", *(f"{_num(_x(c['optimum'][k], fk(k)))} [{_num(_x(c['optimum_interval'][k][0], fk(k)))}, "
+                                       f"{_num(_x(c['optimum_interval'][k][1], fk(k)))}]" if "optimum" in c else "–"
+                                       for k in names),
+              f"{_num(_x(c['value'], fk('objective')))} [{_num(_x(c['value_interval'][0], fk('objective')))}, "
+              f"{_num(_x(c['value_interval'][1], fk('objective')))}]" if "value" in c
               else _e(c.get("error", "")), "yes" if c.get("feasible") else "no"] for c in conv]))
         out.append(_img(figs.get("convergence"), "convergence of the optimum"))
     fails = sum(p["n_failed"] for p in opt["points"])

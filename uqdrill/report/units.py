@@ -1,8 +1,8 @@
-"""Units a drilling engineer reads, for display only (the store and summary.json stay SI).
+"""Display units of a report (the store, summary.json and summary.csv stay in the stored units).
 
-ROP in m/h (and mm/s), forces in kN, torques in kN m, lateral displacements in mm. A quantity
-is converted by its name first (ROP is a speed in m/s, but impact speeds stay in m/s), then
-by its SI units. Dimensionless quantities, counts and relative numbers are never converted.
+One display unit per quantity, input, design variable and series, from :mod:`uqdrill.units`: the
+drillstring's engineer defaults (ROP in m/h, weights in kN, torques in kN m, rotation speeds in rpm,
+lateral displacements in mm), a custom model's units as it declares them (never converted by name).
 """
 
 from __future__ import annotations
@@ -10,29 +10,41 @@ from __future__ import annotations
 import copy
 from typing import Any, Mapping
 
-__all__ = ["display_units", "convert_description", "DISPLAY_BY_NAME", "DISPLAY_BY_UNITS"]
+from uqdrill.units import display_unit, is_drillstring
 
-#: quantity name -> [(display units, factor from SI)], the first is the table's
-DISPLAY_BY_NAME: dict[str, list[tuple[str, float]]] = {
-    "rop": [("m/h", 3600.0), ("mm/s", 1000.0)],
-    "max_lateral_displacement": [("mm", 1000.0)],
-    # the imposed motion (design variables of docs/optimisation.md): rpm and m/h
-    "omega": [("rpm", 30.0 / 3.141592653589793)],
-    "v0": [("m/h", 3600.0)],
-}
-#: SI units -> [(display units, factor)] for quantities not named above
-DISPLAY_BY_UNITS: dict[str, list[tuple[str, float]]] = {
-    "N": [("kN", 1e-3)],
-    "N m": [("kN m", 1e-3)],
-}
+__all__ = ["display_table", "convert_description", "to_display", "factor_of", "units_of"]
+
 #: keys of a `uqdrill.stats.describe` dict that carry the quantity's units
 _SCALED = ("mean", "std", "se", "ci_low", "ci_high", "bootstrap_ci_low", "bootstrap_ci_high", "clt_ci_low",
            "clt_ci_high", "std_ci_low", "std_ci_high", "min", "max", "pooled_mean", "conv_final")
 
 
-def display_units(name: str, units: str) -> list[tuple[str, float]]:
-    """[(units, factor)] to show ``name`` in (empty: show as stored)."""
-    return list(DISPLAY_BY_NAME.get(name) or DISPLAY_BY_UNITS.get(units or "") or [])
+def display_table(ds, study: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """{name: {"units": display unit, "stored": stored unit, "factor": display per stored}} for every
+    quantity, input, design variable and kept series of a store."""
+    from uqdrill.store import reader
+    from uqdrill.store.schema import Role
+
+    study = reader.study_definition(ds) if study is None else study
+    ds_ = is_drillstring(study)
+    out = {}
+    for k, v in ds.variables.items():
+        role = v.attrs.get("role")
+        if role not in (Role.QOI.value, Role.INPUT.value, Role.SERIES.value, "design") and k not in (
+                (study or {}).get("design") or {}):
+            continue
+        stored = str(v.attrs.get("units", "") or "")
+        u, f = display_unit(str(k), stored, drillstring=ds_)
+        out[str(k)] = {"units": u, "stored": stored, "factor": f}
+    return out
+
+
+def factor_of(table: Mapping[str, Any], name: str) -> float:
+    return float((table.get(name) or {}).get("factor", 1.0))
+
+
+def units_of(table: Mapping[str, Any], name: str, default: str = "") -> str:
+    return str((table.get(name) or {}).get("units", default) or "")
 
 
 def _scale(x: Any, f: float) -> Any:
@@ -57,3 +69,16 @@ def convert_description(d: Mapping[str, Any], units: str, factor: float) -> dict
     out["replicate_means"] = [_scale(v, factor) for v in out.get("replicate_means", [])]
     out["units"] = units
     return out
+
+
+def to_display(ds, table: Mapping[str, Any]):
+    """The dataset with every variable of ``table`` in its display unit (lazy for series)."""
+    changes = {}
+    for k, t in table.items():
+        if k in ds.variables and t["factor"] != 1.0:
+            v = ds[k] * t["factor"]
+            v.attrs = {**ds[k].attrs, "units": t["units"]}
+            changes[k] = v
+    if not changes:
+        return ds
+    return ds.assign(changes)

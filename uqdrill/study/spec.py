@@ -42,6 +42,7 @@ from uqdrill.store.schema import (META_VARIABLES, QMC_RULES, RULES, VARIABLE_NAM
 from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
 from .inputs import RandomInputs, suggest
 from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series, series_json
+from uqdrill.units import parse_value
 
 __all__ = ["Study", "DEFAULT_N_REPLICATES"]
 
@@ -215,7 +216,7 @@ class Study:
         if not isinstance(self.units, Mapping):
             raise _fail(name, f"units must be a dict, got {type(self.units).__name__}")
         try:
-            set_("base", dict(jsonable(dict(self.base), "base")))
+            set_("base", dict(jsonable(self._base_in_stored_units(), "base")))
             set_("simulation", dict(jsonable(dict(self.simulation), "simulation")))
             set_("units", {str(k): str(v) for k, v in self.units.items()})
         except ValueError as exc:
@@ -246,6 +247,33 @@ class Study:
             self._check_saltelli(inputs)
         self._normalise_design()
         set_("_validated", False)
+
+    def _input_units(self) -> dict[str, str]:
+        """The stored unit of every input a model declares (drillstring: SI `Parameters` units)."""
+        if self.model is None:
+            from uqdrill.physics.params import PARAMETER_UNITS
+
+            return {**PARAMETER_UNITS, **dict(self.units)}
+        declared = getattr(self.model, "units", None)
+        return {**(dict(declared) if isinstance(declared, Mapping) else {}), **dict(self.units)}
+
+    def _base_in_stored_units(self) -> dict[str, Any]:
+        """``base`` with unit-qualified strings (``"50 rpm"``) converted to the stored unit by pint; a bare
+        number is already in the stored (SI) unit. A custom model's string value without a declared unit
+        is passed on as the string it is."""
+        units = self._input_units()
+        numeric = None
+        if self.model is None:
+            from uqdrill.physics.params import Parameters
+
+            numeric = set(Parameters.numeric_field_names())
+        out = {}
+        for k, v in dict(self.base).items():
+            if isinstance(v, str) and ((numeric is not None and k in numeric)
+                                       or (numeric is None and units.get(k, "") not in ("", "1"))):
+                v = parse_value(v, units.get(k), what=f"base[{k!r}]")
+            out[k] = v
+        return out
 
     def _normalise_design(self) -> None:
         """``design``, ``design_grid``, ``objective``, ``constraints`` -> normal form (or None), checked."""
@@ -282,8 +310,13 @@ class Study:
             if (isinstance(b, (str, bytes)) or not isinstance(b, (Sequence, np.ndarray)) or len(b) != 2):
                 raise _fail(name, f"design[{k!r}] = {b!r} must be a pair (lower, upper) in SI units")
             try:
-                lo, hi = float(b[0]), float(b[1])
-            except (TypeError, ValueError):
+                lo, hi = (parse_value(x, self._input_units().get(k), what=f"design[{k!r}]") if isinstance(x, str)
+                          else float(x) for x in (b[0], b[1]))
+            except ValueError as exc:
+                if "unit" in str(exc) or "convert" in str(exc):
+                    raise _fail(name, str(exc)) from None
+                raise _fail(name, f"design[{k!r}] = {b!r} must be a pair of numbers (lower, upper)") from None
+            except TypeError:
                 raise _fail(name, f"design[{k!r}] = {b!r} must be a pair of numbers (lower, upper)") from None
             if not (math.isfinite(lo) and math.isfinite(hi)):
                 raise _fail(name, f"design[{k!r}] = ({lo!r}, {hi!r}): the bounds must be finite numbers")
