@@ -32,7 +32,8 @@ def _study(**kw):
 
 
 def test_non_finite_none_string_and_boolean_outputs_fail_naming_the_quantity(tmp_path):
-    ds = run(_study(), store=tmp_path / "o.zarr", scheduler="synchronous", echo=lambda m: None)
+    ds = run(_study(), store=tmp_path / "o.zarr", scheduler="synchronous", echo=lambda m: None,
+             max_failure_rate=1.0)
     k = ds.k.values.astype(int)
     assert set(k) == set(range(10))
     for i, ki in enumerate(k):
@@ -48,7 +49,7 @@ def test_non_finite_none_string_and_boolean_outputs_fail_naming_the_quantity(tmp
 
 def test_allow_nonfinite_lets_nan_and_inf_through_for_the_named_quantities(tmp_path):
     ds = run(_study(allow_nonfinite=["y", "curve"]), store=tmp_path / "a.zarr", scheduler="synchronous",
-             echo=lambda m: None)
+             echo=lambda m: None, max_failure_rate=1.0)
     k = ds.k.values.astype(int)
     st = ds.status.values
     assert (st[np.isin(k, [0, 1, 6, 8, 9])] == 1).all() and (st[np.isin(k, [2, 3, 4, 5, 7])] == 2).all()

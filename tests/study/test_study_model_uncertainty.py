@@ -108,7 +108,7 @@ def test_a_realisation_with_unusable_random_matrices_is_recorded_failed_with_the
 
     monkeypatch.setattr(rr, "sample_germ", sometimes_indefinite)
     ds = run(_study(model_uncertainty={"stiffness": 0.1, "mass": 0.15}), store=tmp_path / "bad.zarr",
-             scheduler="synchronous")
+             scheduler="synchronous", max_failure_rate=1.0)  # every row fails: no fail-fast stop here
     assert (ds.status.values == 2).all()
     assert all(e.startswith("SimulationError: random reduced matrices of this realisation unusable: the random "
                             "reduced mass matrix is not positive-definite") for e in ds.error.values)

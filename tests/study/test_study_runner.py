@@ -15,6 +15,7 @@ from conftest import make_client, wait_for
 
 from uqdrill.store.status import status
 from uqdrill.study import Study, run
+from uqdrill.study.failfast import FailureStop
 from uqdrill.study.sampling import generate, realisation_rng
 
 INPUTS_AND_RESULTS = ("status", "replicate", "sample_block")
@@ -114,9 +115,15 @@ def test_bad_model_outputs_fail_with_a_clear_message(tmp_path):
     grid = {"curve": {"dim": "x", "grid": np.linspace(0, 1, 5)}}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        ds = run(study(model=m.bad_curve, qois=["y"], series=grid), store=tmp_path / "a.zarr", scheduler="synchronous")
-        assert (ds.status == 2).all() and "must be 1-d of length 5" in str(ds.error.values[0])
-        ds = run(study(model=m.missing_qoi, qois=["y"]), store=tmp_path / "b.zarr", scheduler="synchronous")
+        # every row fails: the run stops early (fail fast), naming the cause; the finished rows are failed
+        with pytest.raises(FailureStop, match="must be 1-d of length 5"):
+            run(study(model=m.bad_curve, qois=["y"], series=grid), store=tmp_path / "a.zarr", scheduler="synchronous")
+        ds = xr.open_zarr(tmp_path / "a.zarr", consolidated=False)
+        done = ds.status.values != 0
+        assert done.any() and (ds.status.values[done] == 2).all()
+        assert "must be 1-d of length 5" in str(ds.error.values[0])
+        ds = run(study(model=m.missing_qoi, qois=["y"]), store=tmp_path / "b.zarr", scheduler="synchronous",
+                 max_failure_rate=1.0)  # 1: never stop, every row runs
         assert (ds.status == 2).all() and "has no quantity 'y'" in str(ds.error.values[0])
 
 
@@ -276,7 +283,9 @@ def test_retry_failed_on_resume_runs_failed_realisations_again(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         first = run(s, store=tmp_path / "rf.zarr", scheduler="synchronous").load()
-        again = run(s, store=tmp_path / "rf.zarr", scheduler="synchronous", resume=True, retry_failed=True)
+        # the retried rows all fail again (a deterministic model): max_failure_rate=1 lets them all run
+        again = run(s, store=tmp_path / "rf.zarr", scheduler="synchronous", resume=True, retry_failed=True,
+                    max_failure_rate=1.0)
     failed = first.status.values == 2
     assert failed.any()
     np.testing.assert_array_equal(again.attempts.values, np.where(failed, 2, 1))

@@ -71,6 +71,10 @@ def register(subparsers) -> None:
                         "history); without it such a store is refused, naming what changed")
     p.add_argument("--no-verify", action="store_true",
                    help="continue a store without reading every chunk back first (large stores)")
+    p.add_argument("--max-failure-rate", metavar="F", type=float, default=None,
+                   help="fail fast: stop (exit 2, resumable) when more than this fraction of the finished "
+                        "realisations of the run failed, judged after 50 (default 0.5); a run whose first 5 "
+                        "realisations all fail always stops, unless F is 1 (never stop)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar / progress lines")
     p.set_defaults(func=main)
 
@@ -97,6 +101,8 @@ def main(args) -> int:
     if args.scheduler is not None and args.workers is not None:
         raise ValueError("--workers applies to the local cluster or a --cluster profile, not to an existing "
                          "--scheduler (scale that cluster itself)")
+    if args.max_failure_rate is not None and not 0.0 <= args.max_failure_rate <= 1.0:
+        raise ValueError(f"--max-failure-rate must be a fraction in [0, 1] (1: never stop), got {args.max_failure_rate}")
     if args.retry_failed and not args.resume:
         raise ValueError("--retry-failed needs --resume")
 
@@ -110,6 +116,7 @@ def main(args) -> int:
     else:
         progress = True if sys.stderr.isatty() else "log"
     from uqdrill.study.driver import WatchdogStop
+    from uqdrill.study.failfast import FailureStop
     from uqdrill.study.runner import default_store_path, run
 
     store = args.store or str(default_store_path(study))
@@ -123,10 +130,11 @@ def main(args) -> int:
                  target_rel_error=args.target_rel_error, qoi=args.qoi, max_samples=args.max_samples,
                  batch_size=args.batch_size, retry_failed=args.retry_failed, time_limit=args.time_limit,
                  watchdog=args.watchdog, accept_code_change=args.accept_code_change, verify=not args.no_verify,
-                 echo=echo)
-    except (KeyboardInterrupt, WatchdogStop) as exc:
+                 max_failure_rate=args.max_failure_rate, echo=echo)
+    except (KeyboardInterrupt, WatchdogStop, FailureStop) as exc:
         _summary(store, echo, interrupted=True, study_path=args.study,
-                 how="stopped" if isinstance(exc, WatchdogStop) else "interrupted")
+                 how="interrupted" if isinstance(exc, KeyboardInterrupt) else "stopped",
+                 retry=isinstance(exc, FailureStop))
         raise
     finally:
         if old is not None:
@@ -136,7 +144,8 @@ def main(args) -> int:
     return 0
 
 
-def _summary(store: str, echo, interrupted: bool, study_path: str, how: str = "interrupted") -> None:
+def _summary(store: str, echo, interrupted: bool, study_path: str, how: str = "interrupted",
+             retry: bool = False) -> None:
     from pathlib import Path
 
     from uqdrill.store.status import status
@@ -154,6 +163,6 @@ def _summary(store: str, echo, interrupted: bool, study_path: str, how: str = "i
     echo(line)
     for msg, k in list(st["errors"].items())[:3]:
         echo(f"  {k} x {msg[:200]}")
-    if c["pending"]:
-        extra = f" --store {store}"
+    if c["pending"] or retry:
+        extra = f" --store {store}" + (" --retry-failed" if retry else "")
         echo(f"continue with: uqdrill run {study_path} --resume{extra}")

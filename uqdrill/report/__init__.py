@@ -14,7 +14,6 @@ from typing import Any, Iterable, Mapping
 
 __all__ = ["build_report", "default_out_dir", "summarize"]
 
-_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 
 
 def default_out_dir(store: str | Path) -> Path:
@@ -26,20 +25,11 @@ def default_out_dir(store: str | Path) -> Path:
 
 def _errors(ds, top: int = 10) -> list[dict[str, Any]]:
     from uqdrill.store.reader import failure_messages
+    from uqdrill.study.failfast import group_messages
 
-    counts: dict[str, int] = {}
-    example: dict[str, str] = {}
-    for m in failure_messages(ds):
-        s = m.strip()
-        lines = [ln for ln in s.splitlines() if ln.strip()]
-        # the runner writes "Type: message" first, then a shortened traceback; a plain
-        # Python traceback has the message last
-        line = (lines[-1] if lines[0].startswith("Traceback") else lines[0])[:300] if lines else "(no message)"
-        key = _NUMBER.sub("<n>", line)  # group messages that differ only by numbers
-        counts[key] = counts.get(key, 0) + 1
-        example.setdefault(key, line)
-    ranked = sorted(counts.items(), key=lambda kv: -kv[1])[:top]
-    return [{"message": example[k], "pattern": k, "count": v} for k, v in ranked]
+    # the runner writes "Type: message" first, then a shortened traceback; messages that differ only
+    # by numbers are one group (as in `uqdrill run` and `uqdrill status`)
+    return group_messages(failure_messages(ds), top=top)
 
 
 def _warnings(ds) -> dict[str, Any]:

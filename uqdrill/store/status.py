@@ -55,9 +55,10 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
             eta = counts["pending"] / rate
     errors: dict[str, int] = {}
     if counts["failed"]:
-        for m in _read_tolerant(store, "error", "", damaged)[st == Status.FAILED]:
-            first = str(m).splitlines()[0] if str(m) else "(no message)"
-            errors[first] = errors.get(first, 0) + 1
+        from uqdrill.study.failfast import group_messages  # grouped as in the report: numbers do not split
+
+        for g in group_messages(str(m) for m in _read_tolerant(store, "error", "", damaged)[st == Status.FAILED]):
+            errors[g["message"]] = g["count"]
     env_counts: dict[str, int] = {}
     if "environment" in store._present:
         env = _read_tolerant(store, "environment", "", damaged)

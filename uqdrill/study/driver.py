@@ -61,6 +61,9 @@ _STALE_WORKER_SECONDS = 30.0
 GATHER_TIMEOUT = 20.0
 
 
+from .failfast import FailureStop  # noqa: E402  (re-exported: the runner and the CLI catch it)
+
+
 class WatchdogStop(ValueError):
     """The run made no progress for the watchdog time (the message says what the cluster looked like)."""
 
@@ -81,6 +84,7 @@ class ExecutionOptions:
     time_limit: float | None = None  # seconds a realisation may run
     progress: bool | str = False  # False, True (tqdm bar) or "log" (a line every 30 s)
     watchdog: float | None = DEFAULT_WATCHDOG  # seconds without progress before the run stops (None: never)
+    max_failure_rate: float | None = None  # fail fast (uqdrill.study.failfast; None: its default, 1: never)
 
     def __post_init__(self):
         t = self.time_limit
@@ -368,6 +372,9 @@ class Driver:
         self._causes: dict[int, list[str]] = collections.defaultdict(list)
         self._probation: set[int] = set()  # realisations to run alone
         self.progress = None
+        from .failfast import FailureGuard
+
+        self.failures = FailureGuard(study.name, options.max_failure_rate)
 
     def _note(self, msg: str) -> None:
         """A line in the progress output (the bar is redrawn after it)."""
@@ -448,7 +455,7 @@ class Driver:
                     time.sleep(idle)
                 if self.time_limit:
                     self._fail_overdue()
-        except (WatchdogStop, SchedulerLost, KeyboardInterrupt):
+        except (WatchdogStop, SchedulerLost, KeyboardInterrupt, FailureStop):
             raise
         except Exception as exc:
             if self.client.status != "running":  # ClosedClientError, CommClosedError, ... of a lost scheduler
@@ -490,6 +497,8 @@ class Driver:
         b = int(TASK_TARGET_SECONDS / max(self.mean_wall, 1e-6))
         # keep every worker busy until the end
         b = min(b, MAX_BATCH, math.ceil(remaining / (2 * self._nthreads())))
+        if not self.n_ok:  # until one succeeds, small tasks: fail-fast (failfast.py) stops within a few
+            b = min(b, self.failures.first_all_failed)
         return max(1, b)
 
     def _limit(self) -> int:
@@ -632,6 +641,7 @@ class Driver:
             m = float(np.mean(w))
             self.mean_wall = m if self.mean_wall is None else 0.7 * self.mean_wall + 0.3 * m
         self.progress.update(ok, failed)
+        self.failures.add(ok, [res.error[r] for r in np.flatnonzero(res.status == Status.FAILED)])
 
     def _record_failed(self, indices, msg: str, wall_time: float, worker: str) -> None:
         now = time.time()
@@ -639,6 +649,7 @@ class Driver:
             self.store.record(int(i), Status.FAILED, None, None, msg, wall_time, worker, now)
         self.n_failed += len(indices)
         self.progress.update(0, len(indices))
+        self.failures.add(0, [msg] * len(indices))
 
     def _record_lost(self, i: int, exc: BaseException, attempt: int) -> None:
         strikes, causes = self._strikes[i], self._causes.get(i, [])

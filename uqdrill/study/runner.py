@@ -32,6 +32,7 @@ from uqdrill.store.writer import writing
 from .cluster import connect, find_profile, load_profile
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
 from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
+from .failfast import FailureStop
 from .sampling import Sample, extension, generate
 from .spec import Study
 from .stopping import StoppingRule
@@ -298,7 +299,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         max_samples: int | None = None, *, batch_size: int | None = None, flush_interval: float = 0.5,
         max_attempts: int = 3, retries: int = 1, retry_failed: bool = False, chunk_size: int | None = None,
         max_in_flight: int | None = None, time_limit: float | None = None, watchdog: float | None = None,
-        accept_code_change: bool = False, verify: bool = True,
+        accept_code_change: bool = False, verify: bool = True, max_failure_rate: float | None = None,
         echo: Callable[[str], None] | None = None):
     """Run ``study`` into the zarr store ``store`` and return the store as an xarray Dataset.
 
@@ -347,6 +348,10 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         Continue a store although the code behind its numbers changed (the study file, a
         local module it imports, the model, the uqdrill physics); recorded in the run history.
         Without it such a store is refused, naming what changed.
+    max_failure_rate
+        Fail fast (:mod:`uqdrill.study.failfast`): the run stops with :class:`~uqdrill.study.failfast.FailureStop`
+        when its first 5 realisations all fail, or when more than this fraction of its finished realisations
+        failed after at least 50 (default 0.5; 1: never stop).
     verify
         Before continuing a store, read every chunk back and run again the realisations of
         damaged or missing chunks (``uqdrill status --verify`` only reports them).
@@ -379,7 +384,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
     watchdog = DEFAULT_WATCHDOG if watchdog is None else (float(watchdog) or None)
     options = ExecutionOptions(batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts,
                                retries=retries, max_in_flight=max_in_flight, time_limit=time_limit,
-                               progress=progress, watchdog=watchdog)
+                               progress=progress, watchdog=watchdog, max_failure_rate=max_failure_rate)
     if time_limit is not None and scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0):
@@ -411,6 +416,9 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
     except WatchdogStop:
         outcome = "stalled"
         raise
+    except FailureStop:
+        outcome = "failing"
+        raise
     finally:
         log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
@@ -436,6 +444,7 @@ def _run_batches(study: Study, store: Store, driver: Driver, rule: StoppingRule 
             if store.n - todo.size:
                 say(f"{store.n - todo.size} realisations already finished, {todo.size} to run")
             driver.execute(todo)
+            driver.failures.finish()  # every realisation of the run failed: not a success either
         if rule is None:
             return
         checks = store.json_attr(Attr.STOPPING, [])

@@ -1,0 +1,103 @@
+"""Fail fast: stop a study whose realisations keep failing, with the causes grouped.
+
+A run stops (:class:`FailureStop`, a ValueError: ``uqdrill run`` exits 2) when
+
+* its first ``FIRST_ALL_FAILED`` finished realisations all failed (a typo in the model, a missing
+  input: nothing will succeed), or every realisation of a shorter run did, or
+* after at least ``MIN_FINISHED`` finished realisations of this run, the fraction that failed
+  exceeds ``max_failure_rate`` (default ``DEFAULT_MAX_FAILURE_RATE``, ``--max-failure-rate``;
+  1 never stops).
+
+Everything finished is in the store (the failed rows with their messages); fix the cause and
+continue with ``uqdrill run STUDY.py --resume --retry-failed``. Messages are grouped by their first
+line with the numbers replaced (:func:`group_messages`), as in ``uqdrill status`` and the report.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Iterable
+
+__all__ = ["FailureStop", "FailureGuard", "group_messages", "message_key", "DEFAULT_MAX_FAILURE_RATE",
+           "MIN_FINISHED", "FIRST_ALL_FAILED"]
+
+#: default bound of the failure rate (failed / finished in this run)
+DEFAULT_MAX_FAILURE_RATE = 0.5
+#: finished realisations of a run before the failure rate is judged
+MIN_FINISHED = 50
+#: a run whose first this many finished realisations all failed stops
+FIRST_ALL_FAILED = 5
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+class FailureStop(ValueError):
+    """The realisations of a run keep failing (the message gives the grouped causes)."""
+
+
+def message_key(msg: str) -> tuple[str, str]:
+    """(group key, example line) of a failure message: the "Type: message" line the runner writes first
+    (a plain Python traceback: its last line), numbers replaced by <n> in the key."""
+    lines = [ln for ln in str(msg).strip().splitlines() if ln.strip()]
+    if not lines:
+        return "(no message)", "(no message)"
+    line = (lines[-1] if lines[0].startswith("Traceback") else lines[0])[:300]
+    return _NUMBER.sub("<n>", line), line
+
+
+def group_messages(messages: Iterable[str], top: int | None = None) -> list[dict]:
+    """[{"message": example, "pattern": key, "count": k}], most frequent first."""
+    counts: dict[str, int] = {}
+    example: dict[str, str] = {}
+    for m in messages:
+        key, line = message_key(m)
+        counts[key] = counts.get(key, 0) + 1
+        example.setdefault(key, line)
+    ranked = sorted(counts.items(), key=lambda kv: -kv[1])
+    if top is not None:
+        ranked = ranked[:top]
+    return [{"message": example[k], "pattern": k, "count": v} for k, v in ranked]
+
+
+class FailureGuard:
+    """Counts the finished realisations of a run and raises :class:`FailureStop` by the rules above."""
+
+    def __init__(self, name: str, max_failure_rate: float | None = DEFAULT_MAX_FAILURE_RATE,
+                 min_finished: int = MIN_FINISHED, first_all_failed: int = FIRST_ALL_FAILED):
+        r = DEFAULT_MAX_FAILURE_RATE if max_failure_rate is None else max_failure_rate
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 1.0:
+            raise ValueError(f"max_failure_rate = {max_failure_rate!r} must be a fraction in [0, 1] (1: never stop)")
+        self.name, self.max_rate = name, float(r)
+        self.min_finished, self.first_all_failed = min_finished, first_all_failed
+        self.ok = self.failed = 0
+        self.messages: list[str] = []
+
+    def add(self, ok: int, failed_messages: Iterable[str]) -> None:
+        msgs = list(failed_messages)
+        self.ok += ok
+        self.failed += len(msgs)
+        if len(self.messages) < 1000:
+            self.messages.extend(msgs[:1000 - len(self.messages)])
+        self.check()
+
+    def finish(self) -> None:
+        """At the end of a pass: a run in which every realisation failed (fewer than the first few) fails too."""
+        self.check(final=True)
+
+    def check(self, final: bool = False) -> None:
+        if self.max_rate >= 1.0:
+            return
+        done = self.ok + self.failed
+        if self.ok == 0 and self.failed and (final or self.failed >= self.first_all_failed):
+            why = (f"all {self.failed} realisations of this run failed" if final and self.failed < self.first_all_failed
+                   else f"its first {self.failed} realisations all failed")
+        elif done >= self.min_finished and self.failed / done > self.max_rate:
+            why = (f"{self.failed} of its {done} finished realisations failed ({100 * self.failed / done:.0f} %), "
+                   f"above --max-failure-rate {self.max_rate:g}")
+        else:
+            return
+        causes = "; ".join(f"{g['count']} x {g['message'][:200]}" for g in group_messages(self.messages, top=3))
+        raise FailureStop(
+            f"study {self.name!r} stopped: {why}. Most frequent causes: {causes}. The finished realisations are "
+            "in the store (failed ones with their messages: uqdrill status STORE); fix the cause, then continue "
+            "with --resume --retry-failed (or --max-failure-rate 1 to run on regardless)")
