@@ -40,8 +40,12 @@ def test_report_writes_the_three_files(report):
 
 def test_html_has_every_section_and_is_self_contained(report):
     html = (report / "report.html").read_text()
+    # every section that applies to this store (no design variables, no saltelli design, no solver
+    # diagnostic: those sections are left out), the answer first
     for sid, title in SECTIONS:
-        assert f'<section id="{sid}"><h2>{title}</h2>' in html, sid
+        present = f'<section id="{sid}"><h2>{title}</h2>' in html
+        assert present == (sid not in ("optimisation", "sobol", "diagnostics")), sid
+    assert html.index('id="answer"') < html.index('id="verdicts"') < html.index('id="study"')
     assert not re.search(r'src="(?!data:)', html)  # nothing to fetch
     for name in ("rop", "n_shocks", "y", "curve"):
         assert name in html

@@ -104,13 +104,28 @@ def run(args) -> int:
         if err is None:
             raise
         raise err from None
+    from uqdrill.report.html import DIAGNOSTICS, accounting_line, answer_rows
+
     s = res["summary"]
-    a = s["accounting"]
-    fr = a["failure_rate"]
-    print(f"{a['n_total']} realisations: {a['n_ok']} ok, {a['n_failed']} failed, {a['n_pending']} pending"
-          + (f" (failure rate {100 * fr:.3g} %)" if fr == fr else ""))
-    for d in s["quantities"].values():
-        print(d["verdict"])
+    print(accounting_line(s))
+    opt = s.get("optimisation") or {}
+    if opt.get("verdict"):
+        print(opt["verdict"])
+    rows = answer_rows(s)
+    if rows:
+        lvl = f"{100 * s['level']:g} %"
+        w = max(len("quantity"), *(len(r["quantity"]) for r in rows))
+        print(f"{'quantity':<{w}}  {'mean':>10}  {lvl + ' interval of the mean':>26}  {'5 %':>10}  {'median':>10}  "
+              f"{'95 %':>10}  unit")
+        for r in rows:
+            g = lambda x: "-" if x is None else f"{x:.4g}"  # noqa: E731
+            print(f"{r['quantity']:<{w}}  {g(r['mean']):>10}  {'[' + g(r['ci_low']) + ', ' + g(r['ci_high']) + ']':>26}  "
+                  f"{g(r['q05']):>10}  {g(r['q50']):>10}  {g(r['q95']):>10}  {r['units']}")
+    for k, d in s["quantities"].items():
+        if k not in DIAGNOSTICS:
+            print(d["verdict"])
+    for note in s.get("threshold_notes") or []:
+        print(f"note: {note}")
     from uqdrill.report.sensitivity import sensitivity_verdicts
 
     for line in sensitivity_verdicts(s.get("sensitivity") or {}):

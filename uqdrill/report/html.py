@@ -15,9 +15,11 @@ from .sensitivity import sensitivity_html, sensitivity_verdicts
 
 __all__ = ["render_html", "SECTIONS", "rule_note"]
 
-# (id, title): every report has all of them, in this order.
+# (id, title), in this order; a section that does not apply to the store is left out (OPTIONAL)
 SECTIONS = [
-    ("verdicts", "Verdicts"),
+    ("answer", "The answer"),
+    ("verdicts", "Precision of the estimates"),
+    ("diagnostics", "Diagnostics of the solver"),
     ("study", "Study definition"),
     ("accounting", "Run accounting"),
     ("statistics", "Statistics"),
@@ -30,6 +32,27 @@ SECTIONS = [
     ("series", "Kept time series"),
     ("reading", "How to read this report"),
 ]
+OPTIONAL = ("diagnostics", "optimisation", "sobol", "sensitivity", "series")
+#: solver diagnostics: reported in their own section, with their own bound, not as verdicts
+DIAGNOSTICS = {
+    "energy_error": "largest |residual| of the energy balance (J), a numerical-accuracy certificate: realisations "
+                    "above the study's energy bound carry the warning energy_residual_exceeds_bound (Run accounting)",
+    "n_node_entries": "node entries into the wall, a mesh-dependent count (the physical count is n_shocks)",
+}
+
+
+def sections_of(s: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The sections that apply to this summary."""
+    q = s.get("quantities") or {}
+    applies = {
+        "diagnostics": any(k in DIAGNOSTICS for k in q),
+        "optimisation": bool(s.get("optimisation")),
+        "sobol": bool((s.get("sensitivity") or {}).get("quantities")),
+        "sensitivity": bool(s.get("inputs")),
+        "series": bool(s.get("series")),
+    }
+    return [(sid, t) for sid, t in SECTIONS if applies.get(sid, True)]
+
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1150px;
@@ -43,6 +66,8 @@ th{background:#f3f3f3}td.l,th.l{text-align:left}
 figure{margin:0.8em 0}img{max-width:100%;border:1px solid #eee}
 pre{background:#f7f7f7;padding:0.6em;overflow-x:auto;font-size:0.85em}
 .note{background:#fff8e1;border-left:4px solid #f0b400;padding:0.5em 0.8em}
+table.answer td.mean{font-weight:bold}.accounting{font-size:1.05em}
+section{overflow-x:auto}
 """
 
 
@@ -369,18 +394,75 @@ def _sensitivity_section(s: Mapping[str, Any], figs: Mapping[str, bytes | None])
     return out + _figs(figs, "scatter")
 
 
+def answer_rows(s: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Per reported quantity (diagnostics excluded): mean, its interval and the main quantiles in display
+    units (also printed by `uqdrill report`)."""
+    qs, _ = _display_quantities(s)
+    rows = []
+    for name, d in qs.items():
+        if name in DIAGNOSTICS:
+            continue
+        qv = {q["p"]: q.get("value") for q in d.get("quantiles", [])}
+        rows.append({"quantity": name, "units": d.get("units", ""), "n": d.get("n"), "mean": d.get("mean"),
+                     "ci_low": d.get("ci_low"), "ci_high": d.get("ci_high"), "q05": qv.get(0.05),
+                     "q50": qv.get(0.5), "q95": qv.get(0.95), "rel": d.get("rel_half_width")})
+    return rows
+
+
+def accounting_line(s: Mapping[str, Any]) -> str:
+    a = s["accounting"]
+    fr = a.get("failure_rate")
+    return (f"{a['n_total']:,} realisations: {a['n_ok']:,} ok, {a['n_failed']:,} failed, {a['n_pending']:,} pending"
+            + (f" (failure rate {100 * fr:.3g} %)" if isinstance(fr, float) and math.isfinite(fr) else ""))
+
+
+def answer_html(s: Mapping[str, Any]) -> str:
+    """The first screen: the accounting, the optimum (design stores), the means with intervals and quantiles."""
+    a = s["accounting"]
+    warn = " warn" if a.get("n_failed") else ""
+    out = [f"<p class='accounting{warn}' id='accounting-line'><b>{_e(accounting_line(s))}</b>"
+           + (" — statistics use the ok ones; see Run accounting for the causes" if a.get("n_failed") else "")
+           + "</p>"]
+    opt = s.get("optimisation") or {}
+    if opt.get("verdict"):
+        out.append(f"<p class='verdict optimum'>{_e(opt['verdict'])}</p>")
+    lvl = f"{100 * s.get('level', 0.95):g} %"
+    rows = answer_rows(s)
+    if rows:
+        out.append("<table class='answer'><tr><th class='l'>quantity</th><th>mean</th>"
+                   f"<th>{lvl} interval of the mean</th><th>5 %</th><th>median</th><th>95 %</th>"
+                   "<th class='l'>unit</th></tr>" + "".join(
+                       f"<tr><td class='l'>{_e(r['quantity'])}</td><td class='mean'>{_fmt(r['mean'])}</td>"
+                       f"<td>[{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]</td><td>{_fmt(r['q05'])}</td>"
+                       f"<td>{_fmt(r['q50'])}</td><td>{_fmt(r['q95'])}</td><td class='l'>{_e(r['units'])}</td></tr>"
+                       for r in rows) + "</table>")
+        if opt.get("verdict"):
+            out.append("<p class='meta'>Means and quantiles at the design point nearest to the optimum.</p>")
+    return "".join(out)
+
+
+def _diagnostics_html(s: Mapping[str, Any]) -> str:
+    qs, _ = _display_quantities(s)
+    rows = [[_e(k), _fmt(d.get("mean")), _fmt(d.get("max")), _e(d.get("units", "")), _e(DIAGNOSTICS[k])]
+            for k, d in qs.items() if k in DIAGNOSTICS]
+    if not rows:
+        return ""
+    return ("<p class='meta'>Quantities that judge the computation, not the drilling; each against its own bound, "
+            "not the precision target.</p>" + _table(["diagnostic", "mean", "max", "unit", "bound / meaning"], rows))
+
+
 def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, bytes | None]]) -> str:
     """The full page. ``figures`` maps a section ("convergence", "distributions", "sensitivity",
     "series") to {quantity: PNG bytes}."""
     s = summary
     title = f"uqdrill report — {(s.get('study') or {}).get('name', '') or s.get('store', '')}"
     sec: dict[str, str] = {}
-    vlines = [d["verdict"] for d in s.get("quantities", {}).values()]
+    sec["answer"] = answer_html(s)
+    vlines = [d["verdict"] for k, d in s.get("quantities", {}).items() if k not in DIAGNOSTICS]
     sec["verdicts"] = "".join(
         f"<p class='verdict{' warn' if 'warning' in v or 'needed' in v or 'no valid' in v else ''}'>{_e(v)}</p>"
         for v in vlines) or "<p>No scalar quantity.</p>"
-    if (s.get("optimisation") or {}).get("verdict"):
-        sec["verdicts"] = f"<p class='verdict'>{_e(s['optimisation']['verdict'])}</p>" + sec["verdicts"]
+    sec["diagnostics"] = _diagnostics_html(s)
     sens_lines = sensitivity_verdicts(s.get("sensitivity") or {})
     sec["verdicts"] += "".join(f"<p class='verdict'>{_e(v)}</p>" for v in sens_lines)
     sec["verdicts"] += (f"<p class='meta'>Target: ±{100 * s['target_rel_error']:g} % relative half-width of the "
@@ -426,10 +508,15 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
         "failure rate is not small, read the bounds “incl. missing” rather than the point estimates.</li>"
         "</ul><p>See docs/report.md.</p>"
     )
-    body = "".join(f'<section id="{sid}"><h2>{_e(t)}</h2>{sec[sid]}</section>' for sid, t in SECTIONS)
+    shown = sections_of(s)
+    if not (s.get("sensitivity") or {}).get("quantities"):
+        note = (s.get("sensitivity") or {}).get("note")
+        if note:
+            sec["reading"] += f"<p class='meta'>Sensitivity indices: {_e(note)}.</p>"
+    body = "".join(f'<section id="{sid}"><h2>{_e(t)}</h2>{sec[sid]}</section>' for sid, t in shown)
     meta = (f"<p class='meta'>store {_e(s.get('store', ''))} · generated {_e(s.get('generated', ''))} · "
             f"report by uqdrill {_e(s.get('uqdrill_version_report', ''))} · {s['accounting']['n_total']:,} "
             f"realisations</p>")
-    nav = " · ".join(f'<a href="#{sid}">{_e(t)}</a>' for sid, t in SECTIONS)
+    nav = " · ".join(f'<a href="#{sid}">{_e(t)}</a>' for sid, t in shown)
     return (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{_e(title)}</title>"
-            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>{meta}<p>{nav}</p>{body}</body></html>\n")
+            f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>{meta}{body}<p class='meta'>{nav}</p></body></html>\n")
