@@ -6,7 +6,13 @@ import sys
 import time
 from typing import Callable
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "WAITING_NOTE", "WAITING_NOTE_AFTER"]
+
+#: seconds without any result before the note below is shown (once)
+WAITING_NOTE_AFTER = 10.0
+WAITING_NOTE = ("waiting for the first results: each worker first builds the model; the drillstring compiles its "
+                "numba kernel, usually 1-4 minutes per worker on the first run after installation (a few seconds "
+                "once cached). The elapsed time keeps moving; `uqdrill status STORE` shows the counts.")
 
 
 class Progress:
@@ -20,6 +26,8 @@ class Progress:
         self.t0 = time.monotonic()
         self.last_log = self.t0
         self.done = self.ok = self.failed = 0
+        self.last_refresh = self.t0
+        self.waiting_noted = False
         if mode is True and total:
             from tqdm.auto import tqdm
 
@@ -31,10 +39,21 @@ class Progress:
         self.done += k
         self.ok += ok
         self.failed += failed
+        now = time.monotonic()
+        if not self.done and not self.waiting_noted and now - self.t0 >= WAITING_NOTE_AFTER and self.mode:
+            self.waiting_noted = True
+            msg = WAITING_NOTE
+            if self.bar is not None:
+                self.bar.write(f"uqdrill run: {msg}", file=sys.stderr)
+            else:
+                self.echo(msg)
         if self.bar is not None:
             if k:
                 self.bar.update(k)
                 self.bar.set_postfix(ok=self.ok, failed=self.failed, refresh=False)
+            elif now - self.last_refresh >= 1.0:  # the elapsed time moves while nothing arrives
+                self.last_refresh = now
+                self.bar.refresh()
         elif self.mode == "log":
             now = time.monotonic()
             if force or now - self.last_log >= 30.0:
