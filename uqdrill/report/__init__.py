@@ -8,7 +8,6 @@ next to the store (``results/quick.zarr`` -> ``results/quick_report/``).
 from __future__ import annotations
 
 import datetime as _dt
-import re
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -25,7 +24,7 @@ def default_out_dir(store: str | Path) -> Path:
 
 def _errors(ds, top: int = 10) -> list[dict[str, Any]]:
     from uqdrill.store.reader import failure_messages
-    from uqdrill.study.failfast import group_messages
+    from uqdrill.store.reader import group_messages
 
     # the runner writes "Type: message" first, then a shortened traceback; messages that differ only
     # by numbers are one group (as in `uqdrill run` and `uqdrill status`)

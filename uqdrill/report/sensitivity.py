@@ -193,7 +193,7 @@ def sensitivity_html(sens: Mapping[str, Any], figs: Mapping[str, bytes | None], 
         if s:
             headers += [f"first order S_i ({lvl} interval)", f"total ST_i ({lvl} interval)"]
         if p.get("q2") is not None:
-            headers += [f"PCE S_i", "PCE ST_i"]
+            headers += ["PCE S_i", "PCE ST_i"]
         out.append(_table(headers, rows))
         if s:
             acc = s["accounting"]

@@ -44,7 +44,6 @@ variance is S_i^m (1 - eta), S_i^m that of m (:func:`with_intrinsic`); eta is it
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from typing import Any, Mapping
 

@@ -13,6 +13,7 @@ when effects of missing values are bounded.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,8 @@ __all__ = [
     "sampling_info",
     "provenance",
     "run_records",
+    "group_messages",
+    "message_key",
     "machines",
     "stopping_checks",
     "failure_messages",
@@ -237,6 +240,35 @@ def failure_messages(ds: xr.Dataset) -> list[str]:
     if not failed.any():
         return []
     return [str(m) for m in np.asarray(ds["error"].values, dtype=object)[failed]]
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def message_key(msg: str) -> tuple[str, str]:
+    """(group key, example line) of a failure message: the "Type: message" line the runner writes first
+    (a plain Python traceback: its last line), numbers replaced by <n> in the key (a worker's port, a
+    realisation index, a time do not split a cause)."""
+    lines = [ln for ln in str(msg).strip().splitlines() if ln.strip()]
+    if not lines:
+        return "(no message)", "(no message)"
+    line = (lines[-1] if lines[0].startswith("Traceback") else lines[0])[:300]
+    return _NUMBER.sub("<n>", line), line
+
+
+def group_messages(messages, top: int | None = None) -> list[dict[str, Any]]:
+    """Failure messages grouped by `message_key`: [{"message": example, "pattern": key, "count": k}],
+    most frequent first (at most ``top``). Used by ``uqdrill run`` (fail fast), ``status`` and the report."""
+    counts: dict[str, int] = {}
+    example: dict[str, str] = {}
+    for m in messages:
+        key, line = message_key(m)
+        counts[key] = counts.get(key, 0) + 1
+        example.setdefault(key, line)
+    ranked = sorted(counts.items(), key=lambda kv: -kv[1])
+    if top is not None:
+        ranked = ranked[:top]
+    return [{"message": example[k], "pattern": k, "count": v} for k, v in ranked]
 
 
 def warning_messages(ds: xr.Dataset) -> list[str]:

@@ -55,7 +55,7 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
             eta = counts["pending"] / rate
     errors: dict[str, int] = {}
     if counts["failed"]:
-        from uqdrill.study.failfast import group_messages  # grouped as in the report: numbers do not split
+        from uqdrill.store.reader import group_messages  # grouped as in the report: numbers do not split
 
         for g in group_messages(str(m) for m in _read_tolerant(store, "error", "", damaged)[st == Status.FAILED]):
             errors[g["message"]] = g["count"]

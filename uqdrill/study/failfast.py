@@ -15,8 +15,9 @@ line with the numbers replaced (:func:`group_messages`), as in ``uqdrill status`
 
 from __future__ import annotations
 
-import re
 from typing import Iterable
+
+from uqdrill.store.reader import group_messages, message_key
 
 __all__ = ["FailureStop", "FailureGuard", "group_messages", "message_key", "DEFAULT_MAX_FAILURE_RATE",
            "MIN_FINISHED", "FIRST_ALL_FAILED"]
@@ -28,35 +29,8 @@ MIN_FINISHED = 50
 #: a run whose first this many finished realisations all failed stops
 FIRST_ALL_FAILED = 5
 
-_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
-
-
 class FailureStop(ValueError):
     """The realisations of a run keep failing (the message gives the grouped causes)."""
-
-
-def message_key(msg: str) -> tuple[str, str]:
-    """(group key, example line) of a failure message: the "Type: message" line the runner writes first
-    (a plain Python traceback: its last line), numbers replaced by <n> in the key."""
-    lines = [ln for ln in str(msg).strip().splitlines() if ln.strip()]
-    if not lines:
-        return "(no message)", "(no message)"
-    line = (lines[-1] if lines[0].startswith("Traceback") else lines[0])[:300]
-    return _NUMBER.sub("<n>", line), line
-
-
-def group_messages(messages: Iterable[str], top: int | None = None) -> list[dict]:
-    """[{"message": example, "pattern": key, "count": k}], most frequent first."""
-    counts: dict[str, int] = {}
-    example: dict[str, str] = {}
-    for m in messages:
-        key, line = message_key(m)
-        counts[key] = counts.get(key, 0) + 1
-        example.setdefault(key, line)
-    ranked = sorted(counts.items(), key=lambda kv: -kv[1])
-    if top is not None:
-        ranked = ranked[:top]
-    return [{"message": example[k], "pattern": k, "count": v} for k, v in ranked]
 
 
 class FailureGuard:
