@@ -49,9 +49,54 @@ def register(subparsers) -> None:
     p.add_argument("--folds", type=int, default=10, metavar="K", help="folds of --validation kfold (default 10)")
     p.add_argument("--study", metavar="STUDY.py", default=None,
                    help="take the joint input distribution from this study file (default: rebuilt from the store)")
+    p.add_argument("--design-point", type=int, default=None, metavar="K",
+                   help="design stores: fit at design point K (0 .. D-1; the rows of that point) - the design "
+                        "variables are not random inputs, a surrogate over all points would mix D models")
     p.add_argument("--out", metavar="PATH", default=None,
                    help="JSON file (one --qoi) or directory (default: <store>_report/pce_<qoi>.json)")
     p.set_defaults(func=run)
+
+
+def _design_rows(ds, k):
+    """The rows of design point ``k`` of a design store (ValueError without it); other stores as they are."""
+    import numpy as np
+
+    from uqdrill.store.schema import Attr, json_attr
+
+    design = json_attr(ds.attrs, Attr.DESIGN, None)
+    if not isinstance(design, dict):
+        if k is not None:
+            raise ValueError(f"--design-point {k}: {ds.encoding.get('source', 'the store')} is not a design store")
+        return ds
+    n = int(design.get("n_points") or 0)
+    names = ", ".join(design.get("variables", []))
+    if k is None:
+        raise ValueError(f"a design store ({n} design points over {names}): the design variables are not random "
+                         f"inputs, so one surrogate over every row mixes {n} models; choose one with "
+                         f"--design-point K (0 .. {n - 1})")
+    if not 0 <= k < n:
+        raise ValueError(f"--design-point {k} is outside 0 .. {n - 1} (the store has {n} design points)")
+    return ds.isel(realization=np.flatnonzero(np.asarray(ds["design_point"].values) == k))
+
+
+def _excluded(ds, qoi: str) -> str | None:
+    """A note on the rows the fit leaves out (failed, pending, non-finite), None when it uses them all."""
+    import numpy as np
+
+    from uqdrill.store.schema import Status
+
+    st = np.asarray(ds["status"].values)
+    if qoi not in ds.variables:
+        return None
+    ok = st == Status.OK
+    nonfinite = int(np.sum(ok & ~np.isfinite(np.asarray(ds[qoi].values, dtype=float))))
+    failed, pending = int(np.sum(st == Status.FAILED)), int(np.sum(st == Status.PENDING))
+    if not (failed or pending or nonfinite):
+        return None
+    parts = [f"{n} {w}" for n, w in ((failed, "failed"), (pending, "pending"), (nonfinite, "with a non-finite value"))
+             if n]
+    return (f"note: {qoi}: fitted to {int(ok.sum()) - nonfinite} of {st.size} realisations ({', '.join(parts)} "
+            "left out; failed ones may lie where the model breaks, outside what the surrogate has seen)")
 
 
 def run(args) -> int:
@@ -62,12 +107,16 @@ def run(args) -> int:
     if args.folds < 2:
         raise ValueError(f"--folds must be at least 2, got {args.folds}")
     ds = open_store(args.store)
+    ds = _design_rows(ds, args.design_point)
     study = None
     if args.study:
         from uqdrill.study import load_study
 
         study = load_study(args.study)
     for qoi in dict.fromkeys(args.qoi):
+        note = _excluded(ds, qoi)
+        if note:
+            print(note)
         pce = surrogate.fit(ds, qoi, degree=args.degree, study=study, validation=args.validation, k=args.folds)
         pce.store = str(args.store)
         if args.out and len(args.qoi) == 1 and args.out.endswith(".json"):

@@ -31,6 +31,12 @@ def _errors(ds, top: int = 10) -> list[dict[str, Any]]:
     return group_messages(failure_messages(ds), top=top)
 
 
+def _code_changes(runs) -> list[dict[str, Any]]:
+    from uqdrill.store.status import code_changes
+
+    return code_changes(runs)
+
+
 def _warnings(ds) -> dict[str, Any]:
     """Realisations that finished ok with a warning (e.g. a large energy residual), counted by name."""
     from uqdrill.store.reader import warning_messages
@@ -169,6 +175,7 @@ def summarize(
         "warnings": _warnings(full),
         "runs": reader.run_records(ds),
         "machines": reader.machines(full),
+        "code_changes": _code_changes(reader.run_records(ds)),
         "stopping": reader.stopping_checks(ds),
         "level": level,
         "target_rel_error": target_rel_error,
@@ -207,7 +214,7 @@ def build_report(
 
     from . import figures as F
     from .html import render_html
-    from .summary import summary_table, write_json
+    from .summary import json_text, summary_table, write_files
 
     from uqdrill.store import reader
 
@@ -245,8 +252,9 @@ def build_report(
     out_dir = Path(out) if out is not None else default_out_dir(store)
     out_dir.mkdir(parents=True, exist_ok=True)
     html_path = out_dir / "report.html"
-    html_path.write_text(render_html(summary, figs), encoding="utf-8")
-    json_path = write_json(summary, out_dir / "summary.json")
-    csv_path = out_dir / "summary.csv"
-    summary_table(summary).to_csv(csv_path, index=False)
+    html, js, table = render_html(summary, figs), json_text(summary), summary_table(summary)
+    json_path, csv_path = out_dir / "summary.json", out_dir / "summary.csv"
+    write_files([(html_path, lambda tmp: tmp.write_text(html, encoding="utf-8")),  # all whole or none at all:
+                 (json_path, lambda tmp: tmp.write_text(js, encoding="utf-8")),  # a full disk leaves no
+                 (csv_path, lambda tmp: table.to_csv(tmp, index=False))])  # truncated page
     return {"out": out_dir, "html": html_path, "json": json_path, "csv": csv_path, "summary": summary}

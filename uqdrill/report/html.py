@@ -239,6 +239,10 @@ def _accounting_section(s: Mapping[str, Any]) -> str:
             ["started", "scheduler", "workers", "outcome", "seconds"],
             [[_e(r.get("started", "")), _e(r.get("scheduler", "")), _fmt(r.get("workers")), _e(r.get("outcome", "")),
               _fmt(r.get("seconds"))] for r in runs], left=2)
+    for cc in s.get("code_changes") or []:
+        out += (f"<p class='warn'>The run of {_e(cc['started'])} continued this store with changed code "
+                f"(<code>--accept-code-change</code>): {_e(cc['text'])}. Rows before and after it come from two "
+                "versions of the model.</p>")
     mach = s.get("machines") or {}
     if mach.get("mixed"):
         out += f"<p class='warn'>{_e(mach['mixed'])}:</p><ul>" + "".join(

@@ -10,7 +10,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
-__all__ = ["clean_json", "write_json", "summary_table", "CSV_COLUMNS"]
+__all__ = ["clean_json", "write_json", "write_files", "json_text", "summary_table", "CSV_COLUMNS"]
 
 CSV_COLUMNS = [
     "quantity", "kind", "units", "sampling_rule", "n", "n_ok", "n_failed", "n_pending", "n_nonfinite",
@@ -37,13 +37,45 @@ def clean_json(obj: Any) -> Any:
     return obj
 
 
-def write_json(summary: Mapping[str, Any], path: str | Path) -> Path:
-    path = Path(path)
+def write_files(files) -> list[Path]:
+    """Write report files all whole or none at all: each ``(path, write)`` fills a temporary file
+    beside its path (``write(tmp)``), and only when every one is written are they renamed onto
+    their paths. On a full disk (any OSError) the temporary files are removed, the previous
+    files, if any, are left as they were, and the OSError says so."""
+    import os
+
+    done: list[tuple[Path, Path]] = []
+    try:
+        for path, write in files:
+            path = Path(path)
+            tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+            done.append((tmp, path))
+            write(tmp)
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+    except OSError as exc:
+        for tmp, _ in done:
+            try:
+                tmp.unlink()
+            except OSError:
+                pass
+        raise OSError(exc.errno, f"{exc.strerror or exc} while writing {done[-1][1]} (nothing of the report was "
+                                 "written; a previous report in that folder is unchanged)") from exc
+    for tmp, path in done:
+        os.replace(tmp, path)
+    return [p for _, p in done]
+
+
+def json_text(summary: Mapping[str, Any]) -> str:
     opt = summary.get("optimisation")
     if isinstance(opt, Mapping) and "_result" in opt:  # the solver's object, kept for the figures only
         summary = {**summary, "optimisation": {k: v for k, v in opt.items() if k != "_result"}}
-    path.write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    return path
+    return json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n"
+
+
+def write_json(summary: Mapping[str, Any], path: str | Path) -> Path:
+    text = json_text(summary)
+    return write_files([(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))])[0]
 
 
 def _quantile_cols(d: Mapping[str, Any]) -> dict[str, Any]:

@@ -102,11 +102,27 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
         **({"verify": verify_report} if verify_report is not None else {}),
         "saltelli": store.json_attr(Attr.SALTELLI, None),
         "design": _design_brief(store.json_attr(Attr.DESIGN, None)),
+        "code_changes": code_changes(runs),
         "environments": env_counts,
         "environment_lines": provenance.describe_kinds(
             {k: v for k, v in (store.json_attr(Attr.ENVIRONMENTS, {}) or {}).items() if k in env_counts}),
         "mixed_machines": provenance.mixed_message(env_counts),
     }
+
+
+def code_changes(runs: list) -> list[dict[str, Any]]:
+    """The accepted code changes of the store's runs (``--accept-code-change``): one
+    ``{"started", "text"}`` per run that continued the store with changed code."""
+    out = []
+    for r in runs if isinstance(runs, list) else []:
+        cc = r.get("code_change") if isinstance(r, dict) else None
+        if not isinstance(cc, dict) or not cc.get("accepted"):
+            continue
+        items = [f"{c.get('name', '?')} {c.get('change', 'changed')}" for c in cc.get("changes") or []
+                 if isinstance(c, dict)]
+        text = ", ".join(items[:6]) + (f" and {len(items) - 6} more" if len(items) > 6 else "")
+        out.append({"started": str(r.get("started", "?")), "text": text or "the code changed"})
+    return out
 
 
 def _design_brief(design: Any) -> dict[str, Any] | None:
@@ -184,6 +200,9 @@ def format_status(st: dict[str, Any]) -> str:
                                                      if lock.get("stale") else ""))
     if lock.get("transaction"):
         lines.append(f"note     {lock['transaction']}")
+    for cc in st.get("code_changes") or []:
+        lines.append(f"code     the run of {cc['started']} continued with changed code (--accept-code-change): "
+                     f"{cc['text']}; rows before and after it come from two versions of the model")
     for line in st.get("environment_lines") or []:
         lines.append(f"machine  {line}")
     if st.get("mixed_machines"):
