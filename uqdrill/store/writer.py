@@ -53,7 +53,7 @@ from .schema import (
     json_attr,
 )
 
-__all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS", "chunk_codecs", "writing"]
+__all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS", "chunk_codecs", "writing", "check_store_parent"]
 
 _TARGET_CHUNK_BYTES = 2 * 2**20
 MAX_ERROR_CHARS = 4000
@@ -145,6 +145,19 @@ def _initial(name: str, n: int, sample) -> np.ndarray:
 def _os_message(exc: OSError) -> str:
     text = exc.strerror or str(exc) or type(exc).__name__
     return f"{text} ({exc.filename})" if getattr(exc, "filename", None) else text
+
+
+def check_store_parent(path: str | Path) -> None:
+    """Refuse a store path below something that is not a folder (``--store somefile/x.zarr``),
+    naming it, before anything is written (it used to fail as a write error: "free space")."""
+    path = Path(path)
+    for up in path.parents:
+        if up.is_dir():
+            return
+        if up.exists() or up.is_symlink():
+            kind = "a file" if up.is_file() else ("a broken symbolic link" if not up.exists() else "not a folder")
+            raise ValueError(f"store path {str(path)!r}: {str(up)!r} is {kind}, not a folder, so the store cannot "
+                             "be made below it; choose another --store")
 
 
 @contextlib.contextmanager
@@ -267,6 +280,7 @@ class Store:
         path = Path(path)
         if path.exists():
             raise FileExistsError(f"store {str(path)!r} already exists")
+        check_store_parent(path)
         if chunk is None:
             chunk = default_chunk_size(len(s.grid) for s in layout.series.values())
         with writing(f"creating the store {path}", "nothing was written; free space (or choose another "

@@ -1,0 +1,50 @@
+"""The low cases of the second fault sweep (issue 24): each is one line naming its cause, exit
+status 2 where the run is refused, and nothing written."""
+
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+from fault_helpers import write_file
+
+from uqdrill.cli import main
+
+STUDY = textwrap.dedent("""
+    import chaospy
+    from uqdrill.study import Study
+
+    def model(v):
+        return {"y": 2.0 * v["a"]}
+
+    study = Study(name="low", model=model, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=NS, seed=1)
+""")
+
+
+def _error_line(err: str, command: str = "run") -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"uqdrill {command}: error: "), err
+    return lines[0]
+
+
+def _files(d):
+    return sorted(str(p.relative_to(d)) for p in d.rglob("*"))
+
+
+@pytest.fixture
+def study_file(tmp_path):
+    return write_file(tmp_path / "low_study.py", STUDY.replace("NS", "20"))
+
+
+# (b) a store path below a regular file --------------------------------------------------------
+def test_a_store_path_below_a_file_names_the_file_and_writes_nothing(tmp_path, study_file, capsys):
+    write_file(tmp_path / "somefile", "not a folder\n")
+    before = _files(tmp_path)
+    rc = main(["run", str(study_file), "--store", str(tmp_path / "somefile" / "x.zarr"), "--scheduler",
+               "synchronous", "--no-progress"])
+    line = _error_line(capsys.readouterr().err)
+    assert rc == 2
+    assert "free space" not in line, line
+    assert f"{str(tmp_path / 'somefile')!r} is a file, not a folder" in line, line
+    assert _files(tmp_path) == before
