@@ -48,3 +48,37 @@ def test_a_store_path_below_a_file_names_the_file_and_writes_nothing(tmp_path, s
     assert "free space" not in line, line
     assert f"{str(tmp_path / 'somefile')!r} is a file, not a folder" in line, line
     assert _files(tmp_path) == before
+
+
+# (h) a huge --n-samples --------------------------------------------------------------------------
+@pytest.mark.parametrize("n", [10**15, 2**40 + 1])
+def test_a_huge_n_samples_is_refused_before_any_work(tmp_path, study_file, capsys, n):
+    store = tmp_path / "huge.zarr"
+    rc = main(["run", str(study_file), "--store", str(store), "--n-samples", str(n), "--scheduler", "synchronous",
+               "--no-progress"])
+    line = _error_line(capsys.readouterr().err)
+    assert rc == 2
+    assert f"--n-samples = {n}" in line and "at most" in line, line
+    assert "ArrayMemoryError" not in line and "Unable to allocate" not in line
+    assert not store.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".huge")]
+
+
+def test_a_huge_n_samples_in_the_study_file_is_refused(tmp_path, capsys):
+    study = write_file(tmp_path / "huge_study.py", STUDY.replace("NS", str(10**15)))
+    store = tmp_path / "huge.zarr"
+    rc = main(["run", str(study), "--store", str(store), "--scheduler", "synchronous", "--no-progress"])
+    line = _error_line(capsys.readouterr().err)
+    assert rc == 2 and f"n_samples = {10**15}" in line and "at most" in line, line
+    assert not store.exists()
+
+
+def test_an_extension_to_a_huge_n_samples_is_refused(tmp_path, study_file, capsys):
+    store = tmp_path / "e.zarr"
+    base = ["run", str(study_file), "--store", str(store), "--scheduler", "synchronous", "--no-progress"]
+    assert main(base) == 0
+    capsys.readouterr()
+    before = _files(tmp_path)
+    rc = main([*base, "--resume", "--n-samples", str(10**15)])
+    line = _error_line(capsys.readouterr().err)
+    assert rc == 2 and f"--n-samples = {10**15}" in line and "at most" in line, line
+    assert _files(tmp_path) == before

@@ -100,7 +100,18 @@ def main(args) -> int:
     if args.retry_failed and not args.resume:
         raise ValueError("--retry-failed needs --resume")
 
+    from uqdrill.study.spec import MAX_N_SAMPLES, check_sample_count
+
+    for flag in ("n_samples", "max_samples"):  # bounded before the study file runs, then by memory
+        v = getattr(args, flag)
+        if v is not None and v > MAX_N_SAMPLES:
+            check_sample_count(v, f"--{flag.replace('_', '-')}")
     study = load_study(args.study)
+    width = len(study.input_names) + len(study.design_layout().names if study.design_layout() else ())
+    for flag in ("n_samples", "max_samples"):
+        v = getattr(args, flag)
+        if v is not None:
+            check_sample_count(v, f"--{flag.replace('_', '-')}", width)
 
     def echo(msg: str) -> None:
         print(f"uqdrill run: {msg}", file=sys.stderr, flush=True)

@@ -27,13 +27,13 @@ from uqdrill.store.errors import StoreDamaged
 from uqdrill.store.lock import StoreLock
 from uqdrill.store.schema import REALIZATION
 from uqdrill.store.verify import verify as verify_store
-from uqdrill.store.writer import writing
+from uqdrill.store.writer import check_store_parent, writing
 
 from .cluster import connect, find_profile, load_profile
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
 from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
 from .sampling import Sample, extension, generate
-from .spec import Study
+from .spec import Study, check_sample_count
 from .stopping import StoppingRule
 
 __all__ = ["run", "default_store_path", "StorePlan", "plan_store", "grow", "repair_store"]
@@ -91,7 +91,10 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
+    width = len(study.input_names) + len(study.design_layout().names if study.design_layout() else ())
+    check_sample_count(int(n_samples) if n_samples is not None else study.n_samples, "n_samples", width)
     if not path.exists():
+        check_store_parent(path)
         target = int(n_samples) if n_samples is not None else study.n_samples
         if target % study.sample_round:
             raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for the "

@@ -71,6 +71,31 @@ def _sha256(obj: Any) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
+#: the most realisations a store may hold (a documented bound, docs/store-format.md); a run also
+#: needs the memory to generate the inputs of the rows it adds (:func:`check_sample_count`)
+MAX_N_SAMPLES = 2**40
+
+
+def check_sample_count(n: int, what: str = "n_samples", width: int = 1) -> None:
+    """Refuse a number of realisations beyond :data:`MAX_N_SAMPLES`, or whose inputs (``width``
+    columns of float64, and the uniforms they come from) cannot be generated in the memory this
+    machine has available, before any work (issue 24: a raw ArrayMemoryError)."""
+    if n > MAX_N_SAMPLES:
+        raise ValueError(f"{what} = {n} is too large: at most 2**40 = {MAX_N_SAMPLES} realisations")
+    need = int(n) * 8 * (2 * max(1, int(width)) + 4)  # uniforms + values + replicate/block/index rows
+    try:
+        import psutil
+
+        avail = int(psutil.virtual_memory().available)
+    except Exception:  # pragma: no cover
+        return
+    if need > avail:
+        most = max(1, avail // (8 * (2 * max(1, int(width)) + 4)))
+        raise ValueError(f"{what} = {n} is too large for this machine: generating its inputs needs about "
+                         f"{need / 2**30:.3g} GiB, {avail / 2**30:.3g} GiB of memory are available; at most about "
+                         f"{most} realisations here (and at most 2**40 anywhere)")
+
+
 def _fail(study_name: str | None, msg: str) -> ValueError:
     prefix = f"study {study_name!r}: " if study_name else "study: "
     return ValueError(prefix + msg)
@@ -416,6 +441,8 @@ class Study:
         n = self.n_samples
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
             raise _fail(name, f"n_samples = {n!r} must be a positive integer")
+        if n > MAX_N_SAMPLES:
+            raise _fail(name, f"n_samples = {n} is too large: at most 2**40 = {MAX_N_SAMPLES} realisations")
         set_("n_samples", int(n))
         seed = self.seed
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
