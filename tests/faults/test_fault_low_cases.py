@@ -82,3 +82,15 @@ def test_an_extension_to_a_huge_n_samples_is_refused(tmp_path, study_file, capsy
     line = _error_line(capsys.readouterr().err)
     assert rc == 2 and f"--n-samples = {10**15}" in line and "at most" in line, line
     assert _files(tmp_path) == before
+
+
+# (i) sys.exit() in a study file ------------------------------------------------------------------
+@pytest.mark.parametrize("call,code", [("sys.exit(3)", "3"), ("sys.exit()", "None"), ("raise SystemExit('bye')", "'bye'")])
+def test_sys_exit_in_a_study_file_is_one_line_and_exit_2(tmp_path, capsys, call, code):
+    study = write_file(tmp_path / "quits.py", f"import sys\n\n{call}\n")
+    store = tmp_path / "q.zarr"
+    rc = main(["run", str(study), "--store", str(store), "--scheduler", "synchronous", "--no-progress"])
+    line = _error_line(capsys.readouterr().err)
+    assert rc == 2
+    assert f"{study}:3: the study file called sys.exit ({code}) while loading" in line, line
+    assert not store.exists()

@@ -70,12 +70,16 @@ def load_study(path: str | Path) -> Study:
         pass
     try:
         exec(code, module.__dict__)
-    except Exception as exc:
+    except (Exception, SystemExit) as exc:
         lineno = None
         for frame in traceback.extract_tb(exc.__traceback__):
             if frame.filename == str(path):
                 lineno = frame.lineno
         where = f"{path}:{lineno}" if lineno else str(path)
+        if isinstance(exc, SystemExit):  # not the run's exit status: a study file only defines `study`
+            raise ValueError(f"{where}: the study file called sys.exit ({exc.code!r}) while loading; a study file "
+                             "must define `study = Study(...)` and not exit (guard script code with "
+                             "`if __name__ == \"__main__\":`)") from None
         raise ValueError(f"{where}: error in study file: {type(exc).__name__}: {exc}") from None
     study = module.__dict__.get("study")
     if study is None:
