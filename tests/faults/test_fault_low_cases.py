@@ -94,3 +94,43 @@ def test_sys_exit_in_a_study_file_is_one_line_and_exit_2(tmp_path, capsys, call,
     assert rc == 2
     assert f"{study}:3: the study file called sys.exit ({code}) while loading" in line, line
     assert not store.exists()
+
+
+# (a) a driver given --resume that loses a creation race -----------------------------------------
+@pytest.mark.parametrize("resume", [True, False])
+def test_a_driver_losing_a_creation_race_is_told_to_wait_not_to_use_resume(tmp_path, study_file, capsys, resume):
+    import os
+    import platform
+    import shutil
+
+    from uqdrill.store import faults
+
+    ref = tmp_path / "ref.zarr"
+    assert main(["run", str(study_file), "--store", str(ref), "--scheduler", "synchronous", "--no-progress"]) == 0
+    store = tmp_path / "race.zarr"
+
+    def other_driver_wins(name, detail):  # the other driver's rename lands just before this one's
+        if name == "create.rename" and not store.exists():
+            shutil.copytree(ref, store)
+            (store / "uqdrill_lock").mkdir()
+            record = {"token": "d" * 32, "owner": "other", "host": platform.node(), "pid": os.getppid(),
+                      "started": "now", "command": "uqdrill run low_study.py --resume"}
+            (store / "uqdrill_lock" / "zarr.json").write_text(
+                '{"zarr_format": 3, "node_type": "group", "attributes": {"uqdrill_lock": %s}}'
+                % __import__("json").dumps(record))
+
+    capsys.readouterr()
+    faults.set_hook(other_driver_wins)
+    try:
+        rc = main(["run", str(study_file), "--store", str(store), "--scheduler", "synchronous", "--no-progress",
+                   *(["--resume"] if resume else [])])
+    finally:
+        faults.set_hook(None)
+    line = _error_line(capsys.readouterr().err)
+    assert rc == 2
+    assert "created meanwhile by another driver (other on" in line and "creating/running it" in line, line
+    assert f"wait for it to finish or check `uqdrill status {store}`" in line, line
+    assert "use --resume" not in line
+    assert ("continue the store with --resume" in line) is (not resume), line
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".race.zarr.")]
+    assert (store / "uqdrill_lock").exists()  # the winner's lock is left alone

@@ -147,6 +147,17 @@ def _os_message(exc: OSError) -> str:
     return f"{text} ({exc.filename})" if getattr(exc, "filename", None) else text
 
 
+def _lost_creation(path: Path, resume: bool) -> str:
+    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
+    from .lock import describe_lock, read_lock
+
+    info = read_lock(path)
+    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
+    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
+           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
+    return msg if resume else msg + ", then continue the store with --resume"
+
+
 def check_store_parent(path: str | Path) -> None:
     """Refuse a store path below something that is not a folder (``--store somefile/x.zarr``),
     naming it, before anything is written (it used to fail as a write error: "free space")."""
@@ -273,7 +284,7 @@ class Store:
     # ------------------------------------------------------------ create / open
     @classmethod
     def create(cls, path: str | Path, layout: Layout, sample, *, version: str, chunk: int | None = None,
-               lock=None, echo=None) -> "Store":
+               lock=None, echo=None, resume: bool = False) -> "Store":
         """Create a new store holding the inputs of ``sample`` (rows 0..N-1); fails if it exists.
         ``version``: the uqdrill version writing it (attribute ``uqdrill_version``); ``lock``: a
         :class:`~uqdrill.store.lock.StoreLock` the new store is born with."""
@@ -300,8 +311,7 @@ class Store:
                         os.rename(tmp, path)  # the commit point
                     except OSError as exc:
                         if path.exists():
-                            raise StoreError(f"store {str(path)!r} was created by another driver meanwhile; "
-                                             "use --resume to continue it") from None
+                            raise StoreError(_lost_creation(path, resume)) from None
                         raise exc
                     faults.point("create.renamed")
             except BaseException:

@@ -55,6 +55,7 @@ class StorePlan:
     lock: StoreLock | None = None  # held for an existing store; the new store is born with it
     code: CodeIdentity | None = None  # the code of this run
     code_changes: list = field(default_factory=list)  # accepted changes of code (recorded in the runs)
+    resume: bool = False  # asked to continue (a lost creation race then says to wait, not "use --resume")
 
     @property
     def first_total(self) -> int:
@@ -65,7 +66,7 @@ class StorePlan:
         """Create the store, or extend the existing one as planned."""
         if self.existing is None:
             st = Store.create(self.path, study.store_layout(), self.sample, version=__version__, chunk=chunk_size,
-                              lock=self.lock, echo=echo)
+                              lock=self.lock, echo=echo, resume=self.resume)
             st.lock = self.lock
             if self.lock is not None:
                 self.lock.start_heartbeat()
@@ -100,7 +101,7 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
             raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for the "
                              f"{study.rule!r} rule ({study.round_description()})")
         return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path),
-                         code=study.code_identity())
+                         code=study.code_identity(), resume=bool(resume))
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
