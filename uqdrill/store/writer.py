@@ -147,6 +147,52 @@ def _os_message(exc: OSError) -> str:
     return f"{text} ({exc.filename})" if getattr(exc, "filename", None) else text
 
 
+def drain_zarr_io(timeout: float = 10.0) -> None:
+    """Wait until the writes still under way in zarr's I/O loop are over. When one chunk write of a
+    batch fails (ENOSPC), zarr raises at once but the batch's other writes go on, and each creates its
+    folder again: what is removed right after the failure comes back (1.4 MB left behind, issue 24)."""
+    import asyncio
+
+    try:
+        from zarr.core import sync as zsync
+    except ImportError:  # pragma: no cover
+        return
+    loop = zsync.loop[0]
+    if loop is None or not loop.is_running() or loop.is_closed():
+        return
+
+    async def others_done():
+        me = asyncio.current_task()
+        others = [t for t in asyncio.all_tasks() if t is not me and not t.done()]
+        if others:
+            await asyncio.wait(others, timeout=timeout)
+
+    with contextlib.suppress(Exception):
+        asyncio.run_coroutine_threadsafe(others_done(), loop).result(timeout + 1.0)
+
+
+def _remove_creation(tmp: Path) -> None:
+    """Remove a failed creation's directory once no write into it is under way, so that "nothing
+    was written" is true."""
+    drain_zarr_io()
+    for _ in range(20):
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not tmp.exists():
+            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
+            if not tmp.exists():
+                return
+        drain_zarr_io(1.0)
+
+
+def _remove_folders(made: list[Path]) -> None:
+    """Remove the (empty) parent folders a failed creation made, deepest first."""
+    for p in made:
+        try:
+            p.rmdir()
+        except OSError:
+            return
+
+
 def _lost_creation(path: Path, resume: bool) -> str:
     """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
     from .lock import describe_lock, read_lock
@@ -296,7 +342,12 @@ class Store:
             chunk = default_chunk_size(len(s.grid) for s in layout.series.values())
         with writing(f"creating the store {path}", "nothing was written; free space (or choose another "
                                                     "--store) and run again"):
-            path.parent.mkdir(parents=True, exist_ok=True)
+            made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # folders this creation makes
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except BaseException:
+                _remove_folders(made)
+                raise
             remove_stale_siblings(path, "creating", echo)
             tmp = creating_dir(path, uuid.uuid4().hex)
             try:
@@ -317,7 +368,8 @@ class Store:
             except BaseException:
                 if lock is not None:
                     lock.held = False
-                shutil.rmtree(tmp, ignore_errors=True)
+                _remove_creation(tmp)
+                _remove_folders(made)
                 raise
         if lock is not None:
             lock.held = True
