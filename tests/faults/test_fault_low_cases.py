@@ -134,3 +134,59 @@ def test_a_driver_losing_a_creation_race_is_told_to_wait_not_to_use_resume(tmp_p
     assert ("continue the store with --resume" in line) is (not resume), line
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".race.zarr.")]
     assert (store / "uqdrill_lock").exists()  # the winner's lock is left alone
+
+
+# (g) reading a store mid-extension ---------------------------------------------------------------
+@pytest.mark.parametrize("stop_at", [("extend.resized", 3), ("extend.commit", 1)])
+def test_a_store_mid_extension_reads_as_its_committed_rows(tmp_path, study_file, capsys, monkeypatch, stop_at):
+    import numpy as np
+    import xarray as xr
+
+    from uqdrill.store import faults
+    from uqdrill.store.reader import open_store
+    from uqdrill.store.writer import Store
+
+    store = tmp_path / "mid.zarr"
+    base = ["run", str(study_file), "--store", str(store), "--scheduler", "synchronous", "--no-progress"]
+    assert main(base) == 0
+    ref = open_store(store).load()
+    seen = []
+
+    def killed_here(name, detail):  # the driver dies here: no roll-back
+        if name == stop_at[0]:
+            seen.append(detail)
+            if len(seen) == stop_at[1]:
+                raise KeyboardInterrupt
+
+    monkeypatch.setattr(Store, "recover", lambda self, echo=None: False)
+    faults.set_hook(killed_here)
+    try:
+        assert main([*base, "--resume", "--n-samples", "50"]) == 130
+    finally:
+        faults.set_hook(None)
+        monkeypatch.undo()
+    capsys.readouterr()
+    assert "uqdrill_transaction" in __import__("zarr").open_group(store, mode="r").attrs
+    # uqdrill's reader: one line naming the state, or the committed rows when asked
+    with pytest.raises(ValueError, match=r"unfinished extension \(from 20 to 50 .*pending='committed'") as info:
+        open_store(store)
+    assert "\n" not in str(info.value)
+    ds = open_store(store, pending="committed")
+    assert ds.sizes["realization"] == 20 and ds.attrs["uqdrill_pending_extension"]
+    for k in ("a", "y", "status", "realization"):
+        np.testing.assert_array_equal(ds[k].values, ref[k].values)
+    # status works; the report refuses in one line
+    assert main(["status", str(store)]) == 0
+    assert "unfinished" in capsys.readouterr().out
+    assert main(["report", str(store), "--no-bootstrap", "--out", str(tmp_path / "rep")]) == 2
+    assert "unfinished extension" in _error_line(capsys.readouterr().err, "report")
+    # xr.open_zarr: raw xarray (documented in docs/store-format.md): it opens n_to rows or refuses
+    try:
+        raw = xr.open_zarr(store, consolidated=False)
+    except ValueError as exc:
+        assert "conflicting sizes" in str(exc) or "realization" in str(exc)
+    else:
+        assert raw.sizes["realization"] == 50
+    # the next run rolls back and completes
+    assert main([*base, "--resume", "--n-samples", "50"]) == 0
+    assert open_store(store).sizes["realization"] == 50
