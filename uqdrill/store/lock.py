@@ -87,8 +87,25 @@ def _write_json(path: Path, data: dict) -> None:
         raise
 
 
+def _digest(info: dict) -> str:
+    """SHA-256 of the record without ``digest`` (and without the reader's ``_`` keys): a record
+    edited by hand (its pid, host or heartbeat) no longer matches it."""
+    import hashlib
+
+    body = {k: v for k, v in info.items() if k != "digest" and not k.startswith("_")}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
 def _group_json(info: dict) -> dict:
-    return {"zarr_format": 3, "node_type": "group", "attributes": {_LOCK_ATTR: info}}
+    record = {k: v for k, v in info.items() if k != "digest" and not k.startswith("_")}
+    record["digest"] = _digest(record)
+    return {"zarr_format": 3, "node_type": "group", "attributes": {_LOCK_ATTR: record}}
+
+
+def edited(info: dict) -> bool:
+    """True for a record whose digest does not match (edited since its driver wrote it); a record
+    without a digest (written before it existed) is judged by its fields alone."""
+    return bool(info.get("digest")) and info.get("digest") != _digest(info)
 
 
 def read_lock(store: str | os.PathLike) -> dict | None:
@@ -100,6 +117,10 @@ def read_lock(store: str | os.PathLike) -> dict | None:
         info = json.loads(raw)["attributes"][_LOCK_ATTR]
         if not isinstance(info, dict):
             raise ValueError
+        try:  # when the record was last written (a live driver rewrites it every heartbeat)
+            info["_age"] = time.time() - (d / "zarr.json").stat().st_mtime
+        except OSError:
+            pass
         return info
     except FileNotFoundError:
         if not d.exists():
@@ -161,6 +182,14 @@ def is_stale(info: dict, now: float | None = None) -> tuple[bool, str]:
     if info.get("unreadable"):
         age = float(info.get("age", 0.0))
         return age > _UNREADABLE_STALE_SECONDS, f"its metadata is unreadable ({age:.0f} s old)"
+    if edited(info):  # its pid / host / heartbeat say nothing true: only the file's age does
+        age = info.get("_age")
+        if age is not None and float(age) > STALE_SECONDS:
+            return True, (f"its record was edited (its digest does not match) and no driver has rewritten it for "
+                          f"{float(age):.0f} s")
+        return False, ("its record was edited by hand (its digest does not match), so its pid, host and heartbeat "
+                       f"are not trusted; a live driver restores it within {HEARTBEAT_SECONDS:g} s, a lock nobody "
+                       f"rewrites for {STALE_SECONDS:g} s is taken over")
     beat = float(info.get("heartbeat_unix") or info.get("started_unix") or 0.0)
     if info.get("host") == platform.node():
         pid = int(info.get("pid", -1))
@@ -335,7 +364,14 @@ class StoreLock:
             pass
 
     def check(self) -> None:
-        """Raise :class:`StoreLockLost` if another driver took the lock over."""
+        """Raise :class:`StoreLockLost` if another driver took the lock over: noticed by the
+        heartbeat, or now, by reading the lock on disk (a take-over between heartbeats)."""
+        if self.lost is None and self.held:
+            info = read_lock(self.store)
+            if info is None:
+                self.lost = {"owner": "?", "host": "?", "pid": "?", "command": "the lock was removed"}
+            elif not info.get("unreadable") and info.get("token") != self.token:
+                self.lost = info
         if self.lost is not None:
             raise StoreLockLost(
                 f"store {str(self.store)!r}: this driver's lock was taken over by {describe_lock(self.lost)}; "
