@@ -53,7 +53,7 @@ from .schema import (
     json_attr,
 )
 
-__all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS", "chunk_codecs", "writing"]
+__all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS", "chunk_codecs", "writing", "check_store_parent"]
 
 _TARGET_CHUNK_BYTES = 2 * 2**20
 MAX_ERROR_CHARS = 4000
@@ -145,6 +145,76 @@ def _initial(name: str, n: int, sample) -> np.ndarray:
 def _os_message(exc: OSError) -> str:
     text = exc.strerror or str(exc) or type(exc).__name__
     return f"{text} ({exc.filename})" if getattr(exc, "filename", None) else text
+
+
+def drain_zarr_io(timeout: float = 10.0) -> None:
+    """Wait until the writes still under way in zarr's I/O loop are over. When one chunk write of a
+    batch fails (ENOSPC), zarr raises at once but the batch's other writes go on, and each creates its
+    folder again: what is removed right after the failure comes back (1.4 MB left behind, issue 24)."""
+    import asyncio
+
+    try:
+        from zarr.core import sync as zsync
+    except ImportError:  # pragma: no cover
+        return
+    loop = zsync.loop[0]
+    if loop is None or not loop.is_running() or loop.is_closed():
+        return
+
+    async def others_done():
+        me = asyncio.current_task()
+        others = [t for t in asyncio.all_tasks() if t is not me and not t.done()]
+        if others:
+            await asyncio.wait(others, timeout=timeout)
+
+    with contextlib.suppress(Exception):
+        asyncio.run_coroutine_threadsafe(others_done(), loop).result(timeout + 1.0)
+
+
+def _remove_creation(tmp: Path) -> None:
+    """Remove a failed creation's directory once no write into it is under way, so that "nothing
+    was written" is true."""
+    drain_zarr_io()
+    for _ in range(20):
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not tmp.exists():
+            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
+            if not tmp.exists():
+                return
+        drain_zarr_io(1.0)
+
+
+def _remove_folders(made: list[Path]) -> None:
+    """Remove the (empty) parent folders a failed creation made, deepest first."""
+    for p in made:
+        try:
+            p.rmdir()
+        except OSError:
+            return
+
+
+def _lost_creation(path: Path, resume: bool) -> str:
+    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
+    from .lock import describe_lock, read_lock
+
+    info = read_lock(path)
+    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
+    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
+           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
+    return msg if resume else msg + ", then continue the store with --resume"
+
+
+def check_store_parent(path: str | Path) -> None:
+    """Refuse a store path below something that is not a folder (``--store somefile/x.zarr``),
+    naming it, before anything is written (it used to fail as a write error: "free space")."""
+    path = Path(path)
+    for up in path.parents:
+        if up.is_dir():
+            return
+        if up.exists() or up.is_symlink():
+            kind = "a file" if up.is_file() else ("a broken symbolic link" if not up.exists() else "not a folder")
+            raise ValueError(f"store path {str(path)!r}: {str(up)!r} is {kind}, not a folder, so the store cannot "
+                             "be made below it; choose another --store")
 
 
 @contextlib.contextmanager
@@ -260,18 +330,24 @@ class Store:
     # ------------------------------------------------------------ create / open
     @classmethod
     def create(cls, path: str | Path, layout: Layout, sample, *, version: str, chunk: int | None = None,
-               lock=None, echo=None) -> "Store":
+               lock=None, echo=None, resume: bool = False) -> "Store":
         """Create a new store holding the inputs of ``sample`` (rows 0..N-1); fails if it exists.
         ``version``: the uqdrill version writing it (attribute ``uqdrill_version``); ``lock``: a
         :class:`~uqdrill.store.lock.StoreLock` the new store is born with."""
         path = Path(path)
         if path.exists():
             raise FileExistsError(f"store {str(path)!r} already exists")
+        check_store_parent(path)
         if chunk is None:
             chunk = default_chunk_size(len(s.grid) for s in layout.series.values())
         with writing(f"creating the store {path}", "nothing was written; free space (or choose another "
                                                     "--store) and run again"):
-            path.parent.mkdir(parents=True, exist_ok=True)
+            made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # folders this creation makes
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+            except BaseException:
+                _remove_folders(made)
+                raise
             remove_stale_siblings(path, "creating", echo)
             tmp = creating_dir(path, uuid.uuid4().hex)
             try:
@@ -286,14 +362,14 @@ class Store:
                         os.rename(tmp, path)  # the commit point
                     except OSError as exc:
                         if path.exists():
-                            raise StoreError(f"store {str(path)!r} was created by another driver meanwhile; "
-                                             "use --resume to continue it") from None
+                            raise StoreError(_lost_creation(path, resume)) from None
                         raise exc
                     faults.point("create.renamed")
             except BaseException:
                 if lock is not None:
                     lock.held = False
-                shutil.rmtree(tmp, ignore_errors=True)
+                _remove_creation(tmp)
+                _remove_folders(made)
                 raise
         if lock is not None:
             lock.held = True

@@ -27,14 +27,14 @@ from uqdrill.store.errors import StoreDamaged
 from uqdrill.store.lock import StoreLock
 from uqdrill.store.schema import REALIZATION
 from uqdrill.store.verify import verify as verify_store
-from uqdrill.store.writer import writing
+from uqdrill.store.writer import check_store_parent, writing
 
 from .cluster import connect, find_profile, load_profile
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
 from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
 from .failfast import FailureStop
 from .sampling import Sample, extension, generate
-from .spec import Study
+from .spec import Study, check_sample_count
 from .stopping import StoppingRule
 
 __all__ = ["run", "default_store_path", "StorePlan", "plan_store", "grow", "repair_store"]
@@ -56,6 +56,7 @@ class StorePlan:
     lock: StoreLock | None = None  # held for an existing store; the new store is born with it
     code: CodeIdentity | None = None  # the code of this run
     code_changes: list = field(default_factory=list)  # accepted changes of code (recorded in the runs)
+    resume: bool = False  # asked to continue (a lost creation race then says to wait, not "use --resume")
 
     @property
     def first_total(self) -> int:
@@ -66,7 +67,7 @@ class StorePlan:
         """Create the store, or extend the existing one as planned."""
         if self.existing is None:
             st = Store.create(self.path, study.store_layout(), self.sample, version=__version__, chunk=chunk_size,
-                              lock=self.lock, echo=echo)
+                              lock=self.lock, echo=echo, resume=self.resume)
             st.lock = self.lock
             if self.lock is not None:
                 self.lock.start_heartbeat()
@@ -92,13 +93,16 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
+    width = len(study.input_names) + len(study.design_layout().names if study.design_layout() else ())
+    check_sample_count(int(n_samples) if n_samples is not None else study.n_samples, "n_samples", width)
     if not path.exists():
+        check_store_parent(path)
         target = int(n_samples) if n_samples is not None else study.n_samples
         if target % study.sample_round:
             raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for the "
                              f"{study.rule!r} rule ({study.round_description()})")
         return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path),
-                         code=study.code_identity())
+                         code=study.code_identity(), resume=bool(resume))
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
