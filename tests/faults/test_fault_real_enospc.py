@@ -6,10 +6,8 @@ itself failing for want of space) (issue 24)."""
 from __future__ import annotations
 
 import os
-import subprocess
 import textwrap
 
-import pytest
 import zarr
 from fault_helpers import write_file
 
@@ -26,17 +24,6 @@ STUDY = textwrap.dedent("""
 """)
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    mnt = tmp_path / "mnt"
-    mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode != 0:
-        pytest.skip("needs root and tmpfs mounts (a real full disk)")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
 def _used(path) -> int:

@@ -122,19 +122,9 @@ def test_surrogate_names_the_rows_it_leaves_out_and_refuses_to_mix_design_points
     assert q2 > 0.99, out  # y = x a + x^2 at x = 1: linear in a (over every point it was Q^2 0.22)
 
 
-@pytest.fixture
-def small_disk(tmp_path):
-    mnt = tmp_path / "mnt"
-    mnt.mkdir()
-    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(mnt)],
-                                           capture_output=True).returncode != 0:
-        pytest.skip("needs root and tmpfs mounts (a real full disk)")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+@pytest.mark.disk_size("160k")
 def test_a_full_disk_during_the_report_leaves_no_truncated_page(tmp_path, small_disk, capsys):
     """report.html was left truncated; now every file is whole or not written (and an older one kept)."""
     study = write_file(tmp_path / "half.py", HALF_FAILING)
