@@ -125,7 +125,7 @@ REPRO = textwrap.dedent("""
 """)
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(720)
 def test_one_worker_two_workers_and_a_killed_then_resumed_driver_give_the_same_store(tmp_path, procs):
     study_file = write_study(tmp_path, REPRO, "repro.py")
     t0 = time.perf_counter()
@@ -143,7 +143,7 @@ def test_one_worker_two_workers_and_a_killed_then_resumed_driver_give_the_same_s
         except Exception:
             return 0
 
-    wait_for(lambda: ok_count() >= 4, timeout=200, what="4 finished realisations")  # fresh numba compile on a loaded machine
+    wait_for(lambda: ok_count() >= 4, timeout=420, what="4 finished realisations")  # 2 workers compile the kernel: minutes on a loaded machine
     procs.kill(p, signal.SIGKILL)  # the driver and its local cluster
     p.wait(timeout=10)
     time.sleep(0.2)
