@@ -126,8 +126,11 @@ def run(args) -> int:
             print(d["verdict"])
     for note in s.get("threshold_notes") or []:
         print(f"note: {note}")
+    from uqdrill.report.intrinsic import intrinsic_lines
     from uqdrill.report.sensitivity import sensitivity_verdicts
 
+    for line in intrinsic_lines(s.get("intrinsic")):
+        print(line)
     for line in sensitivity_verdicts(s.get("sensitivity") or {}):
         print(line)
     print(f"report: {res['html']}")

@@ -158,6 +158,14 @@ def summarize(
                        for k in opt["variables"])
         for d in quantities.values():
             d["verdict"] += f" [at the design point nearest to the optimum: {at}]"
+    from .intrinsic import intrinsic_summary
+
+    intrinsic = intrinsic_summary(full, names, level=level, n_resamples=n_resamples)
+    if intrinsic is not None:
+        R = intrinsic["replicates"]
+        for d in quantities.values():
+            d["verdict"] += (f" [R = {R} trajectories per input sample: the interval of the mean treats the rows "
+                             "as independent, which understates it when the inputs matter]")
     made_by = reader.provenance(ds)
     return {
         "store": str(store),
@@ -187,6 +195,7 @@ def summarize(
         "optimisation": opt,
         "display_units": display,
         "threshold_notes": threshold_notes,
+        **({"intrinsic": intrinsic} if intrinsic is not None else {}),
     }
 
 

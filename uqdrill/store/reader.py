@@ -49,6 +49,8 @@ __all__ = [
     "base_rows",
     "design_info",
     "design_names",
+    "replicate_info",
+    "replicate_table",
 ]
 
 
@@ -414,6 +416,37 @@ def design_info(ds: xr.Dataset) -> dict[str, Any] | None:
         "point": np.asarray(ds["design_point"].values).astype(np.int64),
         "sample": np.asarray(ds["design_sample"].values).astype(np.int64),
     }
+
+
+# ---------------------------------------------------------------- stores with replicate trajectories
+def replicate_info(ds: xr.Dataset) -> dict[str, Any] | None:
+    """The replicate trajectories of a store (``Study(replicates=R)``, R >= 2), or None for any other store.
+
+    ``replicates`` R, the declared ``perturbation``, and the columns ``trajectory`` (int64: r) and
+    ``input_sample`` (int64: i) of each row. Rows are sample-major: row = i * R + r."""
+    meta = json_attr(ds.attrs, Attr.REPLICATES, None)
+    if meta is None:
+        return None
+    if not isinstance(meta, dict) or "trajectory" not in ds.variables or "input_sample" not in ds.variables:
+        raise ValueError(f"the store has an attribute {Attr.REPLICATES!r} but lacks its layout (variables "
+                         "'trajectory' and 'input_sample'); see docs/store-format.md")
+    return {"replicates": int(meta["replicates"]), "perturbation": meta.get("perturbation") or {},
+            "trajectory": np.asarray(ds["trajectory"].values).astype(np.int64),
+            "input_sample": np.asarray(ds["input_sample"].values).astype(np.int64)}
+
+
+def replicate_table(ds: xr.Dataset, name: str, info: dict[str, Any] | None = None) -> np.ndarray:
+    """The (N input samples, R trajectories) table of the scalar ``name`` of a replicate store: NaN where
+    the row is not ok or its value is not finite (what :func:`uqdrill.stats.intrinsic.variance_split` reads)."""
+    info = info if info is not None else replicate_info(ds)
+    if info is None:
+        raise ValueError("not a store with replicate trajectories (no attribute 'replicates')")
+    v = column(ds, name)
+    v = np.where(ok_mask(ds) & np.isfinite(v), v, np.nan)
+    n_samples = int(info["input_sample"].max()) + 1 if v.size else 0
+    out = np.full((n_samples, info["replicates"]), np.nan)
+    out[info["input_sample"], info["trajectory"]] = v
+    return out
 
 
 def base_rows(ds: xr.Dataset) -> xr.Dataset:

@@ -35,6 +35,8 @@ __all__ = [
     "SaltelliLayout",
     "DESIGN_META",
     "DesignLayout",
+    "REPLICATE_META",
+    "ReplicateLayout",
     "META_VARIABLES",
     "VARIABLE_NAME",
     "Attr",
@@ -193,10 +195,26 @@ DESIGN_META: tuple[MetaVariable, ...] = (
                      "sample i at every design point"},
         sample_field="design_sample"),
 )
-META_BY_NAME: dict[str, MetaVariable] = {m.name: m for m in META + SALTELLI_META + DESIGN_META}
+#: The meta variables of a store with replicate trajectories (``Study(replicates=R)``, R >= 2; after
+#: those of `META`): rows are sample-major, row ``i * R + r`` is trajectory r of input sample i. Every
+#: trajectory of a sample has the sample's inputs; its random stream is ``SeedSequence(seed,
+#: spawn_key=(i, r))`` (docs/store-format.md).
+REPLICATE_META: tuple[MetaVariable, ...] = (
+    MetaVariable("trajectory", "int32", "sample", {
+        "role": Role.META.value,
+        "long_name": "replicate trajectory of the row within its input sample (0 .. R-1; R in attr replicates); "
+                     "its random stream is SeedSequence(seed, spawn_key=(input_sample, trajectory))"},
+        sample_field="trajectory"),
+    MetaVariable("input_sample", "int64", "sample", {
+        "role": Role.META.value,
+        "long_name": "input sample of the row: every trajectory of a sample has the same random inputs"},
+        sample_field="input_sample"),
+)
+META_BY_NAME: dict[str, MetaVariable] = {m.name: m for m in META + SALTELLI_META + DESIGN_META + REPLICATE_META}
 
 #: Names no input, quantity, series or dimension of a study may take.
-META_VARIABLES: tuple[str, ...] = tuple(m.name for m in META + SALTELLI_META + DESIGN_META) + (REALIZATION,)
+META_VARIABLES: tuple[str, ...] = (tuple(m.name for m in META + SALTELLI_META + DESIGN_META + REPLICATE_META)
+                                   + (REALIZATION,))
 
 #: What a variable or dimension name must look like (a Python identifier).
 VARIABLE_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -226,6 +244,8 @@ class Attr:
     TRANSACTION = "uqdrill_transaction"  # JSON: an extension under way (absent when committed)
     SALTELLI = "saltelli"  # JSON (saltelli stores only): base rule, second order, tuple size, matrix names
     DESIGN = "design"  # JSON (stores with design variables only): variables, bounds, grid, objective, constraints
+    #: JSON (stores with replicate trajectories only): R, the layout, the streams, the declared perturbation
+    REPLICATES = "replicates"
     MODEL_UNCERTAINTY = "model_uncertainty"  # JSON: dispersions of the random reduced matrices (absent: none)
     #: JSON: {kind: {cpu, blas, versions, hosts}} of every machine and library set that computed rows
     ENVIRONMENTS = "environments"
@@ -302,6 +322,23 @@ class DesignLayout:
 
 
 @dataclass(frozen=True)
+class ReplicateLayout:
+    """R replicate trajectories per input sample (attribute ``replicates``): rows are sample-major,
+    row ``i * R + r`` is trajectory r of input sample i."""
+
+    replicates: int  # R >= 2
+    #: how the model makes the trajectories of a sample differ (the drillstring: a declared relative
+    #: perturbation of one parameter drawn from the row's stream); {} for a model that draws from ``rng``
+    perturbation: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps({"replicates": int(self.replicates),
+                           "layout": "sample-major: row = input_sample * replicates + trajectory",
+                           "stream": "row (i, r): numpy SeedSequence(seed, spawn_key=(i, r))",
+                           "perturbation": dict(self.perturbation)})
+
+
+@dataclass(frozen=True)
 class Layout:
     """What a new store holds besides the meta variables, as the study layer declares it."""
 
@@ -322,11 +359,14 @@ class Layout:
     def meta(self) -> tuple[MetaVariable, ...]:
         """The meta variables of a new store of this layout."""
         return (META + (SALTELLI_META if self.saltelli is not None else ())
-                + (DESIGN_META if self.design is not None else ()))
+                + (DESIGN_META if self.design is not None else ())
+                + (REPLICATE_META if self.replicates is not None else ()))
     #: JSON description of the model uncertainty (random reduced matrices); "" for none
     model_uncertainty: str = ""
     #: the design grid of an optimisation study (None: no design variables)
     design: DesignLayout | None = None
+    #: the replicate trajectories (None: one trajectory per input sample)
+    replicates: ReplicateLayout | None = None
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""
@@ -351,5 +391,6 @@ class Layout:
             **({Attr.CODE: self.code_json} if self.code_json else {}),
             **({Attr.SALTELLI: self.saltelli.to_json()} if self.saltelli is not None else {}),
             **({Attr.DESIGN: self.design.to_json()} if self.design is not None else {}),
+            **({Attr.REPLICATES: self.replicates.to_json()} if self.replicates is not None else {}),
             **extra,
         }

@@ -45,6 +45,7 @@ from .schema import (
     META_BY_NAME,
     REALIZATION,
     DESIGN_META,
+    REPLICATE_META,
     SALTELLI_META,
     Attr,
     Layout,
@@ -63,7 +64,8 @@ _RESULT_META = ("error", "warning", "wall_time", "worker", "environment", "attem
 #: meta variables a store written before they existed may lack (read as their initial value)
 _OPTIONAL_META = ("warning", "environment")
 #: meta variables that are not results: written whole at creation and at each extension
-_ROW_META = tuple(m.name for m in META + SALTELLI_META + DESIGN_META if not m.is_result)  # those present in a store
+_ROW_META = tuple(m.name for m in META + SALTELLI_META + DESIGN_META + REPLICATE_META
+                  if not m.is_result)  # those present in a store
 
 
 def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:

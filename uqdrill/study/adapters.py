@@ -42,7 +42,7 @@ from uqdrill.store.schema import VARIABLE_NAME
 from .inputs import RandomInputs, format_interval, format_number, suggest
 
 __all__ = ["ModelAdapter", "FunctionAdapter", "ClassAdapter", "DrillstringAdapter", "adapter_for",
-           "DRILLSTRING_MODEL", "normalise_model_uncertainty"]
+           "DRILLSTRING_MODEL", "normalise_model_uncertainty", "PerturbedDrillstring"]
 
 DRILLSTRING_MODEL = "uqdrill.model.DrillstringModel"
 
@@ -402,11 +402,48 @@ class DrillstringAdapter(ModelAdapter):
             except ValueError as exc:
                 raise ValueError(f"realisation {start + i} gives invalid parameters: {exc}") from None
 
+    #: the declared perturbation of the replicate trajectories (``Study(replicates=R)``, R >= 2), or None
+    perturbation: Mapping[str, Any] | None = None
+
     def build(self):
         mu = self._fixed_uncertainty()
         if mu is None:
-            return self.declaring()(self.base_parameters, **self.simulation), {}
-        return self.declaring()(self.base_parameters, model_uncertainty=mu, **self.simulation), {}
+            model = self.declaring()(self.base_parameters, **self.simulation)
+        else:
+            model = self.declaring()(self.base_parameters, model_uncertainty=mu, **self.simulation)
+        if self.perturbation:
+            model = PerturbedDrillstring(model, self.base_parameters, self.perturbation)
+        return model, {}
+
+
+class PerturbedDrillstring:
+    """The drillstring of a study with replicate trajectories: each call multiplies one parameter by
+    ``1 + relative * u``, u uniform on [-1, 1) drawn first from the row's stream ``rng``
+    (SeedSequence(seed, spawn_key=(i, r))), so that the trajectories of one input sample differ by a
+    declared, tiny amount (a chaotic path decorrelates them) and a row's perturbation depends on the row
+    alone. Nothing in uqdrill.physics changes; the model receives ``rng`` after the draw."""
+
+    def __init__(self, model: Any, base: Any, perturbation: Mapping[str, Any]):
+        self.model = model
+        self.parameter = str(perturbation["parameter"])
+        self.relative = float(perturbation["relative"])
+        self.nominal = float(getattr(base, self.parameter))
+
+    def __getattr__(self, name: str) -> Any:  # qoi_names, series_names, units, ... of the model
+        if name == "model":
+            raise AttributeError(name)
+        return getattr(self.model, name)
+
+    def perturbed(self, values: Mapping[str, Any], rng) -> dict[str, Any]:
+        if rng is None:
+            raise ValueError("replicate trajectories need the row's stream (rng)")
+        v = dict(values)
+        u = 2.0 * float(rng.random()) - 1.0
+        v[self.parameter] = float(v.get(self.parameter, self.nominal)) * (1.0 + self.relative * u)
+        return v
+
+    def __call__(self, values: Mapping[str, Any], rng=None) -> dict[str, Any]:
+        return self.model(self.perturbed(values, rng), rng=rng)
 
 
 def adapter_for(model: Any, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str,

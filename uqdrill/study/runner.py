@@ -170,6 +170,9 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
             out[name] = np.full(k, np.nan)
         out["design_point"] = np.full(k, -1, dtype=np.int32)
         out["design_sample"] = np.full(k, -1, dtype=np.int64)
+    if study.replicates > 1:
+        out["trajectory"] = np.full(k, -1, dtype=np.int32)
+        out["input_sample"] = np.full(k, -1, dtype=np.int64)
     if study.is_saltelli:
         out["saltelli_matrix"] = np.full(k, -1, dtype=np.int16)
         out["saltelli_point"] = np.full(k, -1, dtype=np.int64)
@@ -191,6 +194,9 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
                 out[name][dst] = smp.design[rows, j]
             out["design_point"][dst] = smp.design_point[rows]
             out["design_sample"][dst] = smp.design_sample[rows]
+        if study.replicates > 1:
+            out["trajectory"][dst] = smp.trajectory[rows]
+            out["input_sample"][dst] = smp.input_sample[rows]
         if study.is_saltelli:
             out["saltelli_matrix"][dst] = smp.matrix[rows]
             out["saltelli_point"][dst] = smp.point[rows]
@@ -214,6 +220,8 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
         input_side |= {*study.design_layout().names, "design_point", "design_sample"}
     if study.is_saltelli:
         input_side |= {"saltelli_matrix", "saltelli_point"}
+    if study.replicates > 1:
+        input_side |= {"trajectory", "input_sample"}
     grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in study.series_specs().values()}
     cache: dict = {}
     for d in report.damage:
@@ -376,6 +384,10 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
                          "quantity over all rows and is not available for a design study; grow it with "
                          "--n-samples (whole samples of the design grid) and read the interval of the optimum in "
                          "the report")
+    if target_rel_error is not None and study.replicates > 1:
+        raise ValueError(f"the stopping rule (target_rel_error / --target-rel-error) treats rows as independent and "
+                         f"is not available with replicates = {study.replicates}; grow the store with --n-samples "
+                         "(whole input samples)")
     if target_rel_error is not None and study.is_saltelli:
         raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
                          "quantity and is not available for the 'saltelli' design; grow it with --n-samples "

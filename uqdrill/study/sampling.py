@@ -33,6 +33,11 @@ Streams (all derived from the root seed ``s``):
   columns of one Sobol' sequence are the usual way to draw A and B together (Saltelli 2010).
 * Inside a realisation: ``SeedSequence(s, spawn_key=(i,))`` (passed to the model as
   ``rng`` when it accepts one). The tags make the sampling streams distinct from these.
+* Replicate trajectories (``Study(replicates=R)``, R >= 2): rows are sample-major, row
+  ``i*R + r`` is trajectory r of input sample i; the inputs of sample i are row i of the same
+  study without replicates (drawn by its rule), repeated R times, and the stream of the row
+  is ``SeedSequence(s, spawn_key=(i, r))``: a function of the row alone, so resuming and
+  extending give the same trajectories.
 
 Each rule is a :class:`Design` in :data:`DESIGNS`: how it makes the uniforms of rows
 ``start .. stop-1`` and how a store of it may grow. A new sampling design (say the
@@ -50,7 +55,7 @@ import numpy as np
 
 from uqdrill.store.schema import Rule
 
-__all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "LHS_TAG", "QMC_TAG",
+__all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "row_rng", "LHS_TAG", "QMC_TAG",
            "SALTELLI_TAG", "pick_freeze"]
 
 LHS_TAG = 0x4C48_5300  # "LHS"
@@ -74,16 +79,30 @@ class Sample:
     design: np.ndarray | None = None  # (n, p), design studies only: the design variables of each row
     design_point: np.ndarray | None = None  # (n,) int32: the design-grid point of each row
     design_sample: np.ndarray | None = None  # (n,) int64: the common-random-numbers sample of each row
+    trajectory: np.ndarray | None = None  # (n,) int32, replicate stores only: the trajectory r of each row
+    input_sample: np.ndarray | None = None  # (n,) int64, replicate stores only: the input sample i of each row
 
     @property
     def stop(self) -> int:
         return self.start + len(self.values)
 
 
-def realisation_rng(seed: int, index: int) -> np.random.Generator:
+def realisation_rng(seed: int, index: int, trajectory: int | None = None) -> np.random.Generator:
     """The random stream of realisation ``index`` (independent of workers and order); in a design
-    study the index is the row's common-random-numbers sample, the same at every design point."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(index),)))
+    study the index is the row's common-random-numbers sample, the same at every design point.
+    In a store with replicate trajectories, ``index`` is the row's input sample i and
+    ``trajectory`` its trajectory r: ``SeedSequence(seed, spawn_key=(i, r))``."""
+    key = (int(index),) if trajectory is None else (int(index), int(trajectory))
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def row_rng(seed: int, row: int, stream_rows: int = 1, replicates: int = 1) -> np.random.Generator:
+    """The stream of store row ``row``: that of its common-random-numbers sample ``row // stream_rows``
+    (design studies), or of its (input sample, trajectory) ``divmod(row, replicates)`` when replicates > 1."""
+    if replicates > 1:
+        i, r = divmod(int(row), int(replicates))
+        return realisation_rng(seed, i, r)
+    return realisation_rng(seed, int(row) // int(stream_rows))
 
 
 def _random_uniforms(study, start: int, stop: int, block: int):
@@ -211,6 +230,8 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
         raise ValueError(f"empty or negative sample range {start}:{stop}")
     if study.design_layout() is not None:
         return _design_rows(study, start, stop, block)
+    if study.replicates > 1:
+        return _replicate_rows(study, start, stop, block)
     d = len(study.input_names)
     n = stop - start
     replicate = None
@@ -268,11 +289,30 @@ def _design_rows(study, start: int, stop: int, block: int) -> Sample:
                   design_sample=np.repeat(np.arange(i0, i1, dtype=np.int64), D))
 
 
+def _replicate_rows(study, start: int, stop: int, block: int) -> Sample:
+    """Rows ``start .. stop-1`` of a study with R replicate trajectories: sample-major, row = i * R + r.
+
+    Samples i = start // R .. stop // R - 1 are drawn by the study's rule exactly as rows of the same
+    study without replicates, then every sample is repeated R times (one row per trajectory)."""
+    R = study.replicates
+    if start % R or stop % R:
+        raise ValueError(f"a study with replicates = {R} comes in whole samples of {R} rows (one per trajectory): "
+                         f"{start} and {stop} must be multiples of {R}")
+    i0, i1 = start // R, stop // R
+    base = generate(study.without_replicates(), i0, i1, block)
+    n = stop - start
+    return Sample(start=start, u=np.repeat(base.u, R, axis=0), values=np.repeat(base.values, R, axis=0),
+                  replicate=np.repeat(base.replicate, R), block=np.full(n, block, dtype=np.int32),
+                  trajectory=np.tile(np.arange(R, dtype=np.int32), i1 - i0),
+                  input_sample=np.repeat(np.arange(i0, i1, dtype=np.int64), R))
+
+
 def extension(study, store, target: int) -> Sample:
     """The rows that grow ``store`` (a :class:`uqdrill.store.Store` of ``study``) to
     ``target`` realisations, continuing its sampling: a new block after its last one."""
     design = DESIGNS[study.rule]
-    if (design.in_rounds or study.design_layout() is not None) and target % study.sample_round:
+    if (design.in_rounds or study.design_layout() is not None or study.replicates > 1) \
+            and target % study.sample_round:
         raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for the "
                          f"{study.rule!r} rule ({study.round_description()})")
     _check_continues(study, store, design)
@@ -284,7 +324,8 @@ def _check_continues(study, store, design: Design) -> None:
     n = store.n
     if not design.continues or not study.input_names:
         return
-    k = study.sample_round if (design.in_rounds or study.design_layout() is not None) else min(n, 4)
+    k = (study.sample_round if (design.in_rounds or study.design_layout() is not None or study.replicates > 1)
+         else min(n, 4))
     block = int(store.read("sample_block", slice(n - 1, n))[0])
     again = generate(study, n - k, n, block=block).values
     stored = np.column_stack([store.read(name, slice(n - k, n)) for name in study.input_names])

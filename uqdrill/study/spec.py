@@ -36,17 +36,22 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from uqdrill.store.schema import (META_VARIABLES, QMC_RULES, RULES, VARIABLE_NAME, DesignLayout, Layout, Rule,
-                                  SaltelliLayout, SeriesLayout)
+from uqdrill.store.schema import (META_VARIABLES, QMC_RULES, RULES, VARIABLE_NAME, DesignLayout, Layout,
+                                  ReplicateLayout, Rule, SaltelliLayout, SeriesLayout)
 
 from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
 from .inputs import RandomInputs, suggest
 from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series, series_json
 from uqdrill.units import parse_value
 
-__all__ = ["Study", "DEFAULT_N_REPLICATES"]
+__all__ = ["Study", "DEFAULT_N_REPLICATES", "DRILLSTRING_PERTURBATION"]
 
 DEFAULT_N_REPLICATES = 8
+#: how the trajectories of one input sample of the drillstring differ (``Study(replicates=R)``, R >= 2):
+#: the parameter is multiplied by ``1 + relative * u``, u uniform on [-1, 1) drawn first from the row's
+#: stream SeedSequence(seed, spawn_key=(i, r)) (uqdrill.study.adapters.PerturbedDrillstring)
+DRILLSTRING_PERTURBATION = {"parameter": "mu_fs", "relative": 1e-9,
+                            "draw": "mu_fs * (1 + relative * (2 * rng.random() - 1)), first draw of the row's stream"}
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 #: study fields compared when a store made by another study is refused
 def _comparable(key: str, value: Any) -> Any:
@@ -59,7 +64,7 @@ def _comparable(key: str, value: Any) -> Any:
 
 _IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
                     "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity",
-                    "model_uncertainty", "design", "design_grid")
+                    "model_uncertainty", "design", "design_grid", "replicates")
 #: default points per design variable of the design grid
 DEFAULT_DESIGN_GRID = 5
 #: keys of ``Study(sensitivity={...})`` and their defaults
@@ -171,6 +176,17 @@ class Study:
     constraints
         A list of ``{"quantity", "statistic", ..., "upper": b, "lower": a}`` (either bound), e.g.
         ``{"quantity": "stick_slip_severity", "statistic": "exceedance", "threshold": 2, "upper": 0.1}``.
+    replicates
+        Trajectories per input sample, R >= 1 (default 1: one, as before; the same store and study hash).
+        With R >= 2 rows are sample-major: row ``i * R + r`` is trajectory r of input sample i, every
+        trajectory of a sample has its inputs, and the model receives the row's own stream
+        ``rng = SeedSequence(seed, spawn_key=(i, r))``: a custom model draws its trajectory noise from
+        it; the drillstring multiplies ``mu_fs`` by ``1 + 1e-9 u``, u uniform on [-1, 1) drawn from it
+        (`DRILLSTRING_PERTURBATION`). ``n_samples`` counts rows and is a multiple of R (times
+        ``n_replicates`` for QMC rules); an extension adds whole samples. The report splits each
+        variance into its intrinsic (trajectory) and parametric (input) parts
+        (:func:`uqdrill.stats.intrinsic.variance_split`). Not combined with design variables, the
+        ``saltelli`` design, model uncertainty or the stopping rule.
     """
 
     name: str
@@ -195,6 +211,7 @@ class Study:
     design_grid: Any = None
     objective: Mapping[str, Any] | None = None
     constraints: Sequence[Mapping[str, Any]] = ()
+    replicates: int = 1
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
@@ -244,6 +261,7 @@ class Study:
         self._checked(self._adapter.check_inputs, inputs)
         if self.rule in QMC_RULES and not self.input_names:
             raise _fail(name, f"the {self.rule!r} rule needs at least one random variable")
+        self._normalise_replicates()
         if self.rule == Rule.SALTELLI:
             self._check_saltelli(inputs)
         self._normalise_design()
@@ -367,6 +385,52 @@ class Study:
             raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for a design "
                         f"study ({self.round_description()}): n_samples counts rows, one per sample and design "
                         f"point; e.g. {lo} = {lo // D} samples at each of the {D} design points")
+
+    def _normalise_replicates(self) -> None:
+        """``replicates`` -> an int >= 1; R >= 2 checked against the other options and the sizes."""
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
+        name, R = self.name, self.replicates
+        set_("_without_replicates", None)
+        if isinstance(R, bool) or not isinstance(R, (int, np.integer)) or R < 1:
+            raise _fail(name, f"replicates = {R!r} must be an integer >= 1 (trajectories per input sample)")
+        R = int(R)
+        set_("replicates", R)
+        if R == 1:
+            return
+        for what, on in (("design variables (design=...)", bool(self.design)),
+                         ("the 'saltelli' sensitivity design", self.is_saltelli),
+                         ("model uncertainty (model_uncertainty=...)", bool(self._model_uncertainty))):
+            if on:
+                raise _fail(name, f"replicates = {R} cannot be combined with {what}; use replicates=1")
+        if self.is_drillstring:
+            p = DRILLSTRING_PERTURBATION["parameter"]
+            if p not in self.input_names and getattr(self._adapter.base_parameters, p) == 0:
+                raise _fail(name, f"replicates = {R}: the drillstring's trajectories differ by a relative perturbation "
+                            f"of {p}, which is 0 here; give {p} a non-zero value")
+            self._adapter.perturbation = dict(DRILLSTRING_PERTURBATION)
+        if self.n_samples % self.sample_round:
+            lo = max(1, self.n_samples // self.sample_round) * self.sample_round
+            raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for "
+                        f"replicates = {R} ({self.round_description()}): n_samples counts rows, one per "
+                        f"trajectory; e.g. {lo} = {lo // R} input samples x {R} trajectories")
+
+    def without_replicates(self) -> "Study":
+        """The same study with one trajectory per sample: what draws the inputs of the samples (sample i of
+        a study with replicates has the inputs of realisation i of this one)."""
+        if self.replicates == 1:
+            return self
+        if self._without_replicates is None:
+            object.__setattr__(self, "_without_replicates", dataclasses.replace(
+                self, replicates=1, n_samples=max(1, self.n_samples // self.replicates)))
+        return self._without_replicates
+
+    def replicate_layout(self) -> ReplicateLayout | None:
+        """The replicate trajectories of the store (None for R = 1)."""
+        if self.replicates == 1:
+            return None
+        pert = dict(DRILLSTRING_PERTURBATION) if self.is_drillstring else {
+            "how": "the model draws its own randomness from rng (the row's stream)"}
+        return ReplicateLayout(self.replicates, pert)
 
     def _with_dispersions(self, mu_random: Mapping[str, Any]) -> Any:
         """``random`` with the dispersions declared as random variables (``dispersion_<matrix>``)."""
@@ -518,11 +582,12 @@ class Study:
     def sample_round(self) -> int:
         """Sizes (n_samples, extensions) are multiples of this: R for QMC rules, tuple size x R for saltelli."""
         D = self._design_layout.n_points if getattr(self, "_design_layout", None) is not None else 1
+        R = self.replicates if isinstance(self.replicates, int) and self.replicates > 1 else 1
         if self.is_qmc:
-            return self.n_replicates * D
+            return self.n_replicates * D * R
         if self.is_saltelli:
             return self.tuple_size * max(1, self.n_replicates)
-        return D
+        return D * R
 
     def round_description(self) -> str:
         lay = getattr(self, "_design_layout", None)
@@ -530,6 +595,9 @@ class Study:
             return (f"{lay.n_points} design points ({' x '.join(map(str, lay.shape))} grid over "
                     f"{', '.join(lay.names)}) per sample" + (f" x n_replicates = {self.n_replicates}"
                                                              if self.is_qmc else ""))
+        if isinstance(self.replicates, int) and self.replicates > 1:
+            return (f"{self.replicates} trajectories per input sample"
+                    + (f" x n_replicates = {self.n_replicates}" if self.is_qmc else ""))
         if self.is_saltelli:
             d = len(self.input_names)
             per = f"2 + {'2 x ' if self.sensitivity['second_order'] else ''}{d} inputs = {self.tuple_size}"
@@ -687,6 +755,9 @@ class Study:
             **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
             # only for design studies (the objective and constraints are not part of the identity)
             **({"design": self.design, "design_grid": self.design_grid} if self.is_design else {}),
+            # only with replicate trajectories: a study with replicates=1 keeps its hash
+            **({"replicates": self.replicates, "replicate_perturbation": self.replicate_layout().perturbation}
+               if self.replicates > 1 else {}),
         }
 
     @property
@@ -733,6 +804,7 @@ class Study:
             **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
             **({"design": self.design, "design_grid": self.design_grid, "objective": self.objective,
                 "constraints": list(self.constraints)} if self.is_design else {}),
+            **({"replicates": self.replicates} if self.replicates > 1 else {}),
         }
 
     @property
@@ -768,6 +840,7 @@ class Study:
             saltelli=self.saltelli_layout(),
             model_uncertainty=json.dumps(self.model_uncertainty_record()) if self._model_uncertainty else "",
             design=self._design_layout,
+            replicates=self.replicate_layout(),
         )
 
     def check_store(self, store) -> None:
@@ -815,6 +888,9 @@ class Study:
             lines.append(f"  design: {', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in self.design.items())}, "
                          f"{' x '.join(map(str, lay.shape))} grid = {lay.n_points} points, "
                          f"{self.n_samples // lay.n_points} samples each (common random numbers)")
+        if self.replicates > 1:
+            lines.append(f"  replicates: {self.replicates} trajectories per input sample, "
+                         f"{self.n_samples // self.replicates} input samples")
         if self._model_uncertainty:
             lines.append("  model uncertainty (random reduced matrices): "
                          + ", ".join(f"{k} {v}" for k, v in self._model_uncertainty.items()))

@@ -34,7 +34,7 @@ import numpy as np
 from uqdrill.store import provenance
 from uqdrill.store.schema import Status
 
-from .sampling import realisation_rng
+from .sampling import row_rng
 
 __all__ = ["Job", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR"]
 
@@ -59,6 +59,9 @@ class Job:
     #: rows per common-random-numbers sample (design studies: D design points; 1 otherwise): the
     #: random stream of row r is that of sample r // stream_rows
     stream_rows: int = 1
+    #: replicate trajectories per input sample (1: none): with R >= 2 the stream of row i * R + r is
+    #: SeedSequence(seed, spawn_key=(i, r))
+    replicates: int = 1
 
 
 @dataclass
@@ -311,7 +314,7 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
             _log_start(job.start_topic, i, worker)
         t0 = time.perf_counter()
         try:
-            out = model(vals, rng=realisation_rng(job.seed, i // job.stream_rows)) if use_rng else model(vals)
+            out = model(vals, rng=row_rng(job.seed, i, job.stream_rows, job.replicates)) if use_rng else model(vals)
             res.wall_time[r] = time.perf_counter() - t0
             res.qoi[r], series = _outputs(out, job)
             for name, v in series.items():
