@@ -135,6 +135,12 @@ def test_the_split_recovers_the_closed_form_intrinsic_share(tmp_path):
     lo, hi = s["intrinsic"]["quantities"]["eps"]["intrinsic_share"][1:]
     assert lo <= 1.0 <= hi
     assert "trajectories per input sample" in s["quantities"]["y"]["verdict"]
+    # the PCE of E[y|X] fitted to the trajectory means: one input, so its first-order index over the total
+    # variance is 1 - eta, and the intrinsic share is its own entry
+    pce = y["pce"]
+    assert pce["degree"] == 3 and pce["n_train"] == N and pce["fitted_to"] == "trajectory means"
+    assert pce["first"]["a"] == pytest.approx(1 - e) and pce["first"]["intrinsic"] == pytest.approx(e)
+    assert pce["q2"] <= pce["q2_bound"] + 0.05 and pce["q2_conditional_mean"] > 0.9, pce
 
 
 def test_the_report_and_status_verify_of_a_replicate_store(tmp_path, capsys):
@@ -151,6 +157,7 @@ def test_the_report_and_status_verify_of_a_replicate_store(tmp_path, capsys):
     assert set(summary["intrinsic"]["quantities"]) == {"y", "eps"} and summary["intrinsic"]["replicates"] == 3
     html = (tmp_path / "rep" / "report.html").read_text()
     assert html.count("of its variance is intrinsic") == 2
+    assert html.count("PCE of E[") == 2
 
 
 def test_a_study_without_replicates_has_no_split(tmp_path):

@@ -467,9 +467,10 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
         f"<p class='verdict{' warn' if 'warning' in v or 'needed' in v or 'no valid' in v else ''}'>{_e(v)}</p>"
         for v in vlines) or "<p>No scalar quantity.</p>"
     sec["diagnostics"] = _diagnostics_html(s)
-    from .intrinsic import intrinsic_lines
+    from .intrinsic import intrinsic_lines, intrinsic_pce_lines
 
     sec["verdicts"] += "".join(f"<p class='verdict intrinsic'>{_e(v)}</p>" for v in intrinsic_lines(s.get("intrinsic")))
+    sec["verdicts"] += "".join(f"<p class='meta intrinsic'>{_e(v)}</p>" for v in intrinsic_pce_lines(s.get("intrinsic")))
     sens_lines = sensitivity_verdicts(s.get("sensitivity") or {})
     sec["verdicts"] += "".join(f"<p class='verdict'>{_e(v)}</p>" for v in sens_lines)
     sec["verdicts"] += (f"<p class='meta'>Target: ±{100 * s['target_rel_error']:g} % relative half-width of the "
