@@ -149,7 +149,8 @@ def test_the_report_and_status_verify_of_a_replicate_store(tmp_path, capsys):
     store = tmp_path / "r.zarr"
     run(study(replicates=3, n_samples=30), store=store, scheduler="synchronous")
     assert main(["status", str(store), "--verify"]) == 0
-    assert "no damage" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "no damage" in out and "total    30  (10 input samples x 3 trajectories)" in out, out
     assert main(["report", str(store), "--no-bootstrap", "--n-resamples", "99", "--out", str(tmp_path / "rep")]) == 0
     out = capsys.readouterr().out
     assert out.count("of its variance is intrinsic (no input explains it)") == 2, out

@@ -102,6 +102,7 @@ def status(path: str | Path, verify: bool = False) -> dict[str, Any]:
         **({"verify": verify_report} if verify_report is not None else {}),
         "saltelli": store.json_attr(Attr.SALTELLI, None),
         "design": _design_brief(store.json_attr(Attr.DESIGN, None)),
+        **({"replicates": store.json_attr(Attr.REPLICATES, None)} if store.json_attr(Attr.REPLICATES, None) else {}),
         "code_changes": code_changes(runs),
         "environments": env_counts,
         "environment_lines": provenance.describe_kinds(
@@ -172,7 +173,9 @@ def format_status(st: dict[str, Any]) -> str:
                            if isinstance(st.get("saltelli"), dict) and st["saltelli"].get("tuple_size") else "")
         + (f"  ({n // st['design']['n_points']} common-random-numbers samples x {st['design']['n_points']} design "
            f"points: {' x '.join(map(str, st['design']['shape']))} grid over {', '.join(st['design']['variables'])})"
-           if isinstance(st.get("design"), dict) and st["design"].get("n_points") else ""),
+           if isinstance(st.get("design"), dict) and st["design"].get("n_points") else "")
+        + (f"  ({n // st['replicates']['replicates']} input samples x {st['replicates']['replicates']} trajectories)"
+           if isinstance(st.get("replicates"), dict) and st["replicates"].get("replicates") else ""),
         f"ok       {c['ok']:>8}  {pct(c['ok']):5.1f} %",
         f"failed   {c['failed']:>8}  {pct(c['failed']):5.1f} %   (failure rate {100 * st['failure_rate']:.1f} % of finished)",
         f"pending  {c['pending']:>8}  {pct(c['pending']):5.1f} %",
