@@ -135,6 +135,10 @@ def test_the_split_recovers_the_closed_form_intrinsic_share(tmp_path):
     lo, hi = s["intrinsic"]["quantities"]["eps"]["intrinsic_share"][1:]
     assert lo <= 1.0 <= hi
     assert "trajectories per input sample" in s["quantities"]["y"]["verdict"]
+    # the interval of the mean over the input samples: the mean of y is E[a] = 1/2
+    m = y["mean_by_sample"]
+    assert m["n_inputs"] == N and m["ci_low"] <= 0.5 <= m["ci_high"]
+    assert m["se"] == pytest.approx(np.sqrt((vp + vi / R) / N), rel=0.25)  # Var(ybar_n) = V_p + V_i / R
     # the PCE of E[y|X] fitted to the trajectory means: one input, so its first-order index over the total
     # variance is 1 - eta, and the intrinsic share is its own entry
     pce = y["pce"]

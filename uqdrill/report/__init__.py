@@ -164,8 +164,9 @@ def summarize(
     if intrinsic is not None:
         R = intrinsic["replicates"]
         for d in quantities.values():
-            d["verdict"] += (f" [R = {R} trajectories per input sample: the interval of the mean treats the rows "
-                             "as independent, which understates it when the inputs matter]")
+            d["verdict"] += (f" [R = {R} trajectories per input sample: this interval treats the rows as independent, "
+                             "which understates it when the inputs matter; the interval over the input samples is "
+                             "intrinsic.quantities.<name>.mean_by_sample in summary.json]")
     made_by = reader.provenance(ds)
     return {
         "store": str(store),

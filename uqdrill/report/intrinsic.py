@@ -75,6 +75,24 @@ def _pce_of_means(ds, info, Y, name: str, split, joint) -> dict[str, Any]:
                      + ", ".join(f"{k} {v:.2g}" for k, v in fit["first"].items()))}
 
 
+def _mean_by_sample(Y, level: float) -> dict[str, Any]:
+    """The mean of the trajectory means of the input samples with its Student t interval over the samples:
+    the interval of the mean that accounts for the trajectories of one sample sharing its inputs."""
+    import numpy as np
+    from scipy import stats as st
+
+    from uqdrill.stats.intrinsic import replicate_means
+
+    ybar, r = replicate_means(Y)
+    ybar = ybar[r > 0]
+    n = int(ybar.size)
+    mean = float(ybar.mean()) if n else float("nan")
+    se = float(ybar.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+    t = float(st.t.ppf(0.5 + level / 2, n - 1)) if n > 1 else float("nan")
+    return {"mean": mean, "se": se, "ci_low": mean - t * se, "ci_high": mean + t * se, "n_inputs": n,
+            "method": "Student t over the means of the input samples' trajectories (stored units)"}
+
+
 def intrinsic_summary(ds, names: Iterable[str], *, level: float = 0.95, n_resamples: int = 999,
                       seed: int = 0) -> dict[str, Any] | None:
     """The split of every quantity of ``names`` of a replicate store (None for any other store):
@@ -108,6 +126,7 @@ def intrinsic_summary(ds, names: Iterable[str], *, level: float = 0.95, n_resamp
             continue
         split = vs.to_dict()
         split["line"] = intrinsic_line(n, split)
+        split["mean_by_sample"] = _mean_by_sample(Y, level)
         split["pce"] = (_pce_of_means(ds, info, Y, n, vs, joint) if joint is not None
                         else {"note": f"{n}: no PCE of the conditional mean ({why})"})
         out["quantities"][n] = split
