@@ -72,6 +72,16 @@ def test_the_reference_is_a_replicate_store(sweep):
     assert counts[1]["run"] == SIZES[1] - SIZES[0] and counts[1]["extend"] >= 5
 
 
+def test_the_report_of_a_replicate_store_with_failed_trajectories(sweep, forkserver):
+    d, _, refs, _ = sweep
+    rc, out, err = forkserver.run(["report", refs[-1], "--n-resamples", "99", "--out", d / "rep"])
+    assert rc == 0, err
+    summary = json.loads((d / "rep" / "summary.json").read_text())
+    y = summary["intrinsic"]["quantities"]["y"]
+    assert y["n_inputs"] == 18 and y["replicates"][0] < 4 == y["replicates"][1]  # failed rows are missing values
+    assert y["n_values"] == summary["accounting"]["n_ok"] and y["line"] in out
+
+
 @pytest.mark.parametrize("cmd,phase,frac", MOMENTS, ids=[f"cmd{c}-{p}-{f:g}" for c, p, f in MOMENTS])
 def test_sigkill_then_the_same_command_gives_the_uninterrupted_replicate_store(sweep, forkserver, cmd, phase, frac):
     d, study, refs, counts = sweep
