@@ -160,6 +160,11 @@ def test_the_report_and_status_verify_of_a_replicate_store(tmp_path, capsys):
     assert out.count("of its variance is intrinsic (no input explains it)") == 2, out
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     assert set(summary["intrinsic"]["quantities"]) == {"y", "eps"} and summary["intrinsic"]["replicates"] == 3
+    import pandas as pd
+
+    csv = pd.read_csv(tmp_path / "rep" / "summary.csv").set_index("quantity")
+    assert csv.loc["y", "intrinsic_share"] == pytest.approx(summary["intrinsic"]["quantities"]["y"]["intrinsic_share"][0])
+    assert csv.loc["eps", "intrinsic_share_low"] <= 1 <= csv.loc["eps", "intrinsic_share_high"]
     html = (tmp_path / "rep" / "report.html").read_text()
     assert html.count("of its variance is intrinsic") == 2
     assert html.count("PCE of E[") == 2

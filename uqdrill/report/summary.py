@@ -113,6 +113,10 @@ def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
             ks_pvalue=ks.get("pvalue"),
         )
         row.update(_quantile_cols(d))
+        split = ((summary.get("intrinsic") or {}).get("quantities") or {}).get(name) or {}
+        if split.get("intrinsic_share"):  # replicate stores: the intrinsic share and its interval
+            row.update(intrinsic_share=split["intrinsic_share"][0], intrinsic_share_low=split["intrinsic_share"][1],
+                       intrinsic_share_high=split["intrinsic_share"][2])
         rows.append(row)
     for name, d in summary.get("series", {}).items():
         row = {k: d.get(k) for k in CSV_COLUMNS}
