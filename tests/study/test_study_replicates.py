@@ -100,7 +100,8 @@ def test_an_extension_adds_whole_samples_and_equals_the_store_made_at_once(tmp_p
     grown, once = arrays(tmp_path / "grown.zarr"), arrays(tmp_path / "once.zarr")
     assert grown.pop("sample_block") != once.pop("sample_block")  # the extension is block 1
     assert grown == once  # inputs, trajectories, streams, results: bit for bit
-    with pytest.raises(ValueError, match=r"--n-samples 34 must be a multiple of .* trajectories per input sample"):
+    msg = r"--n-samples 34 must be a multiple of \d+ for replicates = 4 \(4 trajectories per input sample"
+    with pytest.raises(ValueError, match=msg):
         run(s, store=tmp_path / "grown.zarr", scheduler="synchronous", resume=True, n_samples=34)
 
 

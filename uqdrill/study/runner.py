@@ -95,8 +95,9 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
     if not path.exists():
         target = int(n_samples) if n_samples is not None else study.n_samples
         if target % study.sample_round:
-            raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for the "
-                             f"{study.rule!r} rule ({study.round_description()})")
+            raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for "
+                             + (f"replicates = {study.replicates}" if study.replicates > 1
+                                else f"the {study.rule!r} rule") + f" ({study.round_description()})")
         return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path),
                          code=study.code_identity())
     if not (path / "zarr.json").exists():

@@ -313,8 +313,9 @@ def extension(study, store, target: int) -> Sample:
     design = DESIGNS[study.rule]
     if (design.in_rounds or study.design_layout() is not None or study.replicates > 1) \
             and target % study.sample_round:
-        raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for the "
-                         f"{study.rule!r} rule ({study.round_description()})")
+        raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for "
+                         + (f"replicates = {study.replicates}" if study.replicates > 1 else f"the {study.rule!r} rule")
+                         + f" ({study.round_description()})")
     _check_continues(study, store, design)
     return generate(study, store.n, target, block=store.last_block() + 1)
 
