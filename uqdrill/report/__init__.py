@@ -158,6 +158,15 @@ def summarize(
                        for k in opt["variables"])
         for d in quantities.values():
             d["verdict"] += f" [at the design point nearest to the optimum: {at}]"
+    from .intrinsic import intrinsic_summary
+
+    intrinsic = intrinsic_summary(full, names, level=level, n_resamples=n_resamples)
+    if intrinsic is not None:
+        R = intrinsic["replicates"]
+        for d in quantities.values():
+            d["verdict"] += (f" [R = {R} trajectories per input sample: this interval treats the rows as independent, "
+                             "which understates it when the inputs matter; the interval over the input samples is "
+                             "intrinsic.quantities.<name>.mean_by_sample in summary.json]")
     made_by = reader.provenance(ds)
     return {
         "store": str(store),
@@ -187,6 +196,7 @@ def summarize(
         "optimisation": opt,
         "display_units": display,
         "threshold_notes": threshold_notes,
+        **({"intrinsic": intrinsic} if intrinsic is not None else {}),
     }
 
 
