@@ -44,8 +44,12 @@ from dataclasses import asdict, dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from scipy import fft as _fft
 from scipy import stats as _st
+
+# the estimators a simulation records beside its quantities live in the physics (a NumPy/SciPy
+# leaf the physics may import); re-exported here unchanged (docs/architecture.md)
+from uqdrill.physics.window_stats import (MIN_BATCH_LENGTH, N_BATCHES, SOKAL_C, _series, autocorrelation,  # noqa: F401
+                                          batch_means, batch_se, integrated_time, window_error)
 
 __all__ = [
     "TimeAverage",
@@ -58,6 +62,8 @@ __all__ = [
     "required_window",
     "window_bias",
     "running_average",
+    "batch_se",
+    "window_error",
     "window_slice",
     "SOKAL_C",
     "N_BATCHES",
@@ -66,20 +72,8 @@ __all__ = [
     "MSER_BATCH",
 ]
 
-SOKAL_C = 5.0  #: Sokal's window constant c
-N_BATCHES = 25  #: batches of the "fixed" rule
-MIN_BATCH_LENGTH = 10  #: the "fixed" rule uses fewer batches rather than batches shorter than this
 MIN_TAU_MULTIPLE = 50.0  #: tau_int is trusted when n >= 50 tau_int
 MSER_BATCH = 5  #: MSER-5
-
-
-def _series(x) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    if x.ndim != 1:
-        raise ValueError(f"expected one trajectory (a 1-d array), got shape {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("the series has non-finite samples")
-    return x
 
 
 def window_slice(n: int, dt: float, window: Sequence[float] | None, t0: float = 0.0) -> slice:
@@ -95,63 +89,6 @@ def window_slice(n: int, dt: float, window: Sequence[float] | None, t0: float = 
     if i1 <= i0:
         raise ValueError(f"window {window} holds no sample of the grid t0 = {t0}, dt = {dt}, n = {n}")
     return slice(i0, i1)
-
-
-# ------------------------------------------------------------------ autocorrelation time
-def autocorrelation(x) -> np.ndarray:
-    """Normalised autocorrelation rho(k), k = 0..n-1, of one series (FFT, zero-padded; biased 1/n form).
-
-    A constant series has rho = [1, 0, 0, ...].
-    """
-    x = _series(x)
-    n = x.size
-    y = x - x.mean()
-    m = _fft.next_fast_len(2 * n)
-    f = _fft.rfft(y, n=m)
-    acov = _fft.irfft(f * np.conj(f), n=m)[:n]
-    if not acov[0] > 0:
-        out = np.zeros(n)
-        out[0] = 1.0
-        return out
-    return acov / acov[0]
-
-
-def integrated_time(x, *, c: float = SOKAL_C) -> tuple[float, int]:
-    """(tau_int in samples, window M): tau(M) = 1 + 2 sum_{k=1}^M rho(k), M the smallest with M >= c tau(M).
-
-    If no lag satisfies the rule (a series much shorter than c tau_int) the window is the last
-    lag and the estimate is a lower bound; check n >= MIN_TAU_MULTIPLE tau_int. An
-    anti-correlated series can give tau_int < 1; it is floored at 1 / n.
-    """
-    rho = autocorrelation(x)
-    taus = 2.0 * np.cumsum(rho) - 1.0
-    ok = np.arange(taus.size) >= c * taus
-    M = int(np.argmax(ok)) if ok.any() else taus.size - 1
-    return float(max(taus[M], 1.0 / taus.size)), M
-
-
-# ------------------------------------------------------------------ batch means
-def batch_means(x, *, n_batches: int = N_BATCHES, rule: str = "fixed",
-                min_batch_length: int = MIN_BATCH_LENGTH) -> tuple[np.ndarray, int]:
-    """(batch means, batch length b) of non-overlapping consecutive batches.
-
-    ``rule="fixed"``: B = min(n_batches, n // min_batch_length) batches of b = n // B samples;
-    ``rule="sqrt"``: b = floor(sqrt(n)), B = n // b (Flegal & Jones 2010). The trailing
-    n - B b samples are not batched. Fewer than 2 batches gives an empty array.
-    """
-    x = _series(x)
-    n = x.size
-    if rule == "fixed":
-        B = min(int(n_batches), n // max(1, int(min_batch_length)))
-        b = n // B if B > 0 else 0
-    elif rule == "sqrt":
-        b = max(1, int(math.isqrt(n)))
-        B = n // b
-    else:
-        raise ValueError(f"rule = {rule!r}: 'fixed' or 'sqrt'")
-    if B < 2:
-        return np.zeros(0), int(b)
-    return x[: B * b].reshape(B, b).mean(axis=1), int(b)
 
 
 # ------------------------------------------------------------------ the time average
