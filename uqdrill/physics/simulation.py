@@ -30,31 +30,81 @@ from .integrate.solver import IntegrationResult, SimulationError, SolverSettings
 from .params import Parameters
 from .rom.basis import Bands, ReducedBasis, cached_reduced_basis, structural_key
 from .rom.operators import ReducedOperators, build_operators
+from .window_stats import window_error
 
 if TYPE_CHECKING:  # xarray is imported when a Dataset is built (it is the largest import)
     import xarray as xr
 
 __all__ = [
     "simulate", "run_simulation", "SimulationOutputs", "SimulationError", "SolverSettings", "SimulationSettings", "Drillstring",
-    "PAPER_SNAPSHOTS", "QOI_NAMES", "QOI_UNITS", "ENERGY_WARNING",
+    "PAPER_SNAPSHOTS", "QOI_NAMES", "QOI_UNITS", "TIME_AVERAGE_QOIS", "ENERGY_WARNING",
+    "BIT_REGULARISATION_SPEED",
 ]
 
 PAPER_SNAPSHOTS = (0.10, 1.18, 7.20, 15.56)
+#: [rad/s] the velocity scale of the bit-torque regularisation xi(w) (w in rad/s, an implicit unit
+#: scale in ENOC 2014 Eq. 5 for both "ritto2009" and "tanh"): the default stick threshold
+BIT_REGULARISATION_SPEED = 1.0
+_EXTREME = "an extreme over the window [transient, t_end]: it grows with the window by definition"
 QOI_UNITS = {
-    "rop": ("m/s", "rate of penetration: mean bit axial velocity over the window"),
-    "n_shocks": ("1", "number of impact episodes starting in the window (docs/model.md)"),
+    "rop": ("m/s", "rate of penetration: mean bit axial velocity over the window (a time average)"),
+    "n_shocks": ("1", "number of impact episodes starting in the window (docs/model.md); a total: it grows "
+                      "in proportion to the window, shock_rate is its rate"),
     "n_node_entries": ("1", "number of node entries into the wall in the window (a mesh-dependent diagnostic)"),
-    "mean_impact_speed": ("m/s", "mean radial entry speed of the impact episodes in the window (0 if none)"),
-    "max_impact_speed": ("m/s", "largest radial entry speed of the impact episodes in the window (0 if none)"),
-    "max_lateral_displacement": ("m", "maximum radial displacement sqrt(v^2 + w^2) over nodes and window"),
-    "stick_slip_severity": ("1", "(max - min) / mean of the bit rotation speed over the window"),
-    "efficiency": ("1", "energy dissipated at the bit / energy injected at x = 0 over the window"),
+    "mean_impact_speed": ("m/s", "mean radial entry speed of the impact episodes in the window (an average over "
+                                 "episodes; 0 if none)"),
+    "max_impact_speed": ("m/s", "largest radial entry speed of the impact episodes in the window (0 if none); "
+                                f"{_EXTREME}; impact_speed_p90 is its window-independent counterpart"),
+    "max_lateral_displacement": ("m", "maximum radial displacement sqrt(v^2 + w^2) over nodes and window; "
+                                      f"{_EXTREME} (bounded by the wall: gap plus indentation)"),
+    "stick_slip_severity": ("1", "(max - min) / mean of the bit rotation speed over the window; "
+                                 f"{_EXTREME}; bit_speed_cov and stick_fraction are its window-independent "
+                                 "counterparts"),
+    "efficiency": ("1", "energy dissipated at the bit / energy injected at x = 0 over the window (a ratio of "
+                        "time averages of power)"),
     "axial_efficiency": ("1", "axial drilling work at the bit, integral of -F_BR u_dot_bit dt, / energy injected at "
-                              "x = 0 over the window (Ritto et al. 2013's output/input power ratio; docs/model.md)"),
-    "mean_weight_on_bit": ("N", "mean weight on bit -F_BR over the window"),
-    "mean_torque_on_bit": ("N m", "mean torque on bit -T_BR over the window"),
+                              "x = 0 over the window (Ritto et al. 2013's output/input power ratio; a ratio of "
+                              "time averages of power; docs/model.md)"),
+    "mean_weight_on_bit": ("N", "mean weight on bit -F_BR over the window (a time average)"),
+    "mean_torque_on_bit": ("N m", "mean torque on bit -T_BR over the window (a time average)"),
     "energy_error": ("J", "largest |residual| of the energy balance over the run (a numerical-accuracy certificate)"),
+    # window-independent counterparts of the extremes (issue 18, item 5)
+    "shock_rate": ("1/s", "impact episodes per second in the window: n_shocks / window duration (a time "
+                          "average of the episode count per output interval)"),
+    "bit_speed_cov": ("1", "standard deviation (ddof 0) of the bit rotation speed over its mean over the window: "
+                           "the window-independent counterpart of stick_slip_severity"),
+    "stick_fraction": ("1", "fraction of the window the bit sticks, |bit rotation speed| < stick_speed (simulation "
+                            "setting, default 1 rad/s, the velocity scale of the bit-torque regularisation); a "
+                            "time average of the indicator"),
+    "impact_speed_p90": ("m/s", "90th percentile (linear interpolation) of the radial entry speeds of the impact "
+                                "episodes in the window (0 if none): the window-independent counterpart of "
+                                "max_impact_speed"),
 }
+#: the time-average quantities and the series their standard error is computed from (docs/time-averages.md)
+TIME_AVERAGE_QOIS = {
+    "rop": "the bit axial velocity per output interval, (u_bit(t_k+1) - u_bit(t_k)) / dt",
+    "mean_weight_on_bit": "the weight on bit on the output grid",
+    "mean_torque_on_bit": "the torque on bit on the output grid",
+    "shock_rate": "the episodes starting in each output interval / dt",
+    "stick_fraction": "the stick indicator |bit rotation speed| < stick_speed on the output grid",
+    "axial_efficiency": "the linearised ratio (p_axial - r p_in) / mean(p_in) per output interval (delta method)",
+    "efficiency": "the linearised ratio (p_bit - r p_in) / mean(p_in) per output interval (delta method)",
+    "bit_speed_cov": "the linearised s / m of the bit rotation speed, -(s / m^2)(x - m) + ((x - m)^2 - s^2) / (2 s m) "
+                     "(delta method)",
+}
+for _name, _src in TIME_AVERAGE_QOIS.items():
+    _u = QOI_UNITS[_name][0]
+    QOI_UNITS[f"{_name}_se"] = (_u, f"within-window standard error of {_name}: batch means (25 batches of the window, "
+                                    f"none shorter than 10 output samples) of {_src}; NaN if the window holds fewer "
+                                    "than 20 output samples (docs/time-averages.md)")
+    QOI_UNITS[f"{_name}_tau"] = ("s", f"integrated autocorrelation time of {_src} over the window (Sokal's window, "
+                                      "c = 5; docs/time-averages.md)")
+QOI_UNITS["mean_impact_speed_se"] = ("m/s", "standard error of mean_impact_speed over the episodes of the window: "
+                                            "sd(entry speeds, ddof 1) / sqrt(n_shocks), episodes taken as "
+                                            "independent; 0 with fewer than 2 episodes")
+del _name, _src, _u
+#: quantities that are NaN (not an error) when the window is too short for their estimator
+WINDOW_ERROR_QOIS = tuple(k for k in QOI_UNITS if k.endswith(("_se", "_tau")) and k != "mean_impact_speed_se")
 QOI_NAMES = tuple(QOI_UNITS)
 #: name of the warning raised (and recorded in the dataset attrs) when energy_error > energy_bound
 ENERGY_WARNING = "energy_residual_exceeds_bound"
@@ -82,7 +132,10 @@ class SimulationSettings:
     until its indentation falls below -shock_release); energy_bound [J]: a run whose energy
     residual exceeds it is flagged with the warning `ENERGY_WARNING`; keep_modal_coordinates:
     keep the reduced coordinates on the output grid in the Dataset (`modal_coordinates`, from
-    which any field can be rebuilt; off by default: 9 MB for the paper's 20 s).
+    which any field can be rebuilt; off by default: 9 MB for the paper's 20 s); stick_speed
+    [rad/s]: the bit sticks while |bit rotation speed| < stick_speed (the quantity
+    stick_fraction; default `BIT_REGULARISATION_SPEED`, the velocity scale of the bit-torque
+    regularisation xi).
     """
 
     t_end: float = 20.0
@@ -97,6 +150,7 @@ class SimulationSettings:
     shock_release: float = 5e-4
     energy_bound: float = 1000.0
     keep_modal_coordinates: bool = False
+    stick_speed: float = BIT_REGULARISATION_SPEED
 
     def __post_init__(self):
         _positive("t_end", self.t_end)
@@ -132,6 +186,7 @@ class SimulationSettings:
         _positive("shock_separation", self.shock_separation)
         _positive("shock_release", self.shock_release)
         _positive("energy_bound", self.energy_bound)
+        _positive("stick_speed", self.stick_speed)
         if not isinstance(self.keep_modal_coordinates, bool):
             raise ValueError(f"simulation setting 'keep_modal_coordinates' = {self.keep_modal_coordinates!r} must be True or False")
 
@@ -389,6 +444,88 @@ def to_dataset(res: IntegrationResult, model: Drillstring, params: Parameters, s
     return collect_outputs(res, model, params, settings).to_dataset()
 
 
+#: quantities that are extremes over the window (they grow with it; docs/model.md)
+EXTREME_QOIS = ("max_impact_speed", "max_lateral_displacement", "stick_slip_severity")
+_EPISODE_QOIS = ("n_shocks", "n_node_entries", "mean_impact_speed", "max_impact_speed", "shock_rate",
+                 "impact_speed_p90", "mean_impact_speed_se", "shock_rate_se", "shock_rate_tau")
+
+
+def _ratio_influence(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """The linearised series of r = mean(num) / mean(den): (num - r den) / mean(den) (its batch
+    means give the delta-method standard error of r)."""
+    md = float(np.mean(den))
+    return (num - (float(np.mean(num)) / md) * den) / md
+
+
+def _cov_influence(x: np.ndarray) -> np.ndarray:
+    """The linearised series of g = s / m (s the ddof-0 sd of x, m its mean):
+    -(s / m^2)(x - m) + ((x - m)^2 - s^2) / (2 s m); zeros for a constant series."""
+    m = float(np.mean(x))
+    d = x - m
+    s = float(np.sqrt(np.mean(d * d)))
+    if s == 0.0:
+        return np.zeros_like(x)
+    return -(s / m**2) * d + (d * d - s * s) / (2.0 * s * m)
+
+
+def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_rotation_speed: np.ndarray,
+                      weight_on_bit: np.ndarray, torque_on_bit: np.ndarray, axial_bit_power: np.ndarray,
+                      energy_injected: np.ndarray, energy_bit: np.ndarray, episode_time: np.ndarray,
+                      episode_speed: np.ndarray, stick_speed: float = BIT_REGULARISATION_SPEED) -> dict[str, float]:
+    """The window-independent quantities and the standard errors of the time averages (issue 18).
+
+    Series on the uniform output grid ``t`` (step dt), the window from sample ``i0`` to the
+    end; ``energy_injected`` / ``energy_bit`` cumulative [J]; the episodes (entry time, entry
+    speed) that start in the window. Returns shock_rate, bit_speed_cov, stick_fraction,
+    impact_speed_p90, mean_impact_speed_se and ``<name>_se``, ``<name>_tau`` [s] of every
+    `TIME_AVERAGE_QOIS` entry (`uqdrill.physics.window_stats.window_error` of the series named
+    there). The interval series (one value per output interval of the window) have means equal
+    to the quantity exactly: rop is (u(t_end) - u(t_0)) / span, the energies are differences.
+    """
+    tw = t[i0:]
+    n = tw.size
+    dt = float(tw[1] - tw[0]) if n >= 2 else float("nan")
+    span = float(tw[-1] - tw[0])
+    x = bit_rotation_speed[i0:]
+    mean_tx = float(np.mean(x))
+    out: dict[str, float] = {}
+    # the series whose mean is each time-average quantity (or its linearised influence series)
+    v = np.diff(bit_displacement[i0:]) / dt
+    k = np.clip(np.floor((episode_time - tw[0]) / dt + 1e-9).astype(np.int64), 0, max(n - 2, 0))
+    counts = np.bincount(k, minlength=max(n - 1, 0)).astype(float)[: max(n - 1, 0)] / dt
+    stick = (np.abs(x) < stick_speed).astype(float)
+    p_in = np.diff(energy_injected[i0:]) / dt
+    p_bit = np.diff(energy_bit[i0:]) / dt
+    pa = axial_bit_power[i0:]
+    p_ax = 0.5 * (pa[1:] + pa[:-1])  # the trapezoidal rule of axial_efficiency, per interval
+    out["shock_rate"] = float(episode_time.size / span) if span > 0 else float("nan")
+    out["bit_speed_cov"] = float(np.std(x) / mean_tx) if mean_tx != 0 else float("nan")
+    out["stick_fraction"] = float(np.mean(stick))
+    out["impact_speed_p90"] = float(np.percentile(episode_speed, 90.0)) if episode_speed.size else 0.0
+    m = episode_speed.size
+    out["mean_impact_speed_se"] = float(np.std(episode_speed, ddof=1) / np.sqrt(m)) if m >= 2 else 0.0
+    series = {
+        "rop": v,
+        "mean_weight_on_bit": weight_on_bit[i0:],
+        "mean_torque_on_bit": torque_on_bit[i0:],
+        "shock_rate": counts,
+        "stick_fraction": stick,
+        "axial_efficiency": _ratio_influence(p_ax, p_in) if p_in.size and np.mean(p_in) > 0 else None,
+        "efficiency": _ratio_influence(p_bit, p_in) if p_in.size and np.mean(p_in) > 0 else None,
+        "bit_speed_cov": _cov_influence(x) if mean_tx != 0 else None,
+    }
+    assert tuple(series) == tuple(TIME_AVERAGE_QOIS)
+    for name, z in series.items():
+        se, tau = (float("nan"), float("nan")) if z is None or z.size < 2 else window_error(z, dt)
+        out[f"{name}_se"], out[f"{name}_tau"] = se, tau
+    return out
+
+
+def _window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col, ep_t, speeds, s: SimulationSettings) -> dict[str, float]:
+    return window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col["energy_injected"], -col["work_bit"], ep_t, speeds,
+                             stick_speed=s.stick_speed)
+
+
 @single_blas_thread
 def collect_outputs(res: IntegrationResult, model: Drillstring, params: Parameters, settings: SimulationSettings) -> SimulationOutputs:
     """Fields, episodes, energy balance and quantities of interest of an integration.
@@ -439,6 +576,7 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
     e_axial = float(np.trapezoid(-(fbr * udb)[win], tw))
     axial_efficiency = e_axial / e_in if e_in > 0 else float("nan")
     speeds = ep_speed[in_win]
+    qoi_window = _window_quantities(t, i0, ub, txdb, -fbr, -tbr, -(fbr * udb), col, ep_t[in_win], speeds, s)
     qoi = {
         "rop": float(rop),
         "n_shocks": int(in_win.sum()),
@@ -453,8 +591,9 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
         "mean_torque_on_bit": float(np.mean(-tbr[win])),
         "energy_error": float(res.energy_error),
     }
+    qoi.update(qoi_window)
     for k, v in qoi.items():
-        if not np.isfinite(v):
+        if not np.isfinite(v) and k not in WINDOW_ERROR_QOIS:
             raise SimulationError(f"quantity of interest {k!r} is not finite ({v}); the realisation is not usable", cause=k)
     warnings = []
     if qoi["energy_error"] > s.energy_bound:
@@ -524,7 +663,9 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
     data_vars["energy_bit"] = var(T, -col["work_bit"], "J", "cumulative energy dissipated at the bit")
     for k, v in qoi.items():
         u, ln = QOI_UNITS[k]
-        extra = band if k in ("n_shocks", "n_node_entries", "mean_impact_speed", "max_impact_speed") else {}
+        extra = band if k in _EPISODE_QOIS else {}
+        if k in EXTREME_QOIS:  # the window an extreme was taken on, beside it
+            extra = {**extra, "extreme_over_window": [float(t[i0]), float(t[-1])]}
         data_vars[k] = var((), v, u, ln, **extra)
     coords = {
         "time": ("time", t, {"units": "s"}),
