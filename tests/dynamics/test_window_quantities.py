@@ -52,6 +52,7 @@ def _args(ds):
                 weight_on_bit=ds.weight_on_bit.values, torque_on_bit=ds.torque_on_bit.values,
                 axial_bit_power=ds.weight_on_bit.values * ds.bit_velocity.values,
                 energy_injected=ds.energy_injected.values, energy_bit=ds.energy_bit.values,
+                energy_mechanical=ds.energy_mechanical.values,
                 episode_time=ds.episode_time.values[ep], episode_speed=ds.episode_speed.values[ep])
 
 
@@ -72,17 +73,23 @@ def test_se_and_tau_are_the_batch_means_formula_on_the_same_series(run):
         a = T.time_average(ds[series].values, dt, window=(TRANSIENT, T_END + dt))
         assert a.se_batch == pytest.approx(float(ds[f"{q}_se"]), rel=1e-12)
         assert a.tau_int_seconds == pytest.approx(float(ds[f"{q}_tau"]), rel=1e-12)
-    # the ratio quantities: batch means of the linearised series (delta method), built by hand
+    # the ratio quantities: batch means of the linearised series (delta method), built by hand,
+    # with the injected power net of the stored energy (its share recorded on its own)
     p_in = np.diff(_window(ds, "energy_injected")) / dt
+    e_mech = _window(ds, "energy_mechanical")
+    p_net = p_in - np.diff(e_mech) / dt
     pa = _window(ds, "weight_on_bit") * _window(ds, "bit_velocity")
     p_ax = 0.5 * (pa[1:] + pa[:-1])
     r = p_ax.mean() / p_in.mean()
     assert r == pytest.approx(float(ds.axial_efficiency), rel=1e-9)
-    assert float(ds.axial_efficiency_se) == pytest.approx(_batch_se((p_ax - r * p_in) / p_in.mean()), rel=1e-9)
+    assert float(ds.axial_efficiency_se) == pytest.approx(_batch_se((p_ax - r * p_net) / p_in.mean()), rel=1e-9)
     p_bit = np.diff(_window(ds, "energy_bit")) / dt
     r = p_bit.mean() / p_in.mean()
     assert r == pytest.approx(float(ds.efficiency), rel=1e-9)
-    assert float(ds.efficiency_se) == pytest.approx(_batch_se((p_bit - r * p_in) / p_in.mean()), rel=1e-9)
+    assert float(ds.efficiency_se) == pytest.approx(_batch_se((p_bit - r * p_net) / p_in.mean()), rel=1e-9)
+    assert float(ds.stored_energy_share) == pytest.approx((e_mech[-1] - e_mech[0]) / (p_in.sum() * dt), rel=1e-9)
+    # left in, the stored energy (an exact derivative) would be counted as noise: a se many times larger
+    assert _batch_se((p_bit - r * p_in) / p_in.mean()) > 5 * float(ds.efficiency_se)
 
 
 def test_window_independent_measures_against_hand_computations(run):
@@ -146,7 +153,7 @@ def _synthetic(x, dt, speeds=np.zeros(0), times=None):
     return window_quantities(
         t, 0, bit_displacement=np.concatenate([[0.0], np.cumsum(x) * dt]), bit_rotation_speed=5.0 + 0 * ones,
         weight_on_bit=np.concatenate([x, x[-1:]]), torque_on_bit=ones, axial_bit_power=ones,
-        energy_injected=2.0 * t, energy_bit=t, episode_time=np.zeros(speeds.size) if times is None else times,
+        energy_injected=2.0 * t, energy_bit=t, energy_mechanical=0 * t, episode_time=np.zeros(speeds.size) if times is None else times,
         episode_speed=speeds)
 
 
@@ -206,7 +213,7 @@ def test_new_quantities_reach_the_study_model_and_are_kept_on_request():
     from uqdrill.study import Study
 
     new = [k for k in QOI_NAMES if k.endswith(("_se", "_tau"))] + ["shock_rate", "bit_speed_cov", "stick_fraction",
-                                                                    "impact_speed_p90"]
+                                                                    "impact_speed_p90", "stored_energy_share"]
     assert set(new) <= set(DrillstringModel.qoi_names)
     assert all(DrillstringModel.units[k] == QOI_UNITS[k][0] for k in new)
     assert DrillstringModel.units["rop_tau"] == "s" and DrillstringModel.units["shock_rate"] == "1/s"

@@ -76,6 +76,10 @@ QOI_UNITS = {
     "stick_fraction": ("1", "fraction of the window the bit sticks, |bit rotation speed| < stick_speed (simulation "
                             "setting, default 1 rad/s, the velocity scale of the bit-torque regularisation); a "
                             "time average of the indicator"),
+    "stored_energy_share": ("1", "mechanical energy at the end of the window minus at its start, over the energy "
+                                 "injected in the window: the part of the injected energy stored (> 0) or released "
+                                 "(< 0) in the window, an end effect of order 1 / window in efficiency and "
+                                 "axial_efficiency that their _se leave out"),
     "impact_speed_p90": ("m/s", "90th percentile (linear interpolation) of the radial entry speeds of the impact "
                                 "episodes in the window (0 if none): the window-independent counterpart of "
                                 "max_impact_speed"),
@@ -87,8 +91,10 @@ TIME_AVERAGE_QOIS = {
     "mean_torque_on_bit": "the torque on bit on the output grid",
     "shock_rate": "the episodes starting in each output interval / dt",
     "stick_fraction": "the stick indicator |bit rotation speed| < stick_speed on the output grid",
-    "axial_efficiency": "the linearised ratio (p_axial - r p_in) / mean(p_in) per output interval (delta method)",
-    "efficiency": "the linearised ratio (p_bit - r p_in) / mean(p_in) per output interval (delta method)",
+    "axial_efficiency": "the linearised ratio (p_axial - r (p_in - dE_mech/dt)) / mean(p_in) per output interval "
+                        "(delta method; the energy stored in the window, stored_energy_share, left out)",
+    "efficiency": "the linearised ratio (p_bit - r (p_in - dE_mech/dt)) / mean(p_in) per output interval "
+                  "(delta method; the energy stored in the window, stored_energy_share, left out)",
     "bit_speed_cov": "the linearised s / m of the bit rotation speed, -(s / m^2)(x - m) + ((x - m)^2 - s^2) / (2 s m) "
                      "(delta method)",
 }
@@ -450,11 +456,13 @@ _EPISODE_QOIS = ("n_shocks", "n_node_entries", "mean_impact_speed", "max_impact_
                  "impact_speed_p90", "mean_impact_speed_se", "shock_rate_se", "shock_rate_tau")
 
 
-def _ratio_influence(num: np.ndarray, den: np.ndarray) -> np.ndarray:
-    """The linearised series of r = mean(num) / mean(den): (num - r den) / mean(den) (its batch
-    means give the delta-method standard error of r)."""
+def _ratio_influence(num: np.ndarray, den: np.ndarray, den_noise: np.ndarray | None = None) -> np.ndarray:
+    """The linearised series of r = mean(num) / mean(den): (num - r d) / mean(den), d = den or
+    ``den_noise`` (a series of the same noise without an exact-derivative part); its batch means
+    give the delta-method standard error of r."""
     md = float(np.mean(den))
-    return (num - (float(np.mean(num)) / md) * den) / md
+    d = den if den_noise is None else den_noise
+    return (num - (float(np.mean(num)) / md) * d) / md
 
 
 def _cov_influence(x: np.ndarray) -> np.ndarray:
@@ -470,17 +478,25 @@ def _cov_influence(x: np.ndarray) -> np.ndarray:
 
 def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_rotation_speed: np.ndarray,
                       weight_on_bit: np.ndarray, torque_on_bit: np.ndarray, axial_bit_power: np.ndarray,
-                      energy_injected: np.ndarray, energy_bit: np.ndarray, episode_time: np.ndarray,
-                      episode_speed: np.ndarray, stick_speed: float = BIT_REGULARISATION_SPEED) -> dict[str, float]:
+                      energy_injected: np.ndarray, energy_bit: np.ndarray, energy_mechanical: np.ndarray,
+                      episode_time: np.ndarray, episode_speed: np.ndarray,
+                      stick_speed: float = BIT_REGULARISATION_SPEED) -> dict[str, float]:
     """The window-independent quantities and the standard errors of the time averages (issue 18).
 
     Series on the uniform output grid ``t`` (step dt), the window from sample ``i0`` to the
-    end; ``energy_injected`` / ``energy_bit`` cumulative [J]; the episodes (entry time, entry
+    end; ``energy_injected`` / ``energy_bit`` cumulative [J], ``energy_mechanical`` [J]; the episodes (entry time, entry
     speed) that start in the window. Returns shock_rate, bit_speed_cov, stick_fraction,
     impact_speed_p90, mean_impact_speed_se and ``<name>_se``, ``<name>_tau`` [s] of every
     `TIME_AVERAGE_QOIS` entry (`uqdrill.physics.window_stats.window_error` of the series named
     there). The interval series (one value per output interval of the window) have means equal
     to the quantity exactly: rop is (u(t_end) - u(t_0)) / span, the energies are differences.
+
+    The ratios' influence series take the injected power net of the change of mechanical energy,
+    p_in - dE_mech/dt: the energy the string stores and gives back (the torsional spring of
+    stick-slip) is an exact derivative, whose contribution to the window's ratio is one end
+    difference, stored_energy_share, of order 1 / window, not noise that averages out as
+    1 / sqrt(window); left in, batches shorter than the exchange count it as noise and the se
+    is several times too large (8x on a 1.5 s window of 12 elements).
     """
     tw = t[i0:]
     n = tw.size
@@ -495,12 +511,16 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     counts = np.bincount(k, minlength=max(n - 1, 0)).astype(float)[: max(n - 1, 0)] / dt
     stick = (np.abs(x) < stick_speed).astype(float)
     p_in = np.diff(energy_injected[i0:]) / dt
+    p_net = p_in - np.diff(energy_mechanical[i0:]) / dt  # net of the energy stored: dissipated at bit, wall, damping
     p_bit = np.diff(energy_bit[i0:]) / dt
     pa = axial_bit_power[i0:]
     p_ax = 0.5 * (pa[1:] + pa[:-1])  # the trapezoidal rule of axial_efficiency, per interval
     out["shock_rate"] = float(episode_time.size / span) if span > 0 else float("nan")
     out["bit_speed_cov"] = float(np.std(x) / mean_tx) if mean_tx != 0 else float("nan")
     out["stick_fraction"] = float(np.mean(stick))
+    e_in = float(energy_injected[-1] - energy_injected[i0])
+    e_stored = float(energy_mechanical[-1] - energy_mechanical[i0])
+    out["stored_energy_share"] = e_stored / e_in if e_in > 0 else float("nan")
     out["impact_speed_p90"] = float(np.percentile(episode_speed, 90.0)) if episode_speed.size else 0.0
     m = episode_speed.size
     out["mean_impact_speed_se"] = float(np.std(episode_speed, ddof=1) / np.sqrt(m)) if m >= 2 else 0.0
@@ -510,8 +530,8 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
         "mean_torque_on_bit": torque_on_bit[i0:],
         "shock_rate": counts,
         "stick_fraction": stick,
-        "axial_efficiency": _ratio_influence(p_ax, p_in) if p_in.size and np.mean(p_in) > 0 else None,
-        "efficiency": _ratio_influence(p_bit, p_in) if p_in.size and np.mean(p_in) > 0 else None,
+        "axial_efficiency": _ratio_influence(p_ax, p_in, p_net) if p_in.size and np.mean(p_in) > 0 else None,
+        "efficiency": _ratio_influence(p_bit, p_in, p_net) if p_in.size and np.mean(p_in) > 0 else None,
         "bit_speed_cov": _cov_influence(x) if mean_tx != 0 else None,
     }
     assert tuple(series) == tuple(TIME_AVERAGE_QOIS)
@@ -522,8 +542,8 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
 
 
 def _window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col, ep_t, speeds, s: SimulationSettings) -> dict[str, float]:
-    return window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col["energy_injected"], -col["work_bit"], ep_t, speeds,
-                             stick_speed=s.stick_speed)
+    return window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col["energy_injected"], -col["work_bit"],
+                             col["energy_mechanical"], ep_t, speeds, stick_speed=s.stick_speed)
 
 
 @single_blas_thread
