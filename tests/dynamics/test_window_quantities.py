@@ -225,3 +225,23 @@ def test_new_quantities_reach_the_study_model_and_are_kept_on_request():
     assert Study(name="e", random=random, qois=["rop"]).qoi_names() == ("rop",)
     # "everything the model provides" (qois=None) includes them in a new store
     assert set(new) <= set(Study(name="f", random=random).qoi_names())
+
+
+
+@pytest.mark.timeout(600)
+def test_the_new_quantities_flow_into_a_study_store_with_their_units(tmp_path):
+    from uqdrill.stats import open_store
+    from uqdrill.study import Study, run as run_study
+
+    kept = ["rop", "rop_se", "rop_tau", "stick_fraction", "bit_speed_cov", "impact_speed_p90", "shock_rate_se"]
+    study = Study(name="window_outputs", preset="enoc2014", random={"mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4)},
+                  rule="random", n_samples=2, seed=3, qois=kept,
+                  simulation={"n_elements": 12, "t_end": 0.3, "transient": 0.1, "stick_speed": 2.0})
+    ds = run_study(study, store=str(tmp_path / "w.zarr"), workers=1)
+    assert (ds.status.values == 1).all()
+    st = open_store(str(tmp_path / "w.zarr"))
+    for k in kept:
+        assert np.all(np.isfinite(st[k].values)), k
+        assert st[k].attrs.get("units") == QOI_UNITS[k][0], k
+    assert np.all(st.rop_se.values > 0) and np.all((st.stick_fraction.values >= 0) & (st.stick_fraction.values <= 1))
+    assert "n_shocks" not in st  # only the kept quantities
