@@ -496,7 +496,8 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     stick-slip) is an exact derivative, whose contribution to the window's ratio is one end
     difference, stored_energy_share, of order 1 / window, not noise that averages out as
     1 / sqrt(window); left in, batches shorter than the exchange count it as noise and the se
-    is several times too large (8x on a 1.5 s window of 12 elements).
+    is too large (efficiency_se 0.140 against 0.0012, stored share 0.017, on a 12-element run
+    over [0.5, 2] s).
     """
     tw = t[i0:]
     n = tw.size
