@@ -44,28 +44,36 @@ def test_from_old_module_import_names_and_monkeypatching_see_one_object(monkeypa
     assert new_sim.QOI_NAMES == ("patched",)
 
 
-def _pre_move_identity() -> CodeIdentity:
-    """The physics entries a store made before the move holds: old keys, pre-move digests."""
+def _pre_move_identity() -> tuple[CodeIdentity, list[str]]:
+    """The physics entries a store made before the move holds: old keys, pre-move digests; and
+    the moved files that changed since the move (their rows of PHYSICS_MOVE are inert now)."""
     from uqdrill.study.code import file_digest
 
-    entries = {}
+    entries, changed_since = {}, []
     for name, p in physics_files().items():
         after, before = PHYSICS_MOVE.get(name, (None, None))
         d = file_digest(p)
         if name in PHYSICS_MOVE:
-            assert d == after, f"{name} changed since the move: its row of PHYSICS_MOVE is inert now"
+            if d != after:
+                changed_since.append(name)  # a real change since the move (e.g. new outputs of simulation.py)
             if before is None:
                 continue  # new with the move
             d = before
         entries[name] = {"kind": "uqdrill physics", "file": name, "sha256": d}
-    return CodeIdentity(entries)
+    return CodeIdentity(entries), changed_since
 
 
 def test_a_store_made_before_the_move_continues_and_a_real_change_is_still_one():
     from uqdrill.study.code import _physics_entry
 
     now = CodeIdentity({name: _physics_entry(name, p) for name, p in physics_files().items()})
-    old = _pre_move_identity()
+    old, changed_since = _pre_move_identity()
+    # the move alone is no change; a moved file edited since is one (--accept-code-change on resume)
+    diff = compare(old, now)
+    assert [(d["name"], d["change"]) for d in diff] == [
+        (n, "changed" if PHYSICS_MOVE[n][1] is not None else "added") for n in sorted(changed_since)]
+    old = CodeIdentity({k: v for k, v in old.entries.items() if k not in changed_since})
+    now = CodeIdentity({k: v for k, v in now.entries.items() if k not in changed_since})
     assert compare(old, now) == []
     changed = CodeIdentity({**old.entries, "uqdrill/integrate/newmark.py": {
         "kind": "uqdrill physics", "file": "uqdrill/integrate/newmark.py", "sha256": "0" * 64}})
