@@ -80,15 +80,21 @@ def test_se_and_tau_are_the_batch_means_formula_on_the_same_series(run):
     p_net = p_in - np.diff(e_mech) / dt
     pa = _window(ds, "weight_on_bit") * _window(ds, "bit_velocity")
     p_ax = 0.5 * (pa[1:] + pa[:-1])
+    # and the end effect of the stored energy, r sqrt(2) sd(E_mech) / E_in, in quadrature
+    end = math.sqrt(2) * e_mech.std() / (p_in.sum() * dt)
     r = p_ax.mean() / p_in.mean()
     assert r == pytest.approx(float(ds.axial_efficiency), rel=1e-9)
-    assert float(ds.axial_efficiency_se) == pytest.approx(_batch_se((p_ax - r * p_net) / p_in.mean()), rel=1e-9)
+    assert float(ds.axial_efficiency_se) == pytest.approx(
+        math.hypot(_batch_se((p_ax - r * p_net) / p_in.mean()), r * end), rel=1e-9)
+    assert float(ds.axial_efficiency_tau) == pytest.approx(integrated_time((p_ax - r * p_net) / p_in.mean())[0] * dt,
+                                                           rel=1e-9)
     p_bit = np.diff(_window(ds, "energy_bit")) / dt
     r = p_bit.mean() / p_in.mean()
     assert r == pytest.approx(float(ds.efficiency), rel=1e-9)
-    assert float(ds.efficiency_se) == pytest.approx(_batch_se((p_bit - r * p_net) / p_in.mean()), rel=1e-9)
+    net = _batch_se((p_bit - r * p_net) / p_in.mean())
+    assert float(ds.efficiency_se) == pytest.approx(math.hypot(net, r * end), rel=1e-9)
     assert float(ds.stored_energy_share) == pytest.approx((e_mech[-1] - e_mech[0]) / (p_in.sum() * dt), rel=1e-9)
-    # left in, the stored energy (an exact derivative) would be counted as noise: a se many times larger
+    # left in the series, the stored energy (an exact derivative) would be counted as noise: a se many times larger
     assert _batch_se((p_bit - r * p_in) / p_in.mean()) > 5 * float(ds.efficiency_se)
 
 

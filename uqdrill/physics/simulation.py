@@ -92,23 +92,26 @@ TIME_AVERAGE_QOIS = {
     "shock_rate": "the episodes starting in each output interval / dt",
     "stick_fraction": "the stick indicator |bit rotation speed| < stick_speed on the output grid",
     "axial_efficiency": "the linearised ratio (p_axial - r (p_in - dE_mech/dt)) / mean(p_in) per output interval "
-                        "(delta method; the energy stored in the window, stored_energy_share, left out)",
+                        "(delta method; the energy stored in the window enters as an end effect)",
     "efficiency": "the linearised ratio (p_bit - r (p_in - dE_mech/dt)) / mean(p_in) per output interval "
-                  "(delta method; the energy stored in the window, stored_energy_share, left out)",
+                  "(delta method; the energy stored in the window enters as an end effect)",
     "bit_speed_cov": "the linearised s / m of the bit rotation speed, -(s / m^2)(x - m) + ((x - m)^2 - s^2) / (2 s m) "
                      "(delta method)",
 }
+_END_EFFECT = ("; combined in quadrature with the end effect of the stored energy, r sqrt(2) sd(E_mech) / E_in over "
+               "the window")
 for _name, _src in TIME_AVERAGE_QOIS.items():
     _u = QOI_UNITS[_name][0]
+    _end = _END_EFFECT if _name in ("axial_efficiency", "efficiency") else ""
     QOI_UNITS[f"{_name}_se"] = (_u, f"within-window standard error of {_name}: batch means (25 batches of the window, "
-                                    f"none shorter than 10 output samples) of {_src}; NaN if the window holds fewer "
-                                    "than 20 output samples (docs/time-averages.md)")
+                                    f"none shorter than 10 output samples) of {_src}{_end}; NaN if the window holds "
+                                    "fewer than 20 output samples (docs/time-averages.md)")
     QOI_UNITS[f"{_name}_tau"] = ("s", f"integrated autocorrelation time of {_src} over the window (Sokal's window, "
                                       "c = 5; docs/time-averages.md)")
 QOI_UNITS["mean_impact_speed_se"] = ("m/s", "standard error of mean_impact_speed over the episodes of the window: "
                                             "sd(entry speeds, ddof 1) / sqrt(n_shocks), episodes taken as "
                                             "independent; 0 with fewer than 2 episodes")
-del _name, _src, _u
+del _name, _src, _u, _end
 #: quantities that are NaN (not an error) when the window is too short for their estimator
 WINDOW_ERROR_QOIS = tuple(k for k in QOI_UNITS if k.endswith(("_se", "_tau")) and k != "mean_impact_speed_se")
 QOI_NAMES = tuple(QOI_UNITS)
@@ -497,7 +500,9 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     difference, stored_energy_share, of order 1 / window, not noise that averages out as
     1 / sqrt(window); left in, batches shorter than the exchange count it as noise and the se
     is too large (efficiency_se 0.140 against 0.0012, stored share 0.017, on a 12-element run
-    over [0.5, 2] s).
+    over [0.5, 2] s). That end difference is added in quadrature instead, with the sd of
+    E(t_end) - E(t_0) taken as sqrt(2) sd(E_mech over the window) (two ends far apart against
+    the exchange; a drift of E_mech in the window makes it larger, i.e. conservative).
     """
     tw = t[i0:]
     n = tw.size
@@ -539,6 +544,11 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     for name, z in series.items():
         se, tau = (float("nan"), float("nan")) if z is None or z.size < 2 else window_error(z, dt)
         out[f"{name}_se"], out[f"{name}_tau"] = se, tau
+    if e_in > 0:  # the end effect of the stored energy in the two ratios (docstring)
+        end = math.sqrt(2.0) * float(np.std(energy_mechanical[i0:])) / e_in
+        for name, num in (("axial_efficiency", p_ax), ("efficiency", p_bit)):
+            r = float(np.mean(num) / np.mean(p_in))
+            out[f"{name}_se"] = math.hypot(out[f"{name}_se"], r * end)
     return out
 
 
