@@ -21,7 +21,7 @@ from uqdrill import Parameters
 from uqdrill.physics.model import DrillstringModel
 from uqdrill.physics.simulation import (BIT_REGULARISATION_SPEED, EXTREME_QOIS, QOI_NAMES, QOI_UNITS, TIME_AVERAGE_QOIS,
                                         SimulationSettings, simulate, window_quantities)
-from uqdrill.physics.window_stats import batch_means, integrated_time
+from uqdrill.physics.window_stats import integrated_time
 from uqdrill.stats import timeaverage as T
 
 T_END, TRANSIENT = 2.0, 0.5
