@@ -8,7 +8,8 @@ import json
 import math
 from typing import Any, Mapping
 
-from uqdrill.store.schema import Rule, Status, is_qmc
+from uqdrill.store.rules import rule_info
+from uqdrill.store.schema import Status
 
 from .optimisation import optimisation_html
 from .sensitivity import sensitivity_html, sensitivity_verdicts
@@ -127,46 +128,8 @@ def _img(png: bytes | None, alt: str) -> str:
 
 
 def rule_note(rule: str, n_replicates: int = 0, n_resamples: int = 999) -> str:
-    """What the intervals mean for the store's sampling rule (plain text)."""
-    if is_qmc(rule):
-        base = (
-            f"Quasi-Monte Carlo ({rule}). Central-limit (CLT) intervals computed from the pooled points are "
-            "NOT valid: the points are not independent. Every interval reported here (mean, standard "
-            "deviation, quantiles, exceedance probabilities) is a Student t interval over the "
-            f"R = {n_replicates} independent scrambled replicates (R − 1 degrees of freedom); the pooled "
-            "CLT interval is listed for comparison only. Bootstrap and index batch means are not used "
-            "(they assume independent points); the replicate means play the role of batches and the "
-            "split-half KS check compares the first half of the replicates with the second. The number "
-            "of realisations needed for a target is obtained by adding replicates of the same size "
-            "(conservative: it ignores the faster QMC rate within a replicate)."
-        )
-        if n_replicates < 2:
-            base += " This store has fewer than 2 replicates, so no valid interval can be given."
-        return base
-    if rule == Rule.SALTELLI:
-        return (
-            "Pick-freeze design of variance-based sensitivity analysis (rule saltelli): per base point the "
-            "matrices A, B and AB_i (A with input i from B). The moments, quantiles and probabilities of this "
-            "report use the A and B rows only (2 N realisations, an ordinary sample of the inputs; the AB_i "
-            "rows repeat their columns) with the iid formulas, which are conservative for Sobol' base points. "
-            "The Sobol' indices and their intervals are in the section 'Sensitivity indices'."
-        )
-    if rule == Rule.LATIN_HYPERCUBE:
-        return (
-            "Latin hypercube sampling. The intervals use the iid formulas (Student t for the mean, "
-            "bootstrap, order statistics for quantiles, Clopper–Pearson for probabilities). For the mean "
-            "Latin hypercube sampling never increases the variance over independent sampling "
-            "asymptotically (Stein 1987), so the reported interval of the mean is conservative; quantile "
-            "and probability intervals are approximate. Curves against N use prefixes of the design, "
-            "which are not themselves Latin hypercubes."
-        )
-    return (
-        "Independent Monte Carlo sampling (rule random): Student t (CLT) interval for the mean, bootstrap "
-        "intervals (scipy.stats.bootstrap: BCa up to n = 5000, percentile above, "
-        f"{n_resamples} resamples), "
-        "distribution-free order-statistic (binomial) intervals for quantiles, Clopper–Pearson intervals "
-        "for exceedance probabilities."
-    )
+    """What the intervals mean for the store's sampling rule (plain text; declared with the rule)."""
+    return rule_info(rule).report_note(n_replicates, n_resamples)
 
 
 def _table(headers: list[str], rows: list[list[str]], left: int = 1) -> str:

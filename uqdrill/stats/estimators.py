@@ -29,7 +29,7 @@ import xarray as xr
 from scipy import stats as _st
 
 from uqdrill.store import reader
-from uqdrill.store.schema import Rule
+from uqdrill.store.rules import IntervalFamily, rule_info
 
 __all__ = [
     "Interval",
@@ -493,16 +493,20 @@ def replicate_ci(
 def mean_ci(ds: xr.Dataset, name: str, *, level: float = 0.95) -> Interval:
     """The interval for the mean that is valid for the store's sampling rule.
 
-    * ``random``: Student t interval (CLT).
-    * ``latin_hypercube``: the same iid-formula interval; for LHS the variance
-      of the mean is asymptotically no larger than for iid sampling (Stein
-      1987), so the interval is conservative (method string says so).
-    * ``sobol`` / ``halton``: the pooled CLT interval is not valid; a t
-      interval over the R scrambled replicates (:func:`replicate_ci`). With
-      fewer than 2 replicates there is no valid interval (NaN).
+    The rule's :class:`~uqdrill.store.rules.IntervalFamily` decides (an unknown rule is an
+    :class:`~uqdrill.store.rules.UnknownRule` error, never an iid fall-back):
+
+    * ``iid`` (``random``) and ``pick_freeze`` (``saltelli``): Student t interval (CLT).
+    * ``iid_conservative`` (``latin_hypercube``): the same iid-formula interval; for LHS the
+      variance of the mean is asymptotically no larger than for iid sampling (Stein 1987), so
+      the interval is conservative (method string says so).
+    * ``replicates`` (``sobol`` / ``halton``): the pooled CLT interval is not valid; a t
+      interval over the R scrambled replicates (:func:`replicate_ci`). With fewer than 2
+      replicates there is no valid interval (NaN).
     """
     info = reader.sampling_info(ds)
-    if info["qmc"]:
+    rule = rule_info(info["rule"])
+    if rule.intervals is IntervalFamily.REPLICATES:
         v = reader.column(ds, name)
         keep = reader.ok_mask(ds) & np.isfinite(v)
         rep = info["replicate"] if info["replicate"] is not None else np.zeros(v.size, np.int64)
@@ -515,11 +519,8 @@ def mean_ci(ds: xr.Dataset, name: str, *, level: float = 0.95) -> Interval:
             )
         return Interval(iv.estimate, iv.low, iv.high, level, f"{info['rule']} (QMC): " + iv.method, iv.n, iv.extra)
     iv = normal_ci(ds, name, level=level)
-    if info["rule"] == Rule.LATIN_HYPERCUBE:
-        return Interval(
-            iv.estimate, iv.low, iv.high, level,
-            "Student t interval with the iid variance (conservative for Latin hypercube)", iv.n,
-        )
+    if rule.intervals is IntervalFamily.IID_CONSERVATIVE:
+        return Interval(iv.estimate, iv.low, iv.high, level, rule.mean_method, iv.n)
     return iv
 
 
@@ -539,7 +540,7 @@ def required_n(
     estimated.
     """
     z = _st.norm.ppf(0.5 + level / 2.0)
-    if isinstance(data, xr.Dataset) and reader.sampling_info(data)["qmc"]:
+    if isinstance(data, xr.Dataset) and rule_info(reader.sampling_info(data)["rule"]).qmc:
         iv = mean_ci(data, name, level=level)
         R = iv.extra.get("n_replicates", 0)
         if R < 2:

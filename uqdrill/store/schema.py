@@ -4,9 +4,9 @@ Everything that writes a study store (:mod:`uqdrill.store.writer`, the synthetic
 the tests) and everything that reads one (:mod:`uqdrill.store.reader`, the statistics,
 the report) takes its names from here; docs/store-format.md describes the same contract
 in prose. A new coordinate of the store (say a ``design`` dimension) is declared here
-first, as is a new sampling rule or a new meta variable.
+first, as is a new meta variable; a new sampling rule is declared in :mod:`uqdrill.store.rules`.
 
-This module imports only the standard library and NumPy.
+This module imports only the standard library, NumPy and :mod:`uqdrill.store.rules`.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
+
+from .rules import QMC_RULES, RULES, Rule, is_qmc  # noqa: F401  (the rules are declared in rules.py)
 
 __all__ = [
     "FORMAT_VERSION",
@@ -67,27 +69,6 @@ class Status(enum.IntEnum):
     @property
     def label(self) -> str:
         return self.name.lower()
-
-
-class Rule(enum.StrEnum):
-    """Sampling rules (attribute ``sampling_rule``)."""
-
-    RANDOM = "random"
-    LATIN_HYPERCUBE = "latin_hypercube"
-    SOBOL = "sobol"
-    HALTON = "halton"
-    #: the pick-freeze design of variance-based sensitivity (matrices A, B, AB_i; Saltelli 2010)
-    SALTELLI = "saltelli"
-
-
-RULES: tuple[str, ...] = tuple(r.value for r in Rule)
-#: Scrambled quasi-Monte Carlo rules: points in independent replicates (variable ``replicate``).
-QMC_RULES: tuple[str, ...] = (Rule.SOBOL.value, Rule.HALTON.value)
-
-
-def is_qmc(rule: str | None) -> bool:
-    """True for the quasi-Monte Carlo rules, whose intervals come from the replicates."""
-    return str(rule).lower() in QMC_RULES
 
 
 class Role(enum.StrEnum):

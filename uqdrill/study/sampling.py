@@ -40,9 +40,10 @@ Streams (all derived from the root seed ``s``):
   extending give the same trajectories.
 
 Each rule is a :class:`Design` in :data:`DESIGNS`: how it makes the uniforms of rows
-``start .. stop-1`` and how a store of it may grow. A new sampling design (say the
-A/B/AB_i blocks of a Saltelli sensitivity design) is a new `Rule` in
-:mod:`uqdrill.store.schema` and a new entry here.
+``start .. stop-1``. How a store of it may grow (continuation, rounds) and what its intervals
+mean are declared once, with the rule, in :mod:`uqdrill.store.rules`. A new sampling design is
+a new `Rule` and its `RuleInfo` there and a new entry here; a rule missing from either table
+is an import error.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from typing import Callable
 
 import numpy as np
 
-from uqdrill.store.schema import Rule
+from uqdrill.store.rules import Rule, check_complete, rule_info
 
 __all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "row_rng", "LHS_TAG", "QMC_TAG",
            "SALTELLI_TAG", "pick_freeze"]
@@ -199,25 +200,22 @@ def _saltelli_uniforms(study, start: int, stop: int, block: int):
 
 @dataclass(frozen=True)
 class Design:
-    """A sampling rule: its uniforms, and how a store of it grows."""
+    """How a sampling rule makes its uniforms (the rest of the rule: :mod:`uqdrill.store.rules`)."""
 
     #: ``(study, start, stop, block) -> (uniforms (n, d), replicate ids (n,) or None)``
     uniforms: Callable
-    #: an extension continues the same sequence (so the last stored rows can be regenerated)
-    continues: bool
-    #: sizes must be multiples of ``study.sample_round`` (QMC replicates, pick-freeze tuples)
-    in_rounds: bool
     #: ``(study, start, stop) -> (matrix, base point)`` of the rows of a pick-freeze design
     pick_freeze: Callable | None = None
 
 
 DESIGNS: dict[str, Design] = {
-    Rule.RANDOM: Design(_random_uniforms, continues=True, in_rounds=False),
-    Rule.LATIN_HYPERCUBE: Design(_lhs_uniforms, continues=False, in_rounds=False),
-    Rule.SOBOL: Design(_qmc_uniforms, continues=True, in_rounds=True),
-    Rule.HALTON: Design(_qmc_uniforms, continues=True, in_rounds=True),
-    Rule.SALTELLI: Design(_saltelli_uniforms, continues=True, in_rounds=True, pick_freeze=pick_freeze),
+    Rule.RANDOM: Design(_random_uniforms),
+    Rule.LATIN_HYPERCUBE: Design(_lhs_uniforms),
+    Rule.SOBOL: Design(_qmc_uniforms),
+    Rule.HALTON: Design(_qmc_uniforms),
+    Rule.SALTELLI: Design(_saltelli_uniforms, pick_freeze=pick_freeze),
 }
+check_complete(DESIGNS, "uqdrill.study.sampling.DESIGNS")
 
 
 def generate(study, start: int, stop: int, block: int = 0) -> Sample:
@@ -310,22 +308,23 @@ def _replicate_rows(study, start: int, stop: int, block: int) -> Sample:
 def extension(study, store, target: int) -> Sample:
     """The rows that grow ``store`` (a :class:`uqdrill.store.Store` of ``study``) to
     ``target`` realisations, continuing its sampling: a new block after its last one."""
-    design = DESIGNS[study.rule]
-    if (design.in_rounds or study.design_layout() is not None or study.replicates > 1) \
+    info = rule_info(study.rule)
+    if (info.in_rounds or study.design_layout() is not None or study.replicates > 1) \
             and target % study.sample_round:
         raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for "
                          + (f"replicates = {study.replicates}" if study.replicates > 1 else f"the {study.rule!r} rule")
                          + f" ({study.round_description()})")
-    _check_continues(study, store, design)
+    _check_continues(study, store)
     return generate(study, store.n, target, block=store.last_block() + 1)
 
 
-def _check_continues(study, store, design: Design) -> None:
+def _check_continues(study, store) -> None:
     """Regenerate the last stored rows and compare, before extending a stream."""
     n = store.n
-    if not design.continues or not study.input_names:
+    info = rule_info(study.rule)
+    if not info.continues or not study.input_names:
         return
-    k = (study.sample_round if (design.in_rounds or study.design_layout() is not None or study.replicates > 1)
+    k = (study.sample_round if (info.in_rounds or study.design_layout() is not None or study.replicates > 1)
          else min(n, 4))
     block = int(store.read("sample_block", slice(n - 1, n))[0])
     again = generate(study, n - k, n, block=block).values
