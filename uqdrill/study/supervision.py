@@ -1,0 +1,272 @@
+"""The driver's supervision of a Dask run: who runs what, time limits, the workers' state.
+
+* :class:`StartLog`: the starts of one-realisation tasks, logged by the workers on a topic, so a
+  worker's death is charged to the realisation that was running on it and a time limit knows
+  what has run how long.
+* :class:`TimeLimit`: the realisations running longer than the study's time limit.
+* :class:`ClusterWatch`: what the workers do, looked at every :data:`POLL_SECONDS`: workers
+  paused for memory and memory kills reported, a worker executing something counted as progress.
+
+The policy that uses them (retries, charging lost workers, the watchdog) is the
+:class:`~uqdrill.study.driver.Driver`'s.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable
+
+__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "POLL_SECONDS"]
+
+#: seconds between two looks at the cluster's workers
+POLL_SECONDS = 2.0
+#: a worker whose last heartbeat is older than this does not count as running anything
+_STALE_WORKER_SECONDS = 30.0
+
+
+class StartLog:
+    """The starts of one-realisation tasks, logged by the workers on a topic (:func:`run_batch`):
+    which realisation runs on which worker, for the time limit and for charging worker deaths."""
+
+    def __init__(self, client, topic: str):
+        self.client = client
+        self.topic = topic
+        self.last_event = time.monotonic()
+        self._lock = threading.Lock()
+        self._by_key: dict[str, tuple[int, str, float]] = {}  # task key -> (index, worker, monotonic)
+        self._by_index: dict[int, tuple[float, str]] = {}  # index -> latest (monotonic, worker)
+        self._on_worker: dict[str, str] = {}  # worker -> key of the latest start there
+        self._tasks: dict[str, tuple[int, int, str, float]] = {}  # key -> (first index, n, worker, monotonic)
+
+    def subscribe(self) -> None:
+        self.client.subscribe_topic(self.topic, self._on_start)
+
+    def unsubscribe(self) -> None:
+        if self.client.status == "running":
+            try:
+                self.client.unsubscribe_topic(self.topic)
+            except Exception:
+                pass
+
+    def _on_start(self, event) -> None:
+        _, msg = event
+        now = time.monotonic()
+        index, worker = int(msg[0]), str(msg[1])
+        key = str(msg[2]) if len(msg) > 2 else ""
+        n = int(msg[3]) if len(msg) > 3 else 1
+        with self._lock:
+            if key:
+                self._tasks[key] = (index, n, worker, now)
+            self.last_event = now
+            if n > 1:  # a batch: only for the hang detection
+                return
+            self._by_index[index] = (now, worker)
+            if key:
+                self._by_key[key] = (index, worker, now)
+                self._on_worker[worker] = key
+            self.last_event = now
+
+    def forget(self, indices, key: str | None = None) -> None:
+        with self._lock:
+            for i in indices:
+                self._by_index.pop(int(i), None)
+            if key is not None:
+                self._by_key.pop(key, None)
+                self._tasks.pop(key, None)
+
+    def running_at_death(self, key: str, dead_worker: str) -> bool:
+        """Whether task ``key`` was the one running on ``dead_worker`` (its latest start there)."""
+        with self._lock:
+            st = self._by_key.get(key)
+            return bool(st and st[1] == dead_worker and self._on_worker.get(dead_worker) == key)
+
+    def running(self, keys, alive) -> bool:
+        """Whether one of the tasks ``keys`` has started on a worker in ``alive`` (and not finished)."""
+        with self._lock:
+            for k in keys:
+                st = self._by_key.get(str(k))
+                if st is not None and st[1] in alive:
+                    return True
+        return False
+
+    def running_tasks(self, keys, alive) -> list[tuple[str, int, int, str, float]]:
+        """(key, first index, number of realisations, worker, start) of the tasks ``keys`` started
+        on a worker in ``alive``."""
+        out = []
+        with self._lock:
+            for k in keys:
+                st = self._tasks.get(str(k))
+                if st is not None and st[2] in alive:
+                    out.append((str(k), *st))
+        return out
+
+    def started(self, index: int) -> tuple[float, str] | None:
+        with self._lock:
+            return self._by_index.get(int(index))
+
+
+class TimeLimit:
+    """Realisations running longer than ``seconds`` (their start from the :class:`StartLog`)."""
+
+    def __init__(self, starts: StartLog, seconds: float):
+        self.starts = starts
+        self.seconds = seconds
+        self._checked = -1e9
+
+    def overdue(self, inflight: dict) -> list[tuple[Any, int, str, float]]:
+        """(future, index, worker, seconds running) of the tasks over the limit (at most every 0.5 s)."""
+        now = time.monotonic()
+        if now - self._checked < 0.5:
+            return []
+        self._checked = now
+        out = []
+        for f, (idx, _) in list(inflight.items()):
+            if len(idx) != 1:
+                continue
+            st = self.starts.started(int(idx[0]))
+            if st is None or now - st[0] <= self.seconds or f.done():
+                continue
+            self.starts.forget(idx)
+            out.append((f, int(idx[0]), st[1], now - st[0]))
+        return out
+
+
+def _gib(x: float | None) -> str:
+    return "?" if not x else f"{x / 2**30:.2g} GiB"
+
+
+class ClusterWatch:
+    """What the workers do, looked at every :data:`POLL_SECONDS`: paused workers and memory kills
+    are reported (``note``), a worker executing something counts as progress."""
+
+    def __init__(self, client, note: Callable[[str], None]):
+        self.client = client
+        self.note = note
+        self.workers: dict[str, dict] = {}
+        self.paused: set[str] = set()
+        self.memory_killed: dict[str, str] = {}  # worker -> description of the nanny's restart
+        self.deaths = 0
+        self.polled = -1e9
+        self.executing_seen = -1e9
+        self.executing_at: dict[str, float] = {}  # worker -> last poll that saw it executing
+        self.no_workers_since: float | None = None
+        self._pause = self._terminate = None
+
+    def subscribe(self) -> None:
+        try:
+            self.client.subscribe_topic("worker-restart-memory", self._on_memory_kill)
+        except Exception:  # pragma: no cover - very old distributed
+            pass
+        try:
+            import dask
+
+            self._pause = dask.config.get("distributed.worker.memory.pause", None)
+            self._terminate = dask.config.get("distributed.worker.memory.terminate", None)
+        except Exception:  # pragma: no cover
+            pass
+
+    def unsubscribe(self) -> None:
+        if self.client.status == "running":
+            try:
+                self.client.unsubscribe_topic("worker-restart-memory")
+            except Exception:
+                pass
+
+    def refresh_memory_events(self, wait: float = 0.5) -> None:
+        """Read the nannies' memory restarts from the scheduler's event log (after ``wait``)."""
+        time.sleep(wait)
+        if self.client.status != "running":
+            return
+        try:
+            events = self.client.get_events("worker-restart-memory")
+        except Exception:
+            return
+        for ev in events or ():
+            self._on_memory_kill(ev, quiet=True)
+
+    def _on_memory_kill(self, event, quiet: bool = False) -> None:
+        _, msg = event
+        try:
+            worker, rss = str(msg["worker"]), float(msg.get("rss") or 0)
+        except (TypeError, KeyError, ValueError):
+            return
+        limit = (self.workers.get(worker) or {}).get("memory_limit")
+        frac = f" ({100 * rss / limit:.0f} % of its limit {_gib(limit)})" if limit else ""
+        text = (f"the worker was restarted by its nanny for memory: {_gib(rss)}{frac} passed "
+                f"distributed.worker.memory.terminate" + (f" = {self._terminate:g}" if self._terminate else ""))
+        known = worker in self.memory_killed
+        self.memory_killed[worker] = text
+        if quiet and known:
+            return
+        self.note(f"worker {worker} used too much memory ({_gib(rss)}{frac}) and was restarted by its nanny; "
+                  "the realisation it was running is charged for it")
+
+    def poll(self, force: bool = False) -> bool:
+        """Refresh the view of the workers (at most every POLL_SECONDS); False if the scheduler
+        could not be asked."""
+        now = time.monotonic()
+        if not force and now - self.polled < POLL_SECONDS:
+            return True
+        self.polled = now
+        if self.client.status != "running":  # reconnecting: asking would block
+            return False
+        try:
+            try:
+                info = self.client.scheduler_info(n_workers=-1)
+            except TypeError:  # older distributed: no n_workers
+                info = self.client.scheduler_info()
+        except Exception:
+            return False
+        wall = time.time()
+        new: dict[str, dict] = {}
+        for addr, w in (info.get("workers") or {}).items():
+            metrics = w.get("metrics") or {}
+            counts = metrics.get("task_counts") or {}
+            executing = counts.get("executing", metrics.get("executing", 0)) or 0
+            new[addr] = {"status": str(w.get("status", "running")), "memory": metrics.get("memory"),
+                         "memory_limit": w.get("memory_limit"), "executing": int(executing),
+                         "last_seen": w.get("last_seen"), "nthreads": w.get("nthreads", 1)}
+        for addr in set(self.workers) - set(new):
+            self.deaths += 1
+            self.paused.discard(addr)
+        for addr, w in new.items():
+            if w["status"] == "paused" and addr not in self.paused:
+                self.paused.add(addr)
+                lim = w["memory_limit"]
+                frac = f" = {100 * w['memory'] / lim:.0f} % of its limit {_gib(lim)}" if w["memory"] and lim else ""
+                self.note(f"worker {addr} is paused: its memory ({_gib(w['memory'])}{frac}) passed "
+                          "distributed.worker.memory.pause" + (f" = {self._pause:g}" if self._pause else "")
+                          + "; it starts no new realisation until its memory drops (a model that leaks memory, "
+                          "or a memory limit too low for it)")
+            elif w["status"] != "paused" and addr in self.paused:
+                self.paused.discard(addr)
+                self.note(f"worker {addr} is running again (its memory dropped below the pause threshold)")
+            fresh = w["last_seen"] is None or wall - float(w["last_seen"]) < _STALE_WORKER_SECONDS
+            if w["executing"] > 0 and fresh:
+                self.executing_seen = now
+                self.executing_at[addr] = now
+        self.workers = new
+        if new:
+            self.no_workers_since = None
+        elif self.no_workers_since is None:
+            self.no_workers_since = now
+        return True
+
+    def alive(self, worker: str) -> bool:
+        return worker in self.workers
+
+    def diagnosis(self) -> str:
+        n = len(self.workers)
+        if not n:
+            return ("there is no live worker (the cluster lost them all, or none ever connected"
+                    + (f"; {self.deaths} worker(s) died during the run" if self.deaths else "") + ")")
+        paused = [a for a, w in self.workers.items() if w["status"] == "paused"]
+        if paused:
+            return (f"{len(paused)} of {n} worker(s) are paused for memory (distributed.worker.memory.pause): "
+                    "a model that leaks memory, or a memory limit too low for it")
+        stale = [a for a, w in self.workers.items()
+                 if w["last_seen"] is not None and time.time() - float(w["last_seen"]) > _STALE_WORKER_SECONDS]
+        if stale:
+            return f"{len(stale)} of {n} worker(s) stopped answering the scheduler"
+        return f"{n} worker(s) are connected but none runs a realisation"
