@@ -118,7 +118,7 @@ def test_verify_reads_every_chunk_of_the_committed_rows(reference):
 def _format1_store(study, path, n, chunk=16):
     """A store as uqdrill wrote it before format 2: no checksums, chunks equal to the fill value
     not written, the legacy study hash, no code identity, no sample blocks."""
-    from uqdrill.store.writer import _dataset
+    from uqdrill.store.creation import creation_dataset as _dataset
 
     ds, enc = _dataset(study.store_layout(), generate(study, 0, n, block=0), chunk, "0.1.0")
     for v in enc.values():

@@ -86,25 +86,14 @@ def _sigterm(signum, frame):  # pragma: no cover - exercised through subprocess 
 def main(args) -> int:
     from uqdrill.study import load_study
 
-    if args.target_rel_error is None and (args.qoi is not None or args.max_samples is not None):
-        raise ValueError("--qoi and --max-samples belong to the stopping rule: give --target-rel-error E too")
+    from uqdrill.study.options import check_run_flags
+
+    check_run_flags("cli", store=args.store, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                    retry_failed=args.retry_failed, n_samples=args.n_samples, max_samples=args.max_samples,
+                    batch_size=args.batch_size, time_limit=args.time_limit, watchdog=args.watchdog,
+                    max_failure_rate=args.max_failure_rate, target_rel_error=args.target_rel_error, qoi=args.qoi)
     if args.target_rel_error is not None and args.qoi is None:
         raise ValueError("--target-rel-error needs --qoi NAME")
-    for flag in ("n_samples", "workers", "max_samples", "batch_size", "time_limit"):
-        v = getattr(args, flag)
-        if v is not None and not v > 0:
-            raise ValueError(f"--{flag.replace('_', '-')} must be positive, got {v}")
-    if args.watchdog is not None and not (args.watchdog >= 0 and args.watchdog != float("inf")):
-        raise ValueError(f"--watchdog must be a number of seconds >= 0 (0: no watchdog), got {args.watchdog}")
-    if args.store is not None and not args.store.strip():
-        raise ValueError("--store is empty: give a store path (or leave --store out for results/<study name>.zarr)")
-    if args.scheduler is not None and args.workers is not None:
-        raise ValueError("--workers applies to the local cluster or a --cluster profile, not to an existing "
-                         "--scheduler (scale that cluster itself)")
-    if args.max_failure_rate is not None and not 0.0 <= args.max_failure_rate <= 1.0:
-        raise ValueError(f"--max-failure-rate must be a fraction in [0, 1] (1: never stop), got {args.max_failure_rate}")
-    if args.retry_failed and not args.resume:
-        raise ValueError("--retry-failed needs --resume")
 
     from uqdrill.study.spec import MAX_N_SAMPLES, check_sample_count
 

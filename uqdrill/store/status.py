@@ -141,7 +141,7 @@ def _read_tolerant(store: Store, name: str, fill, damaged: list[str]) -> np.ndar
         pass
     parts = []
     for c in range(math.ceil(store.n / store.chunk)):
-        sl = store._bounds(c)
+        sl = store.chunk_rows(c)
         try:
             parts.append(np.asarray(store.read(name, sl)))
         except Exception:

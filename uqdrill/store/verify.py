@@ -90,7 +90,7 @@ def _status_chunks(store: Store) -> dict[int, np.ndarray | None]:
     out: dict[int, np.ndarray | None] = {}
     arr = store._arr("status")
     for c in range(math.ceil(store.n / store.chunk)):
-        sl = store._bounds(c)
+        sl = store.chunk_rows(c)
         try:
             out[c] = np.asarray(arr[sl])
         except Exception:

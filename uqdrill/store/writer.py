@@ -3,19 +3,16 @@
 Only the driver writes, holding the store's lock (:mod:`uqdrill.store.lock`). Every change
 of the store's shape is a transaction:
 
-* **creation** builds the whole store in a directory next to it
-  (``.<name>.creating-<host>-<pid>-<token>``) and renames it into place: the rename is the
-  commit point, so a store either exists complete (born locked by its creator) or not at all;
-  the remains of a killed creation are removed by the next run;
+* **creation** (:mod:`uqdrill.store.creation`) builds the whole store in a directory next to it
+  and renames it into place: the rename is the commit point;
 * **extension** first writes the attribute ``uqdrill_transaction`` (from, to), then resizes
   every realisation array and writes the new inputs, then commits by rewriting the group
   attributes once without it (and with the new ``sample_blocks``). A store opened with a
   transaction pending reads as its committed size, and the next writer rolls the extension
   back (:meth:`Store.recover`): shrinking the arrays deletes the new chunks.
 
-Results are written with region writes on whole chunks along ``realization``: the store
-keeps the chunks it is filling in memory and rewrites a whole chunk (every result variable,
-``status`` last) when it changed. zarr's LocalStore writes each chunk atomically (temporary
+Results are written with region writes on whole chunks along ``realization``, from the
+chunks held in memory (:mod:`uqdrill.store.buffer`), ``status`` last. zarr's LocalStore writes each chunk atomically (temporary
 file + rename), so a killed driver leaves every chunk either old or new. Chunks of stores of
 format 2 carry a CRC-32C checksum; :mod:`uqdrill.store.verify` reads them all back.
 """
@@ -28,36 +25,22 @@ import itertools
 import json
 import os
 import platform
-import shutil
 import time
-import uuid
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+from typing import Any, Iterable
 
 import numpy as np
 
 from . import faults
 from .errors import StoreError, StoreWriteError
-from .lock import creating_dir, remove_stale_siblings
-from .schema import (
-    FORMAT_VERSION,
-    META,
-    META_BY_NAME,
-    REALIZATION,
-    DESIGN_META,
-    REPLICATE_META,
-    SALTELLI_META,
-    Attr,
-    Layout,
-    Role,
-    Status,
-    json_attr,
-)
+from .buffer import MAX_ERROR_CHARS, ResultBuffer
+from .creation import check_store_parent, chunk_codecs, create_store, default_chunk_size, initial_rows
+from .writes import os_message as _os_message, writing, zarr_config as _zarr_config
+from .schema import (DESIGN_META, FORMAT_VERSION, META, REALIZATION, REPLICATE_META, SALTELLI_META, Attr, Layout,
+                     Status, json_attr)
 
 __all__ = ["Store", "default_chunk_size", "MAX_ERROR_CHARS", "chunk_codecs", "writing", "check_store_parent"]
 
-_TARGET_CHUNK_BYTES = 2 * 2**20
-MAX_ERROR_CHARS = 4000
 #: written for every result, in this order after the quantities and series: status last, so a
 #: chunk whose status says ok has its values written before it
 _RESULT_META = ("error", "warning", "wall_time", "worker", "environment", "attempts", "finished_at", "status")
@@ -66,173 +49,6 @@ _OPTIONAL_META = ("warning", "environment")
 #: meta variables that are not results: written whole at creation and at each extension
 _ROW_META = tuple(m.name for m in META + SALTELLI_META + DESIGN_META + REPLICATE_META
                   if not m.is_result)  # those present in a store
-
-
-def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:
-    """Rows per chunk along ``realization``: 512 for scalars, fewer for long series
-    (about 2 MiB per series chunk), at least 16, a power of 2."""
-    longest = max([1, *series_lengths])
-    rows = _TARGET_CHUNK_BYTES // (8 * longest)
-    rows = int(min(512, max(16, rows)))
-    return 1 << (rows.bit_length() - 1)
-
-
-def chunk_codecs() -> tuple:
-    """The bytes-to-bytes codecs of every array of a new store: zstd, then a CRC-32C checksum
-    of the compressed chunk (format 2)."""
-    from zarr.codecs import Crc32cCodec, ZstdCodec
-
-    return (ZstdCodec(level=0), Crc32cCodec())
-
-
-def _dataset(layout: Layout, sample, chunk: int, version: str):
-    """The xarray Dataset that creates the store (results as lazy fill values)."""
-    import dask.array as da
-    import xarray as xr
-
-    n = len(sample.values)
-    units = layout.units
-    coords: dict[str, Any] = {REALIZATION: (REALIZATION, np.arange(n, dtype=np.int64),
-                                            {"long_name": "realisation index"})}
-    encoding: dict[str, dict] = {REALIZATION: {"chunks": (chunk,), "compressors": chunk_codecs()}}
-    for s in layout.series.values():
-        if s.dim not in coords:
-            coords[s.dim] = (s.dim, np.asarray(s.grid, dtype=np.float64),
-                             {"units": units[s.dim]} if units.get(s.dim) else {})
-            encoding[s.dim] = {"compressors": chunk_codecs()}
-    data: dict[str, Any] = {}
-
-    def add(name, dims, values, attrs, fill=True):
-        if units.get(name) and "units" not in attrs:
-            attrs = {**attrs, "units": units[name]}
-        data[name] = (dims, values, attrs)
-        encoding[name] = {"chunks": (chunk,) + tuple(np.shape(values)[1:]), "compressors": chunk_codecs()}
-        if not fill:
-            encoding[name]["fill_value"] = None
-
-    def placeholder(*shape):  # never computed: its chunks stay unwritten (fill value NaN)
-        return da.full(shape, np.nan, chunks=(chunk,) + shape[1:], dtype=np.float64)
-
-    for j, k in enumerate(layout.input_names):
-        add(k, (REALIZATION,), sample.values[:, j].astype(np.float64),
-            {"role": Role.INPUT.value, "long_name": f"random input {k}"})
-    if layout.design is not None:  # the design variables: columns of the row, like the inputs
-        for j, k in enumerate(layout.design.names):
-            add(k, (REALIZATION,), np.asarray(sample.design[:, j], dtype=np.float64),
-                {"role": Role.DESIGN.value, "long_name": f"design variable {k} (the value of the row's design point)"})
-    for k in layout.qoi_names:
-        add(k, (REALIZATION,), placeholder(n), {"role": Role.QOI.value, "long_name": f"quantity of interest {k}"})
-    for k, s in layout.series.items():
-        long_name = f"time series {k}" if s.dim == "time" else f"series {k}"
-        add(k, (REALIZATION, s.dim), placeholder(n, len(s.grid)), {"role": Role.SERIES.value, "long_name": long_name})
-    for m in layout.meta:
-        if m.is_result:
-            add(m.name, (REALIZATION,), placeholder(n), dict(m.attrs))
-        else:
-            add(m.name, (REALIZATION,), _initial(m.name, n, sample), dict(m.attrs), fill=False)
-    ds = xr.Dataset(data, coords=coords)
-    ds.attrs.update(layout.attrs(chunk, version, time.strftime("%Y-%m-%dT%H:%M:%S%z")))
-    ds.attrs[Attr.BLOCKS] = json.dumps([[0, n]])
-    return ds, encoding
-
-
-def _initial(name: str, n: int, sample) -> np.ndarray:
-    """New rows of a meta variable that is not a result."""
-    m = META_BY_NAME[name]
-    if m.initial == "sample":
-        return np.asarray(getattr(sample, m.sample_field), dtype=m.dtype)
-    return m.full(n)
-
-
-def _os_message(exc: OSError) -> str:
-    text = exc.strerror or str(exc) or type(exc).__name__
-    return f"{text} ({exc.filename})" if getattr(exc, "filename", None) else text
-
-
-def drain_zarr_io(timeout: float = 10.0) -> None:
-    """Wait until the writes still under way in zarr's I/O loop are over. When one chunk write of a
-    batch fails (ENOSPC), zarr raises at once but the batch's other writes go on, and each creates its
-    folder again: what is removed right after the failure comes back (1.4 MB left behind, issue 24)."""
-    import asyncio
-
-    try:
-        from zarr.core import sync as zsync
-    except ImportError:  # pragma: no cover
-        return
-    loop = zsync.loop[0]
-    if loop is None or not loop.is_running() or loop.is_closed():
-        return
-
-    async def others_done():
-        me = asyncio.current_task()
-        others = [t for t in asyncio.all_tasks() if t is not me and not t.done()]
-        if others:
-            await asyncio.wait(others, timeout=timeout)
-
-    with contextlib.suppress(Exception):
-        asyncio.run_coroutine_threadsafe(others_done(), loop).result(timeout + 1.0)
-
-
-def _remove_creation(tmp: Path) -> None:
-    """Remove a failed creation's directory once no write into it is under way, so that "nothing
-    was written" is true."""
-    drain_zarr_io()
-    for _ in range(20):
-        shutil.rmtree(tmp, ignore_errors=True)
-        if not tmp.exists():
-            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
-            if not tmp.exists():
-                return
-        drain_zarr_io(1.0)
-
-
-def _remove_folders(made: list[Path]) -> None:
-    """Remove the (empty) parent folders a failed creation made, deepest first."""
-    for p in made:
-        try:
-            p.rmdir()
-        except OSError:
-            return
-
-
-def _lost_creation(path: Path, resume: bool) -> str:
-    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
-    from .lock import describe_lock, read_lock
-
-    info = read_lock(path)
-    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
-    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
-           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
-    return msg if resume else msg + ", then continue the store with --resume"
-
-
-def check_store_parent(path: str | Path) -> None:
-    """Refuse a store path below something that is not a folder (``--store somefile/x.zarr``),
-    naming it, before anything is written (it used to fail as a write error: "free space")."""
-    path = Path(path)
-    for up in path.parents:
-        if up.is_dir():
-            return
-        if up.exists() or up.is_symlink():
-            kind = "a file" if up.is_file() else ("a broken symbolic link" if not up.exists() else "not a folder")
-            raise ValueError(f"store path {str(path)!r}: {str(up)!r} is {kind}, not a folder, so the store cannot "
-                             "be made below it; choose another --store")
-
-
-@contextlib.contextmanager
-def writing(what: str, after: str) -> Iterator[None]:
-    """Turn an OSError of a write (disk full, read-only file system) into a StoreWriteError."""
-    try:
-        yield
-    except OSError as exc:
-        raise StoreWriteError(f"{what} failed: {_os_message(exc)}; {after}", exc) from exc
-
-
-def _zarr_config():
-    """Every chunk is written, even one equal to the fill value (so that a missing chunk is damage)."""
-    import zarr
-
-    return zarr.config.set({"array.write_empty_chunks": True})
 
 
 class Store:
@@ -288,10 +104,7 @@ class Store:
         self._result_vars = [*self.qoi_names, *self.series_names,
                              *(v for v in _RESULT_META if v in present or v not in _OPTIONAL_META)]
         self._present = present
-        self._bufs: dict[int, dict[str, np.ndarray]] = {}
-        self._dirty: set[int] = set()  # chunks with new results
-        self._soft: set[int] = set()  # chunks with only new attempt counts
-        self._max_bytes = max_buffer_bytes
+        self.buffer = ResultBuffer(self.chunk, self._result_vars, lambda v, sl: self._arr(v)[sl], max_buffer_bytes)
         self.rows_written = 0
         self.flushes = 0
         self.lock = None  # the StoreLock held by the driver (checked at each flush)
@@ -342,37 +155,7 @@ class Store:
         check_store_parent(path)
         if chunk is None:
             chunk = default_chunk_size(len(s.grid) for s in layout.series.values())
-        with writing(f"creating the store {path}", "nothing was written; free space (or choose another "
-                                                    "--store) and run again"):
-            made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # folders this creation makes
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-            except BaseException:
-                _remove_folders(made)
-                raise
-            remove_stale_siblings(path, "creating", echo)
-            tmp = creating_dir(path, uuid.uuid4().hex)
-            try:
-                with faults.phase("create"):
-                    ds, encoding = _dataset(layout, sample, chunk, version)
-                    ds.to_zarr(tmp, mode="w-", compute=False, consolidated=False, zarr_format=3, encoding=encoding,
-                               write_empty_chunks=True)
-                    if lock is not None:
-                        lock.write_into(tmp)
-                    faults.point("create.rename")
-                    try:
-                        os.rename(tmp, path)  # the commit point
-                    except OSError as exc:
-                        if path.exists():
-                            raise StoreError(_lost_creation(path, resume)) from None
-                        raise exc
-                    faults.point("create.renamed")
-            except BaseException:
-                if lock is not None:
-                    lock.held = False
-                _remove_creation(tmp)
-                _remove_folders(made)
-                raise
+        create_store(path, layout, sample, chunk=chunk, version=version, lock=lock, echo=echo, resume=resume)
         if lock is not None:
             lock.held = True
         return cls(path)
@@ -530,7 +313,7 @@ class Store:
         if self.transaction:
             raise StoreError(f"{self.path}: an interrupted extension must be rolled back first")
         self.flush(final=True)
-        self._bufs.clear()
+        self.buffer.drop()
         n0, n1 = self.n, sample.stop
         if sample.start != n0:
             raise ValueError(f"extension must start at {n0}, got {sample.start}")
@@ -566,7 +349,7 @@ class Store:
                     write(name, sample.design[:, j])
                 for name in _ROW_META:
                     if name in self._present:
-                        write(name, _initial(name, n1 - n0, sample))
+                        write(name, initial_rows(name, n1 - n0, sample))
                 faults.point("extend.commit")
                 blocks = [list(b) for b in self.blocks()] + [[n0, n1]]
                 self._put_attrs({Attr.BLOCKS: json.dumps(blocks)}, remove=[Attr.TRANSACTION])  # the commit point
@@ -585,95 +368,57 @@ class Store:
         self.n = n1
 
     # ------------------------------------------------------------ results
-    def _bounds(self, c: int) -> slice:
-        return slice(c * self.chunk, min((c + 1) * self.chunk, self.n))
-
-    def _buf(self, c: int) -> dict[str, np.ndarray]:
-        b = self._bufs.get(c)
-        if b is None:
-            sl = self._bounds(c)
-            b = {}
-            for v in self._result_vars:
-                a = np.asarray(self._arr(v)[sl])
-                b[v] = a.astype(object) if META_BY_NAME.get(v) and META_BY_NAME[v].dtype == "str" else a.copy()
-            self._bufs[c] = b
-        return b
+    def chunk_rows(self, c: int) -> slice:
+        """The realisations of row chunk ``c``."""
+        return self.buffer.rows(c, self.n)
 
     def add_attempt(self, indices: Iterable[int]) -> None:
         """Count a submission; written with the next flush of its chunk (it does not trigger one)."""
         for i in indices:
-            c, r = divmod(int(i), self.chunk)
-            self._buf(c)["attempts"][r] += 1
-            self._soft.add(c)
+            self.buffer.add_attempt(i, self.n)
 
     def record(self, i: int, status: int, qoi: np.ndarray | None, series: dict[str, np.ndarray] | None,
                error: str, wall_time: float, worker: str, finished_at: float, warning: str = "",
                environment: str = "") -> None:
         """Buffer the result of realisation ``i`` (written by the next `flush`)."""
-        c, r = divmod(int(i), self.chunk)
-        b = self._buf(c)
-        for j, k in enumerate(self.qoi_names):
-            b[k][r] = np.nan if qoi is None else qoi[j]
-        for k in self.series_names:
-            row = None if series is None else series.get(k)
-            b[k][r] = np.nan if row is None else row
-        b["error"][r] = error[:MAX_ERROR_CHARS]
-        if "warning" in b:
-            b["warning"][r] = warning[:MAX_ERROR_CHARS]
-        b["wall_time"][r] = wall_time
-        b["worker"][r] = worker
-        if "environment" in b:
-            b["environment"][r] = environment
-        b["finished_at"][r] = finished_at
-        b["status"][r] = status
-        self._dirty.add(c)
+        self.buffer.record(i, self.n, self.qoi_names, self.series_names, status, qoi, series, error, wall_time,
+                           worker, finished_at, warning, environment)
 
     @property
     def dirty(self) -> bool:
-        return bool(self._dirty)
+        return self.buffer.dirty
 
     def flush(self, final: bool = False) -> int:
         """Rewrite every changed chunk (``final``: also those with only new attempt counts);
         returns the number of chunks written."""
-        if not self._dirty and not (final and self._soft):
+        chunks = self.buffer.to_write(final)
+        if not chunks:
             return 0
         if self.lock is not None:
             self.lock.check()
-        chunks = sorted(self._dirty | self._soft)
         with faults.phase("flush"), writing(
                 f"writing results to {self.path}",
                 "the realisations written before are in the store; free space and continue with --resume"):
             for c in chunks:
-                sl = self._bounds(c)
-                b = self._bufs[c]
+                sl = self.chunk_rows(c)
+                b = self.buffer.values(c)
                 for v in self._result_vars:  # status last
                     faults.point("flush.write", f"{v}:{c}")
                     self._arr(v)[sl] = b[v]
-                self._dirty.discard(c)
-                self._soft.discard(c)
+                self.buffer.written(c)
                 self.rows_written += sl.stop - sl.start
         self.flushes += 1
-        self._trim()
+        self.buffer.trim()
         return len(chunks)
-
-    def _trim(self) -> None:
-        total = sum(a.nbytes for b in self._bufs.values() for a in b.values())
-        if total <= self._max_bytes:
-            return
-        for c in list(self._bufs):
-            if c not in self._dirty and c not in self._soft:
-                del self._bufs[c]
 
     # ------------------------------------------------------------ repairs (uqdrill.store.verify)
     def reset_rows(self, c: int, rewrite: dict[str, np.ndarray] | None = None) -> None:
         """Make every realisation of row chunk ``c`` pending again: ``status`` 0 first, then every
         result variable rewritten empty (NaN, ""), ``attempts`` kept where readable. ``rewrite``:
         regenerated values of damaged input-side arrays of the chunk (written before)."""
-        sl = self._bounds(c)
+        sl = self.chunk_rows(c)
         k = sl.stop - sl.start
-        self._bufs.pop(c, None)
-        self._dirty.discard(c)
-        self._soft.discard(c)
+        self.buffer.drop(c)
         with faults.phase("repair"), writing(f"repairing {self.path}", "free space and run again"):
             self._arr("status")[sl] = np.zeros(k, dtype=np.int8)
             faults.point("repair.status", str(c))

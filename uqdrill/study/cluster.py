@@ -30,6 +30,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from .options import check_option
+
 __all__ = ["machine_workers", "local_cluster", "find_profile", "load_profile", "cluster_from_profile", "connect",
            "PROFILE_TYPES", "CONNECT_TIMEOUT", "LOCAL_HTTP_ROUTES", "PROBE_SECONDS", "probe_scheduler"]
 
@@ -166,10 +168,10 @@ def load_profile(path: str | Path) -> dict[str, Any]:
     if unknown:
         raise ValueError(f"cluster profile {str(path)!r}: unknown key(s) {sorted(unknown)}; "
                          "use type, cluster, scale, adapt, address, description, watchdog")
-    w = data.get("watchdog")
-    if w is not None and (isinstance(w, bool) or not isinstance(w, (int, float)) or w < 0):
-        raise ValueError(f"cluster profile {str(path)!r}: watchdog = {w!r} must be a number of seconds >= 0 "
-                         "(0: no watchdog)")
+    try:
+        check_option("watchdog", data.get("watchdog"))
+    except ValueError as exc:
+        raise ValueError(f"cluster profile {str(path)!r}: {exc}") from None
     for key in ("cluster", "scale", "adapt"):
         if data.get(key) is not None and not isinstance(data[key], dict):
             raise ValueError(f"cluster profile {str(path)!r}: {key!r} must be a mapping")

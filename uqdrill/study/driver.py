@@ -48,6 +48,7 @@ import numpy as np
 
 from uqdrill.store.schema import Status
 
+from .options import check_option
 from .progress import Progress
 from .charging import LossLedger
 from .supervision import POLL_SECONDS, ClusterWatch, StartLog, TimeLimit
@@ -103,16 +104,9 @@ class ExecutionOptions:
     max_failure_rate: float | None = None  # fail fast (uqdrill.study.failfast; None: its default, 1: never)
 
     def __post_init__(self):
-        t = self.time_limit
-        if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0):
-            raise ValueError(f"time_limit = {t!r} must be a positive number of seconds")
-        w = self.watchdog
-        if w is not None and not (isinstance(w, (int, float)) and not isinstance(w, bool) and w > 0
-                                  and math.isfinite(w)):
-            raise ValueError(f"watchdog = {w!r} must be a positive number of seconds (or None: no watchdog)")
-        m = self.max_attempts
-        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
-            raise ValueError(f"max_attempts = {m!r} must be a positive integer")
+        for f in ("batch_size", "flush_interval", "max_attempts", "max_in_flight", "time_limit", "watchdog",
+                  "max_failure_rate"):
+            check_option(f, getattr(self, f))
 
     @property
     def uncharged_limit(self) -> int:

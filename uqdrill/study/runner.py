@@ -32,6 +32,7 @@ from uqdrill.store.writer import check_store_parent, writing
 from .cluster import connect, find_profile, load_profile
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
 from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
+from .options import check_run_flags
 from .failfast import FailureStop
 from .sampling import Sample, extension, generate
 from .spec import Study, check_sample_count
@@ -236,7 +237,7 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
             store.rewrite_coordinate(d.name, grids[d.name])
     rows = 0
     for c in report.row_chunks():
-        sl = store._bounds(c)
+        sl = store.chunk_rows(c)
         damaged = {d.name for d in report.damage if d.rows is not None and d.chunk[0] == c}
         rewrite = {}
         if damaged & input_side:
@@ -397,16 +398,10 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
                          "quantity and is not available for the 'saltelli' design; grow it with --n-samples "
                          "(whole rounds of pick-freeze tuples) and read the sensitivity intervals in the report")
-    if target_rel_error is not None:
-        rule = StoppingRule(study, target_rel_error, qoi, max_samples)
-    elif qoi is not None or max_samples is not None:
-        raise ValueError("qoi= and max_samples= belong to the stopping rule: give target_rel_error= too")
-    else:
-        rule = None
-    if store is not None and not str(store).strip():
-        raise ValueError("store = '' is empty: give a store path (or None for results/<study name>.zarr)")
-    if watchdog is not None and (isinstance(watchdog, bool) or not isinstance(watchdog, (int, float)) or watchdog < 0):
-        raise ValueError(f"watchdog = {watchdog!r} must be a number of seconds >= 0 (0: no watchdog)")
+    check_run_flags(store=store, scheduler=scheduler, workers=workers, resume=resume, retry_failed=retry_failed,
+                    n_samples=n_samples, watchdog=watchdog, target_rel_error=target_rel_error, qoi=qoi,
+                    max_samples=max_samples)
+    rule = StoppingRule(study, target_rel_error, qoi, max_samples) if target_rel_error is not None else None
     if watchdog is None and cluster is not None and scheduler is None:
         watchdog = load_profile(find_profile(cluster, study.source_file)).get("watchdog")
     watchdog = DEFAULT_WATCHDOG if watchdog is None else (float(watchdog) or None)
@@ -415,8 +410,6 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
                                progress=progress, watchdog=watchdog, max_failure_rate=max_failure_rate)
     if time_limit is not None and scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers <= 0):
-        raise ValueError(f"workers = {workers!r} must be a positive integer")
     path = Path(store) if store is not None else default_store_path(study)
     # every check before any work: the store is written only once the cluster is up
     plan = plan_store(study, path, resume, n_samples, accept_code_change=accept_code_change, verify=verify,

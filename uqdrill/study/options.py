@@ -1,0 +1,90 @@
+"""A run's flags, checked once: the same rules for ``uqdrill run --flag`` and ``run(flag=...)``.
+
+:func:`check_run_flags` checks every scalar setting of a run before any work starts (the study
+file is not even loaded by the command line when a flag is bad); :class:`ExecutionOptions`
+(`uqdrill.study.driver`) and :func:`uqdrill.study.run` call it, and the command line calls it
+with ``spelling="cli"`` so that the error names the flag as it was typed
+(``--watchdog must be a number of seconds >= 0 (0: no watchdog), got -1``) where the Python
+interface names the keyword (``watchdog = -1 must be ...``). The stopping rule's own settings
+(target, quantity) are checked by :class:`uqdrill.study.stopping.StoppingRule`, the sample
+counts' upper bound by :func:`uqdrill.study.spec.check_sample_count`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+__all__ = ["OptionError", "check_run_flags", "check_option"]
+
+#: flag -> (test, requirement); None values are "not given" and always pass
+_RULES: dict[str, tuple[Any, str]] = {}
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
+
+
+def _rule(name: str, requirement: str):
+    def register(test):
+        _RULES[name] = (test, requirement)
+        return test
+    return register
+
+
+_rule("n_samples", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+_rule("max_samples", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+_rule("workers", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+_rule("batch_size", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+_rule("max_attempts", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+_rule("max_in_flight", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
+_rule("time_limit", "must be a positive number of seconds")(lambda v: _number(v) and 0 < v < math.inf)
+_rule("flush_interval", "must be a number of seconds >= 0")(lambda v: _number(v) and 0 <= v < math.inf)
+_rule("watchdog", "must be a number of seconds >= 0 (0: no watchdog)")(lambda v: _number(v) and 0 <= v < math.inf)
+_rule("max_failure_rate", "must be a fraction in [0, 1] (1: never stop)")(lambda v: _number(v) and 0.0 <= v <= 1.0)
+
+
+class OptionError(ValueError):
+    """A run flag outside its allowed range (``field``: its keyword name)."""
+
+    def __init__(self, message: str, field: str):
+        super().__init__(message)
+        self.field = field
+
+
+def _name(field: str, spelling: str) -> str:
+    return f"--{field.replace('_', '-')}" if spelling == "cli" else field
+
+
+def check_option(field: str, value: Any, spelling: str = "python") -> None:
+    """Raise :class:`OptionError` when ``value`` is outside the range of ``field`` (None passes)."""
+    if value is None or field not in _RULES:
+        return
+    test, requirement = _RULES[field]
+    if not test(value):
+        name = _name(field, spelling)
+        msg = f"{name} {requirement}, got {value}" if spelling == "cli" else f"{name} = {value!r} {requirement}"
+        raise OptionError(msg, field)
+
+
+def check_run_flags(spelling: str = "python", **flags: Any) -> None:
+    """Check the flags of one run, each against its range, then their combinations.
+
+    ``spelling``: ``"python"`` (errors name the keyword) or ``"cli"`` (the ``--flag``).
+    """
+    for field, value in flags.items():
+        check_option(field, value, spelling)
+    n = lambda f: _name(f, spelling)  # noqa: E731
+    store = flags.get("store")
+    if store is not None and not str(store).strip():
+        raise OptionError(f"{n('store')} is empty: give a store path (or leave it out for "
+                          "results/<study name>.zarr)", "store")
+    if flags.get("target_rel_error") is None and (flags.get("qoi") is not None
+                                                   or flags.get("max_samples") is not None):
+        raise OptionError(f"{n('qoi')} and {n('max_samples')} belong to the stopping rule: give "
+                          f"{n('target_rel_error')} too", "target_rel_error")
+    if flags.get("scheduler") is not None and flags.get("workers") is not None:
+        raise OptionError(f"{n('workers')} applies to the local cluster or a cluster profile, not to an existing "
+                          f"{n('scheduler')} (scale that cluster itself)", "workers")
+    if flags.get("retry_failed") and not flags.get("resume", True):
+        raise OptionError(f"{n('retry_failed')} needs {n('resume')}", "retry_failed")
