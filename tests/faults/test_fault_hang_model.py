@@ -15,7 +15,7 @@ import zarr
 from fault_helpers import make_client
 
 from uqdrill.study import Study, run
-from uqdrill.study import driver as driver_mod
+from uqdrill.study import supervision
 from uqdrill.study.driver import WatchdogStop
 from uqdrill.study.sampling import generate
 
@@ -49,7 +49,7 @@ def test_a_realisation_that_never_returns_is_reported_and_the_watchdog_stops_the
 
 def test_before_any_realisation_finished_the_documented_default_applies(tmp_path, monkeypatch):
     monkeypatch.setenv("UQDRILL_FAULT_HANG_ALL", "1")
-    monkeypatch.setattr(driver_mod, "DEFAULT_LONG_RUNNING", 2.0)
+    monkeypatch.setattr(supervision, "DEFAULT_LONG_RUNNING", 2.0)
     s = study(4, 1, "allhang")
     lines: list[str] = []
     with make_client(2) as c:

@@ -51,7 +51,8 @@ from uqdrill.store.schema import Status
 from .options import check_option
 from .progress import Progress
 from .charging import LossLedger
-from .supervision import POLL_SECONDS, ClusterWatch, StartLog, TimeLimit
+from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS, ClusterWatch,
+                          LongRunning, StartLog, TimeLimit)
 from .worker import BatchResult, Job, kill_worker_process, run_batch
 
 __all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
@@ -67,15 +68,6 @@ SCHEDULER_LOST_SECONDS = 60.0
 DEFAULT_WATCHDOG = 120.0
 #: seconds to fetch finished results (a result lost with its worker is then waited for again)
 GATHER_TIMEOUT = 20.0
-#: a task running longer than this many times the median wall time of the realisations finished
-#: so far (times its number of realisations) is long-running: reported, and no longer progress
-LONG_RUNNING_FACTOR = 20.0
-#: before any realisation has finished, seconds after which a running task is long-running
-DEFAULT_LONG_RUNNING = 1800.0
-#: the least time a task runs before it is long-running (without a watchdog; with one, the watchdog time)
-LONG_RUNNING_MIN = 60.0
-#: wall times kept for the median (the latest ones)
-_WALLS_KEPT = 2001
 
 
 from .failfast import FailureStop  # noqa: E402  (re-exported: the runner and the CLI catch it)
@@ -154,7 +146,7 @@ class Driver:
         self._lost_since: float | None = None
         self.losses = LossLedger(options.max_attempts, options.uncharged_limit)
         self._probation: set[int] = set()  # realisations to run alone
-        self._walls: collections.deque = collections.deque(maxlen=_WALLS_KEPT)  # for the median
+        self.long_running = LongRunning(options.watchdog)
         self._long: dict[str, tuple[int, int, str, float]] = {}  # long-running tasks reported
         self.progress = None
         from .failfast import FailureGuard
@@ -420,7 +412,7 @@ class Driver:
         self.n_ok += ok
         self.n_failed += failed
         w = res.wall_time[np.isfinite(res.wall_time)]
-        self._walls.extend(float(x) for x in w[-_WALLS_KEPT:])
+        self.long_running.add(w)
         if w.size:
             m = float(np.mean(w))
             self.mean_wall = m if self.mean_wall is None else 0.7 * self.mean_wall + 0.3 * m
@@ -460,7 +452,7 @@ class Driver:
             del self._long[key]
         long_workers = set()
         for key, i0, n, worker, t0 in self.starts.running_tasks(inflight, self.watch.workers):
-            if now - t0 <= self._long_after(n):
+            if now - t0 <= self.long_running.after(n):
                 # a realisation runs on a worker the scheduler still has (its heartbeats may lag while
                 # the model holds the GIL, e.g. a first numba compilation): that is progress
                 self._last_progress = now
@@ -469,7 +461,7 @@ class Driver:
             if key not in self._long:
                 self._long[key] = (i0, n, worker, t0)
                 self._note(f"{self._task_text(i0, n)} has been running for {now - t0:.0f} s on {worker}, longer "
-                           f"than {self._long_rule(n)}: it no longer counts as progress"
+                           f"than {self.long_running.rule(n)}: it no longer counts as progress"
                            + (f" (the watchdog stops the run in {self.options.watchdog:g} s unless something "
                               "finishes; --time-limit SECONDS records such realisations as failed instead)"
                               if self.options.watchdog else ""))
@@ -486,7 +478,7 @@ class Driver:
                 shown = "; ".join(f"{self._task_text(i0, n)} for {now - t0:.0f} s on {w}" for i0, n, w, t0 in long[:5])
                 more = f" and {len(long) - 5} more task(s)" if len(long) > 5 else ""
                 why = (f"{len(long)} task(s) running far longer than the others ({shown}{more}; long-running: "
-                       f"{self._long_rule(long[0][1])}): a model that never returns? (--time-limit SECONDS records "
+                       f"{self.long_running.rule(long[0][1])}): a model that never returns? (--time-limit SECONDS records "
                        "such realisations as failed and goes on)")
             else:
                 why = self.watch.diagnosis()
@@ -495,25 +487,6 @@ class Driver:
                 f"watchdog = {limit:g} s): {why}. {done} realisation(s) finished in this run "
                 "and are in the store, the others are pending: fix the cause and continue with --resume "
                 "(--watchdog SECONDS changes the time)")
-
-    def _median_wall(self) -> float | None:
-        return float(np.median(np.fromiter(self._walls, float))) if self._walls else None
-
-    def _long_after(self, n: int) -> float:
-        """Seconds after which a running task of ``n`` realisations is long-running."""
-        med = self._median_wall()
-        floor = self.options.watchdog or LONG_RUNNING_MIN
-        return max(floor, DEFAULT_LONG_RUNNING if med is None else LONG_RUNNING_FACTOR * med * n)
-
-    def _long_rule(self, n: int) -> str:
-        med = self._median_wall()
-        floor = (f"the watchdog time {self.options.watchdog:g} s" if self.options.watchdog
-                 else f"{LONG_RUNNING_MIN:g} s")
-        if med is None:
-            return f"the {DEFAULT_LONG_RUNNING:g} s allowed before any realisation has finished (and {floor})"
-        per = f" x {n} realisations" if n > 1 else ""
-        return (f"{self._long_after(n):.0f} s = the larger of {LONG_RUNNING_FACTOR:g} x the median wall time "
-                f"{med:.3g} s of the {len(self._walls)} realisation(s) finished{per} and {floor}")
 
     @staticmethod
     def _task_text(i0: int, n: int) -> str:

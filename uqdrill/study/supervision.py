@@ -4,6 +4,8 @@
   worker's death is charged to the realisation that was running on it and a time limit knows
   what has run how long.
 * :class:`TimeLimit`: the realisations running longer than the study's time limit.
+* :class:`LongRunning`: when a running task stops counting as progress (a model that may never
+  return): :data:`LONG_RUNNING_FACTOR` x the median wall time of the finished realisations.
 * :class:`ClusterWatch`: what the workers do, looked at every :data:`POLL_SECONDS`: workers
   paused for memory and memory kills reported, a worker executing something counted as progress.
 
@@ -13,11 +15,15 @@ The policy that uses them (retries, charging lost workers, the watchdog) is the
 
 from __future__ import annotations
 
+import collections
 import threading
 import time
 from typing import Any, Callable
 
-__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "POLL_SECONDS"]
+import numpy as np
+
+__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "LongRunning", "POLL_SECONDS", "LONG_RUNNING_FACTOR",
+           "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
 
 #: seconds between two looks at the cluster's workers
 POLL_SECONDS = 2.0
@@ -270,3 +276,45 @@ class ClusterWatch:
         if stale:
             return f"{len(stale)} of {n} worker(s) stopped answering the scheduler"
         return f"{n} worker(s) are connected but none runs a realisation"
+
+
+#: a task running longer than this many times the median wall time of the realisations finished
+#: so far (times its number of realisations) is long-running: reported, and no longer progress
+LONG_RUNNING_FACTOR = 20.0
+#: before any realisation has finished, seconds after which a running task is long-running
+DEFAULT_LONG_RUNNING = 1800.0
+#: the least time a task runs before it is long-running (without a watchdog; with one, the watchdog time)
+LONG_RUNNING_MIN = 60.0
+#: wall times kept for the median (the latest ones)
+_WALLS_KEPT = 2001
+
+
+class LongRunning:
+    """When a running task of ``n`` realisations is long-running: it no longer counts as progress."""
+
+    def __init__(self, watchdog: float | None):
+        self.watchdog = watchdog
+        self.walls: collections.deque = collections.deque(maxlen=_WALLS_KEPT)  # the latest wall times
+
+    def add(self, walls) -> None:
+        """Wall times of finished realisations (finite)."""
+        self.walls.extend(float(x) for x in walls[-_WALLS_KEPT:])
+
+    def median(self) -> float | None:
+        return float(np.median(np.fromiter(self.walls, float))) if self.walls else None
+
+    def after(self, n: int) -> float:
+        """Seconds after which a running task of ``n`` realisations is long-running."""
+        med = self.median()
+        floor = self.watchdog or LONG_RUNNING_MIN
+        return max(floor, DEFAULT_LONG_RUNNING if med is None else LONG_RUNNING_FACTOR * med * n)
+
+    def rule(self, n: int) -> str:
+        """The rule of :meth:`after` in words, with its numbers."""
+        med = self.median()
+        floor = f"the watchdog time {self.watchdog:g} s" if self.watchdog else f"{LONG_RUNNING_MIN:g} s"
+        if med is None:
+            return f"the {DEFAULT_LONG_RUNNING:g} s allowed before any realisation has finished (and {floor})"
+        per = f" x {n} realisations" if n > 1 else ""
+        return (f"{self.after(n):.0f} s = the larger of {LONG_RUNNING_FACTOR:g} x the median wall time "
+                f"{med:.3g} s of the {len(self.walls)} realisation(s) finished{per} and {floor}")
