@@ -19,8 +19,11 @@ import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 from scipy import stats as _st  # noqa: E402
 
+from matplotlib import ticker  # noqa: E402
+
 from uqdrill import stats as S  # noqa: E402
-from uqdrill.store.schema import Rule  # noqa: E402
+from uqdrill.store.reader import status_codes  # noqa: E402
+from uqdrill.store.schema import Rule, Status  # noqa: E402
 
 __all__ = [
     "to_png",
@@ -30,6 +33,7 @@ __all__ = [
     "series_figure",
     "N_CURVE_POINTS",
     "SCATTER_MAX_POINTS",
+    "legible_log_axis",
 ]
 
 N_CURVE_POINTS = 400
@@ -48,6 +52,18 @@ def to_png(fig, dpi: int = 80) -> bytes:
 
 def _label(name: str, units: str) -> str:
     return f"{name} [{units}]" if units else name
+
+
+def legible_log_axis(axis) -> None:
+    """Labels at the decades only (matplotlib labels minor ticks of an axis spanning less than a few
+    decades, and they overlap); an axis spanning less than two decades is labelled at 1, 2 and 5 times
+    them. Minor ticks stay, unlabelled."""
+    lo, hi = sorted(axis.get_view_interval())
+    narrow = lo > 0 and math.log10(hi / lo) < 2
+    axis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0) if narrow else (1.0,), numticks=12))
+    axis.set_major_formatter(ticker.LogFormatterSciNotation(labelOnlyBase=False))
+    axis.set_minor_locator(ticker.LogLocator(base=10, subs=np.arange(2, 10) * 1.0, numticks=12))
+    axis.set_minor_formatter(ticker.NullFormatter())
 
 
 def _settle_ylim(ax, rm, qmc: bool) -> None:
@@ -94,6 +110,7 @@ def convergence_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: 
         a0.axhline(d["ci_high"], color="k", ls=":", lw=0.8, label=f"final {pct} interval")
     a0.set_xscale("log")
     _settle_ylim(a0, rm, qmc)
+    legible_log_axis(a0.xaxis)
     a0.set_xlabel("N (realisations)")
     a0.set_ylabel(_label(name, units))
     a0.set_title("running mean")
@@ -103,9 +120,10 @@ def convergence_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: 
     a1.plot(cv_["n"], cv_["conv"], color="C2")
     a1.axhline(cv_["plateau"], color="k", ls=":", lw=0.8)
     a1.set_xscale("log")
+    legible_log_axis(a1.xaxis)
     a1.set_xlabel("N")
     a1.set_ylabel("conv(N)")
-    a1.set_title(r"conv(N) = $\sqrt{\frac{1}{N}\sum_n Q_n^2}$ (plateau $\approx\sqrt{E Q^2}$)")
+    a1.set_title(r"conv(N) = $\sqrt{\frac{1}{N}\sum_n Q_n^2}$ (plateau $\approx\sqrt{E Q^2}$)", fontsize=10)
 
     if qmc:
         rc = S.replicate_convergence(v, info["replicate"][idx], level=level, n_points=N_CURVE_POINTS,
@@ -121,6 +139,8 @@ def convergence_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: 
         a2.loglog(n_se[good], se[good], color="C3", marker="." if qmc else None, label=lab)
         a2.loglog(n_se[good], ref[good], color="k", ls="--", lw=0.8, label=r"$\propto N^{-1/2}$")
         a2.legend(fontsize=8)
+        legible_log_axis(a2.xaxis)
+        legible_log_axis(a2.yaxis)
     a2.set_xlabel("N")
     a2.set_ylabel("standard error of the mean")
     a2.set_title("standard error against N")
@@ -179,8 +199,8 @@ def distribution_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi:
             k = np.arange(0, int(x.max()) + 1)
             a.plot(k, _st.poisson.pmf(k, m), "o--", color="C3", ms=3, lw=0.8, label=f"Poisson({m:.3g})")
         di = d.get("dispersion_index")
-        a.set_title(f"PMF of {name} (n = {v.size}, dispersion index var/mean = "
-                    f"{di:.3g})" if di is not None else f"PMF of {name} (n = {v.size})")
+        a.set_title(f"PMF of {name} (n = {v.size}, var/mean = {di:.3g})" if di is not None
+                    else f"PMF of {name} (n = {v.size})")
         a.set_xlabel(_label(name, units))
         a.set_ylabel("probability")
         a.legend(fontsize=8)
@@ -193,11 +213,11 @@ def distribution_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi:
             a.plot(k["grid"], k["density"], color="C0", lw=1.5, label=f"KDE (bw {k['bandwidth']:.3g}{sub})")
         except ValueError as exc:
             a.text(0.5, 0.9, f"no KDE: {exc}", ha="center", transform=a.transAxes, fontsize=8)
-        for q in d.get("quantiles", []):
-            if q.get("value") is not None:
-                a.axvline(q["value"], color="k", ls=":", lw=0.8)
-        a.set_title(f"PDF of {name} (n = {v.size}); dotted: quantiles "
-                    + ", ".join(f"{q['p']:g}" for q in d.get("quantiles", [])))
+        qs = [q for q in d.get("quantiles", []) if q.get("value") is not None]
+        for i, q in enumerate(qs):
+            a.axvline(q["value"], color="k", ls=":", lw=0.8,
+                      label=("quantiles " + ", ".join(f"{100 * q['p']:g} %" for q in qs)) if i == 0 else None)
+        a.set_title(f"PDF of {name} (n = {v.size})")
         a.set_xlabel(_label(name, units))
         a.set_ylabel("density")
         a.legend(fontsize=8)
@@ -214,6 +234,7 @@ def scatter_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: int 
     if len(inputs) > MAX_SCATTER_PANELS:  # keep the strongest rank correlations
         inputs = sorted(inputs, key=lambda k: -abs(rc[k]["rho"] or 0))[:MAX_SCATTER_PANELS]
     v, idx = S.ok_values(ds, name, return_index=True)
+    failed = np.flatnonzero(status_codes(ds) == Status.FAILED)
     if v.size > SCATTER_MAX_POINTS:
         pick = np.sort(np.random.default_rng(seed).choice(v.size, SCATTER_MAX_POINTS, replace=False))
     else:
@@ -223,17 +244,25 @@ def scatter_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: int 
     fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.8 * nrow), squeeze=False, sharey=True)
     for a, inp in zip(axes.ravel(), inputs):
         x = np.asarray(ds[inp].values, dtype=float)[idx]
-        a.plot(x[pick], v[pick], ".", ms=2, alpha=0.5, color="C0", rasterized=True)
+        a.plot(x[pick], v[pick], ".", ms=2, alpha=0.5, color="C0", rasterized=True, label=f"ok ({v.size})")
+        if failed.size:  # where the failed realisations' inputs lie, on a rug at the foot of the panel
+            a.plot(np.asarray(ds[inp].values, dtype=float)[failed], np.full(failed.size, 0.03), "x", ms=4,
+                   color="C3", alpha=0.7, transform=a.get_xaxis_transform(), label=f"failed ({failed.size})",
+                   gid="failed")
+            a.legend(fontsize=7, loc="upper right", handletextpad=0.2, borderpad=0.3)
         r = rc.get(inp, {})
         rho = r.get("rho")
         a.set_title(f"Spearman ρ = {rho:.2f}" if rho is not None else "ρ undefined", fontsize=9)
-        a.set_xlabel(_label(inp, ds[inp].attrs.get("units", "")))
+        a.set_xlabel(_label(inp, ds[inp].attrs.get("units", "")), fontsize=9)
+        a.xaxis.set_major_locator(ticker.MaxNLocator(nbins=4))
+        a.tick_params(axis="x", labelsize=8, labelrotation=30)
     for a in axes[:, 0]:
         a.set_ylabel(_label(name, d.get("units", "")))
     for a in axes.ravel()[len(inputs):]:
         a.set_visible(False)
     shown = "" if pick.size == v.size else f" ({pick.size} of {v.size} points shown)"
-    fig.suptitle(f"{name} against the random inputs{shown}", fontsize=10)
+    lost = f"; × failed ({failed.size}), at their inputs" if failed.size else ""
+    fig.suptitle(f"{name} against the random inputs{shown}{lost}", fontsize=10)
     fig.tight_layout()
     return to_png(fig, dpi)
 
@@ -258,6 +287,7 @@ def series_figure(ds: xr.Dataset, name: str, env: xr.Dataset, *, dpi: int = 80) 
     c = S.conv(ds, name, n_points=N_CURVE_POINTS)
     a1.plot(c["n"], c["conv"], color="C2")
     a1.set_xscale("log")
+    legible_log_axis(a1.xaxis)
     a1.set_xlabel("N")
     a1.set_title(r"conv(N) = $\sqrt{\frac{1}{N}\sum_n \int Q_n^2\,d%s}$" % (dim if len(dim) == 1 else "t"))
     fig.tight_layout()
