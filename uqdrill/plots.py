@@ -29,9 +29,25 @@ def open_run(path: str | Path) -> xr.Dataset:
         raise ValueError(f"cannot read {str(path)!r} as a simulation (.zarr or .nc): {type(exc).__name__}: {exc}") from None
 
 
+#: the energy balance's curves: distinct colours of the qualitative tab10 palette, distinct line styles
+ENERGY_CURVES = (("mechanical energy change", "tab:blue", "-"), ("work_imposed", "tab:orange", "--"),
+                 ("work_damping", "tab:green", "-."), ("work_friction", "tab:red", ":"),
+                 ("work_bit", "tab:purple", (0, (5, 1, 1, 1, 1, 1))), ("work_wall", "black", (0, (1, 2))))
+
+
+def in_display_units(ds: xr.Dataset, name: str) -> tuple[np.ndarray, str, float]:
+    """A stored (SI) series in the drillstring's display unit (pint, :func:`uqdrill.units.display_unit`):
+    (values, unit, factor)."""
+    from uqdrill.units import display_unit, pretty_unit
+
+    unit, factor = display_unit(name, str(ds[name].attrs.get("units", "")), drillstring=True)
+    return np.asarray(ds[name].values, dtype=float) * factor, pretty_unit(unit), factor
+
+
 def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
     """Write fig3_bit.png, fig4_shocks.png, fig5_midspan.png, fig6_shapes.png (after the paper's
-    figures 3-6) and energy.png (the energy balance) into `out`."""
+    figures 3-6), bit_rotation_torque.png (bit rotation speed in rpm and torque on bit in kN m, the
+    stick-slip signals) and energy.png (the energy balance) into `out`."""
     plt = _plt()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -99,12 +115,14 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
             a.set(xlabel="position (m)", ylabel="deflection (mm)", title=f"time = {float(ds.snapshot_time[k]):.3f} s")
             a.legend(fontsize=7, loc="upper left")
         files.append(_save(fig, out / "fig6_shapes.png"))
+    if "bit_rotation_speed" in ds and "torque_on_bit" in ds:
+        files.append(_save(_stick_slip_figure(plt, ds), out / "bit_rotation_torque.png"))
     if "energy_residual" in ds:
         fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
         e0 = float(ds.energy_mechanical[0])
-        ax[0].plot(t, (ds.energy_mechanical.values - e0) / 1e3, lw=0.8, label="mechanical energy change")
-        for name in ("work_imposed", "work_damping", "work_friction", "work_bit", "work_wall"):
-            ax[0].plot(t, ds[name].values / 1e3, lw=0.8, label=name.replace("_", " "))
+        for name, color, ls in ENERGY_CURVES:
+            y = ds.energy_mechanical.values - e0 if name == ENERGY_CURVES[0][0] else ds[name].values
+            ax[0].plot(t, y / 1e3, lw=1.0, color=color, ls=ls, label=name.replace("_", " "))
         ax[0].set(xlabel="time (s)", ylabel="energy (kJ)", title="energy balance")
         ax[0].legend(fontsize=7)
         ax[1].plot(t, ds.energy_residual.values, lw=0.8)
@@ -112,6 +130,27 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
                   title=f"residual: energy change - works (max {float(np.abs(ds.energy_residual).max()):.3g} J)")
         files.append(_save(fig, out / "energy.png"))
     return files
+
+
+def _stick_slip_figure(plt, ds: xr.Dataset):
+    """Bit rotation speed (rpm) with the imposed speed, and torque on bit (kN m), against time."""
+    t = ds.time.values
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    speed, su, sf = in_display_units(ds, "bit_rotation_speed")
+    ax[0].plot(t, speed, lw=0.7, color="tab:blue", label="bit")
+    try:
+        import json
+
+        omega = float(json.loads(ds.attrs["parameters"])["omega"])  # stored in rad/s, as the series
+        ax[0].axhline(omega * sf, color="k", ls="--", lw=0.8, label=f"imposed {omega * sf:.3g} {su}")
+    except (KeyError, TypeError, ValueError):
+        pass
+    ax[0].set(xlabel="time (s)", ylabel=f"rotation speed ({su})", title="bit rotation speed")
+    ax[0].legend(loc="upper right", fontsize=8)
+    torque, tu, _ = in_display_units(ds, "torque_on_bit")
+    ax[1].plot(t, torque, lw=0.7, color="tab:orange")
+    ax[1].set(xlabel="time (s)", ylabel=f"torque ({tu})", title="torque on bit")
+    return fig
 
 
 def _save(fig, path: Path) -> Path:
