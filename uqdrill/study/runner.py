@@ -317,6 +317,22 @@ class RunLog:
 
 
 # ------------------------------------------------------------------ public entry point
+def dashboard_line(client) -> str:
+    """Where Dask's dashboard of this run is (``client.dashboard_link``), or how to get one: it needs
+    bokeh, the extra ``uqdrill[dashboard]``."""
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return "dashboard: not available (it needs bokeh: pip install 'uqdrill[dashboard]')"
+    try:
+        link = client.dashboard_link
+    except KeyError:  # a scheduler reached by address that serves no HTTP
+        link = None
+    if not link:
+        return "dashboard: off for this cluster (its profile sets dashboard: false; docs/cluster.md)"
+    return f"dashboard: {link}"
+
+
 def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cluster: str | None = None,
         workers: int | None = None, resume: bool = False, n_samples: int | None = None,
         progress: bool | str = False, target_rel_error: float | None = None, qoi: str | None = None,
@@ -433,6 +449,8 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
             st = plan.carry_out(study, chunk_size, say)
             log.start(st, desc, client, plan, study)
             say(f"running {study.name!r} on {desc} into {path}")
+            if client is not None:
+                say(dashboard_line(client))
             code = plan.code or study.code_identity()
             driver = Driver(study, st, client, options, say, code_digest=code.digest)
             driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
