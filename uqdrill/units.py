@@ -21,7 +21,7 @@ import tokenize
 from typing import Any, Mapping
 
 __all__ = ["DRILLSTRING_DISPLAY", "registry", "conversion_factor", "parse_value", "si", "display_unit",
-           "is_drillstring", "pretty_unit", "DRILLSTRING_MODELS"]
+           "is_drillstring", "pretty_unit", "DRILLSTRING_MODELS", "DRILLSTRING_SERIES_MEANING", "meanings"]
 
 #: quantity, input or series name -> display unit, for the drillstring model (stored in SI)
 DRILLSTRING_DISPLAY: dict[str, str] = {
@@ -39,6 +39,29 @@ DRILLSTRING_DISPLAY: dict[str, str] = {
     "mid_v": "mm",
     "mid_w": "mm",
     "gamma_br": "kN",
+}
+
+#: series name -> one line of meaning, for the drillstring's kept series (their stored units are
+#: ``uqdrill.physics.model.SERIES_UNITS``; the quantities' meanings are ``QOI_UNITS``). Kept here rather than
+#: beside SERIES_UNITS because the physics' source is part of the model's code identity: a text there would
+#: change the identity of every store. The wording is that of the simulation's ``long_name`` attributes.
+DRILLSTRING_SERIES_MEANING: dict[str, str] = {
+    "bit_displacement": "axial displacement of the bit u(L)",
+    "bit_velocity": "axial velocity of the bit",
+    "bit_rotation_speed": "rotation speed of the bit (stick-slip: it drops to zero and overshoots)",
+    "weight_on_bit": "weight on bit -F_BR",
+    "torque_on_bit": "torque on bit -T_BR",
+    "reaction_force": "axial reaction force at x = 0 (drive on string)",
+    "reaction_torque": "reaction torque at x = 0 (drive on string)",
+    "mid_v": "lateral displacement v (y) at x = L/2",
+    "mid_w": "lateral displacement w (z) at x = L/2",
+    "mid_v_velocity": "lateral velocity dv/dt at x = L/2",
+    "mid_w_velocity": "lateral velocity dw/dt at x = L/2",
+    "n_contact": "number of nodes in contact with the wall",
+    "shocks": "impact episodes starting in [time, time + output interval)",
+    "node_entries": "node entries into the wall in [time, time + output interval) (diagnostic)",
+    "bit_lag": "bit lag V0 t - u(L) = compression + shortening + remainder",
+    "energy_residual": "energy balance residual: mechanical energy change minus all works",
 }
 
 #: the names under which a store records the drillstring model (uqdrill.study.adapters.DRILLSTRING_MODEL)
@@ -163,3 +186,14 @@ def display_unit(name: str, stored_units: str, *, drillstring: bool,
         return want, conversion_factor(stored_units, want)
     except ValueError:  # a stored unit of another kind: show it as stored
         return stored_units, 1.0
+
+
+def meanings(study: Mapping[str, Any] | None) -> dict[str, str]:
+    """One line of meaning per output the store's model declares: for the drillstring, its quantities'
+    descriptions (``QOI_UNITS``, declared with their units in the physics) and
+    :data:`DRILLSTRING_SERIES_MEANING`; a custom model declares none (empty)."""
+    if not is_drillstring(study):
+        return {}
+    from uqdrill.physics.simulation import QOI_UNITS  # the declaration of the quantities, read, not copied
+
+    return {**{k: text for k, (_, text) in QOI_UNITS.items()}, **DRILLSTRING_SERIES_MEANING}

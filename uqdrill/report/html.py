@@ -30,9 +30,10 @@ SECTIONS = [
     ("sobol", "Sensitivity indices"),
     ("sensitivity", "Quantities against random inputs"),
     ("series", "Kept time series"),
+    ("glossary", "Glossary of the quantities"),
     ("reading", "How to read this report"),
 ]
-OPTIONAL = ("diagnostics", "optimisation", "sobol", "sensitivity", "series")
+OPTIONAL = ("diagnostics", "optimisation", "sobol", "sensitivity", "series", "glossary")
 #: solver diagnostics: reported in their own section, with their own bound, not as verdicts
 class _Diagnostics(dict):
     """Diagnostics by name, and by rule: ``<q>_se`` and ``<q>_tau`` (the within-window standard error
@@ -74,6 +75,7 @@ def sections_of(s: Mapping[str, Any]) -> list[tuple[str, str]]:
         "sobol": bool((s.get("sensitivity") or {}).get("quantities")),
         "sensitivity": bool(s.get("inputs")),
         "series": bool(s.get("series")),
+        "glossary": bool(q or s.get("series")),
     }
     return [(sid, t) for sid, t in SECTIONS if applies.get(sid, True)]
 
@@ -528,6 +530,9 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
         ) + _figs(figures.get("series", {}), "envelope")
     else:
         sec["series"] = "<p>No kept time series in this store (or none selected).</p>"
+    from .glossary import glossary_html
+
+    sec["glossary"] = glossary_html(s)
     sec["reading"] = (
         "<ul><li><b>Verdict</b>: half-width of the interval of the mean relative to the mean; if above the "
         "target, the additional realisations needed, from n* = (z s / (e |mean|))²." 

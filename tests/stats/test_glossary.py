@@ -1,0 +1,56 @@
+"""The report's glossary: every quantity and kept series with its display unit and its meaning, derived from
+the model's declarations (the drillstring's QOI_UNITS and series meanings), nothing for a custom model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uqdrill import stats as S
+from uqdrill.physics.model import SERIES_UNITS
+from uqdrill.physics.simulation import QOI_UNITS
+from uqdrill.report import summarize
+from uqdrill.report.glossary import glossary
+from uqdrill.report.html import render_html
+from uqdrill.store.synthetic import write_store
+from uqdrill.units import DRILLSTRING_SERIES_MEANING
+
+N = 40
+
+
+def _summary(path, study, units):
+    rng = np.random.default_rng(1)
+    grid = np.linspace(0.0, 1.0, 5)
+    write_store(path, inputs={"mu_fs": rng.uniform(0.1, 0.3, N)},
+                qois={"rop": rng.uniform(1e-3, 2e-3, N), "energy_error": rng.uniform(0, 1, N)},
+                series={"bit_rotation_speed": ("time", grid, rng.uniform(4, 6, (N, grid.size)))},
+                units=units, study=study)
+    return summarize(S.load_columns(S.open_store(path)), store=path, n_resamples=99, bootstrap=False)
+
+
+def test_drillstring_glossary_from_the_declarations(tmp_path):
+    s = _summary(tmp_path / "d.zarr", {"model": "uqdrill.physics.model.DrillstringModel"},
+                 {"rop": "m/s", "energy_error": "J", "bit_rotation_speed": "rad/s", "mu_fs": "1"})
+    rows = {r["name"]: r for r in glossary(s)}
+    assert list(rows) == ["rop", "energy_error", "bit_rotation_speed"]
+    assert rows["rop"]["units"] == "m/h" and rows["rop"]["stored"] == "m/s"
+    assert rows["rop"]["meaning"] == QOI_UNITS["rop"][1]
+    assert rows["energy_error"]["meaning"] == QOI_UNITS["energy_error"][1] and rows["energy_error"]["units"] == "J"
+    assert rows["bit_rotation_speed"]["units"] == "rpm" and rows["bit_rotation_speed"]["kind"] == "series"
+    assert rows["bit_rotation_speed"]["meaning"].startswith("rotation speed of the bit")
+    page = render_html(s, {})
+    sec = page[page.index('<section id="glossary">'):]
+    sec = sec[:sec.index("</section>")]
+    assert "<code>rop</code>" in sec and "m/h" in sec and "rate of penetration" in sec and "rpm" in sec
+    assert page.index('id="series"') < page.index('id="glossary"') < page.index('id="reading"')
+
+
+def test_custom_model_glossary_has_its_units_and_no_invented_meaning(tmp_path):
+    s = _summary(tmp_path / "c.zarr", {"model": "mymodel.f"}, {"rop": "m/s", "bit_rotation_speed": "rad/s"})
+    rows = {r["name"]: r for r in glossary(s)}
+    assert rows["rop"]["units"] == "m/s" and rows["rop"]["meaning"] == ""  # not converted, not described by name
+    assert rows["bit_rotation_speed"]["units"] == "rad/s"
+    assert "no description declared by the model" in render_html(s, {})
+
+
+def test_every_drillstring_series_has_a_meaning():
+    assert set(DRILLSTRING_SERIES_MEANING) == set(SERIES_UNITS)
