@@ -11,7 +11,7 @@ from .version import __version__
 
 _moved.install()  # the physics' old import paths (uqdrill.params, uqdrill.integrate, ...) for one release
 
-__all__ = ["Parameters", "__version__"]
+__all__ = ["Parameters", "__version__", "open_results", "Results"]
 
 
 def __getattr__(name):
@@ -24,6 +24,10 @@ def __getattr__(name):
         from .study import Study
 
         return Study
+    if name in ("open_results", "Results"):
+        from .report import results as _r
+
+        return getattr(_r, name)
     if name == "stats":
         import importlib
 
