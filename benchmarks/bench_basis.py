@@ -1,4 +1,4 @@
-"""Assembly of the 500-element model and its reduced basis (issue 2 target: < 5 s).
+"""Assembly of the 500-element model and its reduced basis (target: < 5 s).
 
 Run: python benchmarks/bench_basis.py [--elements 500] [--repeat 5]
 """
@@ -51,7 +51,7 @@ median of {a.repeat} runs in one process (the first includes imports warm-up).
 Target: under 5 s on this 2-core machine."""
     print(body)
     if not a.no_write:
-        print("written to", update_section("Finite elements and reduced basis (issue 2)", body))
+        print("written to", update_section("Finite elements and reduced basis", body))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Benchmark: `uqdrill report` on a store of 100 000 scalar realisations.
 
-Target (issue 5): the report builds in under 30 s on the 2-core dev machine,
+Target: the report builds in under 30 s on the 2-core dev machine,
 with bounded memory. The store follows docs/store-format.md and is written by
 the synthetic writer (uqdrill.store.synthetic; running 1e5 realisations
 through the study runner would benchmark the runner, not the report): five

@@ -1,4 +1,4 @@
-"""The paper configuration (500 elements, 57 modes, 20 s) on one core, and a study of it (issue 11).
+"""The paper configuration (500 elements, 57 modes, 20 s) on one core, and a study of it.
 
 Measures, in one run:
 * compile time of the numba kernel (fresh cache directory);
@@ -9,7 +9,7 @@ Measures, in one run:
 * where the time goes: each part of a step timed alone inside a compiled loop, times its count;
 * a study of 16 realisations of the paper configuration on 2 workers: realisations per hour;
 * the regression check: the QoIs of the convergence study's mesh cases (5 s, 100 / 250 / 500
-  elements) against benchmarks/reference/convergence_issue8.json (the kernel before this work),
+  elements) against benchmarks/reference/convergence_issue8.json (the kernel of commit 5f712a1),
   beside the change a 10x tighter solver tolerance makes on the same cases.
 Writes the section "Nonlinear simulation" of docs/performance.md.
 
@@ -376,7 +376,7 @@ Per call: geometric force {1e6 * parts['geometric_force']:.1f} us, local forces 
 nodes {1e6 * parts['low_rank_setup']:.1f} us, inverse of the {parts['m']}x{parts['m']} iteration matrix {1e6 * parts['inverse']:.0f} us,
 geometric tangent {1e6 * parts['geometric_tangent']:.1f} us.
 
-What made it faster than the first energy-consistent kernel (17-25 s on this machine; the issue's 20 s): the
+What made it faster than the first energy-consistent kernel (17-25 s on this machine; the target was 20 s): the
 geometric energy of the static correction and the gyroscopic force as modal tensors (no Gauss-point or
 node sums in the iterations), nodes far from the wall screened by a bound, the iteration-matrix inverses
 cached by step size with the geometric tangent refreshed by age, AXPY loops instead of BLAS calls where the
@@ -386,7 +386,7 @@ study model and the command compute NumPy outputs and build an xarray Dataset on
 the reduced coordinates are kept only when asked.
 
 Regression check: the QoIs of the convergence study's mesh cases (5 s) with this kernel, against the
-kernel before this work (`benchmarks/reference/convergence_issue8.json`, commit 5f712a1), beside the change
+earlier kernel of commit 5f712a1 (`benchmarks/reference/convergence_issue8.json`), beside the change
 that a 10x tighter Newton tolerance makes with this kernel (the trajectories are chaotic: two runs that
 differ by the tolerance are two samples of the same dynamics). The mean impact speed of the reference was
 interpolated between the ends of the entry step; it is now measured from the free flight (commit f5877ed).
@@ -397,7 +397,7 @@ interpolated between the ends of the entry step; it is now measured from the fre
 
 Single trajectories are one sample each; the same comparison as means over five trajectories (250
 elements, window 1-5 s, mu_fs perturbed by 1e-3 relative from one trajectory to the next), with the
-standard error of each mean, for the step control before this work, this kernel, and this kernel with a
+standard error of each mean, for the earlier step control (commit 5f712a1), this kernel, and this kernel with a
 10x tighter tolerance:
 
 {ensemble_table(ens)}"""

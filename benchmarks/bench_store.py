@@ -1,4 +1,4 @@
-"""Store benchmark: what the safety of issue 9 costs (checksums, verification, transactions).
+"""Store benchmark: what the safety of the store costs (checksums, verification, transactions).
 
     python benchmarks/bench_store.py            # prints the results
     python benchmarks/bench_store.py --write    # and rewrites its section of docs/performance.md
@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-SECTION = "Store: checksums, verification, transactions (issue 9)"
+SECTION = "Store: checksums, verification, transactions"
 
 
 def _study(n: int, t: int):

@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from uqdrill.study import Study, run  # noqa: E402
 
-SECTION = "Study runner (issue 4)"
+SECTION = "Study runner"
 
 
 def noop(v):

@@ -18,7 +18,7 @@ energy-balance residual, steps and time:
 * paper: the paper's 20 s run, energy-consistent and with the trapezoidal wall of before.
 
 Writes results/convergence/convergence.json and the section "Convergence in mesh, basis and step"
-of docs/validation.md (every number from the run, with the acceptance checks of issue 8).
+of docs/validation.md (every number from the run, with its acceptance checks).
 """
 
 from __future__ import annotations
@@ -218,7 +218,7 @@ def write_doc(res: dict, meta: dict) -> Path:
         "the case says otherwise; ROP is the mean bit velocity over [0, t_end]; episodes and impact speeds as in "
         "docs/model.md section 8; the energy error is the largest |residual| of the energy balance over the run "
         "(docs/model.md section 7).\n\n"
-        "### Acceptance checks (issue 8)\n\n| check | measured | met |\n|---|---|---|\n" + "\n".join(checks) + "\n\n"
+        "### Acceptance checks\n\n| check | measured | met |\n|---|---|---|\n" + "\n".join(checks) + "\n\n"
         + "\n\n".join(parts)
     )
     return update_markdown_section(DOC, SECTION, body)

@@ -12,7 +12,7 @@ import platform
 import re
 from pathlib import Path
 
-__all__ = ["machine", "stamp", "update_markdown_section", "load_average"]
+__all__ = ["machine", "stamp", "update_markdown_section", "load_average", "DEV_REFERENCE"]
 
 
 def machine() -> str:
@@ -41,11 +41,23 @@ def stamp() -> str:
     return f"Machine: {machine()}. Date: {datetime.date.today().isoformat()}."
 
 
+#: development references that a user's page does not carry ("issue 4", "issue #4", "other sessions");
+#: generated sections are checked against it, and tests/test_docs.py checks docs/*.md and README.md
+DEV_REFERENCE = re.compile(r"\bissues?\s*#\s*\d+|\bissues?\s+\d+|\b(?:other|this|previous|earlier|later|next) "
+                           r"sessions?\b|\bthe issue's\b|\bbefore this (?:work|change)\b", re.IGNORECASE)
+
+
 def update_markdown_section(path: str | Path, title: str, body: str, header: str = "") -> Path:
     """Replace (or append) the section '## {title}' of the markdown file `path`, leaving the others untouched.
 
-    `header` is the text of a new file (the file is created when missing).
+    `header` is the text of a new file (the file is created when missing). ValueError when the title or the
+    text carries a development reference (:data:`DEV_REFERENCE`): the docs are written for users.
     """
+    for what, text in (("title", title), ("text", body)):
+        m = DEV_REFERENCE.search(text)
+        if m:
+            raise ValueError(f"the {what} of the section {title!r} of {Path(path).name} carries a development "
+                             f"reference ({m.group(0)!r}): write it for a user")
     path = Path(path)
     text = path.read_text() if path.exists() else header
     section = f"## {title}\n\n{body.strip()}\n\n"
