@@ -29,17 +29,21 @@ def _texts(fig):
             continue
         items = [("title", t) for t in (a.title, a._left_title, a._right_title)]
         items += [("xlabel", a.xaxis.label), ("ylabel", a.yaxis.label)]
-        for axis, tag, k in ((a.xaxis, "x", 0), (a.yaxis, "y", 1)):
-            lo, hi = sorted(axis.get_view_interval())
-            tol = 1e-9 * max(abs(lo), abs(hi))
-            for which in ("major", "minor"):  # the labels drawn: those of ticks in the view
-                for t in axis.get_ticklabels(which=which):
-                    if lo - tol <= t.get_position()[k] <= hi + tol:
-                        items.append((f"{tag} {which} tick", t))
+        for axis, tag in ((a.xaxis, "x"), (a.yaxis, "y")):
+            for which in ("major", "minor"):
+                items += [(f"{tag} {which} tick", t) for t in _drawn(axis, which)]
         for kind, t in items:
             if t.get_visible() and t.get_text().strip():
                 out.append((f"axes {i} {kind} {t.get_text()!r}", t.get_window_extent(r)))
     return out
+
+
+def _drawn(axis, which="major"):
+    """The tick labels an axis draws: those of its ticks inside the view."""
+    lo, hi = sorted(axis.get_view_interval())
+    tol = 1e-9 * max(abs(lo), abs(hi))
+    k = 0 if axis.axis_name == "x" else 1
+    return [t for t in axis.get_ticklabels(which=which) if lo - tol <= t.get_position()[k] <= hi + tol]
 
 
 def layout_problems(fig) -> list[str]:
@@ -80,13 +84,19 @@ def figures(tmp_path_factory):
         kept.append((fig, layout_problems(fig), _failed_overlays(fig)))
         return real(fig, dpi)
 
+    # and a store with one input (one narrow scatter panel) and few realisations (log axes under two decades)
+    a = rng.uniform(0, 1, 60)
+    one = write_store(tmp_path_factory.mktemp("one") / "one.zarr", inputs={"a": a}, qois={"y": 2 * a},
+                      status=np.where(a > 0.6, Status.FAILED, Status.OK))
     mp = pytest.MonkeyPatch()
     mp.setattr(F, "to_png", spy)
     try:
         build_report(store, out=tmp_path_factory.mktemp("rep"), n_resamples=99)
+        n_main = len(kept)
+        build_report(one, out=tmp_path_factory.mktemp("rep1"), n_resamples=99)
     finally:
         mp.undo()
-    return {"kept": kept, "inputs": inputs, "status": status}
+    return {"kept": kept, "main": kept[:n_main], "inputs": inputs, "status": status}
 
 
 def _failed_overlays(fig):
@@ -94,23 +104,24 @@ def _failed_overlays(fig):
 
 
 def test_no_label_overlaps_and_every_title_inside_its_figure(figures):
-    assert len(figures["kept"]) >= 9  # convergence, distribution and scatter of each of the 3 quantities
+    assert len(figures["kept"]) >= 12  # convergence, distribution and scatter of each of the 3 + 1 quantities
     bad = {fig._suptitle.get_text() if fig._suptitle else fig.axes[0].get_title(): p
            for fig, p, _ in figures["kept"] if p}
     assert not bad, json.dumps(bad, indent=1)
 
 
 def test_log_axes_label_the_decades_not_every_minor_tick(figures):
-    logs = [a for fig, _, _ in figures["kept"] for a in fig.axes if a.get_yscale() == "log"]
-    assert logs, "no standard-error panel on log axes"
-    for a in logs:
-        assert not any(t.get_text() for t in a.yaxis.get_ticklabels(which="minor"))
-        assert sum(1 for t in a.yaxis.get_ticklabels() if t.get_text()) >= 2  # still readable: two labels at least
+    logs = [ax for fig, _, _ in figures["kept"] for a in fig.axes
+            for ax, scale in ((a.xaxis, a.get_xscale()), (a.yaxis, a.get_yscale())) if scale == "log"]
+    assert sum(1 for ax in logs if ax.axis_name == "y") >= 4, "no standard-error panel on log axes"
+    for ax in logs:
+        assert not any(t.get_text() for t in _drawn(ax, "minor"))
+        assert sum(1 for t in _drawn(ax) if t.get_text()) >= 2  # still readable: two labels at least
 
 
 def test_failed_realisations_drawn_at_their_inputs_and_counted(figures):
     failed = figures["status"] == Status.FAILED
-    scatters = [(fig, ov) for fig, _, ov in figures["kept"] if ov]
+    scatters = [(fig, ov) for fig, _, ov in figures["main"] if ov]
     assert len(scatters) == 3  # one scatter figure per quantity
     for fig, overlays in scatters:
         assert len(overlays) == 5  # one per input panel

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import math
+import textwrap
 from typing import Any, Mapping
 
 import matplotlib
@@ -61,7 +62,9 @@ def legible_log_axis(axis) -> None:
     lo, hi = sorted(axis.get_view_interval())
     narrow = lo > 0 and math.log10(hi / lo) < 2
     axis.set_major_locator(ticker.LogLocator(base=10, subs=(1.0, 2.0, 5.0) if narrow else (1.0,), numticks=12))
-    axis.set_major_formatter(ticker.LogFormatterSciNotation(labelOnlyBase=False))
+    # plain numbers (2, 5, 10, 20; 0.02, 0.05) on a narrow axis, powers of ten on a wide one
+    axis.set_major_formatter(ticker.FuncFormatter(lambda x, _: f"{x:g}") if narrow
+                             else ticker.LogFormatterSciNotation())
     axis.set_minor_locator(ticker.LogLocator(base=10, subs=np.arange(2, 10) * 1.0, numticks=12))
     axis.set_minor_formatter(ticker.NullFormatter())
 
@@ -262,7 +265,9 @@ def scatter_figure(ds: xr.Dataset, name: str, d: Mapping[str, Any], *, dpi: int 
         a.set_visible(False)
     shown = "" if pick.size == v.size else f" ({pick.size} of {v.size} points shown)"
     lost = f"; × failed ({failed.size}), at their inputs" if failed.size else ""
-    fig.suptitle(f"{name} against the random inputs{shown}{lost}", fontsize=10)
+    # wrapped to the figure's width (a one-panel figure is 3.2 in wide): about 12 characters an inch at 10 pt
+    fig.suptitle(textwrap.fill(f"{name} against the random inputs{shown}{lost}", width=int(12 * 3.2 * ncol)),
+                 fontsize=10)
     fig.tight_layout()
     return to_png(fig, dpi)
 
