@@ -180,6 +180,8 @@ def display_unit(name: str, stored_units: str, *, drillstring: bool,
     table = dict(DRILLSTRING_DISPLAY) if drillstring else {}
     table.update(declared or {})
     want = table.get(name)
+    if want is None and name.endswith("_se"):  # a standard error is shown in the unit of its quantity
+        want = table.get(name[: -len("_se")])
     if not want or not stored_units or want == stored_units:
         return stored_units or "", 1.0
     try:

@@ -4,6 +4,7 @@ the model's declarations (the drillstring's QOI_UNITS and series meanings), noth
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from uqdrill import stats as S
 from uqdrill.physics.model import SERIES_UNITS
@@ -21,7 +22,8 @@ def _summary(path, study, units):
     rng = np.random.default_rng(1)
     grid = np.linspace(0.0, 1.0, 5)
     write_store(path, inputs={"mu_fs": rng.uniform(0.1, 0.3, N)},
-                qois={"rop": rng.uniform(1e-3, 2e-3, N), "energy_error": rng.uniform(0, 1, N)},
+                qois={"rop": rng.uniform(1e-3, 2e-3, N), "energy_error": rng.uniform(0, 1, N),
+                      "rop_se": rng.uniform(1e-5, 2e-5, N)},
                 series={"bit_rotation_speed": ("time", grid, rng.uniform(4, 6, (N, grid.size)))},
                 units=units, study=study)
     return summarize(S.load_columns(S.open_store(path)), store=path, n_resamples=99, bootstrap=False)
@@ -29,9 +31,11 @@ def _summary(path, study, units):
 
 def test_drillstring_glossary_from_the_declarations(tmp_path):
     s = _summary(tmp_path / "d.zarr", {"model": "uqdrill.physics.model.DrillstringModel"},
-                 {"rop": "m/s", "energy_error": "J", "bit_rotation_speed": "rad/s", "mu_fs": "1"})
+                 {"rop": "m/s", "energy_error": "J", "bit_rotation_speed": "rad/s", "mu_fs": "1", "rop_se": "m/s"})
     rows = {r["name"]: r for r in glossary(s)}
-    assert list(rows) == ["rop", "energy_error", "bit_rotation_speed"]
+    assert list(rows) == ["rop", "energy_error", "rop_se", "bit_rotation_speed"]
+    assert rows["rop_se"]["units"] == "m/h" and rows["rop_se"]["meaning"] == QOI_UNITS["rop_se"][1]  # as its rop
+    assert _shown(s, "rop_se")["mean"] == pytest.approx(s["quantities"]["rop_se"]["mean"] * 3600, rel=1e-12)
     assert rows["rop"]["units"] == "m/h" and rows["rop"]["stored"] == "m/s"
     assert rows["rop"]["meaning"] == QOI_UNITS["rop"][1]
     assert rows["energy_error"]["meaning"] == QOI_UNITS["energy_error"][1] and rows["energy_error"]["units"] == "J"
@@ -42,6 +46,12 @@ def test_drillstring_glossary_from_the_declarations(tmp_path):
     sec = sec[:sec.index("</section>")]
     assert "<code>rop</code>" in sec and "m/h" in sec and "rate of penetration" in sec and "rpm" in sec
     assert page.index('id="series"') < page.index('id="glossary"') < page.index('id="reading"')
+
+
+def _shown(s, name):
+    from uqdrill.report.html import _display_quantities
+
+    return _display_quantities(s)[0][name]
 
 
 def test_custom_model_glossary_has_its_units_and_no_invented_meaning(tmp_path):
