@@ -88,12 +88,19 @@ def figures(tmp_path_factory):
     a = rng.uniform(0, 1, 60)
     one = write_store(tmp_path_factory.mktemp("one") / "one.zarr", inputs={"a": a}, qois={"y": 2 * a},
                       status=np.where(a > 0.6, Status.FAILED, Status.OK))
+    # and a QMC store (8 scrambled Sobol' replicates of 64 points): the replicate standard-error panel
+    from scipy.stats import qmc
+
+    u = np.vstack([qmc.Sobol(2, scramble=True, seed=r).random(64) for r in range(8)])
+    sob = write_store(tmp_path_factory.mktemp("qmc") / "qmc.zarr", inputs={"x1": u[:, 0], "x2": u[:, 1]},
+                      qois={"y": np.exp(u[:, 0] + u[:, 1])}, rule="sobol", replicate=np.repeat(np.arange(8), 64))
     mp = pytest.MonkeyPatch()
     mp.setattr(F, "to_png", spy)
     try:
         build_report(store, out=tmp_path_factory.mktemp("rep"), n_resamples=99)
         n_main = len(kept)
         build_report(one, out=tmp_path_factory.mktemp("rep1"), n_resamples=99)
+        build_report(sob, out=tmp_path_factory.mktemp("rep2"), n_resamples=99)
     finally:
         mp.undo()
     return {"kept": kept, "main": kept[:n_main], "inputs": inputs, "status": status}
@@ -104,7 +111,7 @@ def _failed_overlays(fig):
 
 
 def test_no_label_overlaps_and_every_title_inside_its_figure(figures):
-    assert len(figures["kept"]) >= 12  # convergence, distribution and scatter of each of the 3 + 1 quantities
+    assert len(figures["kept"]) >= 15  # convergence, distribution and scatter of each of the 3 + 1 + 1 quantities
     bad = {fig._suptitle.get_text() if fig._suptitle else fig.axes[0].get_title(): p
            for fig, p, _ in figures["kept"] if p}
     assert not bad, json.dumps(bad, indent=1)
@@ -113,7 +120,7 @@ def test_no_label_overlaps_and_every_title_inside_its_figure(figures):
 def test_log_axes_label_the_decades_not_every_minor_tick(figures):
     logs = [ax for fig, _, _ in figures["kept"] for a in fig.axes
             for ax, scale in ((a.xaxis, a.get_xscale()), (a.yaxis, a.get_yscale())) if scale == "log"]
-    assert sum(1 for ax in logs if ax.axis_name == "y") >= 4, "no standard-error panel on log axes"
+    assert sum(1 for ax in logs if ax.axis_name == "y") >= 5, "no standard-error panel on log axes"
     for ax in logs:
         assert not any(t.get_text() for t in _drawn(ax, "minor"))
         assert sum(1 for t in _drawn(ax) if t.get_text()) >= 2  # still readable: two labels at least
