@@ -100,7 +100,8 @@ def test_simulate_and_plot_commands(tmp_path):
     assert r.returncode == 0, r.stderr
     import matplotlib.image as mpimg
 
-    for name in ("fig3_bit.png", "fig4_shocks.png", "fig5_midspan.png", "fig6_shapes.png", "energy.png"):
+    for name in ("fig3_bit.png", "fig4_shocks.png", "fig5_midspan.png", "fig6_shapes.png", "bit_rotation_torque.png",
+                 "energy.png"):
         img = mpimg.imread(tmp_path / "figs" / name)
         assert img.shape[0] > 100 and img.shape[1] > 100
     nc = tmp_path / "run.nc"
