@@ -83,7 +83,8 @@ def test_optimum_of_a_design_store(stores):
     res = uqdrill.open_results(stores["design"])
     df = res.optimum()
     r = res.summary["optimisation"]["result"]
-    assert list(df.index[:2]) == ["x1", "x2"] and list(df["kind"]) == ["design variable"] * 2 + ["objective", "constraint"]
+    assert list(df.index[:2]) == ["x1", "x2"]
+    assert list(df["kind"]) == ["design variable"] * 2 + ["objective", "constraint"]
     for k in ("x1", "x2"):
         assert df.loc[k, "value"] == pytest.approx(r["optimum"][k])
         assert df.loc[k, "ci_low"] <= df.loc[k, "value"] <= df.loc[k, "ci_high"]

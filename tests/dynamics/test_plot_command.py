@@ -29,7 +29,8 @@ def _simulation(path):
              ("work_wall", -2.0))}
     mech = 1e4 + sum(work.values())
     ds = xr.Dataset(
-        {"bit_displacement": (T, 1e-3 * t, {"units": "m"}), "bit_velocity": (T, np.full(t.size, 1e-3), {"units": "m/s"}),
+        {"bit_displacement": (T, 1e-3 * t, {"units": "m"}),
+         "bit_velocity": (T, np.full(t.size, 1e-3), {"units": "m/s"}),
          "bit_rotation_speed": (T, speed, {"units": "rad/s"}), "torque_on_bit": (T, torque, {"units": "N m"}),
          "shocks": (T, rng.poisson(0.2, t.size)), "shocks_per_node": (X, rng.poisson(3, x.size)),
          "mid_w": (T, 1e-3 * np.sin(t)), "mid_v": (T, 1e-3 * np.cos(t)), "mid_w_velocity": (T, np.cos(t)),

@@ -73,7 +73,8 @@ def figures(tmp_path_factory):
     store = write_store(tmp_path_factory.mktemp("figs") / "figs.zarr", inputs=inputs,
                         qois={"rop": rop, "n_shocks": rng.poisson(4.0, N).astype(float),
                               "mean_torque_on_bit": 2e3 + 300 * rng.standard_normal(N)},
-                        status=status, units={"v0": "m/s", "gamma_br": "N", "mu_fs": "1", "k_fs1": "N/m", "bit_velocity_eps": "m/s",
+                        status=status, units={"v0": "m/s", "gamma_br": "N", "mu_fs": "1", "k_fs1": "N/m",
+                                              "bit_velocity_eps": "m/s",
                                               "rop": "m/s", "n_shocks": "1", "mean_torque_on_bit": "N m"},
                         study={"model": "uqdrill.physics.model.DrillstringModel"})
     kept = []

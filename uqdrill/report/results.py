@@ -25,7 +25,8 @@ __all__ = ["Results", "open_results"]
 
 #: the answer table's classes (uqdrill.report.html.answer_html), scoped to the results' own block
 _NOTEBOOK_CSS = (".uqdrill-results{overflow-x:auto}.uqdrill-results table{font-size:0.95em}"
-                 ".uqdrill-results td,.uqdrill-results th{text-align:right;padding:1px 4px}.uqdrill-results td{white-space:nowrap}"
+                 ".uqdrill-results td,.uqdrill-results th{text-align:right;padding:1px 4px}"
+                 ".uqdrill-results td{white-space:nowrap}"
                  ".uqdrill-results td.mean{font-weight:bold}.uqdrill-results .warn{color:#a40000}"
                  ".uqdrill-results .meta{color:#666;font-size:0.9em}.uqdrill-results td.l,.uqdrill-results th.l"
                  "{text-align:left;white-space:nowrap}.uqdrill-results .verdict{font-family:monospace}")
