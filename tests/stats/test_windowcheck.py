@@ -41,15 +41,15 @@ def transient_mean(t, a, b):
 def check():
     t, x = paths()
     q = W.WindowQuantity("x", "mean", ("x",))
-    return t, W.analyse({"x": x}, DT, [q], [STUDY], target=0.01)
+    return t, W.analyse({"x": x}, DT, [q], [STUDY], target=0.01, noise="within")
 
 
 def test_spin_up_where_the_transient_falls_below_the_noise(check):
     t, res = check
     r = res.row("x")
-    t_star = TAU_R * math.log(abs(A) / SIGMA)  # 2.08 s
+    t_star = TAU_R * math.log(abs(A) / (SIGMA / math.sqrt(K)))  # 3.1 s: MSER of the twin mean
     assert t_star - 2 * TAU_R <= r["spin_up"] <= t_star + 4 * TAU_R
-    assert r["mser_settled_share"] == 1.0
+    assert r["mser_settled"] and r["spin_up"] == max(r["spin_up_by_point"])
     # what the cut leaves of the transient is below the trajectory noise of the long mean
     left = transient_mean(t, r["spin_up"], T_RUN)
     assert abs(left) < r["long_rel_se"] * min(MUS)
@@ -83,6 +83,9 @@ def test_required_window_against_the_closed_form(check):
     assert r["required_window"] > 3 * exact / TAU_INT
     rec = res.recommended
     assert rec["start"] == r["spin_up"] and rec["length"] == r["required_window"]
+    # from the spread of 8 twins (the default with 3 or more): the variance of 8 values is uncertain
+    # by +-53 %, so within a factor 2 (and not the autocorrelation-blind 3.8 s)
+    assert exact / 2 < r["required_window_twins"] < 2 * exact
 
 
 def test_bias_of_the_study_window_against_the_closed_form(check):
@@ -107,6 +110,20 @@ def test_settled_window_passes_and_one_twin_uses_the_trajectory_se():
     assert early["fails"] and 0 < late["rel_se"] < 0.01
     exact = (transient_mean(t, *STUDY) - transient_mean(t, res.row("x")["long_window"][0], T_RUN)) / 10.0
     assert abs(early["rel_bias"] - exact) < 4 * early["rel_se"]
+
+
+def test_twins_that_have_not_separated_are_not_taken_as_independent():
+    t, x = paths(seed=7, mus=(10.0,), k=1)
+    same = np.repeat(x, 4, axis=1) * (1 + 1e-12 * np.arange(4))[None, :, None]  # 4 copies of one path
+    res = W.analyse({"x": same}, DT, [W.WindowQuantity("x", "mean", ("x",))], [STUDY], target=0.01)
+    r = res.row("x")
+    assert r["twins_separated"] == [False] and r["noise"] == "within"
+    # the spread of the copies (~1e-12) would say "no noise"; the within-trajectory estimates stand
+    assert r["required_window"] == r["required_window_within"] > 10.0
+    w = r["windows"][0]
+    assert w["se_from"] == "within" and w["rel_se"] > 1e-3
+    _, ok = paths(seed=8, mus=(10.0,), k=4)
+    assert W.analyse({"x": ok}, DT, [W.WindowQuantity("x", "mean", ("x",))], [STUDY]).row("x")["twins_separated"] == [True]
 
 
 def test_ratio_and_cov_quantities():

@@ -13,7 +13,7 @@ import importlib.util
 import sys
 
 # Order of the commands in --help.
-_COMMAND_MODULES = ("modes", "simulate", "plot", "run", "status", "report", "surrogate")
+_COMMAND_MODULES = ("modes", "simulate", "plot", "run", "status", "report", "surrogate", "window")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -131,6 +131,9 @@ def run(args) -> int:
 
     for line in intrinsic_lines(s.get("intrinsic")):
         print(line)
+    w = s.get("window") or {}
+    for line in [*w.get("warnings", []), *([w["line"]] if w else [])]:
+        print(f"warning: {line}" if line in w.get("warnings", []) else line)
     for line in sensitivity_verdicts(s.get("sensitivity") or {}):
         print(line)
     print(f"report: {res['html']}")

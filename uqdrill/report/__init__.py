@@ -168,6 +168,9 @@ def summarize(
                              "which understates it when the inputs matter; the interval over the input samples is "
                              "intrinsic.quantities.<name>.mean_by_sample in summary.json]")
     made_by = reader.provenance(ds)
+    from .window import window_summary
+
+    window = window_summary(full, store)
     return {
         "store": str(store),
         "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -197,6 +200,7 @@ def summarize(
         "display_units": display,
         "threshold_notes": threshold_notes,
         **({"intrinsic": intrinsic} if intrinsic is not None else {}),
+        **({"window": window} if window is not None else {}),
     }
 
 

@@ -485,7 +485,9 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Mapping[str, b
     s = summary
     title = f"uqdrill report — {(s.get('study') or {}).get('name', '') or s.get('store', '')}"
     sec: dict[str, str] = {}
-    sec["answer"] = answer_html(s)
+    from .window import window_html
+
+    sec["answer"] = answer_html(s) + window_html(s.get("window"))  # the window warning (issue 18)
     vlines = [d["verdict"] for k, d in s.get("quantities", {}).items() if k not in DIAGNOSTICS]
     sec["verdicts"] = "".join(
         f"<p class='verdict{' warn' if 'warning' in v or 'needed' in v or 'no valid' in v else ''}'>{_e(v)}</p>"

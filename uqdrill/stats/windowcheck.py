@@ -15,22 +15,28 @@ smooth function of time averages of them (:class:`WindowQuantity`):
 
 Per quantity (docs/time-averages.md, "The window check", gives the rules and their defaults):
 
-* **spin-up**: MSER-5 (:func:`uqdrill.stats.timeaverage.mser`) of each trajectory's linearised series
-  (for a mean, the series itself); the spin-up of a point is the median over its twins, that of the
-  quantity the largest over the points;
-* **long window** [spin-up, end of the run]: the time average per trajectory with its within-trajectory
-  standard error (Sokal tau_int and 25 batch means of the linearised series, :func:`time_average`);
-* **required window**: :func:`required_window` of each trajectory for a target relative half-width
-  ``target`` at ``level`` (se* = target |value| / z); median over the twins, largest over the points;
+* **spin-up**: MSER (:func:`uqdrill.stats.timeaverage.mser`, batches of 50 ms) of the twin mean of the
+  trajectories' linearised series (for a mean, the series itself), per point: the transient is shared by
+  the twins, their noise is not; the spin-up of the quantity is the largest over the points;
+* **long window** [S, end of the run], S the largest spin-up of the quantities (the state settles
+  once): the time average per trajectory with its within-trajectory standard error (Sokal tau_int and
+  25 batch means of the linearised series, :func:`time_average`), and the spread over the twins;
+* **required window**: :func:`required_window` for a target relative half-width ``target`` at
+  ``level`` (se* = target |value| / z), from sigma^2_inf = n_long var(twins' long values) per point
+  (``noise="twins"``) or from each trajectory's var tau_int (``"within"``, median over the twins);
+  the largest over the points;
+* **twins separated**: at a point whose twins' linearised series still correlate (mean correlation
+  with twin 0 >= 0.5 over the long window) the twins are not independent: there the needed window and
+  the bias use the within-trajectory estimates;
 * **bias of a study window** [a, b] against the long window: the exact difference of the quantity on
   the two windows, per twin; per point its mean over the twins with a t(K - 1) interval from their
-  spread (K = 1: the one-trajectory se of :func:`window_bias` on the linearised series); over the
-  points, the mean of the points' relative biases with se sqrt(sum se_p^2) / P;
+  spread (one twin, or twins not separated: the one-trajectory se of :func:`window_bias` on the
+  linearised series); over the points, the mean of the points' relative biases with se
+  sqrt(sum se_p^2) / P;
 * **verdict**: a window *fails* for a quantity when its relative bias exceeds the tolerance and its
   interval excludes 0.
 
-The recommended window starts at the largest spin-up of the quantities and lasts the largest required
-window.
+The recommended window starts at S and lasts the largest required window.
 """
 
 from __future__ import annotations
@@ -52,6 +58,15 @@ KINDS = ("mean", "ratio", "cov")
 #: trajectory noise the required window aims at): 3 %, 1 % for the quantities of TIGHT_TOLERANCE
 DEFAULT_TOLERANCE = 0.03
 TIGHT_TOLERANCE = {"rop": 0.01, "mean_weight_on_bit": 0.01}
+#: [s] MSER's batch (MSER-b with b = round(MSER_BATCH_SECONDS / dt) samples, at least MSER_MIN_BATCH)
+MSER_BATCH_SECONDS = 0.05
+MSER_MIN_BATCH = 5
+#: the noise the needed window is computed from: "twins" (their spread; default with 3 or more twins)
+#: or "within" (the within-trajectory sigma^2_inf = var tau_int of each trajectory)
+NOISE_SOURCES = ("twins", "within")
+MIN_TWINS_FOR_SPREAD = 3
+#: twins count as separated (independent) when their linearised series correlate less than this
+SEPARATION_CORRELATION = 0.5
 
 
 def tolerance_of(name: str, tolerance: float | Mapping[str, float] | None = None) -> float:
@@ -86,11 +101,11 @@ def window_value(q: WindowQuantity, series: Mapping[str, np.ndarray], sl: slice)
     x = np.asarray(series[q.series[0]])[..., sl]
     if q.kind == "mean":
         return x.mean(axis=-1)
-    if q.kind == "ratio":
-        return x.mean(axis=-1) / np.asarray(series[q.series[1]])[..., sl].mean(axis=-1)
-    m = x.mean(axis=-1)
-    s = np.sqrt(np.maximum((x * x).mean(axis=-1) - m * m, 0.0))
-    return s / m
+    with np.errstate(divide="ignore", invalid="ignore"):  # NaN: a window without episodes (mean_impact_speed)
+        if q.kind == "ratio":
+            return x.mean(axis=-1) / np.asarray(series[q.series[1]])[..., sl].mean(axis=-1)
+        m = x.mean(axis=-1)
+        return np.sqrt(np.maximum((x * x).mean(axis=-1) - m * m, 0.0)) / m
 
 
 def influence(q: WindowQuantity, series: Mapping[str, np.ndarray], sl: slice) -> np.ndarray:
@@ -123,6 +138,8 @@ class WindowCheck:
     settings: dict[str, Any]
     points: list[dict[str, Any]] = field(default_factory=list)
     running: dict[str, Any] = field(default_factory=dict)
+    #: the (P, K, n) series analysed (kept by ``uqdrill.study.window.check_window(keep_series=True)``; not written)
+    series: dict[str, np.ndarray] | None = None
 
     def row(self, name: str) -> dict[str, Any]:
         for r in self.rows:
@@ -140,49 +157,66 @@ class WindowCheck:
                 "quantities": self.rows}
 
 
-def _spin_up(q, series, P, K, n, dt, t0) -> tuple[float, np.ndarray, float]:
-    """(spin-up of the quantity, (P, K) MSER cut times, share of cuts not at the search cap)."""
-    cuts = np.zeros((P, K))
-    settled = 0
+def _spin_up(q, series, P, K, n, dt, t0, batch_seconds) -> tuple[float, list[float], bool]:
+    """(spin-up of the quantity, MSER cut of each point, every cut before the search cap)."""
+    b = max(MSER_MIN_BATCH, int(round(batch_seconds / dt)))
+    cuts, settled = [], True
     for p in range(P):
-        for k in range(K):
-            m = mser(influence(q, _one(series, p, k), slice(0, n)), dt, t0=t0)
-            cuts[p, k] = m.time
-            settled += int(m.settled)
-    return float(np.max(np.median(cuts, axis=1))), cuts, settled / (P * K)
+        z = np.mean([influence(q, _one(series, p, k), slice(0, n)) for k in range(K)], axis=0)
+        m = mser(z, dt, t0=t0, batch=b)
+        cuts.append(m.time)
+        settled &= m.settled
+    return float(max(cuts)), cuts, bool(settled)
 
 
-def _bias(q, series, P, K, n, dt, t0, short: slice, long: slice, level: float) -> dict[str, Any]:
+def _separated(q, series, P, K, long: slice) -> np.ndarray:
+    """Per point: have the twins separated? The mean correlation of twin k's linearised series with twin
+    0's over the long window (k >= 1) is below SEPARATION_CORRELATION (False without twins)."""
+    out = np.zeros(P, dtype=bool)
+    if K < 2:
+        return out
+    for p in range(P):
+        z0 = influence(q, _one(series, p, 0), long)
+        c = []
+        for k in range(1, K):
+            zk = influence(q, _one(series, p, k), long)
+            sd = float(np.std(z0) * np.std(zk))
+            c.append(float(np.mean((z0 - z0.mean()) * (zk - zk.mean()))) / sd if sd > 0 else 1.0)
+        out[p] = float(np.mean(c)) < SEPARATION_CORRELATION
+    return out
+
+
+def _bias(q, series, P, K, n, dt, t0, short: slice, long: slice, level: float, separated: np.ndarray) -> dict[str, Any]:
     """Relative bias of the ``short`` window against the ``long`` one (module docstring)."""
     vs = window_value(q, series, short)  # (P, K)
     vl = window_value(q, series, long)
     diff = vs - vl
     scale = np.abs(vl.mean(axis=1))
     rel = diff.mean(axis=1) / scale
-    if K >= 2:
-        se = diff.std(axis=1, ddof=1) / math.sqrt(K) / scale
-        dof = K - 1
-    else:
-        se = np.empty(P)
-        for p in range(P):
-            one = _one(series, p, 0)
-            z = influence(q, one, slice(0, n))  # linearised at the whole run: its short-minus-long mean
-            wb = window_bias(z, dt, (t0 + short.start * dt, t0 + short.stop * dt),
-                             (t0 + long.start * dt, t0 + long.stop * dt), t0=t0)
-            se[p] = wb["se"] / scale[p]
-        dof = None
+    se = np.empty(P)
+    for p in range(P):
+        if separated[p]:  # the twins' spread
+            se[p] = diff[p].std(ddof=1) / math.sqrt(K) / scale[p]
+            continue
+        z = influence(q, _one(series, p, 0), slice(0, n))  # linearised at the whole run: short-minus-long mean
+        wb = window_bias(z, dt, (t0 + short.start * dt, t0 + short.stop * dt),
+                         (t0 + long.start * dt, t0 + long.stop * dt), t0=t0)
+        se[p] = wb["se"] / scale[p]
     rel_all = float(rel.mean())
     se_all = float(np.sqrt(np.sum(se**2)) / P)
-    qz = float(_st.t.ppf(0.5 + level / 2, dof * P)) if dof else float(_st.norm.ppf(0.5 + level / 2))
+    dof = (K - 1) * P if separated.all() else None
+    qz = float(_st.t.ppf(0.5 + level / 2, dof)) if dof else float(_st.norm.ppf(0.5 + level / 2))
     noise = (vs.std(axis=1, ddof=1) / np.abs(vs.mean(axis=1))).mean() if K >= 2 else float("nan")
     return {"rel_bias": rel_all, "rel_se": se_all, "rel_low": rel_all - qz * se_all, "rel_high": rel_all + qz * se_all,
             "rel_bias_by_point": rel.tolist(), "rel_se_by_point": se.tolist(), "short_mean": float(vs.mean()),
-            "long_mean": float(vl.mean()), "short_noise_rel": float(noise)}
+            "long_mean": float(vl.mean()), "short_noise_rel": float(noise),
+            "se_from": "twins" if separated.all() else "within" if not separated.any() else "twins / within"}
 
 
 def analyse(series: Mapping[str, np.ndarray], dt: float, quantities: Sequence[WindowQuantity],
             windows: Sequence[Sequence[float]], *, t0: float = 0.0, target: float | Mapping[str, float] | None = None,
             tolerance: float | Mapping[str, float] | None = None, level: float = 0.95, n_running: int = 120,
+            noise: str | None = None, mser_batch_seconds: float = MSER_BATCH_SECONDS,
             settings: Mapping[str, Any] | None = None, points: Sequence[Mapping[str, Any]] | None = None) -> WindowCheck:
     """Check the study windows ``windows`` (the first is the study's own) against the long run.
 
@@ -201,14 +235,21 @@ def analyse(series: Mapping[str, np.ndarray], dt: float, quantities: Sequence[Wi
     for a, b in windows:
         if not (t0 <= a < b <= t_run + 1e-9):
             raise ValueError(f"study window [{a:g}, {b:g}] s is not inside the run [{t0:g}, {t_run:g}] s")
-    rows, running = [], {}
+    if noise is None:
+        noise = "twins" if K >= MIN_TWINS_FOR_SPREAD else "within"
+    if noise not in NOISE_SOURCES or (noise == "twins" and K < 2):
+        raise ValueError(f"noise = {noise!r}: one of {', '.join(NOISE_SOURCES)} ('twins' needs 2 or more twins)")
     for q in quantities:
         missing = [s for s in q.series if s not in arrs]
         if missing:
             raise ValueError(f"quantity {q.name!r} needs the series {missing}")
-        spin, cuts, share = _spin_up(q, arrs, P, K, n, dt, t0)
-        long = window_slice(n, dt, (spin, t_run + dt), t0)
-        t_long = t0 + long.start * dt
+    spins = {q.name: _spin_up(q, arrs, P, K, n, dt, t0, mser_batch_seconds) for q in quantities}
+    start = max(v[0] for v in spins.values())  # one long window for all: the state settles once
+    long = window_slice(n, dt, (start, t_run + dt), t0)
+    t_long = t0 + long.start * dt
+    rows, running = [], {}
+    for q in quantities:
+        spin, cuts, settled = spins[q.name]
         vals = window_value(q, arrs, long)
         tol = tolerance_of(q.name, tolerance)
         tgt = tolerance_of(q.name, target) if target is not None else tol
@@ -231,28 +272,38 @@ def analyse(series: Mapping[str, np.ndarray], dt: float, quantities: Sequence[Wi
             curves.append({"time": (t_long + idx * dt).tolist(), "mean": (mean_curve / K).tolist(),
                            "se": (se_curve / math.sqrt(K)).tolist()})
         running[q.name] = {"start": t_long, "points": curves}
-        required = float(np.max(np.median(req, axis=1)))
+        n_long = long.stop - long.start
+        within = float(np.max(np.median(req, axis=1)))
+        sep = _separated(q, arrs, P, K, long)
+        if sep.all():  # sigma^2_inf from the twins' spread: var(long value) x n_long, per point
+            s2 = vals.var(axis=1, ddof=1) * n_long
+            twins_req = float(np.max([required_window(sigma2_inf=v, mean=m, dt=dt, target_se=tgt * abs(m) / zq)["seconds"]
+                                      for v, m in zip(s2, vals.mean(axis=1))]))
+        else:
+            twins_req = float("nan")
         wins = []
         for a, b in windows:
             short = window_slice(n, dt, (a, b), t0)
-            bias = _bias(q, arrs, P, K, n, dt, t0, short, long, level)
+            bias = _bias(q, arrs, P, K, n, dt, t0, short, long, level, sep)
             excl = bias["rel_low"] > 0 or bias["rel_high"] < 0
             wins.append({"window": [float(a), float(b)], **bias, "tolerance": tol,
                          "fails": bool(abs(bias["rel_bias"]) > tol and excl)})
         twin_sd = float(np.mean(vals.std(axis=1, ddof=1) / np.abs(vals.mean(axis=1)))) if K >= 2 else float("nan")
         rows.append({
             "quantity": q.name, "kind": q.kind, "units": q.units, "series": list(q.series),
-            "spin_up": spin, "spin_up_by_point": np.median(cuts, axis=1).tolist(), "mser_cuts": cuts.tolist(),
-            "mser_settled_share": share, "long_window": [t_long, t_run], "long_mean": float(vals.mean()),
+            "spin_up": spin, "spin_up_by_point": cuts, "mser_settled": settled,
+            "long_window": [t_long, t_run], "long_mean": float(vals.mean()),
             "long_mean_by_point": vals.mean(axis=1).tolist(), "long_rel_se": float(np.mean(rel_se)),
             "long_se_batch": float(np.mean(ses)), "long_twin_rel_sd": twin_sd, "tau_int": float(np.mean(taus)),
-            "target": tgt, "required_window": required, "windows": wins,
+            "twins_separated": sep.tolist(),
+            "target": tgt, "noise": noise if sep.all() else "within",
+            "required_window": twins_req if noise == "twins" and sep.all() else within,
+            "required_window_within": within, "required_window_twins": twins_req, "windows": wins,
         })
-    start = max(r["spin_up"] for r in rows)
     length = max(r["required_window"] for r in rows)
     rec = {"start": start, "length": length, "end": start + length, "within_run": bool(start + length <= t_run),
            "by_quantity": {r["quantity"]: {"spin_up": r["spin_up"], "required_window": r["required_window"]}
                            for r in rows}}
     st = {"dt": float(dt), "t0": float(t0), "t_run": float(t_run), "points": int(P), "twins": int(K),
-          "level": float(level), "windows": [[float(a), float(b)] for a, b in windows], **dict(settings or {})}
+          "level": float(level), "noise": noise, "mser_batch_seconds": float(mser_batch_seconds), "windows": [[float(a), float(b)] for a, b in windows], **dict(settings or {})}
     return WindowCheck(rows, rec, st, [dict(p) for p in (points or [])], running)
