@@ -14,6 +14,7 @@ docs/figures/window_acceptance.png and benchmarks/reference/window_acceptance.js
 40 s at 100 elements (20 s each on one core): 3-6 minutes on 2 cores.
 
     MPLBACKEND=Agg python benchmarks/window_acceptance.py [--workers 2]
+    python benchmarks/window_acceptance.py --from-json    # the docs section again from the stored output
 """
 
 from __future__ import annotations
@@ -26,15 +27,11 @@ ROOT = Path(__file__).resolve().parents[1]
 T_END, TWINS, SAMPLES, N_ELEMENTS = 40.0, 8, 1, 100
 QUANTITIES = ["rop", "mean_weight_on_bit", "axial_efficiency", "shock_rate", "mean_impact_speed", "bit_speed_cov"]
 EXTRA = [(1.5, 3.0)]
+OUT = ROOT / "benchmarks" / "reference" / "window_acceptance.json"
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--workers", type=int, default=2)
-    a = ap.parse_args(argv)
-    import numpy as np
-
-    from uqdrill.provenance import update_markdown_section
+def run(workers: int) -> dict:
+    """Run the pilot and judge the recommended window; the output document (also written as JSON)."""
     from uqdrill.report.summary import clean_json
     from uqdrill.stats.windowcheck import analyse
     from uqdrill.study import load_study
@@ -43,7 +40,7 @@ def main(argv=None) -> dict:
 
     study = load_study(str(ROOT / "studies" / "quick.py"))
     res = check_window(study, t_end=T_END, twins=TWINS, samples=SAMPLES, qois=QUANTITIES, n_elements=N_ELEMENTS,
-                       windows=EXTRA, workers=a.workers, keep_series=True)
+                       windows=EXTRA, workers=workers, keep_series=True)
     print(format_table(res))
     rec = res.recommended
     win = (rec["start"], min(rec["end"], T_END))
@@ -56,13 +53,24 @@ def main(argv=None) -> dict:
         rows.append({"quantity": q, "tolerance": tol, "long_window": r["long_window"], "by_point": by,
                      "accepted": bool(all(abs(rel) <= tol for rel, _ in by)),
                      "long_mean_by_point": r["long_mean_by_point"], "window_mean": w["short_mean"]})
-    s = res.settings
-    out = {"settings": clean_json(s), "points": res.points, "recommended": rec, "judged_window": list(win),
+    out = {"settings": clean_json(res.settings), "points": res.points, "recommended": rec, "judged_window": list(win),
            "acceptance": rows, "check": clean_json(res.to_dict())}
-    (ROOT / "benchmarks" / "reference" / "window_acceptance.json").write_text(json.dumps(clean_json(out), indent=1))
+    OUT.write_text(json.dumps(clean_json(out), indent=1))
     figure(res, ROOT / "docs" / "figures" / "window_acceptance.png")
-    labels = [p["label"] for p in res.points]
-    vals = "; ".join(f"{p['label']}: " + ", ".join(f"{k} = {v:.4g}" for k, v in p["values"].items()) for p in res.points)
+    return out
+
+
+def write_docs(out: dict) -> None:
+    """The section "Measured: acceptance on the drillstring" of docs/time-averages.md from the output."""
+    from uqdrill.provenance import update_markdown_section
+    from uqdrill.stats.windowcheck import WindowCheck
+    from uqdrill.study.window import format_table
+
+    c = out["check"]
+    res = WindowCheck(c["quantities"], c["recommended"], c["settings"], c["points"])
+    s, rec, rows = out["settings"], out["recommended"], out["acceptance"]
+    labels = [p["label"] for p in out["points"]]
+    vals = "; ".join(f"{p['label']}: " + ", ".join(f"{k} = {v:.4g}" for k, v in p["values"].items()) for p in out["points"])
     lines = [
         f"Run of `benchmarks/window_acceptance.py` on {s['date'][:10]} ({s['machine']}; shared with other jobs): "
         f"studies/quick.py's distribution at {s['n_elements']} elements, points {vals}; {s['twins']} twins each, "
@@ -71,9 +79,9 @@ def main(argv=None) -> dict:
         "",
         f"Recommended window: [{rec['start']:.2f}, {rec['end']:.2f}] s (spin-up {rec['start']:.2f} s, the largest "
         f"of the quantities'; needed length {rec['length']:.3g} s, the largest)"
-        + ("" if rec["within_run"] else f", cut to {T_END:g} s") + ". Its averages against the long window of each "
-        f"quantity (from its own spin-up to {T_END:g} s), relative difference of the twin means ± its standard error "
-        "from the twins:",
+        + ("" if rec["within_run"] else f", cut to {T_END:g} s") + ". Its averages against the long window "
+        f"[{rec['start']:.2f}, {T_END:g}] s (the 40 s run after its spin-up), relative difference of the twin "
+        "means ± its standard error from the twins, at each point:",
         "",
         "| quantity | tolerance | long window [s] | " + " | ".join(labels) + " | accepted |",
         "|---|---|---|" + "---|" * len(labels) + "---|",
@@ -82,7 +90,11 @@ def main(argv=None) -> dict:
         lines.append(f"| {r['quantity']} | {100 * r['tolerance']:g} % | [{r['long_window'][0]:.2f}, {r['long_window'][1]:g}] | "
                      + " | ".join(f"{100 * rel:+.3f} % ± {100 * se:.3f}" for rel, se in r["by_point"])
                      + f" | {'yes' if r['accepted'] else '**no**'} |")
-    lines += ["", "The same pilot, the check of item 1 (spin-up, long-window mean, within-trajectory se and twin sd "
+    lines += ["", "The recommended window overlaps the long one (it is its first "
+              f"{(rec['end'] - rec['start']) / (T_END - rec['start']):.0%}), so the differences are smaller than "
+              "those of two independent windows; the check is that the recommended window carries no bias left by "
+              "the spin-up and no trajectory noise beyond the tolerance.", "",
+              "The same pilot, the check of item 1 (spin-up, long-window mean, within-trajectory se and twin sd "
               "relative to the mean, needed window, bias of the study windows):", "", "```", format_table(res), "```"]
     for r in res.rows:
         lines.append(f"* {r['quantity']}: bias of " + ", ".join(
@@ -90,7 +102,16 @@ def main(argv=None) -> dict:
             for w in r["windows"]) + f" against [{r['long_window'][0]:.2f}, {r['long_window'][1]:g}] s")
     lines += ["", "![window check at 100 elements](figures/window_acceptance.png)"]
     update_markdown_section(ROOT / "docs" / "time-averages.md", "Measured: acceptance on the drillstring", "\n".join(lines))
-    print(json.dumps(clean_json(rows), indent=1))
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--from-json", action="store_true", help=f"rewrite the docs section from {OUT.name} (no run)")
+    a = ap.parse_args(argv)
+    out = json.loads(OUT.read_text()) if a.from_json else run(a.workers)
+    write_docs(out)
+    print(json.dumps(out["acceptance"], indent=1))
     return out
 
 
