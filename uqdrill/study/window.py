@@ -300,7 +300,9 @@ def figure(res: WindowCheck, path: str | Path, dpi: int = 80) -> Path:
         ax.axvspan(a, b, color="0.85", zorder=0)
         ax.hlines([r["windows"][0]["short_mean"]], a, b, colors="k", lw=2)
         # the scale of the settled curves and the study's average (the first samples' band is wide)
-        vals = [v for c in run["points"] for v in c["mean"][len(c["mean"]) // 3:]] + [r["windows"][0]["short_mean"]]
+        t_min = run["start"] + 0.1 * (res.settings["t_run"] - run["start"])  # past the first tenth of the window
+        vals = [v for c in run["points"] for t, v in zip(c["time"], c["mean"]) if t >= t_min]
+        vals += [r["windows"][0]["short_mean"]]
         vals = [v for v in vals if v is not None and np.isfinite(v)]
         if vals:
             lo, hi = min(vals), max(vals)
