@@ -2,7 +2,8 @@
 window-independent counterparts of the extremes, recorded by every simulation.
 
 * each ``<name>_se`` is the batch-means formula (25 batches, sd ddof 1 / sqrt(B)) of the series
-  docs/time-averages.md names for it, and ``<name>_tau`` its tau_int in seconds;
+  docs/time-averages.md names for it (rop: the end difference of the bit lag; the weight on bit: with
+  its telescoping part in the bit velocity taken out), and ``<name>_tau`` its tau_int in seconds;
 * on AR(1) series of known autocorrelation fed to the helper the se matches the exact sd of the
   mean (and the iid se, which ignores the autocorrelation, fails the same check);
 * bit_speed_cov, stick_fraction and impact_speed_p90 against hand computations on the run's own
@@ -53,7 +54,8 @@ def _args(ds):
                 axial_bit_power=ds.weight_on_bit.values * ds.bit_velocity.values,
                 energy_injected=ds.energy_injected.values, energy_bit=ds.energy_bit.values,
                 energy_mechanical=ds.energy_mechanical.values,
-                episode_time=ds.episode_time.values[ep], episode_speed=ds.episode_speed.values[ep])
+                episode_time=ds.episode_time.values[ep], episode_speed=ds.episode_speed.values[ep],
+                bit_lag=ds.bit_lag.values)
 
 
 # ------------------------------------------------------------------ the run's own series
@@ -62,16 +64,28 @@ def test_se_and_tau_are_the_batch_means_formula_on_the_same_series(run):
     dt = float(ds.attrs["output_interval"])
     v = np.diff(_window(ds, "bit_displacement")) / dt  # the interval velocities: their mean is rop exactly
     assert v.mean() == pytest.approx(float(ds.rop), rel=1e-12)
-    assert float(ds.rop_se) == pytest.approx(_batch_se(v), rel=1e-12)
+    # rop telescopes (V0 - lag change / window): its se is the end difference sqrt(2) sd(lag) / window,
+    # and the weight on bit's is the batch se of wob - beta v with beta rop_se in quadrature (item 4)
+    tw, lag = _window(ds, "time"), _window(ds, "bit_lag")
+    detrended = lag - np.polyval(np.polyfit(tw, lag, 1), tw)  # the lag's drift is a bias of the window
+    end = math.sqrt(2.0) * detrended.std() / float(tw[-1] - tw[0])
+    assert float(ds.rop_se) == pytest.approx(end, rel=1e-9) and 0 < end < math.sqrt(2.0) * lag.std() / float(tw[-1] - tw[0])
+    w = _window(ds, "weight_on_bit")
+    beta = np.polyfit(v, w[:-1], 1)[0]
+    assert 0.5e7 < beta < 1e8  # near Gamma alpha exp(-alpha V0) = 3.5e7 N s/m: a faster bit meets more rock force
+    assert float(ds.mean_weight_on_bit_se) == pytest.approx(math.hypot(_batch_se(w[:-1] - beta * v), beta * end),
+                                                            rel=1e-9)
     assert float(ds.rop_tau) == pytest.approx(integrated_time(v)[0] * dt, rel=1e-12)
     for q, series in (("mean_weight_on_bit", "weight_on_bit"), ("mean_torque_on_bit", "torque_on_bit")):
         x = _window(ds, series)
         assert x.mean() == pytest.approx(float(ds[q]), rel=1e-12)
-        assert float(ds[f"{q}_se"]) == pytest.approx(_batch_se(x), rel=1e-12)
+        if q == "mean_torque_on_bit":
+            assert float(ds[f"{q}_se"]) == pytest.approx(_batch_se(x), rel=1e-12)
         assert float(ds[f"{q}_tau"]) == pytest.approx(integrated_time(x)[0] * dt, rel=1e-12)
         # the same as stats.timeaverage on that series (one implementation, re-exported)
         a = T.time_average(ds[series].values, dt, window=(TRANSIENT, T_END + dt))
-        assert a.se_batch == pytest.approx(float(ds[f"{q}_se"]), rel=1e-12)
+        if q == "mean_torque_on_bit":
+            assert a.se_batch == pytest.approx(float(ds[f"{q}_se"]), rel=1e-12)
         assert a.tau_int_seconds == pytest.approx(float(ds[f"{q}_tau"]), rel=1e-12)
     # the ratio quantities: batch means of the linearised series (delta method), built by hand,
     # with the injected power net of the stored energy (its share recorded on its own)

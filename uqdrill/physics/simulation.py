@@ -30,7 +30,7 @@ from .integrate.solver import IntegrationResult, SimulationError, SolverSettings
 from .params import Parameters
 from .rom.basis import Bands, ReducedBasis, cached_reduced_basis, structural_key
 from .rom.operators import ReducedOperators, build_operators
-from .window_stats import window_error
+from .window_stats import batch_se, window_error
 
 if TYPE_CHECKING:  # xarray is imported when a Dataset is built (it is the largest import)
     import xarray as xr
@@ -108,6 +108,14 @@ for _name, _src in TIME_AVERAGE_QOIS.items():
                                     "fewer than 20 output samples (docs/time-averages.md)")
     QOI_UNITS[f"{_name}_tau"] = ("s", f"integrated autocorrelation time of {_src} over the window (Sokal's window, "
                                       "c = 5; docs/time-averages.md)")
+QOI_UNITS["rop_se"] = ("m/s", "within-window standard error of rop: the end difference sqrt(2) sd(bit lag over the "
+                               "window, linear trend removed) / window (rop = V0 - lag change / window telescopes); NaN if the window holds "
+                               "fewer than 20 output samples (docs/time-averages.md)")
+QOI_UNITS["mean_weight_on_bit_se"] = ("N", "within-window standard error of mean_weight_on_bit: batch means (25 "
+                                           "batches) of the weight on bit minus its least-squares part beta v in the "
+                                           "bit velocity, combined in quadrature with beta rop_se (that part "
+                                           "telescopes); NaN if the window holds fewer than 20 output samples "
+                                           "(docs/time-averages.md)")
 QOI_UNITS["mean_impact_speed_se"] = ("m/s", "standard error of mean_impact_speed over the episodes of the window: "
                                             "sd(entry speeds, ddof 1) / sqrt(n_shocks), episodes taken as "
                                             "independent; 0 with fewer than 2 episodes")
@@ -483,7 +491,7 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
                       weight_on_bit: np.ndarray, torque_on_bit: np.ndarray, axial_bit_power: np.ndarray,
                       energy_injected: np.ndarray, energy_bit: np.ndarray, energy_mechanical: np.ndarray,
                       episode_time: np.ndarray, episode_speed: np.ndarray,
-                      stick_speed: float = BIT_REGULARISATION_SPEED) -> dict[str, float]:
+                      stick_speed: float = BIT_REGULARISATION_SPEED, bit_lag: np.ndarray | None = None) -> dict[str, float]:
     """The window-independent quantities and the standard errors of the time averages (issue 18).
 
     Series on the uniform output grid ``t`` (step dt), the window from sample ``i0`` to the
@@ -493,6 +501,15 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     `TIME_AVERAGE_QOIS` entry (`uqdrill.physics.window_stats.window_error` of the series named
     there). The interval series (one value per output interval of the window) have means equal
     to the quantity exactly: rop is (u(t_end) - u(t_0)) / span, the energies are differences.
+
+    With ``bit_lag`` (V0 t - u_bit on the grid; the simulation passes it) rop_se is the end difference
+    sqrt(2) sd(lag over the window, its linear trend removed) / span (rop = V0 - (lag(t_end) - lag(t_0))
+    / span telescopes; a drift of the lag is a change of the window's mean ROP, a bias, not noise; and
+    batch means would count each batch's lag change as noise: sqrt(B) too large for a bounded lag), and
+    mean_weight_on_bit_se = hypot(batch se of wob - beta v, beta rop_se), beta the least-squares slope
+    of the weight on bit on the interval velocity v (its telescoping part); benchmarks/
+    rop_se_end_difference.py calibrates both against twins (docs/time-averages.md). NaN stays NaN
+    (fewer than 20 samples).
 
     The ratios' influence series take the injected power net of the change of mechanical energy,
     p_in - dE_mech/dt: the energy the string stores and gives back (the torsional spring of
@@ -544,6 +561,14 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     for name, z in series.items():
         se, tau = (float("nan"), float("nan")) if z is None or z.size < 2 else window_error(z, dt)
         out[f"{name}_se"], out[f"{name}_tau"] = se, tau
+    if bit_lag is not None and math.isfinite(out["rop_se"]):  # rop telescopes: its noise is one end difference
+        lag = bit_lag[i0:] - np.polyval(np.polyfit(tw, bit_lag[i0:], 1), tw)  # a drift is the window's bias
+        end = math.sqrt(2.0) * float(np.std(lag)) / span
+        out["rop_se"] = end
+        w = weight_on_bit[i0:-1]
+        beta = float(np.polyfit(v, w, 1)[0]) if np.ptp(v) > 0 else 0.0
+        r = batch_se(w - beta * v)
+        out["mean_weight_on_bit_se"] = math.hypot(r, beta * end) if math.isfinite(r) else float("nan")
     if e_in > 0:  # the end effect of the stored energy in the two ratios (docstring)
         end = math.sqrt(2.0) * float(np.std(energy_mechanical[i0:])) / e_in
         for name, num in (("axial_efficiency", p_ax), ("efficiency", p_bit)):
@@ -552,9 +577,10 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
     return out
 
 
-def _window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col, ep_t, speeds, s: SimulationSettings) -> dict[str, float]:
+def _window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col, ep_t, speeds, s: SimulationSettings,
+                       lag=None) -> dict[str, float]:
     return window_quantities(t, i0, ub, txdb, wob, tob, p_axial, col["energy_injected"], -col["work_bit"],
-                             col["energy_mechanical"], ep_t, speeds, stick_speed=s.stick_speed)
+                             col["energy_mechanical"], ep_t, speeds, stick_speed=s.stick_speed, bit_lag=lag)
 
 
 @single_blas_thread
@@ -607,7 +633,7 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
     e_axial = float(np.trapezoid(-(fbr * udb)[win], tw))
     axial_efficiency = e_axial / e_in if e_in > 0 else float("nan")
     speeds = ep_speed[in_win]
-    qoi_window = _window_quantities(t, i0, ub, txdb, -fbr, -tbr, -(fbr * udb), col, ep_t[in_win], speeds, s)
+    qoi_window = _window_quantities(t, i0, ub, txdb, -fbr, -tbr, -(fbr * udb), col, ep_t[in_win], speeds, s, lag)
     qoi = {
         "rop": float(rop),
         "n_shocks": int(in_win.sum()),
