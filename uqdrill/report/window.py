@@ -25,7 +25,8 @@ import json
 from pathlib import Path
 from typing import Any, Mapping
 
-__all__ = ["match_record", "window_summary", "window_lines", "load_reference", "FREE_SETTINGS", "DRILLSTRING"]
+__all__ = ["match_record", "window_summary", "window_lines", "window_html", "load_reference", "default_check_path",
+           "FREE_SETTINGS", "DRILLSTRING"]
 
 DRILLSTRING = "uqdrill.model.DrillstringModel"
 #: simulation settings the packaged reference may differ in: the window (matched on its own), the mesh
@@ -44,6 +45,14 @@ def match_record(study: Mapping[str, Any]) -> dict[str, Any]:
     return {"model": study.get("model"), "preset": study.get("preset"), "base": dict(study.get("base") or {}),
             "simulation": sim, "random": [c.get("distribution") for c in study.get("random") or []],
             "model_uncertainty": study.get("model_uncertainty") or None, "design": study.get("design") or None}
+
+
+def default_check_path(store: str | Path) -> Path:
+    """``results/quick.zarr`` -> ``results/quick.window.json``: where ``uqdrill window`` writes a study's
+    check and where its report looks for it."""
+    p = Path(store)
+    stem = p.name[: -len(".zarr")] if p.name.endswith(".zarr") else p.name
+    return p.with_name(f"{stem}.window.json")
 
 
 def load_reference() -> dict[str, Any] | None:
@@ -113,8 +122,6 @@ def window_summary(ds, store: str | Path = "") -> dict[str, Any] | None:
     window = (float(sim["transient"]), float(sim["t_end"]))
     notes: list[str] = []
     if store:
-        from uqdrill.study.window import default_check_path
-
         path = default_check_path(store)
         if path.is_file():
             check = json.loads(path.read_text())

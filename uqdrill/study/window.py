@@ -36,6 +36,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from uqdrill.report.window import default_check_path  # noqa: F401  (where the report looks for the check)
 from uqdrill.stats.windowcheck import NOISE_SOURCES, WindowCheck, WindowQuantity, analyse
 
 __all__ = ["QUANTITIES", "check_window", "pilot_points", "trajectory_series", "write_check", "default_check_path",
@@ -247,13 +248,6 @@ def check_window(study, *, t_end: float = DEFAULT_T_END, twins: int = DEFAULT_TW
 
 
 # ------------------------------------------------------------------ output
-def default_check_path(store: str | Path) -> Path:
-    """``results/quick.zarr`` -> ``results/quick.window.json`` (where the report looks for the check)."""
-    p = Path(store)
-    stem = p.name[: -len(".zarr")] if p.name.endswith(".zarr") else p.name
-    return p.with_name(f"{stem}.window.json")
-
-
 def _pct(x: float) -> str:
     return "nan" if not np.isfinite(x) else f"{100 * x:+.2f} %"
 
