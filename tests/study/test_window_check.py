@@ -92,7 +92,24 @@ def test_bad_input_is_refused_before_any_work(tmp_path, capsys, monkeypatch, arg
     assert not (tmp_path / "x.json").exists()
 
 
-def test_report_carries_the_warning_of_its_own_check_and_refuses_a_stale_one(tiny, tmp_path):
+def test_pilot_points_median_samples_and_corners():
+    from uqdrill.study.window import pilot_points
+
+    quick = load_study(str(REPO / "studies" / "quick.py"))
+    pts = pilot_points(quick, samples=1, corners=True)
+    assert [p["label"] for p in pts] == ["median", "sample 1", "corner --", "corner -+", "corner +-", "corner ++"]
+    assert pts[0]["values"]["mu_fs"] == pytest.approx(5e-4) and 170 < pts[0]["values"]["alpha_br"] < 190
+    # mu_fs has a bounded support: its corners are its bounds; alpha_br's Gamma has an unbounded tail (and
+    # the lower bound 0): its 1 % / 99 % quantiles
+    assert [pts[i]["values"]["mu_fs"] for i in (2, 4, 5)] == pytest.approx([2.5e-4, 2.5e-4, 7.5e-4])
+    assert 130 < pts[2]["values"]["alpha_br"] < 150 < 220 < pts[4]["values"]["alpha_br"] < 230
+    assert pilot_points(quick, samples=1)[1] == pts[1]  # the samples come from their own stream
+    sens = load_study(str(REPO / "studies" / "sensitivity.py"))
+    with pytest.raises(ValueError, match="--corners: the study has 7 random inputs"):
+        pilot_points(sens, corners=True)
+
+
+def test_report_carries_the_warning_of_its_own_check_and_refuses_a_stale_one(tiny, tmp_path, capsys):
     from uqdrill.report import build_report
 
     f, store = tiny
@@ -101,6 +118,9 @@ def test_report_carries_the_warning_of_its_own_check_and_refuses_a_stale_one(tin
     check = json.loads(store.with_name("tiny.window.json").read_text())
     failing = [r["quantity"] for r in check["quantities"] if r["windows"][0]["fails"]]
     assert w["source"] == str(store.with_name("tiny.window.json")) and w["failures"] == failing
+    assert main(["report", str(store), "--out", str(tmp_path / "r0"), "--no-bootstrap"]) == 0
+    printed = capsys.readouterr().out
+    assert w["line"] in printed and all(f"warning: {x}" in printed for x in w["warnings"])
     html = res["html"].read_text()
     assert w["line"].split(";")[0] in html and "window check: " in html
     for q, line in zip(failing, w["warnings"]):

@@ -8,7 +8,8 @@
 A **pilot** of input points from the study's own distribution (:func:`pilot_points`): the median
 point (every uniform 0.5, through the study's inverse transform), ``samples`` points drawn from the
 stream ``SeedSequence(seed, spawn_key=(WINDOW_SPAWN_KEY,))`` and, with ``corners``, the corners of
-the support (a finite bound; the 1 % / 99 % quantile where a tail is unbounded; at most 3 inputs).
+the support (the bounds of an input with a bounded support; the 1 % / 99 % quantiles of one with an
+unbounded tail, e.g. a Gamma, whose lower bound 0 is no operating point; at most 3 inputs).
 Design variables sit at the centre of their bounds. Each point runs ``twins`` long trajectories
 [0, t_end] with the study's simulation settings (transient 0 and no snapshots), twin k of point p
 perturbed as a row of ``Study(replicates=R)``: mu_fs x (1 + 1e-9 u), u the first draw of its stream
@@ -106,7 +107,8 @@ def pilot_points(study, samples: int = DEFAULT_SAMPLES, corners: bool = False) -
                              f"{MAX_CORNER_INPUTS} (2^{MAX_CORNER_INPUTS} points); use --samples instead")
         sup = study.supports()
         for c in itertools.product((0, 1), repeat=d):
-            us.append(np.array([(float(b) if math.isfinite(sup[i][b]) else (0.01, 0.99)[b]) for i, b in enumerate(c)]))
+            bounded = [math.isfinite(sup[i][0]) and math.isfinite(sup[i][1]) for i in range(d)]
+            us.append(np.array([(float(b) if bounded[i] else (0.01, 0.99)[b]) for i, b in enumerate(c)]))
             labels.append("corner " + "".join("-+"[b] for b in c))
     vals = study.inv(np.array(us)) if d else np.zeros((len(us), 0))
     study.adapter.check_sample(names, vals, 0)
