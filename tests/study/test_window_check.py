@@ -163,3 +163,25 @@ def test_quick_study_is_warned_from_the_packaged_reference():
     other = study.replace(simulation={**study.simulation, "transient": 0.7})
     w = window_summary(xr.Dataset(attrs={"uqdrill_study": json.dumps(other.to_dict())}))
     assert w["source"] is None and "not among its windows" in " ".join(w["notes"])
+
+
+@pytest.mark.slow
+def test_the_quick_study_report_carries_the_warning_without_a_check(tmp_path):
+    """studies/quick.py as shipped (2 of its realisations, in this process): its report states the bias of
+    its window [0.5, 2] s from the packaged reference, on the first screen of the page."""
+    from uqdrill.report import build_report
+    from uqdrill.report.window import load_reference
+    from uqdrill.study import run
+
+    quick = load_study(str(REPO / "studies" / "quick.py")).replace(n_samples=2)
+    store = tmp_path / "quick.zarr"
+    run(quick, store=store, scheduler="synchronous", progress=False)
+    res = build_report(store, tmp_path / "rep", bootstrap=False)
+    w = res["summary"]["window"]
+    ref = load_reference()
+    rop = next(r for r in ref["quantities"] if r["quantity"] == "rop")["windows"][0]
+    assert w["source"] == "packaged reference" and "rop" in w["failures"] and rop["rel_bias"] < -0.1
+    html = res["html"].read_text()
+    answer = html[html.index('<section id="answer">'):html.index('<section id="verdicts">')]
+    assert f"window [0.5, 2] s is biased by {100 * rop['rel_bias']:+.2g} % for rop against [" in answer
+    assert "packaged reference check (benchmarks/window_reference.py" in answer
