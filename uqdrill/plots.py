@@ -44,10 +44,21 @@ def in_display_units(ds: xr.Dataset, name: str) -> tuple[np.ndarray, str, float]
     return np.asarray(ds[name].values, dtype=float) * factor, pretty_unit(unit), factor
 
 
+def in_unit(ds: xr.Dataset, name: str, unit: str, default: str = "m") -> np.ndarray:
+    """The stored series ``name`` in ``unit`` (pint, from the series' ``units`` attribute; ``default``
+    where it has none)."""
+    from uqdrill.units import conversion_factor
+
+    return np.asarray(ds[name].values, dtype=float) * conversion_factor(str(ds[name].attrs.get("units") or default),
+                                                                          unit)
+
+
 def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
     """Write fig3_bit.png, fig4_shocks.png, fig5_midspan.png, fig6_shapes.png (after the paper's
     figures 3-6), bit_rotation_torque.png (bit rotation speed in rpm and torque on bit in kN m, the
-    stick-slip signals) and energy.png (the energy balance) into `out`."""
+    stick-slip signals) and energy.png (the energy balance) into `out`. Units are converted by pint."""
+    from uqdrill.units import conversion_factor
+
     plt = _plt()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -55,10 +66,11 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
     files = []
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
-    ax[0].plot(t, ds.bit_displacement.values * 1e3, lw=0.8)
+    ax[0].plot(t, in_unit(ds, "bit_displacement", "mm"), lw=0.8)
     ax[0].set(xlabel="time (s)", ylabel="displacement (mm)", title="drill-bit displacement in x")
-    ax[1].plot(t, ds.bit_velocity.values * 1e3, lw=0.6)
-    ax[1].axhline(float(ds.rop) * 1e3, color="k", ls="--", lw=0.8, label=f"ROP {float(ds.rop)*1e3:.3g} mm/s")
+    ax[1].plot(t, in_unit(ds, "bit_velocity", "mm/s", "m/s"), lw=0.6)
+    rop = float(in_unit(ds, "rop", "mm/s", "m/s"))
+    ax[1].axhline(rop, color="k", ls="--", lw=0.8, label=f"ROP {rop:.3g} mm/s")
     ax[1].set(xlabel="time (s)", ylabel="velocity (mm/s)", title="drill-bit velocity in x")
     ax[1].legend(loc="upper right", fontsize=8)
     files.append(_save(fig, out / "fig3_bit.png"))
@@ -79,8 +91,8 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
     files.append(_save(fig, out / "fig4_shocks.png"))
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
-    ax[0].plot(t, ds.mid_w.values * 1e3, lw=0.6, label="w (z)")
-    ax[0].plot(t, ds.mid_v.values * 1e3, lw=0.6, alpha=0.7, label="v (y)")
+    ax[0].plot(t, in_unit(ds, "mid_w", "mm"), lw=0.6, label="w (z)")
+    ax[0].plot(t, in_unit(ds, "mid_v", "mm"), lw=0.6, alpha=0.7, label="v (y)")
     ax[0].set(xlabel="time (s)", ylabel="deflection (mm)", title="beam deflection at x = L/2")
     ax[0].legend(fontsize=8)
     ax[1].plot(t, ds.mid_w_velocity.values, lw=0.6, label="dw/dt")
@@ -94,6 +106,7 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
         cols = min(ns, 2)
         rows = int(np.ceil(ns / cols))
         fig, axes = plt.subplots(rows, cols, figsize=(11, 3.2 * rows), squeeze=False)
+        snap_w, snap_v = in_unit(ds, "snapshot_w", "mm"), in_unit(ds, "snapshot_v", "mm")
         gap = None
         try:
             import json
@@ -107,11 +120,11 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
             if k >= ns:
                 a.axis("off")
                 continue
-            a.plot(ds.x.values, ds.snapshot_w.values[k] * 1e3, lw=1.0, label="w (z)")
-            a.plot(ds.x.values, ds.snapshot_v.values[k] * 1e3, lw=0.8, alpha=0.7, label="v (y)")
+            a.plot(ds.x.values, snap_w[k], lw=1.0, label="w (z)")
+            a.plot(ds.x.values, snap_v[k], lw=0.8, alpha=0.7, label="v (y)")
             if gap:
                 for s in (-1, 1):
-                    a.axhline(s * gap * 1e3, color="k", lw=0.8)
+                    a.axhline(s * gap * conversion_factor("m", "mm"), color="k", lw=0.8)
             a.set(xlabel="position (m)", ylabel="deflection (mm)", title=f"time = {float(ds.snapshot_time[k]):.3f} s")
             a.legend(fontsize=7, loc="upper left")
         files.append(_save(fig, out / "fig6_shapes.png"))
@@ -122,7 +135,7 @@ def plot_run(ds: xr.Dataset, out: str | Path) -> list[Path]:
         e0 = float(ds.energy_mechanical[0])
         for name, color, ls in ENERGY_CURVES:
             y = ds.energy_mechanical.values - e0 if name == ENERGY_CURVES[0][0] else ds[name].values
-            ax[0].plot(t, y / 1e3, lw=1.0, color=color, ls=ls, label=name.replace("_", " "))
+            ax[0].plot(t, y * conversion_factor("J", "kJ"), lw=1.0, color=color, ls=ls, label=name.replace("_", " "))
         ax[0].set(xlabel="time (s)", ylabel="energy (kJ)", title="energy balance")
         ax[0].legend(fontsize=7)
         ax[1].plot(t, ds.energy_residual.values, lw=0.8)

@@ -103,3 +103,18 @@ def test_display_units_come_from_pint_not_a_hand_factor(monkeypatch):
     monkeypatch.setitem(U.DRILLSTRING_DISPLAY, "torque_on_bit", "lbf ft")
     v, unit, f = plots.in_display_units(ds, "torque_on_bit")
     assert unit == "lbf ft" and v[0] == pytest.approx(1500.0 / 1.3558179483, rel=1e-6)
+
+
+def test_the_paper_figures_are_in_mm_mm_per_s_and_kj(plotted):
+    ds, figs, _, _ = plotted
+    disp, vel = figs["fig3_bit.png"].axes
+    assert "(mm)" in disp.get_ylabel() and "(mm/s)" in vel.get_ylabel()
+    np.testing.assert_allclose(disp.lines[0].get_ydata(), ds.bit_displacement.values * 1e3, rtol=1e-12)
+    np.testing.assert_allclose(vel.lines[0].get_ydata(), ds.bit_velocity.values * 1e3, rtol=1e-12)
+    assert vel.lines[1].get_ydata()[0] == pytest.approx(1.0) and "ROP 1 mm/s" in vel.lines[1].get_label()
+    mid = figs["fig5_midspan.png"].axes[0]
+    np.testing.assert_allclose(mid.lines[0].get_ydata(), ds.mid_w.values * 1e3, rtol=1e-12)
+    energy = figs["energy.png"].axes[0]
+    assert "(kJ)" in energy.get_ylabel()
+    work = [ln for ln in energy.lines if ln.get_label() == "work imposed"][0]
+    np.testing.assert_allclose(work.get_ydata(), ds.work_imposed.values * 1e-3, rtol=1e-12)
