@@ -39,7 +39,7 @@ def test_a_realisation_with_a_large_energy_residual_is_flagged_in_the_store_and_
         # an absurdly tight bound: every realisation is flagged, none is failed
         simulation={"n_elements": 12, "t_end": 0.2, "energy_bound": 1e-12},
     )
-    ds = run(study, store=str(tmp_path / "f.zarr"), workers=1)
+    ds = run(study, store=str(tmp_path / "f.zarr"), scheduler="synchronous")
     assert (ds.status.values == 1).all()
     assert all(str(w).startswith(ENERGY_WARNING + ":") for w in ds.warning.values)
     assert np.all(ds.energy_error.values > 1e-12)

@@ -56,7 +56,7 @@ def make_study_store(path, *, name, model, random, n_samples, rule="random", see
                       qois=qois, series=series, **kw)
         with warnings.catch_warnings():  # expected for the flaky model
             warnings.filterwarnings("ignore", message=r".*realisations failed", category=RuntimeWarning)
-            run(study, store=str(path), workers=1)
+            run(study, store=str(path), scheduler="synchronous")  # statistics, not execution, are tested
         return path
     names = list(random)
     d = len(names)

@@ -64,3 +64,41 @@ def test_custom_model_glossary_has_its_units_and_no_invented_meaning(tmp_path):
 
 def test_every_drillstring_series_has_a_meaning():
     assert set(DRILLSTRING_SERIES_MEANING) == set(SERIES_UNITS)
+
+
+class _Described:
+    """A custom model that declares its outputs' meanings (attribute ``descriptions``)."""
+
+    qoi_names = ("y", "z")
+    units = {"y": "kN", "z": "1"}
+    descriptions = {"y": "peak load on the   hook", "z": "fraction of time in stick", "ignored": "not kept"}
+
+    def __init__(self, **kw):
+        pass
+
+    def __call__(self, inputs, rng):
+        return {"y": 2.0 * inputs["a"], "z": 0.5}
+
+
+def test_a_custom_model_declares_its_meanings_and_the_glossary_shows_them(tmp_path):
+    import chaospy
+
+    from uqdrill.study import Study, run
+
+    study = Study(name="described", model=_Described, random={"a": chaospy.Uniform(0, 1)}, n_samples=8, seed=1)
+    ds = run(study, store=tmp_path / "c.zarr", scheduler="synchronous")
+    assert ds["y"].attrs["description"] == "peak load on the hook" and "ignored" not in ds
+    s = summarize(S.load_columns(S.open_store(tmp_path / "c.zarr")), store=tmp_path / "c.zarr", n_resamples=99,
+                  bootstrap=False)
+    rows = {r["name"]: r for r in glossary(s)}
+    assert rows["y"]["meaning"] == "peak load on the hook" and rows["y"]["units"] == "kN"
+    assert rows["z"]["meaning"] == "fraction of time in stick"
+    assert "no description declared by the model" not in render_html(s, {})
+    # the meanings are not part of the study's identity: a study file may gain them without a new store
+    _Described.descriptions = {"y": "another text"}
+    try:
+        assert Study(name="described", model=_Described, random={"a": chaospy.Uniform(0, 1)}, n_samples=8,
+                     seed=1).hash == study.hash
+    finally:
+        _Described.descriptions = {"y": "peak load on the   hook", "z": "fraction of time in stick",
+                                   "ignored": "not kept"}

@@ -137,7 +137,7 @@ def test_report_lists_the_stopping_checks(tmp_path):
         "a": chaospy.Gamma(4.0, scale=0.5), "u": chaospy.Uniform(0, 1), "b": chaospy.Normal(0, 0.5)},
         n_samples=100, seed=3, qois=["rop"])
     store = tmp_path / "stop.zarr"
-    run(study, store=str(store), workers=1, target_rel_error=0.03, qoi="rop", max_samples=3200)
+    run(study, store=str(store), scheduler="synchronous", target_rel_error=0.03, qoi="rop", max_samples=3200)
     res = build_report(store, tmp_path / "r", bootstrap=False)
     s = res["summary"]
     assert len(s["stopping"]) >= 2 and s["stopping"][-1]["met"]

@@ -126,11 +126,11 @@ REPRO = textwrap.dedent("""
 
 
 @pytest.mark.timeout(720)
-def test_one_worker_two_workers_and_a_killed_then_resumed_driver_give_the_same_store(tmp_path, procs):
+def test_in_process_two_workers_and_a_killed_then_resumed_driver_give_the_same_store(tmp_path, procs):
     study_file = write_study(tmp_path, REPRO, "repro.py")
     t0 = time.perf_counter()
-    ref = run(load_study(study_file), store=tmp_path / "one.zarr", workers=1)
-    print(f"one worker: {time.perf_counter() - t0:.1f} s")
+    ref = run(load_study(study_file), store=tmp_path / "one.zarr", scheduler="synchronous")  # in this process
+    print(f"in process: {time.perf_counter() - t0:.1f} s")
     assert (ref.status.values == 1).all()
     store = tmp_path / "two.zarr"
     cmd = [PYTHON, "-m", "uqdrill", "run", str(study_file), "--store", str(store), "--workers", "2",

@@ -198,6 +198,8 @@ def summarize(
                                            surrogate=surrogate, incomplete=incomplete),
         "optimisation": opt,
         "display_units": display,
+        "descriptions": {n: str(full[n].attrs["description"]) for n in [*names, *series]
+                         if n in full.variables and full[n].attrs.get("description")},
         "threshold_notes": threshold_notes,
         **({"intrinsic": intrinsic} if intrinsic is not None else {}),
         **({"window": window} if window is not None else {}),

@@ -1,7 +1,8 @@
 """The glossary of a report: each quantity and kept series with its display unit and one line of meaning.
 
 Derived, never typed again: the names are the report's, the units its display units
-(:mod:`uqdrill.report.units`), the meanings the model's declarations (:func:`uqdrill.units.meanings`).
+(:mod:`uqdrill.report.units`), the meanings the model's declarations (:func:`uqdrill.units.meanings` for the drillstring; a custom
+model's ``descriptions`` attribute, stored as each variable's ``description``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ def glossary(summary: Mapping[str, Any]) -> list[dict[str, str]]:
     """[{"name", "kind", "units", "stored", "meaning"}] for the report's quantities, then its series."""
     from uqdrill.units import meanings, pretty_unit
 
-    text = meanings(summary.get("study"))
+    # the model's declarations: the drillstring's physics, or a custom model's ``descriptions`` (stored)
+    text = {**(summary.get("descriptions") or {}), **meanings(summary.get("study"))}
     table = summary.get("display_units") or {}
     rows = []
     for kind, names in (("quantity", summary.get("quantities") or {}), ("series", summary.get("series") or {})):

@@ -68,6 +68,8 @@ def creation_dataset(layout: Layout, sample, chunk: int, version: str):
     def add(name, dims, values, attrs, fill=True):
         if units.get(name) and "units" not in attrs:
             attrs = {**attrs, "units": units[name]}
+        if layout.descriptions.get(name):
+            attrs = {**attrs, "description": layout.descriptions[name]}
         data[name] = (dims, values, attrs)
         encoding[name] = {"chunks": (chunk,) + tuple(np.shape(values)[1:]), "compressors": chunk_codecs()}
         if not fill:

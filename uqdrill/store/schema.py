@@ -348,6 +348,8 @@ class Layout:
     design: DesignLayout | None = None
     #: the replicate trajectories (None: one trajectory per input sample)
     replicates: ReplicateLayout | None = None
+    #: one line of meaning per quantity or series, as the model declares it (variable attribute ``description``)
+    descriptions: Mapping[str, str] = field(default_factory=dict)
 
     def attrs(self, chunk: int, version: str, created: str) -> dict[str, Any]:
         """The group attributes of a new store."""

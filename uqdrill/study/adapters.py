@@ -90,6 +90,14 @@ class ModelAdapter:
         """Default units of inputs, outputs and grid dimensions."""
         return dict(getattr(self.declaring(), "units", None) or {})
 
+    def descriptions(self) -> dict[str, str]:
+        """One line of meaning per output, as the model declares them (attribute ``descriptions``;
+        the report's glossary shows them)."""
+        d = getattr(self.declaring(), "descriptions", None) or {}
+        if not isinstance(d, dict) or not all(isinstance(v, str) for v in d.values()):
+            raise ValueError("the model's descriptions must be a dict {output name: one line of text}")
+        return {str(k): " ".join(v.split()) for k, v in d.items()}
+
     @property
     def provides_series_grid(self) -> bool:
         """Whether a series without a declared grid gets one from the model (:meth:`series_grid`)."""

@@ -718,6 +718,11 @@ class Study:
         units.update(self.units)
         return units
 
+    def output_descriptions(self) -> dict[str, str]:
+        """The model's one-line meanings of the kept quantities and series (stored as their ``description``)."""
+        kept = set(self.qoi_names()) | set(self.series_specs())
+        return {k: v for k, v in self._checked(self._adapter.descriptions).items() if k in kept}
+
     def validate(self) -> "Study":
         """Checks that need the model class (called by `run` before any work); returns self."""
         declared = self.model_qoi_names()
@@ -857,6 +862,7 @@ class Study:
             qoi_names=tuple(self.qoi_names()),
             series={k: SeriesLayout(v["dim"], np.asarray(v["grid"], dtype=float)) for k, v in specs.items()},
             units=self.output_units(),
+            descriptions=self.output_descriptions(),
             study_json=self.to_json(indent=None),
             study_hash=self.hash,
             study_name=self.name,
