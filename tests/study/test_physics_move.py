@@ -75,7 +75,25 @@ def test_a_store_made_before_the_move_continues_and_a_real_change_is_still_one()
     old = CodeIdentity({k: v for k, v in old.entries.items() if k not in changed_since})
     now = CodeIdentity({k: v for k, v in now.entries.items() if k not in changed_since})
     assert compare(old, now) == []
-    changed = CodeIdentity({**old.entries, "uqdrill/integrate/newmark.py": {
-        "kind": "uqdrill physics", "file": "uqdrill/integrate/newmark.py", "sha256": "0" * 64}})
+    # a real change of a file both identities hold (newmark.py, unless it changed since the move)
+    name = "uqdrill/integrate/newmark.py" if "uqdrill/integrate/newmark.py" in now.entries else sorted(now.entries)[0]
+    changed = CodeIdentity({**old.entries, name: {"kind": "uqdrill physics", "file": name, "sha256": "0" * 64}})
     diff = compare(changed, now)
-    assert [d["name"] for d in diff] == ["uqdrill/integrate/newmark.py"] and diff[0]["change"] == "changed"
+    assert [d["name"] for d in diff] == [name] and diff[0]["change"] == "changed"
+
+
+def test_every_module_of_the_kernel_is_in_the_code_identity():
+    """The kernel is split into modules (integrate/phases/...): each one the kernel or its twin
+    imports is a physics file of the code identity, named by its path (uqdrill/integrate/...)."""
+    import importlib
+    from pathlib import Path
+
+    for name in ("newmark", "reference", "solver"):
+        importlib.import_module(f"uqdrill.physics.integrate.{name}")
+    files = {p.resolve(): key for key, p in physics_files().items()}
+    kernel = {n: Path(m.__file__).resolve() for n, m in list(sys.modules.items())
+              if n.startswith("uqdrill.physics.integrate") and getattr(m, "__file__", None)}
+    assert "uqdrill.physics.integrate.phases.local" in kernel and "uqdrill.physics.integrate.control" in kernel
+    missing = sorted(n for n, f in kernel.items() if f not in files)
+    assert not missing, f"kernel modules outside the code identity: {missing}"
+    assert files[kernel["uqdrill.physics.integrate.phases.solve"]] == "uqdrill/integrate/phases/solve.py"

@@ -1,6 +1,6 @@
 """The kernel contract: what the Newmark kernel takes, grouped by lifetime.
 
-The compiled kernel (`newmark.run`) and its NumPy twin (`reference.run`) take the same five
+The compiled kernel (`newmark.run`) and its NumPy twin (`reference.run`) take the same four
 groups, as NamedTuples (numba compiles attribute access on them like struct fields):
 
 =============  ====================================================  ===========================
@@ -11,6 +11,7 @@ group          holds                                                 lifetime
 ``State``      the integrator state (eta, rates, tangents, counters)  advanced by every call
 ``Outputs``    output buffers the kernel fills                        one simulation (grown by
                                                                       the driver when full)
+``Work``       the kernel's work arrays (`newmark.new_work`)            one call of ``run``
 =============  ====================================================  ===========================
 
 Scalar state lives in two arrays, ``State.sf`` (float) and ``State.si`` (int), indexed by the
@@ -105,6 +106,29 @@ Outputs = namedtuple(
         "ep_time", "ep_node", "ep_speed",  # impact episodes: entry time, node, radial entry speed
     ],
 )
+
+#: the kernel's work arrays (`newmark.new_work`), allocated once per call of `newmark.run` and
+#: grouped by what they live for; nothing in them survives a call (the state is ``State``)
+Work = namedtuple(
+    "Work",
+    [
+        # one evaluation of the local forces (`phases.local.local_forces`): indentation and v, w of
+        # every node, the nodes evaluated, modal force parts (N_PARTS, m), diagnostics (D_*), the
+        # factored local tangents (tan_coef is scratch past the dg[D_NTAN] rows in use)
+        "dnew", "vnew", "wnew", "cand", "pnew", "dg", "tan_nodes", "tan_coef", "bit_tan",
+        # one Newton iteration: forces (all, geometric), residual, acceleration iterate, end state
+        # of the step, its predictor
+        "F", "Fgeo", "r", "a", "x", "xd", "xp", "xdp",
+        # one accepted step: physical acceleration, energy row
+        "aphys", "erow",
+        # one call: D = c I + Omega Gr, the iteration matrix A and the inverses of A cached by step
+        # size (inv_dt[c]: the step of slot c, -1 empty; inv_at = [next slot, current slot];
+        # dt_a[0]: the step of the current inverse, -1 none), the contact rejections in a row, and
+        # the constants lim = [max |P_v[i]|, max |P_w[i]|, |fconst| + 1]
+        "D", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
+    ],
+)
+L_NVMAX, L_NWMAX, L_FNORM = range(3)
 
 # --------------------------------------------------------------------------- state indices
 (S_T, S_DT, S_MAXR, S_DTMINUSED, S_ERRT, S_E0, S_PIN, S_FBIT, S_TBIT, S_TFRIC,

@@ -1,10 +1,14 @@
 """Plain NumPy twin of the compiled Newmark kernel (`uqdrill.physics.integrate.newmark`).
 
-Same contract (`uqdrill.physics.integrate.contract`), same algorithm, written with array operations
-instead of compiled loops: the geometric force and the nodal kinematics are evaluated at all
-Gauss points / nodes at once with dense (full-column) rows, the local force laws of
-`uqdrill.physics.forces.laws` are called as plain Python on the nodes in contact. Tests use it as the
-oracle of the kernel; benchmarks report the speed ratio. It is not meant to be fast.
+Same contract (`uqdrill.physics.integrate.contract`), same algorithm. What the kernel computes
+with compiled loops (the forces, their tangents, the energies, the iteration matrix) is written
+here again with array operations, as the oracle of the kernel: the geometric force and the nodal
+kinematics are evaluated at all Gauss points / nodes at once with dense (full-column) rows. What
+is plain scalar logic is not written twice: the local force laws (`uqdrill.physics.forces.laws`)
+and the step control (`uqdrill.physics.integrate.control`: step size, Newton stop, rejections,
+the contact step control, step growth, the closing of the energy balance) are the kernel's own
+functions, called uncompiled. Tests use the twin as the oracle of the kernel; benchmarks report
+the speed ratio. It is not meant to be fast.
 """
 
 from __future__ import annotations
@@ -15,13 +19,12 @@ import numpy as np
 
 from ..forces import laws
 from ..rom.operators import reaction_at_origin
+from . import control
 from .contract import (
-    D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, E_INJECTED_X0, E_MECHANICAL,
-    E_RESIDUAL, F_BIT, F_FRIC, F_WALL_DG, F_WALL_DISS, F_WALL_EL, I_ENTRIES, I_GEOAGE, I_GEOTAN, I_ITER, I_KOUT, I_KSNAP,
-    I_NEP, I_QUIET, I_REFRESH, I_REJ, I_REJCONT, I_REJREL, I_STATUS, I_STEPS, MAX_REJECTIONS_IN_A_ROW,
-    N_DG, N_E, N_PARTS, S_DT, S_DTMINUSED, S_ETA, S_E0, S_ERRT, S_FBIT, S_MAXR, S_MAXRES, S_PIN, S_RT, S_RU, S_T, S_TBIT,
-    S_TFRIC, STATUS_BUFFER_FULL, STATUS_NONFINITE, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK,
-    W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL, E_GRAVITY, E_KINETIC, E_STRAIN, E_WALL, WALL_DISCRETE_GRADIENT,
+    D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, E_MECHANICAL,
+    F_BIT, F_FRIC, F_WALL_DG, F_WALL_DISS, F_WALL_EL, I_ENTRIES, I_GEOAGE, I_GEOTAN, I_ITER, I_KOUT, I_KSNAP,
+    I_NEP, I_REFRESH, I_STATUS, I_STEPS, N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT,
+    S_TFRIC, STATUS_BUFFER_FULL, STATUS_NONFINITE, STATUS_OK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL, E_GRAVITY, E_KINETIC, E_STRAIN, E_WALL, WALL_DISCRETE_GRADIENT,
 )
 
 
@@ -253,23 +256,19 @@ def run(t_stop, t_end, st, ops, cfg, out):
     m = st.eta.size
     o = _Dense(ops, m)
     beta, gam = cfg.beta, cfg.gamma
-    dt_nom, dt_c, dt_min = cfg.dt, cfg.dt_contact, cfg.dt_min
     tol, maxit, newton = cfg.tol, cfg.max_iter, cfg.method == 0
     D = ops.c * np.eye(m) + ops.omega * ops.Gr
     fnorm = np.linalg.norm(ops.fconst) + 1.0
     cn = ops.contact_nodes
     eps_t = 1e-12 * max(1.0, t_stop)
-    rejected_in_a_row = 0
+    in_a_row = np.zeros(1, dtype=np.int64)  # contact rejections in a row
     # iteration-matrix state that lives for one call, like the kernel's local variables
     lag = {"Ainv": None, "dt_a": -1.0, "kg_new": True, "U": np.zeros((m, 0))}
     while sf[S_T] < t_stop - eps_t:
         if si[I_NEP] + cn.size > out.ep_time.size:
             return STATUS_BUFFER_FULL
         t = sf[S_T]
-        dt_cap = min(max(cfg.dt_startup, dt_min), dt_nom) if t < cfg.t_startup else dt_nom
-        dt = min(sf[S_DT], dt_cap, t_end - t)
-        if t_end - t - dt < 1e-3 * dt:
-            dt = t_end - t
+        dt, dt_cap = control.step_size(t, sf[S_DT], t_end, cfg)
         eta, etad, etadd = st.eta, st.etad, st.etadd
         xp = eta + dt * etad + dt * dt * (0.5 - beta) * etadd
         xdp = etad + dt * (1 - gam) * etadd
@@ -304,50 +303,26 @@ def run(t_stop, t_end, st, ops, cfg, out):
             dn, an = float(da @ da), float(a @ a)
             if not (math.isfinite(dn) and math.isfinite(an)):
                 break
-            # error of the iterate (Hairer & Wanner II, IV.8): rho / (1 - rho) |da| with the
-            # contraction rho of the last two increments (so at least two iterations); with
-            # rho <= 1/2 this is the plain test |da| <= tol
-            if it == 1:
-                eta_c = np.inf
-            else:
-                rho = math.sqrt(dn / dn_prev) if dn_prev > 0.0 else 0.0
-                eta_c = max(rho / (1.0 - rho), 1.0) if rho < 1.0 else np.inf
-                sf[S_ETA] = eta_c
-            if eta_c * math.sqrt(dn) <= tol * (math.sqrt(an) + fnorm):
-                converged = True
+            converged, refresh = control.newton_stop(it, dn, dn_prev, an, tol, fnorm, sf)
+            if converged:
                 break
-            refresh = dn > 1e-2 * dn_prev
             dn_prev = dn
         si[I_ITER] += it
         if not converged:
-            si[I_REJ] += 1
-            si[I_GEOAGE] = cfg.geo_every
-            sf[S_DT] = 0.5 * dt
-            si[I_QUIET] = 0
-            if sf[S_DT] < dt_min:
-                sf[S_ERRT] = t
-                si[I_STATUS] = STATUS_NONFINITE if not math.isfinite(an) else STATUS_NOT_CONVERGED
-                return si[I_STATUS]
+            status = control.reject_unconverged(dt, t, an, sf, si, cfg)
+            if status != STATUS_OK:
+                return status
             continue
         dx = xp + beta * dt * dt * a - x
         ugeo -= Fgeo @ dx
         x, xd = x + dx, xdp + gam * dt * a
         _, _, dnew, dg, pnew, (vnew, wnew) = local_forces(x, xd, ops, o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-        onset = int(np.sum((st.delta[cn] <= 0.0) & (dnew[cn] > 0.0)))
-        release = int(np.sum((st.delta[cn] > 0.0) & (dnew[cn] <= 0.0)))
-        refine = onset > 0 or (cfg.refine_release != 0 and release > 0)
-        if refine and dt > dt_c * (1 + 2e-3):
-            si[I_REJ] += 1
-            si[I_REJCONT if onset > 0 else I_REJREL] += 1
-            sf[S_DT] = dt_c
-            si[I_QUIET] = 0
-            rejected_in_a_row += 1
-            if rejected_in_a_row > MAX_REJECTIONS_IN_A_ROW:
-                sf[S_ERRT] = t
-                si[I_STATUS] = STATUS_STUCK
-                return STATUS_STUCK
+        onset, release = control.contact_events(st.delta, dnew, cn)
+        rejected, status = control.reject_for_contact(onset, release, dt, t, sf, si, cfg, in_a_row)
+        if status != STATUS_OK:
+            return status
+        if rejected:
             continue
-        rejected_in_a_row = 0
         if cfg.wall_scheme == WALL_DISCRETE_GRADIENT:  # see newmark.run
             a = a - 2.0 * pnew[F_WALL_DG]
             aphys = a + pnew[F_WALL_EL]
@@ -358,15 +333,8 @@ def run(t_stop, t_end, st, ops, cfg, out):
         erow = np.zeros(N_E)
         energy_row(x, xd, ops, o, ugeo, dg[D_UWALL], erow)
         update_works(erow, st.erow, eta, etad, x, xd, dt, ops, o, st.fparts, pnew, sf, dg)
-        erow[E_INJECTED_X0] = st.erow[E_INJECTED_X0] + 0.5 * dt * (sf[S_PIN] + pin)
-        erow[E_RESIDUAL] = erow[E_MECHANICAL] - sf[S_E0] - (
-            erow[W_IMPOSED] + erow[W_DAMPING] + erow[W_WALL] + erow[W_FRICTION] + erow[W_BIT]
-        )
-        sf[S_MAXRES] = max(sf[S_MAXRES], abs(erow[E_RESIDUAL]))
-        sf[S_PIN] = pin
-        sf[S_MAXR] = max(sf[S_MAXR], dg[D_MAXR])
-        if t_new < t_end - eps_t:
-            sf[S_DTMINUSED] = min(sf[S_DTMINUSED], dt)
+        control.close_balance(erow, st.erow, dt, pin, sf)
+        control.record_extremes(dt, t_new, t_end - eps_t, dg[D_MAXR], sf)
         while si[I_KOUT] < out.t_out.size and out.t_out[si[I_KOUT]] <= t_new + eps_t:
             k = si[I_KOUT]
             s_ = (out.t_out[k] - t) / dt
@@ -389,8 +357,9 @@ def run(t_stop, t_end, st, ops, cfg, out):
         sf[S_T] = t_new
         si[I_STEPS] += 1
         si[I_GEOAGE] += 1
-        si[I_QUIET] = 0 if (onset > 0 or release > 0 or it > maxit // 2) else si[I_QUIET] + 1
-        if si[I_QUIET] >= cfg.coarsen_after and sf[S_DT] < dt_cap:
-            sf[S_DT] = min(2 * sf[S_DT], dt_cap)
-            si[I_QUIET] = 0
+        control.grow_step(onset, release, it, dt_cap, sf, si, cfg)
+        if not math.isfinite(an):
+            sf[S_ERRT] = t_new
+            si[I_STATUS] = STATUS_NONFINITE
+            return STATUS_NONFINITE
     return STATUS_OK

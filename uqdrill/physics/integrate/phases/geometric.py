@@ -1,0 +1,216 @@
+"""Phase "local forces", family geometric: the von Karman (large-displacement) force and tangent.
+
+Evaluated at the Gauss points (rows gp_u, gp_v, gp_w) or, with the static axial correction, in
+modal-tensor form (geo_Tv, geo_Tw); see `geometric_force` and docs/model.md.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import jcompile
+from .rows import _at_points, _dot, _gather, _project, _weighted_gram
+
+@jcompile
+def _geometric_modal(eta, ops, axq, Yv, Yw, p):
+    """Yv[a] = Tv_a eta_v, Yw[a] = Tw_a eta_w, p_a = (eta_v.Yv[a] + eta_w.Yw[a]) / 2, axq = Lambda^-1 p.
+
+    (Tv_a is symmetric: Yv[a] is accumulated as sum_j eta_v[j] Tv_a[j, :], contiguous rows.)"""
+    nax, nv, nw = ops.gpu_c.size, ops.gpv_c.size, ops.gpw_c.size
+    ev = _gather(eta, ops.gpv_c)
+    ew = _gather(eta, ops.gpw_c)
+    Yv[:, :] = 0.0
+    Yw[:, :] = 0.0
+    for a in range(nax):
+        for j in range(nv):
+            e = ev[j]
+            for i in range(nv):
+                Yv[a, i] += ops.geo_Tv[a, j, i] * e
+        for j in range(nw):
+            e = ew[j]
+            for i in range(nw):
+                Yw[a, i] += ops.geo_Tw[a, j, i] * e
+        p[a] = 0.5 * (_dot(ev, Yv[a]) + _dot(ew, Yw[a]))
+        axq[a] = p[a] * ops.ax_lam_inv[a]
+
+
+@jcompile
+def geometric_force(eta, ops, F, axq):
+    """F -= projected von Karman internal force (beyond the linear Kr eta); returns its energy.
+
+    At each Gauss point s = (v'^2 + w'^2)/2. With the static axial correction (ops.ax_lam_inv
+    not empty), the dropped axial modes follow s quasi-statically: p = B_u^T (EA w s) on the kept
+    axial columns, axq = Lambda^-1 p, N = EA (u' + B_u axq), energy eta_a . p + p . axq / 2
+    (docs/model.md, "static correction"); this energy is a polynomial of the modes, evaluated
+    through the modal tensors ops.geo_Tv, geo_Tw (`rom.operators.modal_tensors`): the force on
+    the axial columns is -p, on the bending ones -sum_a (eta_a + axq_a) Tv_a eta_v. Without the
+    correction N = EA (u' + s) and the energy sum EA w (u' s + s^2/2), evaluated at the points.
+    """
+    if ops.geo_Tv.shape[0]:
+        nax, nv, nw = ops.gpu_c.size, ops.gpv_c.size, ops.gpw_c.size
+        Yv = np.empty((nax, nv))
+        Yw = np.empty((nax, nw))
+        p = np.empty(nax)
+        _geometric_modal(eta, ops, axq, Yv, Yw, p)
+        energy = 0.0
+        for a in range(nax):
+            ca = eta[ops.gpu_c[a]] + axq[a]
+            energy += eta[ops.gpu_c[a]] * p[a] + 0.5 * p[a] * axq[a]
+            F[ops.gpu_c[a]] -= p[a]
+            for i in range(nv):
+                F[ops.gpv_c[i]] -= ca * Yv[a, i]
+            for i in range(nw):
+                F[ops.gpw_c[i]] -= ca * Yw[a, i]
+        return energy
+    return _geometric_force_points(eta, ops, F, axq)
+
+
+@jcompile
+def _geometric_force_points(eta, ops, F, axq):
+    """`geometric_force` evaluated at the Gauss points (any strain model and correction)."""
+    EAw = ops.EAw
+    up = _at_points(ops.gpu_M, ops.gpu_c, eta)
+    vp = _at_points(ops.gpv_M, ops.gpv_c, eta)
+    wp = _at_points(ops.gpw_M, ops.gpw_c, eta)
+    ng = EAw.size
+    s = np.empty(ng)
+    for g in range(ng):
+        s[g] = 0.5 * (vp[g] * vp[g] + wp[g] * wp[g])
+    fu = np.empty(ng)
+    n = np.empty(ng)
+    energy = 0.0
+    if ops.ax_lam_inv.size:
+        for g in range(ng):
+            fu[g] = EAw[g] * s[g]
+        p = np.dot(ops.gpu_M.T, fu)
+        for k in range(p.size):
+            axq[k] = p[k] * ops.ax_lam_inv[k]
+        cg = np.dot(ops.gpu_M, axq)
+        for g in range(ng):
+            n[g] = EAw[g] * (up[g] + cg[g])
+            energy += EAw[g] * up[g] * s[g]
+        energy += 0.5 * _dot(p, axq)
+    else:
+        for g in range(ng):
+            n[g] = EAw[g] * (up[g] + s[g])
+            energy += EAw[g] * (up[g] * s[g] + 0.5 * s[g] * s[g])
+    fv = np.empty(ng)
+    fw = np.empty(ng)
+    for g in range(ng):
+        fu[g] = -EAw[g] * s[g]
+        fv[g] = -n[g] * vp[g]
+        fw[g] = -n[g] * wp[g]
+    _project(F, ops.gpu_M, ops.gpu_c, fu)
+    _project(F, ops.gpv_M, ops.gpv_c, fv)
+    _project(F, ops.gpw_M, ops.gpw_c, fw)
+    return energy
+
+
+@jcompile
+def geometric_tangent(eta, ops, KG):
+    """KG = d(internal geometric force)/d eta (symmetric).
+
+    Uncorrected: sum_g EA w [de de^T - du du^T + (u' + s)(dv dv^T + dw dw^T)],
+    de = du + v' dv + w' dw. With the static axial correction the local ds ds^T term is
+    replaced by its quasi-static projection (dp)^T Lambda^-1 (dp) and u' + s by u' + c; in
+    modal-tensor form: KG[a, v] = Yv[a], KG[v, v] = sum_a (eta_a + axq_a) Tv_a + Yv^T Lambda^-1 Yv,
+    KG[v, w] = Yv^T Lambda^-1 Yw.
+    """
+    if not ops.geo_Tv.shape[0]:
+        _geometric_tangent_points(eta, ops, KG)
+        return
+    KG[:, :] = 0.0
+    nax, nv, nw = ops.gpu_c.size, ops.gpv_c.size, ops.gpw_c.size
+    Yv = np.empty((nax, nv))
+    Yw = np.empty((nax, nw))
+    p = np.empty(nax)
+    axq = np.empty(nax)
+    _geometric_modal(eta, ops, axq, Yv, Yw, p)
+    for a in range(nax):
+        ia = ops.gpu_c[a]
+        ca = eta[ia] + axq[a]
+        li = ops.ax_lam_inv[a]
+        for i in range(nv):
+            KG[ia, ops.gpv_c[i]] += Yv[a, i]
+            KG[ops.gpv_c[i], ia] += Yv[a, i]
+        for i in range(nw):
+            KG[ia, ops.gpw_c[i]] += Yw[a, i]
+            KG[ops.gpw_c[i], ia] += Yw[a, i]
+        for i in range(nv):
+            ii = ops.gpv_c[i]
+            for j in range(nv):
+                KG[ii, ops.gpv_c[j]] += ca * ops.geo_Tv[a, i, j] + li * Yv[a, i] * Yv[a, j]
+            for j in range(nw):
+                KG[ii, ops.gpw_c[j]] += li * Yv[a, i] * Yw[a, j]
+                KG[ops.gpw_c[j], ii] += li * Yv[a, i] * Yw[a, j]
+        for i in range(nw):
+            ii = ops.gpw_c[i]
+            for j in range(nw):
+                KG[ii, ops.gpw_c[j]] += ca * ops.geo_Tw[a, i, j] + li * Yw[a, i] * Yw[a, j]
+
+
+@jcompile
+def _geometric_tangent_points(eta, ops, KG):
+    """`geometric_tangent` evaluated at the Gauss points."""
+    KG[:, :] = 0.0
+    EAw = ops.EAw
+    up = _at_points(ops.gpu_M, ops.gpu_c, eta)
+    vp = _at_points(ops.gpv_M, ops.gpv_c, eta)
+    wp = _at_points(ops.gpw_M, ops.gpw_c, eta)
+    ng = EAw.size
+    a_uv = np.empty(ng)
+    a_uw = np.empty(ng)
+    a_vv = np.empty(ng)
+    a_ww = np.empty(ng)
+    a_vw = np.empty(ng)
+    corrected = ops.ax_lam_inv.size > 0
+    if corrected:
+        ws = np.empty(ng)
+        for g in range(ng):
+            ws[g] = EAw[g] * 0.5 * (vp[g] * vp[g] + wp[g] * wp[g])
+        q = np.dot(ops.gpu_M.T, ws) * ops.ax_lam_inv
+        cg = np.dot(ops.gpu_M, q)
+    for g in range(ng):
+        a_uv[g] = EAw[g] * vp[g]
+        a_uw[g] = EAw[g] * wp[g]
+        if corrected:
+            a_vv[g] = EAw[g] * (up[g] + cg[g])
+            a_ww[g] = a_vv[g]
+            a_vw[g] = 0.0
+        else:
+            eps = up[g] + 0.5 * (vp[g] * vp[g] + wp[g] * wp[g])
+            a_vv[g] = EAw[g] * (vp[g] * vp[g] + eps)
+            a_ww[g] = EAw[g] * (wp[g] * wp[g] + eps)
+            a_vw[g] = EAw[g] * vp[g] * wp[g]
+    _weighted_gram(ops.gpu_M, ops.gpu_c, ops.gpv_M, ops.gpv_c, a_uv, KG)
+    _weighted_gram(ops.gpv_M, ops.gpv_c, ops.gpu_M, ops.gpu_c, a_uv, KG)
+    _weighted_gram(ops.gpu_M, ops.gpu_c, ops.gpw_M, ops.gpw_c, a_uw, KG)
+    _weighted_gram(ops.gpw_M, ops.gpw_c, ops.gpu_M, ops.gpu_c, a_uw, KG)
+    _weighted_gram(ops.gpv_M, ops.gpv_c, ops.gpv_M, ops.gpv_c, a_vv, KG)
+    _weighted_gram(ops.gpw_M, ops.gpw_c, ops.gpw_M, ops.gpw_c, a_ww, KG)
+    if not corrected:
+        _weighted_gram(ops.gpv_M, ops.gpv_c, ops.gpw_M, ops.gpw_c, a_vw, KG)
+        _weighted_gram(ops.gpw_M, ops.gpw_c, ops.gpv_M, ops.gpv_c, a_vw, KG)
+        return
+    # (dp)^T Lambda^-1 (dp), dp = B_u^T diag(EA w v') B_v on v columns (and w' on w columns)
+    nax = ops.gpu_c.size
+    Pv = np.zeros((nax, ops.gpv_c.size))
+    Pw = np.zeros((nax, ops.gpw_c.size))
+    _weighted_gram(ops.gpu_M, np.arange(nax), ops.gpv_M, np.arange(ops.gpv_c.size), a_uv, Pv)
+    _weighted_gram(ops.gpu_M, np.arange(nax), ops.gpw_M, np.arange(ops.gpw_c.size), a_uw, Pw)
+    for k in range(nax):
+        li = ops.ax_lam_inv[k]
+        for a in range(ops.gpv_c.size):
+            ia = ops.gpv_c[a]
+            pa = li * Pv[k, a]
+            for b in range(ops.gpv_c.size):
+                KG[ia, ops.gpv_c[b]] += pa * Pv[k, b]
+            for b in range(ops.gpw_c.size):
+                KG[ia, ops.gpw_c[b]] += pa * Pw[k, b]
+                KG[ops.gpw_c[b], ia] += pa * Pw[k, b]
+        for a in range(ops.gpw_c.size):
+            ia = ops.gpw_c[a]
+            pa = li * Pw[k, a]
+            for b in range(ops.gpw_c.size):
+                KG[ia, ops.gpw_c[b]] += pa * Pw[k, b]
+

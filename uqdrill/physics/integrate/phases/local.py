@@ -1,0 +1,298 @@
+"""Phase "local forces": the forces at points, one function per force family.
+
+`local_forces` evaluates, at the end state (x, xd) of a step, every non-linear force but the
+geometric one (`phases.geometric`), and adds it to F:
+
+* candidates: the contact nodes that can touch the wall (`_screened_candidates`, or all of them);
+* wall contact (Hunt-Crossley, ENOC 2014 Eq. 2): `wall_gradient` (the elastic part as the discrete
+  gradient over the step) and `wall_endpoint` (the rest, at the end point);
+* friction (Eq. 3): `friction_node`, driven by the wall's normal force;
+* gyroscopic (spin beyond Omega): `gyroscopic_force`;
+* bit-rock (Eqs. 4-5): `bit_rock_force`.
+
+The results of an evaluation go to the Work group (contract.Work): indentations ``dnew``, nodal
+v, w ``vnew``, ``wnew``, modal force parts ``pnew``, diagnostics ``dg`` and the factored local
+tangents ``tan_nodes``, ``tan_coef``, ``bit_tan`` (see `local_forces`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..contract import (
+    D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, F_BIT, F_FRIC, F_WALL_DG,
+    F_WALL_DISS, F_WALL_EL, WALL_DISCRETE_GRADIENT,
+)
+from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcompile,
+                  wall_divided_difference, wall_potential)
+from .rows import _add, _dot, _gather, _val, _values
+
+import numpy as np
+
+
+@jcompile
+def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen):
+    """Wall shock + friction at the nodes, bit-rock at x = L, non-linear gyroscopic part.
+
+    Adds the forces of the state (x, xd) at the end of a step to F; w.dnew[i] receives the
+    indentation r - gap of every node (-gap at the ends), w.vnew[i], w.wnew[i] the lateral
+    displacements of the nodes evaluated. With `screen`, a node is evaluated only when it can
+    touch the wall (`_screened_candidates`). The elastic part of the wall force enters according
+    to `scheme`: WALL_TRAPEZOIDAL, its value at (x, xd); or WALL_DISCRETE_GRADIENT, twice its
+    discrete gradient over the step from the state st at its start (see `wall_gradient`).
+
+    When want_tangent, records the local tangents in factored form: w.tan_nodes[j] is the j-th
+    node with a wall force (dg[D_NTAN] of them), w.tan_coef[j] its [kvv, kww, kvw, cvv, cww, cvw,
+    ctx, c0v, c0w, kwv] (stiffness -dF/d(v, w), damping -dF/d(v_dot, w_dot), friction damping
+    -dT/d theta_x_dot, friction stiffness -dT/d(v, w)); w.bit_tan = [dF/du_dot, dT/dF dF/du_dot,
+    dT/d theta_x_dot]. When want_parts, w.pnew[F_*] receives the modal forces of the wall
+    damping, of the friction, of the bit, the elastic wall force at (x, xd) and its discrete
+    gradient. w.dg receives the bit force and torque and velocities, the number of nodes in
+    contact, the largest radial displacement, the wall potential energy and the summed
+    friction torque.
+    """
+    gap = ops.gap
+    dgrad = scheme == WALL_DISCRETE_GRADIENT
+    w.dnew[:] = -gap
+    if want_parts:
+        w.pnew[:, :] = 0.0
+    if screen:
+        ncand, maxr = _screened_candidates(x, ops, st, w)
+    else:
+        ncand, maxr = _all_candidates(x, ops, w)
+    ncont = 0
+    ntan = 0
+    uwall = 0.0
+    tfric = 0.0
+    for j in range(ncand):
+        i = w.cand[j]
+        d = w.dnew[i]
+        r = d + gap
+        if r > maxr:
+            maxr = r
+        stepping = dgrad and (d > 0.0 or st.delta[i] > 0.0)  # the discrete gradient acts over this step
+        if d <= 0.0 and not stepping:
+            continue
+        uw, tq = _contact_node(i, xd, ops, st, w, F, dgrad, stepping, want_parts, w.tan_coef[ntan])
+        if d > 0.0:
+            uwall += uw
+            tfric += tq
+            ncont += 1
+        if want_tangent:
+            w.tan_nodes[ntan] = i
+            ntan += 1
+    gyroscopic_force(xd, ops, F)
+    bit_rock_force(xd, ops, w, F, want_parts)
+    dg = w.dg
+    dg[D_NCONT] = ncont
+    dg[D_NTAN] = ntan
+    dg[D_MAXR] = maxr
+    dg[D_UWALL] = uwall
+    dg[D_TFRIC] = tfric
+
+
+@jcompile
+def _screened_candidates(x, ops, st, w):
+    """The contact nodes that can touch the wall: |r(x) - r_ref| <= |P_v[i]| |x_v - eta_ref_v| +
+    |P_w[i]| |x_w - eta_ref_w| (Cauchy-Schwarz on its rows), so a node whose bound stays below the
+    gap gets that bound minus the gap as its (conservative, <= 0) indentation and no force; nodes
+    engaged in an episode or in contact at the start of the step are always evaluated. Returns
+    (number of candidates in w.cand, largest bound of the nodes left out)."""
+    gap = ops.gap
+    dv = 0.0
+    for k in range(ops.ndv_c.size):
+        e = x[ops.ndv_c[k]] - st.eta_ref[ops.ndv_c[k]]
+        dv += e * e
+    dw = 0.0
+    for k in range(ops.ndw_c.size):
+        e = x[ops.ndw_c[k]] - st.eta_ref[ops.ndw_c[k]]
+        dw += e * e
+    dv = math.sqrt(dv)
+    dw = math.sqrt(dw)
+    ncand = 0
+    maxr = 0.0
+    for j in range(ops.contact_nodes.size):
+        i = ops.contact_nodes[j]
+        bound = st.r_ref[i] + ops.ndv_norm[i] * dv + ops.ndw_norm[i] * dw
+        if bound > gap or st.engaged[i] or st.delta[i] > 0.0:
+            v = _val(ops.ndv_M, ops.ndv_c, x, i)
+            wv = _val(ops.ndw_M, ops.ndw_c, x, i)
+            w.dnew[i] = math.sqrt(v * v + wv * wv) - gap
+            w.vnew[i] = v
+            w.wnew[i] = wv
+            w.cand[ncand] = i
+            ncand += 1
+        else:
+            w.dnew[i] = bound - gap
+            if bound > maxr:
+                maxr = bound
+    return ncand, maxr
+
+
+@jcompile
+def _all_candidates(x, ops, w):
+    """Every contact node, evaluated (v, w at every node: AXPY over the mode columns of the
+    transposed rows, which vectorises). Returns (number of candidates, 0.0)."""
+    v_all = _values(ops.ndv_MT, ops.ndv_c, x)
+    w_all = _values(ops.ndw_MT, ops.ndw_c, x)
+    ncand = 0
+    for j in range(ops.contact_nodes.size):
+        i = ops.contact_nodes[j]
+        w.dnew[i] = math.sqrt(v_all[i] * v_all[i] + w_all[i] * w_all[i]) - ops.gap
+        w.vnew[i] = v_all[i]
+        w.wnew[i] = w_all[i]
+        w.cand[ncand] = i
+        ncand += 1
+    return ncand, 0.0
+
+
+@jcompile
+def _contact_node(i, xd, ops, st, w, F, dgrad, stepping, want_parts, t):
+    """Wall and friction forces of node i into F (and w.pnew); its tangent row into t. Returns
+    (wall potential, friction torque) of the node (zero when it is not in contact)."""
+    d = w.dnew[i]
+    r = d + ops.gap
+    nv, nw = w.vnew[i] / r, w.wnew[i] / r
+    kvv = kww = kvw = kwv = 0.0
+    if stepping:
+        kvv, kww, kvw, kwv = wall_gradient(i, ops, st, w, F, want_parts)
+    cd = tq = dtq_dtxd = c0 = uw = 0.0
+    if d > 0.0:
+        fm, kd, cd, fr, kr, uw = wall_endpoint(i, xd, ops, w, F, dgrad, want_parts)
+        tq, dtq_dtxd, c0 = friction_node(i, xd, fm, kd, ops, w, F, want_parts)
+        # radial stiffness kr n n^T + (fr / r)(I - n n^T)
+        kvv += kr * nv * nv + fr / r * (1.0 - nv * nv)
+        kww += kr * nw * nw + fr / r * (1.0 - nw * nw)
+        kvw += (kr - fr / r) * nv * nw
+        kwv += (kr - fr / r) * nv * nw
+    # stiffness -dF/d(v, w), radial damping cd n n^T, friction: d tq / d txd and d tq / d(v, w)
+    # through fm
+    t[0] = kvv
+    t[1] = kww
+    t[2] = kvw
+    t[3] = cd * nv * nv
+    t[4] = cd * nw * nw
+    t[5] = cd * nv * nw
+    t[6] = -dtq_dtxd
+    t[7] = c0 * nv
+    t[8] = c0 * nw
+    t[9] = kwv
+    return uw, tq
+
+
+@jcompile
+def wall_gradient(i, ops, st, w, F, want_parts):
+    """Twice the discrete gradient of the wall potential over the step, at node i, into F.
+
+    The node at the start of the step: kept when it was in contact then; otherwise from the
+    start state st.eta (its stored indentation may be a screening bound). Returns its tangent
+    -2 d(G)/dX1 = 2 D g I + 2 (D' g - D g^2)(X0 + X1) n1^T (not symmetric) as (kvv, kww, kvw, kwv)."""
+    gap = ops.gap
+    v, wv, d = w.vnew[i], w.wnew[i], w.dnew[i]
+    r = d + gap
+    nv, nw = v / r, wv / r
+    if st.delta[i] > 0.0:
+        a0, v0, w0 = st.delta[i], st.xv[i], st.xw[i]
+    else:
+        v0 = _val(ops.ndv_M, ops.ndv_c, st.eta, i)
+        w0 = _val(ops.ndw_M, ops.ndw_c, st.eta, i)
+        a0 = math.sqrt(v0 * v0 + w0 * w0) - gap
+    dd_, ddd = wall_divided_difference(a0, d, ops.k1, ops.k2)
+    if dd_ == 0.0 and ddd == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    g = 1.0 / (r + a0 + gap)
+    sv = v0 + v
+    sw = w0 + wv
+    _add(F, ops.ndv_M, ops.ndv_c, i, -2.0 * dd_ * g * sv)
+    _add(F, ops.ndw_M, ops.ndw_c, i, -2.0 * dd_ * g * sw)
+    if want_parts:
+        _add(w.pnew[F_WALL_DG], ops.ndv_M, ops.ndv_c, i, -dd_ * g * sv)
+        _add(w.pnew[F_WALL_DG], ops.ndw_M, ops.ndw_c, i, -dd_ * g * sw)
+    b = 2.0 * (ddd * g - dd_ * g * g)
+    return 2.0 * dd_ * g + b * sv * nv, 2.0 * dd_ * g + b * sw * nw, b * sv * nw, b * sw * nv
+
+
+@jcompile
+def wall_endpoint(i, xd, ops, w, F, dgrad, want_parts):
+    """The Hunt-Crossley force of node i (in contact) at the end of the step into F: all of it,
+    or, with the discrete gradient, its dissipative part. Returns (fm, kd, cd, fr, kr, potential):
+    the normal force and its derivatives, the radial force applied here and its stiffness."""
+    d = w.dnew[i]
+    r = d + ops.gap
+    nv, nw = w.vnew[i] / r, w.wnew[i] / r
+    vd = _val(ops.ndv_M, ops.ndv_c, xd, i)
+    wd = _val(ops.ndw_M, ops.ndw_c, xd, i)
+    fm, kd, cd, fe, ke = hunt_crossley(d, nv * vd + nw * wd, ops.k1, ops.k2, ops.cfs)
+    fr, kr = (fm - fe, kd - ke) if dgrad else (fm, kd)  # the radial force at the end point
+    _add(F, ops.ndv_M, ops.ndv_c, i, -fr * nv)
+    _add(F, ops.ndw_M, ops.ndw_c, i, -fr * nw)
+    if want_parts:
+        fdm = fm - fe  # the damping part of the radial force (with the no-adhesion clip)
+        _add(w.pnew[F_WALL_DISS], ops.ndv_M, ops.ndv_c, i, -fdm * nv)
+        _add(w.pnew[F_WALL_DISS], ops.ndw_M, ops.ndw_c, i, -fdm * nw)
+        _add(w.pnew[F_WALL_EL], ops.ndv_M, ops.ndv_c, i, -fe * nv)
+        _add(w.pnew[F_WALL_EL], ops.ndw_M, ops.ndw_c, i, -fe * nw)
+    return fm, kd, cd, fr, kr, wall_potential(d, ops.k1, ops.k2)
+
+
+@jcompile
+def friction_node(i, xd, fm, kd, ops, w, F, want_parts):
+    """Torsional friction of node i under the normal force fm (dfm/dd = kd) into F. Returns
+    (torque, d torque / d txd, -d torque / d fm * kd)."""
+    txd = ops.omega + _val(ops.ndtx_M, ops.ndtx_c, xd, i)
+    tq, dtq_dtxd, dtq_dfm = friction_torque(fm, txd, ops.mufs, ops.rbh, ops.epsf, ops.fsign)
+    _add(F, ops.ndtx_M, ops.ndtx_c, i, tq)
+    if want_parts:
+        _add(w.pnew[F_FRIC], ops.ndtx_M, ops.ndtx_c, i, tq)
+    return tq, dtq_dtxd, -dtq_dfm * kd
+
+
+@jcompile
+def gyroscopic_force(xd, ops, F):
+    """Non-linear gyroscopic part: spin beyond Omega (lumped rotary inertia), in modal-tensor form
+    (F_ty[k] = -G[k, a, b] txd_a tzd_b, F_tz[b] = G[k, a, b] txd_a tyd_k); it does no work."""
+    G = ops.gyro_G
+    nty, ntx, ntz = G.shape
+    if not (nty and ntx and ntz):
+        return
+    tx = _gather(xd, ops.ndtx_c)
+    ty = _gather(xd, ops.ndty_c)
+    tz = _gather(xd, ops.ndtz_c)
+    h = np.empty(ntz)
+    for k in range(nty):
+        for b in range(ntz):
+            h[b] = 0.0
+        for a_ in range(ntx):
+            e = tx[a_]
+            for b in range(ntz):
+                h[b] += G[k, a_, b] * e
+        s = 0.0
+        for b in range(ntz):
+            s += h[b] * tz[b]
+        F[ops.ndty_c[k]] -= s
+        tk = ty[k]
+        for b in range(ntz):
+            F[ops.ndtz_c[b]] += h[b] * tk
+
+
+@jcompile
+def bit_rock_force(xd, ops, w, F, want_parts):
+    """Bit-rock force and torque at x = L into F (and w.pnew[F_BIT]); tangents into w.bit_tan,
+    force, torque and velocities into w.dg."""
+    ud = ops.v0 + _dot(ops.bit_u, xd)
+    txb = ops.omega + _dot(ops.bit_tx, xd)
+    fbr, dfbr = bit_force(ud, ops.gbr, ops.abr, ops.biteps)
+    xi, dxi = bit_regularisation(txb, int(ops.bitreg))
+    tbr, dtb_df, dtb_dw = bit_torque(fbr, xi, dxi, ops.mubr)
+    for k in range(F.size):
+        F[k] += ops.bit_u[k] * fbr + ops.bit_tx[k] * tbr
+    if want_parts:
+        for k in range(F.size):
+            w.pnew[F_BIT, k] = ops.bit_u[k] * fbr + ops.bit_tx[k] * tbr
+    w.bit_tan[0] = dfbr
+    w.bit_tan[1] = dtb_df * dfbr
+    w.bit_tan[2] = dtb_dw
+    w.dg[D_FBR] = fbr
+    w.dg[D_TBR] = tbr
+    w.dg[D_UDBIT] = ud
+    w.dg[D_TXDBIT] = txb

@@ -1,0 +1,86 @@
+"""Row helpers of the kernel: values of row blocks at points and projections back on the modes.
+
+A row block is a pair (M, cols): the rows of the basis at some points (M: points x columns)
+restricted to the mode columns `cols` that are non-zero there (`rom.operators.RowBlock`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import jcompile
+
+@jcompile
+def _val(M, cols, x, i):
+    """Value at point i of a row block: M[i] . x[cols]."""
+    s = 0.0
+    for k in range(cols.size):
+        s += M[i, k] * x[cols[k]]
+    return s
+
+
+@jcompile
+def _add(F, M, cols, i, v):
+    """F[cols] += v M[i]: a point force projected on the modes."""
+    for k in range(cols.size):
+        F[cols[k]] += M[i, k] * v
+
+
+@jcompile
+def _gather(x, cols):
+    out = np.empty(cols.size)
+    for k in range(cols.size):
+        out[k] = x[cols[k]]
+    return out
+
+
+@jcompile
+def _at_points(M, cols, x):
+    """Values at all points of a row block: M @ x[cols]."""
+    if cols.size == 0:
+        return np.zeros(M.shape[0])
+    return np.dot(M, _gather(x, cols))
+
+
+@jcompile
+def _values(MT, cols, x):
+    """Values at all points of a row block stored transposed (MT: columns x points): MT^T x[cols]."""
+    out = np.zeros(MT.shape[1])
+    for k in range(cols.size):
+        e = x[cols[k]]
+        for i in range(out.size):
+            out[i] += MT[k, i] * e
+    return out
+
+
+@jcompile
+def _project(F, M, cols, f):
+    """F[cols] += M^T f: point forces back onto the modes."""
+    if cols.size:
+        g = np.dot(M.T, f)
+        for k in range(cols.size):
+            F[cols[k]] += g[k]
+
+
+@jcompile
+def _weighted_gram(Ma, ca, Mb, cb, wgt, T):
+    """T[ca, cb] += Ma^T diag(wgt) Mb."""
+    if ca.size == 0 or cb.size == 0:
+        return
+    W = np.empty_like(Mb)
+    for g in range(Mb.shape[0]):
+        for l in range(Mb.shape[1]):
+            W[g, l] = wgt[g] * Mb[g, l]
+    B = np.dot(Ma.T, W)
+    for k in range(ca.size):
+        for l in range(cb.size):
+            T[ca[k], cb[l]] += B[k, l]
+
+
+@jcompile
+def _dot(a, b):
+    s = 0.0
+    for k in range(a.size):
+        s += a[k] * b[k]
+    return s
+

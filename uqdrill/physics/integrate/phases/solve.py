@@ -1,0 +1,172 @@
+"""Phases "iteration matrix" and "residual and solve" of a Newmark step.
+
+The step's unknown is the end acceleration a; x = xp + beta dt^2 a, xd = xdp + gamma dt a. Each
+iteration evaluates the residual r = a - F(x, xd) - fconst + D xd + Kr x (`residual`) and solves
+with the iteration matrix A = I + gamma dt D + beta dt^2 (Kr + KG) (`iteration_matrix`: dense, its
+inverse cached by step size) corrected by the low-rank local tangents (`woodbury`), until the
+stop criterion `control.newton_stop` holds (`newton_solve`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..contract import D_NTAN, I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM
+from .geometric import geometric_force, geometric_tangent
+from .jit import jcompile, newton_stop
+from .local import local_forces
+
+N_INV_CACHE = 8  # inverses of the iteration matrix kept per geometric tangent
+
+
+@jcompile
+def iteration_matrix(dt, st, ops, cfg, w):
+    """The inverse of the dense part of the iteration matrix for the step dt, in w.inv_store[w.inv_at[1]].
+
+    A = I + gamma dt D + beta dt^2 (Kr + KG). The geometric tangent is refreshed every geo_every
+    steps (and after a rejected step); the inverses of A for the step sizes met since then are
+    kept in a small cache (the step size takes few values: the nominal, contact and start-up
+    steps and their doublings)."""
+    si = st.si
+    m = st.eta.size
+    beta, gam, newton = cfg.beta, cfg.gamma, cfg.method == 0
+    if newton and si[I_GEOAGE] >= cfg.geo_every:
+        geometric_tangent(st.eta, ops, st.KG)
+        si[I_GEOAGE] = 0
+        si[I_GEOTAN] += 1
+        for c in range(N_INV_CACHE):
+            w.inv_dt[c] = -1.0
+        w.dt_a[0] = -1.0
+    if dt == w.dt_a[0]:
+        return
+    slot = -1
+    for c in range(N_INV_CACHE):
+        if w.inv_dt[c] == dt:
+            slot = c
+    if slot < 0:
+        slot = w.inv_at[0]
+        w.inv_at[0] = (w.inv_at[0] + 1) % N_INV_CACHE
+        A = w.A
+        for k in range(m):
+            for l in range(m):
+                A[k, l] = gam * dt * w.D[k, l] + beta * dt * dt * ops.Kr[k, l]
+                if newton:
+                    A[k, l] += beta * dt * dt * st.KG[k, l]
+            A[k, k] += 1.0
+        w.inv_store[slot] = np.linalg.inv(A)
+        w.inv_dt[slot] = dt
+        si[I_REFRESH] += 1
+    w.inv_at[1] = slot
+    w.dt_a[0] = dt
+
+
+@jcompile
+def residual(dt, st, ops, cfg, w, want):
+    """End state of the iterate w.a, its forces (w.F, geometric part w.Fgeo) and residual w.r.
+    Returns the geometric energy. want: record the local tangents."""
+    beta, gam = cfg.beta, cfg.gamma
+    x, xd, a = w.x, w.xd, w.a
+    for k in range(x.size):
+        x[k] = w.xp[k] + beta * dt * dt * a[k]
+        xd[k] = w.xdp[k] + gam * dt * a[k]
+    w.Fgeo[:] = 0.0
+    ugeo = geometric_force(x, ops, w.Fgeo, st.axq)
+    w.F[:] = w.Fgeo
+    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
+    w.r[:] = a - w.F - ops.fconst + np.dot(w.D, xd) + np.dot(ops.Kr, x)
+    return ugeo
+
+
+@jcompile
+def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m):
+    """U (m x r) and S (r x r) with U S U^T = gamma dt CT + beta dt^2 KT of the local forces.
+
+    Columns of U: the bit rows u(L), theta_x(L), then v, w, theta_x of each node in contact.
+    """
+    r = 2 + 3 * ncont
+    U = np.zeros((m, r))
+    S = np.zeros((r, r))
+    for k in range(m):
+        U[k, 0] = ops.bit_u[k]
+        U[k, 1] = ops.bit_tx[k]
+    gdt = gam * dt
+    bdt2 = beta * dt * dt
+    S[0, 0] = -gdt * bit_tan[0]
+    S[1, 0] = -gdt * bit_tan[1]
+    S[1, 1] = -gdt * bit_tan[2]
+    for j in range(ncont):
+        i = tan_nodes[j]
+        c = 2 + 3 * j
+        for k in range(ops.ndv_c.size):
+            U[ops.ndv_c[k], c] = ops.ndv_M[i, k]
+        for k in range(ops.ndw_c.size):
+            U[ops.ndw_c[k], c + 1] = ops.ndw_M[i, k]
+        for k in range(ops.ndtx_c.size):
+            U[ops.ndtx_c[k], c + 2] = ops.ndtx_M[i, k]
+        t = tan_coef[j]
+        S[c, c] = bdt2 * t[0] + gdt * t[3]
+        S[c + 1, c + 1] = bdt2 * t[1] + gdt * t[4]
+        S[c, c + 1] = bdt2 * t[2] + gdt * t[5]
+        S[c + 1, c] = bdt2 * t[9] + gdt * t[5]
+        S[c + 2, c + 2] = gdt * t[6]
+        S[c + 2, c] = bdt2 * t[7]
+        S[c + 2, c + 1] = bdt2 * t[8]
+    return U, S
+
+
+@jcompile
+def woodbury(dt, Ainv, ops, cfg, w):
+    """(UT, S, Z, Minv) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U,
+    for the local tangents of the last evaluation."""
+    U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, int(w.dg[D_NTAN]), w.tan_nodes, w.tan_coef, w.bit_tan, ops,
+                            w.a.size)
+    UT = np.ascontiguousarray(U.T)
+    Z = np.ascontiguousarray(np.dot(Ainv, U))
+    Mm = np.eye(S.shape[0]) + np.dot(np.dot(UT, Z), S)
+    Minv = np.ascontiguousarray(np.linalg.inv(Mm))
+    return UT, S, Z, Minv
+
+
+@jcompile
+def newton_solve(dt, st, ops, cfg, w):
+    """Newton (or fixed-point) iterations on w.a. Returns (converged, iterations, |a|^2, geometric energy).
+
+    Newton: new local tangents at the first iteration, reused while the iteration contracts fast
+    (`control.newton_stop`)."""
+    m = w.a.size
+    Ainv = w.inv_store[w.inv_at[1]]
+    UT = np.zeros((0, m))
+    S = np.zeros((0, 0))
+    Z = np.zeros((m, 0))
+    Minv = np.zeros((0, 0))
+    it = 0
+    an = 0.0
+    ugeo = 0.0
+    refresh = True
+    dn_prev = np.inf
+    while it < cfg.max_iter:
+        it += 1
+        want = cfg.method == 0 and refresh
+        ugeo = residual(dt, st, ops, cfg, w, want)
+        if want:
+            UT, S, Z, Minv = woodbury(dt, Ainv, ops, cfg, w)
+        y = np.dot(Ainv, w.r)
+        if UT.shape[0]:
+            da = y - np.dot(Z, np.dot(S, np.dot(Minv, np.dot(UT, y))))
+        else:
+            da = y
+        dn = 0.0
+        an = 0.0
+        for k in range(m):
+            w.a[k] -= da[k]
+            dn += da[k] * da[k]
+            an += w.a[k] * w.a[k]
+        if not (math.isfinite(dn) and math.isfinite(an)):
+            break
+        converged, refresh = newton_stop(it, dn, dn_prev, an, cfg.tol, w.lim[L_FNORM], st.sf)
+        if converged:
+            return True, it, an, ugeo
+        dn_prev = dn
+    return False, it, an, ugeo
