@@ -126,11 +126,15 @@ F, KG = np.zeros(m), np.zeros((m, m))
 tn, tc, bt = np.zeros(nn, np.int64), np.zeros((nn, 10)), np.zeros(3)
 dg, parts, delta = np.zeros(kc.N_DG), np.zeros((kc.N_PARTS, m)), np.zeros(nn)
 z, d0, cand, eng = np.zeros(nn), np.full(nn, -1e-3), np.zeros(nn, np.int64), np.zeros(nn, np.int8)
-axq = np.zeros(ops.gpu_c.size)
+axq = np.zeros(ops.gp_u_cols.size)
 rref = np.hypot(d.ops.nd_v.mat @ eta[d.ops.nd_v.cols], d.ops.nd_w.mat @ eta[d.ops.nd_w.cols])
 A = np.eye(m) + 2.5e-4 * (ops.c * np.eye(m) + ops.omega * ops.Gr) + 1.6e-8 * ops.Kr
 Ainv = np.linalg.inv(A)
 D = ops.c * np.eye(m) + ops.omega * ops.Gr
+st = kc.State(sf=np.zeros(kc.N_SF), si=np.zeros(kc.N_SI, np.int64), eta=eta, etad=etad, etadd=np.zeros(m), KG=KG,
+              accel=np.zeros(m), delta=d0, xv=z, xw=z, r_ref=rref, eta_ref=eta, engaged=eng, fparts=parts, axq=axq,
+              erow=np.zeros(kc.N_E))
+w = nk.new_work(st, ops)
 
 @njit
 def geo(n, eta, ops, F, axq):
@@ -145,10 +149,9 @@ def tan(n, eta, ops, KG):
         nk.geometric_tangent(eta, ops, KG)
 
 @njit
-def loc(n, eta, etad, ops, F, tn, tc, bt, delta, dg, parts, d0, z, rref, eng, cand):
+def loc(n, eta, etad, ops, st, w, F):
     for _ in range(n):
-        nk.local_forces(eta, etad, ops, F, True, tn, tc, bt, delta, dg, False, parts, 1, d0, z, z, z, z,
-                        True, rref, eta, eng, cand, eta)
+        nk.local_forces(eta, etad, ops, st, w, F, 1, True, False, True)
 
 @njit
 def inv(n, A):
@@ -159,7 +162,7 @@ def inv(n, A):
 def solve(n, eta, etad, F, ops, D, Ainv):
     s = 0.0
     for _ in range(n):
-        r = etad - F - ops.fconst + np.dot(D, etad) + np.dot(ops.Kr, eta)
+        r = etad - F - ops.f_const + np.dot(D, etad) + np.dot(ops.Kr, eta)
         s += np.dot(Ainv, r)[0]
     return s
 
@@ -189,7 +192,7 @@ def T(f, n, *a):
 print(json.dumps({
     "geometric_force": T(geo, 5000, eta, ops, F, axq),
     "geometric_tangent": T(tan, 1000, eta, ops, KG),
-    "local_forces": T(loc, 5000, eta, etad, ops, F, tn, tc, bt, delta, dg, parts, d0, z, rref, eng, cand),
+    "local_forces": T(loc, 5000, eta, etad, ops, st, w, F),
     "inverse": T(inv, 500, A),
     "residual_and_solve": T(solve, 5000, eta, etad, F, ops, D, Ainv),
     "low_rank_setup": T(wood, 2000, 2, tn, tc, bt, ops, m, Ainv),

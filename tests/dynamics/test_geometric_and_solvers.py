@@ -69,7 +69,7 @@ def _check_force_and_tangent(ops, eta, rng):
     KG = np.zeros((ops.m, ops.m))
     nk.geometric_tangent(eta, kops, KG)
     dq = rng.normal(size=ops.m) * 1e-6
-    F1, F2, q = np.zeros(ops.m), np.zeros(ops.m), np.zeros(kops.gpu_c.size)
+    F1, F2, q = np.zeros(ops.m), np.zeros(ops.m), np.zeros(kops.gp_u_cols.size)
     e1 = nk.geometric_force(eta + dq, kops, F1, q)
     e2 = nk.geometric_force(eta - dq, kops, F2, q)
     np.testing.assert_allclose(-(F1 - F2) / 2, KG @ dq, rtol=1e-6, atol=1e-9 * np.abs(KG @ dq).max())
@@ -144,6 +144,7 @@ def run_both(p, n_el, t_end, settings, bands=None):
     [
         (dict(geometric_tangent_every=3), True),
         (dict(wall_scheme="trapezoidal", refine_release=True), False),
+        (dict(method="fixed_point", dt=1e-3), False),
     ],
 )
 def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
@@ -151,6 +152,8 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
     ops, a, b = run_both(p, 20, 0.12, SolverSettings(t_startup=0.01, **solver), Bands(static_correction=static))
     assert a.entries_per_node.sum() > 0 and a.episode_time.size > 0  # the run hits the wall
     assert a.stats["steps"] == b.stats["steps"] and a.stats["iterations"] == b.stats["iterations"]
+    for k in ("rejected_steps", "rejected_for_contact", "rejected_for_release", "geometric_tangents", "min_step"):
+        assert a.stats[k] == b.stats[k], k  # the step control is one code (integrate/control.py)
     np.testing.assert_allclose(a.eta, b.eta, atol=1e-9 * np.abs(a.eta).max())
     np.testing.assert_allclose(a.energy, b.energy, atol=1e-9 * np.abs(a.energy).max())
     np.testing.assert_array_equal(a.entries_per_node, b.entries_per_node)
@@ -242,3 +245,25 @@ def test_invalid_arguments_raise_before_any_work(kwargs, words, monkeypatch):
     monkeypatch.setattr(sim, "Drillstring", boom)
     with pytest.raises(ValueError, match=words):
         sim.simulate(Parameters(), **kwargs)
+
+
+def test_numba_kernel_matches_numpy_twin_under_random_reduced_matrices():
+    """Every operator block transformed by the random mass and stiffness (rom.operators.OPERATOR_KINDS)
+    reaches the kernel and the twin alike; snapshots inside steps too."""
+    from uqdrill.rom.random_reduced import randomise
+
+    p = Parameters.preset("enoc2014", mu_fs=0.001)
+    rb, ops = model(p, 20, Bands(static_correction=True))
+    rand = randomise(ops, {"stiffness": 0.1, "mass": 0.05}, np.random.default_rng(3))
+    assert rand.C is not None
+    t = np.arange(0, 0.08 + 1e-12, 1e-3)
+    snaps = [0.0105, 0.05]
+    settings = SolverSettings(t_startup=0.01)
+    a = integrate(rand.ops, p, settings, t[-1], t, snaps, kernel="numba")
+    b = integrate(rand.ops, p, settings, t[-1], t, snaps, kernel="numpy")
+    assert a.entries_per_node.sum() > 0
+    assert a.stats["steps"] == b.stats["steps"] and a.stats["rejected_steps"] == b.stats["rejected_steps"]
+    np.testing.assert_allclose(a.eta, b.eta, atol=1e-9 * np.abs(a.eta).max())
+    np.testing.assert_allclose(a.eta_snap, b.eta_snap, atol=1e-9 * np.abs(a.eta).max())
+    np.testing.assert_allclose(a.reaction, b.reaction, atol=1e-9 * np.abs(a.reaction).max())
+    np.testing.assert_allclose(a.energy, b.energy, atol=1e-9 * np.abs(a.energy).max())

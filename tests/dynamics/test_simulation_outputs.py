@@ -52,7 +52,7 @@ def test_projected_geometric_force_matches_element_integration():
     eta = rng.normal(size=ops.m) * 0.02
     F = np.zeros(ops.m)
     kops = kernel_operators(ops, p)
-    nk.geometric_force(eta, kops, F, np.zeros(kops.gpu_c.size))
+    nk.geometric_force(eta, kops, F, np.zeros(kops.gp_u_cols.size))
     # element by element in physical coordinates
     q = rb.Phi @ eta
     h = fe.meta["element_length"]

@@ -297,3 +297,36 @@ def test_random_frequencies_match_an_independent_wishart_monte_carlo(ops40, freq
         z = (a.mean() - b.mean()) / math.hypot(a.std() / math.sqrt(a.size), b.std() / math.sqrt(b.size))
         assert abs(z) < 4.5, (name, z)
         assert stats.ks_2samp(a, b).pvalue > 1e-3, name
+
+
+def _source_field(name):
+    """The field of ReducedOperators a field of contract.Operators comes from (None: a parameter)."""
+    from uqdrill.physics.integrate import contract as kc
+
+    if name in kc.PARAMETER_OPERATORS:
+        return None
+    if name in kc.DERIVED_OPERATORS:
+        return kc.DERIVED_OPERATORS[name][0]
+    base, _, part = name.rpartition("_")
+    return base if part in ("mat", "cols") else name
+
+
+def test_every_operator_block_has_a_declared_transformation_under_random_matrices():
+    """One table (rom.operators.OPERATOR_KINDS) says how each operator transforms under the random
+    reduced matrices: a field of ReducedOperators, or a block of the kernel contract, without a kind
+    (or with a kind random_reduced.apply does not know) fails here."""
+    import dataclasses
+
+    from uqdrill.physics.integrate import contract as kc
+    from uqdrill.physics.rom import random_reduced as rr
+    from uqdrill.physics.rom.operators import OPERATOR_KINDS, ReducedOperators
+
+    fields = {f.name for f in dataclasses.fields(ReducedOperators)}
+    assert set(OPERATOR_KINDS) == fields, (sorted(fields - set(OPERATOR_KINDS)), sorted(set(OPERATOR_KINDS) - fields))
+    assert set(OPERATOR_KINDS.values()) <= set(rr.TRANSFORMED_KINDS)
+    for name in kc.Operators._fields:
+        src = _source_field(name)
+        assert src is None or src in OPERATOR_KINDS, f"contract.Operators.{name}: no kind declared for {src!r}"
+    # and a kind apply does not know is an error, not a silent identity
+    with pytest.raises(ValueError, match="no transformation"):
+        rr._transform("bit_u", "unknown_kind", None)

@@ -19,8 +19,10 @@ Scalar state lives in two arrays, ``State.sf`` (float) and ``State.si`` (int), i
 Everything is float64 / int64 (int8 for flags) and C-contiguous.
 
 To add a force: write its law in `uqdrill.physics.forces.laws`, its point rows in
-`uqdrill.physics.rom.operators`, add the rows to ``Operators`` here, evaluate it in
-`newmark.local_forces` and `reference.local_forces`, and give its work a column in ``E_*``.
+`uqdrill.physics.rom.operators` (with their kind in ``OPERATOR_KINDS`` there, for the random
+reduced matrices), add the rows to ``Operators`` here under the same names, evaluate it in its
+family's function of `phases.local` and in `reference.local_forces`, and give its work a force part
+``F_*`` and a column in ``E_*`` (docs/architecture.md, "Every place a new force touches").
 """
 
 from __future__ import annotations
@@ -28,16 +30,20 @@ from __future__ import annotations
 from collections import namedtuple
 
 # --------------------------------------------------------------------------- groups
+#: ``Operators`` speaks the vocabulary of the reduced model: every field is a field of
+#: `uqdrill.physics.rom.operators.ReducedOperators` by the same name (a RowBlock ``X`` enters as
+#: ``X_mat`` and ``X_cols``), a quantity derived from one (`DERIVED_OPERATORS`), or a force-side
+#: parameter (`PARAMETER_OPERATORS`); `integrate.solver.kernel_operators` fills it by these rules.
 Operators = namedtuple(
     "Operators",
     [
         # linear reduced operators: eta_dd + (c I + Omega Gr) eta_d + Kr eta = F(eta, eta_d) + fconst
-        "Kr", "Gr", "fconst",
+        "Kr", "Gr", "f_const",
         # energy bookkeeping: gravity load, mass couplings of the lifted rigid motion
         # (m_lu = Phi^T M e_u, m_lt = Phi^T M e_theta_x) and the rigid masses e^T M e
-        "fgrav", "m_lu", "m_lt", "mass_u", "mass_t",
+        "f_gravity", "m_lu", "m_lt", "mass_u", "mass_t",
         # Gauss points of the geometric force: u', v', w' rows (matrix, mode columns), EA * weight
-        "gpu_M", "gpu_c", "gpv_M", "gpv_c", "gpw_M", "gpw_c", "EAw",
+        "gp_u_mat", "gp_u_cols", "gp_v_mat", "gp_v_cols", "gp_w_mat", "gp_w_cols", "gp_EAw",
         # static correction of the truncated axial family: 1 / lambda of each column of gpu (empty: off)
         "ax_lam_inv",
         # modal tensors (rom.operators.modal_tensors): geometric energy with the static correction
@@ -45,21 +51,31 @@ Operators = namedtuple(
         # force (G: theta_y x theta_x x theta_z columns)
         "geo_Tv", "geo_Tw", "gyro_G",
         # nodes: v, w, theta_x, theta_y, theta_z rows; lumped spin inertia; positions; contact candidates
-        "ndv_M", "ndv_c", "ndw_M", "ndw_c", "ndtx_M", "ndtx_c", "ndty_M", "ndty_c", "ndtz_M", "ndtz_c",
+        "nd_v_mat", "nd_v_cols", "nd_w_mat", "nd_w_cols", "nd_tx_mat", "nd_tx_cols", "nd_ty_mat", "nd_ty_cols", "nd_tz_mat", "nd_tz_cols",
         # the v and w rows transposed (columns x nodes), for the evaluation at every node, and the
         # Euclidean norm of each node's v and w rows (the near-wall screening bound)
-        "ndv_MT", "ndw_MT", "ndv_norm", "ndw_norm",
+        "nd_v_matT", "nd_w_matT", "nd_v_norm", "nd_w_norm",
         "node_J", "node_x", "contact_nodes",
         # bit (x = L): rows of u and theta_x
         "bit_u", "bit_tx",
         # reaction at x = 0: rows of M and K at the constrained u, theta_x of node 0; Gauss points
         # of element 0; row sums of M in front of the lifted motion; d N_u0 / dx in element 0
-        "re_Mu", "re_Ku", "re_Mt", "re_Kt", "gp_first", "re_lift_u", "re_lift_t", "dNu0",
+        "re_Mu", "re_Ku", "re_Mt", "re_Kt", "gp_first", "re_lift_u", "re_lift_t", "gp_first_dNu0",
         # force-side parameters (SI): damping, imposed motion, wall, friction, bit
         "c", "omega", "v0", "k1", "k2", "cfs", "mufs", "rbh", "gap", "epsf", "fsign",
         "gbr", "abr", "mubr", "bitreg", "biteps",
     ],
 )
+
+#: the derived fields of ``Operators``: name -> (RowBlock of ReducedOperators, how): "transpose" (its
+#: rows transposed, columns x points) or "row_norm" (the Euclidean norm of each point's row)
+DERIVED_OPERATORS = {"nd_v_matT": ("nd_v", "transpose"), "nd_w_matT": ("nd_w", "transpose"),
+                     "nd_v_norm": ("nd_v", "row_norm"), "nd_w_norm": ("nd_w", "row_norm")}
+#: the integer fields of ``Operators`` (every ``*_cols`` too)
+INTEGER_OPERATORS = ("gp_first", "contact_nodes")
+#: the fields of ``Operators`` that are parameters (`integrate.solver.kernel_operators`)
+PARAMETER_OPERATORS = ("c", "omega", "v0", "k1", "k2", "cfs", "mufs", "rbh", "gap", "epsf", "fsign",
+                       "gbr", "abr", "mubr", "bitreg", "biteps")
 
 Settings = namedtuple(
     "Settings",

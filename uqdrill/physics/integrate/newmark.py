@@ -91,9 +91,9 @@ def new_work(st, ops):
     """The work arrays of one call (`contract.Work`)."""
     m = st.eta.size
     nn = st.delta.size
-    nvmax = np.max(ops.ndv_norm) if ops.ndv_norm.size else 0.0
-    nwmax = np.max(ops.ndw_norm) if ops.ndw_norm.size else 0.0
-    fnorm = math.sqrt(np.sum(ops.fconst * ops.fconst)) + 1.0
+    nvmax = np.max(ops.nd_v_norm) if ops.nd_v_norm.size else 0.0
+    nwmax = np.max(ops.nd_w_norm) if ops.nd_w_norm.size else 0.0
+    fnorm = math.sqrt(np.sum(ops.f_const * ops.f_const)) + 1.0
     return Work(
         np.empty(nn), np.zeros(nn), np.zeros(nn), np.zeros(nn, dtype=np.int64), np.zeros((N_PARTS, m)),
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
@@ -237,7 +237,7 @@ def initialise(st, ops, cfg):
     dg = w.dg
     refresh_screen(st, ops, -1.0, -1.0)
     for k in range(m):
-        s = F[k] + ops.fconst[k]
+        s = F[k] + ops.f_const[k]
         for l in range(m):
             s -= (ops.c * (k == l) + ops.omega * ops.Gr[k, l]) * st.etad[l] + ops.Kr[k, l] * st.eta[l]
         st.accel[k] = s

@@ -38,11 +38,11 @@ class _Dense:
     """Full-column versions of the row blocks of `ops`."""
 
     def __init__(self, ops, m):
-        self.Bu, self.Bv, self.Bw = (_full(ops.gpu_M, ops.gpu_c, m), _full(ops.gpv_M, ops.gpv_c, m),
-                                     _full(ops.gpw_M, ops.gpw_c, m))
-        self.Pv, self.Pw = _full(ops.ndv_M, ops.ndv_c, m), _full(ops.ndw_M, ops.ndw_c, m)
-        self.Ptx, self.Pty, self.Ptz = (_full(ops.ndtx_M, ops.ndtx_c, m), _full(ops.ndty_M, ops.ndty_c, m),
-                                        _full(ops.ndtz_M, ops.ndtz_c, m))
+        self.Bu, self.Bv, self.Bw = (_full(ops.gp_u_mat, ops.gp_u_cols, m), _full(ops.gp_v_mat, ops.gp_v_cols, m),
+                                     _full(ops.gp_w_mat, ops.gp_w_cols, m))
+        self.Pv, self.Pw = _full(ops.nd_v_mat, ops.nd_v_cols, m), _full(ops.nd_w_mat, ops.nd_w_cols, m)
+        self.Ptx, self.Pty, self.Ptz = (_full(ops.nd_tx_mat, ops.nd_tx_cols, m), _full(ops.nd_ty_mat, ops.nd_ty_cols, m),
+                                        _full(ops.nd_tz_mat, ops.nd_tz_cols, m))
         self.ml = ops.v0 * ops.m_lu + ops.omega * ops.m_lt  # Phi^T M (lifted velocity)
         self.lml = ops.v0**2 * ops.mass_u + ops.omega**2 * ops.mass_t
 
@@ -52,24 +52,24 @@ def geometric_force(eta, ops, o: _Dense, axq):
     up, vp, wp = o.Bu @ eta, o.Bv @ eta, o.Bw @ eta
     s = 0.5 * (vp**2 + wp**2)
     if ops.ax_lam_inv.size:
-        p = ops.gpu_M.T @ (ops.EAw * s)
+        p = ops.gp_u_mat.T @ (ops.gp_EAw * s)
         axq[:] = p * ops.ax_lam_inv
-        n = ops.EAw * (up + ops.gpu_M @ axq)
-        energy = float(np.sum(ops.EAw * up * s) + 0.5 * p @ axq)
+        n = ops.gp_EAw * (up + ops.gp_u_mat @ axq)
+        energy = float(np.sum(ops.gp_EAw * up * s) + 0.5 * p @ axq)
     else:
-        n = ops.EAw * (up + s)
-        energy = float(np.sum(ops.EAw * (up * s + 0.5 * s * s)))
-    return -(o.Bu.T @ (ops.EAw * s) + o.Bv.T @ (n * vp) + o.Bw.T @ (n * wp)), energy
+        n = ops.gp_EAw * (up + s)
+        energy = float(np.sum(ops.gp_EAw * (up * s + 0.5 * s * s)))
+    return -(o.Bu.T @ (ops.gp_EAw * s) + o.Bv.T @ (n * vp) + o.Bw.T @ (n * wp)), energy
 
 
 def geometric_tangent(eta, ops, o: _Dense):
     up, vp, wp = o.Bu @ eta, o.Bv @ eta, o.Bw @ eta
-    EAw = ops.EAw
+    EAw = ops.gp_EAw
     ds = vp[:, None] * o.Bv + wp[:, None] * o.Bw  # d s / d eta at each Gauss point
     if ops.ax_lam_inv.size:
-        cg = ops.gpu_M @ ((ops.gpu_M.T @ (EAw * 0.5 * (vp**2 + wp**2))) * ops.ax_lam_inv)
+        cg = ops.gp_u_mat @ ((ops.gp_u_mat.T @ (EAw * 0.5 * (vp**2 + wp**2))) * ops.ax_lam_inv)
         coef = EAw * (up + cg)
-        dp = ops.gpu_M.T @ (EAw[:, None] * ds)
+        dp = ops.gp_u_mat.T @ (EAw[:, None] * ds)
         K = o.Bu.T @ (EAw[:, None] * ds) + ds.T @ (EAw[:, None] * o.Bu) + dp.T @ (ops.ax_lam_inv[:, None] * dp)
     else:
         coef = EAw * (up + 0.5 * (vp**2 + wp**2))
@@ -166,9 +166,9 @@ def low_rank_tangent(dt, beta, gam, tan, ops, o: _Dense):
 
 def reaction_power(x, xd, a, ops, o: _Dense, axq):
     g = ops.gp_first
-    nl = ops.gpu_M[g] @ axq if ops.ax_lam_inv.size else 0.5 * ((o.Bv[g] @ x) ** 2 + (o.Bw[g] @ x) ** 2)
+    nl = ops.gp_u_mat[g] @ axq if ops.ax_lam_inv.size else 0.5 * ((o.Bv[g] @ x) ** 2 + (o.Bw[g] @ x) ** 2)
     ru, rt = reaction_at_origin(x, xd, a, ops.c, ops.v0, ops.omega, ops.re_lift_u, ops.re_lift_t,
-                                ops.re_Mu, ops.re_Ku, ops.re_Mt, ops.re_Kt, nl, ops.EAw[g], ops.dNu0)
+                                ops.re_Mu, ops.re_Ku, ops.re_Mt, ops.re_Kt, nl, ops.gp_EAw[g], ops.gp_first_dNu0)
     return ru, rt, ru * ops.v0 + rt * ops.omega
 
 
@@ -176,7 +176,7 @@ def energy_row(x, xd, ops, o: _Dense, ugeo, uwall, erow):
     erow[E_KINETIC] = 0.5 * o.lml + 0.5 * xd @ xd + o.ml @ xd
     erow[E_STRAIN] = 0.5 * x @ (ops.Kr @ x) + ugeo
     erow[E_WALL] = uwall
-    erow[E_GRAVITY] = -ops.fgrav @ x
+    erow[E_GRAVITY] = -ops.f_gravity @ x
     erow[E_MECHANICAL] = erow[E_KINETIC] + erow[E_STRAIN] + erow[E_WALL] + erow[E_GRAVITY]
 
 
@@ -235,7 +235,7 @@ def initialise(st, ops, cfg):
     F, ugeo = geometric_force(st.eta, ops, o, st.axq)
     Fl, _, delta, dg, parts, (v, w) = local_forces(st.eta, st.etad, ops, o)
     D = ops.c * np.eye(m) + ops.omega * ops.Gr
-    st.accel[:] = F + Fl + ops.fconst - D @ st.etad - ops.Kr @ st.eta
+    st.accel[:] = F + Fl + ops.f_const - D @ st.etad - ops.Kr @ st.eta
     st.etadd[:] = st.accel - (parts[F_WALL_EL] if cfg.wall_scheme == WALL_DISCRETE_GRADIENT else 0.0)
     st.delta[:] = delta
     st.xv[:], st.xw[:] = v, w
@@ -258,7 +258,7 @@ def run(t_stop, t_end, st, ops, cfg, out):
     beta, gam = cfg.beta, cfg.gamma
     tol, maxit, newton = cfg.tol, cfg.max_iter, cfg.method == 0
     D = ops.c * np.eye(m) + ops.omega * ops.Gr
-    fnorm = np.linalg.norm(ops.fconst) + 1.0
+    fnorm = np.linalg.norm(ops.f_const) + 1.0
     cn = ops.contact_nodes
     eps_t = 1e-12 * max(1.0, t_stop)
     in_a_row = np.zeros(1, dtype=np.int64)  # contact rejections in a row
@@ -290,7 +290,7 @@ def run(t_stop, t_end, st, ops, cfg, out):
             want = newton and refresh
             Fgeo, ugeo = geometric_force(x, ops, o, st.axq)
             Fl, tan, delta, dg, _, _ = local_forces(x, xd, ops, o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-            r = a - Fgeo - Fl - ops.fconst + D @ xd + ops.Kr @ x
+            r = a - Fgeo - Fl - ops.f_const + D @ xd + ops.Kr @ x
             if want:
                 U, S = low_rank_tangent(dt, beta, gam, tan, ops, o)
                 Z = Ainv @ U

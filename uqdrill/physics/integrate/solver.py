@@ -11,7 +11,7 @@ import numpy as np
 from ..determinism import one_blas_thread
 from ..forces.laws import BIT_REGULARISATION_CODES
 from ..params import Parameters
-from ..rom.operators import ReducedOperators
+from ..rom.operators import ReducedOperators, RowBlock
 from . import contract as kc
 from . import newmark as nk
 
@@ -102,26 +102,44 @@ class SolverSettings:
 
 
 def kernel_operators(ops: ReducedOperators, p: Parameters) -> kc.Operators:
-    """The `contract.Operators` of a built model for the force-side parameters `p`."""
-    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-    i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
-    return kc.Operators(
-        Kr=f64(ops.Kr), Gr=f64(ops.Gr), fconst=f64(ops.f_const),
-        fgrav=f64(ops.f_gravity), m_lu=f64(ops.m_lu), m_lt=f64(ops.m_lt),
-        mass_u=float(ops.mass_u), mass_t=float(ops.mass_t),
-        gpu_M=f64(ops.gp_u.mat), gpu_c=i64(ops.gp_u.cols), gpv_M=f64(ops.gp_v.mat), gpv_c=i64(ops.gp_v.cols),
-        gpw_M=f64(ops.gp_w.mat), gpw_c=i64(ops.gp_w.cols), EAw=f64(ops.gp_EAw), ax_lam_inv=f64(ops.ax_lam_inv),
-        geo_Tv=f64(ops.geo_Tv), geo_Tw=f64(ops.geo_Tw), gyro_G=f64(ops.gyro_G),
-        ndv_M=f64(ops.nd_v.mat), ndv_c=i64(ops.nd_v.cols), ndw_M=f64(ops.nd_w.mat), ndw_c=i64(ops.nd_w.cols),
-        ndtx_M=f64(ops.nd_tx.mat), ndtx_c=i64(ops.nd_tx.cols), ndty_M=f64(ops.nd_ty.mat), ndty_c=i64(ops.nd_ty.cols),
-        ndtz_M=f64(ops.nd_tz.mat), ndtz_c=i64(ops.nd_tz.cols),
-        ndv_MT=f64(ops.nd_v.mat.T), ndw_MT=f64(ops.nd_w.mat.T),
-        ndv_norm=f64(np.linalg.norm(ops.nd_v.mat, axis=1)), ndw_norm=f64(np.linalg.norm(ops.nd_w.mat, axis=1)),
-        node_J=f64(ops.node_J), node_x=f64(ops.node_x), contact_nodes=i64(ops.contact_nodes),
-        bit_u=f64(ops.bit_u), bit_tx=f64(ops.bit_tx),
-        re_Mu=f64(ops.re_Mu), re_Ku=f64(ops.re_Ku), re_Mt=f64(ops.re_Mt), re_Kt=f64(ops.re_Kt),
-        gp_first=i64(ops.gp_first), re_lift_u=float(ops.re_lift_u), re_lift_t=float(ops.re_lift_t),
-        dNu0=float(ops.gp_first_dNu0),
+    """The `contract.Operators` of a built model for the force-side parameters `p`.
+
+    Every field but the parameters is the field of `ops` of the same name (`_operator_field`)."""
+    fields = {name: _operator_field(ops, name) for name in kc.Operators._fields if name not in kc.PARAMETER_OPERATORS}
+    return kc.Operators(**fields, **_parameter_operators(p))
+
+
+def _operator_field(ops: ReducedOperators, name: str):
+    """The field `name` of `contract.Operators` from `ops`: the field of that name, the matrix or
+    columns of a RowBlock (``X_mat``, ``X_cols``), or a derived one (`contract.DERIVED_OPERATORS`)."""
+    if name in kc.DERIVED_OPERATORS:
+        base, how = kc.DERIVED_OPERATORS[name]
+        mat = getattr(ops, base).mat
+        return _f64(mat.T) if how == "transpose" else _f64(np.linalg.norm(mat, axis=1))
+    base, _, part = name.rpartition("_")
+    block = getattr(ops, base, None) if part in ("mat", "cols") else None
+    if isinstance(block, RowBlock):
+        return _f64(block.mat) if part == "mat" else _i64(block.cols)
+    if not hasattr(ops, name):
+        raise AttributeError(f"contract.Operators.{name}: no field of that name in ReducedOperators (nor a RowBlock "
+                             f"{base!r}, nor a derived field of contract.DERIVED_OPERATORS)")
+    v = getattr(ops, name)
+    if name in kc.INTEGER_OPERATORS:
+        return _i64(v)
+    return float(v) if np.ndim(v) == 0 else _f64(v)
+
+
+def _f64(a):
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _i64(a):
+    return np.ascontiguousarray(a, dtype=np.int64)
+
+
+def _parameter_operators(p: Parameters) -> dict:
+    """The parameter fields of `contract.Operators` (`contract.PARAMETER_OPERATORS`), SI."""
+    return dict(
         c=float(p.c), omega=float(p.omega), v0=float(p.v0), k1=float(p.k_fs1), k2=float(p.k_fs2),
         cfs=float(p.c_fs), mufs=float(p.mu_fs), rbh=float(p.R_bh), gap=float(p.gap), epsf=float(p.friction_eps),
         fsign=1.0 if p.friction_sign == "dissipative" else -1.0,

@@ -114,6 +114,37 @@ class ReducedOperators:
         return self.node_x.size
 
 
+#: How each field of `ReducedOperators` transforms under the random reduced matrices (the change of
+#: coordinates eta = C xi of a random mass, a random stiffness K): the one table, read by
+#: `uqdrill.physics.rom.random_reduced.apply`. A field without a kind fails a test
+#: (tests/uncertainty/test_random_rom.py). Kinds:
+#:   invariant: point data (positions, weights, node sets), unchanged;
+#:   stiffness: the random K in the new coordinates, C^T K C; gyroscopic: C^T Gr C (antisymmetric);
+#:   rows: point rows of the basis, rows C; axial_rows: the u' rows, C restricted to the axial family;
+#:   covector: C^T v; mass_covector: C^T M v (rows of the mass); stiffness_covector: C^T K Kr^+ v
+#:   (a functional of the elastic force Kr eta); gravity: C^T f_g (C^T M f_g with gravity="random_mass");
+#:   lifted_load: C^T (f_g' - M (f_g - f_const)) (the damping of the lifted motion follows the mass);
+#:   rigid_mass: s + row^T (M - I) lift for the pair of `RIGID_MASS_PAIRS`;
+#:   axial_slaving: 1 / lambda of the axial columns in the new coordinates (static correction);
+#:   geometric_tensor, gyroscopic_tensor: recomputed from the transformed rows (`modal_tensors`).
+OPERATOR_KINDS = {
+    "m": "invariant", "Kr": "stiffness", "Gr": "gyroscopic", "f_const": "lifted_load",
+    "gp_u": "axial_rows", "gp_v": "rows", "gp_w": "rows",
+    "gp_EAw": "invariant", "gp_first": "invariant", "gp_first_dNu0": "invariant",
+    "node_x": "invariant", "nd_v": "rows", "nd_w": "rows", "nd_tx": "rows", "nd_ty": "rows", "nd_tz": "rows",
+    "node_J": "invariant", "contact_nodes": "invariant",
+    "bit_u": "covector", "bit_tx": "covector",
+    "re_Mu": "mass_covector", "re_Ku": "stiffness_covector", "re_Mt": "mass_covector", "re_Kt": "stiffness_covector",
+    "re_lift_u": "rigid_mass", "re_lift_t": "rigid_mass", "mid_node": "invariant",
+    "f_gravity": "gravity", "m_lu": "mass_covector", "m_lt": "mass_covector", "mass_u": "rigid_mass",
+    "mass_t": "rigid_mass", "ax_lam_inv": "axial_slaving",
+    "geo_Tv": "geometric_tensor", "geo_Tw": "geometric_tensor", "gyro_G": "gyroscopic_tensor",
+}
+#: the rigid-mass scalars of kind rigid_mass: name -> (mass row, lifted unit motion) of s + row^T (M - I) lift
+RIGID_MASS_PAIRS = {"mass_u": ("m_lu", "m_lu"), "mass_t": ("m_lt", "m_lt"), "re_lift_u": ("re_Mu", "m_lu"),
+                    "re_lift_t": ("re_Mt", "m_lt")}
+
+
 def reaction_at_origin(eta, etad, etadd, c, v0, omega, lift_u, lift_t, re_Mu, re_Ku, re_Mt, re_Kt, strain_nl0, EAw0, dNu0):
     """Axial reaction force and torque at x = 0 (drive on string); arrays may carry a leading time axis.
 

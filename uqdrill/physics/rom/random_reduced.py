@@ -56,13 +56,14 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import asdict, dataclass, field, replace
+from types import SimpleNamespace
 from typing import Any, Mapping
 
 import numpy as np
 import scipy.linalg as sl
 
 from ..random_matrices import admissible_dispersion, check_dispersion, factor, sample_germ
-from .operators import ReducedOperators, RowBlock, modal_tensors
+from .operators import OPERATOR_KINDS, RIGID_MASS_PAIRS, ReducedOperators, RowBlock, modal_tensors
 
 __all__ = [
     "MATRICES",
@@ -359,7 +360,8 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
 
     K, M are in the nominal modal coordinates eta (None: nominal). Returns the new operators
     and C (eta = C xi, None when the mass is nominal: then xi = eta). RandomMatrixError when a
-    matrix is not positive-definite to working precision.
+    matrix is not positive-definite to working precision. Every field transforms by its kind in
+    `rom.operators.OPERATOR_KINDS` (`_transform`).
     """
     if axial_correction not in AXIAL_CORRECTIONS:
         raise ValueError(f"axial_correction = {axial_correction!r} unknown; choose one of {AXIAL_CORRECTIONS}")
@@ -371,72 +373,113 @@ def apply(ops: ReducedOperators, K: np.ndarray | None = None, M: np.ndarray | No
             A = np.asarray(A, dtype=float)
             if A.shape != (m, m) or not np.all(np.isfinite(A)):
                 raise RandomMatrixError(f"the random reduced {name} matrix must be a finite {m} x {m} matrix")
-    f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731
-    Kn = np.asarray(ops.Kr, dtype=float)
-    Kp = Kn if K is None else 0.5 * (np.asarray(K, float) + np.asarray(K, float).T)
-    re_Ku, re_Kt = np.asarray(ops.re_Ku, float), np.asarray(ops.re_Kt, float)
+    x = SimpleNamespace(ops=ops, m=m, gravity=gravity)
+    x.Kp = np.asarray(ops.Kr, dtype=float) if K is None else 0.5 * (np.asarray(K, float) + np.asarray(K, float).T)
+    x.stiffness_covector = {k: np.asarray(getattr(ops, k), float) for k, kind in OPERATOR_KINDS.items()
+                            if kind == "stiffness_covector"}
     if K is not None:
         # the reaction's elastic part is a functional of the reduced elastic force Kr eta
         Lk = _stiffness_factor(ops)
-        re_Ku, re_Kt = Kp @ _solve_nominal(Lk, re_Ku), Kp @ _solve_nominal(Lk, re_Kt)
-    new: dict[str, Any] = {}
-    lam_inv = np.asarray(ops.ax_lam_inv, float)
+        x.stiffness_covector = {k: x.Kp @ _solve_nominal(Lk, v) for k, v in x.stiffness_covector.items()}
+    x.lam_inv = np.asarray(ops.ax_lam_inv, float)
     if axial_correction == "off":
-        lam_inv = np.zeros(0)
-    empty3 = np.zeros((0, 0, 0))
+        x.lam_inv = np.zeros(0)
     if M is None:
-        new.update(Kr=f64(Kp), re_Ku=f64(re_Ku), re_Kt=f64(re_Kt), ax_lam_inv=f64(lam_inv))
-        if not lam_inv.size:  # the modal tensors of the geometric energy belong to the correction
-            new.update(geo_Tv=empty3, geo_Tw=empty3)
-        return replace(ops, **new), None
-    Mp = 0.5 * (np.asarray(M, float) + np.asarray(M, float).T)
-    D = Mp - np.eye(m)
-    m_lu, m_lt = np.asarray(ops.m_lu, float), np.asarray(ops.m_lt, float)
-    re_Mu, re_Mt = np.asarray(ops.re_Mu, float), np.asarray(ops.re_Mt, float)
-    scal = dict(
-        mass_u=float(ops.mass_u + m_lu @ D @ m_lu),
-        mass_t=float(ops.mass_t + m_lt @ D @ m_lt),
-        re_lift_u=float(ops.re_lift_u + re_Mu @ D @ m_lu),
-        re_lift_t=float(ops.re_lift_t + re_Mt @ D @ m_lt),
-    )
+        new = {k: _transform_nominal_mass(k, kind, x) for k, kind in OPERATOR_KINDS.items()}
+        return replace(ops, **{k: v for k, v in new.items() if v is not None}), None
+    x.Mp = 0.5 * (np.asarray(M, float) + np.asarray(M, float).T)
+    x.fam = families(ops)  # its axial family is the columns of the u' rows, in their order
+    x.C, x.ax = _coordinates(x.Mp, x.fam, x.lam_inv if x.lam_inv.size else None)
+    new = {}
+    for k, kind in OPERATOR_KINDS.items():  # the tensors last: they are built from the new rows
+        if not kind.endswith("_tensor"):
+            new[k] = _transform(k, kind, x)
+    x.new = new
+    for k, kind in OPERATOR_KINDS.items():
+        if kind.endswith("_tensor"):
+            new[k] = _transform(k, kind, x)
+    return replace(ops, **{k: v for k, v in new.items() if v is not None}), x.C
+
+
+_EMPTY3 = np.zeros((0, 0, 0))
+
+
+def _f64(a):
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _transform_nominal_mass(name: str, kind: str, x) -> Any:
+    """The field `name` of kind `kind` under a random stiffness only (None: unchanged)."""
+    if kind == "stiffness":
+        return _f64(x.Kp)
+    if kind == "stiffness_covector":
+        return _f64(x.stiffness_covector[name])
+    if kind == "axial_slaving":
+        return _f64(x.lam_inv)
+    if kind == "geometric_tensor" and not x.lam_inv.size:  # the geometric tensors belong to the correction
+        return _EMPTY3
+    return None
+
+
+def _transform(name: str, kind: str, x) -> Any:
+    """The field `name` of kind `kind` in the coordinates xi (eta = x.C xi) of the random mass x.Mp
+    (None: unchanged)."""
+    if kind not in TRANSFORMED_KINDS:
+        raise ValueError(f"operator {name!r}: no transformation of kind {kind!r} under random reduced matrices")
+    ops, C, Mp, m = x.ops, x.C, x.Mp, x.m
+    if kind == "invariant":
+        return None
+    if kind == "stiffness":
+        return _f64(0.5 * ((C.T @ x.Kp @ C) + (C.T @ x.Kp @ C).T))
+    if kind == "gyroscopic":
+        G = C.T @ np.asarray(getattr(ops, name), float) @ C
+        return _f64(0.5 * (G - G.T))
+    if kind == "rows":
+        return _rows(getattr(ops, name), C, m)
+    if kind == "axial_rows":  # the axial columns only, in the order of the slaving
+        A = x.fam["axial"]
+        full_u = getattr(ops, name).full(m) @ C
+        if A.size and np.abs(np.delete(full_u, A, axis=1)).max(initial=0.0) > 0.0:
+            raise RandomMatrixError("the change of coordinates mixed the axial rows with other families")
+        return RowBlock(_f64(full_u[:, A]), A.astype(np.int64))
+    if kind == "axial_slaving":
+        return _f64(x.ax if x.ax is not None else np.zeros(0))
+    if kind == "rigid_mass":
+        row, lift = RIGID_MASS_PAIRS[name]
+        D = Mp - np.eye(m)
+        return float(getattr(ops, name) + np.asarray(getattr(ops, row), float) @ D @ np.asarray(getattr(ops, lift), float))
     f_g = np.asarray(ops.f_gravity, float)
-    lift_damping = f_g - np.asarray(ops.f_const, float)  # c (V0 m_lu + Omega m_lt): follows the mass
-    f_g_new = Mp @ f_g if gravity == "random_mass" else f_g
-    vec = dict(
-        f_const=f_g_new - Mp @ lift_damping,
-        f_gravity=f_g_new,
-        m_lu=Mp @ m_lu,
-        m_lt=Mp @ m_lt,
-        re_Mu=Mp @ re_Mu,
-        re_Mt=Mp @ re_Mt,
-        re_Ku=re_Ku,
-        re_Kt=re_Kt,
-        bit_u=np.asarray(ops.bit_u, float),
-        bit_tx=np.asarray(ops.bit_tx, float),
-    )
-    fam = families(ops)  # its axial family is the columns of the u' rows, in their order
-    C, ax = _coordinates(Mp, fam, lam_inv if lam_inv.size else None)
-    new.update({k: f64(C.T @ v) for k, v in vec.items()})
-    new.update(scal)
-    new["Kr"] = f64(0.5 * ((C.T @ Kp @ C) + (C.T @ Kp @ C).T))
-    G = C.T @ np.asarray(ops.Gr, float) @ C
-    new["Gr"] = f64(0.5 * (G - G.T))
-    for name in ("gp_v", "gp_w", "nd_v", "nd_w", "nd_tx", "nd_ty", "nd_tz"):
-        new[name] = _rows(getattr(ops, name), C, m)
-    # u' rows: the axial columns only, in the order of the slaving
-    A = fam["axial"]
-    full_u = ops.gp_u.full(m) @ C
-    if A.size and np.abs(np.delete(full_u, A, axis=1)).max(initial=0.0) > 0.0:
-        raise RandomMatrixError("the change of coordinates mixed the axial rows with other families")
-    new["gp_u"] = RowBlock(f64(full_u[:, A]), A.astype(np.int64))
-    new["ax_lam_inv"] = f64(ax if ax is not None else np.zeros(0))
-    # the modal tensors of the polynomial forces, from the transformed rows (multilinear in them)
-    Tv, Tw, Gy = modal_tensors(new["gp_u"], new["gp_v"], new["gp_w"], ops.gp_EAw, new["nd_tx"], new["nd_ty"],
-                               new["nd_tz"], ops.node_J)
-    has_geo = np.asarray(ops.geo_Tv).size > 0 and new["ax_lam_inv"].size > 0
-    new.update(geo_Tv=Tv if has_geo else empty3, geo_Tw=Tw if has_geo else empty3,
-               gyro_G=Gy if np.asarray(ops.gyro_G).size else empty3)
-    return replace(ops, **new), C
+    f_g_new = Mp @ f_g if x.gravity == "random_mass" else f_g
+    if kind == "covector":
+        v = np.asarray(getattr(ops, name), float)
+    elif kind == "mass_covector":
+        v = Mp @ np.asarray(getattr(ops, name), float)
+    elif kind == "stiffness_covector":
+        v = x.stiffness_covector[name]
+    elif kind == "gravity":
+        v = f_g_new
+    elif kind == "lifted_load":
+        lift_damping = f_g - np.asarray(getattr(ops, name), float)  # c (V0 m_lu + Omega m_lt): follows the mass
+        v = f_g_new - Mp @ lift_damping
+    elif kind in ("geometric_tensor", "gyroscopic_tensor"):
+        n = x.new
+        if getattr(x, "tensors", None) is None:  # the modal tensors of the polynomial forces (multilinear in the rows)
+            x.tensors = modal_tensors(n["gp_u"], n["gp_v"], n["gp_w"], ops.gp_EAw, n["nd_tx"], n["nd_ty"], n["nd_tz"],
+                                      ops.node_J)
+        Tv, Tw, Gy = x.tensors
+        if kind == "gyroscopic_tensor":
+            return Gy if np.asarray(getattr(ops, name)).size else _EMPTY3
+        has_geo = np.asarray(ops.geo_Tv).size > 0 and n["ax_lam_inv"].size > 0
+        return (Tv if name == "geo_Tv" else Tw) if has_geo else _EMPTY3
+    else:  # pragma: no cover (TRANSFORMED_KINDS lists every branch)
+        raise AssertionError(kind)
+    return _f64(C.T @ v)
+
+
+#: the kinds `apply` transforms (every kind of OPERATOR_KINDS must be one)
+TRANSFORMED_KINDS = ("invariant", "stiffness", "gyroscopic", "rows", "axial_rows", "axial_slaving", "rigid_mass",
+                     "covector", "mass_covector", "stiffness_covector", "gravity", "lifted_load", "geometric_tensor",
+                     "gyroscopic_tensor")
 
 
 @dataclass

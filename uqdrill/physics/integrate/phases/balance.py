@@ -32,12 +32,12 @@ def reaction_power(x, xd, a, ops, axq):
     for j in range(ops.gp_first.size):
         g = ops.gp_first[j]
         if ops.ax_lam_inv.size:
-            nl = _val(ops.gpu_M, np.arange(ops.gpu_c.size), axq, g)
+            nl = _val(ops.gp_u_mat, np.arange(ops.gp_u_cols.size), axq, g)
         else:
-            vp = _val(ops.gpv_M, ops.gpv_c, x, g)
-            wp = _val(ops.gpw_M, ops.gpw_c, x, g)
+            vp = _val(ops.gp_v_mat, ops.gp_v_cols, x, g)
+            wp = _val(ops.gp_w_mat, ops.gp_w_cols, x, g)
             nl = 0.5 * (vp * vp + wp * wp)
-        ru += ops.EAw[g] * nl * ops.dNu0
+        ru += ops.gp_EAw[g] * nl * ops.gp_first_dNu0
     return ru, rt, ru * v0 + rt * om
 
 
@@ -55,7 +55,7 @@ def energy_row(x, xd, ops, ugeo, uwall, erow):
     m = x.size
     for k in range(m):
         kin += 0.5 * xd[k] * xd[k] + (v0 * ops.m_lu[k] + om * ops.m_lt[k]) * xd[k]
-        grav -= ops.fgrav[k] * x[k]
+        grav -= ops.f_gravity[k] * x[k]
         s = 0.0
         for l in range(m):
             s += ops.Kr[k, l] * x[l]

@@ -16,9 +16,9 @@ def _geometric_modal(eta, ops, axq, Yv, Yw, p):
     """Yv[a] = Tv_a eta_v, Yw[a] = Tw_a eta_w, p_a = (eta_v.Yv[a] + eta_w.Yw[a]) / 2, axq = Lambda^-1 p.
 
     (Tv_a is symmetric: Yv[a] is accumulated as sum_j eta_v[j] Tv_a[j, :], contiguous rows.)"""
-    nax, nv, nw = ops.gpu_c.size, ops.gpv_c.size, ops.gpw_c.size
-    ev = _gather(eta, ops.gpv_c)
-    ew = _gather(eta, ops.gpw_c)
+    nax, nv, nw = ops.gp_u_cols.size, ops.gp_v_cols.size, ops.gp_w_cols.size
+    ev = _gather(eta, ops.gp_v_cols)
+    ew = _gather(eta, ops.gp_w_cols)
     Yv[:, :] = 0.0
     Yw[:, :] = 0.0
     for a in range(nax):
@@ -47,20 +47,20 @@ def geometric_force(eta, ops, F, axq):
     correction N = EA (u' + s) and the energy sum EA w (u' s + s^2/2), evaluated at the points.
     """
     if ops.geo_Tv.shape[0]:
-        nax, nv, nw = ops.gpu_c.size, ops.gpv_c.size, ops.gpw_c.size
+        nax, nv, nw = ops.gp_u_cols.size, ops.gp_v_cols.size, ops.gp_w_cols.size
         Yv = np.empty((nax, nv))
         Yw = np.empty((nax, nw))
         p = np.empty(nax)
         _geometric_modal(eta, ops, axq, Yv, Yw, p)
         energy = 0.0
         for a in range(nax):
-            ca = eta[ops.gpu_c[a]] + axq[a]
-            energy += eta[ops.gpu_c[a]] * p[a] + 0.5 * p[a] * axq[a]
-            F[ops.gpu_c[a]] -= p[a]
+            ca = eta[ops.gp_u_cols[a]] + axq[a]
+            energy += eta[ops.gp_u_cols[a]] * p[a] + 0.5 * p[a] * axq[a]
+            F[ops.gp_u_cols[a]] -= p[a]
             for i in range(nv):
-                F[ops.gpv_c[i]] -= ca * Yv[a, i]
+                F[ops.gp_v_cols[i]] -= ca * Yv[a, i]
             for i in range(nw):
-                F[ops.gpw_c[i]] -= ca * Yw[a, i]
+                F[ops.gp_w_cols[i]] -= ca * Yw[a, i]
         return energy
     return _geometric_force_points(eta, ops, F, axq)
 
@@ -68,10 +68,10 @@ def geometric_force(eta, ops, F, axq):
 @jcompile
 def _geometric_force_points(eta, ops, F, axq):
     """`geometric_force` evaluated at the Gauss points (any strain model and correction)."""
-    EAw = ops.EAw
-    up = _at_points(ops.gpu_M, ops.gpu_c, eta)
-    vp = _at_points(ops.gpv_M, ops.gpv_c, eta)
-    wp = _at_points(ops.gpw_M, ops.gpw_c, eta)
+    EAw = ops.gp_EAw
+    up = _at_points(ops.gp_u_mat, ops.gp_u_cols, eta)
+    vp = _at_points(ops.gp_v_mat, ops.gp_v_cols, eta)
+    wp = _at_points(ops.gp_w_mat, ops.gp_w_cols, eta)
     ng = EAw.size
     s = np.empty(ng)
     for g in range(ng):
@@ -82,10 +82,10 @@ def _geometric_force_points(eta, ops, F, axq):
     if ops.ax_lam_inv.size:
         for g in range(ng):
             fu[g] = EAw[g] * s[g]
-        p = np.dot(ops.gpu_M.T, fu)
+        p = np.dot(ops.gp_u_mat.T, fu)
         for k in range(p.size):
             axq[k] = p[k] * ops.ax_lam_inv[k]
-        cg = np.dot(ops.gpu_M, axq)
+        cg = np.dot(ops.gp_u_mat, axq)
         for g in range(ng):
             n[g] = EAw[g] * (up[g] + cg[g])
             energy += EAw[g] * up[g] * s[g]
@@ -100,9 +100,9 @@ def _geometric_force_points(eta, ops, F, axq):
         fu[g] = -EAw[g] * s[g]
         fv[g] = -n[g] * vp[g]
         fw[g] = -n[g] * wp[g]
-    _project(F, ops.gpu_M, ops.gpu_c, fu)
-    _project(F, ops.gpv_M, ops.gpv_c, fv)
-    _project(F, ops.gpw_M, ops.gpw_c, fw)
+    _project(F, ops.gp_u_mat, ops.gp_u_cols, fu)
+    _project(F, ops.gp_v_mat, ops.gp_v_cols, fv)
+    _project(F, ops.gp_w_mat, ops.gp_w_cols, fw)
     return energy
 
 
@@ -120,43 +120,43 @@ def geometric_tangent(eta, ops, KG):
         _geometric_tangent_points(eta, ops, KG)
         return
     KG[:, :] = 0.0
-    nax, nv, nw = ops.gpu_c.size, ops.gpv_c.size, ops.gpw_c.size
+    nax, nv, nw = ops.gp_u_cols.size, ops.gp_v_cols.size, ops.gp_w_cols.size
     Yv = np.empty((nax, nv))
     Yw = np.empty((nax, nw))
     p = np.empty(nax)
     axq = np.empty(nax)
     _geometric_modal(eta, ops, axq, Yv, Yw, p)
     for a in range(nax):
-        ia = ops.gpu_c[a]
+        ia = ops.gp_u_cols[a]
         ca = eta[ia] + axq[a]
         li = ops.ax_lam_inv[a]
         for i in range(nv):
-            KG[ia, ops.gpv_c[i]] += Yv[a, i]
-            KG[ops.gpv_c[i], ia] += Yv[a, i]
+            KG[ia, ops.gp_v_cols[i]] += Yv[a, i]
+            KG[ops.gp_v_cols[i], ia] += Yv[a, i]
         for i in range(nw):
-            KG[ia, ops.gpw_c[i]] += Yw[a, i]
-            KG[ops.gpw_c[i], ia] += Yw[a, i]
+            KG[ia, ops.gp_w_cols[i]] += Yw[a, i]
+            KG[ops.gp_w_cols[i], ia] += Yw[a, i]
         for i in range(nv):
-            ii = ops.gpv_c[i]
+            ii = ops.gp_v_cols[i]
             for j in range(nv):
-                KG[ii, ops.gpv_c[j]] += ca * ops.geo_Tv[a, i, j] + li * Yv[a, i] * Yv[a, j]
+                KG[ii, ops.gp_v_cols[j]] += ca * ops.geo_Tv[a, i, j] + li * Yv[a, i] * Yv[a, j]
             for j in range(nw):
-                KG[ii, ops.gpw_c[j]] += li * Yv[a, i] * Yw[a, j]
-                KG[ops.gpw_c[j], ii] += li * Yv[a, i] * Yw[a, j]
+                KG[ii, ops.gp_w_cols[j]] += li * Yv[a, i] * Yw[a, j]
+                KG[ops.gp_w_cols[j], ii] += li * Yv[a, i] * Yw[a, j]
         for i in range(nw):
-            ii = ops.gpw_c[i]
+            ii = ops.gp_w_cols[i]
             for j in range(nw):
-                KG[ii, ops.gpw_c[j]] += ca * ops.geo_Tw[a, i, j] + li * Yw[a, i] * Yw[a, j]
+                KG[ii, ops.gp_w_cols[j]] += ca * ops.geo_Tw[a, i, j] + li * Yw[a, i] * Yw[a, j]
 
 
 @jcompile
 def _geometric_tangent_points(eta, ops, KG):
     """`geometric_tangent` evaluated at the Gauss points."""
     KG[:, :] = 0.0
-    EAw = ops.EAw
-    up = _at_points(ops.gpu_M, ops.gpu_c, eta)
-    vp = _at_points(ops.gpv_M, ops.gpv_c, eta)
-    wp = _at_points(ops.gpw_M, ops.gpw_c, eta)
+    EAw = ops.gp_EAw
+    up = _at_points(ops.gp_u_mat, ops.gp_u_cols, eta)
+    vp = _at_points(ops.gp_v_mat, ops.gp_v_cols, eta)
+    wp = _at_points(ops.gp_w_mat, ops.gp_w_cols, eta)
     ng = EAw.size
     a_uv = np.empty(ng)
     a_uw = np.empty(ng)
@@ -168,8 +168,8 @@ def _geometric_tangent_points(eta, ops, KG):
         ws = np.empty(ng)
         for g in range(ng):
             ws[g] = EAw[g] * 0.5 * (vp[g] * vp[g] + wp[g] * wp[g])
-        q = np.dot(ops.gpu_M.T, ws) * ops.ax_lam_inv
-        cg = np.dot(ops.gpu_M, q)
+        q = np.dot(ops.gp_u_mat.T, ws) * ops.ax_lam_inv
+        cg = np.dot(ops.gp_u_mat, q)
     for g in range(ng):
         a_uv[g] = EAw[g] * vp[g]
         a_uw[g] = EAw[g] * wp[g]
@@ -182,35 +182,35 @@ def _geometric_tangent_points(eta, ops, KG):
             a_vv[g] = EAw[g] * (vp[g] * vp[g] + eps)
             a_ww[g] = EAw[g] * (wp[g] * wp[g] + eps)
             a_vw[g] = EAw[g] * vp[g] * wp[g]
-    _weighted_gram(ops.gpu_M, ops.gpu_c, ops.gpv_M, ops.gpv_c, a_uv, KG)
-    _weighted_gram(ops.gpv_M, ops.gpv_c, ops.gpu_M, ops.gpu_c, a_uv, KG)
-    _weighted_gram(ops.gpu_M, ops.gpu_c, ops.gpw_M, ops.gpw_c, a_uw, KG)
-    _weighted_gram(ops.gpw_M, ops.gpw_c, ops.gpu_M, ops.gpu_c, a_uw, KG)
-    _weighted_gram(ops.gpv_M, ops.gpv_c, ops.gpv_M, ops.gpv_c, a_vv, KG)
-    _weighted_gram(ops.gpw_M, ops.gpw_c, ops.gpw_M, ops.gpw_c, a_ww, KG)
+    _weighted_gram(ops.gp_u_mat, ops.gp_u_cols, ops.gp_v_mat, ops.gp_v_cols, a_uv, KG)
+    _weighted_gram(ops.gp_v_mat, ops.gp_v_cols, ops.gp_u_mat, ops.gp_u_cols, a_uv, KG)
+    _weighted_gram(ops.gp_u_mat, ops.gp_u_cols, ops.gp_w_mat, ops.gp_w_cols, a_uw, KG)
+    _weighted_gram(ops.gp_w_mat, ops.gp_w_cols, ops.gp_u_mat, ops.gp_u_cols, a_uw, KG)
+    _weighted_gram(ops.gp_v_mat, ops.gp_v_cols, ops.gp_v_mat, ops.gp_v_cols, a_vv, KG)
+    _weighted_gram(ops.gp_w_mat, ops.gp_w_cols, ops.gp_w_mat, ops.gp_w_cols, a_ww, KG)
     if not corrected:
-        _weighted_gram(ops.gpv_M, ops.gpv_c, ops.gpw_M, ops.gpw_c, a_vw, KG)
-        _weighted_gram(ops.gpw_M, ops.gpw_c, ops.gpv_M, ops.gpv_c, a_vw, KG)
+        _weighted_gram(ops.gp_v_mat, ops.gp_v_cols, ops.gp_w_mat, ops.gp_w_cols, a_vw, KG)
+        _weighted_gram(ops.gp_w_mat, ops.gp_w_cols, ops.gp_v_mat, ops.gp_v_cols, a_vw, KG)
         return
     # (dp)^T Lambda^-1 (dp), dp = B_u^T diag(EA w v') B_v on v columns (and w' on w columns)
-    nax = ops.gpu_c.size
-    Pv = np.zeros((nax, ops.gpv_c.size))
-    Pw = np.zeros((nax, ops.gpw_c.size))
-    _weighted_gram(ops.gpu_M, np.arange(nax), ops.gpv_M, np.arange(ops.gpv_c.size), a_uv, Pv)
-    _weighted_gram(ops.gpu_M, np.arange(nax), ops.gpw_M, np.arange(ops.gpw_c.size), a_uw, Pw)
+    nax = ops.gp_u_cols.size
+    Pv = np.zeros((nax, ops.gp_v_cols.size))
+    Pw = np.zeros((nax, ops.gp_w_cols.size))
+    _weighted_gram(ops.gp_u_mat, np.arange(nax), ops.gp_v_mat, np.arange(ops.gp_v_cols.size), a_uv, Pv)
+    _weighted_gram(ops.gp_u_mat, np.arange(nax), ops.gp_w_mat, np.arange(ops.gp_w_cols.size), a_uw, Pw)
     for k in range(nax):
         li = ops.ax_lam_inv[k]
-        for a in range(ops.gpv_c.size):
-            ia = ops.gpv_c[a]
+        for a in range(ops.gp_v_cols.size):
+            ia = ops.gp_v_cols[a]
             pa = li * Pv[k, a]
-            for b in range(ops.gpv_c.size):
-                KG[ia, ops.gpv_c[b]] += pa * Pv[k, b]
-            for b in range(ops.gpw_c.size):
-                KG[ia, ops.gpw_c[b]] += pa * Pw[k, b]
-                KG[ops.gpw_c[b], ia] += pa * Pw[k, b]
-        for a in range(ops.gpw_c.size):
-            ia = ops.gpw_c[a]
+            for b in range(ops.gp_v_cols.size):
+                KG[ia, ops.gp_v_cols[b]] += pa * Pv[k, b]
+            for b in range(ops.gp_w_cols.size):
+                KG[ia, ops.gp_w_cols[b]] += pa * Pw[k, b]
+                KG[ops.gp_w_cols[b], ia] += pa * Pw[k, b]
+        for a in range(ops.gp_w_cols.size):
+            ia = ops.gp_w_cols[a]
             pa = li * Pw[k, a]
-            for b in range(ops.gpw_c.size):
-                KG[ia, ops.gpw_c[b]] += pa * Pw[k, b]
+            for b in range(ops.gp_w_cols.size):
+                KG[ia, ops.gp_w_cols[b]] += pa * Pw[k, b]
 

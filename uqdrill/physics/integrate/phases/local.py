@@ -100,12 +100,12 @@ def _screened_candidates(x, ops, st, w):
     (number of candidates in w.cand, largest bound of the nodes left out)."""
     gap = ops.gap
     dv = 0.0
-    for k in range(ops.ndv_c.size):
-        e = x[ops.ndv_c[k]] - st.eta_ref[ops.ndv_c[k]]
+    for k in range(ops.nd_v_cols.size):
+        e = x[ops.nd_v_cols[k]] - st.eta_ref[ops.nd_v_cols[k]]
         dv += e * e
     dw = 0.0
-    for k in range(ops.ndw_c.size):
-        e = x[ops.ndw_c[k]] - st.eta_ref[ops.ndw_c[k]]
+    for k in range(ops.nd_w_cols.size):
+        e = x[ops.nd_w_cols[k]] - st.eta_ref[ops.nd_w_cols[k]]
         dw += e * e
     dv = math.sqrt(dv)
     dw = math.sqrt(dw)
@@ -113,10 +113,10 @@ def _screened_candidates(x, ops, st, w):
     maxr = 0.0
     for j in range(ops.contact_nodes.size):
         i = ops.contact_nodes[j]
-        bound = st.r_ref[i] + ops.ndv_norm[i] * dv + ops.ndw_norm[i] * dw
+        bound = st.r_ref[i] + ops.nd_v_norm[i] * dv + ops.nd_w_norm[i] * dw
         if bound > gap or st.engaged[i] or st.delta[i] > 0.0:
-            v = _val(ops.ndv_M, ops.ndv_c, x, i)
-            wv = _val(ops.ndw_M, ops.ndw_c, x, i)
+            v = _val(ops.nd_v_mat, ops.nd_v_cols, x, i)
+            wv = _val(ops.nd_w_mat, ops.nd_w_cols, x, i)
             w.dnew[i] = math.sqrt(v * v + wv * wv) - gap
             w.vnew[i] = v
             w.wnew[i] = wv
@@ -133,8 +133,8 @@ def _screened_candidates(x, ops, st, w):
 def _all_candidates(x, ops, w):
     """Every contact node, evaluated (v, w at every node: AXPY over the mode columns of the
     transposed rows, which vectorises). Returns (number of candidates, 0.0)."""
-    v_all = _values(ops.ndv_MT, ops.ndv_c, x)
-    w_all = _values(ops.ndw_MT, ops.ndw_c, x)
+    v_all = _values(ops.nd_v_matT, ops.nd_v_cols, x)
+    w_all = _values(ops.nd_w_matT, ops.nd_w_cols, x)
     ncand = 0
     for j in range(ops.contact_nodes.size):
         i = ops.contact_nodes[j]
@@ -194,8 +194,8 @@ def wall_gradient(i, ops, st, w, F, want_parts):
     if st.delta[i] > 0.0:
         a0, v0, w0 = st.delta[i], st.xv[i], st.xw[i]
     else:
-        v0 = _val(ops.ndv_M, ops.ndv_c, st.eta, i)
-        w0 = _val(ops.ndw_M, ops.ndw_c, st.eta, i)
+        v0 = _val(ops.nd_v_mat, ops.nd_v_cols, st.eta, i)
+        w0 = _val(ops.nd_w_mat, ops.nd_w_cols, st.eta, i)
         a0 = math.sqrt(v0 * v0 + w0 * w0) - gap
     dd_, ddd = wall_divided_difference(a0, d, ops.k1, ops.k2)
     if dd_ == 0.0 and ddd == 0.0:
@@ -203,11 +203,11 @@ def wall_gradient(i, ops, st, w, F, want_parts):
     g = 1.0 / (r + a0 + gap)
     sv = v0 + v
     sw = w0 + wv
-    _add(F, ops.ndv_M, ops.ndv_c, i, -2.0 * dd_ * g * sv)
-    _add(F, ops.ndw_M, ops.ndw_c, i, -2.0 * dd_ * g * sw)
+    _add(F, ops.nd_v_mat, ops.nd_v_cols, i, -2.0 * dd_ * g * sv)
+    _add(F, ops.nd_w_mat, ops.nd_w_cols, i, -2.0 * dd_ * g * sw)
     if want_parts:
-        _add(w.pnew[F_WALL_DG], ops.ndv_M, ops.ndv_c, i, -dd_ * g * sv)
-        _add(w.pnew[F_WALL_DG], ops.ndw_M, ops.ndw_c, i, -dd_ * g * sw)
+        _add(w.pnew[F_WALL_DG], ops.nd_v_mat, ops.nd_v_cols, i, -dd_ * g * sv)
+        _add(w.pnew[F_WALL_DG], ops.nd_w_mat, ops.nd_w_cols, i, -dd_ * g * sw)
     b = 2.0 * (ddd * g - dd_ * g * g)
     return 2.0 * dd_ * g + b * sv * nv, 2.0 * dd_ * g + b * sw * nw, b * sv * nw, b * sw * nv
 
@@ -220,18 +220,18 @@ def wall_endpoint(i, xd, ops, w, F, dgrad, want_parts):
     d = w.dnew[i]
     r = d + ops.gap
     nv, nw = w.vnew[i] / r, w.wnew[i] / r
-    vd = _val(ops.ndv_M, ops.ndv_c, xd, i)
-    wd = _val(ops.ndw_M, ops.ndw_c, xd, i)
+    vd = _val(ops.nd_v_mat, ops.nd_v_cols, xd, i)
+    wd = _val(ops.nd_w_mat, ops.nd_w_cols, xd, i)
     fm, kd, cd, fe, ke = hunt_crossley(d, nv * vd + nw * wd, ops.k1, ops.k2, ops.cfs)
     fr, kr = (fm - fe, kd - ke) if dgrad else (fm, kd)  # the radial force at the end point
-    _add(F, ops.ndv_M, ops.ndv_c, i, -fr * nv)
-    _add(F, ops.ndw_M, ops.ndw_c, i, -fr * nw)
+    _add(F, ops.nd_v_mat, ops.nd_v_cols, i, -fr * nv)
+    _add(F, ops.nd_w_mat, ops.nd_w_cols, i, -fr * nw)
     if want_parts:
         fdm = fm - fe  # the damping part of the radial force (with the no-adhesion clip)
-        _add(w.pnew[F_WALL_DISS], ops.ndv_M, ops.ndv_c, i, -fdm * nv)
-        _add(w.pnew[F_WALL_DISS], ops.ndw_M, ops.ndw_c, i, -fdm * nw)
-        _add(w.pnew[F_WALL_EL], ops.ndv_M, ops.ndv_c, i, -fe * nv)
-        _add(w.pnew[F_WALL_EL], ops.ndw_M, ops.ndw_c, i, -fe * nw)
+        _add(w.pnew[F_WALL_DISS], ops.nd_v_mat, ops.nd_v_cols, i, -fdm * nv)
+        _add(w.pnew[F_WALL_DISS], ops.nd_w_mat, ops.nd_w_cols, i, -fdm * nw)
+        _add(w.pnew[F_WALL_EL], ops.nd_v_mat, ops.nd_v_cols, i, -fe * nv)
+        _add(w.pnew[F_WALL_EL], ops.nd_w_mat, ops.nd_w_cols, i, -fe * nw)
     return fm, kd, cd, fr, kr, wall_potential(d, ops.k1, ops.k2)
 
 
@@ -239,11 +239,11 @@ def wall_endpoint(i, xd, ops, w, F, dgrad, want_parts):
 def friction_node(i, xd, fm, kd, ops, w, F, want_parts):
     """Torsional friction of node i under the normal force fm (dfm/dd = kd) into F. Returns
     (torque, d torque / d txd, -d torque / d fm * kd)."""
-    txd = ops.omega + _val(ops.ndtx_M, ops.ndtx_c, xd, i)
+    txd = ops.omega + _val(ops.nd_tx_mat, ops.nd_tx_cols, xd, i)
     tq, dtq_dtxd, dtq_dfm = friction_torque(fm, txd, ops.mufs, ops.rbh, ops.epsf, ops.fsign)
-    _add(F, ops.ndtx_M, ops.ndtx_c, i, tq)
+    _add(F, ops.nd_tx_mat, ops.nd_tx_cols, i, tq)
     if want_parts:
-        _add(w.pnew[F_FRIC], ops.ndtx_M, ops.ndtx_c, i, tq)
+        _add(w.pnew[F_FRIC], ops.nd_tx_mat, ops.nd_tx_cols, i, tq)
     return tq, dtq_dtxd, -dtq_dfm * kd
 
 
@@ -255,9 +255,9 @@ def gyroscopic_force(xd, ops, F):
     nty, ntx, ntz = G.shape
     if not (nty and ntx and ntz):
         return
-    tx = _gather(xd, ops.ndtx_c)
-    ty = _gather(xd, ops.ndty_c)
-    tz = _gather(xd, ops.ndtz_c)
+    tx = _gather(xd, ops.nd_tx_cols)
+    ty = _gather(xd, ops.nd_ty_cols)
+    tz = _gather(xd, ops.nd_tz_cols)
     h = np.empty(ntz)
     for k in range(nty):
         for b in range(ntz):
@@ -269,10 +269,10 @@ def gyroscopic_force(xd, ops, F):
         s = 0.0
         for b in range(ntz):
             s += h[b] * tz[b]
-        F[ops.ndty_c[k]] -= s
+        F[ops.nd_ty_cols[k]] -= s
         tk = ty[k]
         for b in range(ntz):
-            F[ops.ndtz_c[b]] += h[b] * tk
+            F[ops.nd_tz_cols[b]] += h[b] * tk
 
 
 @jcompile

@@ -83,15 +83,15 @@ def episodes(t, dt, st, ops, cfg, out, dnew, onset):
         eng[i] = 1
         if new:
             # entry time and radial speed from the free side (state at the start of the step)
-            v = _val(ops.ndv_M, ops.ndv_c, st.eta, i)
-            w = _val(ops.ndw_M, ops.ndw_c, st.eta, i)
-            vd = _val(ops.ndv_M, ops.ndv_c, st.etad, i)
-            wd = _val(ops.ndw_M, ops.ndw_c, st.etad, i)
+            v = _val(ops.nd_v_mat, ops.nd_v_cols, st.eta, i)
+            w = _val(ops.nd_w_mat, ops.nd_w_cols, st.eta, i)
+            vd = _val(ops.nd_v_mat, ops.nd_v_cols, st.etad, i)
+            wd = _val(ops.nd_w_mat, ops.nd_w_cols, st.etad, i)
             r = math.sqrt(v * v + w * w)
             rd = rdd = 0.0
             if r > 0.0:
                 rd = (v * vd + w * wd) / r
-                rdd = (v * _val(ops.ndv_M, ops.ndv_c, st.accel, i) + w * _val(ops.ndw_M, ops.ndw_c, st.accel, i)) / r \
+                rdd = (v * _val(ops.nd_v_mat, ops.nd_v_cols, st.accel, i) + w * _val(ops.nd_w_mat, ops.nd_w_cols, st.accel, i)) / r \
                     + (vd * vd + wd * wd - rd * rd) / r
             # (from the state: dold may be a screening bound)
             tau, speed = free_flight_crossing(r - ops.gap, rd, rdd, dt, dnew[i])
@@ -108,17 +108,17 @@ def refresh_screen(st, ops, nvmax, nwmax):
     """Reference of the near-wall screening: exact radii at the current state when the bound of
     `phases.local._screened_candidates` has loosened by more than SCREEN_SLACK (negative maxima: always)."""
     dv = 0.0
-    for k in range(ops.ndv_c.size):
-        e = st.eta[ops.ndv_c[k]] - st.eta_ref[ops.ndv_c[k]]
+    for k in range(ops.nd_v_cols.size):
+        e = st.eta[ops.nd_v_cols[k]] - st.eta_ref[ops.nd_v_cols[k]]
         dv += e * e
     dw = 0.0
-    for k in range(ops.ndw_c.size):
-        e = st.eta[ops.ndw_c[k]] - st.eta_ref[ops.ndw_c[k]]
+    for k in range(ops.nd_w_cols.size):
+        e = st.eta[ops.nd_w_cols[k]] - st.eta_ref[ops.nd_w_cols[k]]
         dw += e * e
     if nvmax >= 0.0 and nvmax * math.sqrt(dv) + nwmax * math.sqrt(dw) <= SCREEN_SLACK:
         return
-    v_all = _values(ops.ndv_MT, ops.ndv_c, st.eta)
-    w_all = _values(ops.ndw_MT, ops.ndw_c, st.eta)
+    v_all = _values(ops.nd_v_matT, ops.nd_v_cols, st.eta)
+    w_all = _values(ops.nd_w_matT, ops.nd_w_cols, st.eta)
     for j in range(ops.contact_nodes.size):
         i = ops.contact_nodes[j]
         st.r_ref[i] = math.sqrt(v_all[i] * v_all[i] + w_all[i] * w_all[i])

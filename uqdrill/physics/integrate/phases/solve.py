@@ -75,7 +75,7 @@ def residual(dt, st, ops, cfg, w, want):
     ugeo = geometric_force(x, ops, w.Fgeo, st.axq)
     w.F[:] = w.Fgeo
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
-    w.r[:] = a - w.F - ops.fconst + np.dot(w.D, xd) + np.dot(ops.Kr, x)
+    w.r[:] = a - w.F - ops.f_const + np.dot(w.D, xd) + np.dot(ops.Kr, x)
     return ugeo
 
 
@@ -99,12 +99,12 @@ def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m)
     for j in range(ncont):
         i = tan_nodes[j]
         c = 2 + 3 * j
-        for k in range(ops.ndv_c.size):
-            U[ops.ndv_c[k], c] = ops.ndv_M[i, k]
-        for k in range(ops.ndw_c.size):
-            U[ops.ndw_c[k], c + 1] = ops.ndw_M[i, k]
-        for k in range(ops.ndtx_c.size):
-            U[ops.ndtx_c[k], c + 2] = ops.ndtx_M[i, k]
+        for k in range(ops.nd_v_cols.size):
+            U[ops.nd_v_cols[k], c] = ops.nd_v_mat[i, k]
+        for k in range(ops.nd_w_cols.size):
+            U[ops.nd_w_cols[k], c + 1] = ops.nd_w_mat[i, k]
+        for k in range(ops.nd_tx_cols.size):
+            U[ops.nd_tx_cols[k], c + 2] = ops.nd_tx_mat[i, k]
         t = tan_coef[j]
         S[c, c] = bdt2 * t[0] + gdt * t[3]
         S[c + 1, c + 1] = bdt2 * t[1] + gdt * t[4]
