@@ -251,112 +251,168 @@ def initialise(st, ops, cfg):
     st.si[I_GEOAGE] = 0
 
 
-def run(t_stop, t_end, st, ops, cfg, out):
-    sf, si = st.sf, st.si
-    m = st.eta.size
-    o = _Dense(ops, m)
+class _Work:
+    """The twin's `contract.Work`: what lives for one call of `run`, one step or one iteration."""
+
+    def __init__(self, st, ops):
+        m = st.eta.size
+        self.o = _Dense(ops, m)
+        self.D = ops.c * np.eye(m) + ops.omega * ops.Gr
+        self.fnorm = np.linalg.norm(ops.f_const) + 1.0
+        self.in_a_row = np.zeros(1, dtype=np.int64)  # contact rejections in a row
+        # the iteration matrix: its inverse, the step it is for, whether KG changed since
+        self.Ainv, self.dt_a, self.kg_new = None, -1.0, True
+
+
+def predictor(dt, st, cfg, w):
+    """See `newmark.predictor`."""
     beta, gam = cfg.beta, cfg.gamma
-    tol, maxit, newton = cfg.tol, cfg.max_iter, cfg.method == 0
-    D = ops.c * np.eye(m) + ops.omega * ops.Gr
-    fnorm = np.linalg.norm(ops.f_const) + 1.0
-    cn = ops.contact_nodes
+    w.xp = st.eta + dt * st.etad + dt * dt * (0.5 - beta) * st.etadd
+    w.xdp = st.etad + dt * (1 - gam) * st.etadd
+    w.a = st.etadd.copy()
+
+
+def iteration_matrix(dt, st, ops, cfg, w):
+    """See `phases.solve.iteration_matrix` (the twin inverts again whenever the step changes)."""
+    m, newton, si = st.eta.size, cfg.method == 0, st.si
+    if newton and si[I_GEOAGE] >= cfg.geo_every:
+        st.KG[:, :] = geometric_tangent(st.eta, ops, w.o)
+        si[I_GEOAGE] = 0
+        si[I_GEOTAN] += 1
+        w.kg_new = True
+    if dt != w.dt_a or w.kg_new:
+        A = np.eye(m) + cfg.gamma * dt * w.D + cfg.beta * dt * dt * (ops.Kr + (st.KG if newton else 0.0))
+        w.Ainv, w.dt_a, w.kg_new = np.linalg.inv(A), dt, False
+        si[I_REFRESH] += 1
+
+
+def residual(dt, st, ops, cfg, w):
+    """See `phases.solve.residual`. Returns (the local tangents, the geometric energy)."""
+    w.x, w.xd = w.xp + cfg.beta * dt * dt * w.a, w.xdp + cfg.gamma * dt * w.a
+    w.Fgeo, ugeo = geometric_force(w.x, ops, w.o, st.axq)
+    Fl, tan, _, _, _, _ = local_forces(w.x, w.xd, ops, w.o, cfg.wall_scheme, st.delta, st.xv, st.xw)
+    w.r = w.a - w.Fgeo - Fl - ops.f_const + w.D @ w.xd + ops.Kr @ w.x
+    return tan, ugeo
+
+
+def newton_solve(dt, st, ops, cfg, w):
+    """See `phases.solve.newton_solve`. Returns (converged, iterations, |a|^2, geometric energy)."""
+    it, an, ugeo, refresh, dn_prev = 0, 0.0, 0.0, True, np.inf
+    U = np.zeros((w.a.size, 0))
+    while it < cfg.max_iter:
+        it += 1
+        want = cfg.method == 0 and refresh
+        tan, ugeo = residual(dt, st, ops, cfg, w)
+        if want:  # Woodbury, see phases.solve.woodbury
+            U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, tan, ops, w.o)
+            Z = w.Ainv @ U
+            Minv = np.linalg.inv(np.eye(S.shape[0]) + U.T @ Z @ S)
+        y = w.Ainv @ w.r
+        da = y - Z @ (S @ (Minv @ (U.T @ y))) if U.shape[1] else y
+        w.a = w.a - da
+        dn, an = float(da @ da), float(w.a @ w.a)
+        if not (math.isfinite(dn) and math.isfinite(an)):
+            break
+        converged, refresh = control.newton_stop(it, dn, dn_prev, an, cfg.tol, w.fnorm, st.sf)
+        if converged:
+            return True, it, an, ugeo
+        dn_prev = dn
+    return False, it, an, ugeo
+
+
+def end_state(dt, ugeo, st, ops, cfg, w):
+    """See `newmark.end_state`."""
+    dx = w.xp + cfg.beta * dt * dt * w.a - w.x
+    ugeo -= w.Fgeo @ dx
+    w.x, w.xd = w.x + dx, w.xdp + cfg.gamma * dt * w.a
+    _, _, w.dnew, w.dg, w.pnew, (w.vnew, w.wnew) = local_forces(w.x, w.xd, ops, w.o, cfg.wall_scheme, st.delta,
+                                                                 st.xv, st.xw)
+    return ugeo
+
+
+def accept_acceleration(cfg, w):
+    """See `newmark.accept_acceleration`."""
+    if cfg.wall_scheme == WALL_DISCRETE_GRADIENT:
+        w.a = w.a - 2.0 * w.pnew[F_WALL_DG]
+        w.aphys = w.a + w.pnew[F_WALL_EL]
+    else:
+        w.aphys = w.a
+
+
+def energy_balance(dt, ugeo, st, ops, w):
+    """See `phases.balance.energy_balance`."""
+    ru, rt, pin = reaction_power(w.x, w.xd, w.aphys, ops, w.o, st.axq)
+    w.erow = np.zeros(N_E)
+    energy_row(w.x, w.xd, ops, w.o, ugeo, w.dg[D_UWALL], w.erow)
+    update_works(w.erow, st.erow, st.eta, st.etad, w.x, w.xd, dt, ops, w.o, st.fparts, w.pnew, st.sf, w.dg)
+    control.close_balance(w.erow, st.erow, dt, pin, st.sf)
+    return ru, rt
+
+
+def write_outputs(t, dt, eps_t, st, out, w, ru, rt):
+    """See `phases.outputs.write_outputs`."""
+    sf, si, t_new = st.sf, st.si, t + dt
+    while si[I_KOUT] < out.t_out.size and out.t_out[si[I_KOUT]] <= t_new + eps_t:
+        k = si[I_KOUT]
+        s_ = (out.t_out[k] - t) / dt
+        out.eta[k], out.etad[k] = hermite(s_, dt, st.eta, st.etad, w.x, w.xd)
+        out.reaction[k] = ((1 - s_) * sf[S_RU] + s_ * ru, (1 - s_) * sf[S_RT] + s_ * rt)
+        out.energy[k] = (1 - s_) * st.erow + s_ * w.erow
+        si[I_KOUT] += 1
+    while si[I_KSNAP] < out.t_snap.size and out.t_snap[si[I_KSNAP]] <= t_new + eps_t:
+        k = si[I_KSNAP]
+        out.snap_eta[k] = hermite((out.t_snap[k] - t) / dt, dt, st.eta, st.etad, w.x, w.xd)[0]
+        si[I_KSNAP] += 1
+
+
+def advance(t_new, ru, rt, st, ops, w):
+    """See `newmark.advance` (the twin evaluates every node: no screening reference)."""
+    sf, si = st.sf, st.si
+    st.eta[:], st.etad[:], st.etadd[:], st.accel[:] = w.x, w.xd, w.a, w.aphys
+    st.delta[:] = w.dnew
+    st.xv[:], st.xw[:] = w.vnew, w.wnew
+    st.fparts[:] = w.pnew
+    st.erow[:] = w.erow
+    sf[S_FBIT], sf[S_TBIT], sf[S_TFRIC] = w.dg[D_FBR], w.dg[D_TBR], w.dg[D_TFRIC]
+    sf[S_RU], sf[S_RT] = ru, rt
+    sf[S_T] = t_new
+    si[I_STEPS] += 1
+    si[I_GEOAGE] += 1
+
+
+def run(t_stop, t_end, st, ops, cfg, out):
+    """`newmark.run`, phase for phase."""
+    sf, si = st.sf, st.si
+    w = _Work(st, ops)
     eps_t = 1e-12 * max(1.0, t_stop)
-    in_a_row = np.zeros(1, dtype=np.int64)  # contact rejections in a row
-    # iteration-matrix state that lives for one call, like the kernel's local variables
-    lag = {"Ainv": None, "dt_a": -1.0, "kg_new": True, "U": np.zeros((m, 0))}
     while sf[S_T] < t_stop - eps_t:
-        if si[I_NEP] + cn.size > out.ep_time.size:
+        if si[I_NEP] + ops.contact_nodes.size > out.ep_time.size:
             return STATUS_BUFFER_FULL
         t = sf[S_T]
         dt, dt_cap = control.step_size(t, sf[S_DT], t_end, cfg)
-        eta, etad, etadd = st.eta, st.etad, st.etadd
-        xp = eta + dt * etad + dt * dt * (0.5 - beta) * etadd
-        xdp = etad + dt * (1 - gam) * etadd
-        a = etadd.copy()
-        if newton and si[I_GEOAGE] >= cfg.geo_every:
-            st.KG[:, :] = geometric_tangent(eta, ops, o)
-            si[I_GEOAGE] = 0
-            si[I_GEOTAN] += 1
-            lag["kg_new"] = True
-        if dt != lag["dt_a"] or lag["kg_new"]:
-            A = np.eye(m) + gam * dt * D + beta * dt * dt * (ops.Kr + (st.KG if newton else 0.0))
-            lag["Ainv"], lag["dt_a"], lag["kg_new"] = np.linalg.inv(A), dt, False
-            si[I_REFRESH] += 1
-        Ainv = lag["Ainv"]
-        converged, it, an, refresh, dn_prev = False, 0, 0.0, True, np.inf
-        while it < maxit:
-            it += 1
-            x, xd = xp + beta * dt * dt * a, xdp + gam * dt * a
-            want = newton and refresh
-            Fgeo, ugeo = geometric_force(x, ops, o, st.axq)
-            Fl, tan, delta, dg, _, _ = local_forces(x, xd, ops, o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-            r = a - Fgeo - Fl - ops.f_const + D @ xd + ops.Kr @ x
-            if want:
-                U, S = low_rank_tangent(dt, beta, gam, tan, ops, o)
-                Z = Ainv @ U
-                lag["U"], lag["S"], lag["Z"] = U, S, Z
-                lag["Minv"] = np.linalg.inv(np.eye(S.shape[0]) + U.T @ Z @ S)
-            y = Ainv @ r
-            U = lag["U"]
-            da = y - lag["Z"] @ (lag["S"] @ (lag["Minv"] @ (U.T @ y))) if U.shape[1] else y
-            a = a - da
-            dn, an = float(da @ da), float(a @ a)
-            if not (math.isfinite(dn) and math.isfinite(an)):
-                break
-            converged, refresh = control.newton_stop(it, dn, dn_prev, an, tol, fnorm, sf)
-            if converged:
-                break
-            dn_prev = dn
+        predictor(dt, st, cfg, w)
+        iteration_matrix(dt, st, ops, cfg, w)
+        converged, it, an, ugeo = newton_solve(dt, st, ops, cfg, w)
         si[I_ITER] += it
         if not converged:
             status = control.reject_unconverged(dt, t, an, sf, si, cfg)
             if status != STATUS_OK:
                 return status
             continue
-        dx = xp + beta * dt * dt * a - x
-        ugeo -= Fgeo @ dx
-        x, xd = x + dx, xdp + gam * dt * a
-        _, _, dnew, dg, pnew, (vnew, wnew) = local_forces(x, xd, ops, o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-        onset, release = control.contact_events(st.delta, dnew, cn)
-        rejected, status = control.reject_for_contact(onset, release, dt, t, sf, si, cfg, in_a_row)
+        ugeo = end_state(dt, ugeo, st, ops, cfg, w)
+        onset, release = control.contact_events(st.delta, w.dnew, ops.contact_nodes)
+        rejected, status = control.reject_for_contact(onset, release, dt, t, sf, si, cfg, w.in_a_row)
         if status != STATUS_OK:
             return status
         if rejected:
             continue
-        if cfg.wall_scheme == WALL_DISCRETE_GRADIENT:  # see newmark.run
-            a = a - 2.0 * pnew[F_WALL_DG]
-            aphys = a + pnew[F_WALL_EL]
-        else:
-            aphys = a
+        accept_acceleration(cfg, w)
         t_new = t + dt
-        ru, rt, pin = reaction_power(x, xd, aphys, ops, o, st.axq)
-        erow = np.zeros(N_E)
-        energy_row(x, xd, ops, o, ugeo, dg[D_UWALL], erow)
-        update_works(erow, st.erow, eta, etad, x, xd, dt, ops, o, st.fparts, pnew, sf, dg)
-        control.close_balance(erow, st.erow, dt, pin, sf)
-        control.record_extremes(dt, t_new, t_end - eps_t, dg[D_MAXR], sf)
-        while si[I_KOUT] < out.t_out.size and out.t_out[si[I_KOUT]] <= t_new + eps_t:
-            k = si[I_KOUT]
-            s_ = (out.t_out[k] - t) / dt
-            out.eta[k], out.etad[k] = hermite(s_, dt, eta, etad, x, xd)
-            out.reaction[k] = ((1 - s_) * sf[S_RU] + s_ * ru, (1 - s_) * sf[S_RT] + s_ * rt)
-            out.energy[k] = (1 - s_) * st.erow + s_ * erow
-            si[I_KOUT] += 1
-        while si[I_KSNAP] < out.t_snap.size and out.t_snap[si[I_KSNAP]] <= t_new + eps_t:
-            k = si[I_KSNAP]
-            out.snap_eta[k] = hermite((out.t_snap[k] - t) / dt, dt, eta, etad, x, xd)[0]
-            si[I_KSNAP] += 1
-        episodes(t, dt, st, ops, cfg, out, x, xd, dnew, o)
-        st.eta[:], st.etad[:], st.etadd[:], st.accel[:] = x, xd, a, aphys
-        st.delta[:] = dnew
-        st.xv[:], st.xw[:] = vnew, wnew
-        st.fparts[:] = pnew
-        st.erow[:] = erow
-        sf[S_FBIT], sf[S_TBIT], sf[S_TFRIC] = dg[D_FBR], dg[D_TBR], dg[D_TFRIC]
-        sf[S_RU], sf[S_RT] = ru, rt
-        sf[S_T] = t_new
-        si[I_STEPS] += 1
-        si[I_GEOAGE] += 1
+        ru, rt = energy_balance(dt, ugeo, st, ops, w)
+        control.record_extremes(dt, t_new, t_end - eps_t, w.dg[D_MAXR], sf)
+        write_outputs(t, dt, eps_t, st, out, w, ru, rt)
+        episodes(t, dt, st, ops, cfg, out, w.x, w.xd, w.dnew, w.o)
+        advance(t_new, ru, rt, st, ops, w)
         control.grow_step(onset, release, it, dt_cap, sf, si, cfg)
         if not math.isfinite(an):
             sf[S_ERRT] = t_new
