@@ -19,7 +19,7 @@ def _kernel_functions():
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef) and any(
-                    "jcompile" in ast.unparse(d) or "njit" in ast.unparse(d) for d in node.decorator_list):
+                    any(k in ast.unparse(d) for k in ("jcompile", "jinline", "njit")) for d in node.decorator_list):
                 yield path.relative_to(ROOT).as_posix(), node
 
 

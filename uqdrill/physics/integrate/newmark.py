@@ -76,7 +76,7 @@ from .phases.balance import energy_balance, energy_row, reaction_power, update_w
 from .phases.geometric import geometric_force, geometric_tangent  # noqa: F401
 from .phases.jit import (  # noqa: F401
     bit_force, bit_regularisation, bit_torque, contact_events, free_flight_crossing, friction_torque, grow_step,
-    hunt_crossley, jcompile, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
+    hunt_crossley, jcompile, jinline, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
 from .phases.local import local_forces
@@ -105,7 +105,7 @@ def new_work(st, ops):
     )
 
 
-@jcompile
+@jinline
 def predictor(dt, st, cfg, w):
     """Newmark predictors w.xp, w.xdp of the step and the first iterate w.a = etadd."""
     beta, gam = cfg.beta, cfg.gamma
@@ -116,7 +116,7 @@ def predictor(dt, st, cfg, w):
         w.a[k] = etadd[k]
 
 
-@jcompile
+@jinline
 def end_state(dt, ugeo, st, ops, cfg, w):
     """The state at the end of the step with the converged acceleration, and its local forces
     with their parts. Returns the geometric energy there, to first order from the last
@@ -133,7 +133,7 @@ def end_state(dt, ugeo, st, ops, cfg, w):
     return ugeo
 
 
-@jcompile
+@jinline
 def accept_acceleration(cfg, w):
     """The accelerations of an accepted step. With the discrete-gradient wall the unknown `a` is
     the scheme's end acceleration b = g + 2 G (G: discrete gradient of the wall force over the
@@ -149,7 +149,7 @@ def accept_acceleration(cfg, w):
             w.aphys[k] = a[k]
 
 
-@jcompile
+@jinline
 def advance(t_new, ru, rt, st, ops, w):
     """The state becomes the end of the accepted step."""
     sf, si = st.sf, st.si

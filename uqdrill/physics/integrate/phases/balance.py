@@ -13,10 +13,10 @@ from ..contract import (
     D_FBR, D_TBR, D_TFRIC, D_UWALL, E_GRAVITY, E_KINETIC, E_MECHANICAL, E_STRAIN, E_WALL, F_BIT, F_FRIC,
     F_WALL_DISS, S_FBIT, S_TBIT, S_TFRIC, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
 )
-from .jit import close_balance, jcompile
+from .jit import close_balance, jinline
 from .rows import _val
 
-@jcompile
+@jinline
 def reaction_power(x, xd, a, ops, axq):
     """Reaction force and torque at x = 0 (drive on string) and the power R_u V0 + R_t Omega.
 
@@ -41,7 +41,7 @@ def reaction_power(x, xd, a, ops, axq):
     return ru, rt, ru * v0 + rt * om
 
 
-@jcompile
+@jinline
 def energy_row(x, xd, ops, ugeo, uwall, erow):
     """Mechanical energy of the state (x, xd) into erow[E_KINETIC .. E_MECHANICAL].
 
@@ -68,7 +68,7 @@ def energy_row(x, xd, ops, ugeo, uwall, erow):
 
 
 
-@jcompile
+@jinline
 def update_works(st, ops, w, dt):
     """Cumulative works of the step st.eta -> w.x into w.erow[W_*] (st.erow: the last row).
 
@@ -109,7 +109,7 @@ def update_works(st, ops, w, dt):
     erow[W_IMPOSED] = prev[W_IMPOSED] + ml_dv + c * (dt * lml + ml_dx) - dt * (v0 * fbar + om * tbar + om * tfbar)
 
 
-@jcompile
+@jinline
 def energy_balance(dt, ugeo, st, ops, w):
     """The energy row of the accepted step st -> (w.x, w.xd) into w.erow. Returns the reaction
     force and torque at x = 0 at its end."""

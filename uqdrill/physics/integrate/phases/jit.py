@@ -20,6 +20,13 @@ def jcompile(fn):
     return njit(cache=True)(fn)
 
 
+def jinline(fn):
+    """`jcompile` for the small phases that take the contract's groups (``ops``, ``st``, ``w``):
+    inlined into their caller at compile time (``inline="always"``), because a call passes each
+    group by value (every array of it), which would cost more than the phase itself."""
+    return njit(cache=True, inline="always")(fn)
+
+
 # force laws
 hunt_crossley = jcompile(laws.hunt_crossley)
 wall_potential = jcompile(laws.wall_potential)

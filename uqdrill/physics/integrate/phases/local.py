@@ -23,14 +23,14 @@ from ..contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, F_BIT, F_FRIC, F_WALL_DG,
     F_WALL_DISS, F_WALL_EL, WALL_DISCRETE_GRADIENT,
 )
-from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcompile,
+from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcompile, jinline,
                   wall_divided_difference, wall_potential)
 from .rows import _add, _dot, _gather, _val, _values
 
 import numpy as np
 
 
-@jcompile
+@jinline
 def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen):
     """Wall shock + friction at the nodes, bit-rock at x = L, non-linear gyroscopic part.
 
@@ -53,11 +53,18 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
     """
     gap = ops.gap
     dgrad = scheme == WALL_DISCRETE_GRADIENT
-    w.dnew[:] = -gap
+    # the arrays the per-node phases need, in small groups: a call binds every array of the groups
+    # it takes (a reference count each), so they do not take ops, st or w whole
+    rows = (ops.nd_v_mat, ops.nd_v_cols, ops.nd_w_mat, ops.nd_w_cols, ops.nd_tx_mat, ops.nd_tx_cols)
+    nodes = (w.dnew, w.vnew, w.wnew, st.delta, st.xv, st.xw, st.eta)
+    law = (ops.k1, ops.k2, ops.cfs, gap, ops.omega, ops.mufs, ops.rbh, ops.epsf, ops.fsign)
+    dnew, cand, delta0, pnew, tan_coef = w.dnew, w.cand, st.delta, w.pnew, w.tan_coef
+    dnew[:] = -gap
     if want_parts:
-        w.pnew[:, :] = 0.0
+        pnew[:, :] = 0.0
     if screen:
-        ncand, maxr = _screened_candidates(x, ops, st, w)
+        ncand, maxr = _screened_candidates(x, rows, nodes, law, (ops.nd_v_norm, ops.nd_w_norm), ops.contact_nodes,
+                                           (st.r_ref, st.eta_ref, st.engaged), cand)
     else:
         ncand, maxr = _all_candidates(x, ops, w)
     ncont = 0
@@ -65,15 +72,15 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
     uwall = 0.0
     tfric = 0.0
     for j in range(ncand):
-        i = w.cand[j]
-        d = w.dnew[i]
+        i = cand[j]
+        d = dnew[i]
         r = d + gap
         if r > maxr:
             maxr = r
-        stepping = dgrad and (d > 0.0 or st.delta[i] > 0.0)  # the discrete gradient acts over this step
+        stepping = dgrad and (d > 0.0 or delta0[i] > 0.0)  # the discrete gradient acts over this step
         if d <= 0.0 and not stepping:
             continue
-        uw, tq = _contact_node(i, xd, ops, st, w, F, dgrad, stepping, want_parts, w.tan_coef[ntan])
+        uw, tq = _contact_node(i, xd, rows, nodes, law, F, pnew, dgrad, want_parts, tan_coef[ntan])
         if d > 0.0:
             uwall += uw
             tfric += tq
@@ -81,8 +88,9 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
         if want_tangent:
             w.tan_nodes[ntan] = i
             ntan += 1
-    gyroscopic_force(xd, ops, F)
-    bit_rock_force(xd, ops, w, F, want_parts)
+    gyroscopic_force(xd, ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F)
+    bit_rock_force(xd, ops.bit_u, ops.bit_tx, (ops.v0, ops.omega, ops.gbr, ops.abr, ops.biteps, ops.bitreg, ops.mubr),
+                   F, pnew, w.bit_tan, w.dg, want_parts)
     dg = w.dg
     dg[D_NCONT] = ncont
     dg[D_NTAN] = ntan
@@ -91,39 +99,43 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
     dg[D_TFRIC] = tfric
 
 
-@jcompile
-def _screened_candidates(x, ops, st, w):
+@jinline
+def _screened_candidates(x, rows, nodes, law, norms, contact_nodes, ref, cand):
     """The contact nodes that can touch the wall: |r(x) - r_ref| <= |P_v[i]| |x_v - eta_ref_v| +
     |P_w[i]| |x_w - eta_ref_w| (Cauchy-Schwarz on its rows), so a node whose bound stays below the
     gap gets that bound minus the gap as its (conservative, <= 0) indentation and no force; nodes
     engaged in an episode or in contact at the start of the step are always evaluated. Returns
-    (number of candidates in w.cand, largest bound of the nodes left out)."""
-    gap = ops.gap
+    (number of candidates in cand, largest bound of the nodes left out)."""
+    Pv, cv, Pw, cw = rows[0], rows[1], rows[2], rows[3]
+    dnew, vnew, wnew, delta0 = nodes[0], nodes[1], nodes[2], nodes[3]
+    nv_norm, nw_norm = norms
+    r_ref, eta_ref, engaged = ref
+    gap = law[3]
     dv = 0.0
-    for k in range(ops.nd_v_cols.size):
-        e = x[ops.nd_v_cols[k]] - st.eta_ref[ops.nd_v_cols[k]]
+    for k in range(cv.size):
+        e = x[cv[k]] - eta_ref[cv[k]]
         dv += e * e
     dw = 0.0
-    for k in range(ops.nd_w_cols.size):
-        e = x[ops.nd_w_cols[k]] - st.eta_ref[ops.nd_w_cols[k]]
+    for k in range(cw.size):
+        e = x[cw[k]] - eta_ref[cw[k]]
         dw += e * e
     dv = math.sqrt(dv)
     dw = math.sqrt(dw)
     ncand = 0
     maxr = 0.0
-    for j in range(ops.contact_nodes.size):
-        i = ops.contact_nodes[j]
-        bound = st.r_ref[i] + ops.nd_v_norm[i] * dv + ops.nd_w_norm[i] * dw
-        if bound > gap or st.engaged[i] or st.delta[i] > 0.0:
-            v = _val(ops.nd_v_mat, ops.nd_v_cols, x, i)
-            wv = _val(ops.nd_w_mat, ops.nd_w_cols, x, i)
-            w.dnew[i] = math.sqrt(v * v + wv * wv) - gap
-            w.vnew[i] = v
-            w.wnew[i] = wv
-            w.cand[ncand] = i
+    for j in range(contact_nodes.size):
+        i = contact_nodes[j]
+        bound = r_ref[i] + nv_norm[i] * dv + nw_norm[i] * dw
+        if bound > gap or engaged[i] or delta0[i] > 0.0:
+            v = _val(Pv, cv, x, i)
+            wv = _val(Pw, cw, x, i)
+            dnew[i] = math.sqrt(v * v + wv * wv) - gap
+            vnew[i] = v
+            wnew[i] = wv
+            cand[ncand] = i
             ncand += 1
         else:
-            w.dnew[i] = bound - gap
+            dnew[i] = bound - gap
             if bound > maxr:
                 maxr = bound
     return ncand, maxr
@@ -146,20 +158,25 @@ def _all_candidates(x, ops, w):
     return ncand, 0.0
 
 
-@jcompile
-def _contact_node(i, xd, ops, st, w, F, dgrad, stepping, want_parts, t):
-    """Wall and friction forces of node i into F (and w.pnew); its tangent row into t. Returns
-    (wall potential, friction torque) of the node (zero when it is not in contact)."""
-    d = w.dnew[i]
-    r = d + ops.gap
-    nv, nw = w.vnew[i] / r, w.wnew[i] / r
+@jinline
+def _contact_node(i, xd, rows, nodes, law, F, pnew, dgrad, want_parts, t):
+    """Wall and friction forces of node i into F (and pnew); its tangent row into t. Returns
+    (wall potential, friction torque) of the node (zero when it is not in contact).
+
+    rows: the v, w, theta_x node rows (matrix, columns each); nodes: indentation, v and w of the
+    nodes at the end of the step, then at its start, and the state there; law: k1, k2, c_fs, gap,
+    Omega, mu_fs, R_bh, friction eps and sign."""
+    dnew, vnew, wnew, delta0 = nodes[0], nodes[1], nodes[2], nodes[3]
+    d = dnew[i]
+    r = d + law[3]
+    nv, nw = vnew[i] / r, wnew[i] / r
     kvv = kww = kvw = kwv = 0.0
-    if stepping:
-        kvv, kww, kvw, kwv = wall_gradient(i, ops, st, w, F, want_parts)
+    if dgrad and (d > 0.0 or delta0[i] > 0.0):
+        kvv, kww, kvw, kwv = wall_gradient(i, rows, nodes, law, F, pnew, want_parts)
     cd = tq = dtq_dtxd = c0 = uw = 0.0
     if d > 0.0:
-        fm, kd, cd, fr, kr, uw = wall_endpoint(i, xd, ops, w, F, dgrad, want_parts)
-        tq, dtq_dtxd, c0 = friction_node(i, xd, fm, kd, ops, w, F, want_parts)
+        fm, kd, cd, fr, kr, uw = wall_endpoint(i, xd, rows, nodes, law, F, pnew, dgrad, want_parts)
+        tq, dtq_dtxd, c0 = friction_node(i, xd, fm, kd, rows, law, F, pnew, want_parts)
         # radial stiffness kr n n^T + (fr / r)(I - n n^T)
         kvv += kr * nv * nv + fr / r * (1.0 - nv * nv)
         kww += kr * nw * nw + fr / r * (1.0 - nw * nw)
@@ -180,84 +197,90 @@ def _contact_node(i, xd, ops, st, w, F, dgrad, stepping, want_parts, t):
     return uw, tq
 
 
-@jcompile
-def wall_gradient(i, ops, st, w, F, want_parts):
+@jinline
+def wall_gradient(i, rows, nodes, law, F, pnew, want_parts):
     """Twice the discrete gradient of the wall potential over the step, at node i, into F.
 
     The node at the start of the step: kept when it was in contact then; otherwise from the
-    start state st.eta (its stored indentation may be a screening bound). Returns its tangent
+    start state (its stored indentation may be a screening bound). Returns its tangent
     -2 d(G)/dX1 = 2 D g I + 2 (D' g - D g^2)(X0 + X1) n1^T (not symmetric) as (kvv, kww, kvw, kwv)."""
-    gap = ops.gap
-    v, wv, d = w.vnew[i], w.wnew[i], w.dnew[i]
+    Pv, cv, Pw, cw = rows[0], rows[1], rows[2], rows[3]
+    dnew, vnew, wnew, delta0, xv0, xw0, eta0 = nodes
+    k1, k2, gap = law[0], law[1], law[3]
+    v, wv, d = vnew[i], wnew[i], dnew[i]
     r = d + gap
     nv, nw = v / r, wv / r
-    if st.delta[i] > 0.0:
-        a0, v0, w0 = st.delta[i], st.xv[i], st.xw[i]
+    if delta0[i] > 0.0:
+        a0, v0, w0 = delta0[i], xv0[i], xw0[i]
     else:
-        v0 = _val(ops.nd_v_mat, ops.nd_v_cols, st.eta, i)
-        w0 = _val(ops.nd_w_mat, ops.nd_w_cols, st.eta, i)
+        v0 = _val(Pv, cv, eta0, i)
+        w0 = _val(Pw, cw, eta0, i)
         a0 = math.sqrt(v0 * v0 + w0 * w0) - gap
-    dd_, ddd = wall_divided_difference(a0, d, ops.k1, ops.k2)
+    dd_, ddd = wall_divided_difference(a0, d, k1, k2)
     if dd_ == 0.0 and ddd == 0.0:
         return 0.0, 0.0, 0.0, 0.0
     g = 1.0 / (r + a0 + gap)
     sv = v0 + v
     sw = w0 + wv
-    _add(F, ops.nd_v_mat, ops.nd_v_cols, i, -2.0 * dd_ * g * sv)
-    _add(F, ops.nd_w_mat, ops.nd_w_cols, i, -2.0 * dd_ * g * sw)
+    _add(F, Pv, cv, i, -2.0 * dd_ * g * sv)
+    _add(F, Pw, cw, i, -2.0 * dd_ * g * sw)
     if want_parts:
-        _add(w.pnew[F_WALL_DG], ops.nd_v_mat, ops.nd_v_cols, i, -dd_ * g * sv)
-        _add(w.pnew[F_WALL_DG], ops.nd_w_mat, ops.nd_w_cols, i, -dd_ * g * sw)
+        _add(pnew[F_WALL_DG], Pv, cv, i, -dd_ * g * sv)
+        _add(pnew[F_WALL_DG], Pw, cw, i, -dd_ * g * sw)
     b = 2.0 * (ddd * g - dd_ * g * g)
     return 2.0 * dd_ * g + b * sv * nv, 2.0 * dd_ * g + b * sw * nw, b * sv * nw, b * sw * nv
 
 
-@jcompile
-def wall_endpoint(i, xd, ops, w, F, dgrad, want_parts):
+@jinline
+def wall_endpoint(i, xd, rows, nodes, law, F, pnew, dgrad, want_parts):
     """The Hunt-Crossley force of node i (in contact) at the end of the step into F: all of it,
     or, with the discrete gradient, its dissipative part. Returns (fm, kd, cd, fr, kr, potential):
     the normal force and its derivatives, the radial force applied here and its stiffness."""
-    d = w.dnew[i]
-    r = d + ops.gap
-    nv, nw = w.vnew[i] / r, w.wnew[i] / r
-    vd = _val(ops.nd_v_mat, ops.nd_v_cols, xd, i)
-    wd = _val(ops.nd_w_mat, ops.nd_w_cols, xd, i)
-    fm, kd, cd, fe, ke = hunt_crossley(d, nv * vd + nw * wd, ops.k1, ops.k2, ops.cfs)
+    Pv, cv, Pw, cw = rows[0], rows[1], rows[2], rows[3]
+    dnew, vnew, wnew = nodes[0], nodes[1], nodes[2]
+    k1, k2, cfs, gap = law[0], law[1], law[2], law[3]
+    d = dnew[i]
+    r = d + gap
+    nv, nw = vnew[i] / r, wnew[i] / r
+    vd = _val(Pv, cv, xd, i)
+    wd = _val(Pw, cw, xd, i)
+    fm, kd, cd, fe, ke = hunt_crossley(d, nv * vd + nw * wd, k1, k2, cfs)
     fr, kr = (fm - fe, kd - ke) if dgrad else (fm, kd)  # the radial force at the end point
-    _add(F, ops.nd_v_mat, ops.nd_v_cols, i, -fr * nv)
-    _add(F, ops.nd_w_mat, ops.nd_w_cols, i, -fr * nw)
+    _add(F, Pv, cv, i, -fr * nv)
+    _add(F, Pw, cw, i, -fr * nw)
     if want_parts:
         fdm = fm - fe  # the damping part of the radial force (with the no-adhesion clip)
-        _add(w.pnew[F_WALL_DISS], ops.nd_v_mat, ops.nd_v_cols, i, -fdm * nv)
-        _add(w.pnew[F_WALL_DISS], ops.nd_w_mat, ops.nd_w_cols, i, -fdm * nw)
-        _add(w.pnew[F_WALL_EL], ops.nd_v_mat, ops.nd_v_cols, i, -fe * nv)
-        _add(w.pnew[F_WALL_EL], ops.nd_w_mat, ops.nd_w_cols, i, -fe * nw)
-    return fm, kd, cd, fr, kr, wall_potential(d, ops.k1, ops.k2)
+        _add(pnew[F_WALL_DISS], Pv, cv, i, -fdm * nv)
+        _add(pnew[F_WALL_DISS], Pw, cw, i, -fdm * nw)
+        _add(pnew[F_WALL_EL], Pv, cv, i, -fe * nv)
+        _add(pnew[F_WALL_EL], Pw, cw, i, -fe * nw)
+    return fm, kd, cd, fr, kr, wall_potential(d, k1, k2)
 
 
-@jcompile
-def friction_node(i, xd, fm, kd, ops, w, F, want_parts):
+@jinline
+def friction_node(i, xd, fm, kd, rows, law, F, pnew, want_parts):
     """Torsional friction of node i under the normal force fm (dfm/dd = kd) into F. Returns
     (torque, d torque / d txd, -d torque / d fm * kd)."""
-    txd = ops.omega + _val(ops.nd_tx_mat, ops.nd_tx_cols, xd, i)
-    tq, dtq_dtxd, dtq_dfm = friction_torque(fm, txd, ops.mufs, ops.rbh, ops.epsf, ops.fsign)
-    _add(F, ops.nd_tx_mat, ops.nd_tx_cols, i, tq)
+    Ptx, ctx = rows[4], rows[5]
+    txd = law[4] + _val(Ptx, ctx, xd, i)
+    tq, dtq_dtxd, dtq_dfm = friction_torque(fm, txd, law[5], law[6], law[7], law[8])
+    _add(F, Ptx, ctx, i, tq)
     if want_parts:
-        _add(w.pnew[F_FRIC], ops.nd_tx_mat, ops.nd_tx_cols, i, tq)
+        _add(pnew[F_FRIC], Ptx, ctx, i, tq)
     return tq, dtq_dtxd, -dtq_dfm * kd
 
 
 @jcompile
-def gyroscopic_force(xd, ops, F):
+def gyroscopic_force(xd, G, ctx, cty, ctz, F):
     """Non-linear gyroscopic part: spin beyond Omega (lumped rotary inertia), in modal-tensor form
-    (F_ty[k] = -G[k, a, b] txd_a tzd_b, F_tz[b] = G[k, a, b] txd_a tyd_k); it does no work."""
-    G = ops.gyro_G
+    (F_ty[k] = -G[k, a, b] txd_a tzd_b, F_tz[b] = G[k, a, b] txd_a tyd_k); it does no work.
+    ctx, cty, ctz: the mode columns of the theta_x, theta_y, theta_z node rows."""
     nty, ntx, ntz = G.shape
     if not (nty and ntx and ntz):
         return
-    tx = _gather(xd, ops.nd_tx_cols)
-    ty = _gather(xd, ops.nd_ty_cols)
-    tz = _gather(xd, ops.nd_tz_cols)
+    tx = _gather(xd, ctx)
+    ty = _gather(xd, cty)
+    tz = _gather(xd, ctz)
     h = np.empty(ntz)
     for k in range(nty):
         for b in range(ntz):
@@ -269,30 +292,32 @@ def gyroscopic_force(xd, ops, F):
         s = 0.0
         for b in range(ntz):
             s += h[b] * tz[b]
-        F[ops.nd_ty_cols[k]] -= s
+        F[cty[k]] -= s
         tk = ty[k]
         for b in range(ntz):
-            F[ops.nd_tz_cols[b]] += h[b] * tk
+            F[ctz[b]] += h[b] * tk
 
 
 @jcompile
-def bit_rock_force(xd, ops, w, F, want_parts):
-    """Bit-rock force and torque at x = L into F (and w.pnew[F_BIT]); tangents into w.bit_tan,
-    force, torque and velocities into w.dg."""
-    ud = ops.v0 + _dot(ops.bit_u, xd)
-    txb = ops.omega + _dot(ops.bit_tx, xd)
-    fbr, dfbr = bit_force(ud, ops.gbr, ops.abr, ops.biteps)
-    xi, dxi = bit_regularisation(txb, int(ops.bitreg))
-    tbr, dtb_df, dtb_dw = bit_torque(fbr, xi, dxi, ops.mubr)
+def bit_rock_force(xd, bit_u, bit_tx, bit, F, pnew, bit_tan, dg, want_parts):
+    """Bit-rock force and torque at x = L into F (and pnew[F_BIT]); tangents into bit_tan, force,
+    torque and velocities into dg. bit_u, bit_tx: the rows of u and theta_x at the bit; bit: V0,
+    Omega, Gamma_BR, alpha_BR, the velocity blend eps, the regularisation code, mu_BR l."""
+    v0, omega, gbr, abr, biteps, bitreg, mubr = bit
+    ud = v0 + _dot(bit_u, xd)
+    txb = omega + _dot(bit_tx, xd)
+    fbr, dfbr = bit_force(ud, gbr, abr, biteps)
+    xi, dxi = bit_regularisation(txb, int(bitreg))
+    tbr, dtb_df, dtb_dw = bit_torque(fbr, xi, dxi, mubr)
     for k in range(F.size):
-        F[k] += ops.bit_u[k] * fbr + ops.bit_tx[k] * tbr
+        F[k] += bit_u[k] * fbr + bit_tx[k] * tbr
     if want_parts:
         for k in range(F.size):
-            w.pnew[F_BIT, k] = ops.bit_u[k] * fbr + ops.bit_tx[k] * tbr
-    w.bit_tan[0] = dfbr
-    w.bit_tan[1] = dtb_df * dfbr
-    w.bit_tan[2] = dtb_dw
-    w.dg[D_FBR] = fbr
-    w.dg[D_TBR] = tbr
-    w.dg[D_UDBIT] = ud
-    w.dg[D_TXDBIT] = txb
+            pnew[F_BIT, k] = bit_u[k] * fbr + bit_tx[k] * tbr
+    bit_tan[0] = dfbr
+    bit_tan[1] = dtb_df * dfbr
+    bit_tan[2] = dtb_dw
+    dg[D_FBR] = fbr
+    dg[D_TBR] = tbr
+    dg[D_UDBIT] = ud
+    dg[D_TXDBIT] = txb

@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 
 from ..contract import I_ENTRIES, I_KOUT, I_KSNAP, I_NEP, N_E, S_RT, S_RU
-from .jit import free_flight_crossing, jcompile
+from .jit import free_flight_crossing, jcompile, jinline
 from .rows import _val, _values
 
 SCREEN_SLACK = 5e-4  # [m] looseness of the near-wall bound before its reference is refreshed
 
 
-@jcompile
+@jinline
 def write_outputs(t, dt, eps_t, st, out, w, ru, rt):
     """Outputs on the uniform grid and snapshots in (t, t + dt] (eps_t: the time tolerance):
     cubic Hermite between the state st and the end state (w.x, w.xd); reaction and energy row
@@ -39,7 +39,7 @@ def write_outputs(t, dt, eps_t, st, out, w, ru, rt):
         si[I_KSNAP] += 1
 
 
-@jcompile
+@jinline
 def episodes(t, dt, st, ops, cfg, out, dnew, onset):
     """Impact episodes of an accepted step (t -> t + dt); node entries per node and bin.
 
@@ -103,7 +103,7 @@ def episodes(t, dt, st, ops, cfg, out, dnew, onset):
 
 
 
-@jcompile
+@jinline
 def refresh_screen(st, ops, nvmax, nwmax):
     """Reference of the near-wall screening: exact radii at the current state when the bound of
     `phases.local._screened_candidates` has loosened by more than SCREEN_SLACK (negative maxima: always)."""

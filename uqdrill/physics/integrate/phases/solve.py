@@ -15,13 +15,13 @@ import numpy as np
 
 from ..contract import D_NTAN, I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM
 from .geometric import geometric_force, geometric_tangent
-from .jit import jcompile, newton_stop
+from .jit import jcompile, jinline, newton_stop
 from .local import local_forces
 
 N_INV_CACHE = 8  # inverses of the iteration matrix kept per geometric tangent
 
 
-@jcompile
+@jinline
 def iteration_matrix(dt, st, ops, cfg, w):
     """The inverse of the dense part of the iteration matrix for the step dt, in w.inv_store[w.inv_at[1]].
 
@@ -62,7 +62,7 @@ def iteration_matrix(dt, st, ops, cfg, w):
     w.dt_a[0] = dt
 
 
-@jcompile
+@jinline
 def residual(dt, st, ops, cfg, w, want):
     """End state of the iterate w.a, its forces (w.F, geometric part w.Fgeo) and residual w.r.
     Returns the geometric energy. want: record the local tangents."""
@@ -116,7 +116,7 @@ def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m)
     return U, S
 
 
-@jcompile
+@jinline
 def woodbury(dt, Ainv, ops, cfg, w):
     """(UT, S, Z, Minv) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U,
     for the local tangents of the last evaluation."""
@@ -129,7 +129,7 @@ def woodbury(dt, Ainv, ops, cfg, w):
     return UT, S, Z, Minv
 
 
-@jcompile
+@jinline
 def newton_solve(dt, st, ops, cfg, w):
     """Newton (or fixed-point) iterations on w.a. Returns (converged, iterations, |a|^2, geometric energy).
 
