@@ -1,10 +1,14 @@
 """Plain NumPy twin of the compiled Newmark kernel (`uqdrill.physics.integrate.newmark`).
 
-Same contract (`uqdrill.physics.integrate.contract`), same algorithm, written with array operations
-instead of compiled loops: the geometric force and the nodal kinematics are evaluated at all
-Gauss points / nodes at once with dense (full-column) rows, the local force laws of
-`uqdrill.physics.forces.laws` are called as plain Python on the nodes in contact. Tests use it as the
-oracle of the kernel; benchmarks report the speed ratio. It is not meant to be fast.
+Same contract (`uqdrill.physics.integrate.contract`), same algorithm. What the kernel computes
+with compiled loops (the forces, their tangents, the energies, the iteration matrix) is written
+here again with array operations, as the oracle of the kernel: the geometric force and the nodal
+kinematics are evaluated at all Gauss points / nodes at once with dense (full-column) rows. What
+is plain scalar logic is not written twice: the local force laws (`uqdrill.physics.forces.laws`)
+and the step control (`uqdrill.physics.integrate.control`: step size, Newton stop, rejections,
+the contact step control, step growth, the closing of the energy balance) are the kernel's own
+functions, called uncompiled. Tests use the twin as the oracle of the kernel; benchmarks report
+the speed ratio. It is not meant to be fast.
 """
 
 from __future__ import annotations
@@ -15,13 +19,12 @@ import numpy as np
 
 from ..forces import laws
 from ..rom.operators import reaction_at_origin
+from . import control
 from .contract import (
-    D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, E_INJECTED_X0, E_MECHANICAL,
-    E_RESIDUAL, F_BIT, F_FRIC, F_WALL_DG, F_WALL_DISS, F_WALL_EL, I_ENTRIES, I_GEOAGE, I_GEOTAN, I_ITER, I_KOUT, I_KSNAP,
-    I_NEP, I_QUIET, I_REFRESH, I_REJ, I_REJCONT, I_REJREL, I_STATUS, I_STEPS, MAX_REJECTIONS_IN_A_ROW,
-    N_DG, N_E, N_PARTS, S_DT, S_DTMINUSED, S_ETA, S_E0, S_ERRT, S_FBIT, S_MAXR, S_MAXRES, S_PIN, S_RT, S_RU, S_T, S_TBIT,
-    S_TFRIC, STATUS_BUFFER_FULL, STATUS_NONFINITE, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK,
-    W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL, E_GRAVITY, E_KINETIC, E_STRAIN, E_WALL, WALL_DISCRETE_GRADIENT,
+    D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, E_MECHANICAL,
+    F_BIT, F_FRIC, F_WALL_DG, F_WALL_DISS, F_WALL_EL, I_ENTRIES, I_GEOAGE, I_GEOTAN, I_ITER, I_KOUT, I_KSNAP,
+    I_NEP, I_REFRESH, I_STATUS, I_STEPS, N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT,
+    S_TFRIC, STATUS_BUFFER_FULL, STATUS_NONFINITE, STATUS_OK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL, E_GRAVITY, E_KINETIC, E_STRAIN, E_WALL, WALL_DISCRETE_GRADIENT,
 )
 
 
@@ -35,11 +38,11 @@ class _Dense:
     """Full-column versions of the row blocks of `ops`."""
 
     def __init__(self, ops, m):
-        self.Bu, self.Bv, self.Bw = (_full(ops.gpu_M, ops.gpu_c, m), _full(ops.gpv_M, ops.gpv_c, m),
-                                     _full(ops.gpw_M, ops.gpw_c, m))
-        self.Pv, self.Pw = _full(ops.ndv_M, ops.ndv_c, m), _full(ops.ndw_M, ops.ndw_c, m)
-        self.Ptx, self.Pty, self.Ptz = (_full(ops.ndtx_M, ops.ndtx_c, m), _full(ops.ndty_M, ops.ndty_c, m),
-                                        _full(ops.ndtz_M, ops.ndtz_c, m))
+        self.Bu, self.Bv, self.Bw = (_full(ops.gp_u_mat, ops.gp_u_cols, m), _full(ops.gp_v_mat, ops.gp_v_cols, m),
+                                     _full(ops.gp_w_mat, ops.gp_w_cols, m))
+        self.Pv, self.Pw = _full(ops.nd_v_mat, ops.nd_v_cols, m), _full(ops.nd_w_mat, ops.nd_w_cols, m)
+        self.Ptx, self.Pty, self.Ptz = (_full(ops.nd_tx_mat, ops.nd_tx_cols, m), _full(ops.nd_ty_mat, ops.nd_ty_cols, m),
+                                        _full(ops.nd_tz_mat, ops.nd_tz_cols, m))
         self.ml = ops.v0 * ops.m_lu + ops.omega * ops.m_lt  # Phi^T M (lifted velocity)
         self.lml = ops.v0**2 * ops.mass_u + ops.omega**2 * ops.mass_t
 
@@ -49,24 +52,24 @@ def geometric_force(eta, ops, o: _Dense, axq):
     up, vp, wp = o.Bu @ eta, o.Bv @ eta, o.Bw @ eta
     s = 0.5 * (vp**2 + wp**2)
     if ops.ax_lam_inv.size:
-        p = ops.gpu_M.T @ (ops.EAw * s)
+        p = ops.gp_u_mat.T @ (ops.gp_EAw * s)
         axq[:] = p * ops.ax_lam_inv
-        n = ops.EAw * (up + ops.gpu_M @ axq)
-        energy = float(np.sum(ops.EAw * up * s) + 0.5 * p @ axq)
+        n = ops.gp_EAw * (up + ops.gp_u_mat @ axq)
+        energy = float(np.sum(ops.gp_EAw * up * s) + 0.5 * p @ axq)
     else:
-        n = ops.EAw * (up + s)
-        energy = float(np.sum(ops.EAw * (up * s + 0.5 * s * s)))
-    return -(o.Bu.T @ (ops.EAw * s) + o.Bv.T @ (n * vp) + o.Bw.T @ (n * wp)), energy
+        n = ops.gp_EAw * (up + s)
+        energy = float(np.sum(ops.gp_EAw * (up * s + 0.5 * s * s)))
+    return -(o.Bu.T @ (ops.gp_EAw * s) + o.Bv.T @ (n * vp) + o.Bw.T @ (n * wp)), energy
 
 
 def geometric_tangent(eta, ops, o: _Dense):
     up, vp, wp = o.Bu @ eta, o.Bv @ eta, o.Bw @ eta
-    EAw = ops.EAw
+    EAw = ops.gp_EAw
     ds = vp[:, None] * o.Bv + wp[:, None] * o.Bw  # d s / d eta at each Gauss point
     if ops.ax_lam_inv.size:
-        cg = ops.gpu_M @ ((ops.gpu_M.T @ (EAw * 0.5 * (vp**2 + wp**2))) * ops.ax_lam_inv)
+        cg = ops.gp_u_mat @ ((ops.gp_u_mat.T @ (EAw * 0.5 * (vp**2 + wp**2))) * ops.ax_lam_inv)
         coef = EAw * (up + cg)
-        dp = ops.gpu_M.T @ (EAw[:, None] * ds)
+        dp = ops.gp_u_mat.T @ (EAw[:, None] * ds)
         K = o.Bu.T @ (EAw[:, None] * ds) + ds.T @ (EAw[:, None] * o.Bu) + dp.T @ (ops.ax_lam_inv[:, None] * dp)
     else:
         coef = EAw * (up + 0.5 * (vp**2 + wp**2))
@@ -163,9 +166,9 @@ def low_rank_tangent(dt, beta, gam, tan, ops, o: _Dense):
 
 def reaction_power(x, xd, a, ops, o: _Dense, axq):
     g = ops.gp_first
-    nl = ops.gpu_M[g] @ axq if ops.ax_lam_inv.size else 0.5 * ((o.Bv[g] @ x) ** 2 + (o.Bw[g] @ x) ** 2)
+    nl = ops.gp_u_mat[g] @ axq if ops.ax_lam_inv.size else 0.5 * ((o.Bv[g] @ x) ** 2 + (o.Bw[g] @ x) ** 2)
     ru, rt = reaction_at_origin(x, xd, a, ops.c, ops.v0, ops.omega, ops.re_lift_u, ops.re_lift_t,
-                                ops.re_Mu, ops.re_Ku, ops.re_Mt, ops.re_Kt, nl, ops.EAw[g], ops.dNu0)
+                                ops.re_Mu, ops.re_Ku, ops.re_Mt, ops.re_Kt, nl, ops.gp_EAw[g], ops.gp_first_dNu0)
     return ru, rt, ru * ops.v0 + rt * ops.omega
 
 
@@ -173,7 +176,7 @@ def energy_row(x, xd, ops, o: _Dense, ugeo, uwall, erow):
     erow[E_KINETIC] = 0.5 * o.lml + 0.5 * xd @ xd + o.ml @ xd
     erow[E_STRAIN] = 0.5 * x @ (ops.Kr @ x) + ugeo
     erow[E_WALL] = uwall
-    erow[E_GRAVITY] = -ops.fgrav @ x
+    erow[E_GRAVITY] = -ops.f_gravity @ x
     erow[E_MECHANICAL] = erow[E_KINETIC] + erow[E_STRAIN] + erow[E_WALL] + erow[E_GRAVITY]
 
 
@@ -232,7 +235,7 @@ def initialise(st, ops, cfg):
     F, ugeo = geometric_force(st.eta, ops, o, st.axq)
     Fl, _, delta, dg, parts, (v, w) = local_forces(st.eta, st.etad, ops, o)
     D = ops.c * np.eye(m) + ops.omega * ops.Gr
-    st.accel[:] = F + Fl + ops.fconst - D @ st.etad - ops.Kr @ st.eta
+    st.accel[:] = F + Fl + ops.f_const - D @ st.etad - ops.Kr @ st.eta
     st.etadd[:] = st.accel - (parts[F_WALL_EL] if cfg.wall_scheme == WALL_DISCRETE_GRADIENT else 0.0)
     st.delta[:] = delta
     st.xv[:], st.xw[:] = v, w
@@ -248,149 +251,171 @@ def initialise(st, ops, cfg):
     st.si[I_GEOAGE] = 0
 
 
-def run(t_stop, t_end, st, ops, cfg, out):
-    sf, si = st.sf, st.si
-    m = st.eta.size
-    o = _Dense(ops, m)
+class _Work:
+    """The twin's `contract.Work`: what lives for one call of `run`, one step or one iteration."""
+
+    def __init__(self, st, ops):
+        m = st.eta.size
+        self.o = _Dense(ops, m)
+        self.D = ops.c * np.eye(m) + ops.omega * ops.Gr
+        self.fnorm = np.linalg.norm(ops.f_const) + 1.0
+        self.in_a_row = np.zeros(1, dtype=np.int64)  # contact rejections in a row
+        # the iteration matrix: its inverse, the step it is for, whether KG changed since
+        self.Ainv, self.dt_a, self.kg_new = None, -1.0, True
+
+
+def predictor(dt, st, cfg, w):
+    """See `newmark.predictor`."""
     beta, gam = cfg.beta, cfg.gamma
-    dt_nom, dt_c, dt_min = cfg.dt, cfg.dt_contact, cfg.dt_min
-    tol, maxit, newton = cfg.tol, cfg.max_iter, cfg.method == 0
-    D = ops.c * np.eye(m) + ops.omega * ops.Gr
-    fnorm = np.linalg.norm(ops.fconst) + 1.0
-    cn = ops.contact_nodes
+    w.xp = st.eta + dt * st.etad + dt * dt * (0.5 - beta) * st.etadd
+    w.xdp = st.etad + dt * (1 - gam) * st.etadd
+    w.a = st.etadd.copy()
+
+
+def iteration_matrix(dt, st, ops, cfg, w):
+    """See `phases.solve.iteration_matrix` (the twin inverts again whenever the step changes)."""
+    m, newton, si = st.eta.size, cfg.method == 0, st.si
+    if newton and si[I_GEOAGE] >= cfg.geo_every:
+        st.KG[:, :] = geometric_tangent(st.eta, ops, w.o)
+        si[I_GEOAGE] = 0
+        si[I_GEOTAN] += 1
+        w.kg_new = True
+    if dt != w.dt_a or w.kg_new:
+        A = np.eye(m) + cfg.gamma * dt * w.D + cfg.beta * dt * dt * (ops.Kr + (st.KG if newton else 0.0))
+        w.Ainv, w.dt_a, w.kg_new = np.linalg.inv(A), dt, False
+        si[I_REFRESH] += 1
+
+
+def residual(dt, st, ops, cfg, w):
+    """See `phases.solve.residual`. Returns (the local tangents, the geometric energy)."""
+    w.x, w.xd = w.xp + cfg.beta * dt * dt * w.a, w.xdp + cfg.gamma * dt * w.a
+    w.Fgeo, ugeo = geometric_force(w.x, ops, w.o, st.axq)
+    Fl, tan, _, _, _, _ = local_forces(w.x, w.xd, ops, w.o, cfg.wall_scheme, st.delta, st.xv, st.xw)
+    w.r = w.a - w.Fgeo - Fl - ops.f_const + w.D @ w.xd + ops.Kr @ w.x
+    return tan, ugeo
+
+
+def newton_solve(dt, st, ops, cfg, w):
+    """See `phases.solve.newton_solve`. Returns (converged, iterations, |a|^2, geometric energy)."""
+    it, an, ugeo, refresh, dn_prev = 0, 0.0, 0.0, True, np.inf
+    U = np.zeros((w.a.size, 0))
+    while it < cfg.max_iter:
+        it += 1
+        want = cfg.method == 0 and refresh
+        tan, ugeo = residual(dt, st, ops, cfg, w)
+        if want:  # Woodbury, see phases.solve.woodbury
+            U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, tan, ops, w.o)
+            Z = w.Ainv @ U
+            Minv = np.linalg.inv(np.eye(S.shape[0]) + U.T @ Z @ S)
+        y = w.Ainv @ w.r
+        da = y - Z @ (S @ (Minv @ (U.T @ y))) if U.shape[1] else y
+        w.a = w.a - da
+        dn, an = float(da @ da), float(w.a @ w.a)
+        if not (math.isfinite(dn) and math.isfinite(an)):
+            break
+        converged, refresh = control.newton_stop(it, dn, dn_prev, an, cfg.tol, w.fnorm, st.sf)
+        if converged:
+            return True, it, an, ugeo
+        dn_prev = dn
+    return False, it, an, ugeo
+
+
+def end_state(dt, ugeo, st, ops, cfg, w):
+    """See `newmark.end_state`."""
+    dx = w.xp + cfg.beta * dt * dt * w.a - w.x
+    ugeo -= w.Fgeo @ dx
+    w.x, w.xd = w.x + dx, w.xdp + cfg.gamma * dt * w.a
+    _, _, w.dnew, w.dg, w.pnew, (w.vnew, w.wnew) = local_forces(w.x, w.xd, ops, w.o, cfg.wall_scheme, st.delta,
+                                                                 st.xv, st.xw)
+    return ugeo
+
+
+def accept_acceleration(cfg, w):
+    """See `newmark.accept_acceleration`."""
+    if cfg.wall_scheme == WALL_DISCRETE_GRADIENT:
+        w.a = w.a - 2.0 * w.pnew[F_WALL_DG]
+        w.aphys = w.a + w.pnew[F_WALL_EL]
+    else:
+        w.aphys = w.a
+
+
+def energy_balance(dt, ugeo, st, ops, w):
+    """See `phases.balance.energy_balance`."""
+    ru, rt, pin = reaction_power(w.x, w.xd, w.aphys, ops, w.o, st.axq)
+    w.erow = np.zeros(N_E)
+    energy_row(w.x, w.xd, ops, w.o, ugeo, w.dg[D_UWALL], w.erow)
+    update_works(w.erow, st.erow, st.eta, st.etad, w.x, w.xd, dt, ops, w.o, st.fparts, w.pnew, st.sf, w.dg)
+    control.close_balance(w.erow, st.erow, dt, pin, st.sf)
+    return ru, rt
+
+
+def write_outputs(t, dt, eps_t, st, out, w, ru, rt):
+    """See `phases.outputs.write_outputs`."""
+    sf, si, t_new = st.sf, st.si, t + dt
+    while si[I_KOUT] < out.t_out.size and out.t_out[si[I_KOUT]] <= t_new + eps_t:
+        k = si[I_KOUT]
+        s_ = (out.t_out[k] - t) / dt
+        out.eta[k], out.etad[k] = hermite(s_, dt, st.eta, st.etad, w.x, w.xd)
+        out.reaction[k] = ((1 - s_) * sf[S_RU] + s_ * ru, (1 - s_) * sf[S_RT] + s_ * rt)
+        out.energy[k] = (1 - s_) * st.erow + s_ * w.erow
+        si[I_KOUT] += 1
+    while si[I_KSNAP] < out.t_snap.size and out.t_snap[si[I_KSNAP]] <= t_new + eps_t:
+        k = si[I_KSNAP]
+        out.snap_eta[k] = hermite((out.t_snap[k] - t) / dt, dt, st.eta, st.etad, w.x, w.xd)[0]
+        si[I_KSNAP] += 1
+
+
+def advance(t_new, ru, rt, st, ops, w):
+    """See `newmark.advance` (the twin evaluates every node: no screening reference)."""
+    sf, si = st.sf, st.si
+    st.eta[:], st.etad[:], st.etadd[:], st.accel[:] = w.x, w.xd, w.a, w.aphys
+    st.delta[:] = w.dnew
+    st.xv[:], st.xw[:] = w.vnew, w.wnew
+    st.fparts[:] = w.pnew
+    st.erow[:] = w.erow
+    sf[S_FBIT], sf[S_TBIT], sf[S_TFRIC] = w.dg[D_FBR], w.dg[D_TBR], w.dg[D_TFRIC]
+    sf[S_RU], sf[S_RT] = ru, rt
+    sf[S_T] = t_new
+    si[I_STEPS] += 1
+    si[I_GEOAGE] += 1
+
+
+def run(t_stop, t_end, st, ops, cfg, out):
+    """`newmark.run`, phase for phase."""
+    sf, si = st.sf, st.si
+    w = _Work(st, ops)
     eps_t = 1e-12 * max(1.0, t_stop)
-    rejected_in_a_row = 0
-    # iteration-matrix state that lives for one call, like the kernel's local variables
-    lag = {"Ainv": None, "dt_a": -1.0, "kg_new": True, "U": np.zeros((m, 0))}
     while sf[S_T] < t_stop - eps_t:
-        if si[I_NEP] + cn.size > out.ep_time.size:
+        if si[I_NEP] + ops.contact_nodes.size > out.ep_time.size:
             return STATUS_BUFFER_FULL
         t = sf[S_T]
-        dt_cap = min(max(cfg.dt_startup, dt_min), dt_nom) if t < cfg.t_startup else dt_nom
-        dt = min(sf[S_DT], dt_cap, t_end - t)
-        if t_end - t - dt < 1e-3 * dt:
-            dt = t_end - t
-        eta, etad, etadd = st.eta, st.etad, st.etadd
-        xp = eta + dt * etad + dt * dt * (0.5 - beta) * etadd
-        xdp = etad + dt * (1 - gam) * etadd
-        a = etadd.copy()
-        if newton and si[I_GEOAGE] >= cfg.geo_every:
-            st.KG[:, :] = geometric_tangent(eta, ops, o)
-            si[I_GEOAGE] = 0
-            si[I_GEOTAN] += 1
-            lag["kg_new"] = True
-        if dt != lag["dt_a"] or lag["kg_new"]:
-            A = np.eye(m) + gam * dt * D + beta * dt * dt * (ops.Kr + (st.KG if newton else 0.0))
-            lag["Ainv"], lag["dt_a"], lag["kg_new"] = np.linalg.inv(A), dt, False
-            si[I_REFRESH] += 1
-        Ainv = lag["Ainv"]
-        converged, it, an, refresh, dn_prev = False, 0, 0.0, True, np.inf
-        while it < maxit:
-            it += 1
-            x, xd = xp + beta * dt * dt * a, xdp + gam * dt * a
-            want = newton and refresh
-            Fgeo, ugeo = geometric_force(x, ops, o, st.axq)
-            Fl, tan, delta, dg, _, _ = local_forces(x, xd, ops, o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-            r = a - Fgeo - Fl - ops.fconst + D @ xd + ops.Kr @ x
-            if want:
-                U, S = low_rank_tangent(dt, beta, gam, tan, ops, o)
-                Z = Ainv @ U
-                lag["U"], lag["S"], lag["Z"] = U, S, Z
-                lag["Minv"] = np.linalg.inv(np.eye(S.shape[0]) + U.T @ Z @ S)
-            y = Ainv @ r
-            U = lag["U"]
-            da = y - lag["Z"] @ (lag["S"] @ (lag["Minv"] @ (U.T @ y))) if U.shape[1] else y
-            a = a - da
-            dn, an = float(da @ da), float(a @ a)
-            if not (math.isfinite(dn) and math.isfinite(an)):
-                break
-            # error of the iterate (Hairer & Wanner II, IV.8): rho / (1 - rho) |da| with the
-            # contraction rho of the last two increments (so at least two iterations); with
-            # rho <= 1/2 this is the plain test |da| <= tol
-            if it == 1:
-                eta_c = np.inf
-            else:
-                rho = math.sqrt(dn / dn_prev) if dn_prev > 0.0 else 0.0
-                eta_c = max(rho / (1.0 - rho), 1.0) if rho < 1.0 else np.inf
-                sf[S_ETA] = eta_c
-            if eta_c * math.sqrt(dn) <= tol * (math.sqrt(an) + fnorm):
-                converged = True
-                break
-            refresh = dn > 1e-2 * dn_prev
-            dn_prev = dn
+        dt, dt_cap = control.step_size(t, sf[S_DT], t_end, cfg)
+        predictor(dt, st, cfg, w)
+        iteration_matrix(dt, st, ops, cfg, w)
+        converged, it, an, ugeo = newton_solve(dt, st, ops, cfg, w)
         si[I_ITER] += it
         if not converged:
-            si[I_REJ] += 1
-            si[I_GEOAGE] = cfg.geo_every
-            sf[S_DT] = 0.5 * dt
-            si[I_QUIET] = 0
-            if sf[S_DT] < dt_min:
-                sf[S_ERRT] = t
-                si[I_STATUS] = STATUS_NONFINITE if not math.isfinite(an) else STATUS_NOT_CONVERGED
-                return si[I_STATUS]
+            status = control.reject_unconverged(dt, t, an, sf, si, cfg)
+            if status != STATUS_OK:
+                return status
             continue
-        dx = xp + beta * dt * dt * a - x
-        ugeo -= Fgeo @ dx
-        x, xd = x + dx, xdp + gam * dt * a
-        _, _, dnew, dg, pnew, (vnew, wnew) = local_forces(x, xd, ops, o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-        onset = int(np.sum((st.delta[cn] <= 0.0) & (dnew[cn] > 0.0)))
-        release = int(np.sum((st.delta[cn] > 0.0) & (dnew[cn] <= 0.0)))
-        refine = onset > 0 or (cfg.refine_release != 0 and release > 0)
-        if refine and dt > dt_c * (1 + 2e-3):
-            si[I_REJ] += 1
-            si[I_REJCONT if onset > 0 else I_REJREL] += 1
-            sf[S_DT] = dt_c
-            si[I_QUIET] = 0
-            rejected_in_a_row += 1
-            if rejected_in_a_row > MAX_REJECTIONS_IN_A_ROW:
-                sf[S_ERRT] = t
-                si[I_STATUS] = STATUS_STUCK
-                return STATUS_STUCK
+        ugeo = end_state(dt, ugeo, st, ops, cfg, w)
+        onset, release = control.contact_events(st.delta, w.dnew, ops.contact_nodes)
+        rejected, status = control.reject_for_contact(onset, release, dt, t, sf, si, cfg, w.in_a_row)
+        if status != STATUS_OK:
+            return status
+        if rejected:
             continue
-        rejected_in_a_row = 0
-        if cfg.wall_scheme == WALL_DISCRETE_GRADIENT:  # see newmark.run
-            a = a - 2.0 * pnew[F_WALL_DG]
-            aphys = a + pnew[F_WALL_EL]
-        else:
-            aphys = a
+        accept_acceleration(cfg, w)
         t_new = t + dt
-        ru, rt, pin = reaction_power(x, xd, aphys, ops, o, st.axq)
-        erow = np.zeros(N_E)
-        energy_row(x, xd, ops, o, ugeo, dg[D_UWALL], erow)
-        update_works(erow, st.erow, eta, etad, x, xd, dt, ops, o, st.fparts, pnew, sf, dg)
-        erow[E_INJECTED_X0] = st.erow[E_INJECTED_X0] + 0.5 * dt * (sf[S_PIN] + pin)
-        erow[E_RESIDUAL] = erow[E_MECHANICAL] - sf[S_E0] - (
-            erow[W_IMPOSED] + erow[W_DAMPING] + erow[W_WALL] + erow[W_FRICTION] + erow[W_BIT]
-        )
-        sf[S_MAXRES] = max(sf[S_MAXRES], abs(erow[E_RESIDUAL]))
-        sf[S_PIN] = pin
-        sf[S_MAXR] = max(sf[S_MAXR], dg[D_MAXR])
-        if t_new < t_end - eps_t:
-            sf[S_DTMINUSED] = min(sf[S_DTMINUSED], dt)
-        while si[I_KOUT] < out.t_out.size and out.t_out[si[I_KOUT]] <= t_new + eps_t:
-            k = si[I_KOUT]
-            s_ = (out.t_out[k] - t) / dt
-            out.eta[k], out.etad[k] = hermite(s_, dt, eta, etad, x, xd)
-            out.reaction[k] = ((1 - s_) * sf[S_RU] + s_ * ru, (1 - s_) * sf[S_RT] + s_ * rt)
-            out.energy[k] = (1 - s_) * st.erow + s_ * erow
-            si[I_KOUT] += 1
-        while si[I_KSNAP] < out.t_snap.size and out.t_snap[si[I_KSNAP]] <= t_new + eps_t:
-            k = si[I_KSNAP]
-            out.snap_eta[k] = hermite((out.t_snap[k] - t) / dt, dt, eta, etad, x, xd)[0]
-            si[I_KSNAP] += 1
-        episodes(t, dt, st, ops, cfg, out, x, xd, dnew, o)
-        st.eta[:], st.etad[:], st.etadd[:], st.accel[:] = x, xd, a, aphys
-        st.delta[:] = dnew
-        st.xv[:], st.xw[:] = vnew, wnew
-        st.fparts[:] = pnew
-        st.erow[:] = erow
-        sf[S_FBIT], sf[S_TBIT], sf[S_TFRIC] = dg[D_FBR], dg[D_TBR], dg[D_TFRIC]
-        sf[S_RU], sf[S_RT] = ru, rt
-        sf[S_T] = t_new
-        si[I_STEPS] += 1
-        si[I_GEOAGE] += 1
-        si[I_QUIET] = 0 if (onset > 0 or release > 0 or it > maxit // 2) else si[I_QUIET] + 1
-        if si[I_QUIET] >= cfg.coarsen_after and sf[S_DT] < dt_cap:
-            sf[S_DT] = min(2 * sf[S_DT], dt_cap)
-            si[I_QUIET] = 0
+        ru, rt = energy_balance(dt, ugeo, st, ops, w)
+        control.record_extremes(dt, t_new, t_end - eps_t, w.dg[D_MAXR], sf)
+        write_outputs(t, dt, eps_t, st, out, w, ru, rt)
+        episodes(t, dt, st, ops, cfg, out, w.x, w.xd, w.dnew, w.o)
+        advance(t_new, ru, rt, st, ops, w)
+        control.grow_step(onset, release, it, dt_cap, sf, si, cfg)
+        if not math.isfinite(an):
+            sf[S_ERRT] = t_new
+            si[I_STATUS] = STATUS_NONFINITE
+            return STATUS_NONFINITE
     return STATUS_OK
