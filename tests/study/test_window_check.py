@@ -176,7 +176,7 @@ def test_the_quick_study_report_carries_the_warning_without_a_check(tmp_path):
     quick = load_study(str(REPO / "studies" / "quick.py")).replace(n_samples=2)
     store = tmp_path / "quick.zarr"
     run(quick, store=store, scheduler="synchronous", progress=False)
-    res = build_report(store, tmp_path / "rep", bootstrap=False)
+    res = build_report(store, tmp_path / "rep", ["rop", "mean_weight_on_bit"], bootstrap=False)  # two: fewer figures
     w = res["summary"]["window"]
     ref = load_reference()
     rop = next(r for r in ref["quantities"] if r["quantity"] == "rop")["windows"][0]

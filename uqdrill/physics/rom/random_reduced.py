@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import json
 import math
+import weakref
 from dataclasses import asdict, dataclass, field, replace
 from types import SimpleNamespace
 from typing import Any, Mapping
@@ -62,7 +63,7 @@ from typing import Any, Mapping
 import numpy as np
 import scipy.linalg as sl
 
-from ..random_matrices import admissible_dispersion, check_dispersion, factor, sample_germ
+from ..random_matrices import check_dispersion, factor, sample_germ
 from .operators import OPERATOR_KINDS, RIGID_MASS_PAIRS, ReducedOperators, RowBlock, modal_tensors
 
 __all__ = [
@@ -207,8 +208,22 @@ def family_blocks(ops: ReducedOperators) -> list[np.ndarray]:
     return [c for c in families(ops).values() if c.size]
 
 
+#: the factor of each nominal operator set's Kr, computed once: id(ops) -> (weak reference to ops, L)
+_FACTORS: dict[int, tuple[weakref.ref, np.ndarray]] = {}
+
+
 def _stiffness_factor(ops: ReducedOperators) -> np.ndarray:
-    return factor(ops.Kr, "the nominal reduced stiffness matrix")
+    """The factor of the nominal reduced stiffness (deterministic, so kept per operator set: every
+    realisation of a study draws from the same nominal ``ops``)."""
+    hit = _FACTORS.get(id(ops))
+    if hit is not None and hit[0]() is ops:
+        return hit[1]
+    L = factor(ops.Kr, "the nominal reduced stiffness matrix")
+    L.setflags(write=False)
+    for k in [k for k, (ref, _) in _FACTORS.items() if ref() is None]:
+        del _FACTORS[k]
+    _FACTORS[id(ops)] = (weakref.ref(ops), L)
+    return L
 
 
 def _solve_nominal(L: np.ndarray, v: np.ndarray) -> np.ndarray:
