@@ -17,31 +17,30 @@ from typing import Any
 
 __all__ = ["OptionError", "check_run_flags", "check_option"]
 
-#: flag -> (test, requirement); None values are "not given" and always pass
-_RULES: dict[str, tuple[Any, str]] = {}
-
 
 def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and not math.isnan(v)
 
 
-def _rule(name: str, requirement: str):
-    def register(test):
-        _RULES[name] = (test, requirement)
-        return test
-    return register
+def _positive_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v > 0
 
 
-_rule("n_samples", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
-_rule("max_samples", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
-_rule("workers", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
-_rule("batch_size", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
-_rule("max_attempts", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
-_rule("max_in_flight", "must be a positive integer")(lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0)
-_rule("time_limit", "must be a positive number of seconds")(lambda v: _number(v) and 0 < v < math.inf)
-_rule("flush_interval", "must be a number of seconds >= 0")(lambda v: _number(v) and 0 <= v < math.inf)
-_rule("watchdog", "must be a number of seconds >= 0 (0: no watchdog)")(lambda v: _number(v) and 0 <= v < math.inf)
-_rule("max_failure_rate", "must be a fraction in [0, 1] (1: never stop)")(lambda v: _number(v) and 0.0 <= v <= 1.0)
+def _seconds(v) -> bool:  # a finite number of seconds >= 0
+    return _number(v) and 0 <= v < math.inf
+
+
+_POSITIVE_INT = (_positive_int, "must be a positive integer")
+
+#: flag -> (test, requirement); None values are "not given" and always pass
+_RULES: dict[str, tuple[Any, str]] = {
+    **dict.fromkeys(("n_samples", "max_samples", "workers", "batch_size", "max_attempts", "max_in_flight"),
+                    _POSITIVE_INT),
+    "time_limit": (lambda v: _seconds(v) and v > 0, "must be a positive number of seconds"),
+    "flush_interval": (_seconds, "must be a number of seconds >= 0"),
+    "watchdog": (_seconds, "must be a number of seconds >= 0 (0: no watchdog)"),
+    "max_failure_rate": (lambda v: _number(v) and 0.0 <= v <= 1.0, "must be a fraction in [0, 1] (1: never stop)"),
+}
 
 
 class OptionError(ValueError):
