@@ -540,7 +540,7 @@ def required_n(
     estimated.
     """
     z = _st.norm.ppf(0.5 + level / 2.0)
-    if isinstance(data, xr.Dataset) and rule_info(reader.sampling_info(data)["rule"]).qmc:
+    if isinstance(data, xr.Dataset) and reader.sampling_info(data)["qmc"]:
         iv = mean_ci(data, name, level=level)
         R = iv.extra.get("n_replicates", 0)
         if R < 2:
