@@ -126,6 +126,21 @@ def test_report_carries_the_warning_of_its_own_check_and_refuses_a_stale_one(tin
     for q, line in zip(failing, w["warnings"]):
         assert line.startswith(f"window [0.2, 0.6] s is biased by") and f"% for {q} against [" in line
         assert line.replace("'", "&#x27;") in html
+    # summary.csv carries the verdict per quantity: the bias of the check, its interval, the tolerance
+    import pandas as pd
+
+    csv = pd.read_csv(res["csv"]).set_index("quantity")
+    judged = [r for r in check["quantities"] if r["quantity"] in csv.index]
+    assert judged
+    for r in judged:
+        row, wv = csv.loc[r["quantity"]], r["windows"][0]
+        assert bool(row["window_checked"]) and bool(row["window_fails"]) == bool(wv["fails"])
+        assert (row["window_start"], row["window_end"]) == pytest.approx((0.2, 0.6))
+        assert row["window_rel_bias"] == pytest.approx(wv["rel_bias"], rel=1e-12)
+        assert row["window_rel_bias_low"] <= row["window_rel_bias"] <= row["window_rel_bias_high"]
+        assert row["window_tolerance"] == pytest.approx(wv["tolerance"])
+    unjudged = [q for q in csv.index if q not in {r["quantity"] for r in check["quantities"]}]
+    assert all(not bool(csv.loc[q, "window_checked"]) for q in unjudged)
     # the same check for another mesh is stale: refused, named, and the window is not judged
     js = store.with_name("tiny.window.json")
     saved = js.read_text()

@@ -95,6 +95,21 @@ def _quantile_cols(d: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _window_cols(window: Mapping[str, Any] | None, name: str) -> dict[str, Any]:
+    """The window check's verdict on one quantity (drillstring stores): the study's window, the
+    relative bias against the check's long window with its interval, the tolerance and whether the
+    window fails; empty for a quantity the check did not judge (or no check applies)."""
+    if not window:
+        return {}
+    v = (window.get("verdicts") or {}).get(name)
+    out = {"window_start": window["window"][0], "window_end": window["window"][1]}
+    if v is None:
+        return {**out, "window_checked": False}
+    return {**out, "window_checked": True, "window_rel_bias": v["rel_bias"], "window_rel_bias_low": v["rel_low"],
+            "window_rel_bias_high": v["rel_high"], "window_tolerance": v["tolerance"], "window_fails": v["fails"],
+            "window_long_start": v["long_window"][0], "window_long_end": v["long_window"][1]}
+
+
 def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
     """One row per scalar quantity (and per kept series, with the fields that apply)."""
     rows = []
@@ -117,6 +132,7 @@ def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
         if split.get("intrinsic_share"):  # replicate stores: the intrinsic share and its interval
             row.update(intrinsic_share=split["intrinsic_share"][0], intrinsic_share_low=split["intrinsic_share"][1],
                        intrinsic_share_high=split["intrinsic_share"][2])
+        row.update(_window_cols(summary.get("window"), name))
         rows.append(row)
     for name, d in summary.get("series", {}).items():
         row = {k: d.get(k) for k in CSV_COLUMNS}

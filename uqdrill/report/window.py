@@ -105,8 +105,14 @@ def window_lines(check: Mapping[str, Any], index: int, source: str, caveats: lis
                + (f" (largest bias {100 * worst[1]['rel_bias']:+.2g} % for {worst[0]})" if worst else "")
                + f"; recommended window [{rec['start']:.3g}, {rec['end']:.3g}] s"
                + ("" if rec.get("within_run", True) else " (longer than the check's run: not verified)") + tail)
+    verdicts = {r["quantity"]: {"rel_bias": r["windows"][index]["rel_bias"], "rel_low": r["windows"][index]["rel_low"],
+                                "rel_high": r["windows"][index]["rel_high"],
+                                "tolerance": r["windows"][index]["tolerance"], "fails": bool(r["windows"][index]["fails"]),
+                                "long_window": list(r["long_window"])}
+                for r in check["quantities"]}
     return {"window": [a, b], "warnings": fails, "line": closing,
-            "failures": [r["quantity"] for r in check["quantities"] if r["windows"][index]["fails"]]}
+            "failures": [r["quantity"] for r in check["quantities"] if r["windows"][index]["fails"]],
+            "verdicts": verdicts}
 
 
 def window_summary(ds, store: str | Path = "") -> dict[str, Any] | None:
@@ -154,7 +160,8 @@ def window_summary(ds, store: str | Path = "") -> dict[str, Any] | None:
         notes.append(f"the packaged window reference does not apply ({why})")
     notes.append(f"the window [{window[0]:g}, {window[1]:g}] s is not checked: run uqdrill window STUDY.py "
                  "(docs/time-averages.md)")
-    return {"source": None, "window": list(window), "warnings": [], "line": notes[-1], "failures": [], "notes": notes}
+    return {"source": None, "window": list(window), "warnings": [], "line": notes[-1], "failures": [], "verdicts": {},
+            "notes": notes}
 
 
 def window_html(w: Mapping[str, Any] | None) -> str:
