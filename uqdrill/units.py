@@ -20,49 +20,25 @@ import math
 import tokenize
 from typing import Any, Mapping
 
+from uqdrill.physics import outputs as _outputs  # a leaf: the output catalogue, no numerics
+
 __all__ = ["DRILLSTRING_DISPLAY", "registry", "conversion_factor", "parse_value", "si", "display_unit",
            "is_drillstring", "pretty_unit", "DRILLSTRING_MODELS", "DRILLSTRING_SERIES_MEANING", "meanings"]
 
-#: quantity, input or series name -> display unit, for the drillstring model (stored in SI)
+#: quantity, input or series name -> display unit, for the drillstring model (stored in SI): the outputs'
+#: display units declared in the output catalogue (`uqdrill.physics.outputs`) and the inputs' below
 DRILLSTRING_DISPLAY: dict[str, str] = {
-    "rop": "m/h",
+    **_outputs.DISPLAY,
     "v0": "m/h",
     "omega": "rpm",
-    "mean_weight_on_bit": "kN",
-    "mean_torque_on_bit": "kN m",
-    "weight_on_bit": "kN",
-    "torque_on_bit": "kN m",
-    "reaction_force": "kN",
-    "reaction_torque": "kN m",
-    "bit_rotation_speed": "rpm",
-    "max_lateral_displacement": "mm",
-    "mid_v": "mm",
-    "mid_w": "mm",
     "gamma_br": "kN",
 }
 
 #: series name -> one line of meaning, for the drillstring's kept series (their stored units are
-#: ``uqdrill.physics.model.SERIES_UNITS``; the quantities' meanings are ``QOI_UNITS``). Kept here rather than
-#: beside SERIES_UNITS because the physics' source is part of the model's code identity: a text there would
-#: change the identity of every store. The wording is that of the simulation's ``long_name`` attributes.
-DRILLSTRING_SERIES_MEANING: dict[str, str] = {
-    "bit_displacement": "axial displacement of the bit u(L)",
-    "bit_velocity": "axial velocity of the bit",
-    "bit_rotation_speed": "rotation speed of the bit (stick-slip: it drops to zero and overshoots)",
-    "weight_on_bit": "weight on bit -F_BR",
-    "torque_on_bit": "torque on bit -T_BR",
-    "reaction_force": "axial reaction force at x = 0 (drive on string)",
-    "reaction_torque": "reaction torque at x = 0 (drive on string)",
-    "mid_v": "lateral displacement v (y) at x = L/2",
-    "mid_w": "lateral displacement w (z) at x = L/2",
-    "mid_v_velocity": "lateral velocity dv/dt at x = L/2",
-    "mid_w_velocity": "lateral velocity dw/dt at x = L/2",
-    "n_contact": "number of nodes in contact with the wall",
-    "shocks": "impact episodes starting in [time, time + output interval)",
-    "node_entries": "node entries into the wall in [time, time + output interval) (diagnostic)",
-    "bit_lag": "bit lag V0 t - u(L) = compression + shortening + remainder",
-    "energy_residual": "energy balance residual: mechanical energy change minus all works",
-}
+#: ``uqdrill.physics.model.SERIES_UNITS``; the quantities' meanings are ``QOI_UNITS``): a view of the
+#: output catalogue (`uqdrill.physics.outputs`), the long names of the simulation's Dataset unless the
+#: catalogue gives the glossary a line of its own
+DRILLSTRING_SERIES_MEANING: dict[str, str] = dict(_outputs.SERIES_MEANING)
 
 #: the names under which a store records the drillstring model (uqdrill.study.adapters.DRILLSTRING_MODEL)
 DRILLSTRING_MODELS = ("uqdrill.model.DrillstringModel", "uqdrill.physics.model.DrillstringModel")
@@ -192,10 +168,8 @@ def display_unit(name: str, stored_units: str, *, drillstring: bool,
 
 def meanings(study: Mapping[str, Any] | None) -> dict[str, str]:
     """One line of meaning per output the store's model declares: for the drillstring, its quantities'
-    descriptions (``QOI_UNITS``, declared with their units in the physics) and
-    :data:`DRILLSTRING_SERIES_MEANING`; a custom model declares none (empty)."""
+    descriptions (``QOI_UNITS``) and :data:`DRILLSTRING_SERIES_MEANING`, both read from the output
+    catalogue; a custom model declares none (empty)."""
     if not is_drillstring(study):
         return {}
-    from uqdrill.physics.simulation import QOI_UNITS  # the declaration of the quantities, read, not copied
-
-    return {**{k: text for k, (_, text) in QOI_UNITS.items()}, **DRILLSTRING_SERIES_MEANING}
+    return {**{k: text for k, (_, text) in _outputs.QOI_UNITS.items()}, **DRILLSTRING_SERIES_MEANING}

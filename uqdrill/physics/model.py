@@ -19,31 +19,14 @@ from typing import Any, Mapping
 
 import numpy as np
 
+# SERIES_UNITS (the kept series -> stored unit) and COUNT_SERIES (counts per output bin, summed onto
+# the coarser series grid): views of the output catalogue (tags "series", "count"), importable from here
+from .outputs import COUNT_SERIES, SERIES_UNITS
 from .params import Parameters
 from .rom.random_reduced import DISPERSION_INPUTS, ModelUncertainty, RandomMatrixError, randomise
 from .simulation import (QOI_NAMES, QOI_UNITS, Drillstring, SimulationError, SimulationSettings, run_simulation,
                          warnings_of)
 
-SERIES_UNITS = {
-    "bit_displacement": "m",
-    "bit_velocity": "m/s",
-    "bit_rotation_speed": "rad/s",
-    "weight_on_bit": "N",
-    "torque_on_bit": "N m",
-    "reaction_force": "N",
-    "reaction_torque": "N m",
-    "mid_v": "m",
-    "mid_w": "m",
-    "mid_v_velocity": "m/s",
-    "mid_w_velocity": "m/s",
-    "n_contact": "1",
-    "shocks": "1",
-    "node_entries": "1",
-    "bit_lag": "m",
-    "energy_residual": "J",
-}
-#: series that are counts per output bin (summed, not sampled, onto the coarser series grid)
-COUNT_SERIES = ("shocks", "node_entries")
 #: the simulation settings a study may set (the fields of `SimulationSettings`)
 SIMULATION_KEYS = tuple(f.name for f in dataclasses.fields(SimulationSettings))
 
