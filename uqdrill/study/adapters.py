@@ -1,4 +1,4 @@
-"""Models as the study layer sees them: the only place in uqdrill.study that knows the physics.
+"""Models as the study layer sees them: the only place in uqdrill.study that imports the physics.
 
 A study runs a *model*: ``f(values: dict) -> dict`` of scalar quantities and 1-d series,
 optionally ``f(values, rng=Generator)``. A model may declare ``qoi_names``,
@@ -6,18 +6,19 @@ optionally ``f(values, rng=Generator)``. A model may declare ``qoi_names``,
 against them. An adapter wraps one kind of model and answers every question the study
 layer asks about it:
 
-* :class:`DrillstringAdapter` (``Study(model=None)``, the default): the drillstring,
-  :class:`uqdrill.physics.model.DrillstringModel` built from ``Parameters.preset(preset, **base)``
-  and the ``simulation`` settings; random and base names are `Parameters` fields,
-  their units come with the parameters, quantities, series, units and the series time
-  grid are read from the model class;
+* :class:`DrillstringAdapter` (``Study(model=None)``, the default): a model with a study face, the
+  drillstring's :mod:`uqdrill.physics.study_face` (the one physics module the study layer imports).
+  The face knows the model: its name and class, which inputs exist and may be random or design
+  variables, their allowed ranges and units, the simulation settings, the dispersion bounds of its
+  model uncertainty and the store's record of it; the adapter asks it and phrases the study's
+  errors. Quantities, series, units and the series time grid are read from the model class;
 * :class:`FunctionAdapter`: a callable, called with ``{**base, **random values}``;
 * :class:`ClassAdapter`: a class, instantiated once per worker as ``cls(**simulation)``.
 
 Model uncertainty (``Study(model_uncertainty={"stiffness": 0.1, "mass": 0.05})``, the random
 reduced matrices of the nonparametric approach) is a property of the drillstring:
-:func:`normalise_model_uncertainty` checks the declaration (a dispersion may be a number or a
-chaospy distribution, which becomes the random input ``dispersion_<matrix>``), the
+:func:`normalise_model_uncertainty` checks the declaration through the face (a dispersion may be a
+number or a chaospy distribution, which becomes the random input ``dispersion_<matrix>``), the
 drillstring adapter checks the dispersions against the size of the reduced matrices before any
 work and builds the model with them (docs/model-uncertainty.md).
 
@@ -37,6 +38,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from uqdrill.physics import study_face
 from uqdrill.store.schema import VARIABLE_NAME
 
 from .inputs import RandomInputs, format_interval, format_number, suggest
@@ -44,7 +46,8 @@ from .inputs import RandomInputs, format_interval, format_number, suggest
 __all__ = ["ModelAdapter", "FunctionAdapter", "ClassAdapter", "DrillstringAdapter", "adapter_for",
            "DRILLSTRING_MODEL", "normalise_model_uncertainty", "PerturbedDrillstring"]
 
-DRILLSTRING_MODEL = "uqdrill.model.DrillstringModel"
+#: the name under which a store records the drillstring model
+DRILLSTRING_MODEL = study_face.MODEL_NAME
 
 
 def _callable_identity(obj: Any) -> dict[str, str]:
@@ -146,10 +149,9 @@ class ClassAdapter(ModelAdapter):
 def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tuple[dict[str, Any] | None, dict[str, Any]]:
     """``Study(model_uncertainty=...)`` -> (its JSON-ready normal form or None, random inputs).
 
-    The normal form lists every matrix: a fixed dispersion as a number, a random one as
-    ``{"random_variable": "dispersion_<matrix>"}``; and the options ``axial_correction``,
-    ``gravity``. The random inputs are ``{"dispersion_<matrix>": chaospy distribution}``. ValueError for a custom model, an
-    unknown key or a dispersion outside [0, 1) (the size-dependent bound is checked by
+    Model uncertainty is a property of the drillstring: its face declares the normal form
+    (:func:`uqdrill.physics.study_face.normalise_model_uncertainty`); ValueError for a custom model,
+    an unknown key or a dispersion outside [0, 1) (the size-dependent bound is checked by
     :meth:`DrillstringAdapter.check_settings`).
     """
     if model_uncertainty is None or (isinstance(model_uncertainty, Mapping) and not model_uncertainty):
@@ -157,32 +159,17 @@ def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tu
     if model is not None:
         raise ValueError("model_uncertainty (random reduced matrices) applies to the drillstring model only "
                          "(model=None); a custom model draws its own randomness from rng=")
-    import chaospy
-
-    from uqdrill.physics.rom.random_reduced import DISPERSION_INPUTS, MATRICES, ModelUncertainty
-
-    if not isinstance(model_uncertainty, Mapping):
-        raise ValueError(f"model_uncertainty must be a dict of matrix name -> dispersion, e.g. "
-                         f"{{'stiffness': 0.1, 'mass': 0.05}}, got {type(model_uncertainty).__name__}")
-    fixed = dict(model_uncertainty)
-    random: dict[str, Any] = {}
-    by_matrix = {v: k for k, v in DISPERSION_INPUTS.items()}
-    for k, v in model_uncertainty.items():
-        if k in MATRICES and isinstance(v, chaospy.Distribution):
-            if len(v) != 1:
-                raise ValueError(f"model_uncertainty[{k!r}]: a dispersion is one random variable, got a "
-                                 f"{len(v)}-variate distribution")
-            random[by_matrix[k]] = v
-            fixed[k] = 0.0
-    mu = ModelUncertainty.from_mapping(fixed)  # names, types, [0, 1)
-    normal: dict[str, Any] = mu.to_dict()
-    for name in random:
-        normal[DISPERSION_INPUTS[name]] = {"random_variable": name}
-    return normal, random
+    return study_face.normalise_model_uncertainty(model_uncertainty)
 
 
 class DrillstringAdapter(ModelAdapter):
-    """The drillstring: ``DrillstringModel(Parameters.preset(preset, **base), model_uncertainty=..., **simulation)``."""
+    """A model with a study face (:attr:`face`, a module): the drillstring's is
+    :mod:`uqdrill.physics.study_face`, ``face.build(face.parameters(preset, base), simulation,
+    model_uncertainty)``. The adapter phrases the study's questions; the face knows the answers
+    (parameter names, ranges and units, settings, dispersion bounds)."""
+
+    #: the model's study face: everything this adapter knows of the model
+    face = study_face
 
     def __init__(self, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str,
                  model_uncertainty: Mapping[str, Any] | None = None):
@@ -202,83 +189,51 @@ class DrillstringAdapter(ModelAdapter):
 
     def _random_dispersions(self) -> dict[str, str]:
         """{input name: matrix} of the dispersions declared as random variables."""
-        from uqdrill.physics.rom.random_reduced import DISPERSION_INPUTS
-
         mu = self.model_uncertainty or {}
-        return {n: k for n, k in DISPERSION_INPUTS.items() if isinstance(mu.get(k), Mapping)}
+        return {n: k for n, k in self.face.DISPERSION_INPUTS.items() if isinstance(mu.get(k), Mapping)}
+
+    def _matrix_sizes(self) -> dict[str, int]:
+        return self.face.matrix_sizes(self.base_parameters, self.simulation, self.model_uncertainty.get("germs", "full"))
 
     def model_uncertainty_record(self) -> dict[str, Any] | None:
-        """What the store records about the model uncertainty: the dispersions, the matrix sizes of
-        the base parameters and their admissible bounds, the expected frequency CoV, the germs."""
+        """What the store records about the model uncertainty (the face's record for the matrix sizes of
+        the base parameters), or None."""
         if not self.model_uncertainty:
             return None
-        from uqdrill.physics.random_matrices import admissible_dispersion
-        from uqdrill.physics.rom.random_reduced import MATRICES, matrix_sizes
-
-        sizes = matrix_sizes(self._base_operators(), self.model_uncertainty.get("germs", "full"))
-        rec: dict[str, Any] = {
-            "approach": "nonparametric probabilistic approach (Soize 2000, 2005): random reduced matrices "
-                        "[A] = [L_A]^T [G(delta)] [L_A], germs [G] of the ensemble SG+",
-            **self.model_uncertainty,
-            "matrix_size": sizes,
-            "admissible_dispersion": {k: admissible_dispersion(sizes[k]) for k in MATRICES},
-            "germs": self.model_uncertainty.get("germs", "full"),
-            "germ_streams": "per realisation i, from its stream SeedSequence(seed, spawn_key=(i,)): one child "
-                            "stream per matrix, stiffness then mass (with germs='families', the family blocks "
-                            "in turn from it)",
-            "documentation": "docs/model-uncertainty.md",
-        }
-        # with germs="families" the sizes are those of the smallest family: the largest CoV
-        rec["frequency_cov_first_order"] = {
-            k: rec[k] / math.sqrt(2 * (sizes[k] + 1)) for k in MATRICES if not isinstance(rec[k], Mapping)}
-        return rec
-
-    def _base_operators(self):
-        from uqdrill.physics.model import _settings
-        from uqdrill.physics.rom.basis import cached_reduced_basis
-        from uqdrill.physics.rom.operators import build_operators
-
-        s = _settings(dict(self.simulation))
-        rb = cached_reduced_basis(self.base_parameters, s.n_elements, s.bands)
-        return build_operators(rb, self.base_parameters, s.solver.n_gauss_nl)
+        return self.face.model_uncertainty_record(self.model_uncertainty, self._matrix_sizes())
 
     def declaring(self):
         try:
-            from uqdrill.physics.model import DrillstringModel
+            return self.face.model_class()
         except ImportError as exc:
-            raise ValueError(f"the drillstring model {DRILLSTRING_MODEL} is not available "
+            raise ValueError(f"the {self.face.MODEL_NOUN} model {self.face.MODEL_NAME} is not available "
                              f"({type(exc).__name__}: {exc}); pass model=callable for a custom model") from None
-        return DrillstringModel
 
     def identity(self) -> dict[str, str]:
-        return {"qualname": DRILLSTRING_MODEL, "source_sha256": ""}
+        return {"qualname": self.face.MODEL_NAME, "source_sha256": ""}
 
     def units(self) -> dict[str, str]:
-        from uqdrill.physics.params import PARAMETER_UNITS
-
-        # the series of the drillstring are on its time grid, in seconds
-        return {**PARAMETER_UNITS, "time": "s", **super().units()}
+        return {**self.face.input_units(), **self.face.GRID_UNITS, **super().units()}
 
     @property
     def provides_series_grid(self) -> bool:
         return True
 
     def series_grid(self) -> np.ndarray:
+        name = self.face.MODEL_NAME
         try:
             grid = np.asarray(self.declaring().series_grid(dict(self.simulation)), dtype=float)
         except Exception as exc:
-            raise ValueError(f"cannot get the series time grid from {DRILLSTRING_MODEL}."
+            raise ValueError(f"cannot get the series time grid from {name}."
                              f"series_grid(simulation): {type(exc).__name__}: {exc}") from None
         if grid.ndim != 1 or grid.size == 0:
-            raise ValueError(f"{DRILLSTRING_MODEL}.series_grid(simulation) must return a non-empty 1-d array")
+            raise ValueError(f"{name}.series_grid(simulation) must return a non-empty 1-d array")
         return grid
 
     @property
     def base_parameters(self):
-        from uqdrill.physics.params import Parameters
-
         if self._base_parameters is None:
-            self._base_parameters = Parameters.preset(self.preset, **self.base)
+            self._base_parameters = self.face.parameters(self.preset, self.base)
         return self._base_parameters
 
     def check_base(self) -> None:
@@ -287,39 +242,42 @@ class DrillstringAdapter(ModelAdapter):
         except (ValueError, TypeError) as exc:
             raise ValueError(f"base parameters: {exc}") from None
 
-    def check_inputs(self, inputs: RandomInputs) -> None:
-        from uqdrill.physics.params import Parameters
-        from uqdrill.physics.rom.random_reduced import DISPERSION_INPUTS
+    def _check_name(self, what: str, k: str, choice: str) -> None:
+        """``k`` names a numeric parameter of the model (``what``: "random variable", "design variable";
+        ``choice``: the end of the message for a choice parameter)."""
+        numeric, known = self.face.numeric_parameter_names(), self.face.parameter_names()
+        if k not in known:
+            raise ValueError(f"{what} {k!r} is not a {self.face.MODEL_NOUN} parameter{suggest(k, known)}; "
+                             f"parameters: {', '.join(numeric)}")
+        if k not in numeric:
+            raise ValueError(f"{what} {k!r} is a choice parameter{choice}")
 
-        numeric = Parameters.numeric_field_names()
-        known = Parameters.field_names()
+    def check_inputs(self, inputs: RandomInputs) -> None:
+        face = self.face
         dispersions = self._random_dispersions()
         supports = dict(zip(inputs.names, inputs.supports()))
         for k in inputs.names:
-            if k in DISPERSION_INPUTS:
+            if k in face.DISPERSION_INPUTS:
+                matrix = face.DISPERSION_INPUTS[k]
                 if k not in dispersions:
                     raise ValueError(f"random variable {k!r} is the dispersion of the random reduced "
-                                     f"{DISPERSION_INPUTS[k]} matrix: declare it as model_uncertainty="
-                                     f"{{{DISPERSION_INPUTS[k]!r}: <chaospy distribution>}}")
+                                     f"{matrix} matrix: declare it as model_uncertainty="
+                                     f"{{{matrix!r}: <chaospy distribution>}}")
                 lo, hi = supports[k]
                 if not (lo >= 0.0 and hi < 1.0):
                     raise ValueError(
-                        f"model_uncertainty[{DISPERSION_INPUTS[k]!r}]: the support of {inputs.describe(k)} is "
+                        f"model_uncertainty[{matrix!r}]: the support of {inputs.describe(k)} is "
                         f"{format_interval(lo, True, hi, True)}, which leaves the admissible range "
                         "[0, sqrt((n+1)/(n+5))) of a dispersion (below 1 for any n); use e.g. chaospy.Uniform "
                         "or chaospy.Beta on a sub-interval")
                 self._dispersion_supports[k] = (lo, hi)
                 continue
-            if k not in known:
-                raise ValueError(f"random variable {k!r} is not a drillstring parameter{suggest(k, known)}; "
-                                 f"parameters: {', '.join(numeric)}")
-            if k not in numeric:
-                raise ValueError(f"random variable {k!r} is a choice parameter, it cannot be random")
+            self._check_name("random variable", k, ", it cannot be random")
         for i, (lo_s, hi_s) in enumerate(inputs.supports()):
             k = inputs.names[i]
-            if k in DISPERSION_INPUTS:
+            if k in face.DISPERSION_INPUTS:
                 continue
-            low, low_inc, high, high_inc = Parameters.allowed_range(k)
+            low, low_inc, high, high_inc = face.allowed_range(k)
             # Support [lo_s, hi_s]; an end point equal to an excluded bound has probability 0.
             if lo_s < low or hi_s > high:
                 note = ""
@@ -335,59 +293,45 @@ class DrillstringAdapter(ModelAdapter):
                 )
 
     def check_design(self, design: Mapping[str, Sequence[float]]) -> None:
-        """Design variables are numeric `Parameters` fields; both bounds inside the field's allowed range."""
-        from uqdrill.physics.params import Parameters
-
-        numeric = Parameters.numeric_field_names()
-        known = Parameters.field_names()
+        """Design variables are numeric parameters; both bounds inside the parameter's allowed range."""
         for k, (lo, hi) in design.items():
-            if k not in known:
-                raise ValueError(f"design variable {k!r} is not a drillstring parameter{suggest(k, known)}; "
-                                 f"parameters: {', '.join(numeric)}")
-            if k not in numeric:
-                raise ValueError(f"design variable {k!r} is a choice parameter; design variables are numbers")
-            low, low_inc, high, high_inc = Parameters.allowed_range(k)
-            ok = Parameters.within_range(k, np.array([lo, hi]))
+            self._check_name("design variable", k, "; design variables are numbers")
+            low, low_inc, high, high_inc = self.face.allowed_range(k)
+            ok = self.face.within_range(k, np.array([lo, hi]))
             if not ok.all():
                 raise ValueError(f"design[{k!r}] = ({format_number(lo)}, {format_number(hi)}) leaves the allowed range "
                                  f"of {k!r}: {format_interval(low, low_inc, high, high_inc)} (SI units: "
                                  f"{self.units().get(k, '?')})")
 
     def check_settings(self) -> None:
+        # the model checks its simulation settings here, before any work
         model = self.declaring()
-        if hasattr(model, "series_grid"):
-            # the drillstring model checks its simulation settings here, before any work
-            try:
-                model.series_grid(dict(self.simulation))
-            except (ValueError, TypeError) as exc:
-                raise ValueError(f"simulation settings: {exc}") from None
+        try:
+            model.series_grid(dict(self.simulation))
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"simulation settings: {exc}") from None
         if self.model_uncertainty:
             self._check_dispersions()
 
     def _check_dispersions(self) -> None:
         """Every dispersion (fixed, or the support of a random one) inside the admissible range of
         its matrix size for the base parameters (the reduced basis is built for that: ~0.1 s)."""
-        from uqdrill.physics.random_matrices import admissible_dispersion, check_dispersion
-        from uqdrill.physics.rom.random_reduced import MATRICES, matrix_sizes
-
-        sizes = matrix_sizes(self._base_operators(), self.model_uncertainty.get("germs", "full"))
+        sizes = self._matrix_sizes()
         random = {k: n for n, k in self._random_dispersions().items()}
-        for k in MATRICES:
+        for k in self.face.MATRICES:
             if k in random:
                 hi = self._dispersion_supports.get(random[k], (0.0, 0.0))[1]
-                bound = admissible_dispersion(sizes[k])
+                bound = self.face.admissible_dispersion(sizes[k])
                 if not hi < bound:
                     raise ValueError(
                         f"model_uncertainty[{k!r}]: the support of the random dispersion {random[k]!r} reaches "
                         f"{format_number(hi)}, outside the admissible range [0, {bound:.6g}) = [0, sqrt((n+1)/(n+5))) "
                         f"for the {sizes[k]} x {sizes[k]} reduced {k} matrix")
             else:
-                check_dispersion(self.model_uncertainty[k], sizes[k], f"model_uncertainty[{k!r}]")
+                self.face.check_dispersion(self.model_uncertainty[k], sizes[k], f"model_uncertainty[{k!r}]")
 
     def check_sample(self, names: Sequence[str], values: np.ndarray, start: int) -> None:
-        """Every row must give valid `Parameters` (ranges and cross-field rules)."""
-        from uqdrill.physics.params import Parameters
-
+        """Every row must give valid parameters (ranges and cross-field rules)."""
         if values.shape[1] == 0:
             return
         dispersions = self._random_dispersions()
@@ -399,7 +343,7 @@ class DrillstringAdapter(ModelAdapter):
                     i = int(np.argmax(bad))
                     raise ValueError(f"realisation {start + i} has {k} = {v[i]!r}, outside [0, 1)")
                 continue
-            ok = Parameters.within_range(k, values[:, j])
+            ok = self.face.within_range(k, values[:, j])
             if not ok.all():
                 i = int(np.argmin(ok))
                 raise ValueError(f"realisation {start + i} has {k} = {values[i, j]!r}, outside its allowed range")
@@ -414,11 +358,7 @@ class DrillstringAdapter(ModelAdapter):
     perturbation: Mapping[str, Any] | None = None
 
     def build(self):
-        mu = self._fixed_uncertainty()
-        if mu is None:
-            model = self.declaring()(self.base_parameters, **self.simulation)
-        else:
-            model = self.declaring()(self.base_parameters, model_uncertainty=mu, **self.simulation)
+        model = self.face.build(self.base_parameters, self.simulation, self._fixed_uncertainty())
         if self.perturbation:
             model = PerturbedDrillstring(model, self.base_parameters, self.perturbation)
         return model, {}
