@@ -5,7 +5,8 @@ The stochastic side (``uqdrill.study``) reaches the physics only through this mo
 terms, and builds the model:
 
 * the model: its recorded name (:data:`MODEL_NAME`), its class (:func:`model_class`), its
-  construction on a worker (:func:`build`);
+  construction on a worker (:func:`build`), the folder of its code (:data:`CODE_ROOT`, the code
+  identity of a drillstring store digests every file below it);
 * the parameters: which inputs exist and which may be random or design variables (numeric
   `Parameters` fields), their allowed ranges, their SI units, a preset with fixed values, a valid
   set of parameters for a sample row;
@@ -22,13 +23,14 @@ only; the study adds its name.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from .params import PARAMETER_UNITS, Parameters
 
-__all__ = ["MODEL_NAME", "MODEL_NOUN", "PARAMETER_UNITS", "GRID_UNITS", "Parameters", "model_class", "build",
+__all__ = ["MODEL_NAME", "MODEL_NOUN", "CODE_ROOT", "PARAMETER_UNITS", "GRID_UNITS", "Parameters", "model_class", "build",
            "input_units", "parameter_names", "numeric_parameter_names", "allowed_range", "within_range",
            "parameters", "settings", "SIMULATION_KEYS", "DISPERSION_INPUTS", "MATRICES",
            "normalise_model_uncertainty", "matrix_sizes", "admissible_dispersion", "check_dispersion",
@@ -36,6 +38,9 @@ __all__ = ["MODEL_NAME", "MODEL_NOUN", "PARAMETER_UNITS", "GRID_UNITS", "Paramet
 
 #: the name under which a store records the drillstring model (the study's ``model`` field)
 MODEL_NAME = "uqdrill.model.DrillstringModel"
+
+#: the folder of the model's code: every file below it enters the code identity of a drillstring store
+CODE_ROOT = Path(__file__).resolve().parent
 
 #: how the study's messages call this model ("is not a drillstring parameter")
 MODEL_NOUN = "drillstring"

@@ -39,6 +39,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from uqdrill.physics import study_face
+from uqdrill.physics.study_face import PARAMETER_UNITS, Parameters  # noqa: F401  (spec.py: the drillstring's inputs)
 from uqdrill.store.schema import VARIABLE_NAME
 
 from .inputs import RandomInputs, format_interval, format_number, suggest

@@ -268,9 +268,9 @@ def physics_files() -> dict[str, Path]:
     (``uqdrill/integrate/newmark.py``): the names stores have held since the code identity
     exists, kept through the move of the physics into its folder, so that a store made before
     continues. The package's own ``__init__.py`` is ``uqdrill/physics/__init__.py``."""
-    import uqdrill.physics
+    from .adapters import DrillstringAdapter  # the study layer's one door to the physics
 
-    root = Path(uqdrill.physics.__file__).resolve().parent
+    root = DrillstringAdapter.face.CODE_ROOT
     out: dict[str, Path] = {}
     for f in sorted(root.rglob("*.py")):
         if f.is_file() and "__pycache__" not in f.parts:

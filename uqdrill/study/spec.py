@@ -295,7 +295,7 @@ class Study:
     def _input_units(self) -> dict[str, str]:
         """The stored unit of every input a model declares (drillstring: SI `Parameters` units)."""
         if self.model is None:
-            from uqdrill.physics.params import PARAMETER_UNITS
+            from .adapters import PARAMETER_UNITS
 
             return {**PARAMETER_UNITS, **dict(self.units)}
         declared = getattr(self.model, "units", None)
@@ -308,7 +308,7 @@ class Study:
         units = self._input_units()
         numeric = None
         if self.model is None:
-            from uqdrill.physics.params import Parameters
+            from .adapters import Parameters
 
             numeric = set(Parameters.numeric_field_names())
         out = {}

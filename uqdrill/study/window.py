@@ -126,8 +126,6 @@ def _trajectory(adapter, settings: dict, values: dict, seed: int, p: int, k: int
     import pickle
     import hashlib
 
-    from uqdrill.physics.simulation import SimulationSettings
-
     from .adapters import PerturbedDrillstring
     from .spec import DRILLSTRING_PERTURBATION
 
@@ -137,7 +135,7 @@ def _trajectory(adapter, settings: dict, values: dict, seed: int, p: int, k: int
         _MODELS.clear()
         _MODELS[key] = model.model if isinstance(model, PerturbedDrillstring) else model
     model = _MODELS[key]
-    s = SimulationSettings.from_dict(settings)
+    s = adapter.face.settings(settings)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(WINDOW_SPAWN_KEY, p, k)))
     pert = PerturbedDrillstring(model, model.base, DRILLSTRING_PERTURBATION)
     v = pert.perturbed(values, rng)
@@ -166,8 +164,6 @@ def check_window(study, *, t_end: float = DEFAULT_T_END, twins: int = DEFAULT_TW
     the pilot (stated in the result); ``keep_series``: keep the (P, K, n) interval series in
     ``result.series`` (to judge more windows with :func:`uqdrill.stats.windowcheck.analyse`). Bad
     options raise ValueError before any work."""
-    from uqdrill.physics.model import _settings
-
     if not study.is_drillstring:
         raise ValueError("the window check runs the drillstring model (Study(model=None)); this study has a custom "
                          "model: feed its series to uqdrill.stats.windowcheck.analyse")
@@ -179,7 +175,8 @@ def check_window(study, *, t_end: float = DEFAULT_T_END, twins: int = DEFAULT_TW
         raise ValueError(f"--twins {twins!r}: must be an integer >= 1 (2 or more for twin intervals)")
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
         raise ValueError(f"--samples {samples!r}: must be an integer >= 0 (random pilot points beside the median)")
-    s = _settings(dict(study.simulation))
+    face = study.adapter.face  # the drillstring's study face: its settings
+    s = face.settings(study.simulation)
     own = (float(s.transient), float(s.t_end))
     if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > s.t_end):
         raise ValueError(f"--t-end {t_end!r}: must be longer than the study's window [{own[0]:g}, {own[1]:g}] s "
@@ -196,7 +193,7 @@ def check_window(study, *, t_end: float = DEFAULT_T_END, twins: int = DEFAULT_TW
     sim = {**s.to_dict(), "t_end": float(t_end), "transient": 0.0, "series_interval": None, "snapshot_times": []}
     if n_elements is not None:
         sim["n_elements"] = int(n_elements)
-    _settings(sim)  # the long settings are valid before any work
+    face.settings(sim)  # the long settings are valid before any work
     adapter = study.adapter
     if n_elements is not None:
         from .adapters import DrillstringAdapter
