@@ -42,7 +42,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["PCE", "fit", "load", "joint_from_store", "MIN_OVERSAMPLING", "MAX_AUTO_DEGREE", "VALIDATIONS"]
+__all__ = ["PCE", "fit", "load", "joint_from_store", "check_independent", "MIN_OVERSAMPLING", "MAX_AUTO_DEGREE", "VALIDATIONS"]
 
 #: ``degree="auto"`` keeps the number of terms at most n / MIN_OVERSAMPLING
 MIN_OVERSAMPLING = 2.0
@@ -88,7 +88,8 @@ def joint_from_store(ds) -> Any:
     return dists[0] if len(dists) == 1 else chaospy.J(*dists)
 
 
-def _check_independent(joint, names) -> None:
+def check_independent(joint, names) -> None:
+    """ValueError unless ``joint`` has one independent component per input of ``names``."""
     if len(joint) != len(names):
         raise ValueError(f"the joint distribution has {len(joint)} components for the {len(names)} inputs {names}")
     if len(names) > 1 and bool(getattr(joint, "stochastic_dependent", True)):
@@ -338,7 +339,7 @@ def _fit(store, qoi, degree, *, study, joint, validation, k, max_degree, seed) -
         if joint is None:
             raise ValueError("the study's inputs have no single chaospy joint distribution (several multivariate "
                              "entries): a PCE needs independent inputs")
-    _check_independent(joint, names)
+    check_independent(joint, names)
     candidates = list(range(1, int(max_degree) + 1)) if auto else [int(degree)]
     if auto:
         candidates = [p for p in candidates if _n_terms(d, p) <= n / MIN_OVERSAMPLING]

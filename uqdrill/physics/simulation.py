@@ -29,7 +29,7 @@ from .outputs import (EPISODE_QOIS, EXTREME_QOIS, QOI_NAMES, QOI_UNITS, TIME_AVE
 from .params import Parameters
 from .rom.basis import Bands, ReducedBasis, cached_reduced_basis, structural_key
 from .rom.operators import ReducedOperators, build_operators
-from .window import BIT_REGULARISATION_SPEED, _cov_influence, _ratio_influence, window_quantities  # noqa: F401
+from .window import BIT_REGULARISATION_SPEED, cov_influence, ratio_influence, window_quantities  # noqa: F401
 
 if TYPE_CHECKING:  # xarray is imported when a Dataset is built (it is the largest import)
     import xarray as xr

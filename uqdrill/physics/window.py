@@ -17,14 +17,14 @@ import numpy as np
 from .outputs import TIME_AVERAGE_QOIS
 from .window_stats import batch_se, window_error
 
-__all__ = ["window_quantities", "BIT_REGULARISATION_SPEED"]
+__all__ = ["window_quantities", "BIT_REGULARISATION_SPEED", "ratio_influence", "cov_influence"]
 
 #: [rad/s] the velocity scale of the bit-torque regularisation xi(w) (w in rad/s, an implicit unit
 #: scale in ENOC 2014 Eq. 5 for both "ritto2009" and "tanh"): the default stick threshold
 BIT_REGULARISATION_SPEED = 1.0
 
 
-def _ratio_influence(num: np.ndarray, den: np.ndarray, den_noise: np.ndarray | None = None) -> np.ndarray:
+def ratio_influence(num: np.ndarray, den: np.ndarray, den_noise: np.ndarray | None = None) -> np.ndarray:
     """The linearised series of r = mean(num) / mean(den): (num - r d) / mean(den), d = den or
     ``den_noise`` (a series of the same noise without an exact-derivative part); its batch means
     give the delta-method standard error of r."""
@@ -33,7 +33,7 @@ def _ratio_influence(num: np.ndarray, den: np.ndarray, den_noise: np.ndarray | N
     return (num - (float(np.mean(num)) / md) * d) / md
 
 
-def _cov_influence(x: np.ndarray) -> np.ndarray:
+def cov_influence(x: np.ndarray) -> np.ndarray:
     """The linearised series of g = s / m (s the ddof-0 sd of x, m its mean):
     -(s / m^2)(x - m) + ((x - m)^2 - s^2) / (2 s m); zeros for a constant series."""
     m = float(np.mean(x))
@@ -106,9 +106,9 @@ def window_quantities(t: np.ndarray, i0: int, bit_displacement: np.ndarray, bit_
         "mean_torque_on_bit": torque_on_bit[i0:],
         "shock_rate": counts,
         "stick_fraction": stick,
-        "axial_efficiency": _ratio_influence(p_ax, p_in, p_net) if p_in.size and np.mean(p_in) > 0 else None,
-        "efficiency": _ratio_influence(p_bit, p_in, p_net) if p_in.size and np.mean(p_in) > 0 else None,
-        "bit_speed_cov": _cov_influence(x) if mean_tx != 0 else None,
+        "axial_efficiency": ratio_influence(p_ax, p_in, p_net) if p_in.size and np.mean(p_in) > 0 else None,
+        "efficiency": ratio_influence(p_bit, p_in, p_net) if p_in.size and np.mean(p_in) > 0 else None,
+        "bit_speed_cov": cov_influence(x) if mean_tx != 0 else None,
     }
     assert tuple(series) == tuple(TIME_AVERAGE_QOIS)
     for name, z in series.items():

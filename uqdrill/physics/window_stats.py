@@ -23,7 +23,7 @@ import math
 import numpy as np
 from scipy import fft as _fft
 
-__all__ = ["autocorrelation", "integrated_time", "batch_means", "batch_se", "window_error",
+__all__ = ["autocorrelation", "integrated_time", "batch_means", "batch_se", "window_error", "as_series",
            "SOKAL_C", "N_BATCHES", "MIN_BATCH_LENGTH", "BATCH_RULE"]
 
 SOKAL_C = 5.0  #: Sokal's window constant c
@@ -32,7 +32,8 @@ MIN_BATCH_LENGTH = 10  #: the "fixed" rule uses fewer batches rather than batche
 BATCH_RULE = "fixed"  #: the batch rule of the recorded standard errors
 
 
-def _series(x) -> np.ndarray:
+def as_series(x) -> np.ndarray:
+    """One trajectory as a finite 1-d float array (ValueError otherwise)."""
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
         raise ValueError(f"expected one trajectory (a 1-d array), got shape {x.shape}")
@@ -47,7 +48,7 @@ def autocorrelation(x) -> np.ndarray:
 
     A constant series has rho = [1, 0, 0, ...].
     """
-    x = _series(x)
+    x = as_series(x)
     n = x.size
     y = x - x.mean()
     m = _fft.next_fast_len(2 * n)
@@ -83,7 +84,7 @@ def batch_means(x, *, n_batches: int = N_BATCHES, rule: str = "fixed",
     ``rule="sqrt"``: b = floor(sqrt(n)), B = n // b (Flegal & Jones 2010). The trailing
     n - B b samples are not batched. Fewer than 2 batches gives an empty array.
     """
-    x = _series(x)
+    x = as_series(x)
     n = x.size
     if rule == "fixed":
         B = min(int(n_batches), n // max(1, int(min_batch_length)))
@@ -120,7 +121,7 @@ def window_error(x, dt: float, *, n_batches: int = N_BATCHES, rule: str = BATCH_
     delta-method standard error). ``dt``: the grid step [s]. Both NaN for fewer than 2 samples;
     the se NaN for fewer than 2 batches. A constant series gives se 0 and tau_int one step.
     """
-    x = _series(x)
+    x = as_series(x)
     if x.size < 2:
         return float("nan"), float("nan")
     tau, _ = integrated_time(x, c=c)

@@ -107,10 +107,10 @@ def intrinsic_summary(ds, names: Iterable[str], *, level: float = 0.95, n_resamp
     joint, why = None, "no random input"
     if reader.input_names(ds):
         try:
-            from uqdrill.surrogate import _check_independent, joint_from_store
+            from uqdrill.surrogate import check_independent, joint_from_store
 
             joint = joint_from_store(ds)
-            _check_independent(joint, reader.input_names(ds))
+            check_independent(joint, reader.input_names(ds))
         except ValueError as exc:
             joint, why = None, str(exc)
     out: dict[str, Any] = {"replicates": info["replicates"], "perturbation": info["perturbation"],

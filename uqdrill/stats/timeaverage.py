@@ -48,8 +48,8 @@ from scipy import stats as _st
 
 # the estimators a simulation records beside its quantities live in the physics (a NumPy/SciPy
 # leaf the physics may import); re-exported here unchanged (docs/architecture.md)
-from uqdrill.physics.window_stats import (MIN_BATCH_LENGTH, N_BATCHES, SOKAL_C, _series, autocorrelation,  # noqa: F401
-                                          batch_means, batch_se, integrated_time, window_error)
+from uqdrill.physics.window_stats import (MIN_BATCH_LENGTH, N_BATCHES, SOKAL_C, autocorrelation,  # noqa: F401
+                                          as_series as _series, batch_means, batch_se, integrated_time, window_error)
 
 __all__ = [
     "TimeAverage",

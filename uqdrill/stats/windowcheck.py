@@ -112,7 +112,7 @@ def influence(q: WindowQuantity, series: Mapping[str, np.ndarray], sl: slice) ->
     """The linearised series of one trajectory (1-d arrays) on ``sl``: its mean is the quantity (a mean)
     or 0 (a function of means), and its batch means / tau_int give the delta-method standard error.
     The formulas are those of the simulation's recorded ``<q>_se`` (uqdrill.physics.simulation)."""
-    from uqdrill.physics.simulation import _cov_influence, _ratio_influence
+    from uqdrill.physics.simulation import cov_influence as _cov_influence, ratio_influence as _ratio_influence
 
     x = np.asarray(series[q.series[0]], dtype=float)[sl]
     if q.kind == "mean":
