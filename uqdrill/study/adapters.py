@@ -7,7 +7,7 @@ against them. An adapter wraps one kind of model and answers every question the 
 layer asks about it:
 
 * :class:`DrillstringAdapter` (``Study(model=None)``, the default): a model with a study face, the
-  drillstring's :mod:`uqdrill.physics.study_face` (the one physics module the study layer imports).
+  drillstring's :mod:`uqdrill.physics.face` (the one physics module the study layer imports).
   The face knows the model: its name and class, which inputs exist and may be random or design
   variables, their allowed ranges and units, the simulation settings, the dispersion bounds of its
   model uncertainty and the store's record of it; the adapter asks it and phrases the study's
@@ -38,8 +38,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from uqdrill.physics import study_face
-from uqdrill.physics.study_face import PARAMETER_UNITS, Parameters  # noqa: F401  (spec.py: the drillstring's inputs)
+from uqdrill.physics import face as drillstring_face
+from uqdrill.physics.face import PARAMETER_UNITS, Parameters  # noqa: F401  (spec.py: the drillstring's inputs)
 from uqdrill.store.schema import VARIABLE_NAME
 
 from .inputs import RandomInputs, format_interval, format_number, suggest
@@ -48,7 +48,7 @@ __all__ = ["ModelAdapter", "FunctionAdapter", "ClassAdapter", "DrillstringAdapte
            "DRILLSTRING_MODEL", "normalise_model_uncertainty", "PerturbedDrillstring"]
 
 #: the name under which a store records the drillstring model
-DRILLSTRING_MODEL = study_face.MODEL_NAME
+DRILLSTRING_MODEL = drillstring_face.MODEL_NAME
 
 
 def _callable_identity(obj: Any) -> dict[str, str]:
@@ -151,7 +151,7 @@ def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tu
     """``Study(model_uncertainty=...)`` -> (its JSON-ready normal form or None, random inputs).
 
     Model uncertainty is a property of the drillstring: its face declares the normal form
-    (:func:`uqdrill.physics.study_face.normalise_model_uncertainty`); ValueError for a custom model,
+    (:func:`uqdrill.physics.face.normalise_model_uncertainty`); ValueError for a custom model,
     an unknown key or a dispersion outside [0, 1) (the size-dependent bound is checked by
     :meth:`DrillstringAdapter.check_settings`).
     """
@@ -160,17 +160,17 @@ def normalise_model_uncertainty(model_uncertainty: Any, model: Any = None) -> tu
     if model is not None:
         raise ValueError("model_uncertainty (random reduced matrices) applies to the drillstring model only "
                          "(model=None); a custom model draws its own randomness from rng=")
-    return study_face.normalise_model_uncertainty(model_uncertainty)
+    return drillstring_face.normalise_model_uncertainty(model_uncertainty)
 
 
 class DrillstringAdapter(ModelAdapter):
     """A model with a study face (:attr:`face`, a module): the drillstring's is
-    :mod:`uqdrill.physics.study_face`, ``face.build(face.parameters(preset, base), simulation,
+    :mod:`uqdrill.physics.face`, ``face.build(face.parameters(preset, base), simulation,
     model_uncertainty)``. The adapter phrases the study's questions; the face knows the answers
     (parameter names, ranges and units, settings, dispersion bounds)."""
 
     #: the model's study face: everything this adapter knows of the model
-    face = study_face
+    face = drillstring_face
 
     def __init__(self, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str,
                  model_uncertainty: Mapping[str, Any] | None = None):
