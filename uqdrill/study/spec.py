@@ -17,9 +17,11 @@ Study is built (names, ranges, supports, rule, sizes); ``Study.validate()``
 adds the checks that need the model class (quantity names, series grid) and is
 called by :func:`uqdrill.study.run` before any work starts.
 
-The Study holds its fields, normalises and checks them, and defines its identity
-(``hash``, ``to_dict``: what the store keeps). The random inputs are a
-:class:`~uqdrill.study.inputs.RandomInputs`, the kept outputs are normalised by
+The Study holds its fields, normalises and checks them. Its sampling plan (rule, replicates,
+round sizes) is a :class:`~uqdrill.study.plan.SamplingPlan`, its design grid a
+:class:`~uqdrill.study.design_grid.DesignGrid`, and its identity (``hash``, ``to_dict``,
+``store_layout``: what the store keeps) is computed by :mod:`uqdrill.study.identity`. The random
+inputs are a :class:`~uqdrill.study.inputs.RandomInputs`, the kept outputs are normalised by
 :mod:`uqdrill.study.outputs`, the model is reached through an adapter
 (:mod:`uqdrill.study.adapters`), study files are read by :mod:`uqdrill.study.loader`.
 """
@@ -27,79 +29,33 @@ The Study holds its fields, normalises and checks them, and defines its identity
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
-import math
 import re
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from uqdrill.store.schema import (META_VARIABLES, QMC_RULES, RULES, VARIABLE_NAME, DesignLayout, Layout,
-                                  ReplicateLayout, Rule, SaltelliLayout, SeriesLayout)
-
-from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
-from .inputs import RandomInputs, suggest
-from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series, series_json
+from uqdrill.store.schema import QMC_RULES, DesignLayout, Layout, ReplicateLayout, Rule, SaltelliLayout
 from uqdrill.units import parse_value
+
+from . import identity as _identity
+from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
+from .design_grid import DEFAULT_DESIGN_GRID, declare_design  # noqa: F401
+from .inputs import RandomInputs, suggest
+from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series
+# DEFAULT_DESIGN_GRID, MAX_N_SAMPLES, SENSITIVITY_* and check_sample_count were defined here before the
+# sampling plan and the design grid had their own modules; they stay importable from this one
+from .plan import (DEFAULT_N_REPLICATES, MAX_N_SAMPLES, SENSITIVITY_BASES, SENSITIVITY_DEFAULTS,  # noqa: F401
+                   SamplingPlan, check_saltelli_inputs, check_sample_count, normalise_sizes)
 
 __all__ = ["Study", "DEFAULT_N_REPLICATES", "DRILLSTRING_PERTURBATION"]
 
-DEFAULT_N_REPLICATES = 8
 #: how the trajectories of one input sample of the drillstring differ (``Study(replicates=R)``, R >= 2):
 #: the parameter is multiplied by ``1 + relative * u``, u uniform on [-1, 1) drawn first from the row's
 #: stream SeedSequence(seed, spawn_key=(i, r)) (uqdrill.study.adapters.PerturbedDrillstring)
 DRILLSTRING_PERTURBATION = {"parameter": "mu_fs", "relative": 1e-9,
                             "draw": "mu_fs * (1 + relative * (2 * rng.random() - 1)), first draw of the row's stream"}
 _STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-#: study fields compared when a store made by another study is refused
-def _comparable(key: str, value: Any) -> Any:
-    """A field of the serialised study as compared with a store's: the random inputs without
-    their declarative record (stores written before it lack it; the text says the same)."""
-    if key == "random" and isinstance(value, list):
-        return [{k: v for k, v in e.items() if k != "chaospy"} if isinstance(e, dict) else e for e in value]
-    return value
-
-
-_IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
-                    "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity",
-                    "model_uncertainty", "design", "design_grid", "replicates")
-#: default points per design variable of the design grid
-DEFAULT_DESIGN_GRID = 5
-#: keys of ``Study(sensitivity={...})`` and their defaults
-SENSITIVITY_DEFAULTS = {"base": Rule.SOBOL.value, "second_order": False}
-SENSITIVITY_BASES = (Rule.SOBOL.value, Rule.RANDOM.value)
-
-
-def _sha256(obj: Any) -> str:
-    canonical = json.dumps(obj, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(canonical.encode()).hexdigest()
-
-
-#: the most realisations a store may hold (a documented bound, docs/store-format.md); a run also
-#: needs the memory to generate the inputs of the rows it adds (:func:`check_sample_count`)
-MAX_N_SAMPLES = 2**40
-
-
-def check_sample_count(n: int, what: str = "n_samples", width: int = 1) -> None:
-    """Refuse a number of realisations beyond :data:`MAX_N_SAMPLES`, or whose inputs (``width``
-    columns of float64, and the uniforms they come from) cannot be generated in the memory this
-    machine has available, before any work (issue 24: a raw ArrayMemoryError)."""
-    if n > MAX_N_SAMPLES:
-        raise ValueError(f"{what} = {n} is too large: at most 2**40 = {MAX_N_SAMPLES} realisations")
-    need = int(n) * 8 * (2 * max(1, int(width)) + 4)  # uniforms + values + replicate/block/index rows
-    try:
-        import psutil
-
-        avail = int(psutil.virtual_memory().available)
-    except Exception:  # pragma: no cover
-        return
-    if need > avail:
-        most = max(1, avail // (8 * (2 * max(1, int(width)) + 4)))
-        raise ValueError(f"{what} = {n} is too large for this machine: generating its inputs needs about "
-                         f"{need / 2**30:.3g} GiB, {avail / 2**30:.3g} GiB of memory are available; at most about "
-                         f"{most} realisations here (and at most 2**40 anywhere)")
 
 
 def _fail(study_name: str | None, msg: str) -> ValueError:
@@ -245,7 +201,9 @@ class Study:
         if not isinstance(name, str) or not _STUDY_NAME_RE.match(name):
             raise _fail(None, f"name {name!r} must be a non-empty string of ASCII letters (A-Z, a-z: no accents such "
                               "as é or ü), digits, '_', '.', '-', starting with a letter or digit")
-        self._normalise_sizes()
+        for k, v in self._checked(normalise_sizes, self.rule, self.sensitivity, self.n_samples, self.seed,
+                                  self.n_replicates).items():
+            set_(k, v)
         if self.model is not None and not callable(self.model):
             raise _fail(name, f"model = {self.model!r} is not callable")
         if not isinstance(self.preset, str):
@@ -288,7 +246,8 @@ class Study:
             raise _fail(name, f"the {self.rule!r} rule needs at least one random variable")
         self._normalise_replicates()
         if self.rule == Rule.SALTELLI:
-            self._check_saltelli(inputs)
+            self._checked(check_saltelli_inputs, inputs)
+            self._checked(self.plan.check_round, self.n_samples)
         self._normalise_design()
         set_("_validated", False)
 
@@ -320,96 +279,27 @@ class Study:
         return out
 
     def _normalise_design(self) -> None:
-        """``design``, ``design_grid``, ``objective``, ``constraints`` -> normal form (or None), checked."""
+        """``design``, ``design_grid``, ``objective``, ``constraints`` -> normal form (or None), checked
+        (:func:`uqdrill.study.design_grid.declare_design`)."""
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        name, design = self.name, self.design
         set_("_design_layout", None)
         set_("_without_design", None)
-        if design is None or (isinstance(design, Mapping) and not design):
-            for k in ("design_grid", "objective"):
-                if getattr(self, k) is not None:
-                    raise _fail(name, f"{k} is given but no design variables: declare design={{name: (lower, "
-                                "upper)}} (docs/optimisation.md)")
-            if self.constraints:
-                raise _fail(name, "constraints are given but no design variables: declare design={name: (lower, "
-                            "upper)} (docs/optimisation.md)")
+        grid = self._checked(declare_design, self.design, self.design_grid, self.objective, self.constraints,
+                             rule=self.rule, input_names=self.input_names, base=self.base,
+                             input_units=self._input_units,
+                             check_design=self._adapter.check_design, qois=self.qois)
+        if grid is None:
             set_("design", None)
             set_("constraints", ())
             return
-        if not isinstance(design, Mapping):
-            raise _fail(name, f"design must be a dict {{name: (lower, upper)}} in SI units, got {design!r}")
-        if self.rule == Rule.SALTELLI:
-            raise _fail(name, "design variables cannot be combined with the 'saltelli' sensitivity design; run the "
-                        "sensitivity study at a fixed design (base=...) instead")
-        norm: dict[str, list[float]] = {}
-        for k, b in design.items():
-            if not isinstance(k, str) or not VARIABLE_NAME.match(k):
-                raise _fail(name, f"design variable name {k!r} is not a valid identifier")
-            if k in META_VARIABLES:
-                raise _fail(name, f"design variable name {k!r} is reserved (a store variable)")
-            if k in self.input_names or k in self.base:
-                where = "random" if k in self.input_names else "base"
-                raise _fail(name, f"design variable {k!r} is also in {where}; a name is a design variable, a random "
-                            "input or a fixed value, not two of them")
-            if (isinstance(b, (str, bytes)) or not isinstance(b, (Sequence, np.ndarray)) or len(b) != 2):
-                raise _fail(name, f"design[{k!r}] = {b!r} must be a pair (lower, upper) in SI units")
-            try:
-                lo, hi = (parse_value(x, self._input_units().get(k), what=f"design[{k!r}]") if isinstance(x, str)
-                          else float(x) for x in (b[0], b[1]))
-            except ValueError as exc:
-                if "unit" in str(exc) or "convert" in str(exc):
-                    raise _fail(name, str(exc)) from None
-                raise _fail(name, f"design[{k!r}] = {b!r} must be a pair of numbers (lower, upper)") from None
-            except TypeError:
-                raise _fail(name, f"design[{k!r}] = {b!r} must be a pair of numbers (lower, upper)") from None
-            if not (math.isfinite(lo) and math.isfinite(hi)):
-                raise _fail(name, f"design[{k!r}] = ({lo!r}, {hi!r}): the bounds must be finite numbers")
-            if not lo < hi:
-                raise _fail(name, f"design[{k!r}] = ({lo!r}, {hi!r}): the bounds are reversed or equal; the "
-                            f"allowed range is lower < upper")
-            norm[k] = [lo, hi]
-        self._checked(self._adapter.check_design, norm)
-        grid = DEFAULT_DESIGN_GRID if self.design_grid is None else self.design_grid
-        if isinstance(grid, Mapping):
-            unknown = sorted(set(map(str, grid)) - set(norm))
-            if unknown:
-                raise _fail(name, f"design_grid: unknown design variable(s) {unknown}; the design variables are "
-                            f"{', '.join(norm)}")
-            sizes = {k: grid.get(k, DEFAULT_DESIGN_GRID) for k in norm}
-        else:
-            sizes = {k: grid for k in norm}
-        for k, m in sizes.items():
-            if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 2:
-                raise _fail(name, f"design_grid[{k!r}] = {m!r} must be an integer >= 2 (points per design variable, "
-                            "bounds included)")
-        sizes = {k: int(m) for k, m in sizes.items()}
-        from uqdrill.stats.optimisation import Problem
-
-        try:
-            problem = Problem.from_spec(self.objective, self.constraints)
-        except ValueError as exc:
-            raise _fail(name, str(exc)) from None
-        if self.qois is not None:
-            try:
-                problem.check_quantities(list(self.qois))
-            except ValueError as exc:
-                raise _fail(name, str(exc)) from None
-        set_("design", norm)
-        set_("design_grid", sizes)
-        pd = problem.to_dict()
-        set_("objective", pd["objective"])
-        set_("constraints", tuple(pd["constraints"]))
-        set_("_problem", problem)
-        axes = [np.linspace(lo, hi, sizes[k]) for k, (lo, hi) in norm.items()]
-        pts = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
-        set_("_design_layout", DesignLayout(names=tuple(norm), bounds=tuple(tuple(b) for b in norm.values()),
-                                            shape=tuple(sizes.values()), points=pts, problem=pd))
-        D = len(pts)
-        if self.n_samples % self.sample_round:
-            lo = max(1, self.n_samples // self.sample_round) * self.sample_round
-            raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for a design "
-                        f"study ({self.round_description()}): n_samples counts rows, one per sample and design "
-                        f"point; e.g. {lo} = {lo // D} samples at each of the {D} design points")
+        set_("design", grid.bounds)
+        set_("design_grid", grid.sizes)
+        set_("objective", grid.layout.problem["objective"])
+        set_("constraints", tuple(grid.layout.problem["constraints"]))
+        set_("_problem", grid.problem)
+        set_("_design_grid", grid)
+        set_("_design_layout", grid.layout)
+        self._checked(self.plan.check_round, self.n_samples)
 
     def _normalise_replicates(self) -> None:
         """``replicates`` -> an int >= 1; R >= 2 checked against the other options and the sizes."""
@@ -433,11 +323,7 @@ class Study:
                 raise _fail(name, f"replicates = {R}: the drillstring's trajectories differ by a relative perturbation "
                             f"of {p}, which is 0 here; give {p} a non-zero value")
             self._adapter.perturbation = dict(DRILLSTRING_PERTURBATION)
-        if self.n_samples % self.sample_round:
-            lo = max(1, self.n_samples // self.sample_round) * self.sample_round
-            raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for "
-                        f"replicates = {R} ({self.round_description()}): n_samples counts rows, one per "
-                        f"trajectory; e.g. {lo} = {lo // R} input samples x {R} trajectories")
+        self._checked(self.plan.check_round, self.n_samples)
 
     def without_replicates(self) -> "Study":
         """The same study with one trajectory per sample: what draws the inputs of the samples (sample i of
@@ -469,104 +355,12 @@ class Study:
             raise _fail(self.name, f"random variable(s) {clash} are set by model_uncertainty; remove them from random=")
         return {**(self.random or {}), **mu_random}
 
-    def _checked(self, fn, *args):
-        """``fn(*args)``, its ValueError prefixed with the study name."""
+    def _checked(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``, its ValueError prefixed with the study name."""
         try:
-            return fn(*args)
+            return fn(*args, **kwargs)
         except ValueError as exc:
             raise _fail(self.name, str(exc)) from None
-
-    def _normalise_sensitivity(self) -> None:
-        """``sensitivity`` -> None or {"base", "second_order"}; a sensitivity study's rule -> saltelli."""
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        sens, rule, name = self.sensitivity, self.rule, self.name
-        if sens is None or sens is False:
-            if rule != Rule.SALTELLI:
-                set_("sensitivity", None)
-                return
-            sens = {}
-        elif sens is True:
-            sens = {}
-        elif not isinstance(sens, Mapping):
-            raise _fail(name, f"sensitivity = {sens!r} must be True, False or a dict with keys "
-                        f"{', '.join(map(repr, SENSITIVITY_DEFAULTS))}")
-        unknown = sorted(set(map(str, sens)) - set(SENSITIVITY_DEFAULTS))
-        if unknown:
-            raise _fail(name, f"sensitivity: unknown key(s) {unknown}; allowed: {', '.join(SENSITIVITY_DEFAULTS)}")
-        sens = {**SENSITIVITY_DEFAULTS, **({"base": rule} if rule in SENSITIVITY_BASES else {}), **dict(sens)}
-        if rule not in (Rule.SALTELLI, *SENSITIVITY_BASES) or sens["base"] not in SENSITIVITY_BASES:
-            bad = rule if rule not in (Rule.SALTELLI, *SENSITIVITY_BASES) else sens["base"]
-            raise _fail(name, f"sensitivity: the pick-freeze design draws its base points with the 'sobol' "
-                        f"(scrambled Sobol') or 'random' rule, not {bad!r}; use rule='saltelli' with "
-                        "sensitivity={'base': 'sobol' | 'random'}, or rule='sobol' / 'random' with sensitivity=True")
-        if rule in SENSITIVITY_BASES and sens["base"] != rule:
-            raise _fail(name, f"sensitivity: base {sens['base']!r} contradicts rule {rule!r}")
-        if not isinstance(sens["second_order"], bool):
-            raise _fail(name, f"sensitivity: second_order = {sens['second_order']!r} must be True or False")
-        set_("sensitivity", {"base": str(sens["base"]), "second_order": sens["second_order"]})
-        set_("rule", Rule.SALTELLI.value)
-
-    def _check_saltelli(self, inputs: RandomInputs) -> None:
-        """A pick-freeze design: independent inputs, and sizes in whole rounds of tuples."""
-        name = self.name
-        if not inputs.names:
-            raise _fail(name, "the 'saltelli' design needs at least one random variable")
-        for idx, dist in inputs.groups:
-            dep = len(idx) > 1 and bool(getattr(dist, "stochastic_dependent", True))
-            if dep:
-                which = [inputs.names[i] for i in idx]
-                raise _fail(name, f"the 'saltelli' design (Sobol' indices by pick-freeze) needs independent random "
-                            f"inputs, but {', '.join(map(repr, which))} are dependent in {dist!r}: swapping one "
-                            "input between the matrices A and B is valid only for independent inputs. Declare "
-                            "independent distributions, or study the dependent ones through their independent "
-                            "parameters")
-        if self.n_samples % self.sample_round:
-            k = self.tuple_size
-            lo = max(1, self.n_samples // self.sample_round) * self.sample_round
-            raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of {self.sample_round} for the "
-                        f"'saltelli' design ({self.round_description()}); e.g. {lo} = {lo // k} base points, "
-                        f"or {lo + self.sample_round}")
-
-    def _normalise_sizes(self) -> None:
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        name = self.name
-        if self.rule not in RULES:
-            raise _fail(name, f"unknown sampling rule {self.rule!r}{suggest(str(self.rule), RULES)}; "
-                        f"choose one of {', '.join(map(repr, RULES))}")
-        self._normalise_sensitivity()
-        set_("rule", str(Rule(self.rule)))
-        n = self.n_samples
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n <= 0:
-            raise _fail(name, f"n_samples = {n!r} must be a positive integer")
-        if n > MAX_N_SAMPLES:
-            raise _fail(name, f"n_samples = {n} is too large: at most 2**40 = {MAX_N_SAMPLES} realisations")
-        set_("n_samples", int(n))
-        seed = self.seed
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise _fail(name, f"seed = {seed!r} must be a non-negative integer")
-        set_("seed", int(seed))
-        if self.rule in QMC_RULES:
-            r = DEFAULT_N_REPLICATES if self.n_replicates is None else self.n_replicates
-            if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 2:
-                raise _fail(name, f"n_replicates = {r!r} must be an integer >= 2 for the {self.rule!r} rule "
-                            "(independent scrambled replicates give the error estimate)")
-            set_("n_replicates", int(r))
-            if self.n_samples % self.n_replicates:
-                raise _fail(name, f"n_samples = {self.n_samples} must be a multiple of n_replicates = "
-                            f"{self.n_replicates} for the {self.rule!r} rule (each replicate gets "
-                            "n_samples / n_replicates points)")
-        elif self.rule == Rule.SALTELLI and self.sensitivity["base"] == Rule.SOBOL:
-            r = 1 if self.n_replicates is None else self.n_replicates
-            if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
-                raise _fail(name, f"n_replicates = {r!r} must be an integer >= 1 for the 'saltelli' design with "
-                            "Sobol' base points (independent scrambled replicates of the base points)")
-            set_("n_replicates", int(r))
-        else:
-            if self.n_replicates not in (None, 0, 1):
-                what = "'saltelli' with random base points" if self.rule == Rule.SALTELLI else repr(self.rule)
-                raise _fail(name, f"n_replicates applies to the QMC rules {QMC_RULES} and to the 'saltelli' "
-                            f"design with Sobol' base points only, not {what}")
-            set_("n_replicates", 0)
 
     # ------------------------------------------------------------ derived views
     @property
@@ -590,6 +384,13 @@ class Study:
         return isinstance(self._adapter, DrillstringAdapter)
 
     @property
+    def plan(self) -> SamplingPlan:
+        """Rule, replicates, pick-freeze tuples and round sizes (:class:`~uqdrill.study.plan.SamplingPlan`)."""
+        return SamplingPlan(rule=self.rule, n_replicates=self.n_replicates, sensitivity=self.sensitivity,
+                            input_names=tuple(self.input_names), design=getattr(self, "_design_layout", None),
+                            replicates=self.replicates)
+
+    @property
     def is_qmc(self) -> bool:
         return self.rule in QMC_RULES
 
@@ -601,43 +402,19 @@ class Study:
     @property
     def tuple_size(self) -> int:
         """Realisations per base point of a saltelli design (d + 2, or 2 d + 2 with second order); 1 otherwise."""
-        if not self.is_saltelli:
-            return 1
-        return self.saltelli_layout().tuple_size
+        return self.plan.tuple_size
 
     @property
     def sample_round(self) -> int:
         """Sizes (n_samples, extensions) are multiples of this: R for QMC rules, tuple size x R for saltelli."""
-        D = self._design_layout.n_points if getattr(self, "_design_layout", None) is not None else 1
-        R = self.replicates if isinstance(self.replicates, int) and self.replicates > 1 else 1
-        if self.is_qmc:
-            return self.n_replicates * D * R
-        if self.is_saltelli:
-            return self.tuple_size * max(1, self.n_replicates)
-        return D * R
+        return self.plan.sample_round
 
     def round_description(self) -> str:
-        lay = getattr(self, "_design_layout", None)
-        if lay is not None:
-            return (f"{lay.n_points} design points ({' x '.join(map(str, lay.shape))} grid over "
-                    f"{', '.join(lay.names)}) per sample" + (f" x n_replicates = {self.n_replicates}"
-                                                             if self.is_qmc else ""))
-        if isinstance(self.replicates, int) and self.replicates > 1:
-            return (f"{self.replicates} trajectories per input sample"
-                    + (f" x n_replicates = {self.n_replicates}" if self.is_qmc else ""))
-        if self.is_saltelli:
-            d = len(self.input_names)
-            per = f"2 + {'2 x ' if self.sensitivity['second_order'] else ''}{d} inputs = {self.tuple_size}"
-            return (f"{per} realisations per base point"
-                    + (f" x {self.n_replicates} replicates" if self.n_replicates > 1 else ""))
-        return f"n_replicates = {self.n_replicates}" if self.is_qmc else "any size"
+        return self.plan.round_description()
 
     def saltelli_layout(self) -> SaltelliLayout | None:
         """The pick-freeze structure of a saltelli design (None for other rules)."""
-        if not self.is_saltelli:
-            return None
-        return SaltelliLayout(base=self.sensitivity["base"], second_order=self.sensitivity["second_order"],
-                              input_names=tuple(self.input_names))
+        return self.plan.saltelli_layout()
 
     def design_layout(self) -> DesignLayout | None:
         """The design grid of an optimisation study (None without design variables)."""
@@ -679,6 +456,11 @@ class Study:
     def supports(self) -> list[tuple[float, float]]:
         """Support (lower, upper) of each random input, -inf/inf where a tail is unbounded."""
         return self._inputs.supports()
+
+    @property
+    def declared_series(self) -> dict[str, dict[str, Any]]:
+        """The kept series as declared, normal form (a grid None: the model's, resolved by `series_specs`)."""
+        return self._series_specs
 
     def series_specs(self) -> dict[str, dict[str, Any]]:
         """``{name: {"dim", "grid", "units"}}`` with the grids resolved (drillstring: from the model)."""
@@ -761,49 +543,21 @@ class Study:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
-    # ------------------------------------------------------------ identity and the store
+    # ------------------------------------------------------------ identity and the store (study/identity.py)
     def identity(self) -> dict[str, Any]:
         """The parts of the study that define the inputs and the model (hashed)."""
-        return {
-            "model": self._adapter.identity(),
-            "preset": self._adapter.preset,
-            "base": self.base,
-            "input_names": list(self.input_names),
-            "random": [{"names": c["names"], "distribution": c["distribution"]} for c in self._inputs.to_list()],
-            "random_fingerprint": self._inputs.fingerprint(),
-            "rule": self.rule,
-            "n_replicates": self.n_replicates,
-            "seed": self.seed,
-            "simulation": self.simulation,
-            # as declared: "all the model provides" stays the same study when the model
-            # gains a quantity (the store keeps the list it was created with)
-            "qois": list(self.qois) if self.qois is not None else "model default",
-            "series": series_json(self._series_specs),
-            # only when given: the hash of a study without it is what it was before the option
-            **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
-            # only for sensitivity designs: the hash of every other study stays what it was
-            **({"sensitivity": self.sensitivity} if self.sensitivity is not None else {}),
-            # only when declared: studies without model uncertainty keep their hash
-            **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
-            # only for design studies (the objective and constraints are not part of the identity)
-            **({"design": self.design, "design_grid": self.design_grid} if self.is_design else {}),
-            # only with replicate trajectories: a study with replicates=1 keeps its hash
-            **({"replicates": self.replicates, "replicate_perturbation": self.replicate_layout().perturbation}
-               if self.replicates > 1 else {}),
-        }
+        return _identity.identity(self)
 
     @property
     def hash(self) -> str:
         """sha256 of the canonical JSON of `identity()` (name, n_samples, description excluded),
         without the model's source digest: the code is identified by `code_identity()`."""
-        ident = self.identity()
-        ident["model"] = {k: v for k, v in ident["model"].items() if k != "source_sha256"}
-        return _sha256(ident)
+        return _identity.study_hash(self)
 
     @property
     def legacy_hash(self) -> str:
         """The hash of stores of format 1: `identity()` with the model function's source digest."""
-        return _sha256(self.identity())
+        return _identity.legacy_hash(self)
 
     def code_identity(self):
         """Digests of the code behind the numbers (:mod:`uqdrill.study.code`)."""
@@ -813,31 +567,7 @@ class Study:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description of the study (stored in the store attrs)."""
-        model = self._adapter.identity()
-        return {
-            "name": self.name,
-            "description": self.description,
-            "model": model["qualname"],
-            "model_source_sha256": model["source_sha256"],
-            "preset": self._adapter.preset,
-            "base": self.base,
-            "random": self._inputs.to_list(),
-            "input_names": list(self.input_names),
-            "rule": self.rule,
-            "n_samples": self.n_samples,
-            "n_replicates": self.n_replicates,
-            "seed": self.seed,
-            "qois": list(self.qoi_names()),
-            "series": series_json(self.series_specs()),
-            "simulation": self.simulation,
-            "units": dict(self.units),
-            **({"allow_nonfinite": list(self.allow_nonfinite)} if self.allow_nonfinite else {}),
-            "sensitivity": self.sensitivity,
-            **({"model_uncertainty": self._model_uncertainty} if self._model_uncertainty else {}),
-            **({"design": self.design, "design_grid": self.design_grid, "objective": self.objective,
-                "constraints": list(self.constraints)} if self.is_design else {}),
-            **({"replicates": self.replicates} if self.replicates > 1 else {}),
-        }
+        return _identity.to_dict(self)
 
     @property
     def model_uncertainty_spec(self) -> dict[str, Any] | None:
@@ -852,60 +582,16 @@ class Study:
         return self._checked(self._adapter.model_uncertainty_record)
 
     def to_json(self, indent: int | None = 2) -> str:
-        return json.dumps(self.to_dict(), indent=indent, sort_keys=False)
+        return _identity.to_json(self, indent)
 
     def store_layout(self) -> Layout:
         """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`)."""
-        specs = self.series_specs()
-        return Layout(
-            input_names=tuple(self.input_names),
-            qoi_names=tuple(self.qoi_names()),
-            series={k: SeriesLayout(v["dim"], np.asarray(v["grid"], dtype=float)) for k, v in specs.items()},
-            units=self.output_units(),
-            descriptions=self.output_descriptions(),
-            study_json=self.to_json(indent=None),
-            study_hash=self.hash,
-            study_name=self.name,
-            seed=self.seed,
-            rule=self.rule,
-            n_replicates=self.n_replicates,
-            code_json=self.code_identity().to_json(),
-            saltelli=self.saltelli_layout(),
-            model_uncertainty=json.dumps(self.model_uncertainty_record()) if self._model_uncertainty else "",
-            design=self._design_layout,
-            replicates=self.replicate_layout(),
-        )
+        return _identity.store_layout(self)
 
     def check_store(self, store) -> None:
-        """Refuse a store (a :class:`uqdrill.store.Store`) made by another study, naming what differs.
-
-        A store of format 1 carries the legacy hash, which includes the model function's source:
-        when that is the only difference it is a change of code (:class:`~uqdrill.study.code.CodeChanged`),
-        which ``accept_code_change`` may override."""
-        legacy = getattr(store, "format", 2) < 2
-        if store.study_hash == (self.legacy_hash if legacy else self.hash):
-            return
-        theirs = store.study_dict
-        mine = self.to_dict()
-        fields = _IDENTITY_FIELDS if legacy else tuple(k for k in _IDENTITY_FIELDS if k != "model_source_sha256")
-        diffs = [k for k in fields
-                 if json.dumps(_comparable(k, theirs.get(k)), sort_keys=True)
-                 != json.dumps(_comparable(k, mine.get(k)), sort_keys=True)]
-        if legacy and diffs == ["model_source_sha256"]:
-            from .code import CodeChanged
-
-            raise CodeChanged(
-                f"store {str(store.path)!r} was made by other code: the source of the model function "
-                f"{mine.get('model')!r} changed. Resuming would put the results of two different models in one "
-                "store; use another --store (or delete this one) to start again, or pass --accept-code-change to "
-                "continue anyway (recorded in the store's run history)",
-                [{"name": f"model {mine.get('model')}", "kind": "model", "file": "", "change": "changed",
-                  "old": str(theirs.get("model_source_sha256", "")), "new": str(mine.get("model_source_sha256", ""))}])
-        what = ", ".join(diffs) if diffs else "the random-variable definitions"
-        raise ValueError(
-            f"store {str(store.path)!r} was made by another study ({theirs.get('name')!r}, hash "
-            f"{store.study_hash[:12]}) than {self.name!r} (hash {self.hash[:12]}); they differ in: {what}. "
-            "Use another --store, or delete the old store to start again")
+        """Refuse a store (a :class:`uqdrill.store.Store`) made by another study, naming what differs
+        (:func:`uqdrill.study.identity.check_store`)."""
+        _identity.check_store(self, store)
 
     def summary(self) -> str:
         lines = [f"study {self.name!r}: {self.n_samples} samples, rule {self.rule!r}"
@@ -917,10 +603,7 @@ class Study:
         for c in self._inputs.to_list():
             lines.append(f"  random {', '.join(c['names'])}: {c['distribution']}")
         if self.is_design:
-            lay = self._design_layout
-            lines.append(f"  design: {', '.join(f'{k} in [{lo:g}, {hi:g}]' for k, (lo, hi) in self.design.items())}, "
-                         f"{' x '.join(map(str, lay.shape))} grid = {lay.n_points} points, "
-                         f"{self.n_samples // lay.n_points} samples each (common random numbers)")
+            lines.append(self._design_grid.summary(self.n_samples))
         if self.replicates > 1:
             lines.append(f"  replicates: {self.replicates} trajectories per input sample, "
                          f"{self.n_samples // self.replicates} input samples")
