@@ -13,23 +13,7 @@ On Dask it also watches the cluster:
   realisation that was running on it, and only to it: after ``max_attempts`` such deaths it
   is recorded as failed (``worker lost: ...``, with the memory cause when the worker was
   killed by its nanny for memory). Realisations lost beside it run again without a strike.
-* **Memory.** A worker paused at ``distributed.worker.memory.pause`` and a worker restarted by
-  its nanny at ``distributed.worker.memory.terminate`` are reported by a line in the progress
-  output.
-* **Watchdog.** No progress (no result, no realisation starting, none running on a worker
-  the scheduler still has) for ``watchdog`` seconds, no live worker among them included (and
-  workers paused for memory once their running realisations are done), stops the run with a
-  message saying why (:class:`WatchdogStop`); every finished realisation is in
-  the store and the others are pending (``--resume`` later).
-* **Hangs.** A running task counts as progress only while it is not *long-running*: running
-  longer than :data:`LONG_RUNNING_FACTOR` times the median wall time of the realisations
-  finished so far in this run (times its number of realisations), and at least the watchdog
-  time (:data:`LONG_RUNNING_MIN` without a watchdog), or :data:`DEFAULT_LONG_RUNNING` seconds
-  while none has finished. A long-running task is reported by one line (realisations, worker,
-  time); the watchdog then stops the run after ``watchdog`` more seconds unless something
-  progresses, naming the realisations (a model that never returns). With a time limit such a
-  realisation is recorded as failed instead. (The synchronous driver cannot watch its own
-  model call: use Dask for a model that may hang.)
+* **Memory, watchdog, hangs**: :mod:`uqdrill.study.supervision` (what the driver watches).
 * **Time limits.** With a time limit a realisation running longer is recorded as failed
   and its worker restarted.
 * **Lost scheduler.** A scheduler unreachable for :data:`SCHEDULER_LOST_SECONDS` stops the run.
@@ -41,18 +25,18 @@ import collections
 import math
 import time
 import uuid
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
 from uqdrill.store.schema import Status
 
-from .options import check_option
-from .progress import Progress
 from .charging import LossLedger
-from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS, ClusterWatch,
-                          LongRunning, StartLog, TimeLimit)
+# ExecutionOptions, DEFAULT_WATCHDOG (options.py) and WatchdogStop (supervision.py) were defined here
+from .options import DEFAULT_WATCHDOG, ExecutionOptions  # noqa: F401
+from .progress import Progress
+from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS,  # noqa: F401
+                          ClusterWatch, LongRunning, StartLog, TimeLimit, Watchdog, WatchdogStop)
 from .worker import BatchResult, Job, kill_worker_process, run_batch
 
 __all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
@@ -64,8 +48,6 @@ TASK_TARGET_SECONDS = 0.25
 MAX_BATCH = 1024
 #: seconds without a scheduler connection before the run stops (results so far are kept)
 SCHEDULER_LOST_SECONDS = 60.0
-#: default seconds without progress before the watchdog stops a run
-DEFAULT_WATCHDOG = 120.0
 #: seconds to fetch finished results (a result lost with its worker is then waited for again)
 GATHER_TIMEOUT = 20.0
 
@@ -73,37 +55,8 @@ GATHER_TIMEOUT = 20.0
 from .failfast import FailureStop  # noqa: E402  (re-exported: the runner and the CLI catch it)
 
 
-class WatchdogStop(ValueError):
-    """The run made no progress for the watchdog time (the message says what the cluster looked like)."""
-
-
 class SchedulerLost(ValueError):
     """The Dask scheduler is gone."""
-
-
-@dataclass(frozen=True)
-class ExecutionOptions:
-    """How realisations are executed (the keyword arguments of :func:`uqdrill.study.run`)."""
-
-    batch_size: int | None = None  # realisations per task (None: adaptive, tasks of ~0.25 s)
-    flush_interval: float = 0.5  # seconds between store flushes while results arrive
-    max_attempts: int = 3  # deaths of its worker while a realisation runs (alone) before it fails
-    retries: int = 1  # Dask retries= of each task
-    max_in_flight: int | None = None  # tasks in flight (None: 2 per worker thread, at least 4)
-    time_limit: float | None = None  # seconds a realisation may run
-    progress: bool | str = False  # False, True (tqdm bar) or "log" (a line every 30 s)
-    watchdog: float | None = DEFAULT_WATCHDOG  # seconds without progress before the run stops (None: never)
-    max_failure_rate: float | None = None  # fail fast (uqdrill.study.failfast; None: its default, 1: never)
-
-    def __post_init__(self):
-        for f in ("batch_size", "flush_interval", "max_attempts", "max_in_flight", "time_limit", "watchdog",
-                  "max_failure_rate"):
-            check_option(f, getattr(self, f))
-
-    @property
-    def uncharged_limit(self) -> int:
-        """Losses of a realisation never seen running when its worker died, before it fails anyway."""
-        return 2 * self.max_attempts + 2
 
 
 class Driver:
@@ -147,7 +100,7 @@ class Driver:
         self.losses = LossLedger(options.max_attempts, options.uncharged_limit)
         self._probation: set[int] = set()  # realisations to run alone
         self.long_running = LongRunning(options.watchdog)
-        self._long: dict[str, tuple[int, int, str, float]] = {}  # long-running tasks reported
+        self.watchdog = Watchdog(options.watchdog, self.starts, self.watch, self.long_running, self._note)
         self.progress = None
         from .failfast import FailureGuard
 
@@ -203,7 +156,7 @@ class Driver:
         self._todo, self._pos = todo, 0
         self._retry: collections.deque = collections.deque()  # (idx array, attempt)
         self._inflight: dict[Any, tuple[np.ndarray, int]] = {}
-        self._last_progress = time.monotonic()
+        self.watchdog.progressed()
         ac = as_completed()
         idle = 0.001
         try:
@@ -354,7 +307,7 @@ class Driver:
         except Exception as e:  # cancelled futures raise here
             exc = e
         f.release()
-        self._last_progress = time.monotonic()
+        self.watchdog.progressed()
         from distributed.scheduler import KilledWorker
 
         if len(idx) > 1:
@@ -396,7 +349,7 @@ class Driver:
                 if self.on_modules is not None:
                     self.on_modules(new)
         now = time.time()
-        self._last_progress = time.monotonic()
+        self.watchdog.progressed()
         if res.environment:  # before its rows: a row never names a kind the store does not describe
             self.store.note_environment(res.environment, res.environment_info,
                                         str(res.environment_info.get("host", "")))
@@ -442,55 +395,10 @@ class Driver:
 
     # ------------------------------------------------------------ watchdog, time limits, lost scheduler
     def _check_progress(self) -> None:
-        """Stop the run when nothing progressed for the watchdog time."""
+        """Stop the run when nothing progressed for the watchdog time (:class:`~.supervision.Watchdog`)."""
         if self.client.status != "running":  # the lost-scheduler check decides
             return
-        self.watch.poll()
-        now = time.monotonic()
-        inflight = {str(f.key) for f in self._inflight}
-        for key in [k for k in self._long if k not in inflight]:
-            del self._long[key]
-        long_workers = set()
-        for key, i0, n, worker, t0 in self.starts.running_tasks(inflight, self.watch.workers):
-            if now - t0 <= self.long_running.after(n):
-                # a realisation runs on a worker the scheduler still has (its heartbeats may lag while
-                # the model holds the GIL, e.g. a first numba compilation): that is progress
-                self._last_progress = now
-                continue
-            long_workers.add(worker)
-            if key not in self._long:
-                self._long[key] = (i0, n, worker, t0)
-                self._note(f"{self._task_text(i0, n)} has been running for {now - t0:.0f} s on {worker}, longer "
-                           f"than {self.long_running.rule(n)}: it no longer counts as progress"
-                           + (f" (the watchdog stops the run in {self.options.watchdog:g} s unless something "
-                              "finishes; --time-limit SECONDS records such realisations as failed instead)"
-                              if self.options.watchdog else ""))
-        executing = max((t for w, t in self.watch.executing_at.items() if w not in long_workers), default=-1e9)
-        last = max(self._last_progress, self.starts.last_event, executing)
-        limit = self.options.watchdog
-        if limit is None:
-            return
-        if now - last > limit:
-            self.watch.poll(force=True)
-            done = self.n_ok + self.n_failed
-            long = [v for k, v in self._long.items() if k in inflight]
-            if long and not self.watch.paused:
-                shown = "; ".join(f"{self._task_text(i0, n)} for {now - t0:.0f} s on {w}" for i0, n, w, t0 in long[:5])
-                more = f" and {len(long) - 5} more task(s)" if len(long) > 5 else ""
-                why = (f"{len(long)} task(s) running far longer than the others ({shown}{more}; long-running: "
-                       f"{self.long_running.rule(long[0][1])}): a model that never returns? (--time-limit SECONDS records "
-                       "such realisations as failed and goes on)")
-            else:
-                why = self.watch.diagnosis()
-            raise WatchdogStop(
-                f"stopped by the watchdog: no progress for {now - last:.0f} s (no result, no realisation running; "
-                f"watchdog = {limit:g} s): {why}. {done} realisation(s) finished in this run "
-                "and are in the store, the others are pending: fix the cause and continue with --resume "
-                "(--watchdog SECONDS changes the time)")
-
-    @staticmethod
-    def _task_text(i0: int, n: int) -> str:
-        return f"realisation {i0}" if n == 1 else f"the task of realisations {i0}..{i0 + n - 1}"
+        self.watchdog.check({str(f.key) for f in self._inflight}, self.n_ok + self.n_failed)
 
     def _fail_overdue(self) -> None:
         """Fail realisations running longer than the time limit and restart their workers
@@ -504,7 +412,7 @@ class Driver:
             msg = (f"TimeoutError: the realisation ran longer than the time limit of {self.time_limit.seconds:g} s "
                    f"on {worker}; the worker was restarted")
             self._record_failed([i], msg, elapsed, worker)
-            self._last_progress = time.monotonic()
+            self.watchdog.progressed()
             self.timed_out += 1
             try:
                 self._restart_worker(worker)

@@ -2,20 +2,25 @@
 
 :func:`check_run_flags` checks every scalar setting of a run before any work starts (the study
 file is not even loaded by the command line when a flag is bad); :class:`ExecutionOptions`
-(`uqdrill.study.driver`) and :func:`uqdrill.study.run` call it, and the command line calls it
+and :func:`uqdrill.study.run` call it, and the command line calls it
 with ``spelling="cli"`` so that the error names the flag as it was typed
 (``--watchdog must be a number of seconds >= 0 (0: no watchdog), got -1``) where the Python
 interface names the keyword (``watchdog = -1 must be ...``). The stopping rule's own settings
 (target, quantity) are checked by :class:`uqdrill.study.stopping.StoppingRule`, the sample
-counts' upper bound by :func:`uqdrill.study.spec.check_sample_count`.
+counts' upper bound by :func:`uqdrill.study.plan.check_sample_count`. :class:`ExecutionOptions`
+holds the flags of how realisations are executed, checked when it is made.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["OptionError", "check_run_flags", "check_option"]
+__all__ = ["OptionError", "check_run_flags", "check_option", "ExecutionOptions", "DEFAULT_WATCHDOG"]
+
+#: default seconds without progress before the watchdog stops a run
+DEFAULT_WATCHDOG = 120.0
 
 
 def _number(v) -> bool:
@@ -87,3 +92,28 @@ def check_run_flags(spelling: str = "python", **flags: Any) -> None:
                           f"{n('scheduler')} (scale that cluster itself)", "workers")
     if flags.get("retry_failed") and not flags.get("resume", True):
         raise OptionError(f"{n('retry_failed')} needs {n('resume')}", "retry_failed")
+
+
+@dataclass(frozen=True)
+class ExecutionOptions:
+    """How realisations are executed (the keyword arguments of :func:`uqdrill.study.run`)."""
+
+    batch_size: int | None = None  # realisations per task (None: adaptive, tasks of ~0.25 s)
+    flush_interval: float = 0.5  # seconds between store flushes while results arrive
+    max_attempts: int = 3  # deaths of its worker while a realisation runs (alone) before it fails
+    retries: int = 1  # Dask retries= of each task
+    max_in_flight: int | None = None  # tasks in flight (None: 2 per worker thread, at least 4)
+    time_limit: float | None = None  # seconds a realisation may run
+    progress: bool | str = False  # False, True (tqdm bar) or "log" (a line every 30 s)
+    watchdog: float | None = DEFAULT_WATCHDOG  # seconds without progress before the run stops (None: never)
+    max_failure_rate: float | None = None  # fail fast (uqdrill.study.failfast; None: its default, 1: never)
+
+    def __post_init__(self):
+        for f in ("batch_size", "flush_interval", "max_attempts", "max_in_flight", "time_limit", "watchdog",
+                  "max_failure_rate"):
+            check_option(f, getattr(self, f))
+
+    @property
+    def uncharged_limit(self) -> int:
+        """Losses of a realisation never seen running when its worker died, before it fails anyway."""
+        return 2 * self.max_attempts + 2

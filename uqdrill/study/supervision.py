@@ -8,9 +8,31 @@
   return): :data:`LONG_RUNNING_FACTOR` x the median wall time of the finished realisations.
 * :class:`ClusterWatch`: what the workers do, looked at every :data:`POLL_SECONDS`: workers
   paused for memory and memory kills reported, a worker executing something counted as progress.
+* :class:`Watchdog`: the time since the last progress, the long-running tasks reported, and the
+  stop of a run that made no progress for the watchdog time (:class:`WatchdogStop`, saying why).
 
-The policy that uses them (retries, charging lost workers, the watchdog) is the
-:class:`~uqdrill.study.driver.Driver`'s.
+What the driver sees through them:
+
+* **Memory.** A worker paused at ``distributed.worker.memory.pause`` and a worker restarted by
+  its nanny at ``distributed.worker.memory.terminate`` are reported by a line in the progress
+  output.
+* **Watchdog.** No progress (no result, no realisation starting, none running on a worker
+  the scheduler still has) for ``watchdog`` seconds, no live worker among them included (and
+  workers paused for memory once their running realisations are done), stops the run with a
+  message saying why (:class:`WatchdogStop`); every finished realisation is in
+  the store and the others are pending (``--resume`` later).
+* **Hangs.** A running task counts as progress only while it is not *long-running*: running
+  longer than :data:`LONG_RUNNING_FACTOR` times the median wall time of the realisations
+  finished so far in this run (times its number of realisations), and at least the watchdog
+  time (:data:`LONG_RUNNING_MIN` without a watchdog), or :data:`DEFAULT_LONG_RUNNING` seconds
+  while none has finished. A long-running task is reported by one line (realisations, worker,
+  time); the watchdog then stops the run after ``watchdog`` more seconds unless something
+  progresses, naming the realisations (a model that never returns). With a time limit such a
+  realisation is recorded as failed instead. (The synchronous driver cannot watch its own
+  model call: use Dask for a model that may hang.)
+
+The policy that uses them (retries, time limits, charging lost workers:
+:mod:`uqdrill.study.charging`) is the :class:`~uqdrill.study.driver.Driver`'s.
 """
 
 from __future__ import annotations
@@ -22,8 +44,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "LongRunning", "POLL_SECONDS", "LONG_RUNNING_FACTOR",
-           "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
+__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "LongRunning", "Watchdog", "WatchdogStop", "POLL_SECONDS",
+           "LONG_RUNNING_FACTOR", "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
 
 #: seconds between two looks at the cluster's workers
 POLL_SECONDS = 2.0
@@ -318,3 +340,74 @@ class LongRunning:
         per = f" x {n} realisations" if n > 1 else ""
         return (f"{self.after(n):.0f} s = the larger of {LONG_RUNNING_FACTOR:g} x the median wall time "
                 f"{med:.3g} s of the {len(self.walls)} realisation(s) finished{per} and {floor}")
+
+
+class WatchdogStop(ValueError):
+    """The run made no progress for the watchdog time (the message says what the cluster looked like)."""
+
+
+def _task_text(i0: int, n: int) -> str:
+    return f"realisation {i0}" if n == 1 else f"the task of realisations {i0}..{i0 + n - 1}"
+
+
+class Watchdog:
+    """Stops a run that made no progress for ``seconds`` (None: never): no result, no realisation
+    starting, none running on a worker the scheduler still has that is not long-running."""
+
+    def __init__(self, seconds: float | None, starts: StartLog | None, watch: ClusterWatch | None,
+                 long_running: LongRunning, note: Callable[[str], None]):
+        self.seconds = seconds
+        self.starts = starts
+        self.watch = watch
+        self.long_running = long_running
+        self.note = note
+        self.last_progress = time.monotonic()
+        self._long: dict[str, tuple[int, int, str, float]] = {}  # long-running tasks reported
+
+    def progressed(self) -> None:
+        """Something progressed now (a result, a task settled)."""
+        self.last_progress = time.monotonic()
+
+    def check(self, inflight: set[str], done: int) -> None:
+        """Report the newly long-running tasks of ``inflight`` (task keys); raise :class:`WatchdogStop`
+        when nothing progressed for the watchdog time (``done``: realisations finished in this run)."""
+        self.watch.poll()
+        now = time.monotonic()
+        for key in [k for k in self._long if k not in inflight]:
+            del self._long[key]
+        long_workers = set()
+        for key, i0, n, worker, t0 in self.starts.running_tasks(inflight, self.watch.workers):
+            if now - t0 <= self.long_running.after(n):
+                # a realisation runs on a worker the scheduler still has (its heartbeats may lag while
+                # the model holds the GIL, e.g. a first numba compilation): that is progress
+                self.last_progress = now
+                continue
+            long_workers.add(worker)
+            if key not in self._long:
+                self._long[key] = (i0, n, worker, t0)
+                self.note(f"{_task_text(i0, n)} has been running for {now - t0:.0f} s on {worker}, longer "
+                          f"than {self.long_running.rule(n)}: it no longer counts as progress"
+                          + (f" (the watchdog stops the run in {self.seconds:g} s unless something "
+                             "finishes; --time-limit SECONDS records such realisations as failed instead)"
+                             if self.seconds else ""))
+        executing = max((t for w, t in self.watch.executing_at.items() if w not in long_workers), default=-1e9)
+        last = max(self.last_progress, self.starts.last_event, executing)
+        limit = self.seconds
+        if limit is None:
+            return
+        if now - last > limit:
+            self.watch.poll(force=True)
+            long = [v for k, v in self._long.items() if k in inflight]
+            if long and not self.watch.paused:
+                shown = "; ".join(f"{_task_text(i0, n)} for {now - t0:.0f} s on {w}" for i0, n, w, t0 in long[:5])
+                more = f" and {len(long) - 5} more task(s)" if len(long) > 5 else ""
+                why = (f"{len(long)} task(s) running far longer than the others ({shown}{more}; long-running: "
+                       f"{self.long_running.rule(long[0][1])}): a model that never returns? (--time-limit SECONDS records "
+                       "such realisations as failed and goes on)")
+            else:
+                why = self.watch.diagnosis()
+            raise WatchdogStop(
+                f"stopped by the watchdog: no progress for {now - last:.0f} s (no result, no realisation running; "
+                f"watchdog = {limit:g} s): {why}. {done} realisation(s) finished in this run "
+                "and are in the store, the others are pending: fix the cause and continue with --resume "
+                "(--watchdog SECONDS changes the time)")
