@@ -15,13 +15,12 @@ along that axis (NaN = missing) and every output has the shape of the other
 axes. That is how repeated studies are evaluated at once in the tests.
 
 Intervals are two-sided at ``level`` (default 0.95) and returned as
-:class:`Interval`.
+:class:`~uqdrill.stats.interval.Interval`; the bootstrap is :mod:`uqdrill.stats.bootstrap`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
@@ -30,6 +29,10 @@ from scipy import stats as _st
 
 from uqdrill.store import reader
 from uqdrill.store.rules import IntervalFamily, rule_info
+
+# Interval and the input handling (interval.py), the bootstrap (bootstrap.py) were defined here
+from .bootstrap import _STATISTICS, BCA_MAX_N, BOOTSTRAP_MEMORY, _st_warnings, bootstrap_ci  # noqa: F401
+from .interval import Interval, _count, _fin, _moments, _out, _prep, _py, usable_values  # noqa: F401
 
 __all__ = [
     "Interval",
@@ -51,108 +54,6 @@ __all__ = [
     "spearman",
     "rank_correlations",
 ]
-
-
-@dataclass(frozen=True)
-class Interval:
-    """A point estimate with a two-sided confidence interval.
-
-    Fields are floats, or arrays when an ``axis`` was given. ``extra`` holds
-    method-specific details (ranks and exact coverage of an order-statistic
-    interval, replicate values, ...).
-    """
-
-    estimate: Any
-    low: Any
-    high: Any
-    level: float
-    method: str
-    n: Any
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def half_width(self):
-        return _out((np.asarray(self.high, dtype=float) - np.asarray(self.low, dtype=float)) / 2.0)
-
-    def covers(self, value) -> Any:
-        """True where ``low <= value <= high``."""
-        return (np.asarray(self.low) <= value) & (value <= np.asarray(self.high))
-
-    def to_dict(self) -> dict[str, Any]:
-        d = {
-            "estimate": _py(self.estimate),
-            "low": _py(self.low),
-            "high": _py(self.high),
-            "level": self.level,
-            "method": self.method,
-            "n": _py(self.n),
-        }
-        d.update({k: _py(v) for k, v in self.extra.items()})
-        return d
-
-
-def _py(v):
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _out(a):
-    a = np.asarray(a)
-    return a.item() if a.ndim == 0 else a
-
-
-# ----------------------------------------------------------------- input handling
-def usable_values(data, name: str | None = None) -> np.ndarray:
-    """1-d float array of usable values.
-
-    Dataset + name: finite values of ok realisations (index order).
-    DataArray / array-like: flattened, non-finite entries dropped.
-    """
-    if isinstance(data, xr.Dataset):
-        if name is None:
-            raise ValueError("a quantity name is needed with a Dataset")
-        return reader.ok_values(data, name)
-    if name is not None:
-        raise ValueError("name is only meaningful with a Dataset (store)")
-    x = np.asarray(data.values if isinstance(data, xr.DataArray) else data, dtype=float).ravel()
-    return x[np.isfinite(x)]
-
-
-def _prep(data, name, axis):
-    """Return (x, squeeze) with the reduction axis last; NaN marks missing."""
-    if axis is None:
-        return usable_values(data, name)[None, :], True
-    if isinstance(data, xr.Dataset):
-        raise ValueError("axis= is for arrays; with a store use name=")
-    x = np.asarray(data, dtype=float)
-    x = np.where(np.isfinite(x), x, np.nan)
-    return np.moveaxis(x, axis, -1), False
-
-
-def _fin(res, squeeze):
-    res = np.asarray(res)
-    if squeeze:
-        res = res[0]
-    return _out(res)
-
-
-def _count(x):
-    return np.sum(np.isfinite(x), axis=-1)
-
-
-def _moments(x):
-    """(n, mean, std ddof=1) along the last axis, NaN-aware, no warnings."""
-    n = _count(x)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s1 = np.nansum(x, axis=-1)
-        m = np.where(n > 0, s1 / np.maximum(n, 1), np.nan)
-        d = np.where(np.isfinite(x), x - m[..., None], 0.0)
-        ss = np.sum(d * d, axis=-1)
-        sd = np.where(n > 1, np.sqrt(ss / np.maximum(n - 1, 1)), np.nan)
-    return n, m, sd
 
 
 # ----------------------------------------------------------------- moments
@@ -204,112 +105,6 @@ def normal_ci(
         h = q * s / np.sqrt(n)
     method = "Student t interval (iid)" if dist == "t" else "normal z interval (iid)"
     return Interval(_fin(m, sq), _fin(m - h, sq), _fin(m + h, sq), level, method, _fin(n, sq))
-
-
-# ----------------------------------------------------------------- bootstrap
-_STATISTICS: dict[str, Callable] = {
-    "mean": lambda x, axis=-1: np.mean(x, axis=axis),
-    "std": lambda x, axis=-1: np.std(x, axis=axis, ddof=1),
-    "median": lambda x, axis=-1: np.median(x, axis=axis),
-}
-
-BCA_MAX_N = 5000  # BCa needs a jackknife: O(n^2); above this the percentile method is used
-BOOTSTRAP_MEMORY = 64 * 2**20  # bytes per vectorised batch of resamples
-
-
-def bootstrap_ci(
-    data,
-    name: str | None = None,
-    *,
-    statistic: str | Callable | tuple = "mean",
-    level: float = 0.95,
-    n_resamples: int = 999,
-    method: str = "auto",
-    seed: int | np.random.Generator | None = 0,
-    axis: int | None = None,
-) -> Interval:
-    """Bootstrap interval (scipy.stats.bootstrap) of ``statistic``.
-
-    ``statistic``: "mean", "std", "median" or a vectorised callable
-    ``f(x, axis)``; a tuple of those gives a list of intervals from the same
-    resamples (one bootstrap for several statistics). ``method="auto"``: BCa up to n = 5000, percentile above
-    (the BCa jackknife is O(n^2); at large n the corrections are negligible).
-    Resamples are processed in batches of at most 64 MB, so memory stays
-    bounded at n = 1e5. The seed makes the interval reproducible.
-    """
-    multi = isinstance(statistic, (tuple, list))
-    stats_ = list(statistic) if multi else [statistic]
-    fs = [_STATISTICS[s] if isinstance(s, str) else s for s in stats_]
-    snames = [s if isinstance(s, str) else getattr(s, "__name__", "statistic") for s in stats_]
-    if multi:
-        def f(x, axis=-1):
-            return np.stack([g(x, axis=axis) for g in fs])
-    else:
-        f = fs[0]
-    if axis is None:
-        x = usable_values(data, name)
-        if x.size < 2:
-            nan = [Interval(float("nan"), float("nan"), float("nan"), level, "bootstrap", int(x.size))
-                   for _ in fs]
-            return nan if multi else nan[0]
-        rows = 1
-    else:
-        x = np.moveaxis(np.asarray(data, dtype=float), axis, -1)
-        if not np.all(np.isfinite(x)):
-            raise ValueError("bootstrap_ci with axis= needs complete (finite) data")
-        rows = int(np.prod(x.shape[:-1]))
-    n = x.shape[-1]
-    meth = method
-    if method == "auto":
-        meth = "BCa" if n <= BCA_MAX_N else "percentile"
-    batch = max(1, int(BOOTSTRAP_MEMORY // (8 * n * rows * (1 + len(fs)))))
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    est = f(x, axis=-1)
-    with np.errstate(all="ignore"), _st_warnings():
-        res = _st.bootstrap(
-            (x,),
-            f,
-            n_resamples=n_resamples,
-            batch=min(batch, n_resamples),
-            vectorized=True,
-            axis=-1,
-            confidence_level=level,
-            method=meth,
-            rng=rng,
-        )
-    lows, highs, ses = (np.asarray(a) for a in (res.confidence_interval.low, res.confidence_interval.high,
-                                                 res.standard_error))
-    est = np.asarray(est)
-    if not multi:
-        lows, highs, ses, est = lows[None], highs[None], ses[None], est[None]
-    out = [
-        Interval(
-            _out(est[i]),
-            _out(lows[i]),
-            _out(highs[i]),
-            level,
-            f"bootstrap {meth} ({n_resamples} resamples) of the {snames[i]}",
-            n,
-            {"bootstrap_se": _py(_out(ses[i]))},
-        )
-        for i in range(len(fs))
-    ]
-    return out if multi else out[0]
-
-
-class _st_warnings:
-    """Silence scipy's degenerate-distribution warnings inside bootstrap."""
-
-    def __enter__(self):
-        import warnings
-
-        self._cm = warnings.catch_warnings()
-        self._cm.__enter__()
-        warnings.simplefilter("ignore")
-        return self
-
-    def __exit__(self, *exc):
-        return self._cm.__exit__(*exc)
 
 
 # ----------------------------------------------------------------- quantiles
