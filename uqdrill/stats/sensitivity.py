@@ -16,7 +16,7 @@ Estimates are not clipped: an unimportant input may get a slightly negative S_i,
 interval. Intervals:
 
 * bootstrap over base points (:func:`scipy.stats.bootstrap`, the tuples resampled together,
-  ``paired=True``): BCa up to :data:`BCA_MAX_N` base points, percentile above (option
+  ``paired=True``): BCa up to :data:`~uqdrill.stats.bootstrap.BCA_MAX_N` base points, percentile above (option
   ``method``). For Sobol' base points the resampling treats the points as independent, which
   makes the interval conservative;
 * with R >= 2 independent scrambled replicates of the base points: a Student t(R - 1)
@@ -51,7 +51,10 @@ import xarray as xr
 from scipy import stats as _st
 
 from uqdrill.store import reader
-from uqdrill.store.schema import Status
+
+# BCA_MAX_N (the bootstrap's, bootstrap.py) and the pick-freeze values (pickfreeze.py) were defined here
+from .bootstrap import BCA_MAX_N, auto_method, resample_batch, resample_rng  # noqa: F401
+from .pickfreeze import PickFreeze, pick_freeze_values  # noqa: F401
 
 __all__ = [
     "first_order",
@@ -68,10 +71,7 @@ __all__ = [
     "BCA_MAX_N",
 ]
 
-#: base points up to which the bootstrap interval is BCa (its jackknife is O(N^2)); percentile above
-BCA_MAX_N = 5000
 INCOMPLETE_POLICIES = ("drop_tuple", "pairwise")
-_BOOTSTRAP_MEMORY = 64 * 2**20
 
 
 # ---------------------------------------------------------------- the estimators
@@ -162,7 +162,7 @@ def indices_ci(fA, fB, fAB, fBA=None, *, level: float = 0.95, n_resamples: int =
     """Indices with bootstrap intervals over base points (:func:`scipy.stats.bootstrap`).
 
     The N tuples (f_A, f_B, f_AB_1..d[, f_BA_1..d]) are resampled together (``paired``).
-    ``method``: "auto" (BCa up to :data:`BCA_MAX_N` base points, percentile above), "BCa",
+    ``method``: "auto" (BCa up to :data:`~uqdrill.stats.bootstrap.BCA_MAX_N` base points, percentile above), "BCa",
     "percentile" or "basic". Leading axes of the arrays are independent problems (one
     bootstrap each, vectorised). Returns the estimates (as :func:`indices`) and ``low``,
     ``high``, ``se`` dicts with the same keys, plus ``method``, ``n`` and ``level``.
@@ -171,7 +171,7 @@ def indices_ci(fA, fB, fAB, fBA=None, *, level: float = 0.95, n_resamples: int =
     d, n = fAB.shape[-2], fA.shape[-1]
     with_second = fBA is not None
     est = indices(fA, fB, fAB, fBA)
-    meth = ("BCa" if n <= BCA_MAX_N else "percentile") if method == "auto" else method
+    meth = auto_method(method, n)
     if meth not in ("BCa", "percentile", "basic"):
         raise ValueError(f"method = {method!r}: choose 'auto', 'BCa', 'percentile' or 'basic'")
     nan = {k: (None if v is None else np.full(np.shape(v), np.nan)) for k, v in est.items() if k != "variance"}
@@ -192,13 +192,13 @@ def indices_ci(fA, fB, fAB, fBA=None, *, level: float = 0.95, n_resamples: int =
         return np.moveaxis(_flat(indices(a, b, ab, ba), d, with_second), -1, 0)
 
     rows = int(np.prod(fA.shape[:-1])) if fA.ndim > 1 else 1
-    batch = max(1, int(_BOOTSTRAP_MEMORY // (8 * n * rows * (len(cols) + 2 * d + 1))))
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    batch = resample_batch(n, rows, len(cols) + 2 * d + 1, n_resamples)
+    rng = resample_rng(seed)
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", category=RuntimeWarning)
         warnings.filterwarnings("ignore", message=".*degenerate.*")
         res = _st.bootstrap(tuple(cols), statistic, paired=True, vectorized=True, axis=-1,
-                            n_resamples=n_resamples, batch=min(batch, n_resamples), confidence_level=level,
+                            n_resamples=n_resamples, batch=batch, confidence_level=level,
                             method=meth, rng=rng)
     move = lambda x: np.moveaxis(np.asarray(x, dtype=float), 0, -1)  # noqa: E731
     out["low"] = _unflat(move(res.confidence_interval.low), d, with_second)
@@ -235,92 +235,6 @@ def replicate_indices_ci(fA, fB, fAB, replicate, fBA=None, *, level: float = 0.9
             "se": _unflat(se, d, with_second), "method": f"Student t over {R} independent scrambled replicates",
             "n_replicates": R, "level": level,
             "replicate_values": [_unflat(p, d, with_second) for p in per]}
-
-
-# ---------------------------------------------------------------- from a store
-class PickFreeze:
-    """The values of one quantity arranged by pick-freeze tuple (rows: base points in design order).
-
-    ``values``: (n_points, k) with NaN where the realisation is not usable; ``status``:
-    (n_points, k); ``replicate``: (n_points,); ``point``: the base point ids; ``d``; ``second_order``;
-    ``matrices``: the k labels.
-    """
-
-    def __init__(self, ds: xr.Dataset, name: str):
-        info = reader.saltelli_info(ds)
-        if info is None:
-            raise ValueError(f"Sobol' indices by pick-freeze need a store of the 'saltelli' design; this store's "
-                             f"rule is {reader.sampling_info(ds)['rule']!r} (fit a surrogate instead: "
-                             "uqdrill surrogate STORE --qoi NAME)")
-        k = info["tuple_size"]
-        st = reader.status_codes(ds)
-        v = reader.column(ds, name)
-        n = st.size
-        if n % k:
-            raise ValueError(f"the store has {n} realisations, not a whole number of tuples of {k}")
-        m, p = info["matrix"], info["point"]
-        order = np.lexsort((m, p))
-        if not (np.array_equal(m[order], np.tile(np.arange(k), n // k))
-                and np.array_equal(p[order], np.repeat(np.arange(n // k), k))):
-            raise ValueError("the store's saltelli_matrix / saltelli_point variables do not form whole tuples")
-        self.name = name
-        self.k = k
-        self.second_order = info["second_order"]
-        self.d = (k - 2) // (2 if self.second_order else 1)
-        self.matrices = info["matrices"]
-        self.base = info["base"]
-        self.status = st[order].reshape(-1, k)
-        vals = v[order].reshape(-1, k)
-        usable = (self.status == Status.OK) & np.isfinite(vals)
-        self.values = np.where(usable, vals, np.nan)
-        self.point = np.arange(n // k)
-        self.replicate = info["replicate"][order].reshape(-1, k)[:, 0]
-        self.n_replicates = info["n_replicates"]
-
-    @property
-    def n_points(self) -> int:
-        return int(self.values.shape[0])
-
-    def columns(self, rows: np.ndarray | slice = slice(None)):
-        """(f_A, f_B, f_AB (d, n), f_BA (d, n) or None) of the selected base points."""
-        v = self.values[rows]
-        d = self.d
-        fBA = v[:, 2 + d:2 + 2 * d].T if self.second_order else None
-        return v[:, 0], v[:, 1], v[:, 2:2 + d].T, fBA
-
-    def complete(self) -> np.ndarray:
-        return np.all(np.isfinite(self.values), axis=1)
-
-    def accounting(self) -> dict[str, Any]:
-        """Tuples affected by missing rows, and rows missing by cause."""
-        st = self.status
-        finite = np.isfinite(self.values)
-        ok = st == Status.OK
-        failed, pending = st == Status.FAILED, st == Status.PENDING
-        nonfinite = ok & ~finite
-        return {
-            "n_tuples": self.n_points,
-            "tuple_size": self.k,
-            "n_complete": int(np.sum(self.complete())),
-            "n_incomplete": int(np.sum(~self.complete())),
-            "n_tuples_with_failed": int(np.sum(failed.any(axis=1))),
-            "n_tuples_with_pending": int(np.sum(pending.any(axis=1))),
-            "n_tuples_with_nonfinite": int(np.sum(nonfinite.any(axis=1))),
-            "n_rows_failed": int(failed.sum()),
-            "n_rows_pending": int(pending.sum()),
-            "n_rows_nonfinite": int(nonfinite.sum()),
-            "missing_by_matrix": {lab: int(np.sum(~finite[:, j])) for j, lab in enumerate(self.matrices)
-                                  if np.any(~finite[:, j])},
-        }
-
-
-def pick_freeze_values(ds: xr.Dataset, name: str) -> PickFreeze:
-    """The values of quantity ``name`` of a saltelli store, arranged by tuple."""
-    if name not in reader.quantity_names(ds):
-        reader.check_quantities(ds, [name])
-        raise ValueError(f"{name!r} is a series; Sobol' indices are computed for scalar quantities")
-    return PickFreeze(reader.load_columns(ds, ["status", "replicate", "saltelli_matrix", "saltelli_point", name]),
-                      name)
 
 
 def _f(x) -> float | None:
