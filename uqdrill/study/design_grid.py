@@ -3,7 +3,7 @@
 :func:`declare_design` turns the declared design variables, points per variable, objective and
 constraints into a :class:`DesignGrid`: the bounds in SI, the tensor grid of design points (bounds
 included) as the store's :class:`~uqdrill.store.schema.DesignLayout`, and the optimisation
-problem (:class:`uqdrill.stats.optimisation.Problem`). Its errors are ValueErrors that the
+problem (:class:`uqdrill.stats.problem.Problem`). Its errors are ValueErrors that the
 `Study` prefixes with its name. docs/optimisation.md.
 """
 
@@ -119,7 +119,7 @@ def declare_design(design: Any, design_grid: Any, objective: Any, constraints: A
         norm[k] = _bounds(k, b, units.get(k))
     check_design(norm)
     sizes = _sizes(design_grid, list(norm))
-    from uqdrill.stats.optimisation import Problem
+    from uqdrill.stats.problem import Problem
 
     problem = Problem.from_spec(objective, constraints)
     if qois is not None:

@@ -426,7 +426,7 @@ class Study:
 
     @property
     def problem(self):
-        """The optimisation problem (:class:`uqdrill.stats.optimisation.Problem`), or None."""
+        """The optimisation problem (:class:`uqdrill.stats.problem.Problem`), or None."""
         return getattr(self, "_problem", None) if self.is_design else None
 
     @property
