@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 import math
 from typing import Any, Mapping
@@ -11,6 +9,14 @@ from typing import Any, Mapping
 from uqdrill.store.rules import rule_info
 from uqdrill.store.schema import Status
 
+# DIAGNOSTICS was defined here
+from .diagnostics import DIAGNOSTICS
+from .markup import CSS as _CSS
+from .markup import esc as _e
+from .markup import figures as _figs
+from .markup import fmt as _fmt
+from .markup import pct as _pct
+from .markup import table as _table
 from .optimisation import optimisation_html
 from .sensitivity import sensitivity_html, sensitivity_verdicts
 
@@ -35,36 +41,6 @@ SECTIONS = [
     ("reading", "How to read this report"),
 ]
 OPTIONAL = ("diagnostics", "optimisation", "sobol", "sensitivity", "series", "glossary")
-#: solver diagnostics: reported in their own section, with their own bound, not as verdicts
-class _Diagnostics(dict):
-    """Diagnostics by name, and by rule: ``<q>_se`` and ``<q>_tau`` (the within-window standard error
-    and autocorrelation time of a time average: they judge the window of each realisation)."""
-
-    _SUFFIXES = {"_se": "within-window standard error of {q} (batch means over its window): the trajectory "
-                        "noise of one realisation; compare it with the spread of {q} across realisations",
-                 "_tau": "integrated autocorrelation time of {q} in its window (s): a window much longer than "
-                         "it averages well"}
-
-    def _rule(self, k):
-        for suffix, text in self._SUFFIXES.items():
-            if isinstance(k, str) and k.endswith(suffix) and len(k) > len(suffix):
-                return text.format(q=k[: -len(suffix)])
-        return None
-
-    def __contains__(self, k):
-        return dict.__contains__(self, k) or self._rule(k) is not None
-
-    def __getitem__(self, k):
-        return dict.__getitem__(self, k) if dict.__contains__(self, k) else (self._rule(k) or dict.__getitem__(self, k))
-
-
-DIAGNOSTICS = _Diagnostics({
-    "energy_error": "largest |residual| of the energy balance (J), a numerical-accuracy certificate: realisations "
-                    "above the study's energy bound carry the warning energy_residual_exceeds_bound (Run accounting)",
-    "n_node_entries": "node entries into the wall, a mesh-dependent count (the physical count is n_shocks)",
-    "stored_energy_share": "share of the energy balance stored in the string at the window's ends (it is "
-                           "released into, or taken from, the window's efficiency)",
-})
 
 
 def sections_of(s: Mapping[str, Any]) -> list[tuple[str, str]]:
@@ -81,66 +57,9 @@ def sections_of(s: Mapping[str, Any]) -> list[tuple[str, str]]:
     return [(sid, t) for sid, t in SECTIONS if applies.get(sid, True)]
 
 
-_CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1150px;
-color:#222;line-height:1.4;padding:0 1em}
-h1{font-size:1.6em;margin-bottom:0.2em}h2{border-bottom:1px solid #ccc;padding-bottom:0.2em;margin-top:1.8em}
-table{border-collapse:collapse;margin:0.6em 0;font-size:0.9em}
-td,th{border:1px solid #ddd;padding:3px 7px;text-align:right;vertical-align:top}
-th{background:#f3f3f3}td.l,th.l{text-align:left}
-.verdict{font-family:ui-monospace,Menlo,Consolas,monospace;font-size:0.92em;margin:0.2em 0}
-.warn{color:#a40000}.meta{color:#666;font-size:0.9em}
-figure{margin:0.8em 0}img{max-width:100%;border:1px solid #eee}
-pre{background:#f7f7f7;padding:0.6em;overflow-x:auto;font-size:0.85em}
-.note{background:#fff8e1;border-left:4px solid #f0b400;padding:0.5em 0.8em}
-table.answer td.mean{font-weight:bold}.accounting{font-size:1.05em}
-section{overflow-x:auto}
-"""
-
-
-def _e(x: Any) -> str:
-    return html.escape(str(x))
-
-
-def _fmt(x: Any, nd: int = 4) -> str:
-    if x is None:
-        return "–"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    if isinstance(x, int):
-        return f"{x:,}"
-    if isinstance(x, float):
-        if math.isnan(x):
-            return "–"
-        if math.isinf(x):
-            return "+∞" if x > 0 else "−∞"
-        return f"{x:.{nd}g}"
-    return _e(x)
-
-
-def _pct(x: Any) -> str:
-    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{100 * x:.3g} %"
-
-
-def _img(png: bytes | None, alt: str) -> str:
-    if not png:
-        return ""
-    b64 = base64.b64encode(png).decode("ascii")
-    return f'<figure><img alt="{_e(alt)}" src="data:image/png;base64,{b64}"></figure>'
-
-
 def rule_note(rule: str, n_replicates: int = 0, n_resamples: int = 999) -> str:
     """What the intervals mean for the store's sampling rule (plain text; declared with the rule)."""
     return rule_info(rule).report_note(n_replicates, n_resamples)
-
-
-def _table(headers: list[str], rows: list[list[str]], left: int = 1) -> str:
-    h = "".join(f'<th class="{"l" if i < left else ""}">{_e(x)}</th>' for i, x in enumerate(headers))
-    body = "".join(
-        "<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{x}</td>' for i, x in enumerate(r)) + "</tr>"
-        for r in rows
-    )
-    return f"<table><tr>{h}</tr>{body}</table>"
 
 
 def _study_section(s: Mapping[str, Any]) -> str:
@@ -364,12 +283,6 @@ def _stats_section(s: Mapping[str, Any]) -> str:
             "means drift or dependence along the index. KS: first against second half. Dispersion index: 1 for "
             "Poisson counts, &gt; 1 clustered.</p>")
     return out
-
-
-def _figs(figs: Mapping[str, bytes | None], kind: str) -> str:
-    if not figs:
-        return "<p>Nothing to show.</p>"
-    return "".join(f"<h3>{_e(n)}</h3>" + _img(p, f"{kind} of {n}") for n, p in figs.items() if p)
 
 
 def _sensitivity_section(s: Mapping[str, Any], figs: Mapping[str, bytes | None]) -> str:

@@ -10,21 +10,20 @@ marked; the interval half-widths of the grid estimates) and the convergence of t
 
 from __future__ import annotations
 
-import html
 import math
 from typing import Any, Mapping
 
 import numpy as np
+
+from .markup import esc as _e
+from .markup import img as _img
+from .markup import table as _table
 
 __all__ = ["optimisation_summary", "optimisation_figures", "optimisation_html", "described_rows", "LOO_WARN"]
 
 #: the leave-one-out error of a surrogate, relative to the half-width at the optimum, above which the
 #: report warns that the interpolation between grid points may move the optimum by as much as the sampling
 LOO_WARN = 0.5
-
-
-def _e(x: Any) -> str:
-    return html.escape(str(x))
 
 
 def _num(x: Any, nd: int = 4) -> str:
@@ -290,21 +289,6 @@ def optimisation_figures(opt: Mapping[str, Any] | None, *, dpi: int = 80) -> dic
         fig.tight_layout()
         figs["convergence"] = to_png(fig, dpi)
     return figs
-
-
-def _img(png: bytes | None, alt: str) -> str:
-    import base64
-
-    if not png:
-        return ""
-    return f'<figure><img alt="{_e(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}"></figure>'
-
-
-def _table(headers, rows, left=1) -> str:
-    h = "".join(f'<th class="{"l" if i < left else ""}">{_e(x)}</th>' for i, x in enumerate(headers))
-    body = "".join("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{x}</td>' for i, x in enumerate(r))
-                   + "</tr>" for r in rows)
-    return f"<table><tr>{h}</tr>{body}</table>"
 
 
 def optimisation_html(opt: Mapping[str, Any] | None, figs: Mapping[str, bytes | None]) -> str:

@@ -8,21 +8,20 @@ three and nothing else of this module.
 
 from __future__ import annotations
 
-import html
 import math
 from typing import Any, Iterable, Mapping
 
 import numpy as np
+
+from .markup import esc as _e
+from .markup import img as _img
+from .markup import table as _table
 
 __all__ = ["sensitivity_summary", "sensitivity_figures", "sensitivity_html", "sensitivity_verdicts",
            "PCE_MAX_DEGREE"]
 
 #: highest degree tried by the report's automatic PCE (the CLI `uqdrill surrogate` goes further)
 PCE_MAX_DEGREE = 6
-
-
-def _e(x: Any) -> str:
-    return html.escape(str(x))
 
 
 def _num(x: Any, nd: int = 3) -> str:
@@ -150,21 +149,6 @@ def sensitivity_figures(sens: Mapping[str, Any], *, dpi: int = 80) -> dict[str, 
         fig.tight_layout()
         figs[name] = to_png(fig, dpi)
     return figs
-
-
-def _table(headers, rows, left=1) -> str:
-    h = "".join(f'<th class="{"l" if i < left else ""}">{_e(x)}</th>' for i, x in enumerate(headers))
-    body = "".join("<tr>" + "".join(f'<td class="{"l" if i < left else ""}">{x}</td>' for i, x in enumerate(r))
-                   + "</tr>" for r in rows)
-    return f"<table><tr>{h}</tr>{body}</table>"
-
-
-def _img(png: bytes | None, alt: str) -> str:
-    import base64
-
-    if not png:
-        return ""
-    return f'<figure><img alt="{_e(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode("ascii")}"></figure>'
 
 
 def sensitivity_html(sens: Mapping[str, Any], figs: Mapping[str, bytes | None], level: float = 0.95) -> str:
