@@ -387,17 +387,18 @@ class Study:
     def plan(self) -> SamplingPlan:
         """Rule, replicates, pick-freeze tuples and round sizes (:class:`~uqdrill.study.plan.SamplingPlan`)."""
         return SamplingPlan(rule=self.rule, n_replicates=self.n_replicates, sensitivity=self.sensitivity,
-                            input_names=tuple(self.input_names), design=getattr(self, "_design_layout", None),
+                            input_names=tuple(getattr(self, "input_names", ())),
+                            design=getattr(self, "_design_layout", None),
                             replicates=self.replicates)
 
     @property
     def is_qmc(self) -> bool:
-        return self.rule in QMC_RULES
+        return self.plan.is_qmc
 
     @property
     def is_saltelli(self) -> bool:
         """A pick-freeze sensitivity design (rule ``saltelli``)."""
-        return self.rule == Rule.SALTELLI
+        return self.plan.is_saltelli
 
     @property
     def tuple_size(self) -> int:
