@@ -8,8 +8,8 @@ terms, and builds the model:
   construction on a worker (:func:`build`), the folder of its code (:data:`CODE_ROOT`, the code
   identity of a drillstring store digests every file below it);
 * the parameters: which inputs exist and which may be random or design variables (numeric
-  `Parameters` fields), their allowed ranges, their SI units, a preset with fixed values, a valid
-  set of parameters for a sample row;
+  `Parameters` fields), their allowed ranges, their SI units, a preset with fixed values (its
+  `Parameters.replace` checks the cross-field rules of a sample row);
 * the simulation settings: their normal form (`SimulationSettings`), the unit of the series grid;
 * model uncertainty (random reduced matrices, docs/model-uncertainty.md): the declaration's normal
   form, the dispersion inputs, the matrix sizes of the base parameters, the admissible dispersion
