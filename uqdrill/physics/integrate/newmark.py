@@ -76,7 +76,7 @@ from .phases.balance import energy_balance, energy_row, reaction_power, update_w
 from .phases.geometric import geometric_force, geometric_tangent  # noqa: F401
 from .phases.jit import (  # noqa: F401
     bit_force, bit_regularisation, bit_torque, contact_events, free_flight_crossing, friction_torque, grow_step,
-    hunt_crossley, jcompile, jinline, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
+    hunt_crossley, jcompile, jcompile_entry, jinline, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
 from .phases.local import local_forces
@@ -86,7 +86,7 @@ from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newto
 _low_rank_tangent = low_rank_tangent  # the name of the tests and benchmarks
 
 
-@jcompile
+@jcompile_entry
 def new_work(st, ops):
     """The work arrays of one call (`contract.Work`)."""
     m = st.eta.size
@@ -129,7 +129,7 @@ def end_state(dt, ugeo, st, ops, cfg, w):
         x[k] += dxk
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.F[:] = 0.0
-    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, False, True, True)
+    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, bool(False), bool(True), bool(True))
     return ugeo
 
 
@@ -174,7 +174,7 @@ def advance(t_new, ru, rt, st, ops, w):
     si[I_GEOAGE] += 1
 
 
-@jcompile
+@jcompile_entry
 def run(t_stop, t_end, st, ops, cfg, out):
     """Advance the state from st.sf[S_T] to t_stop.
 
@@ -222,14 +222,14 @@ def run(t_stop, t_end, st, ops, cfg, out):
     return STATUS_OK
 
 
-@jcompile
+@jcompile_entry
 def initialise(st, ops, cfg):
     """Initial acceleration from the equation of motion; indentations, forces, energies, tangent."""
     m = st.eta.size
     F = np.zeros(m)
     w = new_work(st, ops)
     ugeo = geometric_force(st.eta, ops, F, st.axq)
-    local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
+    local_forces(st.eta, st.etad, ops, st, w, F, int(0), bool(False), bool(True), bool(False))
     st.delta[:] = w.dnew
     st.xv[:] = w.vnew
     st.xw[:] = w.wnew

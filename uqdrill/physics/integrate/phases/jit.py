@@ -1,10 +1,18 @@
 """The compiler of the kernel, and the plain functions it compiles (the pvlib `jcompile` pattern).
 
-`jcompile` is the one decorator of every kernel function (``numba.njit(cache=True)``). The force
-laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
+`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jinline` of the
+small phases inlined into their caller, `jcompile_entry` of the few called from Python too. The
+force laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
 are written as plain Python and compiled here, under the same names: the NumPy twin
 (`uqdrill.physics.integrate.reference`) calls the same functions from their own modules,
 uncompiled.
+
+Compile time (a fresh numba cache compiles the kernel once per installation; docs/performance.md):
+every compiled function costs its own optimisation, plus, unless it is compiled for compiled
+callers only (`jcompile`), a CPython and a C entry point that unpack every argument (~0.5 s each
+for a function taking the contract's groups). A phase called from several places is compiled
+once (`jcompile`) rather than inlined into each, and its flags are passed as typed values
+(``bool(True)``, not the literal ``True``, which numba would compile a specialisation for).
 """
 
 from __future__ import annotations
@@ -16,7 +24,14 @@ from ...forces import laws
 
 
 def jcompile(fn):
-    """The kernel's compiler: ``numba.njit(cache=True)``."""
+    """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
+    entry point is built: calling it from Python raises)."""
+    return njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+
+
+def jcompile_entry(fn):
+    """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
+    the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
     return njit(cache=True)(fn)
 
 
@@ -28,14 +43,14 @@ def jinline(fn):
 
 
 # force laws
-hunt_crossley = jcompile(laws.hunt_crossley)
-wall_potential = jcompile(laws.wall_potential)
-wall_divided_difference = jcompile(laws.wall_divided_difference)
-friction_torque = jcompile(laws.friction_torque)
-bit_force = jcompile(laws.bit_force)
-bit_torque = jcompile(laws.bit_torque)
-bit_regularisation = jcompile(laws.bit_regularisation)
-free_flight_crossing = jcompile(laws.free_flight_crossing)
+hunt_crossley = jcompile_entry(laws.hunt_crossley)
+wall_potential = jcompile_entry(laws.wall_potential)
+wall_divided_difference = jcompile_entry(laws.wall_divided_difference)
+friction_torque = jcompile_entry(laws.friction_torque)
+bit_force = jcompile_entry(laws.bit_force)
+bit_torque = jcompile_entry(laws.bit_torque)
+bit_regularisation = jcompile_entry(laws.bit_regularisation)
+free_flight_crossing = jcompile_entry(laws.free_flight_crossing)
 
 # step control
 step_size = jcompile(control.step_size)
