@@ -18,15 +18,27 @@ once (`jcompile`) rather than inlined into each, and its flags are passed as typ
 from __future__ import annotations
 
 from numba import njit
+from numba.core.registry import CPUDispatcher
 
 from .. import control
 from ...forces import laws
 
 
+class CompiledOnly(CPUDispatcher):
+    """A numba dispatcher built without a CPython entry point: a call from Python would jump through
+    the missing entry (a crash), so it raises instead. Compiled callers call it as usual."""
+
+    def __call__(self, *args, **kws):
+        raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is compiled for compiled callers "
+                        "only (jcompile); call it from a numba function, or compile it with jcompile_entry")
+
+
 def jcompile(fn):
     """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
-    entry point is built: calling it from Python raises)."""
-    return njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+    entry point is built; a call from Python raises TypeError)."""
+    d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+    d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
+    return d
 
 
 def jcompile_entry(fn):
