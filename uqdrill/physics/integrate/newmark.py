@@ -129,7 +129,7 @@ def end_state(dt, ugeo, st, ops, cfg, w):
         x[k] += dxk
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.F[:] = 0.0
-    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, bool(False), bool(True), bool(True))
+    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, False, True, True)
     return ugeo
 
 
@@ -229,7 +229,7 @@ def initialise(st, ops, cfg):
     F = np.zeros(m)
     w = new_work(st, ops)
     ugeo = geometric_force(st.eta, ops, F, st.axq)
-    local_forces(st.eta, st.etad, ops, st, w, F, int(0), bool(False), bool(True), bool(False))
+    local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
     st.delta[:] = w.dnew
     st.xv[:] = w.vnew
     st.xw[:] = w.wnew

@@ -8,11 +8,8 @@ are written as plain Python and compiled here, under the same names: the NumPy t
 uncompiled.
 
 Compile time (a fresh numba cache compiles the kernel once per installation; docs/performance.md):
-every compiled function costs its own optimisation, plus, unless it is compiled for compiled
-callers only (`jcompile`), a CPython and a C entry point that unpack every argument (~0.5 s each
-for a function taking the contract's groups). A phase called from several places is compiled
-once (`jcompile`) rather than inlined into each, and its flags are passed as typed values
-(``bool(True)``, not the literal ``True``, which numba would compile a specialisation for).
+a function compiled for compiled callers only (`jcompile`) gets no CPython and C entry points,
+which unpack every argument (~0.4 s of compile each for a function taking the contract's groups).
 """
 
 from __future__ import annotations

@@ -30,7 +30,7 @@ from .rows import _add, _dot, _gather, _val, _values
 import numpy as np
 
 
-@jcompile
+@jinline
 def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen):
     """Wall shock + friction at the nodes, bit-rock at x = L, non-linear gyroscopic part.
 
