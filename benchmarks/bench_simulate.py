@@ -57,12 +57,12 @@ import json, time
 t0 = time.perf_counter()
 import uqdrill
 from uqdrill.physics.simulation import run_simulation
-t1 = time.perf_counter()
+t1, c1 = time.perf_counter(), time.process_time()
 run_simulation(t_end=0.01, n_elements=10, progress=False)
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 run_simulation(t_end=0.01, n_elements=10, progress=False)
-t3 = time.perf_counter()
-print(json.dumps({"import": t1 - t0, "first": t2 - t1, "second": t3 - t2}))
+t3, c3 = time.perf_counter(), time.process_time()
+print(json.dumps({"import": t1 - t0, "first": t2 - t1, "second": t3 - t2, "first_cpu": c2 - c1, "second_cpu": c3 - c2}))
 """
 
 KERNEL = """
@@ -313,6 +313,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache:
         comp = _py(COMPILE, {"NUMBA_CACHE_DIR": cache})
     compile_s = comp["first"] - comp["second"]
+    compile_cpu = comp["first_cpu"] - comp["second_cpu"]  # CPU time: what a shared machine does not inflate
     runs = [_py(KERNEL.format(t_end=a.t_end)) for _ in range(a.repeat)]
     wall = statistics.median(r["wall"] for r in runs)
     cpu = statistics.median(r["cpu"] for r in runs)
@@ -363,7 +364,7 @@ single-threaded BLAS); medians of {a.repeat} runs.
 | `uqdrill simulate --t-end {a.t_end:g}`, whole process wall time | {statistics.median(proc_walls):.1f} s (runs: {', '.join(f'{w:.1f}' for w in proc_walls)}) | |
 | peak memory of that process (max RSS) | **{peak:.0f} MB** | <= 250 MB |
 {study_rows}| FE model + reduced basis + operators | {runs[0]['build']:.2f} s | |
-| numba compile (fresh cache; cached afterwards) | {compile_s:.1f} s | |
+| numba compile (fresh cache; cached afterwards), CPU time (wall time) | {compile_cpu:.1f} s ({compile_s:.1f} s) | |
 | numba kernel vs NumPy twin on {a.twin_window:g} s ({twin['numba_steps']} steps each, no start-up phase) | {twin['numba']:.2f} s vs {twin['numpy']:.2f} s: **{ratio:.0f}x**; states agree to {twin['max_rel_diff']:.1e} | |
 | steps / rejected (for contact) / iterations / inverses / geometric tangents | {steps} / {st['rejected_steps']} ({st['rejected_for_contact']}) / {it} / {st['tangent_refreshes']} / {st['geometric_tangents']} | |
 | energy residual of the run | {st['energy_error']:.3g} J | < 400 J |
