@@ -1,22 +1,46 @@
 """The compiler of the kernel, and the plain functions it compiles (the pvlib `jcompile` pattern).
 
-`jcompile` is the one decorator of every kernel function (``numba.njit(cache=True)``). The force
-laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
+`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jinline` of the
+small phases inlined into their caller, `jcompile_entry` of the few called from Python too. The
+force laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
 are written as plain Python and compiled here, under the same names: the NumPy twin
 (`uqdrill.physics.integrate.reference`) calls the same functions from their own modules,
 uncompiled.
+
+Compile time (a fresh numba cache compiles the kernel once per installation; docs/performance.md):
+a function compiled for compiled callers only (`jcompile`) gets no CPython and C entry points,
+which unpack every argument (~0.4 s of compile each for a function taking the contract's groups).
 """
 
 from __future__ import annotations
 
 from numba import njit
+from numba.core.registry import CPUDispatcher
 
 from .. import control
 from ...forces import laws
 
 
+class CompiledOnly(CPUDispatcher):
+    """A numba dispatcher built without a CPython entry point: a call from Python would jump through
+    the missing entry (a crash), so it raises instead. Compiled callers call it as usual."""
+
+    def __call__(self, *args, **kws):
+        raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is compiled for compiled callers "
+                        "only (jcompile); call it from a numba function, or compile it with jcompile_entry")
+
+
 def jcompile(fn):
-    """The kernel's compiler: ``numba.njit(cache=True)``."""
+    """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
+    entry point is built; a call from Python raises TypeError)."""
+    d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+    d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
+    return d
+
+
+def jcompile_entry(fn):
+    """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
+    the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
     return njit(cache=True)(fn)
 
 
@@ -28,14 +52,14 @@ def jinline(fn):
 
 
 # force laws
-hunt_crossley = jcompile(laws.hunt_crossley)
-wall_potential = jcompile(laws.wall_potential)
-wall_divided_difference = jcompile(laws.wall_divided_difference)
-friction_torque = jcompile(laws.friction_torque)
-bit_force = jcompile(laws.bit_force)
-bit_torque = jcompile(laws.bit_torque)
-bit_regularisation = jcompile(laws.bit_regularisation)
-free_flight_crossing = jcompile(laws.free_flight_crossing)
+hunt_crossley = jcompile_entry(laws.hunt_crossley)
+wall_potential = jcompile_entry(laws.wall_potential)
+wall_divided_difference = jcompile_entry(laws.wall_divided_difference)
+friction_torque = jcompile_entry(laws.friction_torque)
+bit_force = jcompile_entry(laws.bit_force)
+bit_torque = jcompile_entry(laws.bit_torque)
+bit_regularisation = jcompile_entry(laws.bit_regularisation)
+free_flight_crossing = jcompile_entry(laws.free_flight_crossing)
 
 # step control
 step_size = jcompile(control.step_size)
