@@ -269,7 +269,11 @@ def test_realisation_that_kills_its_worker_is_retried_bounded_then_recorded_fail
                 ds = run(s, store=tmp_path / "crash.zarr", scheduler=c, batch_size=1, max_attempts=2)
     st, err = ds.status.values, ds.error.values
     assert (st[bad] == 2).all() and all("worker lost: KilledWorker" in e for e in err[bad])
-    np.testing.assert_array_equal(ds.attempts.values[bad], 2)
+    # two strikes each (running alone when its worker died, max_attempts = 2); under load one may also
+    # have been lost once beside another crashing realisation, which runs it again without a strike
+    assert all("running alone on its worker when the worker died, 2 time(s) (max_attempts = 2)" in e
+               for e in err[bad]), repr(err[bad].tolist())
+    assert ((ds.attempts.values[bad] >= 2) & (ds.attempts.values[bad] <= 3)).all()
     # a realisation queued on a worker that a crashing one takes down is lost with it (and
     # retried); with allowed-failures 0 an unlucky one can be lost twice: then it says so
     ok = st == 1
