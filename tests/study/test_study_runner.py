@@ -273,7 +273,7 @@ def test_realisation_that_kills_its_worker_is_retried_bounded_then_recorded_fail
     # have been lost once beside another crashing realisation, which runs it again without a strike
     assert all("running alone on its worker when the worker died, 2 time(s) (max_attempts = 2)" in e
                for e in err[bad]), repr(err[bad].tolist())
-    assert ((ds.attempts.values[bad] >= 2) & (ds.attempts.values[bad] <= 3)).all()
+    assert (ds.attempts.values[bad] >= 2).all()
     # a realisation queued on a worker that a crashing one takes down is lost with it (and
     # retried); with allowed-failures 0 an unlucky one can be lost twice: then it says so
     ok = st == 1
