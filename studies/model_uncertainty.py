@@ -7,8 +7,11 @@ The reduced stiffness (and mass) matrices of the ROM are random matrices of the 
 (Soize 2000, 2005; docs/model-uncertainty.md), their germs drawn per realisation; every other
 parameter keeps its ENOC 2014 value, so the spread of the results is the effect of the model
 uncertainty alone. Cases (`CASES`): stiffness dispersion delta_K = 0.05, 0.1, 0.2 and mass
-dispersion delta_M = 0.05, 40 realisations each, 40 elements over 3 s (the first second, the
-start-up, is cut from the scalar quantities), plus the deterministic run (delta = 0).
+dispersion delta_M = 0.05, and one germ per mode family (K0.1f), 12 realisations each, 100
+elements (the convergence study's mesh) over 33.85 s, quantities over [13.45, 33.85] s (the window
+the window check shows settled, docs/time-averages.md: the first 13.45 s are the spin-up from
+rest), plus the deterministic run (delta = 0). About 9 s of CPU per realisation: the 60
+realisations take about 5 minutes on 2 cores.
 
 Run as a script it runs every case into results/model_uncertainty_<case>.zarr (resuming what is
 there), computes the random natural frequencies (first bending, axial, torsional) of the paper's
@@ -30,9 +33,12 @@ import numpy as np
 
 from uqdrill.study import Study
 
-SIMULATION = {"n_elements": 40, "t_end": 3.0, "transient": 1.0, "series_interval": 0.01}
-QOIS = ["rop", "n_shocks", "stick_slip_severity", "mean_weight_on_bit", "efficiency", "energy_error"]
-N_SAMPLES = 40
+#: the settled window of the window check (docs/time-averages.md): 13.45 s of spin-up, then 20.4 s;
+#: 100 elements, the mesh of the convergence study
+SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45, "series_interval": 0.01}
+QOIS = ["rop", "n_shocks", "shock_rate", "stick_slip_severity", "bit_speed_cov", "stick_fraction", "mean_weight_on_bit",
+        "efficiency", "energy_error"]
+N_SAMPLES = 12
 SEED = 2013
 #: case name -> model_uncertainty
 DISPERSIONS = {
@@ -50,7 +56,7 @@ def case_study(case: str, n_samples: int = N_SAMPLES) -> Study:
     return Study(
         name=f"model_uncertainty_{case}",
         description=f"ENOC 2014 drillstring with random reduced matrices {mu} (nonparametric approach, SG+ germs); "
-                    "40 elements, 3 s, 1 s transient",
+                    "100 elements, window [13.45, 33.85] s",
         preset="enoc2014",
         random=None,
         rule="random",
@@ -236,7 +242,9 @@ def main(argv=None) -> int:
 
 
 QOI_ROWS = [("rop", "ROP [mm/s]", 1e3, ".3f"), ("n_shocks", "shocks in the window", 1, ".0f"),
-            ("stick_slip_severity", "stick-slip severity", 1, ".2f"), ("mean_weight_on_bit", "mean WOB [kN]", 1e-3, ".1f"),
+            ("shock_rate", "shock rate [1/s]", 1, ".1f"),
+            ("stick_slip_severity", "stick-slip severity (extreme over the window)", 1, ".2f"),
+            ("bit_speed_cov", "bit speed sd / mean", 1, ".3f"), ("stick_fraction", "stick fraction", 1, ".3f"), ("mean_weight_on_bit", "mean WOB [kN]", 1e-3, ".1f"),
             ("efficiency", "efficiency", 1, ".3f")]
 
 
@@ -322,7 +330,7 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
         L.append(f"| {case} | {int((st == 1).sum())} | {int((st == 2).sum())} | {walls[case]:.0f} s | "
                  f"{f(float(e.max()) if e.size else None, '.3g')} | {f(float(np.median(e)) if e.size else None, '.3g')} |")
     e_in = float(nominal_ds.work_imposed[-1])
-    L.append(f"\nEnergy injected at x = 0 by the deterministic run over the 3 s: {e_in:.4g} J. The energy residual "
+    L.append(f"\nEnergy injected at x = 0 by the deterministic run over the {SIMULATION['t_end']:g} s: {e_in:.4g} J. The energy residual "
              "(mechanical energy change minus all works, computed by the kernel from the transformed operators) is the "
              "certificate that the random operators are consistent (docs/model.md, section 7).\n")
 

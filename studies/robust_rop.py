@@ -1,4 +1,4 @@
-"""Robust optimisation of the rate of penetration over rotation speed and feed velocity (issue 14).
+"""Robust optimisation of the rate of penetration over rotation speed and feed velocity.
 
     uqdrill run studies/robust_rop.py                 # -> results/robust_rop.zarr (the study below)
     uqdrill report results/robust_rop.zarr            # maps, optimum and its interval, convergence
@@ -6,23 +6,27 @@
     python studies/robust_rop.py --reduced            # the same, a reduced size (~10 min on 2 cores)
 
 Design variables: the imposed rotation speed Omega in [45, 60] rpm and feed velocity V0 in
-[10, 30] m/h (the ranges of the literature's efficiency map), on a 4 x 5 grid. Random inputs, the
+[10, 30] m/h (the ranges of the literature's efficiency map), on a 3 x 3 grid. Random inputs, the
 same at every design point (common random numbers): the wall friction mu_FS ~ U(2.5e-4, 7.5e-4)
 (+-50 % around ENOC 2014 Table 1), the bit-rock alpha_BR ~ Gamma (mean 180 s/m, CoV 10 %, the
 maximum-entropy model of bit_rock_uncertainty.py) and mu_BR ~ U(0.03, 0.05).
 
 Problem: maximise the robust ROP E[ROP] - std[ROP] subject to P(stick_slip_severity > 5) <= 0.2
-and E[max_impact_speed] <= 1 m/s. The same store also answers other problems (the objective and
-constraints are not part of its identity): `python studies/robust_rop.py` also maximises the mean
-axial efficiency (the literature's output/input power ratio) under the same constraints, and runs
-the whole study again with the bit-torque length l = 0.1 m (the paper's implicit 1 m against a
-bit-radius scale) to show how the map and the optimum depend on it.
+and E[max_impact_speed] <= 1 m/s. Both constraints are on extremes over the window [13.45, 33.85] s
+(an extreme grows with its window: the same thresholds are stricter than on a shorter window); the
+store also holds their window-independent counterparts (bit_speed_cov, stick_fraction,
+impact_speed_p90). The same store also answers other problems (the objective and constraints are
+not part of its identity): `python studies/robust_rop.py` also maximises the mean axial efficiency
+(the literature's output/input power ratio) under the same constraints, and runs the whole study
+again with the bit-torque length l = 0.1 m (the paper's implicit 1 m against a bit-radius scale) to
+show how the map and the optimum depend on it.
 
-Size (full): 20 design points x 96 samples = 1920 realisations per length, 40 elements over 3 s
-(quantities over [1.5, 3] s), 0.7-2.7 s per realisation in single runs at the corners of the design
-space: an estimated 20-40 min per length, about an hour for both on 2 cores (not measured: the docs
-run is the reduced one, whose realisations took 1.3 s on 2 loaded cores against 0.5-0.9 s alone). `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
-over 2 s (quantities over [1, 2] s), in stores of their own (`robust_rop_reduced*`).
+Size: 9 design points x 12 samples = 108 realisations per length, 100 elements (the convergence
+study's mesh) over 33.85 s, quantities over [13.45, 33.85] s, the window the window check shows
+settled (docs/time-averages.md); about 9 s of CPU per realisation, about 6 min per length on 2
+cores. More samples per point: `N_PER_POINT`. `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
+over 2 s (quantities over [1, 2] s), in stores of their own (`robust_rop_reduced*`): a quick
+demonstration on a window the report flags as biased, not a result.
 """
 
 from __future__ import annotations
@@ -35,9 +39,11 @@ from uqdrill.physics.params import M_PER_H, RPM
 from uqdrill.study import Study
 
 DESIGN = {"omega": (45 * RPM, 60 * RPM), "v0": (10 * M_PER_H, 30 * M_PER_H)}
-GRID = {"omega": 4, "v0": 5}
-N_PER_POINT = 96
-SIMULATION = {"n_elements": 40, "t_end": 3.0, "transient": 1.5}
+GRID = {"omega": 3, "v0": 3}
+N_PER_POINT = 12
+#: the settled window of the window check (docs/time-averages.md): 13.45 s of spin-up, then 20.4 s;
+#: 100 elements, the mesh of the convergence study
+SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45}
 OBJECTIVE = {"quantity": "rop", "statistic": "mean_minus_k_std", "k": 1.0, "sense": "max"}
 CONSTRAINTS = [
     {"quantity": "stick_slip_severity", "statistic": "exceedance", "threshold": 5.0, "upper": 0.2},
@@ -46,7 +52,7 @@ CONSTRAINTS = [
 #: the literature's map: the mean axial efficiency, same constraints (answered from the same store)
 EFFICIENCY_OBJECTIVE = {"quantity": "axial_efficiency", "statistic": "mean", "sense": "max"}
 QOIS = ["rop", "stick_slip_severity", "max_impact_speed", "n_shocks", "efficiency", "axial_efficiency",
-        "mean_weight_on_bit", "mean_torque_on_bit"]
+        "mean_weight_on_bit", "mean_torque_on_bit", "bit_speed_cov", "stick_fraction", "impact_speed_p90"]
 REDUCED = {"grid": {"omega": 4, "v0": 4}, "n_per_point": {1.0: 24, 0.1: 16},
            "simulation": {"n_elements": 24, "t_end": 2.0, "transient": 1.0}}
 

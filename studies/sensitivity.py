@@ -1,7 +1,7 @@
 """Which uncertain parameter drives ROP, shocks and stick-slip? Sobol' indices of the drillstring.
 
     uqdrill run studies/sensitivity.py                     # -> results/sensitivity.zarr
-    uqdrill run studies/sensitivity.py --n-samples 2304    # 256 base points (extends the store)
+    uqdrill run studies/sensitivity.py --n-samples 576     # 64 base points (extends the store)
     uqdrill report results/sensitivity.zarr                # sensitivity section, bar charts, verdicts
     uqdrill surrogate results/sensitivity.zarr --qoi rop --degree 2
 
@@ -17,11 +17,13 @@ independent, each around its Table 1 value:
 
 The indices are relative to these ranges: a parameter known to +-50 % can only look more
 important than one known to 10 %. A pick-freeze design (rule "saltelli", Saltelli 2010)
-with scrambled Sobol' base points: each base point costs d + 2 = 9 realisations; 128 base
-points = 1152 realisations at creation, extended to 256 base points (2304) by the command
-above. Mesh and window: 40 elements over 3 s, quantities over [1.5, 3] s (the start-up
-transient cut), about 1 s per realisation on today's kernel, so the 256 base points take
-about 20 minutes on 2 cores. docs/sensitivity.md gives the results and why this window.
+with scrambled Sobol' base points: each base point costs d + 2 = 9 realisations; 32 base
+points = 288 realisations at creation; `--n-samples 576` extends to 64 base points (the same
+Sobol' sequence continued). Mesh and window: 100 elements (the convergence study's mesh) over
+33.85 s, quantities over [13.45, 33.85] s, the window the window check shows settled
+(docs/time-averages.md): the first 13.45 s are the spin-up of the string from rest. About 9 s
+of CPU per realisation, so the 288 take about 25 minutes on 2 cores. docs/sensitivity.md gives
+the results, what the earlier 3 s window said and what changed.
 """
 
 import math
@@ -30,14 +32,17 @@ import chaospy
 
 from uqdrill.study import Study
 
-N_BASE = 128  # base points at creation (tuples of 9 realisations)
+N_BASE = 32  # base points at creation (tuples of 9 realisations)
 D = 7
+#: the settled window of the window check (docs/time-averages.md): 13.45 s of spin-up, then 20.4 s;
+#: 100 elements, the mesh of the convergence study
+SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45}
 
 study = Study(
     name="sensitivity",
     description="Sobol' indices of ROP, impact episodes, stick-slip and efficiency against mu_FS, k_FS1, c_FS, "
-                "alpha_BR, Gamma_BR, mu_BR and c (independent, around ENOC 2014 Table 1); 40 elements, "
-                "window [1.5, 3] s",
+                "alpha_BR, Gamma_BR, mu_BR and c (independent, around ENOC 2014 Table 1); 100 elements, "
+                "window [13.45, 33.85] s",
     preset="enoc2014",
     random={
         "mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4),
@@ -53,9 +58,9 @@ study = Study(
     sensitivity={"base": "sobol", "second_order": False},
     n_samples=N_BASE * (D + 2),
     seed=2012,
-    qois=["rop", "n_shocks", "stick_slip_severity", "efficiency", "mean_torque_on_bit",
-          "max_lateral_displacement"],
-    simulation={"n_elements": 40, "t_end": 3.0, "transient": 1.5},
+    qois=["rop", "mean_weight_on_bit", "shock_rate", "stick_slip_severity", "bit_speed_cov", "efficiency",
+          "mean_torque_on_bit", "max_lateral_displacement"],
+    simulation=SIMULATION,
 )
 
 
@@ -128,7 +133,29 @@ def _write_docs() -> None:
     rop = summary["quantities"]["rop"]
     lines += ["", f"Mean ROP over the window (A and B rows): {rop['mean'] * 3600:.3f} m/h "
                   f"({rop['mean'] * 1000:.4f} mm/s), against the imposed feed v0 = 5 m/h at the top."]
+    lines += _noise_lines(ds, store, summary)
     update_markdown_section(root / "docs" / "sensitivity.md", "The drillstring study: results", "\n".join(lines))
+
+
+def _noise_lines(ds, store, summary) -> list[str]:
+    """The window check of the study and the trajectory-noise share of each quantity's spread."""
+    from uqdrill.report.noise import noise_shares
+
+    w = summary.get("window") or {}
+    out = ["", f"**Window check** (`uqdrill window studies/sensitivity.py --t-end 45 --twins 3 --samples 2`, "
+               f"its JSON `results/sensitivity.window.json`): {w.get('line', 'none')}."]
+    out += [f"* {x}" for x in w.get("warnings", [])]
+    shares = noise_shares(ds, store)
+    if shares:
+        out += ["", "Trajectory noise against the spread across the inputs (`uqdrill.report.noise`: the twins' sd of the "
+                "check, scaled to the study's window, over the variance across the realisations; the inputs explain at "
+                "most 1 - share of the variance):", "",
+                "| quantity | mean | CoV across realisations | trajectory noise of one realisation | noise share |",
+                "|---|---|---|---|---|"]
+        for q, r in shares.items():
+            out.append(f"| {q} | {r['mean']:.4g} | {100 * r['cov']:.2f} % | {100 * r['noise_rel_sd']:.2f} % | "
+                       f"{100 * r['share']:.0f} % |")
+    return out
 
 
 if __name__ == "__main__":
