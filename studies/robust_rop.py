@@ -21,7 +21,7 @@ not part of its identity): `python studies/robust_rop.py` also maximises the mea
 again with the bit-torque length l = 0.1 m (the paper's implicit 1 m against a bit-radius scale) to
 show how the map and the optimum depend on it.
 
-Size: 9 design points x 12 samples = 108 realisations per length, 100 elements (the convergence
+Size: 9 design points x 12 samples = 108 realisations (l = 1 m; 6 per point, 54, for l = 0.1 m), 100 elements (the convergence
 study's mesh) over 33.85 s, quantities over [13.45, 33.85] s, the window the window check shows
 settled (docs/time-averages.md); about 9 s of CPU per realisation, about 6 min per length on 2
 cores. More samples per point: `N_PER_POINT`. `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
@@ -41,6 +41,8 @@ from uqdrill.study import Study
 DESIGN = {"omega": (45 * RPM, 60 * RPM), "v0": (10 * M_PER_H, 30 * M_PER_H)}
 GRID = {"omega": 3, "v0": 3}
 N_PER_POINT = 12
+#: samples per design point of the l = 0.1 m study (its map is flatter: fewer samples suffice to show it)
+N_PER_POINT_L01 = 6
 #: the settled window of the window check (docs/time-averages.md): 13.45 s of spin-up, then 20.4 s;
 #: 100 elements, the mesh of the convergence study
 SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45}
@@ -80,7 +82,7 @@ study = make_study()
 # ---------------------------------------------------------------- both lengths, reports, docs/optimisation.md
 def _studies(reduced: bool) -> dict[float, Study]:
     if not reduced:
-        return {1.0: study, 0.1: make_study("robust_rop_l01", bit_torque_length=0.1)}
+        return {1.0: study, 0.1: make_study("robust_rop_l01", n_per_point=N_PER_POINT_L01, bit_torque_length=0.1)}
     r = REDUCED
     return {l: make_study("robust_rop_reduced" + ("" if l == 1.0 else "_l01"), grid=r["grid"],
                           n_per_point=r["n_per_point"][l], simulation=r["simulation"], bit_torque_length=l)

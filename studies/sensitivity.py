@@ -21,8 +21,8 @@ with scrambled Sobol' base points: each base point costs d + 2 = 9 realisations;
 points = 288 realisations at creation; `--n-samples 576` extends to 64 base points (the same
 Sobol' sequence continued). Mesh and window: 100 elements (the convergence study's mesh) over
 33.85 s, quantities over [13.45, 33.85] s, the window the window check shows settled
-(docs/time-averages.md): the first 13.45 s are the spin-up of the string from rest. About 9 s
-of CPU per realisation, so the 288 take about 25 minutes on 2 cores. docs/sensitivity.md gives
+(docs/time-averages.md): the first 13.45 s are the spin-up of the string from rest. About 11 s
+of CPU per realisation (3070 s measured for the 288), so they take about 26 minutes on 2 idle cores. docs/sensitivity.md gives
 the results, what the earlier 3 s window said and what changed.
 """
 
