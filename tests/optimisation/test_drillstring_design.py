@@ -78,3 +78,6 @@ def test_the_shipped_robust_rop_study_validates():
     assert s.problem.objective.quantity in s.qoi_names()
     assert any(c.statistic.is_probability for c in s.problem.constraints)
     assert s.n_samples % s.n_design == 0
+    # the settled window of the window check, on the convergence study's mesh
+    assert s.simulation["transient"] >= 13.0 and s.simulation["t_end"] - s.simulation["transient"] >= 20.0
+    assert s.simulation["n_elements"] >= 100

@@ -175,7 +175,10 @@ def test_the_shipped_drillstring_sensitivity_study_is_a_valid_sobol_design():
     s = load_study(REPO / "studies" / "sensitivity.py")
     assert s.is_drillstring and s.is_saltelli and s.sensitivity == {"base": "sobol", "second_order": False}
     assert set(s.input_names) == {"mu_fs", "k_fs1", "c_fs", "alpha_br", "gamma_br", "mu_br", "c"}
-    assert {"rop", "n_shocks", "stick_slip_severity", "efficiency"} <= set(s.qoi_names())
-    assert s.tuple_size == 9 and s.n_samples == 128 * 9
-    assert s.simulation["transient"] > 0  # the start-up is cut from the quantities
+    assert {"rop", "mean_weight_on_bit", "shock_rate", "stick_slip_severity", "bit_speed_cov", "efficiency"} <= set(
+        s.qoi_names())
+    assert s.tuple_size == 9 and s.n_samples == 32 * 9
+    # the settled window of the window check, on the convergence study's mesh
+    assert s.simulation["transient"] >= 13.0 and s.simulation["t_end"] - s.simulation["transient"] >= 20.0
+    assert s.simulation["n_elements"] >= 100
     assert all(lo >= 0.0 for lo, hi in s.supports())

@@ -112,8 +112,10 @@ def test_bad_profiles_are_rejected(tmp_path):
 
 def test_model_uncertainty_study_declares_random_reduced_matrices():
     s = load_study(REPO / "studies" / "model_uncertainty.py")
+    assert s.simulation["transient"] >= 13.0 and s.simulation["t_end"] - s.simulation["transient"] >= 20.0
+    assert s.simulation["n_elements"] >= 100
     assert s.is_drillstring and s.input_names == ()
     assert s.model_uncertainty_spec == {"stiffness": 0.1, "mass": 0.0, "axial_correction": "nominal", "gravity": "nominal"}
     assert {"rop", "n_shocks", "stick_slip_severity"} <= set(s.qoi_names())
     rec = s.model_uncertainty_record()
-    assert rec["matrix_size"]["stiffness"] == rec["matrix_size"]["mass"] == 56  # 40 elements
+    assert rec["matrix_size"]["stiffness"] == rec["matrix_size"]["mass"] == 57  # 100 elements (56 at 40)
