@@ -23,7 +23,8 @@ show how the map and the optimum depend on it.
 
 Size: 9 design points x 12 samples = 108 realisations (l = 1 m; 6 per point, 54, for l = 0.1 m), 100 elements (the convergence
 study's mesh) over 33.85 s, quantities over [13.45, 33.85] s, the window the window check shows
-settled (docs/time-averages.md); about 9 s of CPU per realisation, about 6 min per length on 2
+settled (docs/time-averages.md); about 15 s of CPU per realisation (1880 s measured for 123 of
+them; more at high feed and speed), about 14 min for l = 1 m and 7 min for l = 0.1 m on 2 idle
 cores. More samples per point: `N_PER_POINT`. `--reduced`: 4 x 4 points x 24 (l = 1 m) and 16 (l = 0.1 m) samples, 24 elements
 over 2 s (quantities over [1, 2] s), in stores of their own (`robust_rop_reduced*`): a quick
 demonstration on a window the report flags as biased, not a result.
