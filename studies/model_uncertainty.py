@@ -10,8 +10,9 @@ uncertainty alone. Cases (`CASES`): stiffness dispersion delta_K = 0.05, 0.1, 0.
 dispersion delta_M = 0.05, and one germ per mode family (K0.1f), 12 realisations each, 100
 elements (the convergence study's mesh) over 33.85 s, quantities over [13.45, 33.85] s (the window
 the window check shows settled, docs/time-averages.md: the first 13.45 s are the spin-up from
-rest), plus the deterministic run (delta = 0). About 9 s of CPU per realisation: the 60
-realisations take about 5 minutes on 2 cores.
+rest), plus the deterministic run (delta = 0). About 35 s of CPU per realisation (2185 s
+measured for the script with its 60 realisations; the bouncing bit of the random matrices takes
+small steps: the deterministic run takes 9 s), about 18 minutes on 2 idle cores.
 
 Run as a script it runs every case into results/model_uncertainty_<case>.zarr (resuming what is
 there), computes the random natural frequencies (first bending, axial, torsional) of the paper's
