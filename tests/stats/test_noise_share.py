@@ -46,3 +46,17 @@ def test_no_check_no_shares_and_a_bad_window_is_refused(tmp_path):
     assert noise_shares(ds, tmp_path / "s.zarr") == {}
     with pytest.raises(ValueError, match="t_end - transient must be > 0"):
         noise_shares(_store(np.ones(3), np.ones(3, int), t_end=1.0, transient=1.0), "", check=_check(0.1, 1, [0, 1]))
+
+
+def test_groups_of_a_design_store_get_their_own_shares():
+    rng = np.random.default_rng(2)
+    n = 20000
+    point = np.repeat([0, 1], n)
+    # point 0: input sd 0.3, point 1: input sd 0; both with trajectory noise sd 0.4 (20 s window)
+    y = 10.0 + np.where(point == 0, 0.3, 0.0) * rng.standard_normal(2 * n) + 0.4 * rng.standard_normal(2 * n)
+    ds = _store(y, np.ones(2 * n, int)).assign(design_point=("realization", point))
+    r = noise_shares(ds, "", check=_check(0.4 * math.sqrt(20.0 / 45.0) / 10.0, 10.0, [5.0, 50.0]),
+                     group="design_point")
+    assert set(r) == {("q", 0), ("q", 1)}
+    assert r[("q", 0)]["share"] == pytest.approx(0.64, abs=0.03)
+    assert r[("q", 1)]["share"] == pytest.approx(1.0, abs=0.03) and r[("q", 1)]["n"] == n

@@ -28,12 +28,23 @@ import numpy as np
 from .window import default_check_path
 
 
-def noise_shares(ds, store: str | Path, check: dict[str, Any] | None = None) -> dict[str, dict[str, float]]:
+def noise_shares(ds, store: str | Path, check: dict[str, Any] | None = None,
+                 group: str | None = None) -> dict[str, dict[str, float]]:
     """Per quantity of the store judged by its window check: the study's mean and relative spread
     (``cov``: sd / |mean| over the ok realisations), the trajectory noise of one realisation
     (``noise_rel_sd``, relative to the mean, scaled to the study's window) and ``share`` (above).
 
-    ``check`` is the check's JSON (default: the one next to ``store``); {} when there is none."""
+    ``check`` is the check's JSON (default: the one next to ``store``); {} when there is none.
+    ``group`` names a variable of the store (e.g. ``"design_point"`` of a design study) whose
+    values split the realisations: each group gets its own entry, keyed ``(quantity, value)``, the
+    noise of the check standing for every group."""
+    if group is not None:
+        keys = np.asarray(ds[group].values)
+        out = {}
+        for g in np.unique(keys):
+            sub = noise_shares(ds.isel(realization=np.flatnonzero(keys == g)), store, check)
+            out.update({(q, g.item() if hasattr(g, "item") else g): r for q, r in sub.items()})
+        return out
     if check is None:
         path = default_check_path(store)
         if not path.is_file():
