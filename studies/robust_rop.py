@@ -263,7 +263,56 @@ def main(argv=None) -> None:
                      f"; feasible: {'yes' if eo['feasible'] else 'NO'}.")
     (root / "results" / f"{tag}_efficiency.json").write_text(json.dumps({str(l): eo for l, eo in eff_rows}, indent=1))
     update_markdown_section(root / "docs" / "optimisation.md", "Results of studies/robust_rop.py", "\n".join(lines))
+    write_noise_section(root, studies)
     print(f"wrote docs/optimisation.md and docs/figures/{tag}_*.png")
+
+
+def write_noise_section(root, studies) -> None:
+    """docs/optimisation.md, "Trajectory noise at the design points": the window check of the l = 1 m
+    study (`uqdrill window studies/robust_rop.py`) against the spread across the random inputs at
+    each design point (uqdrill.report.noise, grouped by design point)."""
+    import json
+
+    from uqdrill.provenance import update_markdown_section
+    from uqdrill.report.noise import noise_shares
+    from uqdrill.report.window import default_check_path
+    from uqdrill.stats import open_store
+
+    s = studies[1.0]
+    path = root / "results" / f"{s.name}.zarr"
+    check_path = default_check_path(path)
+    if not check_path.is_file():
+        return
+    check = json.loads(check_path.read_text())
+    ds = open_store(path)
+    shares = noise_shares(ds, path, check=check, group="design_point")
+    pts = "; ".join(f"{p['label']}: " + ", ".join(f"{k} = {v:.4g}" for k, v in p["values"].items())
+                    for p in check["points"])
+    st = check["settings"]
+    lines = [f"Window check `uqdrill window studies/robust_rop.py --t-end {st['t_end']:g} --twins {st['twins']} "
+             f"--samples 1` ({st['date'][:10]}; points, SI units: {pts}); its verdict on the study's window:", ""]
+    for r in check["quantities"]:
+        w = r["windows"][0]
+        lines.append(f"* {r['quantity']}: bias {100 * w['rel_bias']:+.2f} % [{100 * w['rel_low']:+.2f}, "
+                     f"{100 * w['rel_high']:+.2f}] against [{r['long_window'][0]:.3g}, {r['long_window'][1]:g}] s "
+                     f"(tolerance {100 * w['tolerance']:g} %){': **fails**' if w['fails'] else ''}")
+    names = sorted({q for q, _ in shares})
+    lines += ["", "Trajectory-noise share of the spread across the random inputs, per design point (the check's "
+              "twin noise scaled to the study's window, over the variance of the quantity at the point; the "
+              "inputs explain at most 1 - share), minimum / median / maximum over the "
+              f"{len({g for _, g in shares})} points:", "",
+              "| quantity | trajectory noise of one realisation (at the check's points) | CoV across the inputs (median over the points) | "
+              "noise share: min / median / max |", "|---|---|---|---|"]
+    for q in names:
+        sh = np.array([r["share"] for (k, _), r in shares.items() if k == q])
+        cv = np.array([r["cov"] for (k, _), r in shares.items() if k == q])
+        c = next(r for r in check["quantities"] if r["quantity"] == q)  # the noise at the check's points
+        nz = c["long_twin_rel_sd"] * math.sqrt((c["long_window"][1] - c["long_window"][0])
+                                               / (s.simulation["t_end"] - s.simulation["transient"]))
+        lines.append(f"| {q} | {100 * nz:.2f} % | {100 * np.median(cv):.2f} % | {100 * sh.min():.0f} % / "
+                     f"{100 * np.median(sh):.0f} % / {100 * sh.max():.0f} % |")
+    update_markdown_section(root / "docs" / "optimisation.md", "Trajectory noise at the design points",
+                            "\n".join(lines))
 
 
 import numpy as np  # noqa: E402  (used by the docs writer only)
