@@ -169,11 +169,15 @@ def test_quick_study_is_warned_from_the_packaged_reference():
     assert w["failures"] == expect and len(w["warnings"]) == len(expect)
     assert all(x.startswith("window [0.5, 2] s is biased by") and "packaged reference check" in x for x in w["warnings"])
     assert "reference mesh" not in w["line"]  # quick's own mesh
-    # the sensitivity study's window [1.5, 3] s, other inputs: judged, with the caveat
+    # the sensitivity study on its former window [1.5, 3] s, other inputs: judged, with the caveats
     sens = load_study(str(REPO / "studies" / "sensitivity.py"))
-    w = window_summary(xr.Dataset(attrs={"uqdrill_study": json.dumps(sens.to_dict())}))
+    old = sens.replace(simulation={**sens.simulation, "n_elements": 40, "t_end": 3.0, "transient": 1.5})
+    w = window_summary(xr.Dataset(attrs={"uqdrill_study": json.dumps(old.to_dict())}))
     assert w["source"] == "packaged reference" and w["window"] == [1.5, 3.0]
     assert "not this study's" in w["line"]
+    # as shipped, on the settled window, the short reference does not judge it (its own check does)
+    w = window_summary(xr.Dataset(attrs={"uqdrill_study": json.dumps(sens.to_dict())}))
+    assert w["source"] is None and w["window"] == [13.45, 33.85]
     # a window the reference did not judge is not guessed
     other = study.replace(simulation={**study.simulation, "transient": 0.7})
     w = window_summary(xr.Dataset(attrs={"uqdrill_study": json.dumps(other.to_dict())}))
