@@ -274,7 +274,7 @@ def write_noise_section(root, studies) -> None:
     import json
 
     from uqdrill.provenance import update_markdown_section
-    from uqdrill.report.noise import noise_shares
+    from uqdrill.report.noise import check_noise_rel_sd, noise_shares
     from uqdrill.report.window import default_check_path
     from uqdrill.stats import open_store
 
@@ -307,8 +307,7 @@ def write_noise_section(root, studies) -> None:
         sh = np.array([r["share"] for (k, _), r in shares.items() if k == q])
         cv = np.array([r["cov"] for (k, _), r in shares.items() if k == q])
         c = next(r for r in check["quantities"] if r["quantity"] == q)  # the noise at the check's points
-        nz = c["long_twin_rel_sd"] * math.sqrt((c["long_window"][1] - c["long_window"][0])
-                                               / (s.simulation["t_end"] - s.simulation["transient"]))
+        nz = check_noise_rel_sd(c, s.simulation["t_end"] - s.simulation["transient"])
         lines.append(f"| {q} | {100 * nz:.2f} % | {100 * np.median(cv):.2f} % | {100 * sh.min():.0f} % / "
                      f"{100 * np.median(sh):.0f} % / {100 * sh.max():.0f} % |")
     update_markdown_section(root / "docs" / "optimisation.md", "Trajectory noise at the design points",

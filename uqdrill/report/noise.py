@@ -28,6 +28,13 @@ import numpy as np
 from .window import default_check_path
 
 
+def check_noise_rel_sd(row: dict[str, Any], length: float) -> float:
+    """The trajectory noise of one realisation at the check's points, relative to the check's long
+    mean, scaled from its long window to a window of ``length`` seconds (one quantity's row)."""
+    a, b = row["long_window"]
+    return float(row["long_twin_rel_sd"]) * math.sqrt((b - a) / length)
+
+
 def noise_shares(ds, store: str | Path, check: dict[str, Any] | None = None,
                  group: str | None = None) -> dict[str, dict[str, float]]:
     """Per quantity of the store judged by its window check: the study's mean and relative spread
@@ -38,6 +45,11 @@ def noise_shares(ds, store: str | Path, check: dict[str, Any] | None = None,
     ``group`` names a variable of the store (e.g. ``"design_point"`` of a design study) whose
     values split the realisations: each group gets its own entry, keyed ``(quantity, value)``, the
     noise of the check standing for every group."""
+    if check is None:
+        path = default_check_path(store)
+        if not path.is_file():
+            return {}
+        check = json.loads(path.read_text())
     if group is not None:
         keys = np.asarray(ds[group].values)
         out = {}
@@ -45,11 +57,6 @@ def noise_shares(ds, store: str | Path, check: dict[str, Any] | None = None,
             sub = noise_shares(ds.isel(realization=np.flatnonzero(keys == g)), store, check)
             out.update({(q, g.item() if hasattr(g, "item") else g): r for q, r in sub.items()})
         return out
-    if check is None:
-        path = default_check_path(store)
-        if not path.is_file():
-            return {}
-        check = json.loads(path.read_text())
     study = json.loads(ds.attrs["uqdrill_study"])
     sim = study.get("simulation") or {}
     length = float(sim["t_end"]) - float(sim["transient"])
@@ -65,8 +72,7 @@ def noise_shares(ds, store: str | Path, check: dict[str, Any] | None = None,
         y = y[np.isfinite(y)]
         if y.size < 2:
             continue
-        a, b = r["long_window"]
-        noise = float(r["long_twin_rel_sd"]) * abs(float(r["long_mean"])) * math.sqrt((b - a) / length)
+        noise = check_noise_rel_sd(r, length) * abs(float(r["long_mean"]))
         mean, var = float(y.mean()), float(y.var(ddof=1))
         out[q] = {"mean": mean, "cov": math.sqrt(var) / abs(mean) if mean else math.nan,
                   "noise_rel_sd": noise / abs(mean) if mean else math.nan,
