@@ -211,8 +211,6 @@ def test_the_drillstring_trajectories_differ_by_the_declared_perturbation():
     assert s.adapter.perturbation == DRILLSTRING_PERTURBATION and s.hash != s.replace(replicates=1).hash
     assert json.loads(s.store_layout().replicates.to_json())["perturbation"]["parameter"] == "mu_fs"
     assert s.replace(replicates=1).adapter.perturbation is None
-    with pytest.raises(ValueError, match=r"cannot be combined with model uncertainty"):
-        Study(name="d", n_samples=4, replicates=2, model_uncertainty={"stiffness": 0.05})
     with pytest.raises(ValueError, match=r"perturbation of mu_fs, which is 0 here"):
         Study(name="d", n_samples=4, replicates=2, base={"mu_fs": 0.0})
 
@@ -238,3 +236,28 @@ def test_the_drillstring_trajectories_differ_by_the_declared_perturbation():
         assert got["alpha_br"] == 100.0
     with pytest.raises(ValueError, match="need the row's stream"):
         w({"alpha_br": 100.0})
+    # with the sample's stream, the model gets that one (what the R trajectories share)
+    rng, shared = realisation_rng(3, 7, 1), realisation_rng(3, 7)
+    w({"alpha_br": 100.0}, rng=rng, sample_rng=shared)
+    assert calls[-1][1] is shared and w.shares_sample_stream
+
+
+def test_replicates_under_model_uncertainty_share_the_samples_random_matrices(tmp_path):
+    """The R trajectories of an input sample draw the random reduced matrices of that sample (the
+    germ of realisation i of the study without replicates): over 0.3 s the 1e-9 perturbation has not
+    grown, so the trajectories of one sample agree to 1e-6 with each other and with realisation i of
+    the study without replicates, while different germs move the quantities by much more."""
+    kw = dict(name="mu", random={"alpha_br": chaospy.Uniform(95, 105)}, n_samples=3, seed=11,
+              qois=["mean_weight_on_bit", "mean_torque_on_bit", "max_lateral_displacement"],
+              model_uncertainty={"stiffness": 0.3},
+              simulation={"n_elements": 10, "t_end": 0.3, "transient": 0.1})
+    one = run(Study(**kw), store=tmp_path / "one.zarr", scheduler="synchronous")
+    rep = run(Study(**{**kw, "n_samples": 6}, replicates=2), store=tmp_path / "rep.zarr", scheduler="synchronous")
+    assert (one.status.values == 1).all() and (rep.status.values == 1).all()
+    for q in kw["qois"]:
+        a = one[q].values
+        b = rep[q].values.reshape(3, 2)
+        np.testing.assert_allclose(b[:, 0], b[:, 1], rtol=1e-6)
+        np.testing.assert_allclose(b[:, 0], a, rtol=1e-6)
+    spread = np.ptp(one["max_lateral_displacement"].values) / np.mean(one["max_lateral_displacement"].values)
+    assert spread > 1e-3  # the germs differ across samples: the agreement above is not trivial

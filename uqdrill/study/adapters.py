@@ -370,7 +370,14 @@ class PerturbedDrillstring:
     ``1 + relative * u``, u uniform on [-1, 1) drawn first from the row's stream ``rng``
     (SeedSequence(seed, spawn_key=(i, r))), so that the trajectories of one input sample differ by a
     declared, tiny amount (a chaotic path decorrelates them) and a row's perturbation depends on the row
-    alone. Nothing in uqdrill.physics changes; the model receives ``rng`` after the draw."""
+    alone. Nothing in uqdrill.physics changes. The model then receives the sample's stream
+    ``sample_rng`` (SeedSequence(seed, spawn_key=(i,)), that of realisation i without replicates), so
+    whatever it draws, the germ of the random reduced matrices under model uncertainty, is the same for
+    the R trajectories of a sample: they differ by the perturbation alone. Without ``sample_rng`` the
+    model receives ``rng`` after the draw."""
+
+    #: the worker passes ``sample_rng`` (the input sample's stream) beside the row's ``rng``
+    shares_sample_stream = True
 
     def __init__(self, model: Any, base: Any, perturbation: Mapping[str, Any]):
         self.model = model
@@ -391,8 +398,9 @@ class PerturbedDrillstring:
         v[self.parameter] = float(v.get(self.parameter, self.nominal)) * (1.0 + self.relative * u)
         return v
 
-    def __call__(self, values: Mapping[str, Any], rng=None) -> dict[str, Any]:
-        return self.model(self.perturbed(values, rng), rng=rng)
+    def __call__(self, values: Mapping[str, Any], rng=None, sample_rng=None) -> dict[str, Any]:
+        v = self.perturbed(values, rng)
+        return self.model(v, rng=rng if sample_rng is None else sample_rng)
 
 
 def adapter_for(model: Any, base: Mapping[str, Any], simulation: Mapping[str, Any], preset: str,

@@ -106,6 +106,13 @@ def row_rng(seed: int, row: int, stream_rows: int = 1, replicates: int = 1) -> n
     return realisation_rng(seed, int(row) // int(stream_rows))
 
 
+def sample_rng(seed: int, row: int, replicates: int) -> np.random.Generator:
+    """The stream of row ``row``'s input sample ``row // replicates`` in a store with replicate
+    trajectories: the stream realisation i has in the same study without replicates. What the R
+    trajectories of sample i share (the drillstring's random reduced matrices are drawn from it)."""
+    return realisation_rng(seed, int(row) // int(replicates))
+
+
 def _random_uniforms(study, start: int, stop: int, block: int):
     d = len(study.input_names)
     bitgen = np.random.PCG64(np.random.SeedSequence(study.seed))

@@ -313,8 +313,7 @@ class Study:
         if R == 1:
             return
         for what, on in (("design variables (design=...)", bool(self.design)),
-                         ("the 'saltelli' sensitivity design", self.is_saltelli),
-                         ("model uncertainty (model_uncertainty=...)", bool(self._model_uncertainty))):
+                         ("the 'saltelli' sensitivity design", self.is_saltelli)):
             if on:
                 raise _fail(name, f"replicates = {R} cannot be combined with {what}; use replicates=1")
         if self.is_drillstring:

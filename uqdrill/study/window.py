@@ -136,11 +136,15 @@ def _trajectory(adapter, settings: dict, values: dict, seed: int, p: int, k: int
         _MODELS[key] = model.model if isinstance(model, PerturbedDrillstring) else model
     model = _MODELS[key]
     s = adapter.face.settings(settings)
+    # twin k of point p: its perturbation from its own stream; what the model draws (the germ of the
+    # random reduced matrices under model uncertainty) from the point's stream, shared by its twins,
+    # so that the twins differ by the perturbation alone, as the replicates of a study do
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(WINDOW_SPAWN_KEY, p, k)))
+    point_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(WINDOW_SPAWN_KEY, p)))
     pert = PerturbedDrillstring(model, model.base, DRILLSTRING_PERTURBATION)
     v = pert.perturbed(values, rng)
     t0 = time.perf_counter()
-    out = model.outputs(v, rng, settings=dataclasses.replace(s, snapshot_times=()))
+    out = model.outputs(v, point_rng, settings=dataclasses.replace(s, snapshot_times=()))
     return {"p": p, "k": k, "series": trajectory_series(out, s.stick_speed), "dt": s.output_interval,
             "seconds": time.perf_counter() - t0, "mu_fs": v.get(DRILLSTRING_PERTURBATION["parameter"])}
 

@@ -34,7 +34,7 @@ import numpy as np
 from uqdrill.store import provenance
 from uqdrill.store.schema import Status
 
-from .sampling import row_rng
+from .sampling import row_rng, sample_rng
 
 __all__ = ["Job", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR"]
 
@@ -138,6 +138,16 @@ def _get_model(key: str, recipe: bytes):
     else:
         _MODELS.move_to_end(key)
     return entry
+
+
+def _call(model, vals: dict, job, i: int):
+    """``model(vals, rng=row's stream)``; a model that shares a stream across the replicate
+    trajectories of one input sample (``shares_sample_stream``: the perturbed drillstring, whose
+    random matrices belong to the sample) also gets that sample's stream."""
+    rng = row_rng(job.seed, i, job.stream_rows, job.replicates)
+    if job.replicates > 1 and getattr(model, "shares_sample_stream", False):
+        return model(vals, rng=rng, sample_rng=sample_rng(job.seed, i, job.replicates))
+    return model(vals, rng=rng)
 
 
 def _worker_name() -> str:
@@ -314,7 +324,7 @@ def run_batch(job: Job, indices: np.ndarray, values: np.ndarray) -> BatchResult:
             _log_start(job.start_topic, i, worker)
         t0 = time.perf_counter()
         try:
-            out = model(vals, rng=row_rng(job.seed, i, job.stream_rows, job.replicates)) if use_rng else model(vals)
+            out = _call(model, vals, job, i) if use_rng else model(vals)
             res.wall_time[r] = time.perf_counter() - t0
             res.qoi[r], series = _outputs(out, job)
             for name, v in series.items():
