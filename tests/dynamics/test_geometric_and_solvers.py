@@ -267,3 +267,21 @@ def test_numba_kernel_matches_numpy_twin_under_random_reduced_matrices():
     np.testing.assert_allclose(a.eta_snap, b.eta_snap, atol=1e-9 * np.abs(a.eta).max())
     np.testing.assert_allclose(a.reaction, b.reaction, atol=1e-9 * np.abs(a.reaction).max())
     np.testing.assert_allclose(a.energy, b.energy, atol=1e-9 * np.abs(a.energy).max())
+
+
+@pytest.mark.parametrize("kernel", ["numba", "numpy"])
+def test_a_diverging_state_fails_as_non_finite_not_as_a_linear_algebra_error(kernel):
+    """A state so large that its contact tangents overflow (what a diverging realisation reaches, seen
+    in a model-uncertainty study) stops the iteration before the Woodbury inverse: the step is halved
+    down to dt_min and the realisation fails as non-finite, with its time; numba's LinAlgError ("Array
+    must not contain infs or NaNs") never escapes. Kernel and twin take the same path."""
+    p = Parameters.preset("enoc2014")
+    rb, ops = model(p, 10)
+    m = ops.m
+    eta0 = np.zeros(m)
+    lateral = np.abs(ops.nd_v.mat[ops.mid_node])
+    eta0[ops.nd_v.cols[np.argmax(lateral)]] = 1e200  # far beyond the wall at every node
+    t = np.arange(0, 0.01 + 1e-12, 1e-3)
+    with pytest.raises(SimulationError) as exc:
+        integrate(ops, p, SolverSettings(dt_min=1e-6), t[-1], t, eta0=eta0, kernel=kernel)
+    assert "non-finite" in str(exc.value) and exc.value.time == 0.0, str(exc.value)

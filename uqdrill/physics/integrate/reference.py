@@ -306,7 +306,11 @@ def newton_solve(dt, st, ops, cfg, w):
         if want:  # Woodbury, see phases.solve.woodbury
             U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, tan, ops, w.o)
             Z = w.Ainv @ U
-            Minv = np.linalg.inv(np.eye(S.shape[0]) + U.T @ Z @ S)
+            Mm = np.eye(S.shape[0]) + U.T @ Z @ S
+            if not np.all(np.isfinite(Mm)):  # see phases.solve.woodbury: a diverging state
+                an = math.inf
+                break
+            Minv = np.linalg.inv(Mm)
         y = w.Ainv @ w.r
         da = y - Z @ (S @ (Minv @ (U.T @ y))) if U.shape[1] else y
         w.a = w.a - da

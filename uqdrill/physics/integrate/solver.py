@@ -278,7 +278,13 @@ def integrate(
         while st.sf[kc.S_T] < t_end * (1 - 1e-12):
             t_stop = min(t_end, t_stop + chunk)
             while True:
-                status = run(t_stop, t_end, st, kops, cfg, out)
+                try:
+                    status = run(t_stop, t_end, st, kops, cfg, out)
+                except np.linalg.LinAlgError as exc:  # a matrix of the step could not be inverted
+                    t_err = float(st.sf[kc.S_T])
+                    raise SimulationError(
+                        f"simulation failed after t = {t_err:.6g} s: a matrix of the step is not invertible ({exc}); "
+                        f"{_CAUSES[kc.STATUS_NONFINITE]}", time=t_err, cause=_CAUSES[kc.STATUS_NONFINITE]) from exc
                 if status != kc.STATUS_BUFFER_FULL:
                     break
                 out = _grow(out)

@@ -7,6 +7,10 @@ are written as plain Python and compiled here, under the same names: the NumPy t
 (`uqdrill.physics.integrate.reference`) calls the same functions from their own modules,
 uncompiled.
 
+The cache of every kernel function lives in a directory named by the hash of the kernel's
+sources (`cachekey`): numba alone checks a function against its own file only, and would load a
+caller compiled against a callee that has changed since.
+
 Compile time (a fresh numba cache compiles the kernel once per installation; docs/performance.md):
 a function compiled for compiled callers only (`jcompile`) gets no CPython and C entry points,
 which unpack every argument (~0.4 s of compile each for a function taking the contract's groups).
@@ -19,6 +23,7 @@ from numba.core.registry import CPUDispatcher
 
 from .. import control
 from ...forces import laws
+from .cachekey import kernel_cache
 
 
 class CompiledOnly(CPUDispatcher):
@@ -33,7 +38,8 @@ class CompiledOnly(CPUDispatcher):
 def jcompile(fn):
     """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
     entry point is built; a call from Python raises TypeError)."""
-    d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+    with kernel_cache():
+        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
     d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
     return d
 
@@ -41,14 +47,16 @@ def jcompile(fn):
 def jcompile_entry(fn):
     """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
     the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
-    return njit(cache=True)(fn)
+    with kernel_cache():
+        return njit(cache=True)(fn)
 
 
 def jinline(fn):
     """`jcompile` for the small phases that take the contract's groups (``ops``, ``st``, ``w``):
     inlined into their caller at compile time (``inline="always"``), because a call passes each
     group by value (every array of it), which would cost more than the phase itself."""
-    return njit(cache=True, inline="always")(fn)
+    with kernel_cache():
+        return njit(cache=True, inline="always")(fn)
 
 
 # force laws

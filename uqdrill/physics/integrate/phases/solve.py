@@ -118,15 +118,18 @@ def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m)
 
 @jinline
 def woodbury(dt, Ainv, ops, cfg, w):
-    """(UT, S, Z, Minv) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U,
-    for the local tangents of the last evaluation."""
+    """(UT, S, Z, Minv, finite) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U,
+    for the local tangents of the last evaluation. ``finite`` False: the tangents overflowed (a
+    diverging state: its contact forces are huge), Minv is not formed and the iteration stops."""
     U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, int(w.dg[D_NTAN]), w.tan_nodes, w.tan_coef, w.bit_tan, ops,
                             w.a.size)
     UT = np.ascontiguousarray(U.T)
     Z = np.ascontiguousarray(np.dot(Ainv, U))
     Mm = np.eye(S.shape[0]) + np.dot(np.dot(UT, Z), S)
+    if not np.all(np.isfinite(Mm)):
+        return UT, S, Z, Mm, False
     Minv = np.ascontiguousarray(np.linalg.inv(Mm))
-    return UT, S, Z, Minv
+    return UT, S, Z, Minv, True
 
 
 @jinline
@@ -151,7 +154,10 @@ def newton_solve(dt, st, ops, cfg, w):
         want = cfg.method == 0 and refresh
         ugeo = residual(dt, st, ops, cfg, w, want)
         if want:
-            UT, S, Z, Minv = woodbury(dt, Ainv, ops, cfg, w)
+            UT, S, Z, Minv, finite = woodbury(dt, Ainv, ops, cfg, w)
+            if not finite:  # a diverging state: reported as non-finite when halving the step cannot help
+                an = math.inf
+                break
         y = np.dot(Ainv, w.r)
         if UT.shape[0]:
             da = y - np.dot(Z, np.dot(S, np.dot(Minv, np.dot(UT, y))))

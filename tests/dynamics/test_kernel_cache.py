@@ -1,0 +1,43 @@
+"""The kernel's numba cache is keyed by the hash of the kernel's sources (phases/cachekey.py).
+
+Numba checks a cached function against its own file only; `newmark.run` inlines and calls
+functions of other files, so an edit of one of those would leave the old kernel in the cache. The
+cache directory of every kernel function is named by the hash of all the sources, so any edit is a
+new directory (a fresh compile)."""
+
+from __future__ import annotations
+
+import shutil
+
+from uqdrill.physics.integrate import newmark
+from uqdrill.physics.integrate.phases import cachekey, jit, solve
+
+
+def test_every_kernel_function_caches_under_the_directory_of_this_codes_hash():
+    assert cachekey.CACHE_DIR is not None and cachekey.CACHE_DIR.name == f"kernel-{cachekey.KERNEL_HASH}"
+    for d in (newmark.run, newmark.initialise, solve.low_rank_tangent, jit.hunt_crossley):
+        assert str(d._cache._cache_path).startswith(str(cachekey.CACHE_DIR)), d
+
+
+def test_an_edit_of_any_kernel_source_changes_the_hash(tmp_path):
+    copies = [tmp_path / d.name for d in cachekey.SOURCE_DIRS]
+    for d, c in zip(cachekey.SOURCE_DIRS, copies):
+        shutil.copytree(d, c, ignore=shutil.ignore_patterns("__pycache__"))
+    h0 = cachekey.source_hash(copies)
+    assert h0 == cachekey.KERNEL_HASH  # the hash of the installed sources
+    f = copies[0] / "phases" / "solve.py"  # a callee of newmark.run in another file
+    f.write_text(f.read_text() + "\n# an edit\n")
+    assert cachekey.source_hash(copies) != h0
+    law = copies[1] / "laws.py"
+    f.write_text(f.read_text()[: -len("\n# an edit\n")])
+    assert cachekey.source_hash(copies) == h0
+    law.write_text(law.read_text().replace("def ", "def  ", 1))
+    assert cachekey.source_hash(copies) != h0
+
+
+def test_the_user_numba_cache_dir_is_the_base(monkeypatch, tmp_path):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    assert cachekey.base_dir() == tmp_path
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x"))
+    assert cachekey.base_dir() == tmp_path / "x" / "uqdrill" / "numba"

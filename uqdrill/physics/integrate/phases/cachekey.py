@@ -1,0 +1,83 @@
+"""Numba's cache of the kernel, keyed by the kernel's sources.
+
+Numba checks a cached function against its own source file only (the file's time stamp and size,
+and the function's bytecode). A kernel function that inlines or calls functions of other files
+(`newmark.run` calls the phases, the step control and the force laws) is therefore loaded from the
+cache after one of those files changed: the old kernel runs, silently, and a store's code identity
+names code that did not run. Seen on this project: an edit of `phases/solve.py` left `newmark.run`
+compiled from the previous `solve.py` until the cache was deleted by hand.
+
+So the kernel's dispatchers are created with ``numba.config.CACHE_DIR`` set, for the time of their
+creation only (numba binds a function's cache directory when it is decorated), to a directory
+named by the hash of every source file of the compiled code (`SOURCE_DIRS`): a change to any of
+them is a new directory, hence a fresh compile, and two installations of different code never
+share a cache entry. The base directory is ``NUMBA_CACHE_DIR`` when the user sets it, else
+``$XDG_CACHE_HOME/uqdrill/numba`` (``~/.cache/uqdrill/numba``); when it cannot be written, numba's
+own choice is left (the source tree's ``__pycache__``, without the cross-file check). Each
+directory holds one compiled kernel (a few tens of MB); old ones can be deleted at any time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numba
+
+_PHYSICS = Path(__file__).resolve().parents[2]
+#: the packages whose functions the kernel compiles (`jit` compiles the force laws and the step control)
+SOURCE_DIRS = (_PHYSICS / "integrate", _PHYSICS / "forces")
+
+
+def source_hash(dirs=SOURCE_DIRS) -> str:
+    """SHA-256 (16 hex digits) of every ``*.py`` file under ``dirs``, with its path relative to them."""
+    h = hashlib.sha256()
+    for d in dirs:
+        d = Path(d)
+        for f in sorted(d.rglob("*.py")):
+            h.update(f"{d.name}/{f.relative_to(d).as_posix()}\0".encode())
+            h.update(f.read_bytes())
+            h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
+def base_dir() -> Path:
+    """Where the kernels' caches live (module docstring)."""
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return Path(user)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "uqdrill" / "numba"
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+        return True
+    except OSError:
+        return False
+
+
+KERNEL_HASH = source_hash()
+#: this code's kernel cache, or None when it cannot be written (numba's default then)
+CACHE_DIR: Path | None = base_dir() / f"kernel-{KERNEL_HASH}"
+if not _writable(CACHE_DIR):
+    CACHE_DIR = None
+
+
+@contextlib.contextmanager
+def kernel_cache():
+    """Within: numba functions decorated with ``cache=True`` get this code's cache directory."""
+    if CACHE_DIR is None:
+        yield
+        return
+    old = numba.config.CACHE_DIR
+    numba.config.CACHE_DIR = str(CACHE_DIR)
+    try:
+        yield
+    finally:
+        numba.config.CACHE_DIR = old
