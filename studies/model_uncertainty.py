@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import json
 import math
 import subprocess
 import sys
@@ -249,6 +250,36 @@ QOI_ROWS = [("rop", "ROP [mm/s]", 1e3, ".3f"), ("n_shocks", "shocks in the windo
             ("efficiency", "efficiency", 1, ".3f")]
 
 
+def noise_lines(stores, results: Path) -> list[str]:
+    """The trajectory-noise share of each quantity's spread, for the cases with a window check next to
+    their store (`uqdrill window studies/model_uncertainty.py`: case K0.1). The check's twins share
+    their point's germ, so their spread is the trajectory's alone (`uqdrill.report.noise`)."""
+    from uqdrill.report.noise import noise_shares
+    from uqdrill.report.window import default_check_path
+
+    L = []
+    for case, ds in stores.items():
+        store = results / f"{case_study(case).name}.zarr"
+        path = default_check_path(store)
+        shares = noise_shares(ds, store) if path.is_file() else {}
+        if not shares:
+            continue
+        check = json.loads(path.read_text())["settings"]
+        L.append(f"### 3a. Trajectory noise against the spread, case {case}\n")
+        L.append(f"From the window check `{path.name}` ({check['points']} points x {check['twins']} twins over "
+                 f"[0, {check['t_end']:g}] s, {check['date'][:10]}): the twins of a point share its random matrices "
+                 "(the germ of the point) and differ by the perturbation of mu_fs alone, so their spread is the "
+                 "trajectory noise; scaled to the study's window and set against the variance across the "
+                 "realisations, whose germs differ. The random matrices explain at most 1 - share of the variance.\n")
+        L.append("| quantity | mean | CoV across realisations | trajectory noise of one realisation | noise share |")
+        L.append("|---|---|---|---|---|")
+        for q, r in shares.items():
+            L.append(f"| {q} | {r['mean']:.4g} | {100 * r['cov']:.2f} % | {100 * r['noise_rel_sd']:.2f} % | "
+                     f"{100 * r['share']:.0f} % |")
+        L.append("")
+    return L
+
+
 def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nominal_ds, stores, freq500, freq40, ens,
                version):
     def f(x, fmt=".4g"):
@@ -334,6 +365,8 @@ def write_page(path, args, started, wall, walls, t_nominal, t_freq, nominal, nom
     L.append(f"\nEnergy injected at x = 0 by the deterministic run over the {SIMULATION['t_end']:g} s: {e_in:.4g} J. The energy residual "
              "(mechanical energy change minus all works, computed by the kernel from the transformed operators) is the "
              "certificate that the random operators are consistent (docs/model.md, section 7).\n")
+
+    L += noise_lines(stores, Path(args.results))
 
     # observations computed from the run
     L.append("## 4. What the numbers say\n")
