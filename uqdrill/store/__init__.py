@@ -4,7 +4,8 @@
   attribute keys, format version);
 * :mod:`~uqdrill.store.writer`: :class:`Store`, the one writer (create, open, extend,
   record, flush);
-* :mod:`~uqdrill.store.reader`: lazy reading for statistics and reports;
+* :mod:`~uqdrill.store.reader`: lazy reading for statistics and reports (opening a store:
+  :mod:`~uqdrill.store.opening`; failure messages by cause: :mod:`~uqdrill.store.messages`);
 * :mod:`~uqdrill.store.status`: a store's progress for people (`uqdrill status`).
 
 The study runner and the statistics reach a store only through this package. It imports
