@@ -17,8 +17,9 @@ Study is built (names, ranges, supports, rule, sizes); ``Study.validate()``
 adds the checks that need the model class (quantity names, series grid) and is
 called by :func:`uqdrill.study.run` before any work starts.
 
-The Study holds its fields, normalises and checks them. Its sampling plan (rule, replicates,
-round sizes) is a :class:`~uqdrill.study.plan.SamplingPlan`, its design grid a
+The Study holds its fields, normalised and checked by :mod:`uqdrill.study.normalise`; what it
+resolves with the model (the kept outputs, their units, ``validate``) is :mod:`uqdrill.study.resolve`.
+Its sampling plan (rule, replicates, round sizes) is a :class:`~uqdrill.study.plan.SamplingPlan`, its design grid a
 :class:`~uqdrill.study.design_grid.DesignGrid`, and its identity (``hash``, ``to_dict``,
 ``store_layout``: what the store keeps) is computed by :mod:`uqdrill.study.identity`. The random
 inputs are a :class:`~uqdrill.study.inputs.RandomInputs`, the kept outputs are normalised by
@@ -29,38 +30,27 @@ inputs are a :class:`~uqdrill.study.inputs.RandomInputs`, the kept outputs are n
 from __future__ import annotations
 
 import dataclasses
-import re
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from uqdrill.store.schema import QMC_RULES, DesignLayout, Layout, ReplicateLayout, Rule, SaltelliLayout
-from uqdrill.units import parse_value
+from uqdrill.store.schema import DesignLayout, Layout, ReplicateLayout, Rule, SaltelliLayout
 
 from . import identity as _identity
-from .adapters import DrillstringAdapter, ModelAdapter, adapter_for, normalise_model_uncertainty
+from . import normalise as _normalise
+from . import resolve as _resolve
+from .adapters import DrillstringAdapter, ModelAdapter
 from .design_grid import DEFAULT_DESIGN_GRID, declare_design  # noqa: F401
-from .inputs import RandomInputs, suggest
-from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series
-# DEFAULT_DESIGN_GRID, MAX_N_SAMPLES, SENSITIVITY_* and check_sample_count were defined here before the
-# sampling plan and the design grid had their own modules; they stay importable from this one
+from .inputs import RandomInputs
+# DRILLSTRING_PERTURBATION was defined here before the normalisation had its own module; DEFAULT_DESIGN_GRID,
+# MAX_N_SAMPLES, SENSITIVITY_* and check_sample_count before the sampling plan and the design grid had theirs;
+# they stay importable from this one
+from .normalise import DRILLSTRING_PERTURBATION, _fail  # noqa: F401
 from .plan import (DEFAULT_N_REPLICATES, MAX_N_SAMPLES, SENSITIVITY_BASES, SENSITIVITY_DEFAULTS,  # noqa: F401
                    SamplingPlan, check_saltelli_inputs, check_sample_count, normalise_sizes)
 
 __all__ = ["Study", "DEFAULT_N_REPLICATES", "DRILLSTRING_PERTURBATION"]
-
-#: how the trajectories of one input sample of the drillstring differ (``Study(replicates=R)``, R >= 2):
-#: the parameter is multiplied by ``1 + relative * u``, u uniform on [-1, 1) drawn first from the row's
-#: stream SeedSequence(seed, spawn_key=(i, r)) (uqdrill.study.adapters.PerturbedDrillstring)
-DRILLSTRING_PERTURBATION = {"parameter": "mu_fs", "relative": 1e-9,
-                            "draw": "mu_fs * (1 + relative * (2 * rng.random() - 1)), first draw of the row's stream"}
-_STUDY_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-
-
-def _fail(study_name: str | None, msg: str) -> ValueError:
-    prefix = f"study {study_name!r}: " if study_name else "study: "
-    return ValueError(prefix + msg)
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,133 +186,7 @@ class Study:
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        name = self.name
-        if not isinstance(name, str) or not _STUDY_NAME_RE.match(name):
-            raise _fail(None, f"name {name!r} must be a non-empty string of ASCII letters (A-Z, a-z: no accents such "
-                              "as é or ü), digits, '_', '.', '-', starting with a letter or digit")
-        for k, v in self._checked(normalise_sizes, self.rule, self.sensitivity, self.n_samples, self.seed,
-                                  self.n_replicates).items():
-            set_(k, v)
-        if self.model is not None and not callable(self.model):
-            raise _fail(name, f"model = {self.model!r} is not callable")
-        if not isinstance(self.preset, str):
-            raise _fail(name, f"preset = {self.preset!r} must be a string")
-
-        # base, simulation, units
-        if not isinstance(self.base, Mapping):
-            raise _fail(name, f"base must be a dict of name -> value, got {type(self.base).__name__}")
-        if not isinstance(self.simulation, Mapping):
-            raise _fail(name, f"simulation must be a dict, got {type(self.simulation).__name__}")
-        if not isinstance(self.units, Mapping):
-            raise _fail(name, f"units must be a dict, got {type(self.units).__name__}")
-        try:
-            set_("base", dict(jsonable(self._base_in_stored_units(), "base")))
-            set_("simulation", dict(jsonable(dict(self.simulation), "simulation")))
-            set_("units", {str(k): str(v) for k, v in self.units.items()})
-        except ValueError as exc:
-            raise _fail(name, str(exc)) from None
-        mu, mu_random = self._checked(normalise_model_uncertainty, self.model_uncertainty, self.model)
-        set_("_model_uncertainty", mu)
-        set_("_adapter", self._checked(adapter_for, self.model, self.base, self.simulation, self.preset, mu))
-
-        inputs = self._checked(RandomInputs, self._with_dispersions(mu_random), self.names)
-        set_("_inputs", inputs)
-        set_("input_names", inputs.names)
-        both = [k for k in inputs.names if k in self.base]
-        if both:
-            raise _fail(name, f"{', '.join(map(repr, both))} is both in base and in random; a name is either "
-                        "fixed (base) or random, not both")
-        allow = self.allow_nonfinite
-        if isinstance(allow, str) or not all(isinstance(k, str) for k in (allow or ())):
-            raise _fail(name, f"allow_nonfinite = {allow!r} must be a list of quantity or series names")
-        set_("allow_nonfinite", tuple(dict.fromkeys(allow or ())))
-        set_("qois", self._checked(normalise_qois, self.qois))
-        set_("_series_specs", self._checked(normalise_series, self.series, self._adapter.provides_series_grid))
-        self._checked(check_distinct_names, self.input_names, self.qois, self._series_specs)
-        self._checked(self._adapter.check_base)
-        self._checked(self._adapter.check_inputs, inputs)
-        if self.rule in QMC_RULES and not self.input_names:
-            raise _fail(name, f"the {self.rule!r} rule needs at least one random variable")
-        self._normalise_replicates()
-        if self.rule == Rule.SALTELLI:
-            self._checked(check_saltelli_inputs, inputs)
-            self._checked(self.plan.check_round, self.n_samples)
-        self._normalise_design()
-        set_("_validated", False)
-
-    def _input_units(self) -> dict[str, str]:
-        """The stored unit of every input a model declares (drillstring: SI `Parameters` units)."""
-        if self.model is None:
-            from .adapters import PARAMETER_UNITS
-
-            return {**PARAMETER_UNITS, **dict(self.units)}
-        declared = getattr(self.model, "units", None)
-        return {**(dict(declared) if isinstance(declared, Mapping) else {}), **dict(self.units)}
-
-    def _base_in_stored_units(self) -> dict[str, Any]:
-        """``base`` with unit-qualified strings (``"50 rpm"``) converted to the stored unit by pint; a bare
-        number is already in the stored (SI) unit. A custom model's string value without a declared unit
-        is passed on as the string it is."""
-        units = self._input_units()
-        numeric = None
-        if self.model is None:
-            from .adapters import Parameters
-
-            numeric = set(Parameters.numeric_field_names())
-        out = {}
-        for k, v in dict(self.base).items():
-            if isinstance(v, str) and ((numeric is not None and k in numeric)
-                                       or (numeric is None and units.get(k, "") not in ("", "1"))):
-                v = parse_value(v, units.get(k), what=f"base[{k!r}]")
-            out[k] = v
-        return out
-
-    def _normalise_design(self) -> None:
-        """``design``, ``design_grid``, ``objective``, ``constraints`` -> normal form (or None), checked
-        (:func:`uqdrill.study.design_grid.declare_design`)."""
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        set_("_design_layout", None)
-        set_("_without_design", None)
-        grid = self._checked(declare_design, self.design, self.design_grid, self.objective, self.constraints,
-                             rule=self.rule, input_names=self.input_names, base=self.base,
-                             input_units=self._input_units,
-                             check_design=self._adapter.check_design, qois=self.qois)
-        if grid is None:
-            set_("design", None)
-            set_("constraints", ())
-            return
-        set_("design", grid.bounds)
-        set_("design_grid", grid.sizes)
-        set_("objective", grid.layout.problem["objective"])
-        set_("constraints", tuple(grid.layout.problem["constraints"]))
-        set_("_problem", grid.problem)
-        set_("_design_grid", grid)
-        set_("_design_layout", grid.layout)
-        self._checked(self.plan.check_round, self.n_samples)
-
-    def _normalise_replicates(self) -> None:
-        """``replicates`` -> an int >= 1; R >= 2 checked against the other options and the sizes."""
-        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
-        name, R = self.name, self.replicates
-        set_("_without_replicates", None)
-        if isinstance(R, bool) or not isinstance(R, (int, np.integer)) or R < 1:
-            raise _fail(name, f"replicates = {R!r} must be an integer >= 1 (trajectories per input sample)")
-        R = int(R)
-        set_("replicates", R)
-        if R == 1:
-            return
-        for what, on in (("design variables (design=...)", bool(self.design)),
-                         ("the 'saltelli' sensitivity design", self.is_saltelli)):
-            if on:
-                raise _fail(name, f"replicates = {R} cannot be combined with {what}; use replicates=1")
-        if self.is_drillstring:
-            p = DRILLSTRING_PERTURBATION["parameter"]
-            if p not in self.input_names and getattr(self._adapter.base_parameters, p) == 0:
-                raise _fail(name, f"replicates = {R}: the drillstring's trajectories differ by a relative perturbation "
-                            f"of {p}, which is 0 here; give {p} a non-zero value")
-            self._adapter.perturbation = dict(DRILLSTRING_PERTURBATION)
-        self._checked(self.plan.check_round, self.n_samples)
+        _normalise.normalise(self)  # the fields normalised and checked (study/normalise.py)
 
     def without_replicates(self) -> "Study":
         """The same study with one trajectory per sample: what draws the inputs of the samples (sample i of
@@ -341,18 +205,6 @@ class Study:
         pert = dict(DRILLSTRING_PERTURBATION) if self.is_drillstring else {
             "how": "the model draws its own randomness from rng (the row's stream)"}
         return ReplicateLayout(self.replicates, pert)
-
-    def _with_dispersions(self, mu_random: Mapping[str, Any]) -> Any:
-        """``random`` with the dispersions declared as random variables (``dispersion_<matrix>``)."""
-        if not mu_random:
-            return self.random
-        if self.random is not None and not isinstance(self.random, Mapping):
-            raise _fail(self.name, "a random dispersion in model_uncertainty needs random= as a dict "
-                        "(name -> distribution), not a single joint distribution")
-        clash = sorted(set(mu_random) & set(self.random or {}))
-        if clash:
-            raise _fail(self.name, f"random variable(s) {clash} are set by model_uncertainty; remove them from random=")
-        return {**(self.random or {}), **mu_random}
 
     def _checked(self, fn, *args, **kwargs):
         """``fn(*args, **kwargs)``, its ValueError prefixed with the study name."""
@@ -464,19 +316,7 @@ class Study:
 
     def series_specs(self) -> dict[str, dict[str, Any]]:
         """``{name: {"dim", "grid", "units"}}`` with the grids resolved (drillstring: from the model)."""
-        specs = {k: dict(v) for k, v in self._series_specs.items()}
-        missing = [k for k, v in specs.items() if v.get("grid") is None]
-        if missing:
-            grid = self._checked(self._adapter.series_grid)
-            for k in missing:
-                specs[k]["grid"] = grid
-        grids: dict[str, np.ndarray] = {}
-        for k, v in specs.items():
-            g = grids.setdefault(v["dim"], v["grid"])
-            if g.shape != v["grid"].shape or not np.array_equal(g, v["grid"]):
-                raise _fail(self.name, f"series {k!r}: its grid differs from another series on dim {v['dim']!r}; "
-                            "series that share a dim must share the grid")
-        return specs
+        return _resolve.series_specs(self)
 
     def model_qoi_names(self) -> tuple[str, ...] | None:
         """Quantity names the model declares (None for a custom model that declares none)."""
@@ -484,60 +324,19 @@ class Study:
 
     def qoi_names(self) -> tuple[str, ...]:
         """The kept scalar quantities (resolved default)."""
-        if self.qois is not None:
-            return tuple(self.qois)
-        declared = self.model_qoi_names()
-        if declared is None:
-            raise _fail(self.name, "qois=[...] is required for a custom model that does not declare qoi_names")
-        return declared
+        return _resolve.qoi_names(self)
 
     def output_units(self) -> dict[str, str]:
         """Units of inputs, outputs and grid dimensions: the model's, the series', the study's."""
-        units = self._checked(self._adapter.units)
-        for k, spec in self._series_specs.items():
-            if spec.get("units"):
-                units[k] = str(spec["units"])
-        units.update(self.units)
-        return units
+        return _resolve.output_units(self)
 
     def output_descriptions(self) -> dict[str, str]:
         """The model's one-line meanings of the kept quantities and series (stored as their ``description``)."""
-        kept = set(self.qoi_names()) | set(self.series_specs())
-        return {k: v for k, v in self._checked(self._adapter.descriptions).items() if k in kept}
+        return _resolve.output_descriptions(self)
 
     def validate(self) -> "Study":
         """Checks that need the model class (called by `run` before any work); returns self."""
-        declared = self.model_qoi_names()
-        if self.qois is None and declared is None:
-            raise _fail(self.name, "qois=[...] is required for a custom model that does not declare qoi_names")
-        if declared is not None and self.qois is not None:
-            for k in self.qois:
-                if k not in declared:
-                    raise _fail(self.name, f"unknown quantity of interest {k!r}{suggest(k, declared)}; "
-                                f"the model provides: {', '.join(declared)}")
-        self._checked(self._adapter.check_settings)
-        series_declared = self._checked(self._adapter.declared_series)
-        if series_declared is not None:
-            for k in self._series_specs:
-                if k not in series_declared:
-                    raise _fail(self.name, f"unknown series {k!r}{suggest(k, series_declared)}; "
-                                f"the model provides: {', '.join(series_declared)}")
-        for k in self.qoi_names():
-            if k in self.input_names or k in self._series_specs or k in (self.design or {}):
-                raise _fail(self.name, f"quantity name {k!r} clashes with an input, design variable or series name")
-        outputs = (*self.qoi_names(), *self._series_specs)
-        for k in self.allow_nonfinite:
-            if k not in outputs:
-                raise _fail(self.name, f"allow_nonfinite: {k!r} is not a kept quantity or series"
-                            f"{suggest(k, outputs)}; kept: {', '.join(outputs)}")
-        self.series_specs()
-        if self.is_design:
-            try:
-                self._problem.check_quantities(list(self.qoi_names()))
-            except ValueError as exc:
-                raise _fail(self.name, str(exc)) from None
-        object.__setattr__(self, "_validated", True)
-        return self
+        return _resolve.validate(self)
 
     def replace(self, **changes: Any) -> "Study":
         """A copy with some fields changed (validated again)."""

@@ -1,0 +1,100 @@
+"""What a :class:`~uqdrill.study.spec.Study` resolves with its model, as functions over it.
+
+The kept quantities (default: every one the model declares), the series with their grids (a grid
+not declared is the model's), the units and one-line meanings of the outputs, and
+:meth:`Study.validate <uqdrill.study.spec.Study.validate>`: the checks that need the model class,
+called by :func:`uqdrill.study.run` before any work starts. The Study's methods of the same names
+call these.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .inputs import suggest
+from .normalise import _fail
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .spec import Study
+
+__all__ = ["series_specs", "qoi_names", "output_units", "output_descriptions", "validate"]
+
+
+def series_specs(study: Study) -> dict[str, dict[str, Any]]:
+    """``{name: {"dim", "grid", "units"}}`` with the grids resolved (drillstring: from the model)."""
+    specs = {k: dict(v) for k, v in study._series_specs.items()}
+    missing = [k for k, v in specs.items() if v.get("grid") is None]
+    if missing:
+        grid = study._checked(study._adapter.series_grid)
+        for k in missing:
+            specs[k]["grid"] = grid
+    grids: dict[str, np.ndarray] = {}
+    for k, v in specs.items():
+        g = grids.setdefault(v["dim"], v["grid"])
+        if g.shape != v["grid"].shape or not np.array_equal(g, v["grid"]):
+            raise _fail(study.name, f"series {k!r}: its grid differs from another series on dim {v['dim']!r}; "
+                        "series that share a dim must share the grid")
+    return specs
+
+
+def qoi_names(study: Study) -> tuple[str, ...]:
+    """The kept scalar quantities (resolved default)."""
+    if study.qois is not None:
+        return tuple(study.qois)
+    declared = study.model_qoi_names()
+    if declared is None:
+        raise _fail(study.name, "qois=[...] is required for a custom model that does not declare qoi_names")
+    return declared
+
+
+def output_units(study: Study) -> dict[str, str]:
+    """Units of inputs, outputs and grid dimensions: the model's, the series', the study's."""
+    units = study._checked(study._adapter.units)
+    for k, spec in study._series_specs.items():
+        if spec.get("units"):
+            units[k] = str(spec["units"])
+    units.update(study.units)
+    return units
+
+
+def output_descriptions(study: Study) -> dict[str, str]:
+    """The model's one-line meanings of the kept quantities and series (stored as their ``description``)."""
+    kept = set(study.qoi_names()) | set(study.series_specs())
+    return {k: v for k, v in study._checked(study._adapter.descriptions).items() if k in kept}
+
+
+def validate(study: Study) -> Study:
+    """Checks that need the model class (called by `run` before any work); returns the study."""
+    declared = study.model_qoi_names()
+    if study.qois is None and declared is None:
+        raise _fail(study.name, "qois=[...] is required for a custom model that does not declare qoi_names")
+    if declared is not None and study.qois is not None:
+        for k in study.qois:
+            if k not in declared:
+                raise _fail(study.name, f"unknown quantity of interest {k!r}{suggest(k, declared)}; "
+                            f"the model provides: {', '.join(declared)}")
+    study._checked(study._adapter.check_settings)
+    series_declared = study._checked(study._adapter.declared_series)
+    if series_declared is not None:
+        for k in study._series_specs:
+            if k not in series_declared:
+                raise _fail(study.name, f"unknown series {k!r}{suggest(k, series_declared)}; "
+                            f"the model provides: {', '.join(series_declared)}")
+    for k in study.qoi_names():
+        if k in study.input_names or k in study._series_specs or k in (study.design or {}):
+            raise _fail(study.name, f"quantity name {k!r} clashes with an input, design variable or series name")
+    outputs = (*study.qoi_names(), *study._series_specs)
+    for k in study.allow_nonfinite:
+        if k not in outputs:
+            raise _fail(study.name, f"allow_nonfinite: {k!r} is not a kept quantity or series"
+                        f"{suggest(k, outputs)}; kept: {', '.join(outputs)}")
+    study.series_specs()
+    if study.is_design:
+        try:
+            study._problem.check_quantities(list(study.qoi_names()))
+        except ValueError as exc:
+            raise _fail(study.name, str(exc)) from None
+    object.__setattr__(study, "_validated", True)
+    return study
