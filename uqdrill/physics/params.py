@@ -232,9 +232,7 @@ class Parameters:
     def preset(cls, name: str = "enoc2014", **changes: Any) -> "Parameters":
         """Named parameter set, optionally with changes (validated)."""
         if name not in PRESETS:
-            raise ValueError(
-                f"unknown preset {name!r}; choose one of {', '.join(map(repr, PRESETS))}"
-            )
+            raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(map(repr, PRESETS))}")
         base = dict(PRESETS[name])
         _check_names(changes)
         base.update(changes)
@@ -337,61 +335,25 @@ _CHOICES: dict[str, tuple[str, ...]] = {
     "strain_model": STRAIN_MODELS,
 }
 _RANGES: dict[str, tuple[float, bool, float, bool]] = {
-    "rho": _POS,
-    "E": _POS,
-    "G": _POS,
-    "R_int": _NONNEG,
-    "R_ext": _POS,
-    "R_bh": _POS,
-    "L": _POS,
-    "c": _NONNEG,
-    "g": _NONNEG,
-    "omega": _ANY,
-    "v0": _NONNEG,
-    "k_fs1": _POS,
-    "k_fs2": _NONNEG,
-    "c_fs": _NONNEG,
-    "mu_fs": _NONNEG,
-    "gamma_br": _NONNEG,
-    "alpha_br": _NONNEG,
-    "mu_br": _NONNEG,
-    "bit_torque_length": _POS,
-    "A": _POS,
-    "I": _POS,
-    "I_p": _POS,
-    "kappa": _rng(0.0, False, 1.0, True),
-    "friction_eps": _POS,
-    "bit_velocity_eps": _NONNEG,
+    "rho": _POS, "E": _POS, "G": _POS, "R_int": _NONNEG, "R_ext": _POS, "R_bh": _POS, "L": _POS,
+    "c": _NONNEG, "g": _NONNEG,
+    "omega": _ANY, "v0": _NONNEG,
+    "k_fs1": _POS, "k_fs2": _NONNEG, "c_fs": _NONNEG, "mu_fs": _NONNEG,
+    "gamma_br": _NONNEG, "alpha_br": _NONNEG, "mu_br": _NONNEG, "bit_torque_length": _POS,
+    "A": _POS, "I": _POS, "I_p": _POS, "kappa": _rng(0.0, False, 1.0, True),
+    "friction_eps": _POS, "bit_velocity_eps": _NONNEG,
 }
 
 
 #: Units of the numeric `Parameters` fields (SI), written to study stores as attrs["units"].
 PARAMETER_UNITS: dict[str, str] = {
-    "rho": "kg/m^3",
-    "E": "Pa",
-    "G": "Pa",
-    "R_int": "m",
-    "R_ext": "m",
-    "R_bh": "m",
-    "L": "m",
-    "c": "1/s",
-    "g": "m/s^2",
-    "omega": "rad/s",
-    "v0": "m/s",
-    "k_fs1": "N/m",
-    "k_fs2": "N/m^3",
-    "c_fs": "(N/m^3)/(m/s)",
-    "mu_fs": "1",
-    "gamma_br": "N",
-    "alpha_br": "s/m",
-    "mu_br": "1",
-    "bit_torque_length": "m",
-    "A": "m^2",
-    "I": "m^4",
-    "I_p": "m^4",
-    "kappa": "1",
-    "friction_eps": "rad/s",
-    "bit_velocity_eps": "m/s",
+    "rho": "kg/m^3", "E": "Pa", "G": "Pa", "R_int": "m", "R_ext": "m", "R_bh": "m", "L": "m",
+    "c": "1/s", "g": "m/s^2",
+    "omega": "rad/s", "v0": "m/s",
+    "k_fs1": "N/m", "k_fs2": "N/m^3", "c_fs": "(N/m^3)/(m/s)", "mu_fs": "1",
+    "gamma_br": "N", "alpha_br": "s/m", "mu_br": "1", "bit_torque_length": "m",
+    "A": "m^2", "I": "m^4", "I_p": "m^4", "kappa": "1",
+    "friction_eps": "rad/s", "bit_velocity_eps": "m/s",
 }
 
 
@@ -417,9 +379,7 @@ def _check_float(name: str, value: Any) -> None:
         raise ValueError(f"parameter {name!r} = {value!r} must be a number ({_fmt_range(r)})")
     v = float(value)
     if not (math.isfinite(v) and _within(r, v)):
-        raise ValueError(
-            f"parameter {name!r} = {value!r} ({v:g}) is out of range; allowed: {_fmt_range(r)}"
-        )
+        raise ValueError(f"parameter {name!r} = {value!r} ({v:g}) is out of range; allowed: {_fmt_range(r)}")
 
 
 def _check_names(changes: Mapping[str, Any]) -> None:
