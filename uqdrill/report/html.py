@@ -6,10 +6,12 @@ import json
 import math
 from typing import Any, Mapping
 
+from uqdrill.stats import catalogue
 from uqdrill.store.rules import rule_info
 from uqdrill.store.schema import Status
 
 # DIAGNOSTICS was defined here
+from . import markup
 from .diagnostics import DIAGNOSTICS
 from .markup import CSS as _CSS
 from .markup import esc as _e
@@ -201,6 +203,11 @@ def _display_quantities(s: Mapping[str, Any]) -> tuple[dict[str, Any], list[str]
     return out, notes
 
 
+def _header(cell, s: Mapping[str, Any]) -> str:
+    """A statistics table's column header: ``{lvl}`` the level, ``{target}`` the precision target (in %)."""
+    return cell.header.format(lvl=f"{100 * s['level']:g} %", target=f"{100 * s['target_rel_error']:g}")
+
+
 def _mul(x, f):
     return x * f if isinstance(x, (int, float)) and not isinstance(x, bool) else x
 
@@ -209,26 +216,10 @@ def _stats_section(s: Mapping[str, Any]) -> str:
     qs, unit_notes = _display_quantities(s)
     if not qs:
         return "<p>No scalar quantity in this report.</p>"
-    lvl = f"{100 * s['level']:g} %"
-    rows = []
-    for name, d in qs.items():
-        rows.append([
-            _e(name) + (f" [{_e(d['units'])}]" if d.get("units") else ""), _e(d["kind"]), _fmt(d["n"]),
-            _fmt(d["mean"]), _fmt(d["std"]), _fmt(d["cv"], 3), _fmt(d["se"], 3),
-            f"[{_fmt(d['ci_low'])}, {_fmt(d['ci_high'])}]",
-            (f"[{_fmt(d.get('bootstrap_ci_low'))}, {_fmt(d.get('bootstrap_ci_high'))}]"
-             if "bootstrap_ci_low" in d else (f"<span class='meta'>pooled CLT, not valid: [{_fmt(d.get('clt_ci_low'))}, "
-                                             f"{_fmt(d.get('clt_ci_high'))}]</span>" if "clt_ci_low" in d else "–")),
-            f"[{_fmt(d.get('std_ci_low'))}, {_fmt(d.get('std_ci_high'))}]",
-            _pct(d["rel_half_width"]),
-            f"[{_fmt((d.get('failure_bounds_mean') or {}).get('low'))}, "
-            f"{_fmt((d.get('failure_bounds_mean') or {}).get('high'))}]" if d.get("n_missing") else "–",
-        ])
-    out = _table(
-        ["quantity", "kind", "n", "mean", "std", "CV", "std. error", f"{lvl} CI of mean",
-         f"{lvl} bootstrap CI of mean", f"{lvl} CI of std", "± rel.", "mean incl. missing*"],
-        rows,
-    )
+    cells = catalogue.html_cells("statistics")  # the statistics' columns (uqdrill/stats/catalogue.py)
+    rows = [[_e(name) + (f" [{_e(d['units'])}]" if d.get("units") else ""), _e(d["kind"]), _fmt(d["n"])]
+            + [c.render(d, markup) for c in cells] for name, d in qs.items()]
+    out = _table(["quantity", "kind", "n"] + [_header(c, s) for c in cells], rows)
     if unit_notes:
         out += ('<p class="meta">Units: ' + "; ".join(unit_notes) + ". The store, summary.json and summary.csv "
                 "keep the stored (SI) units. Values typed without a unit (--threshold, --set, Study base) are read "
@@ -238,47 +229,13 @@ def _stats_section(s: Mapping[str, Any]) -> str:
     out += '<p class="meta">Interval method of the mean: ' + "; ".join(
         f"{_e(n)}: {_e(d['ci_method'])}" for n, d in qs.items()) + ". * bounds if the failed/missing "\
         "realisations lie within the observed range.</p>"
-    # quantiles
-    qrows = []
-    for name, d in qs.items():
-        for q in d.get("quantiles", []):
-            qrows.append([_e(name), f"{q['p']:g}", _fmt(q["value"]), f"[{_fmt(q['ci_low'])}, {_fmt(q['ci_high'])}]",
-                          f"[{_fmt(q['bound_low_missing'])}, {_fmt(q['bound_high_missing'])}]", _e(q["method"])])
-    if qrows:
-        out += f"<h3>Quantiles ({lvl} intervals)</h3>" + _table(
-            ["quantity", "p", "quantile", "CI", "range incl. missing", "method"], qrows)
-    erows = []
-    for name, d in qs.items():
-        for e in d.get("exceedance", []):
-            erows.append([_e(name), f"&gt; {_fmt(e['threshold'])}", f"{_fmt(e['count'])} / {_fmt(d['n'])}",
-                          _fmt(e["p"]), f"[{_fmt(e['ci_low'])}, {_fmt(e['ci_high'])}]",
-                          f"[{_fmt(e['bound_low_missing'])}, {_fmt(e['bound_high_missing'])}]", _e(e["method"])])
-    if erows:
-        chosen = any(d.get("thresholds_chosen_from_data") for d in qs.values())
-        out += f"<h3>Exceedance probabilities P(Q &gt; t) ({lvl} intervals)</h3>" + _table(
-            ["quantity", "threshold", "count", "probability", "CI", "m/(n+f) … (m+f)/(n+f)", "method"], erows)
-        if chosen:
-            out += ('<p class="meta">Thresholds not given with --threshold are chosen from the data: t = 0 for '
-                    "counts, the rounded 90 % and 99 % sample quantiles otherwise.</p>")
+    for stat in catalogue.statistics():  # the statistics with a block of their own (quantiles, exceedance)
+        if stat.block is not None:
+            out += stat.block(qs, s, markup)
     # convergence checks
-    crows = []
-    for name, d in qs.items():
-        bm = d.get("batch_means") or {}
-        ks = d.get("ks_split_half") or {}
-        crows.append([
-            _e(name),
-            (f"{_fmt(bm.get('n_batches'))} × {_fmt(bm.get('batch_size'))}" if bm else "replicates"),
-            _fmt(bm.get("ratio"), 3) if bm else "–",
-            (f"<span class='{'warn' if bm.get('consistent') is False else ''}'>{_fmt(bm.get('pvalue'), 3)}</span>"
-             if bm else "–"),
-            _fmt(ks.get("statistic"), 3),
-            f"<span class='{'warn' if (ks.get('pvalue') or 1) < 0.01 else ''}'>{_fmt(ks.get('pvalue'), 3)}</span>",
-            _fmt(d.get("conv_final")), _fmt(d.get("required_n")), _fmt(d.get("additional_n")),
-            _fmt(d.get("dispersion_index"), 3) if d["kind"] == "count" else "–",
-        ])
-    out += "<h3>Convergence checks</h3>" + _table(
-        ["quantity", "batches", "se ratio batch/iid", "batch p", "KS split-half D", "KS p", "conv(n)",
-         f"n for ±{100 * s['target_rel_error']:g} %", "more needed", "dispersion var/mean"], crows)
+    cells = catalogue.html_cells("convergence")
+    crows = [[_e(name)] + [c.render(d, markup) for c in cells] for name, d in qs.items()]
+    out += "<h3>Convergence checks</h3>" + _table(["quantity"] + [_header(c, s) for c in cells], crows)
     out += ('<p class="meta">Batch means: 25 consecutive batches in index order; a ratio far from 1 (p &lt; 0.01) '
             "means drift or dependence along the index. KS: first against second half. Dispersion index: 1 for "
             "Poisson counts, &gt; 1 clustered.</p>")

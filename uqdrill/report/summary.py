@@ -10,16 +10,14 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from uqdrill.stats import catalogue
+from uqdrill.stats.catalogue import CSV_LAYOUT
+
 __all__ = ["clean_json", "write_json", "write_files", "json_text", "summary_table", "CSV_COLUMNS"]
 
-CSV_COLUMNS = [
-    "quantity", "kind", "units", "sampling_rule", "n", "n_ok", "n_failed", "n_pending", "n_nonfinite",
-    "failure_rate", "mean", "std", "cv", "se", "cv_of_mean", "level", "ci_low", "ci_high", "ci_method",
-    "rel_half_width", "bootstrap_ci_low", "bootstrap_ci_high", "std_ci_low", "std_ci_high",
-    "mean_low_with_missing", "mean_high_with_missing", "min", "max", "required_n", "additional_n",
-    "target_rel_error", "n_replicates", "batch_se_ratio", "batch_pvalue", "ks_statistic", "ks_pvalue",
-    "conv_final", "dispersion_index", "verdict",
-]
+#: the fixed columns of summary.csv, in their order (the statistic catalogue's layout,
+#: :data:`uqdrill.stats.catalogue.CSV_LAYOUT`; a new statistic's columns follow them)
+CSV_COLUMNS = list(CSV_LAYOUT)
 
 
 def clean_json(obj: Any) -> Any:
@@ -78,23 +76,6 @@ def write_json(summary: Mapping[str, Any], path: str | Path) -> Path:
     return write_files([(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))])[0]
 
 
-def _quantile_cols(d: Mapping[str, Any]) -> dict[str, Any]:
-    out = {}
-    for q in d.get("quantiles", []):
-        tag = f"q{100 * q['p']:g}".replace(".", "_")
-        out[tag] = q["value"]
-        out[f"{tag}_ci_low"] = q["ci_low"]
-        out[f"{tag}_ci_high"] = q["ci_high"]
-    for i, e in enumerate(d.get("exceedance", [])):
-        out[f"exceed{i}_threshold"] = e["threshold"]
-        out[f"exceed{i}_p"] = e["p"]
-        out[f"exceed{i}_ci_low"] = e["ci_low"]
-        out[f"exceed{i}_ci_high"] = e["ci_high"]
-        out[f"exceed{i}_bound_low_missing"] = e["bound_low_missing"]
-        out[f"exceed{i}_bound_high_missing"] = e["bound_high_missing"]
-    return out
-
-
 def _window_cols(window: Mapping[str, Any] | None, name: str) -> dict[str, Any]:
     """The window check's verdict on one quantity (drillstring stores): the study's window, the
     relative bias against the check's long window with its interval, the tolerance and whether the
@@ -113,21 +94,12 @@ def _window_cols(window: Mapping[str, Any] | None, name: str) -> dict[str, Any]:
 def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
     """One row per scalar quantity (and per kept series, with the fields that apply)."""
     rows = []
+    columns = catalogue.csv_columns()
     for name, d in summary.get("quantities", {}).items():
-        bm = d.get("batch_means") or {}
-        ks = d.get("ks_split_half") or {}
-        fb = d.get("failure_bounds_mean") or {}
-        row = {k: d.get(k) for k in CSV_COLUMNS}
-        row.update(
-            quantity=name,
-            mean_low_with_missing=fb.get("low"),
-            mean_high_with_missing=fb.get("high"),
-            batch_se_ratio=bm.get("ratio"),
-            batch_pvalue=bm.get("pvalue"),
-            ks_statistic=ks.get("statistic"),
-            ks_pvalue=ks.get("pvalue"),
-        )
-        row.update(_quantile_cols(d))
+        row = {k: d.get(k) for k in columns}
+        row.update(quantity=name)
+        for stat in catalogue.statistics():  # each statistic's columns (uqdrill/stats/catalogue.py)
+            row.update(stat.row(d))
         split = ((summary.get("intrinsic") or {}).get("quantities") or {}).get(name) or {}
         if split.get("intrinsic_share"):  # replicate stores: the intrinsic share and its interval
             row.update(intrinsic_share=split["intrinsic_share"][0], intrinsic_share_low=split["intrinsic_share"][1],
@@ -135,11 +107,11 @@ def summary_table(summary: Mapping[str, Any]) -> pd.DataFrame:
         row.update(_window_cols(summary.get("window"), name))
         rows.append(row)
     for name, d in summary.get("series", {}).items():
-        row = {k: d.get(k) for k in CSV_COLUMNS}
+        row = {k: d.get(k) for k in columns}
         row.update(quantity=name, kind="series")
         rows.append(row)
     df = pd.DataFrame(rows)
     if df.empty:
-        return pd.DataFrame(columns=CSV_COLUMNS)
-    extra = [c for c in df.columns if c not in CSV_COLUMNS]
-    return df[CSV_COLUMNS + extra]
+        return pd.DataFrame(columns=columns)
+    extra = [c for c in df.columns if c not in columns]
+    return df[columns + extra]

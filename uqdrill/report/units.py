@@ -10,13 +10,14 @@ from __future__ import annotations
 import copy
 from typing import Any, Mapping
 
+from uqdrill.stats import catalogue
 from uqdrill.units import display_unit, is_drillstring
 
 __all__ = ["display_table", "convert_description", "to_display", "factor_of", "units_of"]
 
-#: keys of a `uqdrill.stats.describe` dict that carry the quantity's units
-_SCALED = ("mean", "std", "se", "ci_low", "ci_high", "bootstrap_ci_low", "bootstrap_ci_high", "clt_ci_low",
-           "clt_ci_high", "std_ci_low", "std_ci_high", "min", "max", "pooled_mean", "conv_final")
+#: keys of a `uqdrill.stats.describe` dict that carry the quantity's units (the statistic catalogue's
+#: entries in the unit of the quantity, uqdrill/stats/catalogue.py)
+_SCALED = catalogue.scaled_keys()
 
 
 def display_table(ds, study: Mapping[str, Any] | None = None) -> dict[str, dict[str, Any]]:
@@ -47,26 +48,11 @@ def units_of(table: Mapping[str, Any], name: str, default: str = "") -> str:
     return str((table.get(name) or {}).get("units", default) or "")
 
 
-def _scale(x: Any, f: float) -> Any:
-    return x * f if isinstance(x, (int, float)) and not isinstance(x, bool) else x
-
-
 def convert_description(d: Mapping[str, Any], units: str, factor: float) -> dict[str, Any]:
     """A copy of a describe() dict with every value in the quantity's units multiplied by ``factor``."""
     out = copy.deepcopy(dict(d))
-    for k in _SCALED:
-        if k in out:
-            out[k] = _scale(out[k], factor)
-    fb = out.get("failure_bounds_mean")
-    if isinstance(fb, dict):
-        for k in ("low", "high"):
-            fb[k] = _scale(fb.get(k), factor)
-    for q in out.get("quantiles", []):
-        for k in ("value", "ci_low", "ci_high", "bound_low_missing", "bound_high_missing"):
-            q[k] = _scale(q.get(k), factor)
-    for e in out.get("exceedance", []):
-        e["threshold"] = _scale(e.get("threshold"), factor)
-    out["replicate_means"] = [_scale(v, factor) for v in out.get("replicate_means", [])]
+    for stat in catalogue.statistics():  # each statistic's unit rule (uqdrill/stats/catalogue.py)
+        stat.display(out, factor)
     out["units"] = units
     return out
 

@@ -25,20 +25,9 @@ import xarray as xr
 
 from uqdrill.store import reader
 
-from .convergence import batch_means, conv, split_half_ks
-from .density import dispersion_index, is_count, pmf
-from .estimators import (
-    bootstrap_ci,
-    exceedance,
-    failure_bounds_mean,
-    mean_ci,
-    normal_ci,
-    quantile_ci,
-    quantile_failure_bounds,
-    rank_correlations,
-    replicate_ci,
-    required_n,
-)
+from . import catalogue as _catalogue
+from .density import is_count
+from .estimators import mean_ci, normal_ci, rank_correlations
 
 __all__ = ["describe", "describe_series", "default_thresholds", "verdict", "DEFAULT_TARGET_REL_ERROR"]
 
@@ -159,14 +148,6 @@ def describe(
     clt = normal_ci(v, level=level)
     sd = float(np.std(v, ddof=1)) if n > 1 else float("nan")
     m = float(ci.estimate) if n else float("nan")
-    if qmc:
-        se = ci.extra.get("replicate_se", float("nan"))
-    else:
-        se = sd / math.sqrt(n) if n else float("nan")
-    h = (ci.high - ci.low) / 2.0 if n else float("nan")
-    with np.errstate(all="ignore"):
-        rel = h / abs(m) if (n and m != 0) else float("nan")
-    req = required_n(ds, name, target_rel_error=target_rel_error, level=level) if n > 1 else float("nan")
     d: dict[str, Any] = {
         "name": name,
         "kind": "count" if count else "continuous",
@@ -180,95 +161,15 @@ def describe(
         "n_nonfinite": acc["n_nonfinite"],
         "n_missing": acc["n_missing"],
         "failure_rate": _f(acc["failure_rate"]),
-        "mean": _f(m),
-        "std": _f(sd),
-        "cv": _f(sd / abs(m)) if (n > 1 and m != 0) else None,
-        "se": _f(se),
-        "cv_of_mean": _f(se / abs(m)) if (n > 1 and m != 0) else None,
-        "ci_low": _f(ci.low),
-        "ci_high": _f(ci.high),
-        "ci_method": ci.method,
-        "rel_half_width": _f(rel),
-        "min": _f(v.min()) if n else None,
-        "max": _f(v.max()) if n else None,
-        "target_rel_error": target_rel_error,
-        "required_n": (int(req) if np.isfinite(req) else None),
     }
-    d["additional_n"] = (max(0, d["required_n"] - n) if d["required_n"] is not None else None)
-    if qmc:
-        d["n_replicates"] = ci.extra.get("n_replicates", 0)
-        d["replicate_means"] = ci.extra.get("replicate_values", [])
-        d["pooled_mean"] = _f(np.mean(v)) if n else None
-        d["clt_ci_low"], d["clt_ci_high"] = _f(clt.low), _f(clt.high)
-        d["clt_note"] = "pooled CLT interval, NOT valid for quasi-Monte Carlo (shown for comparison only)"
-        if rep is not None and d["n_replicates"] >= 2:
-            sdi = replicate_ci(v, rep, statistic="std", level=level)
-            d["std_ci_low"], d["std_ci_high"] = _f(sdi.low), _f(sdi.high)
-            d["std_ci_method"] = sdi.method
-    elif bootstrap and n >= 10:
-        bm_, bs_ = bootstrap_ci(v, statistic=("mean", "std"), level=level, n_resamples=n_resamples, seed=seed)
-        d["bootstrap_ci_low"], d["bootstrap_ci_high"] = _f(bm_.low), _f(bm_.high)
-        d["std_ci_low"], d["std_ci_high"] = _f(bs_.low), _f(bs_.high)
-        d["bootstrap_method"] = bm_.method
-        d["std_ci_method"] = bs_.method
-
-    # quantiles
-    qs = []
-    for p in quantiles:
-        if n == 0:
-            break
-        if qmc and rep is not None and d.get("n_replicates", 0) >= 2:
-            qi = replicate_ci(v, rep, statistic=lambda x, p=p: np.quantile(x, p), level=level)
-            est, lo, hi, meth = float(np.quantile(v, p)), qi.low, qi.high, "t over replicate quantiles"
-        else:
-            qi = quantile_ci(v, p=p, level=level)
-            est, lo, hi, meth = qi.estimate, qi.low, qi.high, qi.method
-        bl, bh = quantile_failure_bounds(v, p=p, n_missing=acc["n_missing"])
-        qs.append({"p": p, "value": _f(est), "ci_low": _f(lo), "ci_high": _f(hi), "method": meth,
-                   "bound_low_missing": _f(bl), "bound_high_missing": _f(bh)})
-    d["quantiles"] = qs
-
-    # exceedance probabilities
-    ths = list(thresholds) if thresholds is not None else default_thresholds(v, count)
-    ex = []
-    for t in ths:
-        e = exceedance(v, threshold=float(t), level=level, n_missing=acc["n_missing"])
-        item = {"threshold": float(t), "p": _f(e.estimate), "ci_low": _f(e.low), "ci_high": _f(e.high),
-                "method": e.method, "count": int(e.extra["count"]),
-                "bound_low_missing": _f(e.extra["bound_low"]), "bound_high_missing": _f(e.extra["bound_high"])}
-        if qmc and rep is not None and d.get("n_replicates", 0) >= 2:
-            ri = replicate_ci(v, rep, statistic=lambda x, t=t: np.mean(x > t), level=level)
-            item.update(ci_low=_f(max(0.0, ri.low)), ci_high=_f(min(1.0, ri.high)),
-                        method="t over replicate exceedance fractions")
-        ex.append(item)
-    d["exceedance"] = ex
-    d["thresholds_chosen_from_data"] = thresholds is None
-
-    # convergence checks
-    if qmc:
-        d["batch_means"] = None
-        d["batch_means_note"] = "index batches of a QMC sequence are not independent; see the replicate means"
-    else:
-        bmd = batch_means(v, level=level)
-        d["batch_means"] = {k: (_f(bmd[k]) if isinstance(bmd[k], float) else bmd[k])
-                            for k in ("n_batches", "batch_size", "se_batch", "se_iid", "ratio", "low", "high",
-                                      "pvalue", "consistent") if k in bmd}
-    ks = split_half_ks(ds, name)
-    d["ks_split_half"] = {k: (_f(x) if isinstance(x, float) else x) for k, x in ks.items()}
-    d["conv_final"] = _f(conv(v)["plateau"]) if n else None
-
-    # missing values
-    fb = failure_bounds_mean(v, n_missing=acc["n_missing"])
-    d["failure_bounds_mean"] = {k: (_f(x) if isinstance(x, float) else x) for k, x in fb.items()}
-
-    # counts
-    if count:
-        pm = pmf(v, level=level)
-        d["pmf"] = {"values": pm["values"].astype(int).tolist(), "prob": pm["prob"].tolist(),
-                    "low": pm["low"].tolist(), "high": pm["high"].tolist()}
-        di = dispersion_index(v)
-        d["dispersion_index"] = _f(di["index"])
-        d["dispersion_pvalue_poisson"] = _f(di["pvalue"])
+    # every reported statistic, as the catalogue declares it (uqdrill/stats/catalogue.py)
+    sample = _catalogue.Sample(
+        ds=ds, name=name, v=v, idx=idx, acc=acc, info=info, count=count, qmc=qmc, rep=rep, ci=ci, clt=clt, sd=sd,
+        m=m, level=level, target_rel_error=target_rel_error, quantiles=tuple(quantiles),
+        thresholds=list(thresholds) if thresholds is not None else None, bootstrap=bootstrap,
+        n_resamples=n_resamples, seed=seed)
+    for stat in _catalogue.statistics():
+        d.update(stat.compute(sample, d))
 
     if correlations:
         d["rank_correlations"] = {
