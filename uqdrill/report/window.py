@@ -28,7 +28,7 @@ from typing import Any, Mapping
 __all__ = ["match_record", "window_summary", "window_lines", "window_html", "load_reference", "default_check_path",
            "FREE_SETTINGS", "DRILLSTRING"]
 
-DRILLSTRING = "uqdrill.model.DrillstringModel"
+DRILLSTRING = "uqdrill.model.DrillstringModel"  #: = uqdrill.physics.face.MODEL_NAME (no physics imported here)
 #: simulation settings the packaged reference may differ in: the window (matched on its own), the mesh
 #: (stated in the warning) and settings that do not change the trajectory
 FREE_SETTINGS = ("t_end", "transient", "n_elements", "series_interval", "snapshot_times", "keep_modal_coordinates",
@@ -39,9 +39,9 @@ WINDOW_MATCH = 1e-9  #: [s] a study window equals a judged window to this
 def match_record(study: Mapping[str, Any]) -> dict[str, Any]:
     """The settings a window check is valid for, from a serialised Study (``Study.to_dict()``, the
     store's ``uqdrill_study``): the simulation settings with their defaults filled in."""
-    from uqdrill.physics.simulation import SimulationSettings
+    from uqdrill.physics import face  # the drillstring's study face: the settings' normal form
 
-    sim = SimulationSettings.from_dict(dict(study.get("simulation") or {})).to_dict()
+    sim = face.settings(study.get("simulation") or {}).to_dict()
     return {"model": study.get("model"), "preset": study.get("preset"), "base": dict(study.get("base") or {}),
             "simulation": sim, "random": [c.get("distribution") for c in study.get("random") or []],
             "model_uncertainty": study.get("model_uncertainty") or None, "design": study.get("design") or None}
