@@ -65,6 +65,7 @@ from .estimators import (
     usable_values,
 )
 from .series import series_envelope, series_norm2
+from . import catalogue  # noqa: E402  (the reported statistics, declared once)
 from . import intrinsic, timeaverage  # noqa: E402  (array-in estimators of issue 18: docs/time-averages.md)
 
 __all__ = [

@@ -20,152 +20,26 @@ needed, its estimator in :mod:`uqdrill.stats.estimators`): it then is in summary
 The layouts (:data:`CSV_LAYOUT`, :data:`HTML_LAYOUT`) keep the order of the reports written before the
 catalogue (byte-identical reports); a statistic they do not name comes after the ones they name, in
 catalogue order. The HTML cells are given the report's markup helpers (``h``: :mod:`uqdrill.report.markup`,
-``h.fmt``, ``h.pct``, ``h.esc``) so that this module imports nothing of the report.
+``h.fmt``, ``h.pct``, ``h.esc``) so that this module imports nothing of the report. The types
+(:class:`Statistic`, :class:`Unit`, :class:`Cell`, :class:`Sample`) are in :mod:`uqdrill.stats.statistic`.
 """
 
 from __future__ import annotations
 
-import enum
 import math
-from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-__all__ = ["Unit", "Cell", "Sample", "Statistic", "STATISTICS", "CSV_LAYOUT", "HTML_LAYOUT", "statistics",
+from .statistic import TABLES, Cell, Sample, Statistic, Unit, _f, _scale
+
+__all__ = ["Unit", "Cell", "Sample", "Statistic", "TABLES", "STATISTICS", "CSV_LAYOUT", "HTML_LAYOUT", "statistics",
            "by_name", "csv_columns", "html_cells", "scaled_keys"]
-
-
-class Unit(enum.Enum):
-    """The unit of a statistic's value: the quantity's own, none, or a fraction shown as a percentage."""
-
-    SAME = "same unit as the quantity"
-    DIMENSIONLESS = "dimensionless"
-    PERCENT = "percent"
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One column of an HTML table of the statistics section: its header (``{lvl}`` is replaced by the
-    level, "95 %", and ``{target}`` by the precision target in %) and its cell, ``render(d, h)`` with ``d``
-    the quantity's describe dict in display units and ``h`` the report's markup helpers."""
-
-    header: str
-    render: Callable[[Mapping[str, Any], Any], str]
-
-
-#: the tables of the HTML statistics section a statistic's cells may go in
-TABLES = ("statistics", "convergence")
-
-
-def _f(v):
-    """float or None (for JSON)."""
-    if v is None:
-        return None
-    v = float(v)
-    return v if np.isfinite(v) else (None if np.isnan(v) else v)
-
-
-@dataclass
-class Sample:
-    """What the statistics of one quantity are computed from (built by :func:`~uqdrill.stats.describe`):
-    the ok finite values ``v`` in realisation order (their indices ``idx``), the store ``ds``, its
-    accounting ``acc`` and sampling ``info``, the replicate ids ``rep`` of a QMC store, the interval of
-    the mean ``ci`` valid for the rule, the pooled CLT interval ``clt``, the std ``sd`` and mean ``m``,
-    and the options of ``describe``."""
-
-    ds: Any
-    name: str
-    v: np.ndarray
-    idx: np.ndarray
-    acc: Mapping[str, Any]
-    info: Mapping[str, Any]
-    count: bool
-    qmc: bool
-    rep: np.ndarray | None
-    ci: Any
-    clt: Any
-    sd: float
-    m: float
-    level: float
-    target_rel_error: float
-    quantiles: tuple[float, ...]
-    thresholds: list[float] | None
-    bootstrap: bool
-    n_resamples: int
-    seed: int
-
-    @property
-    def n(self) -> int:
-        return int(self.v.size)
-
-    def replicated(self, d: Mapping[str, Any]) -> bool:
-        """A QMC store with at least 2 replicates (intervals over the replicates)."""
-        return self.qmc and self.rep is not None and d.get("n_replicates", 0) >= 2
-
-
-@dataclass(frozen=True)
-class Statistic:
-    """One reported statistic of a scalar quantity (see the module docstring)."""
-
-    name: str
-    label: str  #: what it is, in words (the glossary of the statistics)
-    unit: Unit
-    #: ``compute(sample, d)`` -> the keys it adds to the describe dict ``d`` (which holds the entries before it)
-    compute: Callable[[Sample, Mapping[str, Any]], Mapping[str, Any]]
-    #: keys of the describe dict in the quantity's unit (multiplied by the display factor)
-    scaled: tuple[str, ...] = ()
-    #: ``to_display(d, factor)``: scale nested values in place (lists, dicts), beside ``scaled``
-    to_display: Callable[[dict, float], None] | None = None
-    #: summary.csv columns, each the describe key of the same name
-    csv: tuple[str, ...] = ()
-    #: ``csv_row(d)`` -> {column: value}: columns not taken by name from ``d`` (families, nested values)
-    csv_row: Callable[[Mapping[str, Any]], Mapping[str, Any]] | None = None
-    #: ``(table, Cell)`` pairs: its columns in the HTML statistics or convergence table
-    html: tuple[tuple[str, Cell], ...] = ()
-    #: ``block(qs, s, h)`` -> HTML of its own block in the statistics section ("" when nothing to show)
-    block: Callable[[Mapping[str, Any], Mapping[str, Any], Any], str] | None = None
-    doc: str = field(default="", compare=False)
-
-    def row(self, d: Mapping[str, Any]) -> dict[str, Any]:
-        """Its summary.csv columns for the describe dict ``d``."""
-        out = {c: d.get(c) for c in self.csv}
-        if self.csv_row is not None:
-            out.update(self.csv_row(d))
-        return out
-
-    @property
-    def in_html(self) -> bool:
-        return bool(self.html) or self.block is not None
-
-    def display(self, d: dict, factor: float) -> None:
-        """Convert ``d``'s values of this statistic to the display unit (in place)."""
-        for k in self.scaled:
-            if k in d:
-                d[k] = _scale(d[k], factor)
-        if self.to_display is not None:
-            self.to_display(d, factor)
-
-
-def _scale(x: Any, f: float) -> Any:
-    return x * f if isinstance(x, (int, float)) and not isinstance(x, bool) else x
 
 
 # ------------------------------------------------------------------------------------- the entries
 def _interval(lo: str, hi: str) -> Callable[[Mapping[str, Any], Any], str]:
     return lambda d, h: f"[{h.fmt(d.get(lo))}, {h.fmt(d.get(hi))}]"
-
-
-def _n(d):
-    return d["n"]
-
-
-def _mean(s: Sample, d):
-    return {"mean": _f(s.m)}
-
-
-def _std(s: Sample, d):
-    return {"std": _f(s.sd)}
 
 
 def _cv(s: Sample, d):
@@ -198,14 +72,6 @@ def _rel_half_width(s: Sample, d):
     with np.errstate(all="ignore"):
         rel = h / abs(m) if (n and m != 0) else float("nan")
     return {"rel_half_width": _f(rel)}
-
-
-def _min(s: Sample, d):
-    return {"min": _f(s.v.min()) if s.n else None}
-
-
-def _max(s: Sample, d):
-    return {"max": _f(s.v.max()) if s.n else None}
 
 
 def _required_n(s: Sample, d):
@@ -436,10 +302,10 @@ S, D, P = Unit.SAME, Unit.DIMENSIONLESS, Unit.PERCENT
 
 #: the reported statistics, in the order of a describe dict (summary.json)
 STATISTICS: tuple[Statistic, ...] = (
-    Statistic("mean", "sample mean (for QMC: the average of the replicate means)", S, _mean, scaled=("mean",),
-              csv=("mean",), html=(("statistics", Cell("mean", lambda d, h: h.fmt(d["mean"]))),)),
-    Statistic("std", "sample standard deviation (ddof = 1)", S, _std, scaled=("std",), csv=("std",),
-              html=(("statistics", Cell("std", lambda d, h: h.fmt(d["std"]))),)),
+    Statistic("mean", "sample mean (for QMC: the average of the replicate means)", S, lambda s, d: {"mean": _f(s.m)},
+              scaled=("mean",), csv=("mean",), html=(("statistics", Cell("mean", lambda d, h: h.fmt(d["mean"]))),)),
+    Statistic("std", "sample standard deviation (ddof = 1)", S, lambda s, d: {"std": _f(s.sd)}, scaled=("std",),
+              csv=("std",), html=(("statistics", Cell("std", lambda d, h: h.fmt(d["std"]))),)),
     Statistic("cv", "coefficient of variation std / |mean| of the quantity", D, _cv, csv=("cv",),
               html=(("statistics", Cell("CV", lambda d, h: h.fmt(d["cv"], 3))),)),
     Statistic("se", "standard error of the mean (over the replicates for QMC)", S, _se, scaled=("se",), csv=("se",),
@@ -450,8 +316,10 @@ STATISTICS: tuple[Statistic, ...] = (
               html=(("statistics", Cell("{lvl} CI of mean", _interval("ci_low", "ci_high"))),)),
     Statistic("rel_half_width", "half-width of the interval of the mean relative to |mean|", P, _rel_half_width,
               csv=("rel_half_width",), html=(("statistics", Cell("± rel.", lambda d, h: h.pct(d["rel_half_width"]))),)),
-    Statistic("min", "smallest value", S, _min, scaled=("min",), csv=("min",)),
-    Statistic("max", "largest value", S, _max, scaled=("max",), csv=("max",)),
+    Statistic("min", "smallest value", S, lambda s, d: {"min": _f(s.v.min()) if s.n else None}, scaled=("min",),
+              csv=("min",)),
+    Statistic("max", "largest value", S, lambda s, d: {"max": _f(s.v.max()) if s.n else None}, scaled=("max",),
+              csv=("max",)),
     Statistic("required_n", "realisations needed for the precision target, and how many more", D, _required_n,
               csv=("required_n", "additional_n", "target_rel_error"),
               html=(("convergence", Cell("n for ±{target} %", lambda d, h: h.fmt(d.get("required_n")))),
