@@ -36,6 +36,7 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
@@ -72,7 +73,7 @@ def _as_costs(costs, m: int) -> np.ndarray:
         raise ValueError(f"costs: need one cost per model, {m} values (shape ({m},)); got shape {w.shape}")
     bad = np.flatnonzero(~(np.isfinite(w) & (w > 0)))
     if bad.size:
-        raise ValueError(f"costs[{bad[0]}] = {w[bad[0]]!r}: every cost must be finite and > 0 "
+        raise ValueError(f"costs[{bad[0]}] = {float(w[bad[0]])!r}: every cost must be finite and > 0 "
                          "(the cost of one sample of that model, e.g. CPU seconds)")
     return w
 
@@ -192,25 +193,53 @@ class SampleStructure:
     The study layer draws ``n_inputs`` independent inputs (global indices 0 .. n_inputs-1), runs the
     model ``models[k]`` (a pilot column) at the inputs ``runs[k]``, and gives :func:`evaluate` those
     outputs in that order. The estimator is ``mean_0(hf) + sum_k alpha_k [mean_k(plain[k]) -
-    mean_k(star[k])]`` (k >= 1; ``star[0]`` and ``plain[0]`` are empty).
+    mean_k(star[k])]`` (k >= 1; ``star[0]`` and ``plain[0]`` are empty). The counts define the structure;
+    the index arrays are built when first asked for.
     """
 
     kind: str
     models: tuple
-    n_inputs: int
-    hf: np.ndarray
-    star: tuple
-    plain: tuple
+    n_hf: int
+    n_lf: tuple
+
+    @property
+    def n_inputs(self) -> int:
+        if self.kind == "acvis":
+            return int(self.n_hf + sum(v - self.n_hf for v in self.n_lf))
+        return int(max((self.n_hf,) + tuple(self.n_lf)))
+
+    @cached_property
+    def hf(self) -> np.ndarray:
+        return np.arange(self.n_hf, dtype=np.int64)
+
+    @cached_property
+    def star(self) -> tuple:
+        empty = np.zeros(0, dtype=np.int64)
+        if self.kind == "mfmc":
+            prev = (self.n_hf,) + tuple(self.n_lf[:-1])
+            return (empty,) + tuple(np.arange(p, dtype=np.int64) for p in prev)
+        return (empty,) + tuple(self.hf for _ in self.n_lf)
+
+    @cached_property
+    def plain(self) -> tuple:
+        empty = np.zeros(0, dtype=np.int64)
+        if self.kind != "acvis":
+            return (empty,) + tuple(np.arange(v, dtype=np.int64) for v in self.n_lf)
+        out, off = [empty], self.n_hf
+        for v in self.n_lf:
+            out.append(np.concatenate([self.hf, np.arange(off, off + v - self.n_hf, dtype=np.int64)]))
+            off += v - self.n_hf
+        return tuple(out)
 
     @property
     def runs(self) -> tuple:
-        """Sorted input indices at which each model must be evaluated."""
-        return (self.hf,) + tuple(np.union1d(s, p) for s, p in zip(self.star[1:], self.plain[1:]))
+        """Sorted input indices at which each model must be evaluated (z_k* is inside z_k here)."""
+        return (self.hf,) + tuple(self.plain[1:])
 
     @property
     def samples(self) -> tuple:
         """Number of evaluations of each model."""
-        return tuple(int(r.size) for r in self.runs)
+        return (int(self.n_hf),) + tuple(int(v) for v in self.n_lf)
 
     def sets(self) -> list[tuple[int, np.ndarray, str]]:
         """(position of the model in ``models``, input indices, role) of the 2K - 1 sets of the estimator."""
@@ -227,15 +256,19 @@ class SampleStructure:
             b[i, idx] = True
         return b
 
+    def sizes(self) -> np.ndarray:
+        """|S_a| of the 2K - 1 sets."""
+        return _continuous_overlaps(self.kind, np.asarray(self.n_lf, dtype=float) / self.n_hf)[0] * self.n_hf
+
     def overlaps(self) -> np.ndarray:
-        """|S_a intersect S_b| for every pair of sets (integer matrix)."""
-        b = self.membership().astype(np.int64)
-        return b @ b.T
+        """|S_a intersect S_b| for every pair of sets (exact: the structures are prefixes or disjoint blocks)."""
+        o = _continuous_overlaps(self.kind, np.asarray(self.n_lf, dtype=float) / self.n_hf)[1] * self.n_hf
+        return np.rint(o)
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "models": list(self.models), "n_inputs": self.n_inputs,
-                "runs": [r.tolist() for r in self.runs], "hf": self.hf.tolist(),
-                "star": [s.tolist() for s in self.star], "plain": [p.tolist() for p in self.plain]}
+                "samples": list(self.samples), "runs": [r.tolist() for r in self.runs], "hf": self.hf.tolist(),
+                "star": [x.tolist() for x in self.star], "plain": [x.tolist() for x in self.plain]}
 
 
 def structure(kind: str, models: Sequence[int], n_hf: int, n_lf: Sequence[int] = ()) -> SampleStructure:
@@ -246,8 +279,10 @@ def structure(kind: str, models: Sequence[int], n_hf: int, n_lf: Sequence[int] =
     acvmf: z_k = 0..N_k-1, z_k* = z_0. acvis: z_k* = z_0, z_k = z_0 plus N_k - N inputs used by model k only.
     """
     models = tuple(int(m) for m in models)
-    n_lf = [int(v) for v in n_lf]
+    n_lf = tuple(int(v) for v in n_lf)
     n = int(n_hf)
+    if kind not in ("mc",) + METHODS:
+        raise ValueError(f"kind = {kind!r}: one of 'mc', {', '.join(map(repr, METHODS))}")
     if n < 1:
         raise ValueError(f"n_hf = {n_hf}: at least one high-fidelity sample")
     if len(n_lf) != len(models) - 1:
@@ -255,34 +290,10 @@ def structure(kind: str, models: Sequence[int], n_hf: int, n_lf: Sequence[int] =
     if kind == "mc" and len(models) != 1:
         raise ValueError("kind 'mc' uses the high-fidelity model alone")
     if any(v < n for v in n_lf):
-        raise ValueError(f"n_lf = {n_lf}: every low-fidelity model needs at least n_hf = {n} samples")
-    empty = np.zeros(0, dtype=np.int64)
-    hf = np.arange(n, dtype=np.int64)
-    star, plain = [empty], [empty]
-    if kind in ("mc", "acvmf"):
-        for v in n_lf:
-            star.append(hf)
-            plain.append(np.arange(v, dtype=np.int64))
-        total = max([n] + n_lf)
-    elif kind == "mfmc":
-        prev = n
-        for k, v in enumerate(n_lf):
-            if v < prev:
-                raise ValueError(f"n_lf = {n_lf}: MFMC needs non-decreasing counts (position {k + 1})")
-            star.append(np.arange(prev, dtype=np.int64))
-            plain.append(np.arange(v, dtype=np.int64))
-            prev = v
-        total = max([n] + n_lf)
-    elif kind == "acvis":
-        off = n
-        for v in n_lf:
-            star.append(hf)
-            plain.append(np.concatenate([hf, np.arange(off, off + v - n, dtype=np.int64)]))
-            off += v - n
-        total = off
-    else:
-        raise ValueError(f"kind = {kind!r}: one of 'mc', {', '.join(map(repr, METHODS))}")
-    return SampleStructure(kind, models, int(total), hf, tuple(star), tuple(plain))
+        raise ValueError(f"n_lf = {list(n_lf)}: every low-fidelity model needs at least n_hf = {n} samples")
+    if kind == "mfmc" and any(b < a for a, b in zip(n_lf, n_lf[1:])):
+        raise ValueError(f"n_lf = {list(n_lf)}: MFMC needs non-decreasing counts")
+    return SampleStructure(kind, models, n, n_lf)
 
 
 def _continuous_overlaps(kind: str, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,7 +304,7 @@ def _continuous_overlaps(kind: str, r: np.ndarray) -> tuple[np.ndarray, np.ndarr
         sizes = np.concatenate([[1.0], np.ravel(np.column_stack([prev, r]))]) if k else np.ones(1)
         return sizes, np.minimum.outer(sizes, sizes)
     sizes = np.concatenate([[1.0], np.ravel(np.column_stack([np.ones(k), r]))]) if k else np.ones(1)
-    if kind == "acvmf":
+    if kind in ("acvmf", "mc"):
         return sizes, np.minimum.outer(sizes, sizes)
     if kind == "acvis":
         o = np.ones((2 * k + 1, 2 * k + 1))
@@ -376,15 +387,13 @@ def optimal_weights(st: SampleStructure, cov) -> tuple[np.ndarray, float]:
     """Optimal control-variate weights and the predicted variance for the integer sample structure ``st``
     with the covariance ``cov`` of the pilot columns (indexed by ``st.models``)."""
     c = _as_cov(cov)[np.ix_(st.models, st.models)]
-    sizes = np.array([idx.size for _, idx, _ in st.sets()], dtype=float)
-    kcov = _set_covariance(_expand(c), sizes, st.overlaps().astype(float))
+    kcov = _set_covariance(_expand(c), st.sizes(), st.overlaps())
     a, v = _weights_and_variance(kcov)
     return a, v
 
 
 def _structure_variance(st: SampleStructure, c_sub: np.ndarray, weights) -> float:
-    sizes = np.array([idx.size for _, idx, _ in st.sets()], dtype=float)
-    kcov = _set_covariance(_expand(c_sub), sizes, st.overlaps().astype(float))
+    kcov = _set_covariance(_expand(c_sub), st.sizes(), st.overlaps())
     return _variance_with(kcov, weights)[0]
 
 
@@ -482,13 +491,14 @@ def _optimise_ratios(kind: str, c: np.ndarray, w: np.ndarray, r_max: np.ndarray,
     return ratios(best_y), math.exp(best_f)
 
 
-def _round_budget(kind, models, r, w, budget):
-    """Integer allocation within ``budget``: N = floor(B / (w_0 + sum w_k r_k)), N_k = max(N, floor(r_k N))."""
+def _round_budget(kind, models, r, w, budget, max_samples):
+    """Integer allocation within ``budget``: N = floor(B / (w_0 + sum w_k r_k)), N_k = max(N, floor(r_k N)),
+    N_k at most max(N, max_samples)."""
     unit = w[0] + float(w[1:] @ r)
     n = int(math.floor(budget / unit * (1 + 1e-12)))
     if n < 1:
         return None
-    n_lf = [max(n, int(math.floor(rk * n * (1 + 1e-12)))) for rk in r]
+    n_lf = [max(n, min(max_samples, int(math.floor(rk * n * (1 + 1e-12))))) for rk in r]
     if kind == "mfmc":
         n_lf = list(np.maximum.accumulate([n] + n_lf)[1:])
     while n * w[0] + float(w[1:] @ np.array(n_lf, dtype=float)) > budget * (1 + 1e-9):  # pragma: no cover
@@ -496,12 +506,12 @@ def _round_budget(kind, models, r, w, budget):
     return structure(kind, models, n, n_lf)
 
 
-def _round_target(kind, models, r, v1, target, c_sub, weights_fn):
+def _round_target(kind, models, r, v1, target, c_sub, weights_fn, max_samples):
     """Integer allocation reaching ``target``: N = ceil(V_1 / target), N_k = ceil(r_k N), N grown until the
     predicted variance of the integer allocation (optimal weights) is below the target."""
     n = max(1, int(math.ceil(v1 / target * (1 - 1e-12))))
     for _ in range(200):
-        n_lf = [max(n, int(math.ceil(rk * n))) for rk in r]
+        n_lf = [max(n, min(max_samples, int(math.ceil(rk * n)))) for rk in r]
         if kind == "mfmc":
             n_lf = list(np.maximum.accumulate([n] + n_lf)[1:])
         st = structure(kind, models, n, n_lf)
@@ -527,7 +537,7 @@ def _mc_candidate(c, w, spend, target):
             "variance_continuous": s2 * w[0] / spend if target is None else target, "cost": n * float(w[0])}
 
 
-def _candidate(kind, c, w, models, spend, target):
+def _candidate(kind, c, w, models, spend, target, max_samples):
     """Best allocation of estimator ``kind`` on the model subset ``models`` (model 0 first)."""
     sub = list(models)
     if kind == "mfmc":
@@ -563,7 +573,7 @@ def _candidate(kind, c, w, models, spend, target):
         r, factor = _optimise_ratios(kind, c_sub, w_sub, r_max, spend, starts)
         weights_fn = lambda st: optimal_weights(st, c)[0]  # noqa: E731
     if target is None:
-        st = _round_budget(kind, base["models"], r, w_sub, spend)
+        st = _round_budget(kind, base["models"], r, w_sub, spend, max_samples)
         if st is None:
             return {**base, "admissible": False, "reason": "budget too small for one sample of every model"}
         a = weights_fn(st)
@@ -571,7 +581,7 @@ def _candidate(kind, c, w, models, spend, target):
         vc = factor / spend
     else:
         v1 = factor / (w_sub[0] + float(w_sub[1:] @ r))
-        st, a, v = _round_target(kind, base["models"], r, v1, target, c_sub, weights_fn)
+        st, a, v = _round_target(kind, base["models"], r, v1, target, c_sub, weights_fn, max_samples)
         vc = target
     cost = float(np.dot(w[list(st.models)], st.samples))
     return {**base, "structure": st, "weights": np.asarray(a, dtype=float), "ratios": np.asarray(r),
@@ -580,7 +590,8 @@ def _candidate(kind, c, w, models, spend, target):
 
 def allocate(pilot=None, costs=None, *, cov=None, budget: float | None = None,
              target_variance: float | None = None, half_width: float | None = None, level: float = 0.95,
-             method: str = "acvmf", select_models: bool = True, pilot_cost: float | None = None) -> Allocation:
+             method: str = "acvmf", select_models: bool = True, pilot_cost: float | None = None,
+             max_samples: int = 10**7) -> Allocation:
     """The multifidelity allocation for a budget or a target.
 
     pilot: ``(n_pilot, M)`` outputs of the M models at the same n_pilot inputs (column 0 high fidelity;
@@ -591,6 +602,8 @@ def allocate(pilot=None, costs=None, *, cov=None, budget: float | None = None,
     measured one when the models share work. method: "mfmc", "acvmf", "acvis" or "best" (all three).
     select_models: search every model subset containing model 0 and keep the best admissible one;
     False: all models (MFMC falls back to plain Monte Carlo if that ordering is not admissible).
+    max_samples: the most evaluations of one low-fidelity model (the counts are clipped there and the
+    weights and variance are those of the clipped allocation).
     Plain Monte Carlo is always a candidate: when it wins, the allocation is plain Monte Carlo,
     ``fell_back`` is True and ``reason`` says why.
     """
@@ -639,6 +652,8 @@ def allocate(pilot=None, costs=None, *, cov=None, budget: float | None = None,
             if not (math.isfinite(target) and target > 0):
                 raise ValueError(f"target_variance = {target_variance!r}: must be finite and > 0")
         spend = None
+    if not (isinstance(max_samples, (int, np.integer)) and max_samples >= 1):
+        raise ValueError(f"max_samples = {max_samples!r}: an integer >= 1")
     rho = _correlations(c)
 
     kinds = list(METHODS) if method == "best" else [method]
@@ -650,7 +665,7 @@ def allocate(pilot=None, costs=None, *, cov=None, budget: float | None = None,
     cands = [_mc_candidate(c, w, spend, target)]
     for kind in kinds:
         for s in subsets:
-            cands.append(_candidate(kind, c, w, s, spend, target))
+            cands.append(_candidate(kind, c, w, s, spend, target, max_samples))
     usable = [cd for cd in cands if cd is not None and cd.get("structure") is not None]
     key = (lambda cd: cd["variance"]) if target is None else (lambda cd: cd["cost"])
     best = min(usable, key=lambda cd: (key(cd), cd["method"] != "mc"))  # ties: plain MC
@@ -687,7 +702,8 @@ def allocate(pilot=None, costs=None, *, cov=None, budget: float | None = None,
 class MultifidelityEstimate:
     """The realised estimator: ``estimate``, the bootstrap ``interval`` (an
     :class:`~uqdrill.stats.interval.Interval`), ``predicted_variance`` (pilot covariance, the allocation's),
-    ``realised_variance`` (the same formula with the covariance of the realised samples),
+    ``realised_variance`` (unbiased, from the realised samples: sum over the blocks of inputs with the same
+    set membership of n_b times the sample variance of the inputs' contributions),
     ``bootstrap_variance`` (the squared bootstrap standard error), and the allocation it came from."""
 
     estimate: float
@@ -740,17 +756,6 @@ def _gather(st: SampleStructure, outputs) -> np.ndarray:
     return y
 
 
-def _pairwise_cov(y: np.ndarray) -> np.ndarray:
-    k = y.shape[0]
-    c = np.full((k, k), np.nan)
-    for i in range(k):
-        for j in range(i, k):
-            both = np.isfinite(y[i]) & np.isfinite(y[j])
-            if both.sum() >= 2:
-                c[i, j] = c[j, i] = np.cov(y[i, both], y[j, both], ddof=1)[0, 1]
-    return c
-
-
 def evaluate(allocation: Allocation, outputs, *, level: float = 0.95, n_resamples: int = 999,
              method: str = "auto", seed: int | np.random.Generator | None = 0) -> MultifidelityEstimate:
     """Estimate, bootstrap interval and variances of the realised estimator of ``allocation``.
@@ -775,23 +780,34 @@ def evaluate(allocation: Allocation, outputs, *, level: float = 0.95, n_resample
     alpha = np.asarray(allocation.weights, dtype=float)
     coef = [1.0] + [s * a for a in alpha for s in (-1.0, 1.0)]
     # per-input contribution v(x) = sum over the sets S containing x of coef_S y_{m(S)}(x) / |S|
-    v = np.zeros(st.n_inputs)
+    d = np.zeros((len(st.models), st.n_inputs))  # d[k, x]: the multiplier of y_k(x) in the estimate
     for cf, (k, idx, _) in zip(coef, sets):
         if cf != 0.0 and idx.size:
-            v[idx] += cf * y[k, idx] / idx.size
+            d[k, idx] += cf / idx.size
+    v = np.sum(np.where(d != 0.0, d * np.nan_to_num(y), 0.0), axis=0)
     est = float(np.sum(v))
     # blocks: inputs with the same set membership; Q = sum_b sum_{x in b} v(x), blocks independent
     memb = st.membership()
-    _, block = np.unique(memb.T, axis=0, return_inverse=True)
-    block = np.ravel(block)
-    groups = [v[block == g] * np.sum(block == g) for g in range(int(block.max()) + 1)]
-    resampled = tuple(g for g in groups if g.size >= 2)
-    fixed = float(sum(np.mean(g) for g in groups if g.size < 2))
-    c_real = _pairwise_cov(y)
-    if np.all(np.isfinite(c_real)) and c_real[0, 0] > 0:
-        realised = _structure_variance(st, c_real, alpha)
-    else:
-        realised = float("nan")
+    code = np.zeros(st.n_inputs, dtype=np.int64)
+    for i in range(memb.shape[0]):
+        code |= memb[i].astype(np.int64) << i
+    order = np.argsort(code, kind="stable")
+    cuts = np.flatnonzero(np.diff(code[order])) + 1
+    groups = np.split(order, cuts)
+    resampled = tuple(v[g] * g.size for g in groups if g.size >= 2)
+    fixed = float(sum(v[g].sum() for g in groups if g.size < 2))
+    # realised variance: sum_b n_b s^2(v on b); a block of one input uses the covariance of the inputs
+    # where every model ran (z_0)
+    realised = 0.0
+    for g in groups:
+        if g.size >= 2:
+            realised += g.size * float(np.var(v[g], ddof=1))
+        else:
+            if st.n_hf < 2:
+                realised = float("nan")
+                break
+            c0 = np.atleast_2d(np.cov(y[:, st.hf], ddof=1))
+            realised += float(d[:, g[0]] @ c0 @ d[:, g[0]])
     if resampled and n_resamples > 0:
         meth = auto_method(method, st.n_inputs)
 
