@@ -17,6 +17,8 @@ studies at once. See docs/report.md for the meaning of each statistic.
 Within one trajectory (the error of a time average, the spin-up, the window) and
 across replicate trajectories (intrinsic against parametric variance):
 ``stats.timeaverage`` and ``stats.intrinsic``, arrays in and out (docs/time-averages.md).
+Several models of one quantity (a pilot, then an allocation per model): ``stats.multifidelity``
+(docs/multifidelity.md).
 """
 
 from uqdrill.store.reader import (
@@ -66,6 +68,7 @@ from .estimators import (
 )
 from .series import series_envelope, series_norm2
 from . import intrinsic, timeaverage  # noqa: E402  (array-in estimators of issue 18: docs/time-averages.md)
+from . import multifidelity  # noqa: E402  (MFMC and ACV estimators from a pilot: docs/multifidelity.md)
 
 __all__ = [
     "open_store", "load_columns", "accounting", "ok_mask", "ok_values", "quantity_names", "input_names",
