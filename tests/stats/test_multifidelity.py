@@ -368,3 +368,27 @@ def test_bad_outputs_are_refused():
         mf.evaluate(a, {0: good[0]})
     with pytest.raises(ValueError, match="n_resamples"):
         mf.evaluate(a, good, n_resamples=-1)
+
+
+# ----------------------------------------------------------------- a nonlinear hierarchy: Ishigami
+def ishigami_models(x):
+    """Ishigami (a = 7, b = 0.1; E[f_0] = a / 2) and two cheaper, biased perturbations of it."""
+    s1, s2, x3 = np.sin(x[:, 0]), np.sin(x[:, 1]), x[:, 2]
+    f0 = s1 + 7.0 * s2**2 + 0.1 * x3**4 * s1
+    f1 = s1 + 6.3 * s2**2 + 0.08 * x3**4 * s1 + 0.2
+    f2 = 1.2 * s1 + 5.0 * s2**2 + 0.3 * x3**2 * s1
+    return np.column_stack([f0, f1, f2])
+
+
+@pytest.mark.parametrize("method", ["mfmc", "acvmf", "acvis"])
+def test_ishigami_hierarchy_over_200_estimates(method):
+    """Unbiased within 2 standard errors over 200 estimates and the realised variance within 20 % of the
+    predicted one (covariance from a large pilot, pilot cost not counted)."""
+    rng = np.random.default_rng({"mfmc": 71, "acvmf": 72, "acvis": 73}[method])
+    pilot = ishigami_models(rng.uniform(-np.pi, np.pi, size=(4000, 3)))
+    a = mf.allocate(pilot, [1.0, 0.05, 0.002], budget=100.0, method=method, select_models=False, pilot_cost=0.0)
+    assert a.method == method and a.variance_reduction > 2
+    est = np.array([mf.evaluate(a, ishigami_models(rng.uniform(-np.pi, np.pi, size=(a.structure.n_inputs, 3))),
+                                n_resamples=0).estimate for _ in range(200)])
+    assert abs(est.mean() - 3.5) < 2 * est.std(ddof=1) / math.sqrt(200)
+    assert est.var(ddof=1) == pytest.approx(a.variance, rel=0.2)
