@@ -66,9 +66,9 @@ def test_mfmc_ratios_weights_variance_equal_peherstorfer_closed_forms():
 def test_mfmc_allocation_is_the_floor_of_the_closed_form_and_within_budget():
     a = mf.allocate(cov=C4, costs=W4, budget=2000.0, method="mfmc", select_models=False)
     cf = mf.mfmc_closed_form(C4, W4)
-    m0 = math.floor(2000.0 / float(np.dot(W4, cf["ratios"])))
+    m0 = 2000.0 / float(np.dot(W4, cf["ratios"]))
     assert a.method == "mfmc" and not a.fell_back and a.models == (0, 1, 2, 3)
-    assert a.samples[0] == m0
+    assert a.samples[0] == math.floor(m0)
     assert list(a.samples[1:]) == [math.floor(r * m0) for r in cf["ratios"][1:]]
     assert a.cost == pytest.approx(float(np.dot(W4, a.samples))) and a.cost <= 2000.0
     np.testing.assert_allclose(a.weights, cf["weights"], rtol=1e-12)
@@ -392,3 +392,25 @@ def test_ishigami_hierarchy_over_200_estimates(method):
                                 n_resamples=0).estimate for _ in range(200)])
     assert abs(est.mean() - 3.5) < 2 * est.std(ddof=1) / math.sqrt(200)
     assert est.var(ddof=1) == pytest.approx(a.variance, rel=0.2)
+
+
+# ----------------------------------------------------------------- an independent implementation
+@pytest.mark.parametrize("costs, budget", [(WB, 40.0), (W4, 2000.0)])
+def test_against_mxmcpy_when_installed(costs, budget, monkeypatch):
+    """MXMCPy (nasa/MXMCPy, optional): the same covariance and costs give the same MFMC allocation, and
+    for every estimator our variance at MXMCPy's integer allocation equals its variance; our ACV optimum
+    is never worse than its optimiser's."""
+    torch = pytest.importorskip("torch")
+    # MXMCPy 1.0 calls torch.solve(B, A), removed from recent torch: the same solve, for this test only
+    monkeypatch.setattr(torch, "solve", lambda b, a: (torch.linalg.solve(a, b), None), raising=False)
+    mxmc = pytest.importorskip("mxmc")
+    w = np.asarray(costs, dtype=float)
+    for alg in mf.METHODS:
+        res = mxmc.Optimizer(w, C4).optimize(alg, budget)
+        ns = [int(v) for v in res.allocation.get_number_of_samples_per_model()]
+        _, v_at_theirs = mf.optimal_weights(mf.structure(alg, (0, 1, 2, 3), ns[0], ns[1:]), C4)
+        assert v_at_theirs == pytest.approx(res.variance, rel=1e-10)
+        a = mf.allocate(cov=C4, costs=w, budget=budget, method=alg, select_models=False)
+        if alg == "mfmc":
+            assert list(a.samples) == ns
+        assert a.variance <= res.variance * (1 + 1e-6)

@@ -492,13 +492,15 @@ def _optimise_ratios(kind: str, c: np.ndarray, w: np.ndarray, r_max: np.ndarray,
 
 
 def _round_budget(kind, models, r, w, budget, max_samples):
-    """Integer allocation within ``budget``: N = floor(B / (w_0 + sum w_k r_k)), N_k = max(N, floor(r_k N)),
-    N_k at most max(N, max_samples)."""
+    """Integer allocation within ``budget``: with the continuous N_c = B / (w_0 + sum w_k r_k), N = floor(N_c)
+    and N_k = max(N, floor(r_k N_c)) (each count rounded down, so the cost stays within B), N_k at most
+    max(N, max_samples)."""
     unit = w[0] + float(w[1:] @ r)
-    n = int(math.floor(budget / unit * (1 + 1e-12)))
+    n_c = budget / unit * (1 + 1e-12)
+    n = int(math.floor(n_c))
     if n < 1:
         return None
-    n_lf = [max(n, min(max_samples, int(math.floor(rk * n * (1 + 1e-12))))) for rk in r]
+    n_lf = [max(n, min(max_samples, int(math.floor(rk * n_c)))) for rk in r]
     if kind == "mfmc":
         n_lf = list(np.maximum.accumulate([n] + n_lf)[1:])
     while n * w[0] + float(w[1:] @ np.array(n_lf, dtype=float)) > budget * (1 + 1e-9):  # pragma: no cover
