@@ -169,7 +169,7 @@ def test_pilot_based_allocation_is_unbiased_and_counts_the_pilot():
                     for _ in range(reps)])
     assert abs(est.mean() - MU4[0]) < 3 * est.std(ddof=1) / math.sqrt(reps)
     # the true variance of the realised estimator (pilot weights, true covariance) is what is observed
-    true_var = mf._structure_variance(a.structure, C4[np.ix_(a.models, a.models)], a.weights)
+    true_var = mf.structure_variance(a.structure, C4, a.weights)
     assert est.var(ddof=1) == pytest.approx(true_var, rel=0.2)
 
 
