@@ -77,3 +77,27 @@ def test_report_surrogate_option_gives_pce_indices_for_any_store(tmp_path):
     assert p["q2"] > 0.999999 and abs(p["first"]["a"] - 0.1) < 1e-9 and abs(p["total"]["b"] - 0.9) < 1e-9
     html = res["html"].read_text()
     assert "y variance (PCE degree 1, Q² = 1.000): 90 % from b alone (total 0.90)" in html
+
+
+def test_a_saltelli_store_with_too_few_complete_tuples_still_gets_its_report(tmp_path):
+    """4 base points of which failures leave no complete tuple: the report (figures included) is
+    written and says that no index could be estimated (the convergence figure used to raise
+    IndexError on the empty curve)."""
+    import warnings
+
+    import chaospy
+
+    from uqdrill.study import Study, run
+
+    def model(v):
+        if v["a"] > 0.3:
+            raise ValueError("fails above 0.3")
+        return {"y": v["a"] + 2 * v["b"] ** 2}
+
+    s = Study(name="sf", model=model, random={"a": chaospy.Uniform(0, 1), "b": chaospy.Uniform(0, 1)},
+              qois=["y"], n_samples=16, rule="saltelli", seed=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run(s, store=tmp_path / "sf.zarr", scheduler="synchronous", max_failure_rate=1.0)
+        res = build_report(tmp_path / "sf.zarr", out=tmp_path / "rep")
+    assert "no Sobol' index could be estimated (0 complete tuples)" in unescape(res["html"].read_text())

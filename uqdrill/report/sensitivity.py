@@ -136,6 +136,12 @@ def sensitivity_figures(sens: Mapping[str, Any], *, dpi: int = 80) -> dict[str, 
                 val = np.array(c[f"{key}_value"], dtype=float)
                 lo = np.array(c[f"{key}_low"], dtype=float)
                 hi = np.array(c[f"{key}_high"], dtype=float)
+                if val.ndim != 2 or not val.shape[0]:  # too few complete base points for any step of N
+                    ax.text(0.5, 0.5, "too few complete base points\nfor a convergence curve", ha="center",
+                            va="center", transform=ax.transAxes, fontsize=9)
+                    ax.set_title(f"{key}-order indices against N" if key == "first" else "total indices against N",
+                                 fontsize=10)
+                    continue
                 for i, k in enumerate(inputs):
                     ax.plot(n, val[:, i], marker=".", color=f"C{i % 10}", label=k)
                     ax.fill_between(n, lo[:, i], hi[:, i], color=f"C{i % 10}", alpha=0.12, lw=0)
