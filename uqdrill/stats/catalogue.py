@@ -38,6 +38,27 @@ __all__ = ["Unit", "Cell", "Sample", "Statistic", "TABLES", "STATISTICS", "CSV_L
 
 
 # ------------------------------------------------------------------------------------- the entries
+def _round_sig(x: float, sig: int = 2) -> float:
+    if not np.isfinite(x) or x == 0:
+        return float(x)
+    return float(round(x, -int(math.floor(math.log10(abs(x)))) + sig - 1))
+
+
+def default_thresholds(x: np.ndarray, count: bool) -> list[float]:
+    """Thresholds for P(Q > t) when none are given.
+
+    Counts: t = 0 (probability of at least one event). Continuous: the 90 %
+    and 99 % sample quantiles rounded to 2 significant digits (chosen from the
+    data, so the interval is approximate; give ``thresholds`` for a design value).
+    """
+    if x.size == 0:
+        return []
+    if count:
+        return [0.0]
+    ts = sorted({_round_sig(float(np.quantile(x, p))) for p in (0.9, 0.99)})
+    return ts
+
+
 def _interval(lo: str, hi: str) -> Callable[[Mapping[str, Any], Any], str]:
     return lambda d, h: f"[{h.fmt(d.get(lo))}, {h.fmt(d.get(hi))}]"
 
@@ -177,7 +198,6 @@ def _quantiles_block(qs, s, h) -> str:
 
 
 def _exceedance(s: Sample, d):
-    from .describe import default_thresholds
     from .estimators import exceedance, replicate_ci
 
     v, level = s.v, s.level

@@ -26,6 +26,7 @@ import xarray as xr
 from uqdrill.store import reader
 
 from . import catalogue as _catalogue
+from .catalogue import default_thresholds
 from .density import is_count
 from .estimators import mean_ci, normal_ci, rank_correlations
 
@@ -33,27 +34,6 @@ __all__ = ["describe", "describe_series", "default_thresholds", "verdict", "DEFA
 
 DEFAULT_TARGET_REL_ERROR = 0.05
 DEFAULT_QUANTILES = (0.05, 0.5, 0.95)
-
-
-def _round_sig(x: float, sig: int = 2) -> float:
-    if not np.isfinite(x) or x == 0:
-        return float(x)
-    return float(round(x, -int(math.floor(math.log10(abs(x)))) + sig - 1))
-
-
-def default_thresholds(x: np.ndarray, count: bool) -> list[float]:
-    """Thresholds for P(Q > t) when none are given.
-
-    Counts: t = 0 (probability of at least one event). Continuous: the 90 %
-    and 99 % sample quantiles rounded to 2 significant digits (chosen from the
-    data, so the interval is approximate; give ``thresholds`` for a design value).
-    """
-    if x.size == 0:
-        return []
-    if count:
-        return [0.0]
-    ts = sorted({_round_sig(float(np.quantile(x, p))) for p in (0.9, 0.99)})
-    return ts
 
 
 def _pct(level: float) -> str:
