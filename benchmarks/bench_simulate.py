@@ -159,10 +159,10 @@ def inv(n, A):
         B = np.linalg.inv(A)
 
 @njit
-def solve(n, eta, etad, F, ops, D, Ainv):
+def solve(n, eta, etad, F, ops, D, Ainv, fconst):
     s = 0.0
     for _ in range(n):
-        r = etad - F - ops.f_const + np.dot(D, etad) + np.dot(ops.Kr, eta)
+        r = etad - F - fconst + np.dot(D, etad) + np.dot(ops.Kr, eta)
         s += np.dot(Ainv, r)[0]
     return s
 
@@ -194,7 +194,7 @@ print(json.dumps({
     "geometric_tangent": T(tan, 1000, eta, ops, KG),
     "local_forces": T(loc, 5000, eta, etad, ops, st, w, F),
     "inverse": T(inv, 500, A),
-    "residual_and_solve": T(solve, 5000, eta, etad, F, ops, D, Ainv),
+    "residual_and_solve": T(solve, 5000, eta, etad, F, ops, D, Ainv, w.fconst),
     "low_rank_setup": T(wood, 2000, 2, tn, tc, bt, ops, m, Ainv),
     "m": m, "n_nodes": nn}))
 """

@@ -35,7 +35,6 @@ def point_mass_operators(k_linear: float = 0.0) -> ReducedOperators:
         m=m,
         Kr=k_linear * np.eye(m),
         Gr=z(m, m),
-        f_const=z(m),
         gp_u=gp_empty, gp_v=gp_empty, gp_w=gp_empty,
         gp_EAw=np.zeros(1), gp_first=np.zeros(1, dtype=np.int64), gp_first_dNu0=0.0,
         node_x=np.array([0.0, 1.0, 2.0]),

@@ -163,6 +163,31 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
     assert a.energy_error == pytest.approx(b.energy_error, rel=1e-6, abs=1e-9)
 
 
+def test_the_parameters_of_the_motion_enter_the_kernel_once():
+    """No reduced operator holds a parameter of the motion or of the forces: the operators of two
+    parameter sets that share the structure are equal, and the kernel's operators differ only in
+    their parameter fields (contract.PARAMETER_OPERATORS), from which the kernel forms the constant
+    load itself (rom.operators.lifted_load)."""
+    import dataclasses
+
+    from uqdrill.physics.integrate import contract as kc
+
+    p = Parameters.preset("enoc2014")
+    q = p.replace(omega=1.3 * p.omega, v0=2.0 * p.v0, c=3.0 * p.c, mu_fs=0.5 * p.mu_fs, k_fs1=2.0 * p.k_fs1,
+                  gamma_br=1.5 * p.gamma_br)
+    rb, a = model(p, 12)
+    b = build_operators(rb, q)
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        for part in ("mat", "cols") if hasattr(x, "mat") else (None,):
+            np.testing.assert_array_equal(getattr(x, part) if part else x, getattr(y, part) if part else y,
+                                          err_msg=f.name)
+    ka, kb = kernel_operators(a, p), kernel_operators(b, q)
+    differ = {n for n in kc.Operators._fields if not np.array_equal(getattr(ka, n), getattr(kb, n))}
+    assert differ == {"omega", "v0", "c", "mufs", "k1", "gbr"}
+    assert kb.omega == q.omega and kb.v0 == q.v0 and kb.c == q.c
+
+
 def test_fixed_point_and_newton_agree_where_both_converge():
     # mild bit (below buckling) and no wall: the fixed point converges at the nominal step
     p = Parameters.preset("enoc2014", g=0.0, R_bh=0.5, gamma_br=2e3)

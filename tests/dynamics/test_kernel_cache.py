@@ -22,7 +22,10 @@ def test_every_kernel_function_caches_under_the_directory_of_this_codes_hash():
 def test_an_edit_of_any_kernel_source_changes_the_hash(tmp_path):
     copies = [tmp_path / d.name for d in cachekey.SOURCE_DIRS]
     for d, c in zip(cachekey.SOURCE_DIRS, copies):
-        shutil.copytree(d, c, ignore=shutil.ignore_patterns("__pycache__"))
+        if d.is_file():  # rom/operators.py (its lifted_load is compiled into the kernel)
+            shutil.copy(d, c)
+        else:
+            shutil.copytree(d, c, ignore=shutil.ignore_patterns("__pycache__"))
     h0 = cachekey.source_hash(copies)
     assert h0 == cachekey.KERNEL_HASH  # the hash of the installed sources
     f = copies[0] / "phases" / "solve.py"  # a callee of newmark.run in another file
@@ -33,6 +36,12 @@ def test_an_edit_of_any_kernel_source_changes_the_hash(tmp_path):
     assert cachekey.source_hash(copies) == h0
     law.write_text(law.read_text().replace("def ", "def  ", 1))
     assert cachekey.source_hash(copies) != h0
+    ops = copies[2]  # rom/operators.py
+    assert ops.name == "operators.py"
+    ops.write_text(ops.read_text() + "\n# an edit\n")
+    h1 = cachekey.source_hash(copies)
+    ops.write_text(ops.read_text()[: -len("\n# an edit\n")])
+    assert h1 != cachekey.source_hash(copies)
 
 
 def test_the_user_numba_cache_dir_is_the_base(monkeypatch, tmp_path):

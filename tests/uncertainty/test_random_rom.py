@@ -24,7 +24,7 @@ from uqdrill.fe import assemble
 from uqdrill.fe.assembly import dof
 from uqdrill.random_matrices import frequency_perturbation
 from uqdrill.rom import Bands, reduced_basis
-from uqdrill.rom.operators import build_operators
+from uqdrill.rom.operators import build_operators, lifted_load
 from uqdrill.rom.random_reduced import (
     ModelUncertainty,
     RandomMatrixError,
@@ -91,7 +91,9 @@ def test_random_operators_are_the_reduced_fe_operators_of_the_modified_mass_and_
     close(o.m_lt, C.T @ Phi.T @ Mt @ e_t)
     assert o.mass_u == pytest.approx(e_u @ Mt @ e_u, rel=1e-12) and o.mass_t == pytest.approx(e_t @ Mt @ e_t, rel=1e-12)
     close(o.f_gravity, C.T @ Phi.T @ Mt @ e_g)
-    close(o.f_const, C.T @ Phi.T @ (Mt @ e_g - P.c * Mt @ (P.v0 * e_u + P.omega * e_t)))
+    # the constant load the kernel forms from them: gravity minus the damping of the lifted motion
+    fconst = lifted_load(o.f_gravity, o.m_lu, o.m_lt, P.c, P.v0, P.omega, np.empty(m))
+    close(fconst, C.T @ Phi.T @ (Mt @ e_g - P.c * Mt @ (P.v0 * e_u + P.omega * e_t)))
     close(o.re_Mu, C.T @ Phi.T @ Mt[u0])
     close(o.re_Mt, C.T @ Phi.T @ Mt[t0])
     close(o.re_Ku, C.T @ Phi.T @ Kt[u0])

@@ -38,9 +38,11 @@ Operators = namedtuple(
     "Operators",
     [
         # linear reduced operators: eta_dd + (c I + Omega Gr) eta_d + Kr eta = F(eta, eta_d) + fconst
-        "Kr", "Gr", "f_const",
-        # energy bookkeeping: gravity load, mass couplings of the lifted rigid motion
-        # (m_lu = Phi^T M e_u, m_lt = Phi^T M e_theta_x) and the rigid masses e^T M e
+        "Kr", "Gr",
+        # gravity load, mass couplings of the lifted rigid motion (m_lu = Phi^T M e_u,
+        # m_lt = Phi^T M e_theta_x) and the rigid masses e^T M e: the constant load
+        # fconst = f_gravity - c (v0 m_lu + omega m_lt) (`rom.operators.lifted_load`, formed by the
+        # kernel into Work.fconst) and the energy bookkeeping
         "f_gravity", "m_lu", "m_lt", "mass_u", "mass_t",
         # Gauss points of the geometric force: u', v', w' rows (matrix, mode columns), EA * weight
         "gp_u_mat", "gp_u_cols", "gp_v_mat", "gp_v_cols", "gp_w_mat", "gp_w_cols", "gp_EAw",
@@ -61,7 +63,8 @@ Operators = namedtuple(
         # reaction at x = 0: rows of M and K at the constrained u, theta_x of node 0; Gauss points
         # of element 0; row sums of M in front of the lifted motion; d N_u0 / dx in element 0
         "re_Mu", "re_Ku", "re_Mt", "re_Kt", "gp_first", "re_lift_u", "re_lift_t", "gp_first_dNu0",
-        # force-side parameters (SI): damping, imposed motion, wall, friction, bit
+        # the parameters (SI), the only door by which they enter the kernel: damping, imposed
+        # motion, wall, friction, bit
         "c", "omega", "v0", "k1", "k2", "cfs", "mufs", "rbh", "gap", "epsf", "fsign",
         "gbr", "abr", "mubr", "bitreg", "biteps",
     ],
@@ -137,11 +140,12 @@ Work = namedtuple(
         "F", "Fgeo", "r", "a", "x", "xd", "xp", "xdp",
         # one accepted step: physical acceleration, energy row
         "aphys", "erow",
-        # one call: D = c I + Omega Gr, the iteration matrix A and the inverses of A cached by step
+        # one call: the constant load fconst = f_gravity - c (v0 m_lu + omega m_lt) of the
+        # parameters (`rom.operators.lifted_load`), D = c I + Omega Gr, the iteration matrix A and the inverses of A cached by step
         # size (inv_dt[c]: the step of slot c, -1 empty; inv_at = [next slot, current slot];
         # dt_a[0]: the step of the current inverse, -1 none), the contact rejections in a row, and
         # the constants lim = [max |P_v[i]|, max |P_w[i]|, |fconst| + 1]
-        "D", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
+        "fconst", "D", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
     ],
 )
 L_NVMAX, L_NWMAX, L_FNORM = range(3)

@@ -76,7 +76,7 @@ from .phases.balance import energy_balance, energy_row, reaction_power, update_w
 from .phases.geometric import geometric_force, geometric_tangent  # noqa: F401
 from .phases.jit import (  # noqa: F401
     bit_force, bit_regularisation, bit_torque, contact_events, free_flight_crossing, friction_torque, grow_step,
-    hunt_crossley, jcompile, jcompile_entry, jinline, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
+    hunt_crossley, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
 from .phases.local import local_forces
@@ -93,12 +93,13 @@ def new_work(st, ops):
     nn = st.delta.size
     nvmax = np.max(ops.nd_v_norm) if ops.nd_v_norm.size else 0.0
     nwmax = np.max(ops.nd_w_norm) if ops.nd_w_norm.size else 0.0
-    fnorm = math.sqrt(np.sum(ops.f_const * ops.f_const)) + 1.0
+    fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
+    fnorm = math.sqrt(np.sum(fconst * fconst)) + 1.0
     return Work(
         np.empty(nn), np.zeros(nn), np.zeros(nn), np.zeros(nn, dtype=np.int64), np.zeros((N_PARTS, m)),
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
         np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
-        np.empty(m), np.zeros(N_E),
+        np.empty(m), np.zeros(N_E), fconst,
         ops.c * np.eye(m) + ops.omega * ops.Gr, np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]),
@@ -237,7 +238,7 @@ def initialise(st, ops, cfg):
     dg = w.dg
     refresh_screen(st, ops, -1.0, -1.0)
     for k in range(m):
-        s = F[k] + ops.f_const[k]
+        s = F[k] + w.fconst[k]
         for l in range(m):
             s -= (ops.c * (k == l) + ops.omega * ops.Gr[k, l]) * st.etad[l] + ops.Kr[k, l] * st.eta[l]
         st.accel[k] = s

@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from ..forces import laws
-from ..rom.operators import reaction_at_origin
+from ..rom.operators import lifted_load, reaction_at_origin
 from . import control
 from .contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, E_MECHANICAL,
@@ -235,7 +235,8 @@ def initialise(st, ops, cfg):
     F, ugeo = geometric_force(st.eta, ops, o, st.axq)
     Fl, _, delta, dg, parts, (v, w) = local_forces(st.eta, st.etad, ops, o)
     D = ops.c * np.eye(m) + ops.omega * ops.Gr
-    st.accel[:] = F + Fl + ops.f_const - D @ st.etad - ops.Kr @ st.eta
+    fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
+    st.accel[:] = F + Fl + fconst - D @ st.etad - ops.Kr @ st.eta
     st.etadd[:] = st.accel - (parts[F_WALL_EL] if cfg.wall_scheme == WALL_DISCRETE_GRADIENT else 0.0)
     st.delta[:] = delta
     st.xv[:], st.xw[:] = v, w
@@ -257,8 +258,9 @@ class _Work:
     def __init__(self, st, ops):
         m = st.eta.size
         self.o = _Dense(ops, m)
+        self.fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
         self.D = ops.c * np.eye(m) + ops.omega * ops.Gr
-        self.fnorm = np.linalg.norm(ops.f_const) + 1.0
+        self.fnorm = np.linalg.norm(self.fconst) + 1.0
         self.in_a_row = np.zeros(1, dtype=np.int64)  # contact rejections in a row
         # the iteration matrix: its inverse, the step it is for, whether KG changed since
         self.Ainv, self.dt_a, self.kg_new = None, -1.0, True
@@ -291,7 +293,7 @@ def residual(dt, st, ops, cfg, w):
     w.x, w.xd = w.xp + cfg.beta * dt * dt * w.a, w.xdp + cfg.gamma * dt * w.a
     w.Fgeo, ugeo = geometric_force(w.x, ops, w.o, st.axq)
     Fl, tan, _, _, _, _ = local_forces(w.x, w.xd, ops, w.o, cfg.wall_scheme, st.delta, st.xv, st.xw)
-    w.r = w.a - w.Fgeo - Fl - ops.f_const + w.D @ w.xd + ops.Kr @ w.x
+    w.r = w.a - w.Fgeo - Fl - w.fconst + w.D @ w.xd + ops.Kr @ w.x
     return tan, ugeo
 
 

@@ -50,7 +50,6 @@ class ReducedOperators:
     m: int
     Kr: np.ndarray  # (m, m)
     Gr: np.ndarray  # (m, m) gyroscopic per unit spin (LHS: Omega Gr eta_dot)
-    f_const: np.ndarray  # gravity minus damping of the lifted rigid motion, projected
     # Gauss points of the geometric force
     gp_u: RowBlock  # u' at Gauss points
     gp_v: RowBlock  # v'
@@ -79,8 +78,10 @@ class ReducedOperators:
     re_lift_t: float
     # mid-span node
     mid_node: int
-    # energy bookkeeping: gravity load Phi^T f_g, Phi^T M e_u and Phi^T M e_theta_x (e: the lifted
-    # unit rigid motions) and the rigid masses e^T M e (None: zero, for hand-built test operators)
+    # gravity load Phi^T f_g, Phi^T M e_u and Phi^T M e_theta_x (e: the lifted unit rigid motions)
+    # and the rigid masses e^T M e (None: zero, for hand-built test operators). The constant load of
+    # the equation of motion is formed from them by the kernel, with the parameters c, V0, Omega
+    # (`lifted_load`): no operator holds a parameter of the motion
     f_gravity: np.ndarray | None = None
     m_lu: np.ndarray | None = None
     m_lt: np.ndarray | None = None
@@ -123,12 +124,13 @@ class ReducedOperators:
 #:   rows: point rows of the basis, rows C; axial_rows: the u' rows, C restricted to the axial family;
 #:   covector: C^T v; mass_covector: C^T M v (rows of the mass); stiffness_covector: C^T K Kr^+ v
 #:   (a functional of the elastic force Kr eta); gravity: C^T f_g (C^T M f_g with gravity="random_mass");
-#:   lifted_load: C^T (f_g' - M (f_g - f_const)) (the damping of the lifted motion follows the mass);
+#:   (the constant load f_g - c (V0 m_lu + Omega m_lt) that the kernel forms, `lifted_load`, then
+#:   transforms as gravity minus the damping of the lifted motion, which follows the mass);
 #:   rigid_mass: s + row^T (M - I) lift for the pair of `RIGID_MASS_PAIRS`;
 #:   axial_slaving: 1 / lambda of the axial columns in the new coordinates (static correction);
 #:   geometric_tensor, gyroscopic_tensor: recomputed from the transformed rows (`modal_tensors`).
 OPERATOR_KINDS = {
-    "m": "invariant", "Kr": "stiffness", "Gr": "gyroscopic", "f_const": "lifted_load",
+    "m": "invariant", "Kr": "stiffness", "Gr": "gyroscopic",
     "gp_u": "axial_rows", "gp_v": "rows", "gp_w": "rows",
     "gp_EAw": "invariant", "gp_first": "invariant", "gp_first_dNu0": "invariant",
     "node_x": "invariant", "nd_v": "rows", "nd_w": "rows", "nd_tx": "rows", "nd_ty": "rows", "nd_tz": "rows",
@@ -143,6 +145,18 @@ OPERATOR_KINDS = {
 #: the rigid-mass scalars of kind rigid_mass: name -> (mass row, lifted unit motion) of s + row^T (M - I) lift
 RIGID_MASS_PAIRS = {"mass_u": ("m_lu", "m_lu"), "mass_t": ("m_lt", "m_lt"), "re_lift_u": ("re_Mu", "m_lu"),
                     "re_lift_t": ("re_Mt", "m_lt")}
+
+
+def lifted_load(f_gravity, m_lu, m_lt, c, v0, omega, out):
+    """The constant load of the equation of motion into `out` (returned): gravity minus the mass-
+    proportional damping of the lifted rigid motion, f_g - c (V0 m_lu + Omega m_lt).
+
+    Plain Python on arrays, element by element: the compiled kernel compiles this very function
+    (`integrate.phases.jit`) and forms the load once per call from its parameters c, V0, Omega; the
+    NumPy twin calls it uncompiled."""
+    for k in range(out.size):
+        out[k] = f_gravity[k] - c * (v0 * m_lu[k] + omega * m_lt[k])
+    return out
 
 
 def reaction_at_origin(eta, etad, etadd, c, v0, omega, lift_u, lift_t, re_Mu, re_Ku, re_Mt, re_Kt, strain_nl0, EAw0, dNu0):
@@ -181,7 +195,10 @@ def modal_tensors(gp_u: RowBlock, gp_v: RowBlock, gp_w: RowBlock, EAw: np.ndarra
 
 @single_blas_thread
 def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -> ReducedOperators:
-    """Reduced operators of `rb` for the force-side parameters `params`.
+    """Reduced operators of `rb`; of `params` only the strain model and the length (mid-span node) enter.
+
+    The parameters of the motion and of the forces (c, V0, Omega, wall, friction, bit) enter the
+    kernel once, as the parameter fields of `integrate.contract.Operators`.
 
     n_gauss_nl: Gauss points per element for the geometric force (2 integrates the
     von Karman energy of cubic slopes to O(h^4), like the element itself).
@@ -214,15 +231,14 @@ def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -
     J = sec.rho * sec.I_p * np.full(fe.n_nodes, h)
     J[0] = J[-1] = 0.5 * sec.rho * sec.I_p * h
 
-    # constant load: gravity, minus mass-proportional damping of the lifted rigid motion
+    # the lifted unit rigid motions and their mass couplings (the kernel forms the constant load
+    # f_g - c (V0 m_lu + Omega m_lt) from them, `lifted_load`)
     M = fe.M
     e_u = np.zeros(fe.n_dof)
     e_u[dof(nodes, "u")] = 1.0
     e_t = np.zeros(fe.n_dof)
     e_t[dof(nodes, "theta_x")] = 1.0
     m_lu, m_lt = Phi.T @ (M @ e_u), Phi.T @ (M @ e_t)
-    # gravity comes with the basis (g and its direction are structural parameters)
-    f_const = rb.f_gravity - params.c * (params.v0 * m_lu + params.omega * m_lt)
     gp_u = RowBlock.from_rows(rows_u, 1e-12)
     ax_lam_inv = np.zeros(0)
     if rb.bands.static_correction and rb.static_corrected and gp_u.cols.size:
@@ -252,7 +268,6 @@ def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -
         m=m,
         Kr=np.ascontiguousarray(rb.Kr),
         Gr=np.ascontiguousarray(rb.Gr),
-        f_const=np.ascontiguousarray(f_const),
         gp_u=gp_u,
         gp_v=gp_v,
         gp_w=gp_w,
@@ -276,7 +291,7 @@ def build_operators(rb: ReducedBasis, params: Parameters, n_gauss_nl: int = 1) -
         re_lift_u=float(Mrow_u[dof(nodes, "u")].sum()),
         re_lift_t=float(Mrow_t[dof(nodes, "theta_x")].sum()),
         mid_node=int(np.argmin(np.abs(fe.x - 0.5 * params.L))),
-        f_gravity=np.ascontiguousarray(rb.f_gravity),
+        f_gravity=np.ascontiguousarray(rb.f_gravity),  # g and its direction: structural parameters
         m_lu=m_lu,
         m_lt=m_lt,
         mass_u=float(e_u @ (M @ e_u)),

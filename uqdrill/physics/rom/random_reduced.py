@@ -473,9 +473,6 @@ def _transform(name: str, kind: str, x) -> Any:
         v = x.stiffness_covector[name]
     elif kind == "gravity":
         v = f_g_new
-    elif kind == "lifted_load":
-        lift_damping = f_g - np.asarray(getattr(ops, name), float)  # c (V0 m_lu + Omega m_lt): follows the mass
-        v = f_g_new - Mp @ lift_damping
     elif kind in ("geometric_tensor", "gyroscopic_tensor"):
         n = x.new
         if getattr(x, "tensors", None) is None:  # the modal tensors of the polynomial forces (multilinear in the rows)
@@ -493,7 +490,7 @@ def _transform(name: str, kind: str, x) -> Any:
 
 #: the kinds `apply` transforms (every kind of OPERATOR_KINDS must be one)
 TRANSFORMED_KINDS = ("invariant", "stiffness", "gyroscopic", "rows", "axial_rows", "axial_slaving", "rigid_mass",
-                     "covector", "mass_covector", "stiffness_covector", "gravity", "lifted_load", "geometric_tensor",
+                     "covector", "mass_covector", "stiffness_covector", "gravity", "geometric_tensor",
                      "gyroscopic_tensor")
 
 

@@ -28,17 +28,21 @@ from pathlib import Path
 import numba
 
 _PHYSICS = Path(__file__).resolve().parents[2]
-#: the packages whose functions the kernel compiles (`jit` compiles the force laws and the step control)
-SOURCE_DIRS = (_PHYSICS / "integrate", _PHYSICS / "forces")
+#: the packages and files whose functions the kernel compiles (`jit` compiles the force laws, the step
+#: control and the constant load `rom.operators.lifted_load`)
+SOURCE_DIRS = (_PHYSICS / "integrate", _PHYSICS / "forces", _PHYSICS / "rom" / "operators.py")
 
 
 def source_hash(dirs=SOURCE_DIRS) -> str:
-    """SHA-256 (16 hex digits) of every ``*.py`` file under ``dirs``, with its path relative to them."""
+    """SHA-256 (16 hex digits) of every ``*.py`` file under ``dirs`` (each a directory, or one file),
+    with its path relative to them (a file: its name)."""
     h = hashlib.sha256()
     for d in dirs:
         d = Path(d)
-        for f in sorted(d.rglob("*.py")):
-            h.update(f"{d.name}/{f.relative_to(d).as_posix()}\0".encode())
+        files = [(d.name, d)] if d.is_file() else \
+            [(f"{d.name}/{f.relative_to(d).as_posix()}", f) for f in sorted(d.rglob("*.py"))]
+        for name, f in files:
+            h.update(f"{name}\0".encode())
             h.update(f.read_bytes())
             h.update(b"\0")
     return h.hexdigest()[:16]

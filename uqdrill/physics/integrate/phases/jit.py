@@ -23,6 +23,7 @@ from numba.core.registry import CPUDispatcher
 
 from .. import control
 from ...forces import laws
+from ...rom import operators
 from .cachekey import kernel_cache
 
 
@@ -68,6 +69,9 @@ bit_force = jcompile_entry(laws.bit_force)
 bit_torque = jcompile_entry(laws.bit_torque)
 bit_regularisation = jcompile_entry(laws.bit_regularisation)
 free_flight_crossing = jcompile_entry(laws.free_flight_crossing)
+
+# the constant load of the parameters c, V0, Omega
+lifted_load = jcompile(operators.lifted_load)
 
 # step control
 step_size = jcompile(control.step_size)

@@ -75,7 +75,7 @@ def residual(dt, st, ops, cfg, w, want):
     ugeo = geometric_force(x, ops, w.Fgeo, st.axq)
     w.F[:] = w.Fgeo
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
-    w.r[:] = a - w.F - ops.f_const + np.dot(w.D, xd) + np.dot(ops.Kr, x)
+    w.r[:] = a - w.F - w.fconst + np.dot(w.D, xd) + np.dot(ops.Kr, x)
     return ugeo
 
 
