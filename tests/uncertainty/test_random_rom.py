@@ -316,11 +316,12 @@ def _source_field(name):
 def test_every_operator_block_has_a_declared_transformation_under_random_matrices():
     """One table (rom.operators.OPERATOR_KINDS) says how each operator transforms under the random
     reduced matrices: a field of ReducedOperators, or a block of the kernel contract, without a kind
-    (or with a kind random_reduced.apply does not know) fails here."""
+    (or with a kind rom.transform.apply does not know) fails here."""
     import dataclasses
 
     from uqdrill.physics.integrate import contract as kc
     from uqdrill.physics.rom import random_reduced as rr
+    from uqdrill.physics.rom import transform
     from uqdrill.physics.rom.operators import OPERATOR_KINDS, ReducedOperators
 
     fields = {f.name for f in dataclasses.fields(ReducedOperators)}
@@ -331,4 +332,4 @@ def test_every_operator_block_has_a_declared_transformation_under_random_matrice
         assert src is None or src in OPERATOR_KINDS, f"contract.Operators.{name}: no kind declared for {src!r}"
     # and a kind apply does not know is an error, not a silent identity
     with pytest.raises(ValueError, match="no transformation"):
-        rr._transform("bit_u", "unknown_kind", None)
+        transform._transform("bit_u", "unknown_kind", None)

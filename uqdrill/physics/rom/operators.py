@@ -117,7 +117,7 @@ class ReducedOperators:
 
 #: How each field of `ReducedOperators` transforms under the random reduced matrices (the change of
 #: coordinates eta = C xi of a random mass, a random stiffness K): the one table, read by
-#: `uqdrill.physics.rom.random_reduced.apply`. A field without a kind fails a test
+#: `uqdrill.physics.rom.transform.apply`. A field without a kind fails a test
 #: (tests/uncertainty/test_random_rom.py). Kinds:
 #:   invariant: point data (positions, weights, node sets), unchanged;
 #:   stiffness: the random K in the new coordinates, C^T K C; gyroscopic: C^T Gr C (antisymmetric);
