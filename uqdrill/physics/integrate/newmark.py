@@ -117,14 +117,6 @@ def predictor(dt, st, cfg, w):
         w.a[k] = etadd[k]
 
 
-@jcompile
-def end_forces(x, xd, ops, st, w, F, scheme, screen):
-    """`local_forces` of an end state with their parts and no tangents, compiled once (not inlined)
-    for its two callers, `end_state` (once per step) and `initialise`: a copy less of the largest
-    phase to compile. scheme, screen: int64 (not literals, which would compile a copy per value)."""
-    local_forces(x, xd, ops, st, w, F, scheme, False, True, screen != 0)
-
-
 @jinline
 def end_state(dt, ugeo, st, ops, cfg, w):
     """The state at the end of the step with the converged acceleration, and its local forces
@@ -138,7 +130,7 @@ def end_state(dt, ugeo, st, ops, cfg, w):
         x[k] += dxk
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.F[:] = 0.0
-    end_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, np.int64(1))
+    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, False, True, True)
     return ugeo
 
 
@@ -238,7 +230,7 @@ def initialise(st, ops, cfg):
     F = np.zeros(m)
     w = new_work(st, ops)
     ugeo = geometric_force(st.eta, ops, F, st.axq)
-    end_forces(st.eta, st.etad, ops, st, w, F, np.int64(0), np.int64(0))
+    local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
     st.delta[:] = w.dnew
     st.xv[:] = w.vnew
     st.xw[:] = w.wnew
