@@ -80,6 +80,7 @@ from .phases.jit import (  # noqa: F401
     wall_potential,
 )
 from .phases.local import local_forces
+from .phases.rows import _copy, _copy2
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
 
@@ -159,12 +160,12 @@ def advance(t_new, ru, rt, st, ops, w):
         st.etad[k] = w.xd[k]
         st.etadd[k] = w.a[k]
         st.accel[k] = w.aphys[k]
-    st.delta[:] = w.dnew
-    st.xv[:] = w.vnew
-    st.xw[:] = w.wnew
+    _copy(w.dnew, st.delta)
+    _copy(w.vnew, st.xv)
+    _copy(w.wnew, st.xw)
     refresh_screen(st, ops, w.lim[L_NVMAX], w.lim[L_NWMAX])
-    st.fparts[:, :] = w.pnew
-    st.erow[:] = w.erow
+    _copy2(w.pnew, st.fparts)
+    _copy(w.erow, st.erow)
     sf[S_FBIT] = w.dg[D_FBR]
     sf[S_TBIT] = w.dg[D_TBR]
     sf[S_TFRIC] = w.dg[D_TFRIC]
@@ -231,10 +232,10 @@ def initialise(st, ops, cfg):
     w = new_work(st, ops)
     ugeo = geometric_force(st.eta, ops, F, st.axq)
     local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
-    st.delta[:] = w.dnew
-    st.xv[:] = w.vnew
-    st.xw[:] = w.wnew
-    st.fparts[:, :] = w.pnew
+    _copy(w.dnew, st.delta)
+    _copy(w.vnew, st.xv)
+    _copy(w.wnew, st.xw)
+    _copy2(w.pnew, st.fparts)
     dg = w.dg
     refresh_screen(st, ops, -1.0, -1.0)
     for k in range(m):

@@ -11,7 +11,7 @@ import math
 
 from ..contract import I_ENTRIES, I_KOUT, I_KSNAP, I_NEP, N_E, S_RT, S_RU
 from .jit import free_flight_crossing, jcompile, jinline
-from .rows import _val, _values
+from .rows import _copy, _val, _values
 
 SCREEN_SLACK = 5e-4  # [m] looseness of the near-wall bound before its reference is refreshed
 
@@ -122,7 +122,7 @@ def refresh_screen(st, ops, nvmax, nwmax):
     for j in range(ops.contact_nodes.size):
         i = ops.contact_nodes[j]
         st.r_ref[i] = math.sqrt(v_all[i] * v_all[i] + w_all[i] * w_all[i])
-    st.eta_ref[:] = st.eta
+    _copy(st.eta, st.eta_ref)
 
 
 @jcompile

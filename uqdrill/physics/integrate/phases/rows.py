@@ -10,6 +10,24 @@ import numpy as np
 
 from .jit import jcompile
 
+
+@jcompile
+def _copy(src, dst):
+    """dst[:] = src for 1-d arrays of one size, as a loop: numba compiles every array-to-array slice
+    assignment with its shape-mismatch message (string formatting, about 1 s of compile per shape
+    signature); the kernel's shapes agree by construction."""
+    for k in range(dst.shape[0]):
+        dst[k] = src[k]
+
+
+@jcompile
+def _copy2(src, dst):
+    """`_copy` for 2-d arrays (of any layout)."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 @jcompile
 def _val(M, cols, x, i):
     """Value at point i of a row block: M[i] . x[cols]."""

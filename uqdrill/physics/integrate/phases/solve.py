@@ -17,6 +17,7 @@ from ..contract import D_NTAN, I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM
 from .geometric import geometric_force, geometric_tangent
 from .jit import jcompile, jinline, newton_stop
 from .local import local_forces
+from .rows import _copy, _copy2
 
 N_INV_CACHE = 8  # inverses of the iteration matrix kept per geometric tangent
 
@@ -55,7 +56,7 @@ def iteration_matrix(dt, st, ops, cfg, w):
                 if newton:
                     A[k, l] += beta * dt * dt * st.KG[k, l]
             A[k, k] += 1.0
-        w.inv_store[slot] = np.linalg.inv(A)
+        _copy2(np.linalg.inv(A), w.inv_store[slot])
         w.inv_dt[slot] = dt
         si[I_REFRESH] += 1
     w.inv_at[1] = slot
@@ -73,9 +74,12 @@ def residual(dt, st, ops, cfg, w, want):
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.Fgeo[:] = 0.0
     ugeo = geometric_force(x, ops, w.Fgeo, st.axq)
-    w.F[:] = w.Fgeo
+    _copy(w.Fgeo, w.F)
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
-    w.r[:] = a - w.F - w.fconst + np.dot(w.D, xd) + np.dot(ops.Kr, x)
+    dx = np.dot(w.D, xd)
+    kx = np.dot(ops.Kr, x)
+    for k in range(x.size):
+        w.r[k] = a[k] - w.F[k] - w.fconst[k] + dx[k] + kx[k]
     return ugeo
 
 

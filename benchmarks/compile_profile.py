@@ -1,0 +1,85 @@
+"""Where a fresh numba compile of the kernel goes: CPU seconds per compiled function.
+
+Runs one short simulation (20 elements, 0.05 s) in a process whose numba cache is an empty
+temporary directory, and prints, per compiled function (the kernel's own and numba's overloads
+they call), the CPU time spent compiling it, exclusive of the functions it compiles in turn
+(numba's "numba:compile" events), and of that the time under numba's LLVM lock (code
+generation and LLVM optimisation). Also checks that every kernel function was compiled for one
+signature only (a literal argument, e.g. a constant True passed down an inlined phase, compiles a
+copy per value). docs/performance.md, "Nonlinear simulation", reports the results.
+
+    python benchmarks/compile_profile.py        (about 70-90 s of CPU on this 2-core machine)
+"""
+
+from __future__ import annotations
+
+import collections
+import importlib
+import os
+import pkgutil
+import subprocess
+import sys
+import tempfile
+import time
+
+CHILD = "--child"
+
+
+def child() -> None:
+    from numba.core import event as ev
+    from numba.core.registry import CPUDispatcher
+
+    stack: list[list] = []
+    excl: dict[str, float] = collections.defaultdict(float)
+    llvm: dict[str, float] = collections.defaultdict(float)
+    t_llvm = [0.0]
+
+    class Listener(ev.Listener):
+        def on_start(self, e):
+            if e.kind == "numba:compile":
+                stack.append([e.data["dispatcher"].py_func.__qualname__, time.process_time(), 0.0])
+            else:
+                t_llvm[0] = time.process_time()
+
+        def on_end(self, e):
+            if e.kind == "numba:compile":
+                name, t0, inner = stack.pop()
+                dt = time.process_time() - t0
+                excl[name] += dt - inner
+                if stack:
+                    stack[-1][2] += dt
+            elif stack:
+                llvm[stack[-1][0]] += time.process_time() - t_llvm[0]
+
+    lis = Listener()
+    ev.register("numba:compile", lis)
+    ev.register("numba:llvm_lock", lis)
+    from uqdrill.physics.simulation import run_simulation
+
+    c0 = time.process_time()
+    run_simulation(t_end=0.05, n_elements=20, progress=False)
+    total = time.process_time() - c0
+    print(f"first simulation (fresh compile): {total:.1f} s CPU; compiled functions: {sum(excl.values()):.1f} s")
+    print(f"{'exclusive [s]':>14} {'LLVM lock [s]':>14}  function")
+    for name, v in sorted(excl.items(), key=lambda kv: -kv[1])[:20]:
+        print(f"{v:14.2f} {llvm[name]:14.2f}  {name}")
+    import uqdrill.physics.forces as forces
+    import uqdrill.physics.integrate as integrate
+
+    several = []
+    for pkg in (integrate, forces):
+        for mi in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
+            for v in vars(importlib.import_module(mi.name)).values():
+                if isinstance(v, CPUDispatcher) and len(v.signatures) > 1:
+                    several.append(f"{v.py_func.__module__}.{v.py_func.__qualname__}: {len(v.signatures)}")
+    print("kernel functions compiled for more than one signature:", ", ".join(sorted(set(several))) or "none")
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, OPENBLAS_NUM_THREADS="1")
+        subprocess.run([sys.executable, __file__, CHILD], env=env, check=True)
+
+
+if __name__ == "__main__":
+    child() if CHILD in sys.argv else main()
