@@ -369,6 +369,10 @@ single-threaded BLAS); medians of {a.repeat} runs.
 | steps / rejected (for contact) / iterations / inverses / geometric tangents | {steps} / {st['rejected_steps']} ({st['rejected_for_contact']}) / {it} / {st['tangent_refreshes']} / {st['geometric_tangents']} | |
 | energy residual of the run | {st['energy_error']:.3g} J | < 400 J |
 
+The fresh compile by compiled function, and the functions compiled for more than one signature:
+`python benchmarks/compile_profile.py`. On a shared machine compare a change with its base side by
+side (one core each), not with a number measured at another load.
+
 Where the time goes (each part timed alone inside a compiled loop on a state of this run, times its count):
 
 | part | s | share of the CPU time |
