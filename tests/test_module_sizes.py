@@ -1,7 +1,7 @@
 """No room over 450 lines (issue 21): every module of uqdrill/ is at most 450 lines long.
 
 The kernel's package uqdrill/physics/integrate/ is checked by tests/dynamics/test_kernel_layout.py
-(with its other rules); uqdrill/physics/rom/random_reduced.py is left out until it is split.
+(with its other rules).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import uqdrill
 ROOT = Path(uqdrill.__file__).resolve().parent
 MAX_LINES = 450
 EXCLUDED_DIRS = ("physics/integrate",)
-EXCLUDED_FILES = ("physics/rom/random_reduced.py",)
+EXCLUDED_FILES: tuple[str, ...] = ()
 
 
 def _modules() -> list[tuple[str, Path]]:
