@@ -44,6 +44,20 @@ def test_an_edit_of_any_kernel_source_changes_the_hash(tmp_path):
     assert h1 != cachekey.source_hash(copies)
 
 
+def test_a_function_compiled_from_a_file_the_hash_does_not_cover_is_refused():
+    import pytest
+
+    from uqdrill.physics import simulation
+
+    assert cachekey.covers(solve.__file__) and cachekey.covers(jit.laws.__file__)
+    assert not cachekey.covers(simulation.__file__)
+    with pytest.raises(RuntimeError, match=r"simulation_settings_stub .* add it to .*SOURCE_DIRS"):
+        def simulation_settings_stub():
+            return 0
+        simulation_settings_stub.__code__ = simulation_settings_stub.__code__.replace(co_filename=simulation.__file__)
+        jit.jcompile(simulation_settings_stub)
+
+
 def test_the_user_numba_cache_dir_is_the_base(monkeypatch, tmp_path):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     assert cachekey.base_dir() == tmp_path

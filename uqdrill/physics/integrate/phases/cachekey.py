@@ -73,9 +73,23 @@ if not _writable(CACHE_DIR):
     CACHE_DIR = None
 
 
+def covers(path) -> bool:
+    """Whether the file ``path`` is one of the sources the hash covers."""
+    p = Path(path).resolve()
+    return any(p == d or (d.is_dir() and d in p.parents) for d in SOURCE_DIRS)
+
+
 @contextlib.contextmanager
-def kernel_cache():
-    """Within: numba functions decorated with ``cache=True`` get this code's cache directory."""
+def kernel_cache(fn):
+    """Within: numba functions decorated with ``cache=True`` get this code's cache directory.
+
+    ``fn`` is the function about to be compiled: its source file must be one the hash covers
+    (`SOURCE_DIRS`), else an edit of it would not reach its compiled callers; RuntimeError at
+    import time names the file to add."""
+    if not covers(fn.__code__.co_filename):
+        raise RuntimeError(f"{fn.__module__}.{fn.__qualname__} is compiled into the kernel from "
+                           f"{fn.__code__.co_filename}, which the kernel cache's hash does not cover: add it to "
+                           "uqdrill.physics.integrate.phases.cachekey.SOURCE_DIRS")
     if CACHE_DIR is None:
         yield
         return

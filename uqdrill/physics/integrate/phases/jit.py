@@ -39,7 +39,7 @@ class CompiledOnly(CPUDispatcher):
 def jcompile(fn):
     """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
     entry point is built; a call from Python raises TypeError)."""
-    with kernel_cache():
+    with kernel_cache(fn):
         d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
     d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
     return d
@@ -48,7 +48,7 @@ def jcompile(fn):
 def jcompile_entry(fn):
     """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
     the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
-    with kernel_cache():
+    with kernel_cache(fn):
         return njit(cache=True)(fn)
 
 
@@ -56,7 +56,7 @@ def jinline(fn):
     """`jcompile` for the small phases that take the contract's groups (``ops``, ``st``, ``w``):
     inlined into their caller at compile time (``inline="always"``), because a call passes each
     group by value (every array of it), which would cost more than the phase itself."""
-    with kernel_cache():
+    with kernel_cache(fn):
         return njit(cache=True, inline="always")(fn)
 
 
