@@ -89,3 +89,17 @@ def hang(v):
             time.sleep(0.05)
     time.sleep(0.05)
     return {"y": 2.0 * v["a"]}
+
+
+def ishigami_high(v, rng):
+    """The Ishigami function with a little trajectory noise from the realisation's stream."""
+    a, b, c = v["a"], v["b"], v["c"]
+    return {"y": np.sin(a) + 7.0 * np.sin(b) ** 2 + 0.1 * c**4 * np.sin(a) + 0.01 * rng.standard_normal(),
+            "noise": rng.standard_normal()}
+
+
+def ishigami_low(v, rng):
+    """A cheaper, perturbed Ishigami (correlation ~0.9 with the high one); the same stream."""
+    a, b, c = v["a"], v["b"], v["c"]
+    return {"y": np.sin(a) + 6.0 * np.sin(b) ** 2 + 0.05 * c**4 * np.sin(a) + 0.01 * rng.standard_normal(),
+            "noise": rng.standard_normal()}

@@ -119,3 +119,13 @@ def test_model_uncertainty_study_declares_random_reduced_matrices():
     assert {"rop", "n_shocks", "stick_slip_severity"} <= set(s.qoi_names())
     rec = s.model_uncertainty_record()
     assert rec["matrix_size"]["stiffness"] == rec["matrix_size"]["mass"] == 57  # 100 elements (56 at 40)
+
+
+def test_quick_multifidelity_study_loads_with_its_models():
+    from uqdrill.study import MultifidelityStudy
+
+    s = load_study(REPO / "studies" / "quick_mf.py")
+    assert isinstance(s, MultifidelityStudy) and s.models == ("high", "short", "coarse")
+    assert s.high_study(16).simulation["prefixes"] == [3.0]
+    assert "mean_weight_on_bit__to_3s" in s.high_study(16).qoi_names()
+    assert s.fidelity_study("short", 20, 4).first_sample == 20

@@ -102,6 +102,10 @@ def main(args) -> int:
         if v is not None and v > MAX_N_SAMPLES:
             check_sample_count(v, f"--{flag.replace('_', '-')}")
     study = load_study(args.study)
+    from uqdrill.study.multifidelity import MultifidelityStudy
+
+    if isinstance(study, MultifidelityStudy):
+        return _run_multifidelity(study, args)
     width = len(study.input_names) + len(study.design_layout().names if study.design_layout() else ())
     for flag in ("n_samples", "max_samples"):
         v = getattr(args, flag)
@@ -141,6 +145,30 @@ def main(args) -> int:
             signal.signal(signal.SIGTERM, old)
     del ds
     _summary(store, echo, interrupted=False, study_path=args.study)
+    return 0
+
+
+def _run_multifidelity(mf, args) -> int:
+    """A multifidelity study: pilot, allocation, estimation samples, estimates (resumable as it is)."""
+    from uqdrill.study.multifidelity import folder, run_multifidelity
+
+    for flag in ("n_samples", "target_rel_error", "max_samples"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag.replace('_', '-')} does not apply to a multifidelity study: its sizes come "
+                             "from the pilot and the allocation (budget or half_width in the study file)")
+
+    def echo(msg: str) -> None:
+        print(f"uqdrill run: {msg}", file=sys.stderr, flush=True)
+
+    d = args.store or str(folder(mf))
+    res = run_multifidelity(mf, d, echo=echo, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
+                            retry_failed=args.retry_failed, accept_code_change=args.accept_code_change,
+                            verify=not args.no_verify, progress=False)
+    for q, e in res["estimates"].items():
+        iv = e["interval"]
+        echo(f"{q}: {e['estimate']:.6g} (95 % interval [{iv['low']:.6g}, {iv['high']:.6g}]), cost {e['total_cost']:.4g} s "
+             f"against {e['mc_cost_same_variance']:.4g} s for plain Monte Carlo")
+    echo(f"report: {d}/report.md")
     return 0
 
 

@@ -9,9 +9,10 @@ but not computed, is an error.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import warnings as _warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -30,7 +31,8 @@ if TYPE_CHECKING:  # xarray is imported when a Dataset is built (it is the large
 
     from .simulation import Drillstring, SimulationSettings
 
-__all__ = ["collect_outputs", "SimulationOutputs", "to_dataset", "quantities", "warnings_of", "ENERGY_WARNING"]
+__all__ = ["collect_outputs", "SimulationOutputs", "to_dataset", "quantities", "warnings_of", "ENERGY_WARNING",
+           "truncate", "prefix_quantities"]
 
 #: name of the warning raised (and recorded in the dataset attrs) when energy_error > energy_bound
 ENERGY_WARNING = "energy_residual_exceeds_bound"
@@ -102,6 +104,10 @@ class SimulationOutputs:
     attrs: dict
     qoi: dict
     warnings: list
+    #: nested windows (`run_simulation(prefixes=...)`): window end t1 -> the quantities over [transient, t1]
+    prefix_qoi: dict = field(default_factory=dict)
+    #: window end t1 -> the wall time [s] of the integration up to t1
+    prefix_wall_time: dict = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name in self.variables:
@@ -152,6 +158,38 @@ def collect_outputs(res: IntegrationResult, model: Drillstring, params: Paramete
     data_vars = _variables(values, qoi, s, t, i0)
     return SimulationOutputs(data_vars, _coordinates(res, model), _attrs(res, model, params, s, warnings),
                              qoi, warnings)
+
+
+def truncate(res: IntegrationResult, t1: float) -> IntegrationResult:
+    """The integration seen up to time ``t1`` (an output time): the output samples ``t <= t1``, the
+    episodes that start by ``t1``, the node entries of the steps that end before t1, no snapshots, and ``energy_error`` the largest |energy residual| of
+    those output samples. The same for a run to any t_end >= t1 and for a run stopped at t1
+    (`integrate(..., stop=t1)`): what the nested (prefix) windows of a multifidelity study read."""
+    t = res.t_out
+    n1 = int(np.searchsorted(t, t1 * (1 + 1e-12) + 1e-12, side="right"))
+    if n1 < 2 or abs(t[n1 - 1] - t1) > 1e-9 * max(1.0, t1):
+        raise ValueError(f"prefix window end t1 = {t1!r} s is not an output time of the run (output grid {t[0]:g} .. {t[-1]:g} s)")
+    keep = res.episode_time <= t[n1 - 1] + 1e-12
+    # bin k counts the entries of the steps that end in [t_k, t_k+1): bin n1 - 1 holds entries after t1,
+    # which a run stopped at t1 has not all seen
+    entries = res.entries_per_bin[:n1].copy()
+    entries[-1] = 0
+    resid = res.energy[:n1, ENERGY_COLUMNS.index("energy_residual")]
+    return dataclasses.replace(
+        res, t_out=t[:n1], eta=res.eta[:n1], etad=res.etad[:n1], reaction=res.reaction[:n1], energy=res.energy[:n1],
+        entries_per_bin=entries, episode_time=res.episode_time[keep],
+        episode_node=res.episode_node[keep], episode_speed=res.episode_speed[keep], t_snap=res.t_snap[:0],
+        eta_snap=res.eta_snap[:0], energy_error=float(np.max(np.abs(resid))), stats=dict(res.stats))
+
+
+def prefix_quantities(res: IntegrationResult, model: Drillstring, params: Parameters, settings: SimulationSettings,
+                      t1: float) -> dict[str, float]:
+    """The quantities of interest over the nested window [transient, t1] of an integration (`truncate`):
+    those a run of the same settings stopped at t1 gives, bit for bit."""
+    s = dataclasses.replace(settings, t_end=float(t1), snapshot_times=(), keep_modal_coordinates=False)
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("ignore", RuntimeWarning)  # the energy warning belongs to the run, not its prefix
+        return dict(collect_outputs(truncate(res, t1), model, params, s).qoi)
 
 
 def _bit_series(res: IntegrationResult, ops: ReducedOperators, params: Parameters) -> dict[str, np.ndarray]:

@@ -31,7 +31,7 @@ import numpy as np
 from .params import PARAMETER_UNITS, Parameters
 
 __all__ = ["MODEL_NAME", "MODEL_NOUN", "CODE_ROOT", "PARAMETER_UNITS", "GRID_UNITS", "Parameters", "model_class", "build",
-           "input_units", "parameter_names", "numeric_parameter_names", "allowed_range", "within_range",
+           "input_units", "parameter_names", "prefix_quantity_names", "numeric_parameter_names", "allowed_range", "within_range",
            "parameters", "settings", "SIMULATION_KEYS", "DISPERSION_INPUTS", "MATRICES",
            "normalise_model_uncertainty", "matrix_sizes", "admissible_dispersion", "check_dispersion",
            "model_uncertainty_record"]
@@ -115,9 +115,17 @@ def parameters(preset: str, base: Mapping[str, Any]) -> Parameters:
 # ------------------------------------------------------------------ the simulation settings
 def settings(simulation: Mapping[str, Any]):
     """The `SimulationSettings` of a study's ``simulation`` dict (ValueError, TypeError if invalid)."""
-    from .simulation import SimulationSettings
+    from .model import _settings
 
-    return SimulationSettings.from_dict(dict(simulation))
+    return _settings(simulation)
+
+
+def prefix_quantity_names(simulation: Mapping[str, Any]) -> dict[str, str]:
+    """{name of a nested-window quantity: the quantity it restricts} of a model built with this
+    ``simulation`` dict (its ``prefixes``: docs/multifidelity.md); {} without prefixes."""
+    from .model import QOI_NAMES, prefix_name
+
+    return {prefix_name(k, t1): k for t1 in sorted(float(t) for t in dict(simulation).get("prefixes", ())) for k in QOI_NAMES}
 
 
 # ------------------------------------------------------------------ model uncertainty

@@ -31,8 +31,23 @@ from .simulation import (QOI_NAMES, QOI_UNITS, Drillstring, SimulationError, Sim
 SIMULATION_KEYS = tuple(f.name for f in dataclasses.fields(SimulationSettings))
 
 
+#: the model options a study's ``simulation`` dict may carry besides the settings (nested windows)
+WINDOW_KEYS = ("stop", "prefixes")
+
+
 def _settings(simulation: Mapping[str, Any]) -> SimulationSettings:
-    return SimulationSettings.from_dict(dict(simulation))
+    return SimulationSettings.from_dict({k: v for k, v in dict(simulation).items() if k not in WINDOW_KEYS})
+
+
+def prefix_name(name: str, t1: float) -> str:
+    """The name of quantity ``name`` over the nested window ending at t1 [s]: ``rop__to_5s``,
+    ``rop__to_2p5s`` (what a run with ``prefixes`` returns and a store keeps)."""
+    return f"{name}__to_{float(t1):g}s".replace(".", "p").replace("-", "m")
+
+
+def prefix_names(simulation: Mapping[str, Any], names=QOI_NAMES) -> tuple[str, ...]:
+    """The nested-window quantities a model built with this ``simulation`` dict returns besides ``names``."""
+    return tuple(prefix_name(k, t1) for t1 in sorted(float(t) for t in dict(simulation).get("prefixes", ())) for k in names)
 
 
 class DrillstringModel:
@@ -43,6 +58,12 @@ class DrillstringModel:
     fields). A dispersion can also come with each call, as the value
     ``values["dispersion_stiffness"]`` (``"dispersion_mass"``): a random variable of the study.
     With a non-zero dispersion the call needs ``rng`` (the realisation's stream).
+
+    Nested windows (the short-window model of a multifidelity study, docs/multifidelity.md):
+    ``stop=t1`` makes the model the run of these settings stopped at t1, its quantities those of
+    [transient, t1] -- bit for bit the prefix of the full run; ``prefixes=(t1, ...)`` makes each call
+    also return the quantities of the nested windows [transient, t1] of its run, as
+    ``out[prefix_name(q, t1)]`` (e.g. ``rop__to_5s``).
     """
 
     qoi_names = QOI_NAMES
@@ -51,10 +72,16 @@ class DrillstringModel:
              **{k: "1" for k in DISPERSION_INPUTS}}
 
     def __init__(self, base: Parameters, *, model_uncertainty: Mapping[str, Any] | ModelUncertainty | None = None,
-                 **simulation):
+                 stop: float | None = None, prefixes: tuple = (), **simulation):
         self.base = base
         self.settings = _settings(simulation)
         s = self.settings
+        self.stop = None if stop is None else float(stop)
+        self.prefixes = tuple(sorted(float(t) for t in prefixes))
+        for name, t1 in [("stop", self.stop)] * (stop is not None) + [("prefixes", t) for t in self.prefixes]:
+            if not s.transient + s.output_interval <= t1 < s.t_end:
+                raise ValueError(f"{name} = {t1!r} s must lie in [transient + output_interval = "
+                                 f"{s.transient + s.output_interval:g} s, t_end = {s.t_end:g} s)")
         self.uncertainty = ModelUncertainty.from_mapping(model_uncertainty)
         self.drillstring = Drillstring(base, s.n_elements, s.bands, s.solver.n_gauss_nl)
         self.uncertainty.check_sizes(self.drillstring.ops)
@@ -93,7 +120,7 @@ class DrillstringModel:
         ``attrs["model_uncertainty"]``)."""
         s = settings or self.settings
         params, model, rand = self.realisation(values, rng)
-        out = run_simulation(params, settings=s, progress=False, model=model)
+        out = run_simulation(params, settings=s, progress=False, model=model, stop=self.stop, prefixes=self.prefixes)
         if rand is not None:
             out.attrs["model_uncertainty"] = rand.to_json()
         return out
@@ -106,6 +133,10 @@ class DrillstringModel:
         s = dataclasses.replace(self.settings, snapshot_times=())
         ds = self.outputs(values, rng, settings=s)
         out: dict[str, Any] = {k: float(ds[k]) for k in QOI_NAMES}
+        for t1, q in ds.prefix_qoi.items():
+            out.update({prefix_name(k, t1): float(v) for k, v in q.items()})
+        if self.stop is not None:  # the series of a stopped run are those of [0, stop]
+            s = dataclasses.replace(s, t_end=self.stop)
         step = s.series_step
         n = s.series_grid().size
         for name in self.series_names:

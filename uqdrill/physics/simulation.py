@@ -22,7 +22,8 @@ from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 import numpy as np
 
-from .collect import ENERGY_WARNING, SimulationOutputs, collect_outputs, quantities, to_dataset, warnings_of  # noqa: F401
+from .collect import (ENERGY_WARNING, SimulationOutputs, collect_outputs, prefix_quantities, quantities,  # noqa: F401
+                      to_dataset, truncate, warnings_of)
 from .integrate.solver import SimulationError, SolverSettings, integrate
 from .outputs import (EPISODE_QOIS, EXTREME_QOIS, QOI_NAMES, QOI_UNITS, TIME_AVERAGE_QOIS,  # noqa: F401
                       WINDOW_ERROR_QOIS)
@@ -232,11 +233,20 @@ def run_simulation(
     progress: bool | None = None,
     kernel: str = "numba",
     model: Drillstring | None = None,
+    stop: float | None = None,
+    prefixes: Iterable[float] = (),
 ) -> "SimulationOutputs":
     """Integrate the drillstring over [0, t_end]; the results as NumPy arrays (`SimulationOutputs`).
 
     `simulate` is the same returning an xarray.Dataset; this form skips xarray (the study model
     and `uqdrill simulate` without --out use it). Arguments and errors as `simulate`.
+
+    Nested windows (docs/multifidelity.md): ``stop`` (an output time in (transient, t_end)) ends the
+    run there, its steps those of the run to t_end, and the outputs are those of [0, stop] (the
+    quantities over [transient, stop]) -- bit for bit the prefix of the full run. ``prefixes``
+    (output times) adds, to the outputs of the full run, the quantities of each nested window
+    [transient, t1] in ``outputs.prefix_qoi[t1]`` and the wall time of the run up to t1 in
+    ``outputs.prefix_wall_time[t1]``.
     """
     params = params or Parameters.preset("enoc2014")
     if not isinstance(params, Parameters):
@@ -267,13 +277,25 @@ def run_simulation(
             bar.n = min(t, s.t_end)
             bar.refresh()
 
+    prefixes = tuple(sorted(float(t1) for t1 in prefixes))
+    for name, t1 in [("stop", stop)] * (stop is not None) + [("prefixes", t1) for t1 in prefixes]:
+        if not (isinstance(t1, (int, float)) and s.transient + s.output_interval <= t1 < s.t_end):
+            raise ValueError(f"{name} = {t1!r} s must lie in [transient + output_interval = "
+                             f"{s.transient + s.output_interval:g} s, t_end = {s.t_end:g} s)")
     try:
         res = integrate(model.ops, params, s.solver, s.t_end, s.output_grid(), s.snapshots(), progress=cb, kernel=kernel,
-                        shock_separation=s.shock_separation, shock_release=s.shock_release)
+                        shock_separation=s.shock_separation, shock_release=s.shock_release, stop=stop, marks=prefixes)
     finally:
         if bar is not None:
             bar.close()
-    return collect_outputs(res, model, params, s)
+    if stop is not None:
+        short = dataclasses.replace(s, t_end=float(stop), snapshot_times=tuple(t for t in s.snapshots() if t <= stop))
+        return collect_outputs(truncate(res, stop), model, params, short)
+    prefix_qoi = {t1: prefix_quantities(res, model, params, s, t1) for t1 in prefixes}
+    outputs = collect_outputs(res, model, params, s)
+    outputs.prefix_qoi = prefix_qoi
+    outputs.prefix_wall_time = dict(zip(prefixes, res.stats["mark_wall_time"]))
+    return outputs
 
 
 def simulate(params: Parameters | None = None, t_end: float = 20.0, n_elements: int = 500, **kwargs) -> "xr.Dataset":

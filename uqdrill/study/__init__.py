@@ -14,9 +14,10 @@ and :mod:`~uqdrill.study.sampling` describe and check a study (anywhere);
 """
 
 from .loader import load_study
+from .multifidelity import MultifidelityStudy, run_multifidelity
 from .spec import Study
 
-__all__ = ["Study", "run", "load_study", "status"]
+__all__ = ["Study", "MultifidelityStudy", "run", "run_multifidelity", "load_study", "status"]
 
 
 def __getattr__(name):

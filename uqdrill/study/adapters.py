@@ -213,8 +213,25 @@ class DrillstringAdapter(ModelAdapter):
     def identity(self) -> dict[str, str]:
         return {"qualname": self.face.MODEL_NAME, "source_sha256": ""}
 
+    def _prefixed(self) -> dict[str, str]:
+        """{nested-window quantity: its full-window quantity} (simulation ``prefixes``)."""
+        try:
+            return self.face.prefix_quantity_names(self.simulation)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"simulation['prefixes'] = {self.simulation.get('prefixes')!r}: {exc}; expected a list of "
+                             "window end times [s]") from None
+
+    def declared_qois(self) -> tuple[str, ...] | None:
+        return (*super().declared_qois(), *self._prefixed())
+
     def units(self) -> dict[str, str]:
-        return {**self.face.input_units(), **self.face.GRID_UNITS, **super().units()}
+        units = {**self.face.input_units(), **self.face.GRID_UNITS, **super().units()}
+        return {**units, **{k: units[q] for k, q in self._prefixed().items() if q in units}}
+
+    def descriptions(self) -> dict[str, str]:
+        d = super().descriptions()
+        return {**d, **{k: f"{d.get(q, q)} (over the nested window ending at {k.rsplit('__to_', 1)[1]})"
+                        for k, q in self._prefixed().items()}}
 
     @property
     def provides_series_grid(self) -> bool:

@@ -80,7 +80,7 @@ class Driver:
                        seed=study.seed, input_names=(*study.input_names, *store.design_names),
                        qoi_names=tuple(store.qoi_names), series_lengths=store.series_lengths, start_topic=topic,
                        allow_nonfinite=tuple(study.allow_nonfinite), stream_rows=study.n_design,
-                       replicates=study.replicates)
+                       replicates=study.replicates, first_sample=study.first_sample)
         self.starts = StartLog(client, topic) if dask else None
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None

@@ -78,6 +78,8 @@ def identity(study: "Study") -> dict[str, Any]:
         # only with replicate trajectories: a study with replicates=1 keeps its hash
         **({"replicates": study.replicates, "replicate_perturbation": study.replicate_layout().perturbation}
            if study.replicates > 1 else {}),
+        # only when rows start later in the sequence: every other study keeps its hash
+        **({"first_sample": study.first_sample} if study.first_sample else {}),
     }
 
 
@@ -122,6 +124,7 @@ def to_dict(study: "Study") -> dict[str, Any]:
         **({"design": study.design, "design_grid": study.design_grid, "objective": study.objective,
             "constraints": list(study.constraints)} if study.is_design else {}),
         **({"replicates": study.replicates} if study.replicates > 1 else {}),
+        **({"first_sample": study.first_sample} if study.first_sample else {}),
     }
 
 

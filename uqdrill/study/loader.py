@@ -84,6 +84,12 @@ def load_study(path: str | Path) -> Study:
     study = module.__dict__.get("study")
     if study is None:
         raise ValueError(f"{path}: the study file must define a module-level `study = Study(...)`")
+    from .multifidelity import MultifidelityStudy
+
+    if isinstance(study, MultifidelityStudy):  # its high-fidelity study is the file's study
+        object.__setattr__(study.study, "_source_file", str(path.resolve()))
+        _ship_local_modules(path.resolve())
+        return study
     if not isinstance(study, Study):
         raise ValueError(f"{path}: `study` is a {type(study).__name__}, not a uqdrill.study.Study")
     try:

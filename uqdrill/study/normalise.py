@@ -94,6 +94,7 @@ def normalise(study: Study) -> None:
     if study.rule in QMC_RULES and not study.input_names:
         raise _fail(name, f"the {study.rule!r} rule needs at least one random variable")
     normalise_replicates(study)
+    normalise_first_sample(study)
     if study.rule == Rule.SALTELLI:
         study._checked(check_saltelli_inputs, inputs)
         study._checked(study.plan.check_round, study.n_samples)
@@ -165,6 +166,17 @@ def normalise_design(study: Study) -> None:
     set_("_design_grid", grid)
     set_("_design_layout", grid.layout)
     study._checked(study.plan.check_round, study.n_samples)
+
+
+def normalise_first_sample(study: Study) -> None:
+    """``first_sample`` -> an int >= 0; > 0 only with the ``random`` rule and one trajectory per row."""
+    k = study.first_sample
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+        raise _fail(study.name, f"first_sample = {k!r} must be an integer >= 0 (the input sample of row 0)")
+    object.__setattr__(study, "first_sample", int(k))
+    if k and (study.rule != Rule.RANDOM or study.design or study.replicates > 1):
+        raise _fail(study.name, f"first_sample = {k} needs rule 'random' without design variables or replicates "
+                                f"(rule {study.rule!r}); use first_sample=0")
 
 
 def normalise_replicates(study: Study) -> None:

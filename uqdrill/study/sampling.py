@@ -116,8 +116,8 @@ def sample_rng(seed: int, row: int, replicates: int) -> np.random.Generator:
 def _random_uniforms(study, start: int, stop: int, block: int):
     d = len(study.input_names)
     bitgen = np.random.PCG64(np.random.SeedSequence(study.seed))
-    # PCG64 uses one 64-bit draw per double: skip the rows before `start`
-    bitgen.advance(start * d)
+    # PCG64 uses one 64-bit draw per double: skip the rows before `start` (and the first_sample before row 0)
+    bitgen.advance((start + getattr(study, "first_sample", 0)) * d)
     return np.random.Generator(bitgen).random((stop - start, d)), None
 
 

@@ -158,6 +158,12 @@ class Study:
         variance into its intrinsic (trajectory) and parametric (input) parts
         (:func:`uqdrill.stats.intrinsic.variance_split`). Not combined with design variables, the
         ``saltelli`` design, model uncertainty or the stopping rule.
+    first_sample
+        Rule ``random`` only: row r of the store is input sample ``first_sample + r`` of the study's
+        sequence -- its inputs those of row ``first_sample + r`` of the same study with
+        ``first_sample=0``, its stream ``SeedSequence(seed, spawn_key=(first_sample + r,))``. A
+        multifidelity study (:mod:`uqdrill.study.multifidelity`) keeps the samples of a model that are
+        not already in another store this way. Default 0 (the study and its hash as before).
     """
 
     name: str
@@ -183,6 +189,7 @@ class Study:
     objective: Mapping[str, Any] | None = None
     constraints: Sequence[Mapping[str, Any]] = ()
     replicates: int = 1
+    first_sample: int = 0
 
     # ------------------------------------------------------------ normalisation
     def __post_init__(self) -> None:

@@ -62,6 +62,8 @@ class Job:
     #: replicate trajectories per input sample (1: none): with R >= 2 the stream of row i * R + r is
     #: SeedSequence(seed, spawn_key=(i, r))
     replicates: int = 1
+    #: the input sample of row 0 (``Study(first_sample=k)``): the stream of row r is that of sample k + r
+    first_sample: int = 0
 
 
 @dataclass
@@ -144,7 +146,7 @@ def _call(model, vals: dict, job, i: int):
     """``model(vals, rng=row's stream)``; a model that shares a stream across the replicate
     trajectories of one input sample (``shares_sample_stream``: the perturbed drillstring, whose
     random matrices belong to the sample) also gets that sample's stream."""
-    rng = row_rng(job.seed, i, job.stream_rows, job.replicates)
+    rng = row_rng(job.seed, i + job.first_sample, job.stream_rows, job.replicates)
     if job.replicates > 1 and getattr(model, "shares_sample_stream", False):
         return model(vals, rng=rng, sample_rng=sample_rng(job.seed, i, job.replicates))
     return model(vals, rng=rng)

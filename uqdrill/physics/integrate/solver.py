@@ -215,8 +215,17 @@ def integrate(
     etad0: np.ndarray | None = None,
     shock_separation: float = 1.0,
     shock_release: float = 5e-4,
+    stop: float | None = None,
+    marks: tuple = (),
 ) -> IntegrationResult:
     """Integrate from rest (elastic part) over [0, t_end]; outputs at t_out, snapshots at t_snap.
+
+    stop: end the run at the first step boundary at or after this time (< t_end) instead of at
+    t_end. The steps are those of the run to t_end (the step control aims at t_end; steps are
+    cut only there), so every output sample up to ``stop`` equals that of the full run bit for
+    bit; the samples after it stay zero (`truncate` the result). marks: times at which the wall
+    time of the run so far is recorded (``stats["mark_wall_time"]``, one per mark; NaN for a
+    mark the run did not reach).
 
     progress: optional callable(t_done) called after each chunk of simulated time.
     kernel: "numba" (compiled) or "numpy" (the reference twin, slow).
@@ -273,10 +282,14 @@ def integrate(
             ks += 1
         st.si[kc.I_KSNAP] = ks
         chunk = chunk or max(t_end / 50.0, 0.05)
+        t_run = t_end if stop is None else min(float(stop), t_end)
+        marks = tuple(sorted(float(m) for m in marks))
+        mark_wall = [math.nan] * len(marks)
         wall0 = _time.perf_counter()
         t_stop = 0.0
-        while st.sf[kc.S_T] < t_end * (1 - 1e-12):
-            t_stop = min(t_end, t_stop + chunk)
+        while st.sf[kc.S_T] < t_run * (1 - 1e-12):
+            # the chunk ends fall on the marks (a chunk end never cuts a step: the steps stay those of t_end)
+            t_stop = min([t_run, t_stop + chunk] + [m for m in marks if m > t_stop * (1 + 1e-12)])
             while True:
                 try:
                     status = run(t_stop, t_end, st, kops, cfg, out)
@@ -297,6 +310,9 @@ def integrate(
                     time=t_err,
                     cause=cause,
                 )
+            for j, m in enumerate(marks):
+                if math.isnan(mark_wall[j]) and st.sf[kc.S_T] >= m * (1 - 1e-12):
+                    mark_wall[j] = _time.perf_counter() - wall0
             if progress is not None:
                 progress(float(st.sf[kc.S_T]))
         wall = _time.perf_counter() - wall0
@@ -316,6 +332,7 @@ def integrate(
         "episodes": nep,
         "energy_error": float(st.sf[kc.S_MAXRES]),
         "wall_time": wall,
+        "mark_wall_time": mark_wall,
         "kernel": kernel,
         "method": settings.method,
     }

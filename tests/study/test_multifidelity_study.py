@@ -1,0 +1,143 @@
+"""Multifidelity studies (uqdrill.study.multifidelity): common random numbers across the models' stores,
+the pilot -> allocation -> estimation sequence, kill + resume bit for bit, the nested window of the
+drillstring (bit for bit the prefix of the full run), and the errors before any work."""
+
+from __future__ import annotations
+
+import json
+
+import chaospy
+import numpy as np
+import pytest
+import xarray as xr
+
+import study_models as sm
+from uqdrill.study import MultifidelityStudy, Study, run_multifidelity
+from uqdrill.study import multifidelity as mfmod
+from uqdrill.study import runner
+
+PI = np.pi
+RANDOM = {k: chaospy.Uniform(-PI, PI) for k in ("a", "b", "c")}
+#: the Ishigami mean: 7 / 2 (the noise has mean 0)
+TRUE_MEAN = 3.5
+
+
+def _study(**kw):
+    base = Study(name="ish", model=sm.ishigami_high, random=RANDOM, qois=["y", "noise"], n_samples=1, seed=11)
+    args = dict(fidelities={"cheap": {"model": sm.ishigami_low}}, quantities=["y", "noise"], pilot=20,
+                budget=400.0, costs={"high": 1.0, "cheap": 0.02})
+    args.update(kw)
+    return MultifidelityStudy(base, **args)
+
+
+def _open(path):
+    return xr.open_zarr(path, consolidated=False, chunks=None)
+
+
+def test_models_share_inputs_and_streams_and_the_estimate_is_unbiased(tmp_path):
+    mf = _study()
+    res = run_multifidelity(mf, tmp_path / "mf", scheduler="synchronous")
+    rec = res["allocation"]
+    a = rec["allocations"][rec["chosen"]]
+    assert not a["fell_back"] and a["variance_reduction"] > 2.0  # rho ~0.95 at a 50x cost ratio
+    hi, lo = _open(tmp_path / "mf" / "high.zarr"), _open(tmp_path / "mf" / "cheap.zarr")
+    n = hi.sizes["realization"]
+    assert n == 20 + a["samples"][0] and lo.sizes["realization"] == 20 + a["samples"][1] > n
+    for k in ("a", "b", "c", "noise"):  # common random numbers: the inputs and the stream of sample i
+        np.testing.assert_array_equal(hi[k].values[:n], lo[k].values[:n])
+    e = res["estimates"]["y"]
+    iv = e["interval"]
+    # the estimate against the exact mean: within 3 of its own (realised) standard errors
+    assert abs(e["estimate"] - TRUE_MEAN) < 3.0 * np.sqrt(e["realised_variance"])
+    assert iv["low"] < e["estimate"] < iv["high"]
+    # the realised variance agrees with the pilot's prediction (within a factor, 20 pilot samples)
+    assert 0.4 < e["realised_variance"] / e["predicted_variance"] < 2.5
+    assert e["mc_cost_same_variance"] > 2.0 * a["total_cost"]
+    # the noise draws are the same stream in both models: correlation 1 in the pilot
+    assert res["estimates"]["noise"]["rho"][1] == pytest.approx(1.0, abs=1e-12)
+    text = (tmp_path / "mf" / "report.md").read_text()
+    assert "## Allocation" in text and "| y |" in text
+    assert json.loads((tmp_path / "mf" / "estimates.json").read_text())["estimates"]["y"]["estimate"] == e["estimate"]
+
+
+def test_no_gain_falls_back_to_plain_monte_carlo(tmp_path):
+    mf = _study(costs={"high": 1.0, "cheap": 0.99})
+    res = run_multifidelity(mf, tmp_path / "mf", scheduler="synchronous")
+    a = res["allocation"]["allocations"][res["allocation"]["chosen"]]
+    assert a["fell_back"] and a["models"] == [0]
+    assert "fell back" in (tmp_path / "mf" / "report.md").read_text()
+    assert res["estimates"]["y"]["method"] == "mc"
+
+
+class _Killed(Exception):
+    pass
+
+
+@pytest.mark.parametrize("kill_at", [1, 2, 3])
+def test_killed_and_resumed_gives_the_same_results_bit_for_bit(tmp_path, monkeypatch, kill_at):
+    mf = _study()
+    whole = run_multifidelity(mf, tmp_path / "whole", scheduler="synchronous")
+    real_run, calls = runner.run, []
+
+    def dying_run(study, *args, **kwargs):  # the driver dies after `kill_at` store runs (pilot, allocation, ...)
+        calls.append(study.name)
+        if len(calls) == kill_at:
+            real_run(study, *args, **kwargs)
+            raise _Killed
+        return real_run(study, *args, **kwargs)
+
+    monkeypatch.setattr(runner, "run", dying_run)
+    with pytest.raises(_Killed):
+        run_multifidelity(mf, tmp_path / "cut", scheduler="synchronous")
+    monkeypatch.setattr(runner, "run", real_run)
+    again = run_multifidelity(mf, tmp_path / "cut", scheduler="synchronous")
+    assert json.dumps(again["estimates"], default=float) == json.dumps(whole["estimates"], default=float)
+    for m in ("high", "cheap"):
+        a, b = _open(tmp_path / "whole" / f"{m}.zarr"), _open(tmp_path / "cut" / f"{m}.zarr")
+        for k in ("a", "b", "c", "y", "noise"):
+            np.testing.assert_array_equal(a[k].values, b[k].values)
+
+
+def test_first_sample_is_the_later_part_of_the_same_sequence(tmp_path):
+    full = Study(name="seq", model=sm.with_rng, random={"a": chaospy.Normal(0, 1)}, qois=["y", "u"], n_samples=12, seed=3)
+    tail = full.replace(n_samples=5, first_sample=7)
+    assert tail.hash != full.hash
+    a = runner.run(full, store=tmp_path / "full.zarr", scheduler="synchronous")
+    b = runner.run(tail, store=tmp_path / "tail.zarr", scheduler="synchronous")
+    for k in ("a", "y", "u"):
+        np.testing.assert_array_equal(a[k].values[7:], b[k].values)
+    with pytest.raises(ValueError, match="first_sample = 3 needs rule 'random'"):
+        full.replace(rule="latin_hypercube", first_sample=3)
+    with pytest.raises(ValueError, match="first_sample = -1 must be an integer >= 0"):
+        full.replace(first_sample=-1)
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(pilot=2), "pilot = 2 must be an integer >= number of models"),
+    (dict(budget=None), "give exactly one of budget"),
+    (dict(budget=-1.0), "budget = -1.0 must be a finite number > 0"),
+    (dict(quantities=["nope"]), r"quantities \['nope'\] are not kept"),
+    (dict(method="acvis"), "method = 'acvis'"),
+    (dict(fidelities={"high": {"model": sm.ishigami_low}}), "fidelity name 'high'"),
+    (dict(fidelities={"short": {"stop": 1.0}}), "nested windows .* need the drillstring model"),
+    (dict(costs={"high": 1.0}), "costs = .* a positive number for each of"),
+])
+def test_bad_declarations_are_refused_before_any_work(kw, match):
+    with pytest.raises(ValueError, match=match):
+        _study(**kw)
+
+
+def test_nested_window_of_the_drillstring_is_the_prefix_of_the_full_run_bit_for_bit(tmp_path):
+    """The short-window model's stopped runs and the high-fidelity rows' nested-window quantities agree
+    exactly on the same samples, so the pilot can read the window from the long runs for free."""
+    base = Study(name="ds", random={"mu_fs": chaospy.Uniform(0.2, 0.4)}, n_samples=1, seed=2,
+                 simulation={"n_elements": 8, "t_end": 0.8, "transient": 0.2},
+                 qois=["rop", "mean_weight_on_bit", "stick_slip_severity", "n_shocks", "n_node_entries"])
+    mf = MultifidelityStudy(base, fidelities={"short": {"stop": 0.5}}, quantities=["mean_weight_on_bit"], pilot=4,
+                            budget=1e9)
+    hi = runner.run(mf.high_study(4), store=tmp_path / "high.zarr", scheduler="synchronous")
+    short = runner.run(mf.fidelity_study("short", 1, 3), store=tmp_path / "short.zarr", scheduler="synchronous")
+    for q in base.qois:
+        np.testing.assert_array_equal(hi[f"{q}__to_0p5s"].values[1:], short[q].values)
+        assert not np.array_equal(hi[q].values, hi[f"{q}__to_0p5s"].values) or q == "n_shocks"
+    np.testing.assert_array_equal(hi["mu_fs"].values[1:], short["mu_fs"].values)
