@@ -125,7 +125,7 @@ def test_quick_multifidelity_study_loads_with_its_models():
     from uqdrill.study import MultifidelityStudy
 
     s = load_study(REPO / "studies" / "quick_mf.py")
-    assert isinstance(s, MultifidelityStudy) and s.models == ("high", "short", "coarse")
-    assert s.high_study(16).simulation["prefixes"] == [3.0]
-    assert "mean_weight_on_bit__to_3s" in s.high_study(16).qoi_names()
+    assert isinstance(s, MultifidelityStudy) and s.models == ("high", "short")
+    assert s.high_study(16).simulation["prefixes"] == [2.5]
+    assert "mean_weight_on_bit__to_2p5s" in s.high_study(16).qoi_names()
     assert s.fidelity_study("short", 20, 4).first_sample == 20
