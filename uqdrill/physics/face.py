@@ -42,6 +42,9 @@ MODEL_NAME = "uqdrill.model.DrillstringModel"
 #: the folder of the model's code: every file below it enters the code identity of a drillstring store
 CODE_ROOT = Path(__file__).resolve().parent
 
+#: ``simulation["model"]`` of the lumped axial-torsional model (a cheaper fidelity of a multifidelity study)
+LUMPED = "lumped"
+
 #: how the study's messages call this model ("is not a drillstring parameter")
 MODEL_NOUN = "drillstring"
 
@@ -75,6 +78,12 @@ def model_class():
 def build(base: Parameters, simulation: Mapping[str, Any], model_uncertainty: Mapping[str, Any] | None = None):
     """The model a worker calls: ``DrillstringModel(base, model_uncertainty=..., **simulation)``;
     model_uncertainty: the fixed dispersions (a random one as 0, each call brings its value) or None."""
+    if dict(simulation).get("model") == LUMPED:  # the lumped axial-torsional model (docs/model.md)
+        if model_uncertainty is not None:
+            raise ValueError("the lumped model has no reduced matrices: model_uncertainty does not apply to it")
+        from .lumped import LumpedDrillstringModel
+
+        return LumpedDrillstringModel(base, **{k: v for k, v in dict(simulation).items() if k != "model"})
     cls = model_class()
     if model_uncertainty is None:
         return cls(base, **simulation)

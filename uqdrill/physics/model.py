@@ -36,7 +36,12 @@ WINDOW_KEYS = ("stop", "prefixes")
 
 
 def _settings(simulation: Mapping[str, Any]) -> SimulationSettings:
-    return SimulationSettings.from_dict({k: v for k, v in dict(simulation).items() if k not in WINDOW_KEYS})
+    sim = {k: v for k, v in dict(simulation).items() if k not in WINDOW_KEYS}
+    if sim.pop("model", None) == "lumped":  # the lumped model's settings: those of SimulationSettings it uses
+        from .lumped import LUMPED_SETTINGS
+
+        sim = {k: v for k, v in sim.items() if k in LUMPED_SETTINGS}
+    return SimulationSettings.from_dict(sim)
 
 
 def prefix_name(name: str, t1: float) -> str:

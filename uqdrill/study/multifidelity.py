@@ -179,12 +179,15 @@ class MultifidelityStudy:
                                        n_samples=n_samples, first_sample=first_sample)
         model = spec.get("model", s.model)
         sim = {**(s.simulation if model is s.model else {}), **dict(spec.get("simulation", {}))}
-        if model == "lumped":
-            model, sim = None, {**sim, "model": "lumped"}
+        if isinstance(model, str) and model == "lumped":  # the window of the high-fidelity model, by default
+            window = {k: s.simulation[k] for k in ("t_end", "transient", "output_interval", "stick_speed")
+                      if k in s.simulation}
+            model, sim = None, {**window, **dict(spec.get("simulation", {})), "model": "lumped"}
         qois = tuple(self.quantities) if model is not s.model or "model" in sim else self._qois(s.qoi_names())
         return dataclasses.replace(s, name=f"{s.name}-{fid}", model=model, simulation=sim,
                                    base={**dict(s.base), **dict(spec.get("base", {}))}, n_samples=n_samples,
-                                   first_sample=first_sample, qois=qois)
+                                   first_sample=first_sample, qois=qois,
+                                   **({"model_uncertainty": None} if "model" in sim else {}))
 
     def column(self, model: str, quantity: str) -> tuple[str, str]:
         """(store, variable) that holds ``quantity`` of ``model`` on the samples the high-fidelity model runs."""
