@@ -74,6 +74,8 @@ def chain_frequencies(segments: int, stiffness_per_length: float, mass_per_lengt
 class LumpedSeries:
     """The series of one lumped run on the output grid (SI units) and its energy balance.
 
+    ``bit_twist`` [rad] is the bit's rotation relative to the drive's, theta(L) - Omega t.
+
     ``energy_*`` are cumulative works [J] from t = 0 (``energy_injected`` by the drive at x = 0,
     ``energy_bit`` dissipated at the bit, ``work_damping`` and ``work_friction`` <= 0 done on the
     string), ``energy_mechanical`` [J] the kinetic plus strain energy; ``energy_residual`` is
@@ -83,6 +85,7 @@ class LumpedSeries:
 
     time: np.ndarray
     bit_displacement: np.ndarray
+    bit_twist: np.ndarray
     bit_velocity: np.ndarray
     bit_rotation_speed: np.ndarray
     weight_on_bit: np.ndarray
@@ -211,16 +214,18 @@ class _Chain:
                             p.mu_fs, p.R_bh, p.friction_eps, fsign, self.ka, self.kt, self.m0, self.j0])
 
     def stable_step(self) -> float:
-        """A step inside RK4's stability region (|lambda dt| <= 2.78 on the real axis, 2.83 on the imaginary)
-        with a factor 2 to spare: the fastest rates are the bit dashpots dF/du_dot <= 1.5 Gamma alpha (the
-        smoothstep included) and dT/dtheta_dot <= 3 mu_BR l Gamma on the bit's half masses, the friction
-        mu_FS m g R_bh / eps, and the chain's highest frequency 2 sqrt(k / m) (Gershgorin)."""
+        """A step inside RK4's stability region: its amplification stays below 0.66 on the left half-disk
+        |lambda dt| <= 2.2 (below 1 up to 2.5). The fastest rates are the bit dashpots dF/du_dot <= Gamma alpha
+        (x 1.5 with the smoothstep of bit_velocity_eps) and dT/dtheta_dot <= 3 mu_BR l Gamma on the bit's
+        half masses, the friction mu_FS m g R_bh / eps, and the chain's highest frequency 2 sqrt(k / m)
+        (Gershgorin; 2 sqrt(2 k / m) for one segment)."""
         p = self.p
-        rates = [1.5 * p.gamma_br * p.alpha_br / self.m[-1], 3.0 * self.mu_t * p.gamma_br / self.j[-1],
-                 float(np.max(p.mu_fs * self.normal * p.R_bh / p.friction_eps / self.j)) if self.n else 0.0,
-                 2.0 * math.sqrt(self.ka / self.m[0] * (2.0 if self.n == 1 else 1.0)),
-                 2.0 * math.sqrt(self.kt / self.j[0] * (2.0 if self.n == 1 else 1.0))]
-        return 1.39 / max(max(rates), 1e-12)
+        one = 2.0 if self.n == 1 else 1.0
+        rates = [(1.5 if p.bit_velocity_eps > 0 else 1.0) * p.gamma_br * p.alpha_br / self.m[-1],
+                 3.0 * self.mu_t * p.gamma_br / self.j[-1],
+                 float(np.max(p.mu_fs * self.normal * p.R_bh / p.friction_eps / self.j)),
+                 2.0 * math.sqrt(one * self.ka / self.m[0]), 2.0 * math.sqrt(one * self.kt / self.j[0])]
+        return 2.2 / max(max(rates), 1e-12)
 
     def reaction(self, x1, th1):
         """Force and torque of the drive on the string at x = 0 (its half-node moves at constant speed)."""
@@ -303,7 +308,8 @@ class LumpedDrillstringModel:
         ud, w = p.v0 + y[2 * n - 1], p.omega + y[4 * n - 1]
         fb, tb = _bit_series(ud, w, ch.pr)
         rf, rt = ch.reaction(y[0], y[2 * n])
-        return LumpedSeries(time=t, bit_displacement=p.v0 * t + y[n - 1], bit_velocity=ud, bit_rotation_speed=w,
+        return LumpedSeries(time=t, bit_displacement=p.v0 * t + y[n - 1], bit_twist=y[3 * n - 1],
+                            bit_velocity=ud, bit_rotation_speed=w,
                             weight_on_bit=-fb, torque_on_bit=-tb, reaction_force=rf, reaction_torque=rt,
                             energy_injected=y[4 * n], energy_bit=y[4 * n + 1], work_damping=y[4 * n + 2],
                             work_friction=y[4 * n + 3], energy_mechanical=ch.mechanical(y[:4 * n]),
