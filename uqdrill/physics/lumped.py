@@ -263,7 +263,7 @@ class LumpedDrillstringModel:
     series_names: tuple[str, ...] = ()
     units = {k: QOI_UNITS[k][0] for k in LUMPED_QOIS}
 
-    def __init__(self, base: Parameters, *, segments: int = 4, wall_normal: str = "weight", max_step: float | None = None,
+    def __init__(self, base: Parameters, *, segments: int = 1, wall_normal: str = "weight", max_step: float | None = None,
                  **simulation):
         if not isinstance(base, Parameters):
             raise ValueError(f"base must be a uqdrill.Parameters, got {type(base).__name__}")
