@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "benchmarks" / "reference" / "lumped_correlation.json"
+STUDIES = ("quick", "sensitivity")
 N_SAMPLES, SEED, N_ELEMENTS = 16, 2014, 100
 WINDOWS = {"short": (1.5, 5.0), "settled": (13.45, 33.85)}
 SEGMENTS = (1, 2, 4)
@@ -38,8 +38,13 @@ QOIS = ("rop", "mean_weight_on_bit", "mean_torque_on_bit", "stick_slip_severity"
         "stick_fraction", "efficiency", "axial_efficiency")
 
 
-def samples() -> list[dict]:
-    study = runpy.run_path(str(ROOT / "studies" / "quick.py"))["study"]
+def out_path(study: str) -> Path:
+    return ROOT / "benchmarks" / "reference" / ("lumped_correlation.json" if study == "quick"
+                                                else f"lumped_correlation_{study}.json")
+
+
+def samples(study_name: str = "quick") -> list[dict]:
+    study = runpy.run_path(str(ROOT / "studies" / f"{study_name}.py"))["study"]
     names = list(study.random)
     np.random.seed(SEED)
     x = np.atleast_2d(study.joint.sample(N_SAMPLES, rule="random"))
@@ -125,8 +130,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--settled", action="store_true", help="also the settled window [13.45, 33.85] s")
     ap.add_argument("--reuse", action="store_true", help="reuse the FE runs of the JSON")
+    ap.add_argument("--study", choices=STUDIES, default="quick", help="whose input distribution (studies/<name>.py)")
     args = ap.parse_args()
-    xs = samples()
+    xs = samples(args.study)
+    OUT = out_path(args.study)
     old = json.loads(OUT.read_text()) if OUT.exists() else {}
     results = {}
     for name in ("short", "settled") if args.settled else ("short",):
@@ -157,8 +164,8 @@ def main() -> None:
     OUT.write_text(json.dumps({"samples": xs, "windows": results}, indent=1))
     lines = [f"Output of `benchmarks/lumped_correlation.py` (uqdrill at commit {commit}), "
              f"{time.strftime('%Y-%m-%d', time.gmtime())}, {machine()}, one process at nice 10 on a machine shared "
-             f"with other jobs (load {', '.join(f'{x:.1f}' for x in _load())}). {N_SAMPLES} inputs of studies/quick.py's "
-             f"distribution (alpha_BR, mu_FS; chaospy, rule random, seed {SEED}); the FE model "
+             f"with other jobs (load {', '.join(f'{x:.1f}' for x in _load())}). {N_SAMPLES} inputs of "
+             f"studies/{args.study}.py's distribution ({', '.join(xs[0])}; chaospy, rule random, seed {SEED}); the FE model "
              f"(`DrillstringModel`, {N_ELEMENTS} elements) and the lumped model "
              "(`uqdrill.physics.lumped.LumpedDrillstringModel`, docs/model.md) on the same inputs and window. r: "
              "Pearson correlation over the 16 pairs with its Fisher-z and percentile-bootstrap (2000 resamples) 95 % "
@@ -168,11 +175,12 @@ def main() -> None:
              "noise-free cheap model can reach (the inputs explain at most 1 - share of the FE variance; a share above "
              "100 % is the sampling error of 4 twins). CPU: time.process_time per realisation, "
              "median (the FE basis and the lumped compilation left out). Raw numbers: "
-             "benchmarks/reference/lumped_correlation.json.", ""]
+             f"benchmarks/reference/{OUT.name}.", ""]
     for name in ("short", "settled"):
         if name in results:
             lines += table(results[name], name) + [""]
-    update_markdown_section(ROOT / "docs" / "multifidelity.md", "Lumped model: correlation with the FE model",
+    title = "Lumped model: correlation with the FE model" + ("" if args.study == "quick" else f" ({args.study} inputs)")
+    update_markdown_section(ROOT / "docs" / "multifidelity.md", title,
                             "\n".join(lines).rstrip() + "\n")
     print("\n".join(lines))
 

@@ -196,3 +196,21 @@ def test_bad_values_are_refused_by_name(values, message):
     m = LumpedDrillstringModel(P0, segments=1, t_end=1.0)
     with pytest.raises(ValueError, match=message):
         m(values)
+
+
+def test_a_study_runs_the_lumped_model(tmp_path):
+    import chaospy
+    import xarray as xr
+
+    from uqdrill.study import Study, run
+
+    study = Study(name="lumped", model=LumpedDrillstringModel, rule="random", n_samples=3, seed=1, qois=None,
+                  random={"alpha_br": chaospy.Uniform(160.0, 200.0), "k_fs1": chaospy.Uniform(5e9, 2e10)},
+                  simulation={"t_end": 1.0, "transient": 0.5, "segments": 1})
+    run(study, store=tmp_path / "l.zarr", scheduler="synchronous")
+    ds = xr.open_zarr(tmp_path / "l.zarr", consolidated=False)
+    m = LumpedDrillstringModel(t_end=1.0, transient=0.5)
+    for i in range(3):
+        q = m({"alpha_br": float(ds.alpha_br[i]), "k_fs1": float(ds.k_fs1[i])})
+        assert float(ds.mean_weight_on_bit[i]) == q["mean_weight_on_bit"]
+    assert set(LUMPED_QOIS) <= set(ds.data_vars)

@@ -250,7 +250,8 @@ class LumpedDrillstringModel:
     """Callable model for studies: ``model(values, rng=None) -> {qoi: float}`` (the interface of
     `uqdrill.physics.model.DrillstringModel`).
 
-    base: the `Parameters`; ``values`` of a call replace some of their fields (validated, the
+    base: the `Parameters` (None: the enoc2014 preset, so that a `Study` can build it as
+    ``LumpedDrillstringModel(**simulation)``); ``values`` of a call replace some of their fields (validated, the
     field named on error). The fields in `IGNORED_PARAMETERS` are accepted and have no effect (they
     act laterally only); the dispersions of the random reduced matrices are refused (no reduced
     matrices here). segments: springs of the chain (>= 1); wall_normal: "weight" (torsional
@@ -263,8 +264,9 @@ class LumpedDrillstringModel:
     series_names: tuple[str, ...] = ()
     units = {k: QOI_UNITS[k][0] for k in LUMPED_QOIS}
 
-    def __init__(self, base: Parameters, *, segments: int = 1, wall_normal: str = "weight", max_step: float | None = None,
+    def __init__(self, base: Parameters | None = None, *, segments: int = 1, wall_normal: str = "weight", max_step: float | None = None,
                  **simulation):
+        base = Parameters.preset("enoc2014") if base is None else base
         if not isinstance(base, Parameters):
             raise ValueError(f"base must be a uqdrill.Parameters, got {type(base).__name__}")
         for key in simulation:
