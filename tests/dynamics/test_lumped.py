@@ -111,7 +111,8 @@ def test_steady_drilling_matches_the_static_chain(segments):
     # without the drag, the twist is the rod's TOB L / (G I_p): the drag's share is c J Omega / TOB
     assert twist == pytest.approx(tob * p.L / (p.G * p.polar_inertia), rel=p.c * ch.j.sum() * p.omega / tob)
     kin = 0.5 * (ch.m.sum() + ch.m0) * p.v0**2 + 0.5 * (ch.j.sum() + ch.j0) * p.omega**2
-    strain = 0.5 * np.sum((wob + p.c * tail_m * p.v0) ** 2 / ch.ka) + 0.5 * np.sum((tob + p.c * tail_j * p.omega) ** 2 / ch.kt)
+    strain = (0.5 * np.sum((wob + p.c * tail_m * p.v0) ** 2 / ch.ka)
+              + 0.5 * np.sum((tob + p.c * tail_j * p.omega) ** 2 / ch.kt))
     assert r.energy_mechanical[-1] == pytest.approx(kin + strain, rel=1e-6)
 
 

@@ -28,8 +28,8 @@ import math
 from types import SimpleNamespace
 from typing import Any, Mapping
 
-import numpy as np
 import numba
+import numpy as np
 
 from .collect import _quantities
 from .forces import laws
@@ -67,7 +67,8 @@ def chain_frequencies(segments: int, stiffness_per_length: float, mass_per_lengt
     """
     h = length / segments
     j = np.arange(1, (n or segments) + 1)
-    return 2.0 * math.sqrt(stiffness_per_length / h / (mass_per_length * h)) * np.sin((2 * j - 1) * math.pi / (4 * segments)) / (2 * math.pi)
+    k, m = stiffness_per_length / h, mass_per_length * h
+    return 2.0 * math.sqrt(k / m) * np.sin((2 * j - 1) * math.pi / (4 * segments)) / (2 * math.pi)
 
 
 @dataclasses.dataclass
@@ -116,7 +117,7 @@ _V0, _OMEGA, _C, _GAMMA, _ALPHA, _BEPS, _KIND, _MUT, _MUFS, _RBH, _FEPS, _FSIGN,
 
 @numba.njit(cache=False)
 def _rhs(y, pr, m, j, normal, n, out):
-    """dy/dt of the chain (`_Chain`); `out` also gets nothing else (no allocation)."""
+    """dy/dt of the chain (`_Chain`) at state y, written into `out` (no allocation)."""
     v0, om, c, ka, kt = pr[_V0], pr[_OMEGA], pr[_C], pr[_KA], pr[_KT]
     fb, _ = _bit_force(v0 + y[2 * n - 1], pr[_GAMMA], pr[_ALPHA], pr[_BEPS])
     xi, dxi = _bit_regularisation(om + y[4 * n - 1], int(pr[_KIND]))
@@ -256,16 +257,17 @@ class LumpedDrillstringModel:
     act laterally only); the dispersions of the random reduced matrices are refused (no reduced
     matrices here). segments: springs of the chain (>= 1); wall_normal: "weight" (torsional
     friction of the string's weight at every node) or "none"; max_step: an upper bound of the time
-    step [s] (None: the stable step of the explicit scheme, `_Chain.stable_step`). simulation: the `SimulationSettings` fields in
-    `LUMPED_SETTINGS` (t_end, transient, output_interval, stick_speed); any other is refused.
+    step [s] (None: the stable step of the explicit scheme, `_Chain.stable_step`). simulation: the
+    `SimulationSettings` fields in `LUMPED_SETTINGS` (t_end, transient, output_interval, stick_speed);
+    any other is refused.
     """
 
     qoi_names = LUMPED_QOIS
     series_names: tuple[str, ...] = ()
     units = {k: QOI_UNITS[k][0] for k in LUMPED_QOIS}
 
-    def __init__(self, base: Parameters | None = None, *, segments: int = 1, wall_normal: str = "weight", max_step: float | None = None,
-                 **simulation):
+    def __init__(self, base: Parameters | None = None, *, segments: int = 1, wall_normal: str = "weight",
+                 max_step: float | None = None, **simulation):
         base = Parameters.preset("enoc2014") if base is None else base
         if not isinstance(base, Parameters):
             raise ValueError(f"base must be a uqdrill.Parameters, got {type(base).__name__}")
@@ -305,7 +307,8 @@ class LumpedDrillstringModel:
         rec = np.empty((t.size, 4 * n + 4))
         done = _integrate(ch.initial_state(), ch.pr, ch.m, ch.j, ch.normal, n, dt_out / sub, sub, t.size, rec)
         if done < t.size:
-            raise SimulationError(f"lumped model: the state is not finite at t = {t[done]:g} s", cause="lumped integration")
+            raise SimulationError(f"lumped model: the state is not finite at t = {t[done]:g} s",
+                                  cause="lumped integration")
         y = rec.T
         ud, w = p.v0 + y[2 * n - 1], p.omega + y[4 * n - 1]
         fb, tb = _bit_series(ud, w, ch.pr)
