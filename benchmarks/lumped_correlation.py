@@ -1,19 +1,23 @@
 """How well does the lumped axial-torsional model follow the finite-element drillstring? Correlation and cost.
 
 16 input samples of the distribution of studies/quick.py (alpha_BR ~ Gamma, mean 180 s/m, CoV 10 %;
-mu_FS ~ U(2.5e-4, 7.5e-4)), drawn with its chaospy joint distribution (rule "random", seed 2014); on each
+mu_FS ~ U(2.5e-4, 7.5e-4)), or with --study sensitivity of studies/sensitivity.py (seven inputs), drawn
+with the study's chaospy joint distribution (rule "random", seed 2014); on each
 the FE model `DrillstringModel` (100 elements, the rest of the settings as the defaults) and the lumped
 model `LumpedDrillstringModel` (1, 2 and 4 segments) over the same window. Per quantity: the Pearson
 correlation of FE and lumped over the 16 samples (Fisher-z 95 % interval and a percentile bootstrap, 2000
 resamples), the mean of each model, and the CPU time per realisation (time.process_time; the lumped
-model's one-time compilation left out, the FE model's reduced basis built before the timing).
+model's one-time compilation left out, the FE model's reduced basis built before the timing). The FE
+model's trajectory noise: 4 twins (mu_FS x (1 + 1e-9)) of the first samples, and the correlation ceiling
+sqrt(1 - noise share) it sets.
 
     nice -n 10 python benchmarks/lumped_correlation.py                  # window [1.5, 5] s
     nice -n 10 python benchmarks/lumped_correlation.py --settled        # also [13.45, 33.85] s (~4 min more)
+    nice -n 10 python benchmarks/lumped_correlation.py --study sensitivity --settled
     python benchmarks/lumped_correlation.py --reuse                     # lumped only, the FE runs of the JSON
 
-Results: benchmarks/reference/lumped_correlation.json; the section "Lumped model: correlation with the FE
-model" of docs/multifidelity.md.
+Results: benchmarks/reference/lumped_correlation[_sensitivity].json; the section "Lumped model:
+correlation with the FE model" (" (sensitivity inputs)") of docs/multifidelity.md.
 """
 
 from __future__ import annotations
