@@ -4,7 +4,8 @@
 mu_FS ~ U(2.5e-4, 7.5e-4)), or with --study sensitivity of studies/sensitivity.py (seven inputs), drawn
 with the study's chaospy joint distribution (rule "random", seed 2014); on each
 the FE model `DrillstringModel` (100 elements, the rest of the settings as the defaults) and the lumped
-model `LumpedDrillstringModel` (1, 2 and 4 segments) over the same window. Per quantity: the Pearson
+model `LumpedDrillstringModel` (1, 2 and 4 segments of lumped masses, and 1 segment with the masses
+of the first-mode equivalence, "1fm") over the same window. Per quantity: the Pearson
 correlation of FE and lumped over the 16 samples (Fisher-z 95 % interval and a percentile bootstrap, 2000
 resamples), the mean of each model, and the CPU time per realisation (time.process_time; the lumped
 model's one-time compilation left out, the FE model's reduced basis built before the timing). The FE
@@ -36,7 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 STUDIES = ("quick", "sensitivity")
 N_SAMPLES, SEED, N_ELEMENTS = 16, 2014, 100
 WINDOWS = {"short": (1.5, 5.0), "settled": (13.45, 33.85)}
-SEGMENTS = (1, 2, 4)
+#: the lumped variants: name -> (segments, masses)
+VARIANTS = {"1": (1, "lumped"), "2": (2, "lumped"), "4": (4, "lumped"), "1fm": (1, "first_mode")}
+SEGMENTS = tuple(VARIANTS)
 N_TWINS = 4  # FE twins (mu_fs x (1 + 1e-9)) of the first samples: the trajectory noise of each quantity
 QOIS = ("rop", "mean_weight_on_bit", "mean_torque_on_bit", "stick_slip_severity", "bit_speed_cov",
         "stick_fraction", "efficiency", "axial_efficiency")
@@ -72,12 +75,14 @@ def run_fe(xs: list[dict], window) -> dict:
     return {"qoi": out, "cpu": cpu}
 
 
-def run_lumped(xs: list[dict], window, segments: int) -> dict:
+def run_lumped(xs: list[dict], window, variant: str) -> dict:
     from uqdrill import Parameters
     from uqdrill.physics.lumped import LumpedDrillstringModel
 
     tr, te = window
-    model = LumpedDrillstringModel(Parameters.preset("enoc2014"), segments=segments, t_end=te, transient=tr)
+    segments, masses = VARIANTS[variant]
+    model = LumpedDrillstringModel(Parameters.preset("enoc2014"), segments=segments, masses=masses, t_end=te,
+                                   transient=tr)
     model(xs[0])  # compiles the kernel once per process
     out, cpu = [], []
     for x in xs:
@@ -108,7 +113,7 @@ def table(res: dict, name: str) -> list[str]:
     rng = np.random.default_rng(SEED)
     cpu_fe = float(np.median(fe["cpu"]))
     lines = [f"**Window [{tr:g}, {te:g}] s** (FE: {N_ELEMENTS} elements, median {cpu_fe:.2f} s CPU per realisation; "
-             "lumped: " + ", ".join(f"{s} segment(s) {1e3 * np.median(res['lumped'][str(s)]['cpu']):.1f} ms"
+             "lumped: " + ", ".join(f"{s} {1e3 * np.median(res['lumped'][str(s)]['cpu']):.1f} ms"
                                     for s in SEGMENTS) + " CPU per realisation, cost ratio "
              + ", ".join(f"{cpu_fe / np.median(res['lumped'][str(s)]['cpu']):.0f}" for s in SEGMENTS) + ")", "",
              "| quantity | FE mean | FE noise share | r ceiling | " + " | ".join(
@@ -171,7 +176,9 @@ def main() -> None:
              f"with other jobs (load {', '.join(f'{x:.1f}' for x in _load())}). {N_SAMPLES} inputs of "
              f"studies/{args.study}.py's distribution ({', '.join(xs[0])}; chaospy, rule random, seed {SEED}); the FE model "
              f"(`DrillstringModel`, {N_ELEMENTS} elements) and the lumped model "
-             "(`uqdrill.physics.lumped.LumpedDrillstringModel`, docs/model.md) on the same inputs and window. r: "
+             "(`uqdrill.physics.lumped.LumpedDrillstringModel`, docs/model.md) on the same inputs and window; its variants "
+             "`1`, `2`, `4`: that many segments of lumped masses, `1fm`: one segment with the first-mode masses "
+             "(`masses=\"first_mode\"`). r: "
              "Pearson correlation over the 16 pairs with its Fisher-z and percentile-bootstrap (2000 resamples) 95 % "
              "intervals; NaN when a model's quantity does not vary. FE noise share: the trajectory noise of one FE "
              f"realisation, from {N_TWINS} twins (mu_FS x (1 + 1e-9) on the first samples; mean of (twin - run)^2 / 2), "

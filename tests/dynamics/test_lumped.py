@@ -53,10 +53,10 @@ def test_chain_frequencies_closed_form_and_rod_limit(segments):
         assert abs(closed[0] / _rod_frequency(p, 1, "axial") - 1) < 1e-3
 
 
-def _free_vibration_frequency(segments: int, family: str) -> float:
+def _free_vibration_frequency(segments: int, family: str, masses: str = "lumped") -> float:
     """Frequency [Hz] of the integrated free vibration of mode 1 (no bit, no damping, no friction)."""
     p = P0.replace(gamma_br=0.0, c=0.0, mu_fs=0.0)
-    ch = lumped._Chain(p, segments, "none")
+    ch = lumped._Chain(p, segments, "none", masses)
     n = segments
     y = ch.initial_state()
     shape = np.sin(math.pi * np.arange(1, n + 1) / (2 * n))
@@ -85,11 +85,20 @@ def test_integrated_free_vibration_at_the_chain_frequency(segments, family):
 
 
 @pytest.mark.parametrize("segments", [1, 3])
-def test_steady_drilling_matches_the_static_chain(segments):
+@pytest.mark.parametrize("family", ["axial", "torsion"])
+def test_first_mode_masses_give_the_rod_frequency(segments, family):
+    # the masses scaled by ((4N / pi) sin(pi / 4N))^2: the chain's first mode at the rod's (2j - 1) c / (4L)
+    assert _free_vibration_frequency(segments, family, "first_mode") == pytest.approx(
+        _rod_frequency(P0, 1, family), rel=2e-4)
+
+
+@pytest.mark.parametrize("masses", ["lumped", "first_mode"])
+@pytest.mark.parametrize("segments", [1, 3])
+def test_steady_drilling_matches_the_static_chain(segments, masses):
     # tanh regularisation at 20 rad/s: xi' ~ 0, no negative damping, no stick-slip; c = 2 / s damps the start
     # (the axial lag relaxes with the time constant (dF/du_dot) / (EA / L) ~ 1 s: a window from 20 s)
     p = P0.replace(bit_regularisation="tanh", omega=20.0, c=2.0, mu_fs=0.0)
-    m = LumpedDrillstringModel(p, segments=segments, wall_normal="none", t_end=24.0, transient=20.0)
+    m = LumpedDrillstringModel(p, segments=segments, wall_normal="none", masses=masses, t_end=24.0, transient=20.0)
     q = m({})
     wob = p.gamma_br * (1 - math.exp(-p.alpha_br * p.v0))
     tob = p.mu_br * p.bit_torque_length * wob * math.tanh(p.omega)
@@ -99,7 +108,7 @@ def test_steady_drilling_matches_the_static_chain(segments):
     assert q["stick_slip_severity"] < 1e-6 and q["stick_fraction"] == 0.0
     # the static chain: segment i carries the bit load plus the drag c m v of the nodes beyond it
     r = m.series({})
-    ch = lumped._Chain(p, segments, "none")
+    ch = lumped._Chain(p, segments, "none", masses)
     tail_m = np.cumsum(ch.m[::-1])[::-1]
     tail_j = np.cumsum(ch.j[::-1])[::-1]
     lag = np.sum((wob + p.c * tail_m * p.v0) / ch.ka)
@@ -178,6 +187,7 @@ def test_lateral_parameters_are_ignored_and_the_others_act():
     ({"segments": 0}, "'segments'"),
     ({"segments": 2.5}, "'segments'"),
     ({"wall_normal": "contact"}, "'wall_normal'"),
+    ({"masses": "consistent"}, "'masses'"),
     ({"max_step": -1.0}, "'max_step'"),
     ({"t_end": -1.0}, "'t_end'"),
     ({"t_end": 1.0, "transient": 2.0}, "'transient'"),

@@ -54,6 +54,7 @@ LUMPED_QOIS = ("rop", "mean_weight_on_bit", "mean_torque_on_bit", "stick_slip_se
 IGNORED_PARAMETERS = ("k_fs1", "k_fs2", "c_fs", "I", "kappa", "gravity_direction", "strain_model", "left_end")
 
 WALL_NORMALS = ("weight", "none")
+MASS_MODELS = ("lumped", "first_mode")
 
 
 def chain_frequencies(segments: int, stiffness_per_length: float, mass_per_length: float, length: float,
@@ -196,18 +197,21 @@ class _Chain:
     the drive, at the bit (<= 0), of the damping and of the friction.
     """
 
-    def __init__(self, p: Parameters, segments: int, wall_normal: str):
+    def __init__(self, p: Parameters, segments: int, wall_normal: str, masses: str = "lumped"):
         n = self.n = segments
         h = p.L / n
         self.p = p
         w = np.ones(n)
         w[-1] = 0.5  # the bit carries half a segment
+        weight = p.rho * p.area * h * w * p.g
+        if masses == "first_mode":  # scaled so that the first frequency is the rod's (`chain_frequencies`)
+            w = w * ((4 * n / math.pi) * math.sin(math.pi / (4 * n))) ** 2
         self.m = p.rho * p.area * h * w
         self.j = p.rho * p.polar_inertia * h * w
         self.m0, self.j0 = 0.5 * p.rho * p.area * h, 0.5 * p.rho * p.polar_inertia * h  # the drive's half-node
         self.ka = p.E * p.area / h
         self.kt = p.G * p.polar_inertia / h
-        self.normal = self.m * p.g if wall_normal == "weight" else np.zeros(n)
+        self.normal = weight if wall_normal == "weight" else np.zeros(n)
         self.kind = laws.BIT_REGULARISATION_CODES[p.bit_regularisation]
         self.mu_t = p.mu_br * p.bit_torque_length
         fsign = 1.0 if p.friction_sign == "dissipative" else -1.0
@@ -267,7 +271,7 @@ class LumpedDrillstringModel:
     units = {k: QOI_UNITS[k][0] for k in LUMPED_QOIS}
 
     def __init__(self, base: Parameters | None = None, *, segments: int = 1, wall_normal: str = "weight",
-                 max_step: float | None = None, **simulation):
+                 masses: str = "lumped", max_step: float | None = None, **simulation):
         base = Parameters.preset("enoc2014") if base is None else base
         if not isinstance(base, Parameters):
             raise ValueError(f"base must be a uqdrill.Parameters, got {type(base).__name__}")
@@ -285,7 +289,9 @@ class LumpedDrillstringModel:
             raise ValueError(f"lumped setting 'max_step' = {max_step!r} must be a positive number of seconds or None")
         self.base = base
         self.settings = SimulationSettings.from_dict(simulation)
-        self.segments, self.wall_normal, self.max_step = int(segments), wall_normal, max_step
+        if masses not in MASS_MODELS:
+            raise ValueError(f"lumped setting 'masses' = {masses!r}; choose one of {', '.join(map(repr, MASS_MODELS))}")
+        self.segments, self.wall_normal, self.masses, self.max_step = int(segments), wall_normal, masses, max_step
 
     def parameters(self, values: Mapping[str, Any]) -> Parameters:
         refused = [k for k in values if k in DISPERSION_INPUTS]
@@ -299,7 +305,7 @@ class LumpedDrillstringModel:
         """Integrate one realisation over [0, t_end]; its series on the output grid."""
         p = self.parameters(values)
         s = self.settings
-        ch = _Chain(p, self.segments, self.wall_normal)
+        ch = _Chain(p, self.segments, self.wall_normal, self.masses)
         t = s.output_grid()
         n = ch.n
         dt_out = s.output_interval
