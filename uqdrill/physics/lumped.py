@@ -259,7 +259,8 @@ class LumpedDrillstringModel:
     ``LumpedDrillstringModel(**simulation)``); ``values`` of a call replace some of their fields (validated, the
     field named on error). The fields in `IGNORED_PARAMETERS` are accepted and have no effect (they
     act laterally only); the dispersions of the random reduced matrices are refused (no reduced
-    matrices here). segments: springs of the chain (>= 1); wall_normal: "weight" (torsional
+    matrices here). segments: springs of the chain (>= 1); masses: "lumped" (rho A h per node, half at
+    the bit) or "first_mode" (those scaled so that the first frequencies are the rod's); wall_normal: "weight" (torsional
     friction of the string's weight at every node) or "none"; max_step: an upper bound of the time
     step [s] (None: the stable step of the explicit scheme, `_Chain.stable_step`). simulation: the
     `SimulationSettings` fields in `LUMPED_SETTINGS` (t_end, transient, output_interval, stick_speed);
