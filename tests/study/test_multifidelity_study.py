@@ -141,3 +141,18 @@ def test_nested_window_of_the_drillstring_is_the_prefix_of_the_full_run_bit_for_
         np.testing.assert_array_equal(hi[f"{q}__to_0p5s"].values[1:], short[q].values)
         assert not np.array_equal(hi[q].values, hi[f"{q}__to_0p5s"].values) or q == "n_shocks"
     np.testing.assert_array_equal(hi["mu_fs"].values[1:], short["mu_fs"].values)
+
+
+def test_lumped_fidelity_runs_on_the_same_inputs_with_the_high_fidelity_window(tmp_path):
+    base = Study(name="dsl", random={"alpha_br": chaospy.Uniform(160, 200)}, n_samples=1, seed=4,
+                 simulation={"n_elements": 8, "t_end": 0.8, "transient": 0.2}, qois=["mean_weight_on_bit", "rop"])
+    mf = MultifidelityStudy(base, fidelities={"lumped": {"model": "lumped"}}, quantities=["mean_weight_on_bit"],
+                            pilot=4, budget=1e9)
+    s = mf.fidelity_study("lumped", 0, 3)
+    assert s.simulation == {"t_end": 0.8, "transient": 0.2, "model": "lumped"} and s.qois == ("mean_weight_on_bit",)
+    hi = runner.run(mf.high_study(3), store=tmp_path / "high.zarr", scheduler="synchronous")
+    lo = runner.run(s, store=tmp_path / "lumped.zarr", scheduler="synchronous")
+    np.testing.assert_array_equal(hi["alpha_br"].values, lo["alpha_br"].values)
+    # the same bit-rock law at the same inputs: the mean weight on bit within 25 % over this start-up window
+    # (15 % apart at 0.8 s; 0.3 % apart over the settled window, docs/multifidelity.md)
+    np.testing.assert_allclose(lo["mean_weight_on_bit"].values, hi["mean_weight_on_bit"].values, rtol=0.25)

@@ -28,8 +28,10 @@ sequence (``Study(first_sample=k)``). ``uqdrill run`` does:
    structure, each quantity's own optimal weights from the pilot, bootstrap intervals), written to
    ``estimates.json`` and ``report.md``.
 
-Cost: the wall time per realisation each store records (one BLAS thread per worker: CPU time); a
-nested window's cost is that of the high-fidelity run scaled by t1 / t_end (its integration share).
+Cost: the median wall time per realisation each store records on the pilot (one BLAS thread per worker:
+CPU time; the median leaves out a worker's first call, which may compile); a nested window's cost is that
+of the high-fidelity run scaled by t1 / t_end (its integration share). The pilot's cost is the sum of its
+wall times, compilation included.
 """
 
 from __future__ import annotations
@@ -236,7 +238,8 @@ def pilot(mf: MultifidelityStudy, d: Path) -> tuple[dict[str, np.ndarray], np.nd
     outputs = {q: np.column_stack([_values(mf, d, m, q, 0, n, n) for m in mf.models]) for q in mf.quantities}
     wall = {m: _read(d / f"{m}.zarr", [])["wall_time"][:n] for m in mf.models if not mf.nested(m)}
     t_end = float(mf.study.simulation.get("t_end", 20.0))
-    costs = np.array([float(np.mean(wall[HIGH])) * mf._stops[m] / t_end if mf.nested(m) else float(np.mean(wall[m]))
+    # the median: the first call of a worker may compile (numba) or build, a cost per worker, not per sample
+    costs = np.array([float(np.median(wall[HIGH])) * mf._stops[m] / t_end if mf.nested(m) else float(np.median(wall[m]))
                       for m in mf.models])
     if mf.costs is not None:  # declared: the pilot's cost is counted in the same unit
         declared = np.array([float(mf.costs[m]) for m in mf.models])

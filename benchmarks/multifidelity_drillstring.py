@@ -1,0 +1,110 @@
+"""Multifidelity estimates of the drillstring's means at the settled window, against plain Monte Carlo.
+
+The inputs of studies/quick.py (alpha_BR, mu_FS) or of studies/sensitivity.py (seven inputs), rule
+"random"; the high-fidelity model is the drillstring at 100 elements over [13.45, 33.85] s (the settled
+window of the window check, docs/time-averages.md); the cheaper models are the nested window
+[13.45, 20] s of the same run (free on the high-fidelity samples) and the lumped axial-torsional model
+over the same window (docs/model.md). A pilot of 16 samples, then the allocation for a 95 % half-width
+of 0.25 % of the mean of mean_weight_on_bit (MFMC and ACV-MF both allocated, the lower predicted
+variance run), then every quantity estimated from the same samples with its own weights.
+
+For each quantity: the estimate, its bootstrap 95 % interval and half-width relative to the estimate,
+the CPU spent (pilot included), and what plain Monte Carlo of the high-fidelity model needs for the same
+interval (the pilot's variance of the quantity, the measured cost of one high-fidelity sample); for
+bit_speed_cov (the window-independent stick-slip measure, docs/time-averages.md) also the plain Monte
+Carlo cost of a 1 % half-width.
+
+    nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs quick
+    nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs sensitivity
+
+Results: results/mf_<inputs>.mf/ (stores, allocation.json, estimates.json, report.md; resumable: the
+same command continues a killed run) and the section "Drillstring: multifidelity against plain Monte
+Carlo (<inputs> inputs)" of docs/multifidelity.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import math
+import runpy
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45}
+QUANTITIES = ["mean_weight_on_bit", "bit_speed_cov", "mean_torque_on_bit", "stick_slip_severity", "rop"]
+TARGETS = {"mean_weight_on_bit": 0.0025, "bit_speed_cov": 0.01}
+
+
+def make(inputs: str):
+    from uqdrill.study import MultifidelityStudy
+
+    src = runpy.run_path(str(ROOT / "studies" / f"{inputs}.py"))["study"]
+    high = src.replace(name=f"mf_{inputs}", rule="random", sensitivity=None, n_replicates=None, series=None,
+                       qois=QUANTITIES, simulation=SIMULATION, n_samples=1,
+                       description=f"multifidelity benchmark, the inputs of studies/{inputs}.py")
+    return MultifidelityStudy(high, fidelities={"short": {"stop": 20.0}, "lumped": {"model": "lumped"}},
+                              quantities=QUANTITIES, pilot=16, half_width=TARGETS["mean_weight_on_bit"], method="best")
+
+
+def table(mf, res) -> str:
+    from uqdrill.provenance import load_average, machine
+
+    rec, est = res["allocation"], res["estimates"]
+    models = rec["models"]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    w0 = rec["measured_costs"][0]
+    a = rec["allocations"][rec["chosen"]]
+    lines = [f"Output of `benchmarks/multifidelity_drillstring.py` (uqdrill at commit {commit}), "
+             f"{datetime.date.today().isoformat()}, {machine()}, load {load_average()}. High fidelity: 100 elements, "
+             f"window [13.45, 33.85] s; cheaper models: `short` (the nested window [13.45, 20] s) and `lumped`. "
+             f"Measured cost per sample: " + ", ".join(f"{m} {c:.3g} s" for m, c in zip(models, rec["measured_costs"]))
+             + f"; pilot {rec['pilot']} samples, {rec['pilot_cost']:.0f} s.", "",
+             "| estimator | models | samples | predicted variance reduction (pilot counted) | fell back |",
+             "|---|---|---|---|---|"]
+    for name, b in rec["allocations"].items():
+        lines.append(f"| {name}{' (run)' if name == rec['chosen'] else ''} | {', '.join(models[c] for c in b['models'])} | "
+                     f"{', '.join(map(str, b['samples']))} | x{b['variance_reduction']:.3g} | "
+                     f"{b['reason'] if b['fell_back'] else 'no'} |")
+    lines += ["", "| quantity | estimate | 95 % interval | half-width / estimate | pilot r with short, lumped | CPU spent [s] "
+              "| plain MC CPU for the same interval [s] | ratio | target | plain MC CPU for the target [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
+    for q, e in est.items():
+        iv = e["interval"]
+        hw = (iv["high"] - iv["low"]) / 2.0 / abs(e["estimate"])
+        mc = e["mc_cost_same_variance"]
+        t = TARGETS.get(q)
+        mc_t = (e["pilot_variance_high"] * (1.959964 / (t * abs(e["estimate"]))) ** 2 * w0) if t else math.nan
+        lines.append(f"| {q} | {e['estimate']:.6g} | [{iv['low']:.6g}, {iv['high']:.6g}] | {100 * hw:.3g} % | "
+                     f"{', '.join(f'{r:.3f}' for r in e['rho'][1:])} | {e['total_cost']:.0f} | {mc:.0f} | "
+                     f"{e['total_cost'] / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
+                     f"{'' if t is None else f'{mc_t:.0f}'} |")
+    lines += ["", f"Run: {rec['chosen']} with {', '.join(f'{models[c]} {n}' for c, n in zip(a['models'], a['samples']))} "
+              "samples beyond the pilot. The ratio is the CPU spent over plain Monte Carlo's for the interval reached "
+              "(below 1: the multifidelity estimate is cheaper). A quantity the allocation was not made for reaches "
+              "the interval these samples give it."]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--inputs", choices=["quick", "sensitivity"], default="quick")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-docs", action="store_true")
+    args = ap.parse_args()
+    from uqdrill.provenance import update_markdown_section
+    from uqdrill.study import run_multifidelity
+
+    mf = make(args.inputs)
+    res = run_multifidelity(mf, ROOT / "results" / f"mf_{args.inputs}.mf", workers=args.workers,
+                            echo=lambda m: print(m, flush=True))
+    text = table(mf, res)
+    print(text)
+    if not args.no_docs:
+        update_markdown_section(ROOT / "docs" / "multifidelity.md",
+                                f"Drillstring: multifidelity against plain Monte Carlo ({args.inputs} inputs)", text)
+
+
+if __name__ == "__main__":
+    main()
