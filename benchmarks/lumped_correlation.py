@@ -112,7 +112,8 @@ def table(res: dict, name: str) -> list[str]:
     fe = res["fe"]
     rng = np.random.default_rng(SEED)
     cpu_fe = float(np.median(fe["cpu"]))
-    lines = [f"**Window [{tr:g}, {te:g}] s** (FE: {N_ELEMENTS} elements, median {cpu_fe:.2f} s CPU per realisation; "
+    lines = [f"**Window [{tr:g}, {te:g}] s** (FE: {N_ELEMENTS} elements, the FE code of commit {res.get('fe_commit', '?')} "
+             f"(twins: {res.get('twins_commit', '?')}), median {cpu_fe:.2f} s CPU per realisation; "
              "lumped: " + ", ".join(f"{s} {1e3 * np.median(res['lumped'][str(s)]['cpu']):.1f} ms"
                                     for s in SEGMENTS) + " CPU per realisation, cost ratio "
              + ", ".join(f"{cpu_fe / np.median(res['lumped'][str(s)]['cpu']):.0f}" for s in SEGMENTS) + ")", "",
@@ -144,34 +145,32 @@ def main() -> None:
     xs = samples(args.study)
     OUT = out_path(args.study)
     old = json.loads(OUT.read_text()) if OUT.exists() else {}
-    results = {}
-    for name in ("short", "settled") if args.settled else ("short",):
-        window = WINDOWS[name]
-        prev = old.get("windows", {}).get(name, {})
-        if args.reuse and "fe" in prev:
-            fe = prev["fe"]
-        else:
-            print(f"window {name} {window}: {N_SAMPLES} FE runs", flush=True)
-            fe = run_fe(xs, window)
-        if args.reuse and "twins" in prev:
-            twins = prev["twins"]
-        else:
-            print(f"window {name} {window}: {N_TWINS} FE twins", flush=True)
-            twins = run_fe([{**x, "mu_fs": x["mu_fs"] * (1 + 1e-9)} for x in xs[:N_TWINS]], window)
-        results[name] = {"window": window, "fe": fe, "twins": twins,
-                         "lumped": {str(s): run_lumped(xs, window, s) for s in SEGMENTS}}
-    for name, r in old.get("windows", {}).items():
-        results.setdefault(name, r)
     try:
         commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, check=True).stdout.strip()
     except Exception:  # pragma: no cover - not a checkout
         commit = "?"
+    results = {}
+    for name in ("short", "settled") if args.settled else ("short",):
+        window = WINDOWS[name]
+        prev = old.get("windows", {}).get(name, {})
+        r = {"window": window}
+        for key, inputs in (("fe", xs), ("twins", [{**x, "mu_fs": x["mu_fs"] * (1 + 1e-9)} for x in xs[:N_TWINS]])):
+            if args.reuse and key in prev:
+                r[key], r[f"{key}_commit"] = prev[key], prev.get(f"{key}_commit", "?")
+            else:
+                print(f"window {name} {window}: {len(inputs)} FE runs ({key})", flush=True)
+                r[key], r[f"{key}_commit"] = run_fe(inputs, window), commit
+        r["lumped"] = {str(s): run_lumped(xs, window, s) for s in SEGMENTS}
+        results[name] = r
+    for name, r in old.get("windows", {}).items():
+        results.setdefault(name, r)
     from uqdrill.provenance import machine, update_markdown_section
 
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps({"samples": xs, "windows": results}, indent=1))
-    lines = [f"Output of `benchmarks/lumped_correlation.py` (uqdrill at commit {commit}), "
+    lines = [f"Output of `benchmarks/lumped_correlation.py` (uqdrill at commit {commit}; with --reuse the FE runs "
+             "are those of the JSON, made with the FE code of the commit named with each window), "
              f"{time.strftime('%Y-%m-%d', time.gmtime())}, {machine()}, one process at nice 10 on a machine shared "
              f"with other jobs (load {', '.join(f'{x:.1f}' for x in _load())}). {N_SAMPLES} inputs of "
              f"studies/{args.study}.py's distribution ({', '.join(xs[0])}; chaospy, rule random, seed {SEED}); the FE model "
