@@ -4,7 +4,8 @@ The inputs of studies/quick.py (alpha_BR, mu_FS) or of studies/sensitivity.py (s
 "random"; the high-fidelity model is the drillstring at 100 elements over [13.45, 33.85] s (the settled
 window of the window check, docs/time-averages.md); the cheaper models are the nested window
 [13.45, 20] s of the same run (free on the high-fidelity samples) and the lumped axial-torsional model
-over the same window (docs/model.md). A pilot of 16 samples, then the allocation for a 95 % half-width
+over the same window (docs/model.md); with the sensitivity inputs also the reduced basis with a
+bending band of 5 Hz (10 Hz in the high-fidelity model). A pilot of 16 samples, then the allocation for a 95 % half-width
 of 0.25 % of the mean of mean_weight_on_bit (MFMC and ACV-MF both allocated, the lower predicted
 variance run), then every quantity estimated from the same samples with its own weights.
 
@@ -35,6 +36,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45}
 QUANTITIES = ["mean_weight_on_bit", "bit_speed_cov", "mean_torque_on_bit", "stick_slip_severity", "rop"]
 TARGETS = {"mean_weight_on_bit": 0.0025, "bit_speed_cov": 0.01}
+#: the allocation's target for mean_weight_on_bit: below 0.25 %, so that the realised interval stays within it
+#: although the variances come from a 16-sample pilot
+ALLOCATION_HALF_WIDTH = 0.002
+_SHORT_LUMPED = {"short": {"stop": 20.0}, "lumped": {"model": "lumped"}}
+#: the cheaper models; with the sensitivity inputs also the reduced basis with a bending band of 5 Hz
+#: (the high-fidelity model keeps 10 Hz), to measure its correlation and cost
+FIDELITIES = {"quick": _SHORT_LUMPED,
+              "sensitivity": {**_SHORT_LUMPED, "band5": {"simulation": {"bands": {"bending_hz": 5.0}}}}}
 
 
 def make(inputs: str):
@@ -44,8 +53,8 @@ def make(inputs: str):
     high = src.replace(name=f"mf_{inputs}", rule="random", sensitivity=None, n_replicates=None, series=None,
                        qois=QUANTITIES, simulation=SIMULATION, n_samples=1,
                        description=f"multifidelity benchmark, the inputs of studies/{inputs}.py")
-    return MultifidelityStudy(high, fidelities={"short": {"stop": 20.0}, "lumped": {"model": "lumped"}},
-                              quantities=QUANTITIES, pilot=16, half_width=TARGETS["mean_weight_on_bit"], method="best")
+    return MultifidelityStudy(high, fidelities=FIDELITIES[inputs],
+                              quantities=QUANTITIES, pilot=16, half_width=ALLOCATION_HALF_WIDTH, method="best")
 
 
 def table(mf, res) -> str:
@@ -58,7 +67,9 @@ def table(mf, res) -> str:
     a = rec["allocations"][rec["chosen"]]
     lines = [f"Output of `benchmarks/multifidelity_drillstring.py` (uqdrill at commit {commit}), "
              f"{datetime.date.today().isoformat()}, {machine()}, load {load_average()}. High fidelity: 100 elements, "
-             f"window [13.45, 33.85] s; cheaper models: `short` (the nested window [13.45, 20] s) and `lumped`. "
+             f"window [13.45, 33.85] s; cheaper models: `short` (the nested window [13.45, 20] s), `lumped`"
+             + (", `band5` (the reduced basis of bending modes up to 5 Hz instead of 10 Hz)" if "band5" in models else "")
+             + ". "
              f"Measured cost per sample: " + ", ".join(f"{m} {c:.3g} s" for m, c in zip(models, rec["measured_costs"]))
              + f"; pilot {rec['pilot']} samples, {rec['pilot_cost']:.0f} s.", "",
              "| estimator | models | samples | predicted variance reduction (pilot counted) | fell back |",
@@ -67,7 +78,10 @@ def table(mf, res) -> str:
         lines.append(f"| {name}{' (run)' if name == rec['chosen'] else ''} | {', '.join(models[c] for c in b['models'])} | "
                      f"{', '.join(map(str, b['samples']))} | x{b['variance_reduction']:.3g} | "
                      f"{b['reason'] if b['fell_back'] else 'no'} |")
-    lines += ["", "| quantity | estimate | 95 % interval | half-width / estimate | pilot r with short, lumped | CPU spent [s] "
+    spent = res["measured_cost"]["total"]
+    lines += ["", f"Measured CPU of all the runs, pilot included: {spent:.0f} s ("
+              + ", ".join(f"{m} {v:.0f} s" for m, v in res["measured_cost"].items() if m != "total") + ")."]
+    lines += ["", f"| quantity | estimate | 95 % interval | half-width / estimate | pilot r with {', '.join(models[1:])} | CPU spent [s] "
               "| plain MC CPU for the same interval [s] | ratio | target | plain MC CPU for the target [s] |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for q, e in est.items():
@@ -77,12 +91,14 @@ def table(mf, res) -> str:
         t = TARGETS.get(q)
         mc_t = (e["pilot_variance_high"] * (1.959964 / (t * abs(e["estimate"]))) ** 2 * w0) if t else math.nan
         lines.append(f"| {q} | {e['estimate']:.6g} | [{iv['low']:.6g}, {iv['high']:.6g}] | {100 * hw:.3g} % | "
-                     f"{', '.join(f'{r:.3f}' for r in e['rho'][1:])} | {e['total_cost']:.0f} | {mc:.0f} | "
-                     f"{e['total_cost'] / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
+                     f"{', '.join(f'{r:.3f}' for r in e['rho'][1:])} | {spent:.0f} | {mc:.0f} | "
+                     f"{spent / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
                      f"{'' if t is None else f'{mc_t:.0f}'} |")
     lines += ["", f"Run: {rec['chosen']} with {', '.join(f'{models[c]} {n}' for c, n in zip(a['models'], a['samples']))} "
-              "samples beyond the pilot. The ratio is the CPU spent over plain Monte Carlo's for the interval reached "
-              "(below 1: the multifidelity estimate is cheaper). A quantity the allocation was not made for reaches "
+              "samples beyond the pilot. The ratio is the CPU spent (measured) over plain Monte Carlo's for the interval "
+              "reached (below 1: the multifidelity estimate is cheaper). The allocation aims at a half-width of "
+              f"{100 * ALLOCATION_HALF_WIDTH:g} % for mean_weight_on_bit (the target 0.25 % with a margin for the "
+              "pilot's estimation error). A quantity the allocation was not made for reaches "
               "the interval these samples give it."]
     return "\n".join(lines)
 

@@ -103,3 +103,8 @@ def ishigami_low(v, rng):
     a, b, c = v["a"], v["b"], v["c"]
     return {"y": np.sin(a) + 6.0 * np.sin(b) ** 2 + 0.05 * c**4 * np.sin(a) + 0.01 * rng.standard_normal(),
             "noise": rng.standard_normal()}
+
+
+def unrelated(v, rng):
+    """A cheap model that knows nothing of the inputs: the subset search must leave it out."""
+    return {"y": rng.standard_normal(), "noise": rng.standard_normal()}

@@ -156,3 +156,27 @@ def test_lumped_fidelity_runs_on_the_same_inputs_with_the_high_fidelity_window(t
     # the same bit-rock law at the same inputs: the mean weight on bit within 25 % over this start-up window
     # (15 % apart at 0.8 s; 0.3 % apart over the settled window, docs/multifidelity.md)
     np.testing.assert_allclose(lo["mean_weight_on_bit"].values, hi["mean_weight_on_bit"].values, rtol=0.25)
+
+
+def test_a_useless_model_is_left_out_and_the_others_weighted(tmp_path):
+    mf = _study(fidelities={"junk": {"model": sm.unrelated}, "cheap": {"model": sm.ishigami_low}},
+                costs={"high": 1.0, "junk": 0.001, "cheap": 0.02})
+    res = run_multifidelity(mf, tmp_path / "mf", scheduler="synchronous")
+    a = res["allocation"]["allocations"][res["allocation"]["chosen"]]
+    assert a["models"] == [0, 2]  # high and cheap; junk (column 1) out
+    e = res["estimates"]["y"]
+    assert e["models"] == [0, 2] and abs(e["estimate"] - TRUE_MEAN) < 3.0 * np.sqrt(e["realised_variance"])
+
+
+def test_a_changed_target_allocates_again_from_the_same_pilot_and_other_models_are_refused(tmp_path):
+    first = run_multifidelity(_study(budget=200.0), tmp_path / "mf", scheduler="synchronous")
+    y_first = _open(tmp_path / "mf" / "high.zarr")["y"].values.copy()
+    more = run_multifidelity(_study(budget=400.0), tmp_path / "mf", scheduler="synchronous")
+    n1 = first["allocation"]["allocations"][first["allocation"]["chosen"]]["samples"]
+    n2 = more["allocation"]["allocations"][more["allocation"]["chosen"]]["samples"]
+    assert n2[0] > n1[0] and more["estimates"]["y"]["realised_variance"] < first["estimates"]["y"]["realised_variance"]
+    y_more = _open(tmp_path / "mf" / "high.zarr")["y"].values
+    assert y_more.size == 20 + n2[0] and y_first.size == 20 + n1[0]
+    np.testing.assert_array_equal(y_more[:y_first.size], y_first)  # the store grew; what it held is kept
+    with pytest.raises(ValueError, match="made for the models .* use another folder"):
+        run_multifidelity(_study(pilot=24), tmp_path / "mf", scheduler="synchronous")

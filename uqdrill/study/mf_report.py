@@ -35,6 +35,10 @@ def format_report(mf, result: dict[str, Any]) -> str:
         lines.append(f"| {name}{mark} | {', '.join(models[c] for c in a['models'])} | "
                      f"{', '.join(str(n) for n in a['samples'])} | {_g(a['variance'])} | x{_g(a['variance_reduction'], 3)} | "
                      f"{_g(a['total_cost'])} | {a['reason'] if a['fell_back'] else 'no'} |")
+    if "measured_cost" in result:
+        mc = result["measured_cost"]
+        lines += ["", "Measured wall time of all the runs (pilot included): " + ", ".join(
+            f"{m} {_g(v)} s" for m, v in mc.items() if m != "total") + f"; total {_g(mc['total'])} s."]
     lines += ["", "## Estimates", "",
               "| quantity | estimate | 95 % interval | predicted variance | realised variance | pilot correlations with "
               f"{models[0]} | cost [s] | plain MC cost for the same variance [s] |", "|---|---|---|---|---|---|---|---|"]

@@ -218,6 +218,12 @@ def _read(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
     return out
 
 
+def _size(path: Path) -> int:
+    import xarray as xr
+
+    return int(xr.open_zarr(path, consolidated=False, chunks=None).sizes["realization"])
+
+
 def _values(mf: MultifidelityStudy, d: Path, model: str, q: str, start: int, stop: int,
             n_high: int) -> np.ndarray:
     """``quantity`` of ``model`` at input samples start .. stop-1 (nested windows: from the high-fidelity
@@ -307,6 +313,9 @@ def store_plan(mf: MultifidelityStudy, d: Path, record: dict[str, Any] | None) -
         a = record["allocations"][record["chosen"]]
         for col, n in zip(a["models"], a["samples"]):
             samples[mf.models[col]] = n0 + int(n)
+    for m in mf.models:  # a store never shrinks (a lower target than before): the estimator reads its prefix
+        if not mf.nested(m) and (d / f"{m}.zarr").exists():
+            samples[m] = max(samples[m], _size(d / f"{m}.zarr"))
     n_high = samples[HIGH]
     out = [(HIGH, mf.high_study(n_high))]
     for m in mf.fidelities:
@@ -332,12 +341,12 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
 
     alloc, outputs = _allocation(mf, d, record)
     st, cols = alloc.structure, list(alloc.models)
-    n_high = mf.pilot + alloc.n_hf
+    n_high = _size(d / f"{HIGH}.zarr")  # the nested-window stores start there (never below pilot + N_0)
     res: dict[str, Any] = {}
     for q in mf.quantities:
         y = outputs[q]
         cov = np.cov(y, rowvar=False, ddof=1)
-        w, var = mfs.optimal_weights(st, cov[np.ix_(cols, cols)])
+        w, var = mfs.optimal_weights(st, cov)  # st.models picks its columns
         a_q = dataclasses.replace(alloc, weights=tuple(float(x) for x in w), variance=float(var), cov=cov)
         vals = {c: _values(mf, d, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
                 for c, n in zip(cols, alloc.samples)}
@@ -350,6 +359,40 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
                    if est.realised_variance > 0 else float("nan"))
         res[q] = out
     return res
+
+
+def measured_cost(mf: MultifidelityStudy, d: Path) -> dict[str, float]:
+    """The wall time [s] every store recorded, per model and in total (the pilot included)."""
+    out = {m: float(np.nansum(_read(d / f"{m}.zarr", [])["wall_time"])) for m in mf.models
+           if (d / f"{m}.zarr").exists()}
+    return {**out, "total": float(sum(out.values()))}
+
+
+def declaration(mf: MultifidelityStudy) -> dict[str, Any]:
+    """What the allocation was made for (recorded beside it)."""
+    return {"budget": mf.budget, "half_width": mf.half_width, "method": mf.method, "level": mf.level,
+            "costs": dict(mf.costs) if mf.costs is not None else None, "quantity": mf.quantities[0]}
+
+
+def _recorded_allocation(mf: MultifidelityStudy, d: Path, record: dict[str, Any], say) -> dict[str, Any]:
+    """The recorded allocation, or a new one from the same pilot when the target changed; a folder made
+    with other models or another pilot is refused."""
+    if list(record["models"]) != list(mf.models) or int(record["pilot"]) != mf.pilot:
+        raise ValueError(f"{d}: made for the models {record['models']} with a pilot of {record['pilot']} samples; "
+                         f"this study has {list(mf.models)} and {mf.pilot}: use another folder (--store)")
+    if record.get("declaration") == declaration(mf):
+        return record
+    new = {**allocate(mf, d), "declaration": declaration(mf)}
+    n_old = record["allocations"][record["chosen"]]["samples"][0]
+    n_new = new["allocations"][new["chosen"]]["samples"][0]
+    nested = [m for m in mf.models if mf.nested(m) and (d / f"{m}.zarr").exists()]
+    if nested and n_new != n_old:
+        raise ValueError(f"{d}: the allocation's target changed ({record.get('declaration')} -> {declaration(mf)}) and "
+                         f"the new allocation runs the high-fidelity model on {n_new} samples instead of {n_old}, which "
+                         f"moves the first sample of the nested-window store(s) {nested}: use another folder (--store)")
+    say(f"the allocation's target changed ({record.get('declaration')} -> {declaration(mf)}): allocating again "
+        "from the same pilot; the stores grow where the new allocation needs more samples")
+    return new
 
 
 def run_multifidelity(mf: MultifidelityStudy, directory: str | os.PathLike | None = None, *,
@@ -365,6 +408,9 @@ def run_multifidelity(mf: MultifidelityStudy, directory: str | os.PathLike | Non
     run_options = {k: v for k, v in run_options.items() if k not in ("resume", "n_samples", "store")}
     record_path = d / ALLOCATION_FILE
     record = json.loads(record_path.read_text()) if record_path.exists() else None
+    if record is not None:
+        record = _recorded_allocation(mf, d, record, say)
+        _write_json(record_path, record)
     for phase in ("pilot", "allocation") if record is None else ("allocation",):
         for model, study, path in store_plan(mf, d, record if phase == "allocation" else None):
             say(f"{phase}: model {model}: {study.n_samples} samples -> {path}")
@@ -372,14 +418,14 @@ def run_multifidelity(mf: MultifidelityStudy, directory: str | os.PathLike | Non
                 object.__setattr__(study, "_source_file", mf.study.source_file)
             run(study, store=path, resume=True, n_samples=study.n_samples, echo=echo, **run_options)
         if record is None:
-            record = allocate(mf, d)
+            record = {**allocate(mf, d), "declaration": declaration(mf)}
             _write_json(record_path, record)
             a = record["allocations"][record["chosen"]]
             say(f"allocation ({record['chosen']}, quantity {record['quantity']}): samples "
                 + ", ".join(f"{mf.models[c]} {n}" for c, n in zip(a["models"], a["samples"]))
                 + f"; predicted variance reduction x{a['variance_reduction']:.3g} against plain Monte Carlo"
                 + (" (fell back to plain Monte Carlo: " + a["reason"] + ")" if a["fell_back"] else ""))
-    result = {"allocation": record, "estimates": estimates(mf, d, record)}
+    result = {"allocation": record, "estimates": estimates(mf, d, record), "measured_cost": measured_cost(mf, d)}
     _write_json(d / ESTIMATES_FILE, result)
     from .mf_report import write_report
 
