@@ -180,3 +180,13 @@ def test_a_changed_target_allocates_again_from_the_same_pilot_and_other_models_a
     np.testing.assert_array_equal(y_more[:y_first.size], y_first)  # the store grew; what it held is kept
     with pytest.raises(ValueError, match="made for the models .* use another folder"):
         run_multifidelity(_study(pilot=24), tmp_path / "mf", scheduler="synchronous")
+
+
+@pytest.mark.parametrize("stop, match", [(0.9, r"stop = 0.9 s must lie in \[transient \+ output_interval"),
+                                         (0.5005, "stop = 0.5005 s is not an output time"),
+                                         (0.1, r"stop = 0.1 s must lie in")])
+def test_a_nested_window_outside_the_run_or_off_its_grid_is_refused_before_any_work(stop, match):
+    base = Study(name="ds", random={"mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4)}, n_samples=1, seed=2,
+                 simulation={"n_elements": 8, "t_end": 0.8, "transient": 0.2, "output_interval": 1e-3})
+    with pytest.raises(ValueError, match=match):
+        MultifidelityStudy(base, fidelities={"short": {"stop": stop}}, quantities=["rop"], pilot=4, budget=10.0)

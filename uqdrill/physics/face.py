@@ -124,9 +124,9 @@ def parameters(preset: str, base: Mapping[str, Any]) -> Parameters:
 # ------------------------------------------------------------------ the simulation settings
 def settings(simulation: Mapping[str, Any]):
     """The `SimulationSettings` of a study's ``simulation`` dict (ValueError, TypeError if invalid)."""
-    from .model import _settings
+    from .model import check_simulation
 
-    return _settings(simulation)
+    return check_simulation(simulation)
 
 
 def prefix_quantity_names(simulation: Mapping[str, Any]) -> dict[str, str]:

@@ -24,8 +24,8 @@ import numpy as np
 from .outputs import COUNT_SERIES, SERIES_UNITS
 from .params import Parameters
 from .rom.random_reduced import DISPERSION_INPUTS, ModelUncertainty, RandomMatrixError, randomise
-from .simulation import (QOI_NAMES, QOI_UNITS, Drillstring, SimulationError, SimulationSettings, run_simulation,
-                         warnings_of)
+from .simulation import (QOI_NAMES, QOI_UNITS, Drillstring, SimulationError, SimulationSettings, check_windows,
+                         run_simulation, warnings_of)
 
 #: the simulation settings a study may set (the fields of `SimulationSettings`)
 SIMULATION_KEYS = tuple(f.name for f in dataclasses.fields(SimulationSettings))
@@ -50,9 +50,12 @@ def prefix_name(name: str, t1: float) -> str:
     return f"{name}__to_{float(t1):g}s".replace(".", "p").replace("-", "m")
 
 
-def prefix_names(simulation: Mapping[str, Any], names=QOI_NAMES) -> tuple[str, ...]:
-    """The nested-window quantities a model built with this ``simulation`` dict returns besides ``names``."""
-    return tuple(prefix_name(k, t1) for t1 in sorted(float(t) for t in dict(simulation).get("prefixes", ())) for k in names)
+def check_simulation(simulation: Mapping[str, Any]) -> SimulationSettings:
+    """The settings of a study's ``simulation`` dict, its nested windows (``stop``, ``prefixes``) checked."""
+    s = _settings(simulation)
+    sim = dict(simulation)
+    check_windows(s, sim.get("stop"), sim.get("prefixes", ()))
+    return s
 
 
 class DrillstringModel:
@@ -81,19 +84,15 @@ class DrillstringModel:
         self.base = base
         self.settings = _settings(simulation)
         s = self.settings
+        self.prefixes = check_windows(s, stop, prefixes)
         self.stop = None if stop is None else float(stop)
-        self.prefixes = tuple(sorted(float(t) for t in prefixes))
-        for name, t1 in [("stop", self.stop)] * (stop is not None) + [("prefixes", t) for t in self.prefixes]:
-            if not s.transient + s.output_interval <= t1 < s.t_end:
-                raise ValueError(f"{name} = {t1!r} s must lie in [transient + output_interval = "
-                                 f"{s.transient + s.output_interval:g} s, t_end = {s.t_end:g} s)")
         self.uncertainty = ModelUncertainty.from_mapping(model_uncertainty)
         self.drillstring = Drillstring(base, s.n_elements, s.bands, s.solver.n_gauss_nl)
         self.uncertainty.check_sizes(self.drillstring.ops)
 
     @staticmethod
     def series_grid(simulation: Mapping[str, Any]) -> np.ndarray:
-        return _settings(simulation).series_grid()
+        return check_simulation(simulation).series_grid()
 
     def parameters(self, values: Mapping[str, Any]) -> Parameters:
         return self.base.replace(**{k: (float(v) if isinstance(v, (np.floating, np.integer)) else v) for k, v in values.items()})

@@ -215,6 +215,25 @@ class Drillstring:
         return (self.n_elements, self.bands, self.n_gauss_nl) == (settings.n_elements, settings.bands, settings.solver.n_gauss_nl)
 
 
+def check_windows(s: SimulationSettings, stop: float | None = None, prefixes: Iterable[float] = ()) -> tuple[float, ...]:
+    """The nested-window ends ``stop`` and ``prefixes`` checked against the settings: output times in
+    [transient + output_interval, t_end); returns the prefixes sorted. ValueError naming the field."""
+    try:
+        prefixes = tuple(sorted(float(t1) for t1 in prefixes))
+    except (TypeError, ValueError):
+        raise ValueError(f"prefixes = {prefixes!r} must be a list of window end times [s]") from None
+    for name, t1 in [("stop", stop)] * (stop is not None) + [("prefixes", t1) for t1 in prefixes]:
+        ok = isinstance(t1, (int, float)) and not isinstance(t1, bool) and math.isfinite(t1)
+        if not (ok and s.transient + s.output_interval <= t1 < s.t_end):
+            raise ValueError(f"{name} = {t1!r} s must lie in [transient + output_interval = "
+                             f"{s.transient + s.output_interval:g} s, t_end = {s.t_end:g} s)")
+        k = t1 / s.output_interval
+        if abs(k - round(k)) > 1e-9 * max(1.0, k):
+            raise ValueError(f"{name} = {t1!r} s is not an output time (a multiple of output_interval = "
+                             f"{s.output_interval:g} s)")
+    return prefixes
+
+
 def run_simulation(
     params: Parameters | None = None,
     t_end: float = 20.0,
@@ -277,11 +296,7 @@ def run_simulation(
             bar.n = min(t, s.t_end)
             bar.refresh()
 
-    prefixes = tuple(sorted(float(t1) for t1 in prefixes))
-    for name, t1 in [("stop", stop)] * (stop is not None) + [("prefixes", t1) for t1 in prefixes]:
-        if not (isinstance(t1, (int, float)) and s.transient + s.output_interval <= t1 < s.t_end):
-            raise ValueError(f"{name} = {t1!r} s must lie in [transient + output_interval = "
-                             f"{s.transient + s.output_interval:g} s, t_end = {s.t_end:g} s)")
+    prefixes = check_windows(s, stop, prefixes)
     try:
         res = integrate(model.ops, params, s.solver, s.t_end, s.output_grid(), s.snapshots(), progress=cb, kernel=kernel,
                         shock_separation=s.shock_separation, shock_release=s.shock_release, stop=stop, marks=prefixes)

@@ -112,11 +112,10 @@ class MultifidelityStudy:
                     raise _fail(name, f"fidelities[{fid!r}]: 'stop' (a nested window) takes no other key")
                 if not s.is_drillstring:
                     raise _fail(name, f"fidelities[{fid!r}]: nested windows ('stop') need the drillstring model")
-                t1, sim = spec["stop"], s.simulation
-                lo, hi = float(sim.get("transient", 0.0)), float(sim.get("t_end", 20.0))
-                if isinstance(t1, bool) or not isinstance(t1, (int, float)) or not lo < t1 < hi:
-                    raise _fail(name, f"fidelities[{fid!r}]['stop'] = {t1!r} s must lie in (transient = {lo:g} s, "
-                                      f"t_end = {hi:g} s)")
+                t1 = spec["stop"]
+                if isinstance(t1, bool) or not isinstance(t1, (int, float)):
+                    raise _fail(name, f"fidelities[{fid!r}]['stop'] = {t1!r} must be a time [s]; the model checks "
+                                      "its range when the fidelity's study is validated")
                 stops[fid] = float(t1)
         object.__setattr__(self, "_stops", stops)
         q = list(self.quantities) if not isinstance(self.quantities, str) else [self.quantities]
@@ -169,7 +168,7 @@ class MultifidelityStudy:
         sim = dict(s.simulation)
         if self._stops:
             sim["prefixes"] = sorted(set(self._stops.values()))
-        extra = [f"{q}__to_{t1:g}s".replace(".", "p") for t1 in sorted(set(self._stops.values())) for q in s.qoi_names()]
+        extra = [self._prefix_column(q, t1) for t1 in sorted(set(self._stops.values())) for q in s.qoi_names()]
         return dataclasses.replace(s, name=f"{s.name}-{HIGH}", simulation=sim, n_samples=n_samples,
                                    qois=self._qois([*s.qoi_names(), *extra]))
 
@@ -191,10 +190,15 @@ class MultifidelityStudy:
                                    first_sample=first_sample, qois=qois,
                                    **({"model_uncertainty": None} if "model" in sim else {}))
 
+    def _prefix_column(self, quantity: str, t1: float) -> str:
+        """The high-fidelity store's variable of ``quantity`` over the nested window ending at t1 (the model's name)."""
+        names = self.study.adapter.face.prefix_quantity_names({"prefixes": [t1]})
+        return next(k for k, q in names.items() if q == quantity)
+
     def column(self, model: str, quantity: str) -> tuple[str, str]:
         """(store, variable) that holds ``quantity`` of ``model`` on the samples the high-fidelity model runs."""
         if model in self._stops:
-            return HIGH, f"{quantity}__to_{self._stops[model]:g}s".replace(".", "p")
+            return HIGH, self._prefix_column(quantity, self._stops[model])
         return model, quantity
 
 
