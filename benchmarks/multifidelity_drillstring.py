@@ -108,12 +108,15 @@ def main() -> None:
     ap.add_argument("--inputs", choices=["quick", "sensitivity"], default="quick")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-docs", action="store_true")
+    ap.add_argument("--accept-code-change", action="store_true",
+                    help="continue stores made by other code (recorded in their run history)")
     args = ap.parse_args()
     from uqdrill.provenance import update_markdown_section
     from uqdrill.study import run_multifidelity
 
     mf = make(args.inputs)
     res = run_multifidelity(mf, ROOT / "results" / f"mf_{args.inputs}.mf", workers=args.workers,
+                            accept_code_change=args.accept_code_change,
                             echo=lambda m: print(m, flush=True))
     text = table(mf, res)
     print(text)
