@@ -73,10 +73,16 @@ class _Killed(Exception):
     pass
 
 
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    d = tmp_path_factory.mktemp("whole")
+    return d, run_multifidelity(_study(), d, scheduler="synchronous")
+
+
 @pytest.mark.parametrize("kill_at", [1, 2, 3])
-def test_killed_and_resumed_gives_the_same_results_bit_for_bit(tmp_path, monkeypatch, kill_at):
+def test_killed_and_resumed_gives_the_same_results_bit_for_bit(tmp_path, monkeypatch, kill_at, uninterrupted):
     mf = _study()
-    whole = run_multifidelity(mf, tmp_path / "whole", scheduler="synchronous")
+    whole_dir, whole = uninterrupted
     real_run, calls = runner.run, []
 
     def dying_run(study, *args, **kwargs):  # the driver dies after `kill_at` store runs (pilot, allocation, ...)
@@ -93,7 +99,7 @@ def test_killed_and_resumed_gives_the_same_results_bit_for_bit(tmp_path, monkeyp
     again = run_multifidelity(mf, tmp_path / "cut", scheduler="synchronous")
     assert json.dumps(again["estimates"], default=float) == json.dumps(whole["estimates"], default=float)
     for m in ("high", "cheap"):
-        a, b = _open(tmp_path / "whole" / f"{m}.zarr"), _open(tmp_path / "cut" / f"{m}.zarr")
+        a, b = _open(whole_dir / f"{m}.zarr"), _open(tmp_path / "cut" / f"{m}.zarr")
         for k in ("a", "b", "c", "y", "noise"):
             np.testing.assert_array_equal(a[k].values, b[k].values)
 

@@ -46,6 +46,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from uqdrill.store import faults
 from uqdrill.store.schema import Rule
 
 from .spec import Study
@@ -423,7 +424,9 @@ def run_multifidelity(mf: MultifidelityStudy, directory: str | os.PathLike | Non
             run(study, store=path, resume=True, n_samples=study.n_samples, echo=echo, **run_options)
         if record is None:
             record = {**allocate(mf, d), "declaration": declaration(mf)}
+            faults.point("mf.allocate")
             _write_json(record_path, record)
+            faults.point("mf.allocated")
             a = record["allocations"][record["chosen"]]
             say(f"allocation ({record['chosen']}, quantity {record['quantity']}): samples "
                 + ", ".join(f"{mf.models[c]} {n}" for c, n in zip(a["models"], a["samples"]))
