@@ -76,7 +76,7 @@ from .phases.balance import energy_balance, energy_row, reaction_power, update_w
 from .phases.geometric import geometric_force, geometric_tangent  # noqa: F401
 from .phases.jit import (  # noqa: F401
     bit_force, bit_regularisation, bit_torque, contact_events, free_flight_crossing, friction_torque, grow_step,
-    hunt_crossley, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
+    hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
 from .phases.local import local_forces
@@ -118,7 +118,7 @@ def predictor(dt, st, cfg, w):
         w.a[k] = etadd[k]
 
 
-@jinline
+@jcall
 def end_state(dt, ugeo, st, ops, cfg, w):
     """The state at the end of the step with the converged acceleration, and its local forces
     with their parts. Returns the geometric energy there, to first order from the last
@@ -151,7 +151,7 @@ def accept_acceleration(cfg, w):
             w.aphys[k] = a[k]
 
 
-@jinline
+@jcall
 def advance(t_new, ru, rt, st, ops, w):
     """The state becomes the end of the accepted step."""
     sf, si = st.sf, st.si

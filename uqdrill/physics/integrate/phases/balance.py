@@ -13,7 +13,7 @@ from ..contract import (
     D_FBR, D_TBR, D_TFRIC, D_UWALL, E_GRAVITY, E_KINETIC, E_MECHANICAL, E_STRAIN, E_WALL, F_BIT, F_FRIC,
     F_WALL_DISS, S_FBIT, S_TBIT, S_TFRIC, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
 )
-from .jit import close_balance, jinline
+from .jit import close_balance, jcall, jinline
 from .rows import _val
 
 @jinline
@@ -32,7 +32,9 @@ def reaction_power(x, xd, a, ops, axq):
     for j in range(ops.gp_first.size):
         g = ops.gp_first[j]
         if ops.ax_lam_inv.size:
-            nl = _val(ops.gp_u_mat, np.arange(ops.gp_u_cols.size), axq, g)
+            nl = 0.0  # the row of g on the kept axial columns, at axq
+            for k in range(ops.gp_u_cols.size):
+                nl += ops.gp_u_mat[g, k] * axq[k]
         else:
             vp = _val(ops.gp_v_mat, ops.gp_v_cols, x, g)
             wp = _val(ops.gp_w_mat, ops.gp_w_cols, x, g)
@@ -109,7 +111,7 @@ def update_works(st, ops, w, dt):
     erow[W_IMPOSED] = prev[W_IMPOSED] + ml_dv + c * (dt * lml + ml_dx) - dt * (v0 * fbar + om * tbar + om * tfbar)
 
 
-@jinline
+@jcall
 def energy_balance(dt, ugeo, st, ops, w):
     """The energy row of the accepted step st -> (w.x, w.xd) into w.erow. Returns the reaction
     force and torque at x = 0 at its end."""

@@ -18,7 +18,7 @@ which unpack every argument (~0.4 s of compile each for a function taking the co
 
 from __future__ import annotations
 
-from numba import njit
+from numba import njit, types
 from numba.core.registry import CPUDispatcher
 
 from .. import control
@@ -35,12 +35,18 @@ class CompiledOnly(CPUDispatcher):
         raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is compiled for compiled callers "
                         "only (jcompile); call it from a numba function, or compile it with jcompile_entry")
 
+    def get_call_template(self, args, kws):
+        """One compiled signature per argument types: a constant argument (a literal True, 0) is typed as
+        its plain type, not compiled as a copy per value."""
+        return super().get_call_template(tuple(types.unliteral(a) for a in args),
+                                         {k: types.unliteral(v) for k, v in kws.items()})
+
 
 def jcompile(fn):
     """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
     entry point is built; a call from Python raises TypeError)."""
     with kernel_cache(fn):
-        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=True)(fn)
     d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
     return d
 
@@ -49,7 +55,7 @@ def jcompile_entry(fn):
     """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
     the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
     with kernel_cache(fn):
-        return njit(cache=True)(fn)
+        return njit(cache=True, _nrt=True)(fn)
 
 
 def jinline(fn):
@@ -58,6 +64,19 @@ def jinline(fn):
     group by value (every array of it), which would cost more than the phase itself."""
     with kernel_cache(fn):
         return njit(cache=True, inline="always")(fn)
+
+
+def jcall(fn):
+    """`jcompile` for a phase that takes the contract's groups and allocates no array: compiled once
+    and called (not inlined), without numba's reference counting (``_nrt=False``). A call of a
+    reference-counted function passes every array of the groups with an atomic increment and
+    decrement each (about 0.7 us a call for ``ops``, ``st``, ``w``); without them, about 0.15 us.
+    An allocation inside such a function is a compile error; the reference-counted functions it
+    calls (`jcompile`) manage their own arrays, and must not return one."""
+    with kernel_cache(fn):
+        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False)(fn)
+    d.__class__ = CompiledOnly
+    return d
 
 
 # force laws

@@ -23,14 +23,14 @@ from ..contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, F_BIT, F_FRIC, F_WALL_DG,
     F_WALL_DISS, F_WALL_EL, WALL_DISCRETE_GRADIENT,
 )
-from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcompile, jinline,
+from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcall, jcompile, jinline,
                   wall_divided_difference, wall_potential)
 from .rows import _add, _dot, _gather, _val, _values
 
 import numpy as np
 
 
-@jinline
+@jcall
 def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen):
     """Wall shock + friction at the nodes, bit-rock at x = L, non-linear gyroscopic part.
 

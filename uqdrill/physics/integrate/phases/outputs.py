@@ -10,13 +10,13 @@ from __future__ import annotations
 import math
 
 from ..contract import I_ENTRIES, I_KOUT, I_KSNAP, I_NEP, N_E, S_RT, S_RU
-from .jit import free_flight_crossing, jcompile, jinline
+from .jit import free_flight_crossing, jcall, jcompile, jinline
 from .rows import _copy, _val, _values
 
 SCREEN_SLACK = 5e-4  # [m] looseness of the near-wall bound before its reference is refreshed
 
 
-@jinline
+@jcall
 def write_outputs(t, dt, eps_t, st, out, w, ru, rt):
     """Outputs on the uniform grid and snapshots in (t, t + dt] (eps_t: the time tolerance):
     cubic Hermite between the state st and the end state (w.x, w.xd); reaction and energy row
@@ -39,7 +39,7 @@ def write_outputs(t, dt, eps_t, st, out, w, ru, rt):
         si[I_KSNAP] += 1
 
 
-@jinline
+@jcall
 def episodes(t, dt, st, ops, cfg, out, dnew, onset):
     """Impact episodes of an accepted step (t -> t + dt); node entries per node and bin.
 
@@ -117,12 +117,19 @@ def refresh_screen(st, ops, nvmax, nwmax):
         dw += e * e
     if nvmax >= 0.0 and nvmax * math.sqrt(dv) + nwmax * math.sqrt(dw) <= SCREEN_SLACK:
         return
-    v_all = _values(ops.nd_v_matT, ops.nd_v_cols, st.eta)
-    w_all = _values(ops.nd_w_matT, ops.nd_w_cols, st.eta)
-    for j in range(ops.contact_nodes.size):
-        i = ops.contact_nodes[j]
-        st.r_ref[i] = math.sqrt(v_all[i] * v_all[i] + w_all[i] * w_all[i])
-    _copy(st.eta, st.eta_ref)
+    _refresh_radii(ops.nd_v_matT, ops.nd_v_cols, ops.nd_w_matT, ops.nd_w_cols, ops.contact_nodes, st.eta, st.r_ref,
+                   st.eta_ref)
+
+
+@jcompile
+def _refresh_radii(PvT, cv, PwT, cw, contact_nodes, eta, r_ref, eta_ref):
+    """r_ref = the radii of the contact nodes at eta; eta_ref = eta."""
+    v_all = _values(PvT, cv, eta)
+    w_all = _values(PwT, cw, eta)
+    for j in range(contact_nodes.size):
+        i = contact_nodes[j]
+        r_ref[i] = math.sqrt(v_all[i] * v_all[i] + w_all[i] * w_all[i])
+    _copy(eta, eta_ref)
 
 
 @jcompile

@@ -15,14 +15,20 @@ import numpy as np
 
 from ..contract import D_NTAN, I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM
 from .geometric import geometric_force, geometric_tangent
-from .jit import jcompile, jinline, newton_stop
+from .jit import jcall, jcompile, jinline, newton_stop
 from .local import local_forces
 from .rows import _copy, _copy2
 
 N_INV_CACHE = 8  # inverses of the iteration matrix kept per geometric tangent
 
 
-@jinline
+@jcompile
+def _invert_into(A, dst):
+    """dst = A^-1."""
+    _copy2(np.linalg.inv(A), dst)
+
+
+@jcall
 def iteration_matrix(dt, st, ops, cfg, w):
     """The inverse of the dense part of the iteration matrix for the step dt, in w.inv_store[w.inv_at[1]].
 
@@ -56,7 +62,7 @@ def iteration_matrix(dt, st, ops, cfg, w):
                 if newton:
                     A[k, l] += beta * dt * dt * st.KG[k, l]
             A[k, k] += 1.0
-        _copy2(np.linalg.inv(A), w.inv_store[slot])
+        _invert_into(A, w.inv_store[slot])
         w.inv_dt[slot] = dt
         si[I_REFRESH] += 1
     w.inv_at[1] = slot
@@ -136,7 +142,7 @@ def woodbury(dt, Ainv, ops, cfg, w):
     return UT, S, Z, Minv, True
 
 
-@jinline
+@jcompile
 def newton_solve(dt, st, ops, cfg, w):
     """Newton (or fixed-point) iterations on w.a. Returns (converged, iterations, |a|^2, geometric energy).
 
