@@ -15,7 +15,7 @@ from uqdrill.physics.integrate.phases import cachekey, jit, solve
 
 def test_every_kernel_function_caches_under_the_directory_of_this_codes_hash():
     assert cachekey.CACHE_DIR is not None and cachekey.CACHE_DIR.name == f"kernel-{cachekey.KERNEL_HASH}"
-    for d in (newmark.run, newmark.initialise, solve.low_rank_tangent, jit.hunt_crossley):
+    for d in (newmark.kernel, newmark.geometric_force, solve.low_rank_tangent, solve.newton_solve, jit.hunt_crossley):
         assert str(d._cache._cache_path).startswith(str(cachekey.CACHE_DIR)), d
 
 

@@ -19,7 +19,7 @@ def _kernel_functions():
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.FunctionDef) and any(
-                    any(k in ast.unparse(d) for k in ("jcompile", "jinline", "njit")) for d in node.decorator_list):
+                    any(k in ast.unparse(d) for k in ("jcompile", "jcall", "jinline", "njit")) for d in node.decorator_list):
                 yield path.relative_to(ROOT).as_posix(), node
 
 
@@ -34,7 +34,7 @@ def test_no_kernel_function_is_over_80_lines_or_10_parameters_and_run_is_under_1
     too_long = [(f, n.name) for f, n in functions if n.end_lineno - n.lineno + 1 > 80]
     too_many = [(f, n.name) for f, n in functions if len(n.args.args) > 10]
     assert not too_long and not too_many, (too_long, too_many)
-    run = next(n for f, n in functions if f == "newmark.py" and n.name == "run")
+    run = next(n for f, n in functions if f == "newmark.py" and n.name == "_run")  # the body of run
     assert run.end_lineno - run.lineno + 1 < 100
 
 

@@ -37,7 +37,9 @@ The NumPy twin `uqdrill.physics.integrate.reference` implements the same algorit
 operations and is the oracle of the tests.
 
 The kernel is written as named phases, each a module of `uqdrill.physics.integrate.phases`, in
-the order `run` calls them for one step:
+the order `run` calls them for one step (`run` and `initialise` are the two modes of one compiled
+entry, `kernel`; the large phases are compiled once and called, `phases.jit.jcall`, the small ones
+inlined):
 
 =====================  ==========================================================================
 phase                  functions
@@ -58,7 +60,7 @@ advance                `advance` (here, with `phases.outputs.refresh_screen`),
                        `control.grow_step`
 =====================  ==========================================================================
 
-The work arrays of a call are one `contract.Work` (`new_work`).
+The work arrays of a call are one `contract.Work` (`_new_work`; `new_work` from Python).
 """
 
 from __future__ import annotations
@@ -70,10 +72,10 @@ import numpy as np
 from .contract import (
     D_FBR, D_MAXR, D_TBR, D_TFRIC, D_UWALL, E_MECHANICAL, F_WALL_DG, F_WALL_EL, I_GEOAGE, I_ITER, I_NEP, I_STATUS, I_STEPS,
     N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT, S_TFRIC, STATUS_BUFFER_FULL,
-    STATUS_NONFINITE, STATUS_OK, L_NVMAX, L_NWMAX, WALL_DISCRETE_GRADIENT, Work,
+    STATUS_NONFINITE, STATUS_OK, L_NVMAX, L_NWMAX, WALL_DISCRETE_GRADIENT, Outputs, Work,
 )
 from .phases.balance import energy_balance, energy_row, reaction_power, update_works  # noqa: F401
-from .phases.geometric import geometric_force, geometric_tangent  # noqa: F401
+from .phases import geometric as _geometric
 from .phases.jit import (  # noqa: F401
     bit_force, bit_regularisation, bit_torque, contact_events, free_flight_crossing, friction_torque, grow_step,
     hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
@@ -87,8 +89,8 @@ from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newto
 _low_rank_tangent = low_rank_tangent  # the name of the tests and benchmarks
 
 
-@jcompile_entry
-def new_work(st, ops):
+@jcompile
+def _new_work(st, ops):
     """The work arrays of one call (`contract.Work`)."""
     m = st.eta.size
     nn = st.delta.size
@@ -105,6 +107,27 @@ def new_work(st, ops):
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]),
     )
+
+
+# Python entry points of compiled-only kernel functions, for the tests and benchmarks: a second
+# dispatcher each, compiled (with the CPython wrapper that unpacks the groups) at its first call from
+# Python only; the kernel calls the compiled-only function, so a simulation never compiles these.
+@jcompile_entry
+def new_work(st, ops):
+    """The work arrays of one call (`contract.Work`): `_new_work` from Python."""
+    return _new_work(st, ops)
+
+
+@jcompile_entry
+def geometric_force(eta, ops, F, axq):
+    """`phases.geometric.geometric_force` from Python."""
+    return _geometric.geometric_force(eta, ops, F, axq)
+
+
+@jcompile_entry
+def geometric_tangent(eta, ops, KG):
+    """`phases.geometric.geometric_tangent` from Python."""
+    _geometric.geometric_tangent(eta, ops, KG)
 
 
 @jinline
@@ -176,17 +199,22 @@ def advance(t_new, ru, rt, st, ops, w):
     si[I_GEOAGE] += 1
 
 
-@jcompile_entry
 def run(t_stop, t_end, st, ops, cfg, out):
-    """Advance the state from st.sf[S_T] to t_stop.
+    """Advance the state from st.sf[S_T] to t_stop (`kernel`).
 
     Steps are not cut at t_stop (only at t_end), so the sequence of steps does not depend on
     how the window is split into calls. Returns a STATUS_* code; STATUS_BUFFER_FULL means the
     episode buffers of `out` need room (the state is left at a step boundary: grow them and
     call again).
     """
+    return kernel(MODE_RUN, t_stop, t_end, st, ops, cfg, out)
+
+
+@jinline
+def _run(t_stop, t_end, st, ops, cfg, out):
+    """The body of `run`."""
     sf, si = st.sf, st.si
-    w = new_work(st, ops)
+    w = _new_work(st, ops)
     eps_t = 1e-12 * max(1.0, t_stop)
     while sf[S_T] < t_stop - eps_t:
         if si[I_NEP] + ops.contact_nodes.size > out.ep_time.size:
@@ -224,13 +252,18 @@ def run(t_stop, t_end, st, ops, cfg, out):
     return STATUS_OK
 
 
-@jcompile_entry
 def initialise(st, ops, cfg):
-    """Initial acceleration from the equation of motion; indentations, forces, energies, tangent."""
+    """Initial acceleration from the equation of motion; indentations, forces, energies, tangent (`kernel`)."""
+    kernel(MODE_INITIALISE, 0.0, 0.0, st, ops, cfg, NO_OUTPUTS)
+
+
+@jinline
+def _initialise(st, ops, cfg):
+    """The body of `initialise`."""
     m = st.eta.size
     F = np.zeros(m)
-    w = new_work(st, ops)
-    ugeo = geometric_force(st.eta, ops, F, st.axq)
+    w = _new_work(st, ops)
+    ugeo = _geometric.geometric_force(st.eta, ops, F, st.axq)
     local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
     _copy(w.dnew, st.delta)
     _copy(w.vnew, st.xv)
@@ -259,5 +292,26 @@ def initialise(st, ops, cfg):
     for j in range(ops.contact_nodes.size):
         i = ops.contact_nodes[j]
         st.engaged[i] = 1 if st.delta[i] > 0.0 else 0
-    geometric_tangent(st.eta, ops, st.KG)
+    _geometric.geometric_tangent(st.eta, ops, st.KG)
     st.si[I_GEOAGE] = 0
+
+
+#: the modes of `kernel`
+MODE_RUN, MODE_INITIALISE = 0, 1
+#: the outputs of a call that writes none (`initialise`): empty arrays of the contract's types
+NO_OUTPUTS = Outputs(
+    t_out=np.zeros(0), eta=np.zeros((0, 0)), etad=np.zeros((0, 0)), reaction=np.zeros((0, 2)), energy=np.zeros((0, N_E)),
+    entries=np.zeros(0, dtype=np.int64), node_entries=np.zeros(0, dtype=np.int64), t_snap=np.zeros(0),
+    snap_eta=np.zeros((0, 0)), ep_time=np.zeros(0), ep_node=np.zeros(0, dtype=np.int64), ep_speed=np.zeros(0),
+)
+
+
+@jcompile_entry
+def kernel(mode, t_stop, t_end, st, ops, cfg, out):
+    """The compiled entry point of `run` (MODE_RUN) and `initialise` (MODE_INITIALISE; t_stop, t_end and
+    out unused). One entry compiles the kernel once: `run` and `initialise` call the same phases, and a
+    second entry would compile (and optimise) every one of them again into its own machine code."""
+    if mode == MODE_INITIALISE:
+        _initialise(st, ops, cfg)
+        return STATUS_OK
+    return _run(t_stop, t_end, st, ops, cfg, out)

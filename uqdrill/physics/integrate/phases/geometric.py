@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import jcompile, jcompile_entry
+from .jit import jcompile
 from .rows import _at_points, _dot, _gather, _project, _weighted_gram
 
 @jcompile
@@ -34,7 +34,7 @@ def _geometric_modal(eta, ops, axq, Yv, Yw, p):
         axq[a] = p[a] * ops.ax_lam_inv[a]
 
 
-@jcompile_entry
+@jcompile
 def geometric_force(eta, ops, F, axq):
     """F -= projected von Karman internal force (beyond the linear Kr eta); returns its energy.
 
@@ -106,7 +106,7 @@ def _geometric_force_points(eta, ops, F, axq):
     return energy
 
 
-@jcompile_entry
+@jcompile
 def geometric_tangent(eta, ops, KG):
     """KG = d(internal geometric force)/d eta (symmetric).
 

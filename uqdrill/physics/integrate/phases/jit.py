@@ -1,7 +1,9 @@
 """The compiler of the kernel, and the plain functions it compiles (the pvlib `jcompile` pattern).
 
-`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jinline` of the
-small phases inlined into their caller, `jcompile_entry` of the few called from Python too. The
+`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jcall` of the
+phases that take the contract's groups and allocate nothing (compiled once, called, without
+reference counting), `jinline` of the small phases inlined into their caller, `jcompile_entry` of
+the few called from Python too. The
 force laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
 are written as plain Python and compiled here, under the same names: the NumPy twin
 (`uqdrill.physics.integrate.reference`) calls the same functions from their own modules,
@@ -14,6 +16,11 @@ caller compiled against a callee that has changed since.
 Compile time (a fresh numba cache compiles the kernel once per installation; docs/performance.md):
 a function compiled for compiled callers only (`jcompile`) gets no CPython and C entry points,
 which unpack every argument (~0.4 s of compile each for a function taking the contract's groups).
+A phase inlined into its caller (`jinline`) is typed, lowered and optimised again at every call
+site, with the groups' reference counts around it; the large phases are therefore compiled once
+and called (`jcall`). Numba links the machine-independent code of every callee into each compiled
+caller and optimises it again there, so each compiled function costs about its whole call tree:
+the kernel has one compiled entry (`newmark.kernel`).
 """
 
 from __future__ import annotations
@@ -52,8 +59,9 @@ def jcompile(fn):
 
 
 def jcompile_entry(fn):
-    """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
-    the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
+    """`jcompile` with a Python entry point: for `newmark.kernel` (the compiled `run` and `initialise`)
+    and the Python entries of `newmark` for the tests and benchmarks (force laws, geometric force and
+    tangent, `newmark.new_work`); compiled at their first call from Python."""
     with kernel_cache(fn):
         return njit(cache=True, _nrt=True)(fn)
 
