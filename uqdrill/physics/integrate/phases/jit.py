@@ -1,7 +1,9 @@
 """The compiler of the kernel, and the plain functions it compiles (the pvlib `jcompile` pattern).
 
-`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jinline` of the
-small phases inlined into their caller, `jcompile_entry` of the few called from Python too. The
+`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jcall` of the
+phases that take the contract's groups and allocate nothing (compiled once, called, without
+reference counting), `jinline` of the small phases inlined into their caller, `jcompile_entry` of
+the few called from Python too. The
 force laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
 are written as plain Python and compiled here, under the same names: the NumPy twin
 (`uqdrill.physics.integrate.reference`) calls the same functions from their own modules,
@@ -14,11 +16,16 @@ caller compiled against a callee that has changed since.
 Compile time (a fresh numba cache compiles the kernel once per installation; docs/performance.md):
 a function compiled for compiled callers only (`jcompile`) gets no CPython and C entry points,
 which unpack every argument (~0.4 s of compile each for a function taking the contract's groups).
+A phase inlined into its caller (`jinline`) is typed, lowered and optimised again at every call
+site, with the groups' reference counts around it; the large phases are therefore compiled once
+and called (`jcall`). Numba links the machine-independent code of every callee into each compiled
+caller and optimises it again there, so each compiled function costs about its whole call tree:
+the kernel has one compiled entry (`newmark.kernel`).
 """
 
 from __future__ import annotations
 
-from numba import njit
+from numba import njit, types
 from numba.core.registry import CPUDispatcher
 
 from .. import control
@@ -35,21 +42,28 @@ class CompiledOnly(CPUDispatcher):
         raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is compiled for compiled callers "
                         "only (jcompile); call it from a numba function, or compile it with jcompile_entry")
 
+    def get_call_template(self, args, kws):
+        """One compiled signature per argument types: a constant argument (a literal True, 0) is typed as
+        its plain type, not compiled as a copy per value."""
+        return super().get_call_template(tuple(types.unliteral(a) for a in args),
+                                         {k: types.unliteral(v) for k, v in kws.items()})
+
 
 def jcompile(fn):
     """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
     entry point is built; a call from Python raises TypeError)."""
     with kernel_cache(fn):
-        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)(fn)
+        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=True)(fn)
     d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
     return d
 
 
 def jcompile_entry(fn):
-    """`jcompile` with a Python entry point: for `newmark.run`, `newmark.initialise` and the functions
-    the tests and benchmarks call from Python (force laws, geometric force and tangent, `newmark.new_work`)."""
+    """`jcompile` with a Python entry point: for `newmark.kernel` (the compiled `run` and `initialise`)
+    and the Python entries of `newmark` for the tests and benchmarks (force laws, geometric force and
+    tangent, `newmark.new_work`); compiled at their first call from Python."""
     with kernel_cache(fn):
-        return njit(cache=True)(fn)
+        return njit(cache=True, _nrt=True)(fn)
 
 
 def jinline(fn):
@@ -58,6 +72,19 @@ def jinline(fn):
     group by value (every array of it), which would cost more than the phase itself."""
     with kernel_cache(fn):
         return njit(cache=True, inline="always")(fn)
+
+
+def jcall(fn):
+    """`jcompile` for a phase that takes the contract's groups and allocates no array: compiled once
+    and called (not inlined), without numba's reference counting (``_nrt=False``). A call of a
+    reference-counted function passes every array of the groups with an atomic increment and
+    decrement each (about 0.7 us a call for ``ops``, ``st``, ``w``); without them, about 0.15 us.
+    An allocation inside such a function is a compile error; the reference-counted functions it
+    calls (`jcompile`) manage their own arrays, and must not return one."""
+    with kernel_cache(fn):
+        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False)(fn)
+    d.__class__ = CompiledOnly
+    return d
 
 
 # force laws
