@@ -6,8 +6,9 @@ window of the window check, docs/time-averages.md); the cheaper models are the n
 [13.45, 20] s of the same run (free on the high-fidelity samples) and the lumped axial-torsional model
 over the same window (docs/model.md); with the sensitivity inputs also the reduced basis with a
 bending band of 5 Hz (10 Hz in the high-fidelity model). A pilot of 16 samples, then the allocation for a 95 % half-width
-of 0.25 % of the mean of mean_weight_on_bit (MFMC and ACV-MF both allocated, the lower predicted
-variance run), then every quantity estimated from the same samples with its own weights.
+of 0.8 x 0.25 % of the mean of mean_weight_on_bit (--primary bit_speed_cov: 0.8 x 1 % of the
+window-independent stick-slip measure; MFMC and ACV-MF both allocated, the lower predicted variance
+run), then every quantity estimated from all the samples the stores hold, with its own weights.
 
 For each quantity: the estimate, its bootstrap 95 % interval and half-width relative to the estimate,
 the CPU spent (pilot included), and what plain Monte Carlo of the high-fidelity model needs for the same
@@ -17,6 +18,7 @@ Carlo cost of a 1 % half-width.
 
     nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs quick
     nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs sensitivity
+    nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs sensitivity --primary bit_speed_cov
 
 Results: results/mf_<inputs>.mf/ (stores, allocation.json, estimates.json, report.md; resumable: the
 same command continues a killed run) and the section "Drillstring: multifidelity against plain Monte
@@ -36,9 +38,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SIMULATION = {"n_elements": 100, "t_end": 33.85, "transient": 13.45}
 QUANTITIES = ["mean_weight_on_bit", "bit_speed_cov", "mean_torque_on_bit", "stick_slip_severity", "rop"]
 TARGETS = {"mean_weight_on_bit": 0.0025, "bit_speed_cov": 0.01}
-#: the allocation's target for mean_weight_on_bit: below 0.25 %, so that the realised interval stays within it
-#: although the variances come from a 16-sample pilot
-ALLOCATION_HALF_WIDTH = 0.002
+#: the allocation aims at this fraction of the target half-width, so that the realised interval stays within
+#: the target although the variances come from a 16-sample pilot
+ALLOCATION_MARGIN = 0.8
 _SHORT_LUMPED = {"short": {"stop": 20.0}, "lumped": {"model": "lumped"}}
 #: the cheaper models; with the sensitivity inputs also the reduced basis with a bending band of 5 Hz
 #: (the high-fidelity model keeps 10 Hz), to measure its correlation and cost
@@ -46,15 +48,16 @@ FIDELITIES = {"quick": _SHORT_LUMPED,
               "sensitivity": {**_SHORT_LUMPED, "band5": {"simulation": {"bands": {"bending_hz": 5.0}}}}}
 
 
-def make(inputs: str):
+def make(inputs: str, primary: str = "mean_weight_on_bit"):
     from uqdrill.study import MultifidelityStudy
 
     src = runpy.run_path(str(ROOT / "studies" / f"{inputs}.py"))["study"]
     high = src.replace(name=f"mf_{inputs}", rule="random", sensitivity=None, n_replicates=None, series=None,
                        qois=QUANTITIES, simulation=SIMULATION, n_samples=1,
                        description=f"multifidelity benchmark, the inputs of studies/{inputs}.py")
-    return MultifidelityStudy(high, fidelities=FIDELITIES[inputs],
-                              quantities=QUANTITIES, pilot=16, half_width=ALLOCATION_HALF_WIDTH, method="best")
+    quantities = [primary, *(q for q in QUANTITIES if q != primary)]
+    return MultifidelityStudy(high, fidelities=FIDELITIES[inputs], quantities=quantities, pilot=16,
+                              half_width=ALLOCATION_MARGIN * TARGETS[primary], method="best")
 
 
 def table(mf, res) -> str:
@@ -94,19 +97,51 @@ def table(mf, res) -> str:
                      f"{', '.join(f'{r:.3f}' for r in e['rho'][1:])} | {spent:.0f} | {mc:.0f} | "
                      f"{spent / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
                      f"{'' if t is None else f'{mc_t:.0f}'} |")
+    lines += ["", "Predicted from the same pilot, an allocation made for each target quantity alone (`allocate` with its "
+              "own pilot covariance, the measured costs as the run's, the pilot counted; not run):", "",
+              "| quantity | target | estimator | samples | predicted CPU [s] | plain MC CPU for the target [s] | ratio |",
+              "|---|---|---|---|---|---|---|"]
+    for q, t in TARGETS.items():
+        p = predicted(mf, q, t)
+        lines.append(f"| {q} | {100 * t:g} % | {p['method']}{' (fell back)' if p['fell_back'] else ''} | "
+                     f"{', '.join(f'{models[c]} {n}' for c, n in zip(p['models'], p['samples']))} | "
+                     f"{p['total_cost']:.0f} | {p['mc_cost']:.0f} | {p['total_cost'] / p['mc_cost']:.3g} |")
     lines += ["", f"Run: {rec['chosen']} with {', '.join(f'{models[c]} {n}' for c, n in zip(a['models'], a['samples']))} "
               "samples beyond the pilot. The ratio is the CPU spent (measured) over plain Monte Carlo's for the interval "
-              "reached (below 1: the multifidelity estimate is cheaper). The allocation aims at a half-width of "
-              f"{100 * ALLOCATION_HALF_WIDTH:g} % for mean_weight_on_bit (the target 0.25 % with a margin for the "
-              "pilot's estimation error). A quantity the allocation was not made for reaches "
+              "reached (below 1: the multifidelity estimate is cheaper). The allocation aims at "
+              f"{ALLOCATION_MARGIN:g} x the target half-width of {rec['quantity']} (a margin for the pilot's "
+              "estimation error); with both targets run, the stores hold the larger of the two allocations and "
+              "every estimate uses all their samples. A quantity the allocation was not made for reaches "
               "the interval these samples give it."]
     return "\n".join(lines)
+
+
+def predicted(mf, quantity: str, target: float) -> dict:
+    """The allocation for ``quantity``'s own target from the pilot of the run (both nested estimators, the
+    lower predicted variance), and what plain Monte Carlo of the high-fidelity model needs for it."""
+    import numpy as np
+
+    from uqdrill.stats import multifidelity as mfs
+    from uqdrill.study import multifidelity as mfm
+
+    d = ROOT / "results" / f"{mf.name}.mf"
+    outputs, costs, pilot_cost = mfm.pilot(mf, d)
+    y = outputs[quantity]
+    hw = target * abs(float(np.mean(y[:, 0])))
+    best = min((mfs.allocate(y, mfm._hf_costs(mf, costs), method=m, pilot_cost=pilot_cost, half_width=hw)
+                for m in mfm.NESTED_METHODS), key=lambda a: a.total_cost)
+    mc = float(np.var(y[:, 0], ddof=1)) * (1.959964 / hw) ** 2 * float(costs[0])
+    return {"method": best.method, "fell_back": best.fell_back, "models": list(best.models),
+            "samples": list(best.samples), "total_cost": best.total_cost, "mc_cost": mc}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--inputs", choices=["quick", "sensitivity"], default="quick")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--primary", choices=list(TARGETS), default="mean_weight_on_bit",
+                    help="the quantity the allocation is made for (its target: 0.25 %% for mean_weight_on_bit, "
+                         "1 %% for bit_speed_cov); run again with the other to grow the same stores for it")
     ap.add_argument("--no-docs", action="store_true")
     ap.add_argument("--accept-code-change", action="store_true",
                     help="continue stores made by other code (recorded in their run history)")
@@ -114,7 +149,7 @@ def main() -> None:
     from uqdrill.provenance import update_markdown_section
     from uqdrill.study import run_multifidelity
 
-    mf = make(args.inputs)
+    mf = make(args.inputs, args.primary)
     res = run_multifidelity(mf, ROOT / "results" / f"mf_{args.inputs}.mf", workers=args.workers,
                             accept_code_change=args.accept_code_change,
                             echo=lambda m: print(m, flush=True))

@@ -196,3 +196,13 @@ def test_a_nested_window_outside_the_run_or_off_its_grid_is_refused_before_any_w
                  simulation={"n_elements": 8, "t_end": 0.8, "transient": 0.2, "output_interval": 1e-3})
     with pytest.raises(ValueError, match=match):
         MultifidelityStudy(base, fidelities={"short": {"stop": stop}}, quantities=["rop"], pilot=4, budget=10.0)
+
+
+def test_a_lower_target_later_keeps_and_uses_every_sample_the_stores_hold(tmp_path):
+    big = run_multifidelity(_study(budget=400.0), tmp_path / "mf", scheduler="synchronous")
+    small = run_multifidelity(_study(budget=200.0), tmp_path / "mf", scheduler="synchronous")
+    n_small = small["allocation"]["allocations"][small["allocation"]["chosen"]]["samples"]
+    n_big = big["allocation"]["allocations"][big["allocation"]["chosen"]]["samples"]
+    assert n_small[0] < n_big[0]  # the new allocation asks for fewer ...
+    assert small["estimates"]["y"]["samples"] == n_big  # ... the estimate uses all the stores hold
+    assert small["estimates"]["y"]["estimate"] == big["estimates"]["y"]["estimate"]

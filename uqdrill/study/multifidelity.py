@@ -345,16 +345,18 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
     from uqdrill.stats import multifidelity as mfs
 
     alloc, outputs = _allocation(mf, d, record)
-    st, cols = alloc.structure, list(alloc.models)
+    cols = list(alloc.models)
     n_high = _size(d / f"{HIGH}.zarr")  # the nested-window stores start there (never below pilot + N_0)
+    st, counts = _available(mf, d, alloc, n_high)
     res: dict[str, Any] = {}
     for q in mf.quantities:
         y = outputs[q]
         cov = np.cov(y, rowvar=False, ddof=1)
         w, var = mfs.optimal_weights(st, cov)  # st.models picks its columns
-        a_q = dataclasses.replace(alloc, weights=tuple(float(x) for x in w), variance=float(var), cov=cov)
+        a_q = dataclasses.replace(alloc, structure=st, samples=tuple(counts), weights=tuple(float(x) for x in w),
+                                  variance=float(var), cov=cov)
         vals = {c: _values(mf, d, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
-                for c, n in zip(cols, alloc.samples)}
+                for c, n in zip(cols, counts)}
         est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
         v0 = float(cov[0, 0])
         out = est.to_dict()
@@ -364,6 +366,26 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
                    if est.realised_variance > 0 else float("nan"))
         res[q] = out
     return res
+
+
+def _available(mf: MultifidelityStudy, d: Path, alloc, n_high: int):
+    """The sample structure of every estimation sample the stores hold (a store grown for an earlier, larger
+    target keeps its rows: the estimator uses them, with the weights optimal for these counts), or the
+    allocation's when those counts do not nest as its estimator needs."""
+    from uqdrill.stats import multifidelity as mfs
+
+    def held(m: str) -> int:
+        if m == HIGH:
+            return n_high - mf.pilot
+        if mf.nested(m):
+            return n_high - mf.pilot + (_size(d / f"{m}.zarr") if (d / f"{m}.zarr").exists() else 0)
+        return _size(d / f"{m}.zarr") - mf.pilot
+
+    counts = [held(mf.models[c]) for c in alloc.models]
+    nests = all(n >= counts[0] for n in counts) and (alloc.method != "mfmc" or counts == sorted(counts))
+    if alloc.method == "mc" or not nests or counts == list(alloc.samples):
+        return alloc.structure, list(alloc.samples)
+    return mfs.structure(alloc.method, list(alloc.models), counts[0], counts[1:]), counts
 
 
 def measured_cost(mf: MultifidelityStudy, d: Path) -> dict[str, float]:
