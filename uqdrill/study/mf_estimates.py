@@ -1,0 +1,223 @@
+"""The stores of a multifidelity study as the estimator sees them: the pilot's outputs and costs, the
+allocation, each model's store plan and the estimates (:mod:`uqdrill.study.multifidelity` runs them).
+
+Row i of every store is input sample i of one sequence; a nested window's values are read from the
+high-fidelity rows below the size of its store and from its own store (which starts there) beyond.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+# the functions take the MultifidelityStudy of uqdrill.study.multifidelity (which imports this module: its
+# name in the annotations is not imported, so that no import ties the two back)
+
+__all__ = ["HIGH", "ALLOCATION_FILE", "ESTIMATES_FILE", "NESTED_METHODS", "folder", "pilot", "allocate",
+           "store_plan", "estimates", "measured_cost", "write_json"]
+
+#: the name of the high-fidelity model's store in the study's folder
+HIGH = "high"
+ALLOCATION_FILE = "allocation.json"
+ESTIMATES_FILE = "estimates.json"
+#: estimators whose sample sets are nested prefixes of one sequence (what the stores hold)
+NESTED_METHODS = ("mfmc", "acvmf")
+
+
+def folder(mf: MultifidelityStudy, directory: str | os.PathLike | None = None) -> Path:
+    return Path(directory) if directory is not None else Path("results") / f"{mf.name}.mf"
+
+
+def _read(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
+    import xarray as xr
+
+    from uqdrill.store.schema import Status
+
+    ds = xr.open_zarr(path, consolidated=False, chunks=None)
+    out = {k: np.asarray(ds[k].values, dtype=float) for k in names}
+    out["status"] = np.asarray(ds["status"].values)
+    out["wall_time"] = np.asarray(ds["wall_time"].values, dtype=float)
+    bad = np.nonzero(out["status"] != Status.OK)[0]
+    if bad.size:
+        raise RuntimeError(f"{path}: realisations {bad[:10].tolist()} are not ok (failed or pending); the estimator "
+                           f"needs every model at each of its samples: rerun with --resume --retry-failed")
+    return out
+
+
+def _size(path: Path) -> int:
+    import xarray as xr
+
+    return int(xr.open_zarr(path, consolidated=False, chunks=None).sizes["realization"])
+
+
+def _values(mf: MultifidelityStudy, d: Path, model: str, q: str, start: int, stop: int,
+            n_high: int) -> np.ndarray:
+    """``quantity`` of ``model`` at input samples start .. stop-1 (nested windows: from the high-fidelity
+    rows below ``n_high``, then from their own store, which starts at sample n_high)."""
+    store, var = mf.column(model, q)
+    if store == HIGH and mf.nested(model):
+        a = _read(d / f"{HIGH}.zarr", [var])[var][start:min(stop, n_high)]
+        if stop <= n_high:
+            return a
+        b = _read(d / f"{model}.zarr", [q])[q][max(start, n_high) - n_high:stop - n_high]
+        return np.concatenate([a, b])
+    return _read(d / f"{store}.zarr", [var])[var][start:stop]
+
+
+def pilot(mf: MultifidelityStudy, d: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float]:
+    """({quantity: (pilot, M) outputs}, cost per sample of each model [s], the pilot's measured cost [s])."""
+    n = mf.pilot
+    outputs = {q: np.column_stack([_values(mf, d, m, q, 0, n, n) for m in mf.models]) for q in mf.quantities}
+    wall = {m: _read(d / f"{m}.zarr", [])["wall_time"][:n] for m in mf.models if not mf.nested(m)}
+    t_end = float(mf.study.simulation.get("t_end", 20.0))
+    # the median: the first call of a worker may compile (numba) or build, a cost per worker, not per sample
+    costs = np.array([float(np.median(wall[HIGH])) * mf._stops[m] / t_end if mf.nested(m) else float(np.median(wall[m]))
+                      for m in mf.models])
+    if mf.costs is not None:  # declared: the pilot's cost is counted in the same unit
+        declared = np.array([float(mf.costs[m]) for m in mf.models])
+        return outputs, declared, float(n * declared[[j for j, m in enumerate(mf.models) if not mf.nested(m)]].sum())
+    return outputs, costs, float(sum(np.sum(w) for w in wall.values()))
+
+
+def pilot_costs_measured(mf: MultifidelityStudy, d: Path) -> list[float]:
+    """The measured wall time per sample of each model on the pilot (a nested window: its share of the run)."""
+    if mf.costs is None:
+        return pilot(mf, d)[1].tolist()
+    return pilot(dataclasses.replace(mf, costs=None), d)[1].tolist()
+
+
+def _hf_costs(mf: MultifidelityStudy, costs: np.ndarray) -> np.ndarray:
+    """The costs the allocation optimises: a nested window is free on the high-fidelity samples, so the
+    high-fidelity model costs its run less the windows' (every set contains the high-fidelity one)."""
+    c = costs.copy()
+    c[0] = max(costs[0] - sum(costs[j] for j, m in enumerate(mf.models) if mf.nested(m)), 0.05 * costs[0])
+    return c
+
+
+def allocate(mf: MultifidelityStudy, d: Path) -> dict[str, Any]:
+    """The allocation of the first quantity from the pilot (both nested estimators when method is "best")."""
+    from uqdrill.stats import multifidelity as mfs
+
+    outputs, costs, pilot_cost = pilot(mf, d)
+    q0 = mf.quantities[0]
+    y = outputs[q0]
+    target = {}
+    if mf.budget is not None:
+        target["budget"] = float(mf.budget)
+    else:
+        target["half_width"] = float(mf.half_width) * abs(float(np.mean(y[:, 0])))
+    methods = NESTED_METHODS if mf.method == "best" else (mf.method,)
+    cands = {m: mfs.allocate(y, _hf_costs(mf, costs), method=m, pilot_cost=pilot_cost, level=mf.level, **target)
+             for m in methods}
+    best = min(cands, key=lambda m: cands[m].variance)
+    measured = pilot_costs_measured(mf, d)
+    return {"quantity": q0, "chosen": best, "costs": costs.tolist(), "measured_costs": measured, "pilot_cost": pilot_cost,
+            "models": list(mf.models), "target": target, "pilot": mf.pilot,
+            "allocations": {m: a.to_dict() for m, a in cands.items()}}
+
+
+def _allocation(mf: MultifidelityStudy, d: Path, record: dict[str, Any]):
+    """The chosen allocation again (the optimiser is deterministic: the same pilot gives the same one),
+    checked against the record that set the stores' sizes."""
+    from uqdrill.stats import multifidelity as mfs
+
+    outputs, costs, pilot_cost = pilot(mf, d)
+    a = mfs.allocate(outputs[record["quantity"]], _hf_costs(mf, np.asarray(record["costs"])),
+                     method=record["chosen"], pilot_cost=record["pilot_cost"], level=mf.level, **record["target"])
+    if list(a.samples) != record["allocations"][record["chosen"]]["samples"]:
+        raise RuntimeError(f"{d / ALLOCATION_FILE}: the pilot no longer gives the recorded allocation "
+                           f"({list(a.samples)} against {record['allocations'][record['chosen']]['samples']}); "
+                           "the pilot stores changed after the allocation was made")
+    return a, outputs
+
+
+def store_plan(mf: MultifidelityStudy, d: Path, record: dict[str, Any] | None) -> list[tuple[str, Study, Path]]:
+    """(model, study, store path) of every store to run: the pilot's, or the allocation's."""
+    n0 = mf.pilot
+    samples = {m: n0 for m in mf.models}
+    if record is not None:
+        a = record["allocations"][record["chosen"]]
+        for col, n in zip(a["models"], a["samples"]):
+            samples[mf.models[col]] = n0 + int(n)
+    for m in mf.models:  # a store never shrinks (a lower target than before): the estimator reads its prefix
+        if not mf.nested(m) and (d / f"{m}.zarr").exists():
+            samples[m] = max(samples[m], _size(d / f"{m}.zarr"))
+    n_high = samples[HIGH]
+    out = [(HIGH, mf.high_study(n_high))]
+    for m in mf.fidelities:
+        if mf.nested(m):
+            if samples[m] > n_high:
+                out.append((m, mf.fidelity_study(m, n_high, samples[m] - n_high)))
+        else:
+            out.append((m, mf.fidelity_study(m, 0, samples[m])))
+    return [(m, s, d / f"{m}.zarr") for m, s in out]
+
+
+def write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=float))
+    os.replace(tmp, path)  # atomic: a killed run leaves the old file or the new one
+
+
+def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[str, Any]:
+    """Every quantity's estimate: the allocation's sample structure, the quantity's own optimal weights
+    from the pilot, the bootstrap interval of the realised estimator, and the cost plain Monte Carlo of
+    the high-fidelity model needs for the same (realised) variance."""
+    from uqdrill.stats import multifidelity as mfs
+
+    alloc, outputs = _allocation(mf, d, record)
+    cols = list(alloc.models)
+    n_high = _size(d / f"{HIGH}.zarr")  # the nested-window stores start there (never below pilot + N_0)
+    st, counts = _available(mf, d, alloc, n_high)
+    res: dict[str, Any] = {}
+    for q in mf.quantities:
+        y = outputs[q]
+        cov = np.cov(y, rowvar=False, ddof=1)
+        w, var = mfs.optimal_weights(st, cov)  # st.models picks its columns
+        a_q = dataclasses.replace(alloc, structure=st, samples=tuple(counts), weights=tuple(float(x) for x in w),
+                                  variance=float(var), cov=cov)
+        vals = {c: _values(mf, d, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
+                for c, n in zip(cols, counts)}
+        est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
+        v0 = float(cov[0, 0])
+        out = est.to_dict()
+        out.update(quantity=q, rho=np.corrcoef(y, rowvar=False)[0].tolist(), pilot_mean=y.mean(axis=0).tolist(),
+                   pilot_variance_high=v0,
+                   mc_cost_same_variance=v0 / est.realised_variance * float(record["costs"][0])
+                   if est.realised_variance > 0 else float("nan"))
+        res[q] = out
+    return res
+
+
+def _available(mf: MultifidelityStudy, d: Path, alloc, n_high: int):
+    """The sample structure of every estimation sample the stores hold (a store grown for an earlier, larger
+    target keeps its rows: the estimator uses them, with the weights optimal for these counts), or the
+    allocation's when those counts do not nest as its estimator needs."""
+    from uqdrill.stats import multifidelity as mfs
+
+    def held(m: str) -> int:
+        if m == HIGH:
+            return n_high - mf.pilot
+        if mf.nested(m):
+            return n_high - mf.pilot + (_size(d / f"{m}.zarr") if (d / f"{m}.zarr").exists() else 0)
+        return _size(d / f"{m}.zarr") - mf.pilot
+
+    counts = [held(mf.models[c]) for c in alloc.models]
+    nests = all(n >= counts[0] for n in counts) and (alloc.method != "mfmc" or counts == sorted(counts))
+    if alloc.method == "mc" or not nests or counts == list(alloc.samples):
+        return alloc.structure, list(alloc.samples)
+    return mfs.structure(alloc.method, list(alloc.models), counts[0], counts[1:]), counts
+
+
+def measured_cost(mf: MultifidelityStudy, d: Path) -> dict[str, float]:
+    """The wall time [s] every store recorded, per model and in total (the pilot included)."""
+    out = {m: float(np.nansum(_read(d / f"{m}.zarr", [])["wall_time"])) for m in mf.models
+           if (d / f"{m}.zarr").exists()}
+    return {**out, "total": float(sum(out.values()))}
+
+
