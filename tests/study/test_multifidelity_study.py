@@ -206,3 +206,9 @@ def test_a_lower_target_later_keeps_and_uses_every_sample_the_stores_hold(tmp_pa
     assert n_small[0] < n_big[0]  # the new allocation asks for fewer ...
     assert small["estimates"]["y"]["samples"] == n_big  # ... the estimate uses all the stores hold
     assert small["estimates"]["y"]["estimate"] == big["estimates"]["y"]["estimate"]
+
+
+def test_the_first_quantity_chooses_the_allocation_not_the_stores(tmp_path):
+    a, b = _study(quantities=["y", "noise"]), _study(quantities=["noise", "y"])
+    assert a.fidelity_study("cheap", 0, 5).hash == b.fidelity_study("cheap", 0, 5).hash
+    assert a.high_study(5).hash == b.high_study(5).hash

@@ -181,7 +181,10 @@ class MultifidelityStudy:
             window = {k: s.simulation[k] for k in ("t_end", "transient", "output_interval", "stick_speed")
                       if k in s.simulation}
             model, sim = None, {**window, **dict(spec.get("simulation", {})), "model": "lumped"}
-        qois = tuple(self.quantities) if model is not s.model or "model" in sim else self._qois(s.qoi_names())
+        # another model keeps the estimated quantities, in the high-fidelity study's order (not the order of
+        # `quantities`, whose first one only chooses the allocation: the store stays the same study)
+        estimated = tuple(q for q in s.qoi_names() if q in self.quantities)
+        qois = estimated if model is not s.model or "model" in sim else self._qois(s.qoi_names())
         return dataclasses.replace(s, name=f"{s.name}-{fid}", model=model, simulation=sim,
                                    base={**dict(s.base), **dict(spec.get("base", {}))}, n_samples=n_samples,
                                    first_sample=first_sample, qois=qois,
