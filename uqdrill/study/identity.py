@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -23,8 +23,8 @@ from uqdrill.store.schema import Layout, SeriesLayout
 
 from .outputs import series_json
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .spec import Study
+# `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
+# checking: spec.py imports this module (its methods call these functions)
 
 __all__ = ["IDENTITY_FIELDS", "identity", "study_hash", "legacy_hash", "to_dict", "to_json", "store_layout",
            "check_store"]

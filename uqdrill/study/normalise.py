@@ -10,7 +10,7 @@ design variables (:mod:`uqdrill.study.design_grid`). What fails is a ValueError 
 from __future__ import annotations
 
 import re
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -23,8 +23,8 @@ from .inputs import RandomInputs
 from .outputs import check_distinct_names, jsonable, normalise_qois, normalise_series
 from .plan import check_saltelli_inputs, normalise_sizes
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .spec import Study
+# `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
+# checking: spec.py imports this module (its methods call these functions)
 
 __all__ = ["DRILLSTRING_PERTURBATION", "normalise", "input_units", "base_in_stored_units", "with_dispersions",
            "normalise_design", "normalise_replicates"]

@@ -9,15 +9,15 @@ call these.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .inputs import suggest
 from .normalise import _fail
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .spec import Study
+# `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
+# checking: spec.py imports this module (its methods call these functions)
 
 __all__ = ["series_specs", "qoi_names", "output_units", "output_descriptions", "validate"]
 
