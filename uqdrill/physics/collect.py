@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .determinism import single_blas_thread
+from .drillstring import Drillstring, SimulationSettings
 from .forces import bit_force, bit_torque
 from .integrate.contract import ENERGY_COLUMNS
 from .integrate.solver import IntegrationResult, SimulationError
@@ -28,8 +29,6 @@ from .window import window_quantities
 
 if TYPE_CHECKING:  # xarray is imported when a Dataset is built (it is the largest import)
     import xarray as xr
-
-    from .simulation import Drillstring, SimulationSettings
 
 __all__ = ["collect_outputs", "SimulationOutputs", "to_dataset", "quantities", "warnings_of", "ENERGY_WARNING",
            "truncate", "prefix_quantities"]
