@@ -22,12 +22,21 @@ from .normalise import _fail
 __all__ = ["series_specs", "qoi_names", "output_units", "output_descriptions", "validate"]
 
 
+def _asked(study: Study, question, *args):
+    """The model adapter's answer to ``question(*args)``, its ValueError prefixed with the study name
+    (as ``Study._checked``; asked here, not through the Study, which calls these functions)."""
+    try:
+        return question(*args)
+    except ValueError as exc:
+        raise _fail(study.name, str(exc)) from None
+
+
 def series_specs(study: Study) -> dict[str, dict[str, Any]]:
     """``{name: {"dim", "grid", "units"}}`` with the grids resolved (drillstring: from the model)."""
     specs = {k: dict(v) for k, v in study._series_specs.items()}
     missing = [k for k, v in specs.items() if v.get("grid") is None]
     if missing:
-        grid = study._checked(study._adapter.series_grid)
+        grid = _asked(study, study._adapter.series_grid)
         for k in missing:
             specs[k]["grid"] = grid
     grids: dict[str, np.ndarray] = {}
@@ -43,7 +52,7 @@ def qoi_names(study: Study) -> tuple[str, ...]:
     """The kept scalar quantities (resolved default)."""
     if study.qois is not None:
         return tuple(study.qois)
-    declared = study.model_qoi_names()
+    declared = _asked(study, study._adapter.declared_qois)
     if declared is None:
         raise _fail(study.name, "qois=[...] is required for a custom model that does not declare qoi_names")
     return declared
@@ -51,7 +60,7 @@ def qoi_names(study: Study) -> tuple[str, ...]:
 
 def output_units(study: Study) -> dict[str, str]:
     """Units of inputs, outputs and grid dimensions: the model's, the series', the study's."""
-    units = study._checked(study._adapter.units)
+    units = _asked(study, study._adapter.units)
     for k, spec in study._series_specs.items():
         if spec.get("units"):
             units[k] = str(spec["units"])
@@ -61,13 +70,13 @@ def output_units(study: Study) -> dict[str, str]:
 
 def output_descriptions(study: Study) -> dict[str, str]:
     """The model's one-line meanings of the kept quantities and series (stored as their ``description``)."""
-    kept = set(study.qoi_names()) | set(study.series_specs())
-    return {k: v for k, v in study._checked(study._adapter.descriptions).items() if k in kept}
+    kept = set(qoi_names(study)) | set(series_specs(study))
+    return {k: v for k, v in _asked(study, study._adapter.descriptions).items() if k in kept}
 
 
 def validate(study: Study) -> Study:
     """Checks that need the model class (called by `run` before any work); returns the study."""
-    declared = study.model_qoi_names()
+    declared = _asked(study, study._adapter.declared_qois)
     if study.qois is None and declared is None:
         raise _fail(study.name, "qois=[...] is required for a custom model that does not declare qoi_names")
     if declared is not None and study.qois is not None:
@@ -75,25 +84,26 @@ def validate(study: Study) -> Study:
             if k not in declared:
                 raise _fail(study.name, f"unknown quantity of interest {k!r}{suggest(k, declared)}; "
                             f"the model provides: {', '.join(declared)}")
-    study._checked(study._adapter.check_settings)
-    series_declared = study._checked(study._adapter.declared_series)
+    _asked(study, study._adapter.check_settings)
+    series_declared = _asked(study, study._adapter.declared_series)
     if series_declared is not None:
         for k in study._series_specs:
             if k not in series_declared:
                 raise _fail(study.name, f"unknown series {k!r}{suggest(k, series_declared)}; "
                             f"the model provides: {', '.join(series_declared)}")
-    for k in study.qoi_names():
+    kept = qoi_names(study)
+    for k in kept:
         if k in study.input_names or k in study._series_specs or k in (study.design or {}):
             raise _fail(study.name, f"quantity name {k!r} clashes with an input, design variable or series name")
-    outputs = (*study.qoi_names(), *study._series_specs)
+    outputs = (*kept, *study._series_specs)
     for k in study.allow_nonfinite:
         if k not in outputs:
             raise _fail(study.name, f"allow_nonfinite: {k!r} is not a kept quantity or series"
                         f"{suggest(k, outputs)}; kept: {', '.join(outputs)}")
-    study.series_specs()
+    series_specs(study)
     if study.is_design:
         try:
-            study._problem.check_quantities(list(study.qoi_names()))
+            study._problem.check_quantities(list(kept))
         except ValueError as exc:
             raise _fail(study.name, str(exc)) from None
     object.__setattr__(study, "_validated", True)
