@@ -21,6 +21,7 @@ import numpy as np
 
 from uqdrill.store.schema import Layout, SeriesLayout
 
+from . import resolve as _resolve
 from .outputs import series_json
 
 # `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
@@ -114,8 +115,8 @@ def to_dict(study: "Study") -> dict[str, Any]:
         "n_samples": study.n_samples,
         "n_replicates": study.n_replicates,
         "seed": study.seed,
-        "qois": list(study.qoi_names()),
-        "series": series_json(study.series_specs()),
+        "qois": list(_resolve.qoi_names(study)),
+        "series": series_json(_resolve.series_specs(study)),
         "simulation": study.simulation,
         "units": dict(study.units),
         **({"allow_nonfinite": list(study.allow_nonfinite)} if study.allow_nonfinite else {}),
@@ -132,22 +133,23 @@ def to_json(study: "Study", indent: int | None = 2) -> str:
     return json.dumps(to_dict(study), indent=indent, sort_keys=False)
 
 
-def store_layout(study: "Study") -> Layout:
-    """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`)."""
-    specs = study.series_specs()
+def store_layout(study: "Study", code=None) -> Layout:
+    """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`); ``code``: the study's
+    code identity when it is already computed."""
+    specs = _resolve.series_specs(study)
     return Layout(
         input_names=tuple(study.input_names),
-        qoi_names=tuple(study.qoi_names()),
+        qoi_names=tuple(_resolve.qoi_names(study)),
         series={k: SeriesLayout(v["dim"], np.asarray(v["grid"], dtype=float)) for k, v in specs.items()},
-        units=study.output_units(),
-        descriptions=study.output_descriptions(),
+        units=_resolve.output_units(study),
+        descriptions=_resolve.output_descriptions(study),
         study_json=to_json(study, indent=None),
         study_hash=study_hash(study),
         study_name=study.name,
         seed=study.seed,
         rule=study.rule,
         n_replicates=study.n_replicates,
-        code_json=study.code_identity().to_json(),
+        code_json=(code if code is not None else study.code_identity()).to_json(),
         saltelli=study.saltelli_layout(),
         model_uncertainty=(json.dumps(study.model_uncertainty_record()) if study.model_uncertainty_spec
                            else ""),

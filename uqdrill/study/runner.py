@@ -23,13 +23,14 @@ import numpy as np
 
 from uqdrill.version import __version__
 from uqdrill.store import Attr, Rule, Status, Store, provenance
+from uqdrill.store.schema import Layout
 from uqdrill.store.lock import StoreLock
 from uqdrill.store.verify import verify as verify_store
 from uqdrill.store.writer import check_store_parent, writing
 
 from .cluster import connect, find_profile, load_profile
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
-from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
+from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop, WorkPlan
 from .options import check_run_flags
 from .failfast import FailureStop
 from .repair import repair_store
@@ -48,7 +49,10 @@ def default_store_path(study: Study) -> Path:
 # ------------------------------------------------------------------ the store before any work
 @dataclass
 class StorePlan:
-    """What will be written to the store, computed and checked before anything is."""
+    """What will be written to the store, computed and checked before anything is.
+
+    It holds plain values asked of the study once (the layout of a new store, the code, the run
+    record's design): creating or extending the store and recording the run ask the study nothing."""
 
     path: Path
     existing: Store | None  # an existing store of this study (None: a new store)
@@ -57,23 +61,27 @@ class StorePlan:
     code: CodeIdentity | None = None  # the code of this run
     code_changes: list = field(default_factory=list)  # accepted changes of code (recorded in the runs)
     resume: bool = False  # asked to continue (a lost creation race then says to wait, not "use --resume")
+    layout: Layout | None = None  # what a new store holds (None: the store exists)
+    rule: str = Rule.RANDOM.value  # the sampling rule (an extension's message names its Latin hypercube block)
+    design_json: str | None = None  # a design study's objective and constraints (recorded in the runs)
+    legacy_hash: str | None = None  # the study hash of format 1, for an existing store of that format
 
     @property
     def first_total(self) -> int:
         """Realisations in the store once the plan is carried out."""
         return self.sample.stop if self.sample is not None else self.existing.n
 
-    def carry_out(self, study: Study, chunk_size: int | None, echo: Callable[[str], None]) -> Store:
+    def carry_out(self, chunk_size: int | None, echo: Callable[[str], None]) -> Store:
         """Create the store, or extend the existing one as planned."""
         if self.existing is None:
-            st = Store.create(self.path, study.store_layout(), self.sample, version=__version__, chunk=chunk_size,
+            st = Store.create(self.path, self.layout, self.sample, version=__version__, chunk=chunk_size,
                               lock=self.lock, echo=echo, resume=self.resume)
             st.lock = self.lock
             if self.lock is not None:
                 self.lock.start_heartbeat()
             return st
         if self.sample is not None:
-            _extend(study, self.existing, self.sample, echo)
+            _extend(self.rule, self.existing, self.sample, echo)
         return self.existing
 
     def release(self) -> None:
@@ -102,8 +110,10 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
             raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for "
                              + (f"replicates = {study.replicates}" if study.replicates > 1
                                 else f"the {study.rule!r} rule") + f" ({study.round_description()})")
-        return StorePlan(path, None, generate(study, 0, target, block=0), lock=StoreLock(path),
-                         code=study.code_identity(), resume=bool(resume))
+        sample = generate(study, 0, target, block=0)
+        code = study.code_identity()
+        return StorePlan(path, None, sample, lock=StoreLock(path), code=code, resume=bool(resume),
+                         layout=study.store_layout(code=code), **_record(study))
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
@@ -153,19 +163,25 @@ def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *,
     except BaseException:
         lock.release()
         raise
-    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes)
+    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes,
+                     legacy_hash=study.legacy_hash if store.format < 2 else None, **_record(study))
 
 
-def _extend(study: Study, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
+def _record(study: Study) -> dict:
+    """The plain values of the study that the store plan carries to the store and the run record."""
+    return {"rule": study.rule, "design_json": study.design_layout().to_json() if study.is_design else None}
+
+
+def _extend(rule: str, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
     n0 = store.n
     store.extend(sample)
     echo(f"extended {store.path} from {n0} to {store.n} realisations"
-         + (f" (new Latin hypercube block {int(sample.block[0])})" if study.rule == Rule.LATIN_HYPERCUBE else ""))
+         + (f" (new Latin hypercube block {int(sample.block[0])})" if rule == Rule.LATIN_HYPERCUBE else ""))
 
 
 def grow(study: Study, store: Store, target: int, echo: Callable[[str], None]) -> None:
     """Extend ``store`` to ``target`` realisations, continuing its sampling."""
-    _extend(study, store, extension(study, store, target), echo)
+    _extend(study.rule, store, extension(study, store, target), echo)
 
 
 # ------------------------------------------------------------------ the run record
@@ -181,7 +197,7 @@ class RunLog:
         self.store: Store | None = None
         self.runs: list = []
 
-    def start(self, store: Store, scheduler: str, client, plan: StorePlan, study: Study) -> None:
+    def start(self, store: Store, scheduler: str, client, plan: StorePlan) -> None:
         self.record["scheduler"] = scheduler
         if client is None:
             self.record["workers"] = 1
@@ -191,16 +207,16 @@ class RunLog:
             except Exception:
                 pass
         extra: dict = {}
-        code = plan.code or study.code_identity()
+        code = plan.code
         self.record["code_sha256"] = code.digest
         if plan.code_changes:
             self.record["code_change"] = {"accepted": True, "changes": plan.code_changes}
-        if study.is_design:  # the objective and constraints of this run (the grid is the store's: same hash)
-            extra[Attr.DESIGN] = study.design_layout().to_json()
+        if plan.design_json is not None:  # the objective and constraints of this run (the grid is the store's: same hash)
+            extra[Attr.DESIGN] = plan.design_json
         if plan.existing is not None and (plan.code_changes or Attr.CODE not in store.attrs):
             extra[Attr.CODE] = code.to_json()  # the code the store continues with
             if store.format < 2:
-                extra[Attr.STUDY_HASH] = study.legacy_hash
+                extra[Attr.STUDY_HASH] = plan.legacy_hash
         self.store = store
         self.runs = store.json_attr(Attr.RUNS, []) + [self.record]
         store.set_attrs(**{Attr.RUNS: json.dumps(self.runs)}, **extra)
@@ -339,15 +355,16 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
             say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
         with connect(scheduler, cluster, workers, study.source_file) as (client, desc):
-            st = plan.carry_out(study, chunk_size, say)
-            log.start(st, desc, client, plan, study)
+            st = plan.carry_out(chunk_size, say)
+            log.start(st, desc, client, plan)
             say(f"running {study.name!r} on {desc} into {path}")
             if client is not None:
                 say(dashboard_line(client))
-            code = plan.code or study.code_identity()
-            driver = Driver(study, st, client, options, say, code_digest=code.digest)
+            # what the workers run, asked of the study once: the driver takes plain values
+            driver = Driver(WorkPlan.of(study, plan.code.digest), st, client, options, say)
             driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
-            _run_batches(study, st, driver, rule, retry_failed, say)
+            _run_batches(st, driver, rule, retry_failed, say,
+                         grow=None if rule is None else lambda n: grow(study, st, n, say))
         outcome = "complete"
     except KeyboardInterrupt:
         outcome = "interrupted"
@@ -361,7 +378,7 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
     finally:
         log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
-    return _result(study, path, warn=echo is None)
+    return _result(study.name, path, warn=echo is None)
 
 
 def _record_runtime_modules(store: Store, entries: dict) -> None:
@@ -373,9 +390,9 @@ def _record_runtime_modules(store: Store, entries: dict) -> None:
         store.set_attrs(**{Attr.CODE: CodeIdentity({**stored.entries, **new}).to_json()})
 
 
-def _run_batches(study: Study, store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,
-                 say: Callable[[str], None]) -> None:
-    """Run what is pending; with a stopping rule, check it and grow the store until it is met."""
+def _run_batches(store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,
+                 say: Callable[[str], None], grow: Callable[[int], None] | None = None) -> None:
+    """Run what is pending; with a stopping rule, check it and ``grow`` the store until it is met."""
     while True:
         todo = store.unfinished(include_failed=retry_failed)
         retry_failed = False
@@ -396,17 +413,17 @@ def _run_batches(study: Study, store: Store, driver: Driver, rule: StoppingRule 
         if nxt <= store.n:
             say(f"stopping rule: max_samples = {rule.max_samples} reached without meeting the target")
             return
-        grow(study, store, nxt, say)
+        grow(nxt)
 
 
-def _result(study: Study, path: Path, warn: bool):
+def _result(name: str, path: Path, warn: bool):
     import xarray as xr
 
     # lazily indexed numpy arrays (no dask): reading it never needs the closed cluster
     ds = xr.open_zarr(path, consolidated=False, chunks=None)
     n_failed = int((ds["status"] == Status.FAILED).sum())
     if n_failed and warn:
-        warnings.warn(f"study {study.name!r}: {n_failed} of {ds.sizes['realization']} realisations failed "
+        warnings.warn(f"study {name!r}: {n_failed} of {ds.sizes['realization']} realisations failed "
                       f"(status {int(Status.FAILED)}; messages in the 'error' variable)", RuntimeWarning,
                       stacklevel=3)
     return ds

@@ -390,9 +390,10 @@ class Study:
     def to_json(self, indent: int | None = 2) -> str:
         return _identity.to_json(self, indent)
 
-    def store_layout(self) -> Layout:
-        """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`)."""
-        return _identity.store_layout(self)
+    def store_layout(self, code=None) -> Layout:
+        """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`); ``code``: its
+        code identity when it is already computed (:meth:`code_identity` otherwise)."""
+        return _identity.store_layout(self, code)
 
     def check_store(self, store) -> None:
         """Refuse a store (a :class:`uqdrill.store.Store`) made by another study, naming what differs
