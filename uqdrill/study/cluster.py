@@ -369,8 +369,10 @@ def _close_failed(cluster) -> None:
 
 
 @contextlib.contextmanager
-def connect(scheduler=None, cluster: str | None = None, workers: int | None = None, study_file: str | None = None):
-    """Yield (client or None for synchronous, description); close what was started here."""
+def connect(scheduler=None, cluster: str | None = None, workers: int | None = None, study_file: str | None = None,
+            profile: dict[str, Any] | None = None):
+    """Yield (client or None for synchronous, description); close what was started here. ``profile``: the
+    profile ``cluster`` names, when the caller has already loaded it (:func:`load_profile`)."""
     if scheduler is not None and (cluster is not None or workers is not None):
         raise ValueError("give either scheduler=ADDRESS, or cluster=PROFILE and/or workers=N, not both")
     if scheduler == "synchronous":
@@ -386,7 +388,8 @@ def connect(scheduler=None, cluster: str | None = None, workers: int | None = No
     desc = f"scheduler {scheduler}" if scheduler else None
     if scheduler is None:
         if cluster is not None:
-            profile = load_profile(find_profile(cluster, study_file))
+            if profile is None:
+                profile = load_profile(find_profile(cluster, study_file))
             cl, address = cluster_from_profile(profile, workers)
             desc = f"cluster profile {profile['_path']} ({profile['type']})"
         else:

@@ -25,7 +25,6 @@ import collections
 import math
 import time
 import uuid
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
@@ -38,9 +37,9 @@ from .options import DEFAULT_WATCHDOG, ExecutionOptions  # noqa: F401
 from .progress import Progress
 from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS,  # noqa: F401
                           ClusterWatch, LongRunning, StartLog, TimeLimit, Watchdog, WatchdogStop)
-from .worker import BatchResult, Job, kill_worker_process, run_batch
+from .worker import BatchResult, WorkPlan, kill_worker_process, run_batch
 
-__all__ = ["Driver", "WorkPlan", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
+__all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
            "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS", "LONG_RUNNING_FACTOR",
            "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
 
@@ -60,31 +59,6 @@ class SchedulerLost(ValueError):
     """The Dask scheduler is gone."""
 
 
-@dataclass(frozen=True)
-class WorkPlan:
-    """What the driver needs of a study, asked of it once (:meth:`of`): the driver takes these plain
-    values, the store's layout gives the rest of the workers' :class:`~uqdrill.study.worker.Job`."""
-
-    name: str
-    model_key: str  # the workers' model cache key: the study hash and its code digest
-    model_recipe: bytes  # cloudpickle of the study's model adapter
-    seed: int
-    input_names: tuple[str, ...]  # the random inputs (the store adds its design variables)
-    allow_nonfinite: tuple[str, ...]
-    stream_rows: int  # design points D: rows per common-random-numbers sample
-    replicates: int
-    first_sample: int
-
-    @classmethod
-    def of(cls, study, code_digest: str = "") -> "WorkPlan":
-        import cloudpickle
-
-        return cls(name=study.name, model_key=study.hash[:32] + code_digest[:32],
-                   model_recipe=cloudpickle.dumps(study.adapter), seed=study.seed,
-                   input_names=tuple(study.input_names), allow_nonfinite=tuple(study.allow_nonfinite),
-                   stream_rows=study.n_design, replicates=study.replicates, first_sample=study.first_sample)
-
-
 class Driver:
     """Runs a study's pending realisations into its store, serially (``client`` None) or on Dask."""
 
@@ -97,12 +71,7 @@ class Driver:
         self.token = uuid.uuid4().hex[:8]
         dask = client is not None
         topic = f"uqdrill-start-{self.token}" if dask else None
-        # the store's layout is the reference (created by this study, maybe by an older model); the
-        # workers' model cache is keyed by the study and its code
-        self.job = Job(model_key=work.model_key, model_recipe=work.model_recipe, seed=work.seed,
-                       input_names=(*work.input_names, *store.design_names), qoi_names=tuple(store.qoi_names),
-                       series_lengths=store.series_lengths, start_topic=topic, allow_nonfinite=work.allow_nonfinite,
-                       stream_rows=work.stream_rows, replicates=work.replicates, first_sample=work.first_sample)
+        self.job = work.job(store, topic)
         self.starts = StartLog(client, topic) if dask else None
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None

@@ -30,13 +30,14 @@ from uqdrill.store.writer import check_store_parent, writing
 
 from .cluster import connect, find_profile, load_profile
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
-from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop, WorkPlan
+from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
 from .options import check_run_flags
 from .failfast import FailureStop
 from .repair import repair_store
 from .sampling import Sample, extension, generate
 from .spec import Study, check_sample_count
 from .stopping import StoppingRule
+from .worker import WorkPlan
 
 __all__ = ["run", "default_store_path", "StorePlan", "plan_store", "grow", "repair_store"]
 
@@ -334,8 +335,10 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
                     n_samples=n_samples, watchdog=watchdog, target_rel_error=target_rel_error, qoi=qoi,
                     max_samples=max_samples)
     rule = StoppingRule(study, target_rel_error, qoi, max_samples) if target_rel_error is not None else None
+    profile = None  # the cluster profile, when its watchdog is read here (connect reads it otherwise)
     if watchdog is None and cluster is not None and scheduler is None:
-        watchdog = load_profile(find_profile(cluster, study.source_file)).get("watchdog")
+        profile = load_profile(find_profile(cluster, study.source_file))
+        watchdog = profile.get("watchdog")
     watchdog = DEFAULT_WATCHDOG if watchdog is None else (float(watchdog) or None)
     options = ExecutionOptions(batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts,
                                retries=retries, max_in_flight=max_in_flight, time_limit=time_limit,
@@ -354,14 +357,14 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
             rule.begin(plan.first_total, plan.existing)
         if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
             say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
-        with connect(scheduler, cluster, workers, study.source_file) as (client, desc):
+        with connect(scheduler, cluster, workers, study.source_file, profile=profile) as (client, desc):
             st = plan.carry_out(chunk_size, say)
             log.start(st, desc, client, plan)
             say(f"running {study.name!r} on {desc} into {path}")
             if client is not None:
                 say(dashboard_line(client))
-            # what the workers run, asked of the study once: the driver takes plain values
-            driver = Driver(WorkPlan.of(study, plan.code.digest), st, client, options, say)
+            work = WorkPlan.of(study, plan.code.digest)  # what the workers run: the driver takes plain values
+            driver = Driver(work, st, client, options, say)
             driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
             _run_batches(st, driver, rule, retry_failed, say,
                          grow=None if rule is None else lambda n: grow(study, st, n, say))

@@ -36,7 +36,7 @@ from uqdrill.store.schema import Status
 
 from .sampling import row_rng, sample_rng
 
-__all__ = ["Job", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR"]
+__all__ = ["Job", "WorkPlan", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR"]
 
 BUILD_ERROR = "model build failed"
 _MODEL_CACHE_SIZE = 4
@@ -64,6 +64,41 @@ class Job:
     replicates: int = 1
     #: the input sample of row 0 (``Study(first_sample=k)``): the stream of row r is that of sample k + r
     first_sample: int = 0
+
+
+@dataclass(frozen=True)
+class WorkPlan:
+    """What the driver needs of a study, asked of it once in the driver (:meth:`of`): plain values,
+    which with the store's layout make the :class:`Job` of the run's tasks (:meth:`job`)."""
+
+    name: str
+    model_key: str  # the workers' model cache key: the study hash and its code digest
+    model_recipe: bytes  # cloudpickle of the study's model adapter
+    seed: int
+    input_names: tuple[str, ...]  # the random inputs (the store adds its design variables)
+    allow_nonfinite: tuple[str, ...]
+    stream_rows: int  # design points D: rows per common-random-numbers sample
+    replicates: int
+    first_sample: int
+
+    @classmethod
+    def of(cls, study, code_digest: str = "") -> "WorkPlan":
+        import cloudpickle
+
+        return cls(name=study.name, model_key=study.hash[:32] + code_digest[:32],
+                   model_recipe=cloudpickle.dumps(study.adapter), seed=study.seed,
+                   input_names=tuple(study.input_names), allow_nonfinite=tuple(study.allow_nonfinite),
+                   stream_rows=study.n_design, replicates=study.replicates, first_sample=study.first_sample)
+
+    def job(self, store, start_topic: str | None = None) -> Job:
+        """The run's :class:`Job`: the store's layout is the reference (created by this study, maybe by an
+        older model) for the design variables, quantities and series; the workers' model cache is keyed
+        by the study and its code."""
+        return Job(model_key=self.model_key, model_recipe=self.model_recipe, seed=self.seed,
+                   input_names=(*self.input_names, *store.design_names), qoi_names=tuple(store.qoi_names),
+                   series_lengths=store.series_lengths, start_topic=start_topic,
+                   allow_nonfinite=self.allow_nonfinite, stream_rows=self.stream_rows, replicates=self.replicates,
+                   first_sample=self.first_sample)
 
 
 @dataclass
