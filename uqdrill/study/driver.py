@@ -37,7 +37,7 @@ from .options import DEFAULT_WATCHDOG, ExecutionOptions  # noqa: F401
 from .progress import Progress
 from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS,  # noqa: F401
                           ClusterWatch, LongRunning, StartLog, TimeLimit, Watchdog, WatchdogStop)
-from .worker import BatchResult, Job, kill_worker_process, run_batch
+from .worker import BatchResult, WorkPlan, kill_worker_process, run_batch
 
 __all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
            "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS", "LONG_RUNNING_FACTOR",
@@ -62,11 +62,8 @@ class SchedulerLost(ValueError):
 class Driver:
     """Runs a study's pending realisations into its store, serially (``client`` None) or on Dask."""
 
-    def __init__(self, study, store, client, options: ExecutionOptions, echo: Callable[[str], None],
-                 code_digest: str = ""):
-        import cloudpickle
-
-        self.name = study.name
+    def __init__(self, work: WorkPlan, store, client, options: ExecutionOptions, echo: Callable[[str], None]):
+        self.name = work.name
         self.store = store
         self.client = client
         self.options = options
@@ -74,13 +71,7 @@ class Driver:
         self.token = uuid.uuid4().hex[:8]
         dask = client is not None
         topic = f"uqdrill-start-{self.token}" if dask else None
-        # the store's layout is the reference (created by this study, maybe by an older model); the
-        # workers' model cache is keyed by the study and its code
-        self.job = Job(model_key=study.hash[:32] + code_digest[:32], model_recipe=cloudpickle.dumps(study.adapter),
-                       seed=study.seed, input_names=(*study.input_names, *store.design_names),
-                       qoi_names=tuple(store.qoi_names), series_lengths=store.series_lengths, start_topic=topic,
-                       allow_nonfinite=tuple(study.allow_nonfinite), stream_rows=study.n_design,
-                       replicates=study.replicates, first_sample=study.first_sample)
+        self.job = work.job(store, topic)
         self.starts = StartLog(client, topic) if dask else None
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None
@@ -104,7 +95,7 @@ class Driver:
         self.progress = None
         from .failfast import FailureGuard
 
-        self.failures = FailureGuard(study.name, options.max_failure_rate)
+        self.failures = FailureGuard(work.name, options.max_failure_rate)
 
     def _note(self, msg: str) -> None:
         """A line in the progress output (the bar is redrawn after it)."""
