@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -18,7 +19,7 @@ import numpy as np
 # the functions take the MultifidelityStudy of uqdrill.study.multifidelity (which imports this module: its
 # name in the annotations is not imported, so that no import ties the two back)
 
-__all__ = ["HIGH", "ALLOCATION_FILE", "ESTIMATES_FILE", "NESTED_METHODS", "folder", "pilot", "allocate",
+__all__ = ["HIGH", "ALLOCATION_FILE", "ESTIMATES_FILE", "NESTED_METHODS", "folder", "pilot", "measured_costs", "allocate",
            "store_plan", "estimates", "measured_cost", "write_json"]
 
 #: the name of the high-fidelity model's store in the study's folder
@@ -69,26 +70,27 @@ def _values(mf: MultifidelityStudy, d: Path, model: str, q: str, start: int, sto
     return _read(d / f"{store}.zarr", [var])[var][start:stop]
 
 
-def pilot(mf: MultifidelityStudy, d: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float]:
-    """({quantity: (pilot, M) outputs}, cost per sample of each model [s], the pilot's measured cost [s])."""
+def measured_costs(mf: MultifidelityStudy, d: Path) -> tuple[np.ndarray, float]:
+    """(the measured wall time per sample of each model on the pilot [s], the pilot's total wall time [s]).
+    The median: the first call of a worker may compile (numba) or build, a cost per worker, not per sample;
+    a nested window costs the high-fidelity run's share t1 / t_end."""
     n = mf.pilot
-    outputs = {q: np.column_stack([_values(mf, d, m, q, 0, n, n) for m in mf.models]) for q in mf.quantities}
     wall = {m: _read(d / f"{m}.zarr", [])["wall_time"][:n] for m in mf.models if not mf.nested(m)}
-    t_end = float(mf.study.simulation.get("t_end", 20.0))
-    # the median: the first call of a worker may compile (numba) or build, a cost per worker, not per sample
+    t_end = mf.study.adapter.face.settings(mf.study.simulation).t_end if mf._stops else math.nan
     costs = np.array([float(np.median(wall[HIGH])) * mf._stops[m] / t_end if mf.nested(m) else float(np.median(wall[m]))
                       for m in mf.models])
-    if mf.costs is not None:  # declared: the pilot's cost is counted in the same unit
+    return costs, float(sum(np.sum(w) for w in wall.values()))
+
+
+def pilot(mf: MultifidelityStudy, d: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float]:
+    """({quantity: (pilot, M) outputs}, cost per sample of each model the allocation uses, the pilot's cost):
+    the measured costs (`measured_costs`), or the declared ones with the pilot counted in their unit."""
+    n = mf.pilot
+    outputs = {q: np.column_stack([_values(mf, d, m, q, 0, n, n) for m in mf.models]) for q in mf.quantities}
+    if mf.costs is not None:
         declared = np.array([float(mf.costs[m]) for m in mf.models])
         return outputs, declared, float(n * declared[[j for j, m in enumerate(mf.models) if not mf.nested(m)]].sum())
-    return outputs, costs, float(sum(np.sum(w) for w in wall.values()))
-
-
-def pilot_costs_measured(mf: MultifidelityStudy, d: Path) -> list[float]:
-    """The measured wall time per sample of each model on the pilot (a nested window: its share of the run)."""
-    if mf.costs is None:
-        return pilot(mf, d)[1].tolist()
-    return pilot(dataclasses.replace(mf, costs=None), d)[1].tolist()
+    return (outputs, *measured_costs(mf, d))
 
 
 def _hf_costs(mf: MultifidelityStudy, costs: np.ndarray) -> np.ndarray:
@@ -115,8 +117,8 @@ def allocate(mf: MultifidelityStudy, d: Path) -> dict[str, Any]:
     cands = {m: mfs.allocate(y, _hf_costs(mf, costs), method=m, pilot_cost=pilot_cost, level=mf.level, **target)
              for m in methods}
     best = min(cands, key=lambda m: cands[m].variance)
-    measured = pilot_costs_measured(mf, d)
-    return {"quantity": q0, "chosen": best, "costs": costs.tolist(), "measured_costs": measured, "pilot_cost": pilot_cost,
+    return {"quantity": q0, "chosen": best, "costs": costs.tolist(), "measured_costs": measured_costs(mf, d)[0].tolist(),
+            "pilot_cost": pilot_cost,
             "models": list(mf.models), "target": target, "pilot": mf.pilot,
             "allocations": {m: a.to_dict() for m, a in cands.items()}}
 
