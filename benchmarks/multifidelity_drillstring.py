@@ -19,6 +19,10 @@ Carlo cost of a 1 % half-width.
     nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs quick
     nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs sensitivity
     nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs sensitivity --primary bit_speed_cov
+    nice -n 10 python benchmarks/multifidelity_drillstring.py --inputs sensitivity --primary bit_speed_cov --alone
+
+With --alone the study has its own folder, results/mf_<inputs>_<primary>.mf/, and its own pilot: the
+allocation for that quantity's target alone, not grown from another's stores.
 
 Results: results/mf_<inputs>.mf/ (stores, allocation.json, estimates.json, report.md; resumable: the
 same command continues a killed run) and the section "Drillstring: multifidelity against plain Monte
@@ -48,11 +52,12 @@ FIDELITIES = {"quick": _SHORT_LUMPED,
               "sensitivity": {**_SHORT_LUMPED, "band5": {"simulation": {"bands": {"bending_hz": 5.0}}}}}
 
 
-def make(inputs: str, primary: str = "mean_weight_on_bit"):
+def make(inputs: str, primary: str = "mean_weight_on_bit", alone: bool = False):
     from uqdrill.study import MultifidelityStudy
 
     src = runpy.run_path(str(ROOT / "studies" / f"{inputs}.py"))["study"]
-    high = src.replace(name=f"mf_{inputs}", rule="random", sensitivity=None, n_replicates=None, series=None,
+    name = f"mf_{inputs}_{primary}" if alone else f"mf_{inputs}"
+    high = src.replace(name=name, rule="random", sensitivity=None, n_replicates=None, series=None,
                        qois=QUANTITIES, simulation=SIMULATION, n_samples=1,
                        description=f"multifidelity benchmark, the inputs of studies/{inputs}.py")
     quantities = [primary, *(q for q in QUANTITIES if q != primary)]
@@ -142,6 +147,9 @@ def main() -> None:
     ap.add_argument("--primary", choices=list(TARGETS), default="mean_weight_on_bit",
                     help="the quantity the allocation is made for (its target: 0.25 %% for mean_weight_on_bit, "
                          "1 %% for bit_speed_cov); run again with the other to grow the same stores for it")
+    ap.add_argument("--alone", action="store_true",
+                    help="a folder of its own for the --primary quantity (its own pilot and allocation) instead of "
+                         "growing the stores of the other target")
     ap.add_argument("--no-docs", action="store_true")
     ap.add_argument("--accept-code-change", action="store_true",
                     help="continue stores made by other code (recorded in their run history)")
@@ -149,15 +157,16 @@ def main() -> None:
     from uqdrill.provenance import update_markdown_section
     from uqdrill.study import run_multifidelity
 
-    mf = make(args.inputs, args.primary)
-    res = run_multifidelity(mf, ROOT / "results" / f"mf_{args.inputs}.mf", workers=args.workers,
+    mf = make(args.inputs, args.primary, args.alone)
+    res = run_multifidelity(mf, ROOT / "results" / f"{mf.name}.mf", workers=args.workers,
                             accept_code_change=args.accept_code_change,
                             echo=lambda m: print(m, flush=True))
     text = table(mf, res)
     print(text)
     if not args.no_docs:
         update_markdown_section(ROOT / "docs" / "multifidelity.md",
-                                f"Drillstring: multifidelity against plain Monte Carlo ({args.inputs} inputs)", text)
+                                f"Drillstring: multifidelity against plain Monte Carlo ({args.inputs} inputs"
+                                + (f", allocated for {args.primary} alone)" if args.alone else ")"), text)
 
 
 if __name__ == "__main__":
