@@ -212,3 +212,58 @@ def test_the_first_quantity_chooses_the_allocation_not_the_stores(tmp_path):
     a, b = _study(quantities=["y", "noise"]), _study(quantities=["noise", "y"])
     assert a.fidelity_study("cheap", 0, 5).hash == b.fidelity_study("cheap", 0, 5).hash
     assert a.high_study(5).hash == b.high_study(5).hash
+
+
+class _Died(BaseException):
+    pass
+
+
+def test_a_target_changed_after_a_kill_mid_estimation_finishes_the_pending_rows(tmp_path, monkeypatch):
+    """The driver dies while it grows the high-fidelity store for one target (rows beyond the pilot
+    pending); the next run has another, lower target: the pilot is read from its own rows (the pending ones
+    are not its), the allocation is made again, the high-fidelity store keeps its size and its pending rows
+    are finished, the cheap store grows only as far as the new target needs, and every row equals that of
+    the same sample in an uninterrupted run."""
+    from uqdrill.store import faults
+
+    ref = tmp_path / "ref"
+    run_multifidelity(_study(budget=120.0), ref, scheduler="synchronous")
+    want = run_multifidelity(_study(budget=60.0), ref, scheduler="synchronous")
+
+    state = {"high": False, "flushes": 0}
+    real_run = runner.run
+
+    def watching_run(study, *args, **kwargs):  # flushes counted only while the allocation grows high.zarr
+        state["high"] = study.name.endswith("-high") and study.n_samples > 20
+        return real_run(study, *args, **kwargs)
+
+    def hook(name, detail):
+        if state["high"] and name == "flush.write":
+            state["flushes"] += 1
+            if state["flushes"] == 3:
+                raise _Died
+
+    monkeypatch.setattr(runner, "run", watching_run)
+    faults.set_hook(hook)
+    try:
+        with pytest.raises(_Died):
+            run_multifidelity(_study(budget=120.0), tmp_path / "cut", scheduler="synchronous", batch_size=1,
+                              flush_interval=0.0)
+    finally:
+        faults.set_hook(None)
+    status = _open(tmp_path / "cut" / "high.zarr")["status"].values
+    assert status.size > 20 and (status[:20] == 1).all() and (status[20:] == 0).any()  # pending rows beyond the pilot
+    got = run_multifidelity(_study(budget=60.0), tmp_path / "cut", scheduler="synchronous")
+    hi, lo = _open(tmp_path / "cut" / "high.zarr"), _open(tmp_path / "cut" / "cheap.zarr")
+    assert (hi["status"].values == 1).all() and (lo["status"].values == 1).all()
+    n_hi, n_lo = hi.sizes["realization"], lo.sizes["realization"]
+    big = want["estimates"]["y"]["samples"]  # the sizes of the uninterrupted stores (grown for budget 120)
+    small = got["allocation"]["allocations"][got["allocation"]["chosen"]]["samples"]
+    assert n_hi == 20 + big[0] and n_lo == 20 + small[1] < 20 + big[1]
+    for m, n in (("high", n_hi), ("cheap", n_lo)):  # row i is sample i, bit for bit
+        a = _open(ref / f"{m}.zarr")
+        for k in ("a", "b", "c", "y", "noise"):
+            np.testing.assert_array_equal(a[k].values[:n], _open(tmp_path / "cut" / f"{m}.zarr")[k].values)
+    e = got["estimates"]["y"]
+    assert e["samples"] == [n_hi - 20, n_lo - 20]  # every sample the stores hold
+    assert abs(e["estimate"] - TRUE_MEAN) < 3.0 * np.sqrt(e["realised_variance"])

@@ -19,7 +19,7 @@ import numpy as np
 # the functions take the MultifidelityStudy of uqdrill.study.multifidelity (which imports this module: its
 # name in the annotations is not imported, so that no import ties the two back)
 
-__all__ = ["HIGH", "ALLOCATION_FILE", "ESTIMATES_FILE", "NESTED_METHODS", "folder", "pilot", "measured_costs", "allocate",
+__all__ = ["HIGH", "Columns", "ALLOCATION_FILE", "ESTIMATES_FILE", "NESTED_METHODS", "folder", "pilot", "measured_costs", "allocate",
            "store_plan", "estimates", "measured_cost", "write_json"]
 
 #: the name of the high-fidelity model's store in the study's folder
@@ -34,63 +34,89 @@ def folder(mf: MultifidelityStudy, directory: str | os.PathLike | None = None) -
     return Path(directory) if directory is not None else Path("results") / f"{mf.name}.mf"
 
 
-def _read(path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
-    import xarray as xr
+class Columns:
+    """The stores of one folder as one phase reads them: each store opened once, each column read once, and a
+    realisation's status checked on the rows a phase uses (a store may hold pending rows beyond them: a run
+    killed while it grew the store for a target that has changed since)."""
 
-    from uqdrill.store.schema import Status
+    def __init__(self, d: Path):
+        self.d = d
+        self._open: dict[str, tuple[Any, np.ndarray, dict[str, np.ndarray]]] = {}
 
-    ds = xr.open_zarr(path, consolidated=False, chunks=None)
-    out = {k: np.asarray(ds[k].values, dtype=float) for k in names}
-    out["status"] = np.asarray(ds["status"].values)
-    out["wall_time"] = np.asarray(ds["wall_time"].values, dtype=float)
-    bad = np.nonzero(out["status"] != Status.OK)[0]
-    if bad.size:
-        raise RuntimeError(f"{path}: realisations {bad[:10].tolist()} are not ok (failed or pending); the estimator "
-                           f"needs every model at each of its samples: rerun with --resume --retry-failed")
-    return out
+    def _store(self, store: str):
+        if store not in self._open:
+            import xarray as xr
+
+            ds = xr.open_zarr(self.d / f"{store}.zarr", consolidated=False, chunks=None)
+            self._open[store] = (ds, np.asarray(ds["status"].values), {})
+        return self._open[store]
+
+    def exists(self, store: str) -> bool:
+        return (self.d / f"{store}.zarr").exists()
+
+    def size(self, store: str) -> int:
+        return len(self._store(store)[1])
+
+    def wall_time(self, store: str) -> np.ndarray:
+        """Every row's recorded wall time [s] (NaN where none was recorded)."""
+        return self.rows(store, "wall_time", 0, self.size(store), check=False)
+
+    def rows(self, store: str, var: str, start: int, stop: int, *, check: bool = True) -> np.ndarray:
+        """Rows start .. stop-1 of ``var``; with ``check``, each of them must be an ok realisation."""
+        from uqdrill.store.schema import Status
+
+        ds, status, cache = self._store(store)
+        if stop > len(status):
+            raise RuntimeError(f"{self.d / store}.zarr: holds {len(status)} realisations, the estimator needs "
+                               f"{stop}: run the study again (uqdrill run) to finish its stores")
+        if check:
+            bad = start + np.nonzero(status[start:stop] != Status.OK)[0]
+            if bad.size:
+                raise RuntimeError(f"{self.d / store}.zarr: realisations {bad[:10].tolist()} are not ok (failed or "
+                                   "pending); the estimator needs every model at each of its samples: rerun with "
+                                   "--resume --retry-failed")
+        if var not in cache:
+            cache[var] = np.asarray(ds[var].values, dtype=float)
+        return cache[var][start:stop]
 
 
-def _size(path: Path) -> int:
-    import xarray as xr
-
-    return int(xr.open_zarr(path, consolidated=False, chunks=None).sizes["realization"])
-
-
-def _values(mf: MultifidelityStudy, d: Path, model: str, q: str, start: int, stop: int,
+def _values(mf: MultifidelityStudy, cols: Columns, model: str, q: str, start: int, stop: int,
             n_high: int) -> np.ndarray:
     """``quantity`` of ``model`` at input samples start .. stop-1 (nested windows: from the high-fidelity
     rows below ``n_high``, then from their own store, which starts at sample n_high)."""
     store, var = mf.column(model, q)
     if store == HIGH and mf.nested(model):
-        a = _read(d / f"{HIGH}.zarr", [var])[var][start:min(stop, n_high)]
+        a = cols.rows(HIGH, var, start, min(stop, n_high))
         if stop <= n_high:
             return a
-        b = _read(d / f"{model}.zarr", [q])[q][max(start, n_high) - n_high:stop - n_high]
+        b = cols.rows(model, q, max(start, n_high) - n_high, stop - n_high)
         return np.concatenate([a, b])
-    return _read(d / f"{store}.zarr", [var])[var][start:stop]
+    return cols.rows(store, var, start, stop)
 
 
-def measured_costs(mf: MultifidelityStudy, d: Path) -> tuple[np.ndarray, float]:
+def measured_costs(mf: MultifidelityStudy, d: Path, cols: Columns | None = None) -> tuple[np.ndarray, float]:
     """(the measured wall time per sample of each model on the pilot [s], the pilot's total wall time [s]).
     The median: the first call of a worker may compile (numba) or build, a cost per worker, not per sample;
     a nested window costs the high-fidelity run's share t1 / t_end."""
     n = mf.pilot
-    wall = {m: _read(d / f"{m}.zarr", [])["wall_time"][:n] for m in mf.models if not mf.nested(m)}
+    cols = cols or Columns(d)
+    wall = {m: cols.rows(m, "wall_time", 0, n) for m in mf.models if not mf.nested(m)}
     t_end = mf.study.adapter.face.settings(mf.study.simulation).t_end if mf._stops else math.nan
     costs = np.array([float(np.median(wall[HIGH])) * mf._stops[m] / t_end if mf.nested(m) else float(np.median(wall[m]))
                       for m in mf.models])
     return costs, float(sum(np.sum(w) for w in wall.values()))
 
 
-def pilot(mf: MultifidelityStudy, d: Path) -> tuple[dict[str, np.ndarray], np.ndarray, float]:
+def pilot(mf: MultifidelityStudy, d: Path, cols: Columns | None = None) -> tuple[dict[str, np.ndarray], np.ndarray, float]:
     """({quantity: (pilot, M) outputs}, cost per sample of each model the allocation uses, the pilot's cost):
     the measured costs (`measured_costs`), or the declared ones with the pilot counted in their unit."""
     n = mf.pilot
-    outputs = {q: np.column_stack([_values(mf, d, m, q, 0, n, n) for m in mf.models]) for q in mf.quantities}
+    cols = cols or Columns(d)
+    outputs = {q: np.column_stack([_values(mf, cols, m, q, 0, n, n) for m in mf.models]) for q in mf.quantities}
     if mf.costs is not None:
         declared = np.array([float(mf.costs[m]) for m in mf.models])
         return outputs, declared, float(n * declared[[j for j, m in enumerate(mf.models) if not mf.nested(m)]].sum())
-    return (outputs, *measured_costs(mf, d))
+    return (outputs, *measured_costs(mf, d, cols))
 
 
 def _hf_costs(mf: MultifidelityStudy, costs: np.ndarray) -> np.ndarray:
@@ -105,7 +131,8 @@ def allocate(mf: MultifidelityStudy, d: Path) -> dict[str, Any]:
     """The allocation of the first quantity from the pilot (both nested estimators when method is "best")."""
     from uqdrill.stats import multifidelity as mfs
 
-    outputs, costs, pilot_cost = pilot(mf, d)
+    cols = Columns(d)
+    outputs, costs, pilot_cost = pilot(mf, d, cols)
     q0 = mf.quantities[0]
     y = outputs[q0]
     target = {}
@@ -117,18 +144,18 @@ def allocate(mf: MultifidelityStudy, d: Path) -> dict[str, Any]:
     cands = {m: mfs.allocate(y, _hf_costs(mf, costs), method=m, pilot_cost=pilot_cost, level=mf.level, **target)
              for m in methods}
     best = min(cands, key=lambda m: cands[m].variance)
-    return {"quantity": q0, "chosen": best, "costs": costs.tolist(), "measured_costs": measured_costs(mf, d)[0].tolist(),
+    return {"quantity": q0, "chosen": best, "costs": costs.tolist(), "measured_costs": measured_costs(mf, d, cols)[0].tolist(),
             "pilot_cost": pilot_cost,
             "models": list(mf.models), "target": target, "pilot": mf.pilot,
             "allocations": {m: a.to_dict() for m, a in cands.items()}}
 
 
-def _allocation(mf: MultifidelityStudy, d: Path, record: dict[str, Any]):
+def _allocation(mf: MultifidelityStudy, d: Path, record: dict[str, Any], cols: Columns):
     """The chosen allocation again (the optimiser is deterministic: the same pilot gives the same one),
     checked against the record that set the stores' sizes."""
     from uqdrill.stats import multifidelity as mfs
 
-    outputs, costs, pilot_cost = pilot(mf, d)
+    outputs, costs, pilot_cost = pilot(mf, d, cols)
     a = mfs.allocate(outputs[record["quantity"]], _hf_costs(mf, np.asarray(record["costs"])),
                      method=record["chosen"], pilot_cost=record["pilot_cost"], level=mf.level, **record["target"])
     if list(a.samples) != record["allocations"][record["chosen"]]["samples"]:
@@ -141,14 +168,15 @@ def _allocation(mf: MultifidelityStudy, d: Path, record: dict[str, Any]):
 def store_plan(mf: MultifidelityStudy, d: Path, record: dict[str, Any] | None) -> list[tuple[str, Study, Path]]:
     """(model, study, store path) of every store to run: the pilot's, or the allocation's."""
     n0 = mf.pilot
+    cols = Columns(d)
     samples = {m: n0 for m in mf.models}
     if record is not None:
         a = record["allocations"][record["chosen"]]
         for col, n in zip(a["models"], a["samples"]):
             samples[mf.models[col]] = n0 + int(n)
     for m in mf.models:  # a store never shrinks (a lower target than before): the estimator reads its prefix
-        if not mf.nested(m) and (d / f"{m}.zarr").exists():
-            samples[m] = max(samples[m], _size(d / f"{m}.zarr"))
+        if not mf.nested(m) and cols.exists(m):
+            samples[m] = max(samples[m], cols.size(m))
     n_high = samples[HIGH]
     out = [(HIGH, mf.high_study(n_high))]
     for m in mf.fidelities:
@@ -172,10 +200,10 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
     the high-fidelity model needs for the same (realised) variance."""
     from uqdrill.stats import multifidelity as mfs
 
-    alloc, outputs = _allocation(mf, d, record)
-    cols = list(alloc.models)
-    n_high = _size(d / f"{HIGH}.zarr")  # the nested-window stores start there (never below pilot + N_0)
-    st, counts = _available(mf, d, alloc, n_high)
+    cols = Columns(d)
+    alloc, outputs = _allocation(mf, d, record, cols)
+    n_high = cols.size(HIGH)  # the nested-window stores start there (never below pilot + N_0)
+    st, counts = _available(mf, cols, alloc, n_high)
     res: dict[str, Any] = {}
     for q in mf.quantities:
         y = outputs[q]
@@ -183,8 +211,8 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
         w, var = mfs.optimal_weights(st, cov)  # st.models picks its columns
         a_q = dataclasses.replace(alloc, structure=st, samples=tuple(counts), weights=tuple(float(x) for x in w),
                                   variance=float(var), cov=cov)
-        vals = {c: _values(mf, d, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
-                for c, n in zip(cols, counts)}
+        vals = {c: _values(mf, cols, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
+                for c, n in zip(alloc.models, counts)}
         est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
         v0 = float(cov[0, 0])
         out = est.to_dict()
@@ -196,7 +224,7 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
     return res
 
 
-def _available(mf: MultifidelityStudy, d: Path, alloc, n_high: int):
+def _available(mf: MultifidelityStudy, cols: Columns, alloc, n_high: int):
     """The sample structure of every estimation sample the stores hold (a store grown for an earlier, larger
     target keeps its rows: the estimator uses them, with the weights optimal for these counts), or the
     allocation's when those counts do not nest as its estimator needs."""
@@ -206,8 +234,8 @@ def _available(mf: MultifidelityStudy, d: Path, alloc, n_high: int):
         if m == HIGH:
             return n_high - mf.pilot
         if mf.nested(m):
-            return n_high - mf.pilot + (_size(d / f"{m}.zarr") if (d / f"{m}.zarr").exists() else 0)
-        return _size(d / f"{m}.zarr") - mf.pilot
+            return n_high - mf.pilot + (cols.size(m) if cols.exists(m) else 0)
+        return cols.size(m) - mf.pilot
 
     counts = [held(mf.models[c]) for c in alloc.models]
     nests = all(n >= counts[0] for n in counts) and (alloc.method != "mfmc" or counts == sorted(counts))
@@ -218,8 +246,8 @@ def _available(mf: MultifidelityStudy, d: Path, alloc, n_high: int):
 
 def measured_cost(mf: MultifidelityStudy, d: Path) -> dict[str, float]:
     """The wall time [s] every store recorded, per model and in total (the pilot included)."""
-    out = {m: float(np.nansum(_read(d / f"{m}.zarr", [])["wall_time"])) for m in mf.models
-           if (d / f"{m}.zarr").exists()}
+    cols = Columns(d)
+    out = {m: float(np.nansum(cols.wall_time(m))) for m in mf.models if cols.exists(m)}
     return {**out, "total": float(sum(out.values()))}
 
 
