@@ -25,7 +25,7 @@ TRUE_MEAN = 3.5
 def _study(**kw):
     base = Study(name="ish", model=sm.ishigami_high, random=RANDOM, qois=["y", "noise"], n_samples=1, seed=11)
     args = dict(fidelities={"cheap": {"model": sm.ishigami_low}}, quantities=["y", "noise"], pilot=20,
-                budget=400.0, costs={"high": 1.0, "cheap": 0.02})
+                budget=150.0, costs={"high": 1.0, "cheap": 0.02})
     args.update(kw)
     return MultifidelityStudy(base, **args)
 
@@ -166,7 +166,7 @@ def test_lumped_fidelity_runs_on_the_same_inputs_with_the_high_fidelity_window(t
 
 def test_a_useless_model_is_left_out_and_the_others_weighted(tmp_path):
     mf = _study(fidelities={"junk": {"model": sm.unrelated}, "cheap": {"model": sm.ishigami_low}},
-                costs={"high": 1.0, "junk": 0.001, "cheap": 0.02})
+                costs={"high": 1.0, "junk": 0.001, "cheap": 0.02}, budget=400.0)
     res = run_multifidelity(mf, tmp_path / "mf", scheduler="synchronous")
     a = res["allocation"]["allocations"][res["allocation"]["chosen"]]
     assert a["models"] == [0, 2]  # high and cheap; junk (column 1) out
@@ -175,9 +175,9 @@ def test_a_useless_model_is_left_out_and_the_others_weighted(tmp_path):
 
 
 def test_a_changed_target_allocates_again_from_the_same_pilot_and_other_models_are_refused(tmp_path):
-    first = run_multifidelity(_study(budget=200.0), tmp_path / "mf", scheduler="synchronous")
+    first = run_multifidelity(_study(budget=80.0), tmp_path / "mf", scheduler="synchronous")
     y_first = _open(tmp_path / "mf" / "high.zarr")["y"].values.copy()
-    more = run_multifidelity(_study(budget=400.0), tmp_path / "mf", scheduler="synchronous")
+    more = run_multifidelity(_study(budget=150.0), tmp_path / "mf", scheduler="synchronous")
     n1 = first["allocation"]["allocations"][first["allocation"]["chosen"]]["samples"]
     n2 = more["allocation"]["allocations"][more["allocation"]["chosen"]]["samples"]
     assert n2[0] > n1[0] and more["estimates"]["y"]["realised_variance"] < first["estimates"]["y"]["realised_variance"]
@@ -199,8 +199,8 @@ def test_a_nested_window_outside_the_run_or_off_its_grid_is_refused_before_any_w
 
 
 def test_a_lower_target_later_keeps_and_uses_every_sample_the_stores_hold(tmp_path):
-    big = run_multifidelity(_study(budget=400.0), tmp_path / "mf", scheduler="synchronous")
-    small = run_multifidelity(_study(budget=200.0), tmp_path / "mf", scheduler="synchronous")
+    big = run_multifidelity(_study(budget=150.0), tmp_path / "mf", scheduler="synchronous")
+    small = run_multifidelity(_study(budget=80.0), tmp_path / "mf", scheduler="synchronous")
     n_small = small["allocation"]["allocations"][small["allocation"]["chosen"]]["samples"]
     n_big = big["allocation"]["allocations"][big["allocation"]["chosen"]]["samples"]
     assert n_small[0] < n_big[0]  # the new allocation asks for fewer ...
@@ -267,3 +267,39 @@ def test_a_target_changed_after_a_kill_mid_estimation_finishes_the_pending_rows(
     e = got["estimates"]["y"]
     assert e["samples"] == [n_hi - 20, n_lo - 20]  # every sample the stores hold
     assert abs(e["estimate"] - TRUE_MEAN) < 3.0 * np.sqrt(e["realised_variance"])
+
+
+def _ishigami_exceedance(t: float, n: int = 2_000_000) -> float:
+    """P(Y > t) of the Ishigami function (the high model's noise, 0.01 N(0, 1), included), by plain
+    Monte Carlo of the formula."""
+    r = np.random.default_rng(7)
+    a, b, c = (r.uniform(-PI, PI, n) for _ in range(3))
+    y = np.sin(a) + 7.0 * np.sin(b) ** 2 + 0.1 * c**4 * np.sin(a) + 0.01 * r.standard_normal(n)
+    return float(np.mean(y > t))
+
+
+def test_exceedance_probabilities_with_matched_thresholds_and_without_pilot_exceedances(tmp_path, uninterrupted):
+    """P(y > t) with the same samples as the mean: unbiased against the formula's probability; the cheap
+    model's indicator at its matched threshold helps; a threshold the pilot never exceeds falls back to the
+    high-fidelity samples with an exact binomial interval; the allocation and the stores do not change."""
+    import shutil
+
+    whole_dir, plain = uninterrupted  # the same stores: the exceedance is read from them, nothing runs again
+    shutil.copytree(whole_dir, tmp_path / "exc")
+    res = run_multifidelity(_study(exceedance={"y": [5.0, 16.0]}), tmp_path / "exc", scheduler="synchronous")
+    assert res["allocation"]["allocations"] == plain["allocation"]["allocations"]
+    assert res["estimates"]["y"] == plain["estimates"]["y"]
+    e = res["estimates"]["P(y > 5)"]
+    truth = _ishigami_exceedance(5.0)
+    assert abs(e["estimate"] - truth) < 3.0 * np.sqrt(e["realised_variance"])
+    assert e["interval"]["low"] < truth < e["interval"]["high"]
+    assert e["thresholds"][0] == 5.0 and e["thresholds"][1] < 5.0  # the cheap model (6 sin^2 b) sits lower
+    assert e["rho"][1] > 0.5 and e["method"] != "mc"
+    rare = res["estimates"]["P(y > 16)"]  # about 1e-3: none in a 20-sample pilot
+    assert rare["method"] == "mc" and rare["samples"][0] == res["estimates"]["y"]["samples"][0]
+    assert rare["interval"]["low"] <= _ishigami_exceedance(16.0) <= rare["interval"]["high"]
+    assert "| P(y > 5) |" in (tmp_path / "exc" / "report.md").read_text()
+    with pytest.raises(ValueError, match=r"exceedance\['nope'\]: not a quantity"):
+        _study(exceedance={"nope": 1.0})
+    with pytest.raises(ValueError, match=r"exceedance\['y'\] = nan: a finite threshold"):
+        _study(exceedance={"y": float("nan")})

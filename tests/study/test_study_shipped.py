@@ -125,7 +125,8 @@ def test_quick_multifidelity_study_loads_with_its_models():
     from uqdrill.study import MultifidelityStudy
 
     s = load_study(REPO / "studies" / "quick_mf.py")
-    assert isinstance(s, MultifidelityStudy) and s.models == ("high", "short")
-    assert s.high_study(16).simulation["prefixes"] == [2.5]
-    assert "mean_weight_on_bit__to_2p5s" in s.high_study(16).qoi_names()
+    assert isinstance(s, MultifidelityStudy) and s.models == ("high", "short", "lumped")
+    assert s.high_study(16).simulation["prefixes"] == [20.0]
+    assert "mean_weight_on_bit__to_20s" in s.high_study(16).qoi_names()
+    assert s.fidelity_study("lumped", 0, 4).simulation["t_end"] == 33.85
     assert s.fidelity_study("short", 20, 4).first_sample == 20

@@ -204,3 +204,27 @@ def test_the_quick_study_report_carries_the_warning_without_a_check(tmp_path):
     answer = html[html.index('<section id="answer">'):html.index('<section id="verdicts">')]
     assert f"window [0.5, 2] s is biased by {100 * rop['rel_bias']:+.2g} % for rop against [" in answer
     assert "packaged reference check (benchmarks/window_reference.py" in answer
+
+
+TINY_MF = textwrap.dedent("""
+    import chaospy
+    from uqdrill.study import MultifidelityStudy, Study
+
+    high = Study(name="tinymf", random={"mu_fs": chaospy.Uniform(2.5e-4, 7.5e-4)}, n_samples=1, seed=3, rule="random",
+                 qois=["rop", "mean_weight_on_bit"], simulation={"n_elements": 8, "t_end": 0.6, "transient": 0.2})
+    study = MultifidelityStudy(high, fidelities={"short": {"stop": 0.4}}, quantities=["mean_weight_on_bit"], pilot=4,
+                               budget=10.0)
+""")
+
+
+def test_window_of_a_multifidelity_study_is_its_high_fidelity_window_with_the_nested_ones(tmp_path, monkeypatch):
+    """A MultifidelityStudy: the check of its high-fidelity study, its nested window judged beside the
+    study's own, written next to the high-fidelity store of its folder."""
+    f = write_study(tmp_path, TINY_MF, "tinymf.py")
+    monkeypatch.chdir(tmp_path)
+    assert main(["window", str(f), "--t-end", "0.9", "--twins", "2", "--samples", "0", "--scheduler", "synchronous",
+                 "--qoi", "mean_weight_on_bit", "--no-figure"]) == 0
+    doc = json.loads((tmp_path / "results" / "tinymf.mf" / "high.window.json").read_text())
+    assert doc["settings"]["windows"] == [[0.2, 0.6], [0.2, 0.4]]
+    assert [r["quantity"] for r in doc["quantities"]] == ["mean_weight_on_bit"]
+    assert len(doc["quantities"][0]["windows"]) == 2

@@ -11,7 +11,10 @@ Run a pilot of long trajectories of a drillstring study (the median point of its
 long-window average with its within-trajectory error (batch means / integrated autocorrelation
 time), the window needed for a relative half-width --target, and the bias of the study's window
 against the long one. Writes <store>.window.json (+ .csv, .png) next to the study's store, where
-`uqdrill report` finds it. See docs/time-averages.md ("The window check")."""
+`uqdrill report` finds it. For a multifidelity study (MultifidelityStudy), the check is that of its
+high-fidelity study, each nested window ({"stop": t1}: [transient, t1]) judged beside the study's
+own, and the JSON goes next to the high-fidelity store (results/<name>.mf/high.window.json). See
+docs/time-averages.md ("The window check")."""
 
 
 def _window(text: str) -> tuple[float, float]:
@@ -27,7 +30,7 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("window", help="check a study's time window (spin-up, trajectory noise, bias)",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("study", metavar="STUDY.py", help="study script defining `study = Study(...)` (drillstring model)")
+    p.add_argument("study", metavar="STUDY.py", help="study script defining `study = Study(...)` or a MultifidelityStudy (drillstring model)")
     p.add_argument("--t-end", type=float, default=DEFAULT_T_END,
                    help=f"length of the long trajectories [s] (default {DEFAULT_T_END:g}; longer than the study's t_end)")
     p.add_argument("--twins", type=int, default=DEFAULT_TWINS, help=f"twin trajectories per point (default {DEFAULT_TWINS}; >= 1)")
@@ -62,10 +65,22 @@ def run(args) -> int:
     from uqdrill.study.runner import default_store_path
     from uqdrill.study.window import check_window, default_check_path, format_table, write_check
 
+    from uqdrill.study.multifidelity import MultifidelityStudy
+
     study = load_study(args.study)
-    out = args.out or default_check_path(args.store or default_store_path(study))
+    windows = list(args.window)
+    if isinstance(study, MultifidelityStudy):  # the high-fidelity study, and its nested windows beside its own
+        from uqdrill.study.mf_estimates import HIGH, folder
+
+        mf, study = study, study.study
+        t0 = study.adapter.face.settings(study.simulation).transient
+        windows += [(t0, t1) for t1 in sorted(set(mf.nested_windows.values()))]
+        store = args.store or folder(mf) / f"{HIGH}.zarr"
+    else:
+        store = args.store or default_store_path(study)
+    out = args.out or default_check_path(store)
     res = check_window(study, t_end=args.t_end, twins=args.twins, samples=args.samples, corners=args.corners,
-                       qois=args.qoi, target=args.target, tolerance=args.tolerance, windows=args.window,
+                       qois=args.qoi, target=args.target, tolerance=args.tolerance, windows=windows,
                        n_elements=args.elements, noise=args.noise, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers)
     print(format_table(res))
     paths = write_check(res, out, with_figure=not args.no_figure)

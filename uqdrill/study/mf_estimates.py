@@ -197,31 +197,84 @@ def write_json(path: Path, obj: Any) -> None:
 def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[str, Any]:
     """Every quantity's estimate: the allocation's sample structure, the quantity's own optimal weights
     from the pilot, the bootstrap interval of the realised estimator, and the cost plain Monte Carlo of
-    the high-fidelity model needs for the same (realised) variance."""
+    the high-fidelity model needs for the same (realised) variance; then each exceedance probability
+    ``P(q > t)`` the study declares, the same way on the indicators."""
     from uqdrill.stats import multifidelity as mfs
 
     cols = Columns(d)
     alloc, outputs = _allocation(mf, d, record, cols)
     n_high = cols.size(HIGH)  # the nested-window stores start there (never below pilot + N_0)
     st, counts = _available(mf, cols, alloc, n_high)
-    res: dict[str, Any] = {}
-    for q in mf.quantities:
-        y = outputs[q]
-        cov = np.cov(y, rowvar=False, ddof=1)
-        w, var = mfs.optimal_weights(st, cov)  # st.models picks its columns
-        a_q = dataclasses.replace(alloc, structure=st, samples=tuple(counts), weights=tuple(float(x) for x in w),
-                                  variance=float(var), cov=cov)
-        vals = {c: _values(mf, cols, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
+
+    def values(q: str) -> dict[int, np.ndarray]:
+        return {c: _values(mf, cols, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
                 for c, n in zip(alloc.models, counts)}
-        est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
-        v0 = float(cov[0, 0])
-        out = est.to_dict()
-        out.update(quantity=q, rho=np.corrcoef(y, rowvar=False)[0].tolist(), pilot_mean=y.mean(axis=0).tolist(),
-                   pilot_variance_high=v0,
-                   mc_cost_same_variance=v0 / est.realised_variance * float(record["costs"][0])
-                   if est.realised_variance > 0 else float("nan"))
-        res[q] = out
+
+    res: dict[str, Any] = {q: _estimate(mf, q, alloc, st, counts, outputs[q], values(q), record) for q in mf.quantities}
+    for q, thresholds in (mf.exceedance or {}).items():
+        y = outputs[q] if q in outputs else np.column_stack([_values(mf, cols, m, q, 0, mf.pilot, mf.pilot)
+                                                             for m in mf.models])
+        vals = values(q)
+        for t in thresholds:
+            tk = _matched_thresholds(y, t)
+            ind = mfs.indicators(y, tk)
+            ind_vals = {c: mfs.indicators(v, tk[c]) for c, v in vals.items()}
+            if np.var(ind[:, 0], ddof=1) > 0:
+                out = _estimate(mf, q, alloc, st, counts, ind, ind_vals, record)
+            else:
+                out = _hf_only_proportion(mf, q, ind_vals[0])
+            out.update(threshold=t, thresholds=tk.tolist())
+            res[f"P({q} > {t:g})"] = out
     return res
+
+
+def _estimate(mf: MultifidelityStudy, q: str, alloc, st, counts, y: np.ndarray, vals: dict[int, np.ndarray],
+              record: dict[str, Any]) -> dict[str, Any]:
+    """The estimate of the mean of column 0 of the pilot ``y`` (its own weights) from the values ``vals``."""
+    from uqdrill.stats import multifidelity as mfs
+
+    cov = np.cov(y, rowvar=False, ddof=1)
+    w, var = mfs.optimal_weights(st, cov)  # st.models picks its columns
+    a_q = dataclasses.replace(alloc, structure=st, samples=tuple(counts), weights=tuple(float(x) for x in w),
+                              variance=float(var), cov=cov)
+    est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
+    v0 = float(cov[0, 0])
+    out = est.to_dict()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.corrcoef(y, rowvar=False)[0]
+    out.update(quantity=q, rho=rho.tolist(), pilot_mean=y.mean(axis=0).tolist(), pilot_variance_high=v0,
+               mc_cost_same_variance=v0 / est.realised_variance * float(record["costs"][0])
+               if est.realised_variance > 0 else float("nan"))
+    return out
+
+
+def _matched_thresholds(y: np.ndarray, t: float) -> np.ndarray:
+    """Each model's threshold: ``t`` for the high-fidelity model; for a cheaper one, its pilot quantile at
+    the fraction of the high-fidelity pilot at or below ``t`` (a biased cheaper model exceeds its own
+    threshold where the high-fidelity one exceeds ``t``). Chosen on the pilot, which the estimation samples
+    do not include: the estimator stays unbiased."""
+    f0 = float(np.mean(y[:, 0] <= t))
+    tk = np.array([t] + [float(np.quantile(y[:, k], f0)) if 0.0 < f0 < 1.0 else t for k in range(1, y.shape[1])])
+    return tk
+
+
+def _hf_only_proportion(mf: MultifidelityStudy, q: str, z: np.ndarray) -> dict[str, Any]:
+    """P(Y_0 > t) from the high-fidelity estimation samples alone, when the pilot has no exceedance (or only
+    exceedances) and so no covariance to weight a cheaper model with: the proportion and its exact
+    (Clopper-Pearson) interval."""
+    from scipy import stats
+
+    n, k = int(z.size), int(np.sum(z))
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=mf.level, method="exact")
+    p = k / n
+    var = p * (1.0 - p) / n
+    return {"estimate": p, "interval": {"estimate": p, "low": float(ci.low), "high": float(ci.high), "level": mf.level,
+                                        "method": "high-fidelity samples alone (the pilot has no exceedance to "
+                                                  "correlate): exact binomial interval", "n": n},
+            "predicted_variance": float("nan"), "realised_variance": var, "bootstrap_variance": float("nan"),
+            "method": "mc", "models": [0], "samples": [n], "weights": [], "cost": float("nan"),
+            "total_cost": float("nan"), "quantity": q, "rho": [1.0] + [float("nan")] * (len(mf.models) - 1),
+            "pilot_mean": [], "pilot_variance_high": 0.0, "mc_cost_same_variance": float("nan")}
 
 
 def _available(mf: MultifidelityStudy, cols: Columns, alloc, n_high: int):

@@ -50,7 +50,18 @@ def format_report(mf, result: dict[str, Any]) -> str:
                      f"{_g(e['mc_cost_same_variance'])} |")
     lines += ["", "The interval is a bootstrap over the input samples of the realised estimator; the predicted variance "
               "is the pilot's. A quantity whose cheaper models do not correlate with the high-fidelity one gains "
-              "nothing; the allocation then falls back to plain Monte Carlo (the `fell back` column).", ""]
+              "nothing; the allocation then falls back to plain Monte Carlo (the `fell back` column)."]
+    exc = {k: e for k, e in est.items() if "threshold" in e}
+    if exc:
+        lines += ["", "P(q > t) is the mean of the indicator 1{q > t}, with the same samples; each cheaper model's "
+                  "indicator at its own threshold, its pilot quantile at the high-fidelity pilot's fraction below t "
+                  "(chosen on the pilot, so the estimate stays unbiased). Thresholds: " + "; ".join(
+                      f"{k}: " + ", ".join(f"{m} {_g(t, 6)}" for m, t in zip(models, e["thresholds"]))
+                      for k, e in exc.items())
+                  + ". Where the pilot's high-fidelity indicator does not vary (no exceedance in the pilot, or only "
+                  "exceedances), the probability is the proportion of the high-fidelity estimation samples, "
+                  "with its exact binomial interval."]
+    lines.append("")
     return "\n".join(lines)
 
 

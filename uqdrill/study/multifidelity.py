@@ -72,7 +72,11 @@ class MultifidelityStudy:
     quantity's mean, relative to its pilot mean). method: ``"mfmc"``, ``"acvmf"`` or ``"best"`` (both; the
     lower predicted variance kept; the other is reported beside it). costs: ``{model: cost per sample}`` for
     every model (``"high"`` and each fidelity, any consistent unit) used by the allocation instead of the
-    measured wall times (known relative costs; the measured ones are still reported).
+    measured wall times (known relative costs; the measured ones are still reported). exceedance:
+    ``{quantity: threshold or [thresholds]}``: also estimate P(quantity > threshold) with the same samples
+    (the mean of the indicator; each cheaper model's indicator at its own threshold, the pilot quantile of
+    that model at the high-fidelity pilot's fraction below the threshold); it does not change the
+    allocation or the stores.
     """
 
     study: Study
@@ -84,6 +88,7 @@ class MultifidelityStudy:
     method: str = "best"
     level: float = 0.95
     costs: Mapping[str, float] | None = None
+    exceedance: Mapping[str, Any] | None = None
     _stops: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -139,6 +144,8 @@ class MultifidelityStudy:
             if set(c) != set(self.models) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                                      and math.isfinite(v) and v > 0 for v in c.values()):
                 raise _fail(name, f"costs = {c!r}: a positive number for each of {list(self.models)}")
+        if self.exceedance is not None:
+            object.__setattr__(self, "exceedance", _exceedance(name, self.exceedance, s.qoi_names()))
         for fid in self.fidelities:  # every fidelity is a valid study now, before any work
             self.fidelity_study(fid, 0, 1).validate()
         self.high_study(1).validate()
@@ -155,6 +162,11 @@ class MultifidelityStudy:
 
     def nested(self, fid: str) -> bool:
         return fid in self._stops
+
+    @property
+    def nested_windows(self) -> dict[str, float]:
+        """{fidelity: t1} of the nested windows ({"stop": t1}: the quantities over [transient, t1])."""
+        return dict(self._stops)
 
     def _qois(self, names: Sequence[str]) -> Sequence[str] | None:
         return None if self.study.qois is None else tuple(names)
@@ -200,6 +212,22 @@ class MultifidelityStudy:
         if model in self._stops:
             return HIGH, self._prefix_column(quantity, self._stops[model])
         return model, quantity
+
+
+def _exceedance(name: str, spec: Any, kept: Sequence[str]) -> dict[str, tuple[float, ...]]:
+    """{quantity: (thresholds, ...)} of ``exceedance``, checked."""
+    if not isinstance(spec, Mapping) or not spec:
+        raise _fail(name, f"exceedance = {spec!r}: a non-empty dict {{quantity: threshold or [thresholds]}}")
+    out = {}
+    for q, t in spec.items():
+        if q not in kept:
+            raise _fail(name, f"exceedance[{q!r}]: not a quantity the study keeps; kept: {', '.join(kept)}")
+        ts = list(t) if isinstance(t, (list, tuple)) else [t]
+        if not ts or not all(isinstance(x, (int, float, np.floating)) and not isinstance(x, bool) and math.isfinite(x)
+                             for x in ts):
+            raise _fail(name, f"exceedance[{q!r}] = {t!r}: a finite threshold or a non-empty list of them")
+        out[q] = tuple(float(x) for x in ts)
+    return out
 
 
 def declaration(mf: MultifidelityStudy) -> dict[str, Any]:
