@@ -299,7 +299,7 @@ def test_exceedance_probabilities_with_matched_thresholds_and_without_pilot_exce
     assert rare["method"] == "mc" and rare["samples"][0] == res["estimates"]["y"]["samples"][0]
     assert rare["interval"]["low"] <= _ishigami_exceedance(16.0) <= rare["interval"]["high"]
     assert "| P(y > 5) |" in (tmp_path / "exc" / "report.md").read_text()
-    with pytest.raises(ValueError, match=r"exceedance\['nope'\]: not a quantity"):
+    with pytest.raises(ValueError, match=r"exceedance\['nope'\]: not one of the estimated quantities \(y, noise\)"):
         _study(exceedance={"nope": 1.0})
     with pytest.raises(ValueError, match=r"exceedance\['y'\] = nan: a finite threshold"):
         _study(exceedance={"y": float("nan")})

@@ -212,9 +212,7 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
 
     res: dict[str, Any] = {q: _estimate(mf, q, alloc, st, counts, outputs[q], values(q), record) for q in mf.quantities}
     for q, thresholds in (mf.exceedance or {}).items():
-        y = outputs[q] if q in outputs else np.column_stack([_values(mf, cols, m, q, 0, mf.pilot, mf.pilot)
-                                                             for m in mf.models])
-        vals = values(q)
+        y, vals = outputs[q], values(q)
         for t in thresholds:
             tk = _matched_thresholds(y, t)
             ind = mfs.indicators(y, tk)

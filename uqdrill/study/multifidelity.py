@@ -145,7 +145,7 @@ class MultifidelityStudy:
                                                      and math.isfinite(v) and v > 0 for v in c.values()):
                 raise _fail(name, f"costs = {c!r}: a positive number for each of {list(self.models)}")
         if self.exceedance is not None:
-            object.__setattr__(self, "exceedance", _exceedance(name, self.exceedance, s.qoi_names()))
+            object.__setattr__(self, "exceedance", _exceedance(name, self.exceedance, self.quantities))
         for fid in self.fidelities:  # every fidelity is a valid study now, before any work
             self.fidelity_study(fid, 0, 1).validate()
         self.high_study(1).validate()
@@ -221,7 +221,8 @@ def _exceedance(name: str, spec: Any, kept: Sequence[str]) -> dict[str, tuple[fl
     out = {}
     for q, t in spec.items():
         if q not in kept:
-            raise _fail(name, f"exceedance[{q!r}]: not a quantity the study keeps; kept: {', '.join(kept)}")
+            raise _fail(name, f"exceedance[{q!r}]: not one of the estimated quantities ({', '.join(kept)}): every "
+                              "model keeps those")
         ts = list(t) if isinstance(t, (list, tuple)) else [t]
         if not ts or not all(isinstance(x, (int, float, np.floating)) and not isinstance(x, bool) and math.isfinite(x)
                              for x in ts):
