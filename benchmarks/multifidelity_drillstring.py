@@ -87,11 +87,17 @@ def table(mf, res) -> str:
                      f"{', '.join(map(str, b['samples']))} | x{b['variance_reduction']:.3g} | "
                      f"{b['reason'] if b['fell_back'] else 'no'} |")
     spent = res["measured_cost"]["total"]
+    counts = held_samples(mf)
+    equiv = sum(n * c for m, n, c in zip(models, counts, rec["measured_costs"]))
     lines += ["", f"Measured CPU of all the runs, pilot included: {spent:.0f} s ("
-              + ", ".join(f"{m} {v:.0f} s" for m, v in res["measured_cost"].items() if m != "total") + ")."]
+              + ", ".join(f"{m} {v:.0f} s" for m, v in res["measured_cost"].items() if m != "total") + "). "
+              f"At the pilot's cost per sample (the unit of plain Monte Carlo's cost below): {equiv:.0f} s for "
+              + ", ".join(f"{m} {n}" for m, n in zip(models, counts)) + " samples (a nested window's only those "
+              "of its own store)."]
     lines += ["", f"| quantity | estimate | 95 % interval | half-width / estimate | pilot r with {', '.join(models[1:])} | CPU spent [s] "
-              "| plain MC CPU for the same interval [s] | ratio | target | plain MC CPU for the target [s] |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| plain MC CPU for the same interval [s] | ratio | ratio at the pilot's costs | target | "
+              "plain MC CPU for the target [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for q, e in est.items():
         iv = e["interval"]
         hw = (iv["high"] - iv["low"]) / 2.0 / abs(e["estimate"])
@@ -100,7 +106,7 @@ def table(mf, res) -> str:
         mc_t = (e["pilot_variance_high"] * (1.959964 / (t * abs(e["estimate"]))) ** 2 * w0) if t else math.nan
         lines.append(f"| {q} | {e['estimate']:.6g} | [{iv['low']:.6g}, {iv['high']:.6g}] | {100 * hw:.3g} % | "
                      f"{', '.join(f'{r:.3f}' for r in e['rho'][1:])} | {spent:.0f} | {mc:.0f} | "
-                     f"{spent / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
+                     f"{spent / mc:.3g} | {equiv / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
                      f"{'' if t is None else f'{mc_t:.0f}'} |")
     lines += ["", "Predicted from the same pilot, an allocation made for each target quantity alone (`allocate` with its "
               "own pilot covariance, the measured costs as the run's, the pilot counted; not run):", "",
@@ -111,6 +117,10 @@ def table(mf, res) -> str:
         lines.append(f"| {q} | {100 * t:g} % | {p['method']}{' (fell back)' if p['fell_back'] else ''} | "
                      f"{', '.join(f'{models[c]} {n}' for c, n in zip(p['models'], p['samples']))} | "
                      f"{p['total_cost']:.0f} | {p['mc_cost']:.0f} | {p['total_cost'] / p['mc_cost']:.3g} |")
+    lines += ["", "The measured CPU is the wall time each realisation recorded (one single-threaded worker per core); "
+              "on a machine whose load changes during the run it moves with the load, while plain Monte Carlo's is the "
+              "pilot's cost per sample: the ratio at the pilot's costs prices every sample of both at the same cost "
+              "(the cost model of the allocation)."]
     lines += ["", f"Run: {rec['chosen']} with {', '.join(f'{models[c]} {n}' for c, n in zip(a['models'], a['samples']))} "
               "samples beyond the pilot. The ratio is the CPU spent (measured) over plain Monte Carlo's for the interval "
               "reached (below 1: the multifidelity estimate is cheaper). The allocation aims at "
@@ -119,6 +129,15 @@ def table(mf, res) -> str:
               "every estimate uses all their samples. A quantity the allocation was not made for reaches "
               "the interval these samples give it."]
     return "\n".join(lines)
+
+
+def held_samples(mf) -> list[int]:
+    """The samples each model's store holds (a nested window: those of its own store, beyond the
+    high-fidelity samples that give it for free)."""
+    from uqdrill.study.mf_estimates import Columns
+
+    cols = Columns(ROOT / "results" / f"{mf.name}.mf")
+    return [cols.size(m) if cols.exists(m) else 0 for m in mf.models]
 
 
 def predicted(mf, quantity: str, target: float) -> dict:

@@ -303,3 +303,32 @@ def test_exceedance_probabilities_with_matched_thresholds_and_without_pilot_exce
         _study(exceedance={"nope": 1.0})
     with pytest.raises(ValueError, match=r"exceedance\['y'\] = nan: a finite threshold"):
         _study(exceedance={"y": float("nan")})
+
+
+def test_report_and_status_of_a_multifidelity_folder(tmp_path, uninterrupted, capsys):
+    """`uqdrill report FOLDER.mf` writes report.md and report.html from estimates.json (no study file) and
+    prints the estimates; `uqdrill status FOLDER.mf --verify` shows every store and the phase; a folder
+    without estimates, or with a damaged estimates.json, is one clear error."""
+    import shutil
+
+    from uqdrill.cli import main
+
+    whole_dir, whole = uninterrupted
+    d = tmp_path / "ish.mf"
+    shutil.copytree(whole_dir, d)
+    (d / "report.md").unlink()
+    assert main(["report", str(d)]) == 0
+    out = capsys.readouterr().out
+    assert f"{whole['estimates']['y']['estimate']:.6g}" in out and "report.html" in out
+    page = (d / "report.html").read_text()
+    assert "<h2>Estimates</h2>" in page and "<td class=\"l\">y</td>" in page and "fell back" in page
+    assert "## Allocation" in (d / "report.md").read_text()
+    assert main(["status", str(d), "--verify"]) == 0
+    out = capsys.readouterr().out
+    assert "phase estimated" in out and "== high" in out and "== cheap" in out and "no damage" in out
+    (d / "estimates.json").write_text('{"allocation": {}}')
+    assert main(["report", str(d)]) != 0
+    assert "estimates.json: not the estimates of a multifidelity study" in capsys.readouterr().err
+    (d / "estimates.json").unlink()
+    assert main(["report", str(d)]) != 0
+    assert "has no estimates yet (its allocation phase is not finished)" in capsys.readouterr().err

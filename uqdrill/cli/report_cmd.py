@@ -51,7 +51,9 @@ def register(subparsers) -> None:
             "line per quantity. See docs/report.md."
         ),
     )
-    p.add_argument("store", metavar="STORE", help="study store (zarr directory) written by uqdrill run")
+    p.add_argument("store", metavar="STORE", help="study store (zarr directory) written by uqdrill run, or the folder "
+                                                  "of a multifidelity study (results/<name>.mf: report.md and "
+                                                  "report.html from its estimates)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="output directory (default: <store>_report/ next to the store, .zarr dropped)")
     p.add_argument("--qoi", metavar="NAME", nargs="+", action="extend", default=None,
@@ -76,8 +78,28 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+def _report_multifidelity(args) -> int:
+    """The report of a multifidelity study's folder (results/<name>.mf): report.md and report.html from its
+    estimates.json, and the estimates printed."""
+    from uqdrill.study.mf_report import report_folder
+
+    res = report_folder(args.store, args.out)
+    est = res["result"]["estimates"]
+    w = max(len("quantity"), *(len(q) for q in est))
+    print(f"{'quantity':<{w}}  {'estimate':>12}  95 % interval, method")
+    for q, e in est.items():
+        iv = e["interval"]
+        print(f"{q:<{w}}  {e['estimate']:>12.6g}  [{iv['low']:.6g}, {iv['high']:.6g}], {e['method']}")
+    print(f"written: {res['markdown']}, {res['html']}")
+    return 0
+
+
 def run(args) -> int:
     from uqdrill.report import build_report
+    from uqdrill.study.mf_report import is_multifidelity_folder
+
+    if is_multifidelity_folder(args.store):
+        return _report_multifidelity(args)
 
     if args.n_resamples < 10:
         raise ValueError(f"--n-resamples must be at least 10, got {args.n_resamples}")
