@@ -2,7 +2,7 @@
 models that share its random inputs (docs/multifidelity.md).
 
     uqdrill run studies/quick_mf.py         # -> results/quick_mf.mf/ (one store per model, report.md)
-    uqdrill window studies/quick_mf.py      # the window check of the high-fidelity study and the nested one
+    uqdrill window studies/quick_mf.py --t-end 45   # the window check of the high-fidelity study and the nested one
 
 High fidelity: 40 elements over 33.85 s, averaged over [13.45, 33.85] s, the window the window check
 recommends for quick.py's mesh and inputs (docs/time-averages.md): past the spin-up and long enough for
@@ -11,7 +11,7 @@ where the long run exists) and the lumped axial-torsional model over the same wi
 40-100 times cheaper; it correlates with the finite-element model to 1.000 in the weight and torque on
 bit). A pilot of 16 samples gives the correlations and costs; the allocation spends a budget of 600 CPU
 seconds (pilot included) on the mean of mean_weight_on_bit; the other quantities are estimated with the
-same samples and their own weights. About 5 minutes on 2 cores.
+same samples and their own weights. About 5-7 minutes on 2 cores.
 """
 
 import chaospy

@@ -217,7 +217,7 @@ TINY_MF = textwrap.dedent("""
 """)
 
 
-def test_window_of_a_multifidelity_study_is_its_high_fidelity_window_with_the_nested_ones(tmp_path, monkeypatch):
+def test_window_of_a_multifidelity_study_is_its_high_fidelity_window_with_the_nested_ones(tmp_path, monkeypatch, capsys):
     """A MultifidelityStudy: the check of its high-fidelity study, its nested window judged beside the
     study's own, written next to the high-fidelity store of its folder."""
     f = write_study(tmp_path, TINY_MF, "tinymf.py")
@@ -228,3 +228,4 @@ def test_window_of_a_multifidelity_study_is_its_high_fidelity_window_with_the_ne
     assert doc["settings"]["windows"] == [[0.2, 0.6], [0.2, 0.4]]
     assert [r["quantity"] for r in doc["quantities"]] == ["mean_weight_on_bit"]
     assert len(doc["quantities"][0]["windows"]) == 2
+    assert "bias of [0.2, 0.4] s: mean_weight_on_bit " in capsys.readouterr().out  # the nested window printed

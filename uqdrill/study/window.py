@@ -267,6 +267,10 @@ def format_table(res: WindowCheck) -> str:
                      f"{100 * r['long_twin_rel_sd']:>6.2f} % {r['tau_int']:>8.3g} {r['required_window']:>9.3g}  "
                      f"{_pct(w['rel_bias']):>9} (± {100 * w['rel_se']:.2f} %)   "
                      f"{'FAILS' if w['fails'] else 'ok'} (tolerance {100 * w['tolerance']:g} %)")
+    for j, (a, b) in enumerate(res.settings["windows"][1:], start=1):  # the other windows judged (--window, nested)
+        lines.append(f"bias of [{a:g}, {b:g}] s: " + "; ".join(
+            f"{r['quantity']} {_pct(r['windows'][j]['rel_bias'])} (± {100 * r['windows'][j]['rel_se']:.2f} %)"
+            f"{' FAILS' if r['windows'][j]['fails'] else ''}" for r in res.rows))
     rec = res.recommended
     lines.append(f"(needed window from the {res.settings.get('noise')} noise estimate; within: the integrated "
                  "autocorrelation time of each trajectory, twins: their spread)")
