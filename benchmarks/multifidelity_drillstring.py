@@ -12,7 +12,7 @@ run), then every quantity estimated from all the samples the stores hold, with i
 
 For each quantity: the estimate, its bootstrap 95 % interval and half-width relative to the estimate,
 the CPU spent (pilot included), and what plain Monte Carlo of the high-fidelity model needs for the same
-interval (the pilot's variance of the quantity, the measured cost of one high-fidelity sample); for
+interval (the variance of all the high-fidelity samples of the quantity, the measured cost of one high-fidelity sample); for
 bit_speed_cov (the window-independent stick-slip measure, docs/time-averages.md) also the plain Monte
 Carlo cost of a 1 % half-width.
 
@@ -66,7 +66,7 @@ def make(inputs: str, primary: str = "mean_weight_on_bit", alone: bool = False):
 
 
 def table(mf, res) -> str:
-    from uqdrill.provenance import load_average, machine
+    from uqdrill.provenance import machine
 
     rec, est = res["allocation"], res["estimates"]
     models = rec["models"]
@@ -74,7 +74,7 @@ def table(mf, res) -> str:
     w0 = rec["measured_costs"][0]
     a = rec["allocations"][rec["chosen"]]
     lines = [f"Output of `benchmarks/multifidelity_drillstring.py` (uqdrill at commit {commit}), "
-             f"{datetime.date.today().isoformat()}, {machine()}, load {load_average()}. High fidelity: 100 elements, "
+             f"{datetime.date.today().isoformat()}, {machine()}, load {_load()}. High fidelity: 100 elements, "
              f"window [13.45, 33.85] s; cheaper models: `short` (the nested window [13.45, 20] s), `lumped`"
              + (", `band5` (the reduced basis of bending modes up to 5 Hz instead of 10 Hz)" if "band5" in models else "")
              + ". "
@@ -87,15 +87,17 @@ def table(mf, res) -> str:
                      f"{', '.join(map(str, b['samples']))} | x{b['variance_reduction']:.3g} | "
                      f"{b['reason'] if b['fell_back'] else 'no'} |")
     spent = res["measured_cost"]["total"]
-    counts = held_samples(mf)
-    equiv = sum(n * c for m, n, c in zip(models, counts, rec["measured_costs"]))
+    counts, medians = held_samples(mf)
+    equiv = sum(n * c for n, c in zip(counts, medians))
+    mc_unit = medians[0] / w0  # plain Monte Carlo's cost at the median high-fidelity sample, not the pilot's
     lines += ["", f"Measured CPU of all the runs, pilot included: {spent:.0f} s ("
               + ", ".join(f"{m} {v:.0f} s" for m, v in res["measured_cost"].items() if m != "total") + "). "
-              f"At the pilot's cost per sample (the unit of plain Monte Carlo's cost below): {equiv:.0f} s for "
+              "At the median cost per sample of all the runs (" + ", ".join(
+                  f"{m} {c:.3g} s" for m, c in zip(models, medians) if not mf.nested(m)) + f"): {equiv:.0f} s for "
               + ", ".join(f"{m} {n}" for m, n in zip(models, counts)) + " samples (a nested window's only those "
               "of its own store)."]
     lines += ["", f"| quantity | estimate | 95 % interval | half-width / estimate | pilot r with {', '.join(models[1:])} | CPU spent [s] "
-              "| plain MC CPU for the same interval [s] | ratio | ratio at the pilot's costs | target | "
+              "| plain MC CPU for the same interval [s] | ratio | ratio at the median costs | target | "
               "plain MC CPU for the target [s] |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]
     for q, e in est.items():
@@ -103,10 +105,10 @@ def table(mf, res) -> str:
         hw = (iv["high"] - iv["low"]) / 2.0 / abs(e["estimate"])
         mc = e["mc_cost_same_variance"]
         t = TARGETS.get(q)
-        mc_t = (e["pilot_variance_high"] * (1.959964 / (t * abs(e["estimate"]))) ** 2 * w0) if t else math.nan
+        mc_t = (e["variance_high"] * (1.959964 / (t * abs(e["estimate"]))) ** 2 * w0) if t else math.nan
         lines.append(f"| {q} | {e['estimate']:.6g} | [{iv['low']:.6g}, {iv['high']:.6g}] | {100 * hw:.3g} % | "
                      f"{', '.join(f'{r:.3f}' for r in e['rho'][1:])} | {spent:.0f} | {mc:.0f} | "
-                     f"{spent / mc:.3g} | {equiv / mc:.3g} | {'' if t is None else f'{100 * t:g} %'} | "
+                     f"{spent / mc:.3g} | {equiv / (mc * mc_unit):.3g} | {'' if t is None else f'{100 * t:g} %'} | "
                      f"{'' if t is None else f'{mc_t:.0f}'} |")
     lines += ["", "Predicted from the same pilot, an allocation made for each target quantity alone (`allocate` with its "
               "own pilot covariance, the measured costs as the run's, the pilot counted; not run):", "",
@@ -118,9 +120,10 @@ def table(mf, res) -> str:
                      f"{', '.join(f'{models[c]} {n}' for c, n in zip(p['models'], p['samples']))} | "
                      f"{p['total_cost']:.0f} | {p['mc_cost']:.0f} | {p['total_cost'] / p['mc_cost']:.3g} |")
     lines += ["", "The measured CPU is the wall time each realisation recorded (one single-threaded worker per core); "
-              "on a machine whose load changes during the run it moves with the load, while plain Monte Carlo's is the "
-              "pilot's cost per sample: the ratio at the pilot's costs prices every sample of both at the same cost "
-              "(the cost model of the allocation)."]
+              "on a machine whose load changes during the run it moves with the load, while plain Monte Carlo's is "
+              "the pilot's cost per sample. The ratio at the median costs prices every sample of every model, and "
+              "plain Monte Carlo's, at the median wall time of all that model's samples: one cost model for both, "
+              "less exposed to the load of the pilot alone."]
     lines += ["", f"Run: {rec['chosen']} with {', '.join(f'{models[c]} {n}' for c, n in zip(a['models'], a['samples']))} "
               "samples beyond the pilot. The ratio is the CPU spent (measured) over plain Monte Carlo's for the interval "
               "reached (below 1: the multifidelity estimate is cheaper). The allocation aims at "
@@ -131,13 +134,27 @@ def table(mf, res) -> str:
     return "\n".join(lines)
 
 
-def held_samples(mf) -> list[int]:
+def _load() -> str:
+    from uqdrill.provenance import load_average
+
+    v = load_average()
+    return "unknown" if v is None else f"{v:.2f}"
+
+
+def held_samples(mf) -> tuple[list[int], list[float]]:
     """The samples each model's store holds (a nested window: those of its own store, beyond the
-    high-fidelity samples that give it for free)."""
+    high-fidelity samples that give it for free), and the median wall time per sample over all of them
+    (a nested window: the high-fidelity median scaled by its share of the run, as the allocation does)."""
+    import numpy as np
+
     from uqdrill.study.mf_estimates import Columns
 
     cols = Columns(ROOT / "results" / f"{mf.name}.mf")
-    return [cols.size(m) if cols.exists(m) else 0 for m in mf.models]
+    counts = [cols.size(m) if cols.exists(m) else 0 for m in mf.models]
+    med = {m: float(np.nanmedian(cols.wall_time(m))) for m in mf.models if not mf.nested(m)}
+    t_end = SIMULATION["t_end"]
+    medians = [med["high"] * mf.nested_windows[m] / t_end if mf.nested(m) else med[m] for m in mf.models]
+    return counts, medians
 
 
 def predicted(mf, quantity: str, target: float) -> dict:

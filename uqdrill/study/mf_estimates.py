@@ -197,7 +197,8 @@ def write_json(path: Path, obj: Any) -> None:
 def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[str, Any]:
     """Every quantity's estimate: the allocation's sample structure, the quantity's own optimal weights
     from the pilot, the bootstrap interval of the realised estimator, and the cost plain Monte Carlo of
-    the high-fidelity model needs for the same (realised) variance; then each exceedance probability
+    the high-fidelity model needs for the same (realised) variance (at the variance of all the
+    high-fidelity samples held and the pilot's cost per sample); then each exceedance probability
     ``P(q > t)`` the study declares, the same way on the indicators."""
     from uqdrill.stats import multifidelity as mfs
 
@@ -236,12 +237,16 @@ def _estimate(mf: MultifidelityStudy, q: str, alloc, st, counts, y: np.ndarray, 
     a_q = dataclasses.replace(alloc, structure=st, samples=tuple(counts), weights=tuple(float(x) for x in w),
                               variance=float(var), cov=cov)
     est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
-    v0 = float(cov[0, 0])
+    # plain Monte Carlo's variance per sample: that of every high-fidelity sample held (pilot and estimation
+    # samples, all independent draws of the high-fidelity model), not the pilot's alone
+    hf = np.concatenate([y[:, 0], np.asarray(vals[0], dtype=float)])
+    v_all = float(np.var(hf, ddof=1))
     out = est.to_dict()
     with np.errstate(invalid="ignore", divide="ignore"):
         rho = np.corrcoef(y, rowvar=False)[0]
-    out.update(quantity=q, rho=rho.tolist(), pilot_mean=y.mean(axis=0).tolist(), pilot_variance_high=v0,
-               mc_cost_same_variance=v0 / est.realised_variance * float(record["costs"][0])
+    out.update(quantity=q, rho=rho.tolist(), pilot_mean=y.mean(axis=0).tolist(), pilot_variance_high=float(cov[0, 0]),
+               variance_high=v_all, n_high=int(hf.size),
+               mc_cost_same_variance=v_all / est.realised_variance * float(record["costs"][0])
                if est.realised_variance > 0 else float("nan"))
     return out
 
@@ -272,7 +277,8 @@ def _hf_only_proportion(mf: MultifidelityStudy, q: str, z: np.ndarray) -> dict[s
             "predicted_variance": float("nan"), "realised_variance": var, "bootstrap_variance": float("nan"),
             "method": "mc", "models": [0], "samples": [n], "weights": [], "cost": float("nan"),
             "total_cost": float("nan"), "quantity": q, "rho": [1.0] + [float("nan")] * (len(mf.models) - 1),
-            "pilot_mean": [], "pilot_variance_high": 0.0, "mc_cost_same_variance": float("nan")}
+            "pilot_mean": [], "pilot_variance_high": 0.0, "variance_high": var * n, "n_high": n,
+            "mc_cost_same_variance": float("nan")}
 
 
 def _available(mf: MultifidelityStudy, cols: Columns, alloc, n_high: int):
