@@ -2,7 +2,7 @@
 models that share its random inputs (docs/multifidelity.md).
 
     uqdrill run studies/quick_mf.py         # -> results/quick_mf.mf/ (one store per model, report.md)
-    uqdrill window studies/quick_mf.py --t-end 45   # the window check of the high-fidelity study and the nested one
+    uqdrill window studies/quick_mf.py      # the window check of the high-fidelity study and the nested one
 
 High fidelity: 40 elements over 33.85 s, averaged over [13.45, 33.85] s, the window the window check
 recommends for quick.py's mesh and inputs (docs/time-averages.md): past the spin-up and long enough for

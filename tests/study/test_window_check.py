@@ -229,3 +229,11 @@ def test_window_of_a_multifidelity_study_is_its_high_fidelity_window_with_the_ne
     assert [r["quantity"] for r in doc["quantities"]] == ["mean_weight_on_bit"]
     assert len(doc["quantities"][0]["windows"]) == 2
     assert "bias of [0.2, 0.4] s: mean_weight_on_bit " in capsys.readouterr().out  # the nested window printed
+
+
+def test_the_long_run_defaults_past_a_long_study_window():
+    """Without --t-end the long run is 30 s, or 1.5 x the study's t_end for a study whose window ends later
+    (a settled-window study, [13.45, 33.85] s, is judged against 51 s runs instead of being refused)."""
+    from uqdrill.study.window import default_t_end
+
+    assert default_t_end(0.6) == 30.0 and default_t_end(20.0) == 30.0 and default_t_end(33.85) == 51.0

@@ -31,8 +31,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("window", help="check a study's time window (spin-up, trajectory noise, bias)",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("study", metavar="STUDY.py", help="study script defining `study = Study(...)` or a MultifidelityStudy (drillstring model)")
-    p.add_argument("--t-end", type=float, default=DEFAULT_T_END,
-                   help=f"length of the long trajectories [s] (default {DEFAULT_T_END:g}; longer than the study's t_end)")
+    p.add_argument("--t-end", type=float, default=None,
+                   help=f"length of the long trajectories [s] (longer than the study's t_end; default {DEFAULT_T_END:g}, "
+                        "or 1.5 x the study's t_end when that is longer)")
     p.add_argument("--twins", type=int, default=DEFAULT_TWINS, help=f"twin trajectories per point (default {DEFAULT_TWINS}; >= 1)")
     p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
                    help=f"random pilot points beside the median point (default {DEFAULT_SAMPLES})")

@@ -157,7 +157,13 @@ def match_record(study) -> dict[str, Any]:
     return record(study.to_dict())
 
 
-def check_window(study, *, t_end: float = DEFAULT_T_END, twins: int = DEFAULT_TWINS, samples: int = DEFAULT_SAMPLES,
+def default_t_end(study_t_end: float) -> float:
+    """The long run's length when none is given: DEFAULT_T_END, or 1.5 x the study's t_end (whole seconds)
+    for a study whose window ends later (its bias is judged against a window that goes on past it)."""
+    return max(DEFAULT_T_END, float(math.ceil(1.5 * study_t_end)))
+
+
+def check_window(study, *, t_end: float | None = None, twins: int = DEFAULT_TWINS, samples: int = DEFAULT_SAMPLES,
                  corners: bool = False, qois: Sequence[str] | None = None, target: float | None = None,
                  tolerance: float | None = None, windows: Sequence[Sequence[float]] | None = None,
                  n_elements: int | None = None, level: float = 0.95, noise: str | None = None, scheduler=None, cluster: str | None = None,
@@ -182,6 +188,8 @@ def check_window(study, *, t_end: float = DEFAULT_T_END, twins: int = DEFAULT_TW
     face = study.adapter.face  # the drillstring's study face: its settings
     s = face.settings(study.simulation)
     own = (float(s.transient), float(s.t_end))
+    if t_end is None:
+        t_end = default_t_end(s.t_end)
     if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > s.t_end):
         raise ValueError(f"--t-end {t_end!r}: must be longer than the study's window [{own[0]:g}, {own[1]:g}] s "
                          f"(t_end > {s.t_end:g} s)")
