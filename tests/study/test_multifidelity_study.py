@@ -66,7 +66,14 @@ def test_no_gain_falls_back_to_plain_monte_carlo(tmp_path):
     a = res["allocation"]["allocations"][res["allocation"]["chosen"]]
     assert a["fell_back"] and a["models"] == [0]
     assert "fell back" in (tmp_path / "mf" / "report.md").read_text()
-    assert res["estimates"]["y"]["method"] == "mc"
+    e = res["estimates"]["y"]
+    assert e["method"] == "mc"
+    # plain Monte Carlo weighs nothing with the pilot: its samples join the estimation samples
+    y = _open(tmp_path / "mf" / "high.zarr")["y"].values
+    assert y.size == 20 + a["samples"][0] and e["samples"] == [y.size] and e["n_high"] == y.size
+    assert e["estimate"] == pytest.approx(float(np.mean(y)), rel=1e-12)
+    assert e["realised_variance"] == pytest.approx(float(np.var(y, ddof=1)) / y.size, rel=1e-9)
+    assert _open(tmp_path / "mf" / "cheap.zarr").sizes["realization"] == 20  # the pilot only
 
 
 class _Killed(Exception):

@@ -206,12 +206,22 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
     alloc, outputs = _allocation(mf, d, record, cols)
     n_high = cols.size(HIGH)  # the nested-window stores start there (never below pilot + N_0)
     st, counts = _available(mf, cols, alloc, n_high)
+    start = mf.pilot  # the estimation samples follow the pilot, whose outputs chose the weights ...
+    if alloc.method == "mc":  # ... but a plain Monte Carlo fall-back weighs nothing: the pilot's samples join
+        start, counts = 0, [n_high]
+        st = mfs.structure("mc", (0,), n_high)
 
     def values(q: str) -> dict[int, np.ndarray]:
-        return {c: _values(mf, cols, mf.models[c], q, mf.pilot, mf.pilot + int(n), n_high)
+        return {c: _values(mf, cols, mf.models[c], q, start, start + int(n), n_high)
                 for c, n in zip(alloc.models, counts)}
 
-    res: dict[str, Any] = {q: _estimate(mf, q, alloc, st, counts, outputs[q], values(q), record) for q in mf.quantities}
+    def hf_all(y: np.ndarray, vals: dict[int, np.ndarray]) -> np.ndarray:  # every high-fidelity sample held
+        return np.asarray(vals[0], dtype=float) if start == 0 else np.concatenate([y[:, 0], vals[0]])
+
+    res: dict[str, Any] = {}
+    for q in mf.quantities:
+        vals = values(q)
+        res[q] = _estimate(mf, q, alloc, st, counts, outputs[q], vals, hf_all(outputs[q], vals), record)
     for q, thresholds in (mf.exceedance or {}).items():
         y, vals = outputs[q], values(q)
         for t in thresholds:
@@ -219,7 +229,7 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
             ind = mfs.indicators(y, tk)
             ind_vals = {c: mfs.indicators(v, tk[c]) for c, v in vals.items()}
             if np.var(ind[:, 0], ddof=1) > 0:
-                out = _estimate(mf, q, alloc, st, counts, ind, ind_vals, record)
+                out = _estimate(mf, q, alloc, st, counts, ind, ind_vals, hf_all(ind, ind_vals), record)
             else:
                 out = _hf_only_proportion(mf, q, ind_vals[0])
             out.update(threshold=t, thresholds=tk.tolist())
@@ -228,8 +238,9 @@ def estimates(mf: MultifidelityStudy, d: Path, record: dict[str, Any]) -> dict[s
 
 
 def _estimate(mf: MultifidelityStudy, q: str, alloc, st, counts, y: np.ndarray, vals: dict[int, np.ndarray],
-              record: dict[str, Any]) -> dict[str, Any]:
-    """The estimate of the mean of column 0 of the pilot ``y`` (its own weights) from the values ``vals``."""
+              hf: np.ndarray, record: dict[str, Any]) -> dict[str, Any]:
+    """The estimate of the mean of column 0 of the pilot ``y`` (its own weights) from the values ``vals``;
+    ``hf``: every high-fidelity sample held (plain Monte Carlo's variance per sample)."""
     from uqdrill.stats import multifidelity as mfs
 
     cov = np.cov(y, rowvar=False, ddof=1)
@@ -239,7 +250,6 @@ def _estimate(mf: MultifidelityStudy, q: str, alloc, st, counts, y: np.ndarray, 
     est = mfs.evaluate(a_q, vals, level=mf.level, seed=mf.study.seed)
     # plain Monte Carlo's variance per sample: that of every high-fidelity sample held (pilot and estimation
     # samples, all independent draws of the high-fidelity model), not the pilot's alone
-    hf = np.concatenate([y[:, 0], np.asarray(vals[0], dtype=float)])
     v_all = float(np.var(hf, ddof=1))
     out = est.to_dict()
     with np.errstate(invalid="ignore", divide="ignore"):
