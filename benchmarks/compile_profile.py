@@ -4,12 +4,13 @@ Runs one short simulation (20 elements, 0.05 s) in a process whose numba cache i
 temporary directory, and prints, per compiled function (the kernel's own and numba's overloads
 they call), the CPU time spent compiling it, exclusive of the functions it compiles in turn
 (numba's "numba:compile" events), and of that the time under numba's LLVM lock (code
-generation and LLVM optimisation, which for a function that calls compiled functions includes optimising
-them again: numba links their code into it). Also checks that every kernel function was compiled for one
+generation and LLVM optimisation; a function for compiled callers only is lowered to LLVM IR with
+numba's per-function passes only, and its entry optimises and compiles the whole tree,
+`uqdrill.physics.integrate.phases.linking`). Also checks that every kernel function was compiled for one
 signature only (a literal argument, e.g. a constant True passed down an inlined phase, compiles a
 copy per value). docs/performance.md, "Nonlinear simulation", reports the results.
 
-    python benchmarks/compile_profile.py        (about 50-70 s of CPU on this 2-core machine)
+    python benchmarks/compile_profile.py        (about 45-55 s of CPU on this 2-core machine)
 """
 
 from __future__ import annotations

@@ -13,10 +13,13 @@ from uqdrill.physics.integrate import newmark
 from uqdrill.physics.integrate.phases import cachekey, jit, solve
 
 
-def test_every_kernel_function_caches_under_the_directory_of_this_codes_hash():
+def test_every_compiled_entry_caches_under_the_directory_of_this_codes_hash():
     assert cachekey.CACHE_DIR is not None and cachekey.CACHE_DIR.name == f"kernel-{cachekey.KERNEL_HASH}"
-    for d in (newmark.kernel, newmark.geometric_force, solve.low_rank_tangent, solve.newton_solve, jit.hunt_crossley):
+    for d in (newmark.kernel, newmark.geometric_force, jit.hunt_crossley):
         assert str(d._cache._cache_path).startswith(str(cachekey.CACHE_DIR)), d
+    # functions for compiled callers only are linked into the entries as IR (phases.linking): no cache of their own
+    for d in (solve.low_rank_tangent, solve.newton_solve):
+        assert not hasattr(d._cache, "_cache_path"), d
 
 
 def test_an_edit_of_any_kernel_source_changes_the_hash(tmp_path):

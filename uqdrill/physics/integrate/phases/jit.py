@@ -1,15 +1,15 @@
 """The compiler of the kernel, and the plain functions it compiles (the pvlib `jcompile` pattern).
 
-`jcompile` is the decorator of every kernel function (``numba.njit(cache=True)``), `jcall` of the
+`jcompile` is the decorator of every kernel function (``numba.njit``), `jcall` of the
 phases that take the contract's groups and allocate nothing (compiled once, called, without
 reference counting), `jinline` of the small phases inlined into their caller, `jcompile_entry` of
-the few called from Python too. The
+the few called from Python too (``numba.njit(cache=True)``). The
 force laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
 are written as plain Python and compiled here, under the same names: the NumPy twin
 (`uqdrill.physics.integrate.reference`) calls the same functions from their own modules,
 uncompiled.
 
-The cache of every kernel function lives in a directory named by the hash of the kernel's
+The cache of every compiled entry lives in a directory named by the hash of the kernel's
 sources (`cachekey`): numba alone checks a function against its own file only, and would load a
 caller compiled against a callee that has changed since.
 
@@ -19,7 +19,9 @@ which unpack every argument (~0.4 s of compile each for a function taking the co
 A phase inlined into its caller (`jinline`) is typed, lowered and optimised again at every call
 site, with the groups' reference counts around it; the large phases are therefore compiled once
 and called (`jcall`). Numba links the machine-independent code of every callee into each compiled
-caller and optimises it again there, so each compiled function costs about its whole call tree:
+caller and optimises it again there, so each compiled function would cost about its whole call
+tree: the functions for compiled callers only are lowered to LLVM IR and never compiled to machine
+code themselves (`linking`: the entries link their IR, once each, and optimise the tree once), and
 the kernel has one compiled entry (`newmark.kernel`).
 """
 
@@ -32,6 +34,7 @@ from .. import control
 from ...forces import laws
 from ...rom import operators
 from .cachekey import kernel_cache
+from .linking import DeferredCompiler, EntryCompiler
 
 
 class CompiledOnly(CPUDispatcher):
@@ -50,10 +53,11 @@ class CompiledOnly(CPUDispatcher):
 
 
 def jcompile(fn):
-    """The kernel's compiler: ``numba.njit(cache=True)``, for compiled callers only (no CPython or C
-    entry point is built; a call from Python raises TypeError)."""
+    """The kernel's compiler: ``numba.njit``, for compiled callers only (no CPython or C entry point
+    is built; a call from Python raises TypeError): lowered to LLVM IR, which its callers link
+    (`linking.DeferredCompiler`; nothing of its own to cache)."""
     with kernel_cache(fn):
-        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=True)(fn)
+        d = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=True, pipeline_class=DeferredCompiler)(fn)
     d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
     return d
 
@@ -63,7 +67,7 @@ def jcompile_entry(fn):
     and the Python entries of `newmark` for the tests and benchmarks (force laws, geometric force and
     tangent, `newmark.new_work`); compiled at their first call from Python."""
     with kernel_cache(fn):
-        return njit(cache=True, _nrt=True)(fn)
+        return njit(cache=True, _nrt=True, pipeline_class=EntryCompiler)(fn)
 
 
 def jinline(fn):
@@ -82,7 +86,7 @@ def jcall(fn):
     An allocation inside such a function is a compile error; the reference-counted functions it
     calls (`jcompile`) manage their own arrays, and must not return one."""
     with kernel_cache(fn):
-        d = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False)(fn)
+        d = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False, pipeline_class=DeferredCompiler)(fn)
     d.__class__ = CompiledOnly
     return d
 
