@@ -14,6 +14,11 @@ a pointer of its own, so its machine code is not needed: `DeferredCompiler` lowe
 compiles the whole tree once. A deferred function has no machine code to cache (``cache=False``):
 the entry's cache holds the compiled tree, and a process that loads the entry from it compiles
 none of its callees.
+
+This subclasses numba's code library and lowering pass and uses their internals (the list of linked
+libraries, the library's LLVM module, numba's result of the lowering): written against numba 0.68;
+`FlatteningLibrary` refuses to finalise a library with a function of this package left unlinked
+(AssertionError) rather than let LLVM abort the process on a missing symbol.
 """
 
 from __future__ import annotations
@@ -32,12 +37,15 @@ class FlatteningLibrary(JITCodeLibrary):
     """A numba code library that links a deferred library together with the libraries that one calls
     (once each), instead of its finalised machine code."""
 
+    def __init__(self, codegen, name):
+        super().__init__(codegen, name)
+        self._linking_libraries = list(self._linking_libraries)  # in link order
+
     def add_linking_library(self, library):
-        if isinstance(library, DeferredLibrary):
-            if library not in self._linking_libraries:
-                self._linking_libraries.append(library)
-        else:
-            super().add_linking_library(library)
+        if not isinstance(library, DeferredLibrary):
+            library._ensure_finalized()  # numba's library: compiled (and self-contained) before it is linked
+        if library not in self._linking_libraries:
+            self._linking_libraries.append(library)
 
     def finalize(self):
         self._linking_libraries = self._link_order()
