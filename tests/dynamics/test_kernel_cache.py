@@ -7,6 +7,7 @@ new directory (a fresh compile)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 
 from uqdrill.physics.integrate import newmark
@@ -14,14 +15,32 @@ from uqdrill.physics.integrate.phases import cachekey, jit, solve
 
 
 def test_every_compiled_entry_caches_under_the_directory_of_this_codes_hash():
-    assert cachekey.CACHE_DIR is not None and cachekey.CACHE_DIR.name == f"kernel-{cachekey.KERNEL_HASH}"
+    suffix = "" if cachekey.LINKING else "-unlinked"
+    assert cachekey.CACHE_DIR is not None and cachekey.CACHE_DIR.name == f"kernel-{cachekey.KERNEL_HASH}{suffix}"
     for d in (newmark.kernel, newmark.geometric_force, jit.hunt_crossley):
         assert str(d._cache._cache_path).startswith(str(cachekey.CACHE_DIR)), d
-    # functions for compiled callers only are linked into the entries as IR (phases.linking): no cache of their own
     for d in (solve.low_rank_tangent, solve.newton_solve):
-        assert not hasattr(d._cache, "_cache_path"), d
+        if cachekey.LINKING:  # linked into the entries as IR (phases.linking): no cache of their own
+            assert not hasattr(d._cache, "_cache_path"), d
+        else:  # numba's own pipelines: each function cached, in the same directory
+            assert str(d._cache._cache_path).startswith(str(cachekey.CACHE_DIR)), d
 
 
+def test_without_linking_numba_compiles_and_caches_each_function_in_its_own_directory(tmp_path):
+    """UQDRILL_NUMBA_LINKING=0 (as on a numba version `linking` was not written for): numba's own
+    pipelines, every compiled-only function cached on its own, in a cache directory of its own (nothing
+    is compiled here: the dispatchers are inspected after import)."""
+    import subprocess
+    import sys
+
+    code = ("from uqdrill.physics.integrate.phases import cachekey, solve, jit\n"
+            "assert not cachekey.LINKING and cachekey.CACHE_DIR.name.endswith('-unlinked')\n"
+            "assert str(solve.newton_solve._cache._cache_path).startswith(str(cachekey.CACHE_DIR))\n"
+            "assert solve.newton_solve._compiler.pipeline_class.__name__ == 'Compiler'\n"
+            "print('ok')\n")
+    env = {**os.environ, "UQDRILL_NUMBA_LINKING": "0", "NUMBA_CACHE_DIR": str(tmp_path)}
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
 def test_an_edit_of_any_kernel_source_changes_the_hash(tmp_path):
     copies = [tmp_path / d.name for d in cachekey.SOURCE_DIRS]
     for d, c in zip(cachekey.SOURCE_DIRS, copies):

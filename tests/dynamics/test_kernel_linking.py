@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from uqdrill.physics.integrate.phases import linking
+import pytest
+
+from uqdrill.physics.integrate.phases import cachekey
+
+if not cachekey.LINKING:
+    pytest.skip("the kernel uses numba's own pipelines here (cachekey.LINKING is off)", allow_module_level=True)
+
+from uqdrill.physics.integrate.phases import linking  # noqa: E402
 
 DEFERRED = dict(no_cpython_wrapper=True, no_cfunc_wrapper=True, pipeline_class=linking.DeferredCompiler)
 

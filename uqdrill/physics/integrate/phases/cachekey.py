@@ -66,9 +66,16 @@ def _writable(path: Path) -> bool:
         return False
 
 
+#: the numba versions whose internals `linking` was written against and tested with
+LINKING_NUMBA = ("0.68.",)
+#: whether the kernel's compiled-only functions are linked into their entry as LLVM IR (`linking`): not on
+#: other numba versions (numba's own pipelines then, each function compiled and cached on its own), nor
+#: with UQDRILL_NUMBA_LINKING=0; the two compile the same machine arithmetic, each into its own cache
+LINKING = numba.__version__.startswith(LINKING_NUMBA) and os.environ.get("UQDRILL_NUMBA_LINKING", "1") != "0"
+
 KERNEL_HASH = source_hash()
 #: this code's kernel cache, or None when it cannot be written (numba's default then)
-CACHE_DIR: Path | None = base_dir() / f"kernel-{KERNEL_HASH}"
+CACHE_DIR: Path | None = base_dir() / f"kernel-{KERNEL_HASH}{'' if LINKING else '-unlinked'}"
 if not _writable(CACHE_DIR):
     CACHE_DIR = None
 

@@ -33,8 +33,19 @@ from numba.core.registry import CPUDispatcher
 from .. import control
 from ...forces import laws
 from ...rom import operators
-from .cachekey import kernel_cache
-from .linking import DeferredCompiler, EntryCompiler
+from .cachekey import LINKING, kernel_cache
+# the compile options of the kinds of function: with `linking` (on the numba versions it was written
+# against, `cachekey.LINKING`), the compiled-only functions are linked into their entry as IR and have no
+# cache of their own; elsewhere, or with UQDRILL_NUMBA_LINKING=0, numba's own pipelines compile and cache
+# each function
+if LINKING:
+    from . import linking
+
+    _COMPILED_ONLY = dict(pipeline_class=linking.DeferredCompiler)
+    _ENTRY = dict(cache=True, pipeline_class=linking.EntryCompiler)
+else:
+    _COMPILED_ONLY = dict(cache=True)
+    _ENTRY = dict(cache=True)
 
 
 class CompiledOnly(CPUDispatcher):
@@ -57,7 +68,7 @@ def jcompile(fn):
     is built; a call from Python raises TypeError): lowered to LLVM IR, which its callers link
     (`linking.DeferredCompiler`; nothing of its own to cache)."""
     with kernel_cache(fn):
-        d = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=True, pipeline_class=DeferredCompiler)(fn)
+        d = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=True, **_COMPILED_ONLY)(fn)
     d.__class__ = CompiledOnly  # the same dispatcher, with the guarded Python call
     return d
 
@@ -67,7 +78,7 @@ def jcompile_entry(fn):
     and the Python entries of `newmark` for the tests and benchmarks (force laws, geometric force and
     tangent, `newmark.new_work`); compiled at their first call from Python."""
     with kernel_cache(fn):
-        return njit(cache=True, _nrt=True, pipeline_class=EntryCompiler)(fn)
+        return njit(_nrt=True, **_ENTRY)(fn)
 
 
 def jinline(fn):
@@ -86,7 +97,7 @@ def jcall(fn):
     An allocation inside such a function is a compile error; the reference-counted functions it
     calls (`jcompile`) manage their own arrays, and must not return one."""
     with kernel_cache(fn):
-        d = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False, pipeline_class=DeferredCompiler)(fn)
+        d = njit(no_cpython_wrapper=True, no_cfunc_wrapper=True, _nrt=False, **_COMPILED_ONLY)(fn)
     d.__class__ = CompiledOnly
     return d
 
