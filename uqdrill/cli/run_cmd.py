@@ -168,7 +168,7 @@ def _run_multifidelity(mf, args) -> int:
         iv = e["interval"]
         echo(f"{q}: {e['estimate']:.6g} (95 % interval [{iv['low']:.6g}, {iv['high']:.6g}]), cost {e['total_cost']:.4g} s "
              f"against {e['mc_cost_same_variance']:.4g} s for plain Monte Carlo")
-    echo(f"report: {d}/report.md")
+    echo(f"report: {d}/report.md, {d}/report.html")
     return 0
 
 
