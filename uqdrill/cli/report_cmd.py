@@ -81,15 +81,10 @@ def register(subparsers) -> None:
 def _report_multifidelity(args) -> int:
     """The report of a multifidelity study's folder (results/<name>.mf): report.md and report.html from its
     estimates.json, and the estimates printed."""
-    from uqdrill.study.mf_report import report_folder
+    from uqdrill.study.mf_report import estimate_lines, report_folder
 
     res = report_folder(args.store, args.out)
-    est = res["result"]["estimates"]
-    w = max(len("quantity"), *(len(q) for q in est))
-    print(f"{'quantity':<{w}}  {'estimate':>12}  95 % interval, method")
-    for q, e in est.items():
-        iv = e["interval"]
-        print(f"{q:<{w}}  {e['estimate']:>12.6g}  [{iv['low']:.6g}, {iv['high']:.6g}], {e['method']}")
+    print("\n".join(estimate_lines(res["result"])))
     print(f"written: {res['markdown']}, {res['html']}")
     return 0
 

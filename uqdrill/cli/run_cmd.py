@@ -164,10 +164,10 @@ def _run_multifidelity(mf, args) -> int:
     res = run_multifidelity(mf, d, echo=echo, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
                             retry_failed=args.retry_failed, accept_code_change=args.accept_code_change,
                             verify=not args.no_verify, progress=False)
-    for q, e in res["estimates"].items():
-        iv = e["interval"]
-        echo(f"{q}: {e['estimate']:.6g} (95 % interval [{iv['low']:.6g}, {iv['high']:.6g}]), cost {e['total_cost']:.4g} s "
-             f"against {e['mc_cost_same_variance']:.4g} s for plain Monte Carlo")
+    from uqdrill.study.mf_report import estimate_lines
+
+    for line in estimate_lines(res):
+        echo(line)
     echo(f"report: {d}/report.md, {d}/report.html")
     return 0
 

@@ -48,9 +48,10 @@ def main(args) -> int:
 def _status_multifidelity(folder, args) -> int:
     """Every store of a multifidelity study's folder (the high-fidelity one first) and its phase."""
     from uqdrill.store.status import format_status, format_verify, status
+    from uqdrill.study.mf_estimates import HIGH
     from uqdrill.study.mf_report import phase
 
-    stores = sorted(folder.glob("*.zarr"), key=lambda p: (p.name != "high.zarr", p.name))
+    stores = sorted(folder.glob("*.zarr"), key=lambda p: (p.stem != HIGH, p.name))
     states = {p.stem: status(p, verify=args.verify) for p in stores}
     ph = phase(folder)
     if args.json:

@@ -21,6 +21,7 @@ import numpy as np
 
 # SERIES_UNITS (the kept series -> stored unit) and COUNT_SERIES (counts per output bin, summed onto
 # the coarser series grid): views of the output catalogue (tags "series", "count"), importable from here
+from .face import LUMPED
 from .outputs import COUNT_SERIES, SERIES_UNITS
 from .params import Parameters
 from .rom.random_reduced import DISPERSION_INPUTS, ModelUncertainty, RandomMatrixError, randomise
@@ -37,7 +38,7 @@ WINDOW_KEYS = ("stop", "prefixes")
 
 def _settings(simulation: Mapping[str, Any]) -> SimulationSettings:
     sim = {k: v for k, v in dict(simulation).items() if k not in WINDOW_KEYS}
-    if sim.pop("model", None) == "lumped":  # the lumped model's settings: those of SimulationSettings it uses
+    if sim.pop("model", None) == LUMPED:  # the lumped model's settings: those of SimulationSettings it uses
         from .lumped import LUMPED_SETTINGS
 
         sim = {k: v for k, v in sim.items() if k in LUMPED_SETTINGS}

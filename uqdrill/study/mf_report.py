@@ -14,7 +14,7 @@ from typing import Any
 
 from .mf_estimates import ALLOCATION_FILE, ESTIMATES_FILE, HIGH
 
-__all__ = ["write_report", "format_report", "sections", "report_folder", "is_multifidelity_folder", "phase"]
+__all__ = ["write_report", "format_report", "estimate_lines", "sections", "report_folder", "is_multifidelity_folder", "phase"]
 
 
 
@@ -74,6 +74,17 @@ def sections(name: str, result: dict[str, Any]) -> list[tuple[str, Any]]:
                       "exceedances), the probability is the proportion of the high-fidelity estimation samples, with "
                       "its exact binomial interval."))
     return out
+
+
+def estimate_lines(result: dict[str, Any]) -> list[str]:
+    """One line per estimate, as the commands print them: the estimate, its interval, its cost against plain
+    Monte Carlo's for the same variance."""
+    lines = []
+    for q, e in result["estimates"].items():
+        iv = e["interval"]
+        lines.append(f"{q}: {e['estimate']:.6g} (95 % interval [{iv['low']:.6g}, {iv['high']:.6g}]), cost "
+                     f"{e['total_cost']:.4g} s against {e['mc_cost_same_variance']:.4g} s for plain Monte Carlo")
+    return lines
 
 
 def format_report(name: str, result: dict[str, Any]) -> str:
