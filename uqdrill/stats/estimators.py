@@ -314,9 +314,7 @@ def mean_ci(ds: xr.Dataset, name: str, *, level: float = 0.95) -> Interval:
             )
         return Interval(iv.estimate, iv.low, iv.high, level, f"{info['rule']} (QMC): " + iv.method, iv.n, iv.extra)
     iv = normal_ci(ds, name, level=level)
-    if rule.intervals is IntervalFamily.IID_CONSERVATIVE:
-        return Interval(iv.estimate, iv.low, iv.high, level, rule.mean_method, iv.n)
-    return iv
+    return Interval(iv.estimate, iv.low, iv.high, level, rule.mean_method, iv.n)  # the method the rule declares
 
 
 def required_n(

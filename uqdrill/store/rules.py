@@ -108,7 +108,7 @@ def _qmc(rule: Rule) -> RuleInfo:
 RULE_INFO: dict[Rule, RuleInfo] = {
     Rule.RANDOM: RuleInfo(
         Rule.RANDOM, continues=True, in_rounds=False, intervals=IntervalFamily.IID,
-        mean_method="Student t interval (CLT)",
+        mean_method="Student t interval (iid)",
         note=("Independent Monte Carlo sampling (rule random): Student t (CLT) interval for the mean, "
               + _BOOTSTRAP + ", distribution-free order-statistic (binomial) intervals for quantiles, "
               "Clopper–Pearson intervals for exceedance probabilities.")),
@@ -125,7 +125,7 @@ RULE_INFO: dict[Rule, RuleInfo] = {
     Rule.HALTON: _qmc(Rule.HALTON),
     Rule.SALTELLI: RuleInfo(
         Rule.SALTELLI, continues=True, in_rounds=True, intervals=IntervalFamily.PICK_FREEZE,
-        mean_method="Student t interval (CLT) over the A and B rows",
+        mean_method="Student t interval (iid) over the A and B rows",
         note=("Pick-freeze design of variance-based sensitivity analysis (rule saltelli): per base point the "
               "matrices A, B and AB_i (A with input i from B). The moments, quantiles and probabilities of this "
               "report use the A and B rows only (2 N realisations, an ordinary sample of the inputs; the AB_i "
