@@ -27,8 +27,8 @@ from .outputs import series_json
 # `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
 # checking: spec.py imports this module (its methods call these functions)
 
-__all__ = ["IDENTITY_FIELDS", "identity", "study_hash", "legacy_hash", "to_dict", "to_json", "store_layout",
-           "check_store"]
+__all__ = ["IDENTITY_FIELDS", "identity", "study_hash", "legacy_hash", "to_dict", "to_json", "described",
+           "store_layout", "layout_of", "check_store", "refuse_other_store"]
 
 #: study fields compared when a store made by another study is refused
 IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
@@ -51,6 +51,11 @@ def _comparable(key: str, value: Any) -> Any:
 
 def identity(study: "Study") -> dict[str, Any]:
     """The parts of the study that define the inputs and the model (hashed)."""
+    return _identity_of(study, series_json(study.declared_series))
+
+
+def _identity_of(study: "Study", series: dict[str, Any]) -> dict[str, Any]:
+    """:func:`identity`, its declared series in JSON (``series``) given."""
     adapter, inputs = study.adapter, study.random_inputs
     mu = study.model_uncertainty_spec
     return {
@@ -67,7 +72,7 @@ def identity(study: "Study") -> dict[str, Any]:
         # as declared: "all the model provides" stays the same study when the model
         # gains a quantity (the store keeps the list it was created with)
         "qois": list(study.qois) if study.qois is not None else "model default",
-        "series": series_json(study.declared_series),
+        "series": series,
         # only when given: the hash of a study without it is what it was before the option
         **({"allow_nonfinite": list(study.allow_nonfinite)} if study.allow_nonfinite else {}),
         # only for sensitivity designs: the hash of every other study stays what it was
@@ -87,9 +92,12 @@ def identity(study: "Study") -> dict[str, Any]:
 def study_hash(study: "Study") -> str:
     """sha256 of the canonical JSON of :func:`identity` (name, n_samples, description excluded),
     without the model's source digest: the code is identified by the code identity."""
-    ident = identity(study)
-    ident["model"] = {k: v for k, v in ident["model"].items() if k != "source_sha256"}
-    return _sha256(ident)
+    return _sha256(_without_source(identity(study)))
+
+
+def _without_source(ident: dict[str, Any]) -> dict[str, Any]:
+    """An identity without the model's source digest (what the hash of format 2 covers)."""
+    return {**ident, "model": {k: v for k, v in ident["model"].items() if k != "source_sha256"}}
 
 
 def legacy_hash(study: "Study") -> str:
@@ -99,6 +107,19 @@ def legacy_hash(study: "Study") -> str:
 
 def to_dict(study: "Study") -> dict[str, Any]:
     """JSON-ready description of the study (stored in the store attrs)."""
+    return _dict_of(study, _resolve.qoi_names(study), series_json(_resolve.series_specs(study)))
+
+
+def described(study: "Study", outputs: _resolve.Outputs) -> tuple[dict[str, Any], str, str]:
+    """(:func:`to_dict`, :func:`study_hash`, :func:`legacy_hash`) of ``study``, whose outputs are resolved
+    already (:func:`uqdrill.study.resolve.resolve_outputs`): what a resolved study holds."""
+    declared, kept = series_json(study.declared_series), series_json(outputs.series_specs)
+    ident = _identity_of(study, declared)
+    return _dict_of(study, outputs.qoi_names, kept), _sha256(_without_source(ident)), _sha256(ident)
+
+
+def _dict_of(study: "Study", qois, series: dict[str, Any]) -> dict[str, Any]:
+    """:func:`to_dict`, the kept quantities and the series in JSON given."""
     adapter = study.adapter
     model = adapter.identity()
     mu = study.model_uncertainty_spec
@@ -115,8 +136,8 @@ def to_dict(study: "Study") -> dict[str, Any]:
         "n_samples": study.n_samples,
         "n_replicates": study.n_replicates,
         "seed": study.seed,
-        "qois": list(_resolve.qoi_names(study)),
-        "series": series_json(_resolve.series_specs(study)),
+        "qois": list(qois),
+        "series": series,
         "simulation": study.simulation,
         "units": dict(study.units),
         **({"allow_nonfinite": list(study.allow_nonfinite)} if study.allow_nonfinite else {}),
@@ -136,20 +157,29 @@ def to_json(study: "Study", indent: int | None = 2) -> str:
 def store_layout(study: "Study", code=None) -> Layout:
     """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`); ``code``: the study's
     code identity when it is already computed."""
-    specs = _resolve.series_specs(study)
+    outputs = _resolve.Outputs(qoi_names=tuple(_resolve.qoi_names(study)), series_specs=_resolve.series_specs(study),
+                               units=_resolve.output_units(study), descriptions=_resolve.output_descriptions(study))
+    return layout_of(study, outputs, to_dict(study), study_hash(study),
+                     code if code is not None else study.code_identity())
+
+
+def layout_of(study: "Study", outputs: _resolve.Outputs, study_dict: dict[str, Any], hash_: str, code) -> Layout:
+    """:func:`store_layout` of a study whose outputs, serialised form (``study_dict``), hash and code
+    identity are resolved already."""
+    specs = outputs.series_specs
     return Layout(
         input_names=tuple(study.input_names),
-        qoi_names=tuple(_resolve.qoi_names(study)),
+        qoi_names=tuple(outputs.qoi_names),
         series={k: SeriesLayout(v["dim"], np.asarray(v["grid"], dtype=float)) for k, v in specs.items()},
-        units=_resolve.output_units(study),
-        descriptions=_resolve.output_descriptions(study),
-        study_json=to_json(study, indent=None),
-        study_hash=study_hash(study),
+        units=outputs.units,
+        descriptions=outputs.descriptions,
+        study_json=json.dumps(study_dict, indent=None, sort_keys=False),
+        study_hash=hash_,
         study_name=study.name,
         seed=study.seed,
         rule=study.rule,
         n_replicates=study.n_replicates,
-        code_json=(code if code is not None else study.code_identity()).to_json(),
+        code_json=code.to_json(),
         saltelli=study.saltelli_layout(),
         model_uncertainty=(json.dumps(study.model_uncertainty_record()) if study.model_uncertainty_spec
                            else ""),
@@ -164,12 +194,16 @@ def check_store(study: "Study", store) -> None:
     A store of format 1 carries the legacy hash, which includes the model function's source:
     when that is the only difference it is a change of code (:class:`~uqdrill.study.code.CodeChanged`),
     which ``accept_code_change`` may override."""
-    legacy = getattr(store, "format", 2) < 2
     mine_hash = study_hash(study)
-    if store.study_hash == (legacy_hash(study) if legacy else mine_hash):
-        return
+    if store.study_hash != (legacy_hash(study) if getattr(store, "format", 2) < 2 else mine_hash):
+        refuse_other_store(study.name, mine_hash, to_dict(study), store)
+
+
+def refuse_other_store(name: str, mine_hash: str, mine: dict[str, Any], store) -> None:
+    """:func:`check_store`'s refusal of a store whose hash is not this study's (``name``, ``mine_hash``,
+    ``mine``: its :func:`to_dict`), naming what differs."""
+    legacy = getattr(store, "format", 2) < 2
     theirs = store.study_dict
-    mine = to_dict(study)
     fields = IDENTITY_FIELDS if legacy else tuple(k for k in IDENTITY_FIELDS if k != "model_source_sha256")
     diffs = [k for k in fields
              if json.dumps(_comparable(k, theirs.get(k)), sort_keys=True)
@@ -187,5 +221,5 @@ def check_store(study: "Study", store) -> None:
     what = ", ".join(diffs) if diffs else "the random-variable definitions"
     raise ValueError(
         f"store {str(store.path)!r} was made by another study ({theirs.get('name')!r}, hash "
-        f"{store.study_hash[:12]}) than {study.name!r} (hash {mine_hash[:12]}); they differ in: {what}. "
+        f"{store.study_hash[:12]}) than {name!r} (hash {mine_hash[:12]}); they differ in: {what}. "
         "Use another --store, or delete the old store to start again")

@@ -9,6 +9,7 @@ call these.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,7 +20,19 @@ from .normalise import _fail
 # `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
 # checking: spec.py imports this module (its methods call these functions)
 
-__all__ = ["series_specs", "qoi_names", "output_units", "output_descriptions", "validate"]
+__all__ = ["series_specs", "qoi_names", "output_units", "output_descriptions", "validate", "Outputs",
+           "resolve_outputs"]
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What a study keeps, resolved with its model once: the kept quantities, the series with their
+    grids, the units and the one-line meanings (:func:`resolve_outputs`)."""
+
+    qoi_names: tuple[str, ...]
+    series_specs: dict[str, dict[str, Any]]
+    units: dict[str, str]
+    descriptions: dict[str, str]
 
 
 def _asked(study: Study, question, *args):
@@ -74,8 +87,23 @@ def output_descriptions(study: Study) -> dict[str, str]:
     return {k: v for k, v in _asked(study, study._adapter.descriptions).items() if k in kept}
 
 
+def resolve_outputs(study: Study) -> Outputs:
+    """The study validated (:func:`validate`) and its outputs resolved, each asked of the model once."""
+    kept, specs = _check_outputs(study)
+    descriptions = _asked(study, study._adapter.descriptions)
+    wanted = set(kept) | set(specs)
+    return Outputs(qoi_names=tuple(kept), series_specs=specs, units=output_units(study),
+                   descriptions={k: v for k, v in descriptions.items() if k in wanted})
+
+
 def validate(study: Study) -> Study:
     """Checks that need the model class (called by `run` before any work); returns the study."""
+    _check_outputs(study)
+    return study
+
+
+def _check_outputs(study: Study) -> tuple[tuple[str, ...], dict[str, dict[str, Any]]]:
+    """:func:`validate`'s checks; the kept quantities and the resolved series specs."""
     declared = _asked(study, study._adapter.declared_qois)
     if study.qois is None and declared is None:
         raise _fail(study.name, "qois=[...] is required for a custom model that does not declare qoi_names")
@@ -100,11 +128,11 @@ def validate(study: Study) -> Study:
         if k not in outputs:
             raise _fail(study.name, f"allow_nonfinite: {k!r} is not a kept quantity or series"
                         f"{suggest(k, outputs)}; kept: {', '.join(outputs)}")
-    series_specs(study)
+    specs = series_specs(study)
     if study.is_design:
         try:
             study._problem.check_quantities(list(kept))
         except ValueError as exc:
             raise _fail(study.name, str(exc)) from None
     object.__setattr__(study, "_validated", True)
-    return study
+    return kept, specs
