@@ -1,23 +1,24 @@
 """A run's flags, checked once: the same rules for ``uqdrill run --flag`` and ``run(flag=...)``.
 
-:func:`check_run_flags` checks every scalar setting of a run before any work starts (the study
-file is not even loaded by the command line when a flag is bad); :class:`ExecutionOptions`
-and :func:`uqdrill.study.run` call it, and the command line calls it
-with ``spelling="cli"`` so that the error names the flag as it was typed
-(``--watchdog must be a number of seconds >= 0 (0: no watchdog), got -1``) where the Python
-interface names the keyword (``watchdog = -1 must be ...``). The stopping rule's own settings
-(target, quantity) are checked by :class:`uqdrill.study.stopping.StoppingRule`, the sample
-counts' upper bound by :func:`uqdrill.study.plan.check_sample_count`. :class:`ExecutionOptions`
-holds the flags of how realisations are executed, checked when it is made.
+:class:`RunOptions` holds the flags of one run and checks every one of them, and their
+combinations, once, when it is made (:func:`check_run_flags`): ``uqdrill run`` makes it with
+``spelling="cli"`` before the study file is even loaded, so that the error names the flag as it was
+typed (``--watchdog must be a number of seconds >= 0 (0: no watchdog), got -1``), and
+:func:`uqdrill.study.run` from its keywords, the error naming the keyword
+(``watchdog = -1 must be ...``). Nothing downstream checks them again: :meth:`RunOptions.execution`
+gives the :class:`ExecutionOptions` of the driver (how realisations are executed), which checks its
+own fields only when made directly. The stopping rule's own settings (target, quantity) are checked
+by :class:`uqdrill.study.stopping.StoppingRule`, the sample counts' upper bound by
+:func:`uqdrill.study.plan.check_sample_count`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import InitVar, dataclass
 from typing import Any
 
-__all__ = ["OptionError", "check_run_flags", "check_option", "ExecutionOptions", "DEFAULT_WATCHDOG"]
+__all__ = ["OptionError", "check_run_flags", "check_option", "ExecutionOptions", "RunOptions", "DEFAULT_WATCHDOG"]
 
 #: default seconds without progress before the watchdog stops a run
 DEFAULT_WATCHDOG = 120.0
@@ -36,6 +37,9 @@ def _seconds(v) -> bool:  # a finite number of seconds >= 0
 
 
 _POSITIVE_INT = (_positive_int, "must be a positive integer")
+#: the flags of :class:`ExecutionOptions` that have a range
+_EXECUTION_FLAGS = ("batch_size", "flush_interval", "max_attempts", "max_in_flight", "time_limit", "watchdog",
+                    "max_failure_rate")
 
 #: flag -> (test, requirement); None values are "not given" and always pass
 _RULES: dict[str, tuple[Any, str]] = {
@@ -87,6 +91,9 @@ def check_run_flags(spelling: str = "python", **flags: Any) -> None:
                                                    or flags.get("max_samples") is not None):
         raise OptionError(f"{n('qoi')} and {n('max_samples')} belong to the stopping rule: give "
                           f"{n('target_rel_error')} too", "target_rel_error")
+    if flags.get("target_rel_error") is not None and "qoi" in flags and flags["qoi"] is None:
+        raise OptionError("--target-rel-error needs --qoi NAME" if spelling == "cli" else
+                          "target_rel_error needs qoi=NAME (the quantity whose mean is controlled)", "qoi")
     if flags.get("scheduler") is not None and flags.get("workers") is not None:
         raise OptionError(f"{n('workers')} applies to the local cluster or a cluster profile, not to an existing "
                           f"{n('scheduler')} (scale that cluster itself)", "workers")
@@ -107,13 +114,74 @@ class ExecutionOptions:
     progress: bool | str = False  # False, True (tqdm bar) or "log" (a line every 30 s)
     watchdog: float | None = DEFAULT_WATCHDOG  # seconds without progress before the run stops (None: never)
     max_failure_rate: float | None = None  # fail fast (uqdrill.study.failfast; None: its default, 1: never)
+    #: made by :meth:`RunOptions.execution` from flags it checked: not checked again
+    checked: InitVar[bool] = False
 
-    def __post_init__(self):
-        for f in ("batch_size", "flush_interval", "max_attempts", "max_in_flight", "time_limit", "watchdog",
-                  "max_failure_rate"):
+    def __post_init__(self, checked: bool):
+        if checked:
+            return
+        for f in _EXECUTION_FLAGS:
             check_option(f, getattr(self, f))
 
     @property
     def uncharged_limit(self) -> int:
         """Losses of a realisation never seen running when its worker died, before it fails anyway."""
         return 2 * self.max_attempts + 2
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The flags of one run (the keyword arguments of :func:`uqdrill.study.run`, the flags of
+    ``uqdrill run``), checked once, when made (:func:`check_run_flags`, errors in ``spelling``).
+
+    ``watchdog`` as given: None takes the cluster profile's, else :data:`DEFAULT_WATCHDOG`
+    (:meth:`execution`); 0: no watchdog."""
+
+    store: Any = None
+    scheduler: Any = None
+    cluster: str | None = None
+    workers: int | None = None
+    resume: bool = False
+    n_samples: int | None = None
+    target_rel_error: float | None = None
+    qoi: str | None = None
+    max_samples: int | None = None
+    retry_failed: bool = False
+    chunk_size: int | None = None
+    accept_code_change: bool = False
+    verify: bool = True
+    progress: bool | str = False
+    batch_size: int | None = None
+    flush_interval: float = 0.5
+    max_attempts: int = 3
+    retries: int = 1
+    max_in_flight: int | None = None
+    time_limit: float | None = None
+    watchdog: float | None = None
+    max_failure_rate: float | None = None
+    spelling: str = "python"  # how errors name the flags: "python" (keywords) or "cli" (--flags)
+
+    def __post_init__(self):
+        check_run_flags(self.spelling, store=self.store, scheduler=self.scheduler, workers=self.workers,
+                        resume=self.resume, retry_failed=self.retry_failed, n_samples=self.n_samples,
+                        target_rel_error=self.target_rel_error, qoi=self.qoi, max_samples=self.max_samples,
+                        **{f: getattr(self, f) for f in _EXECUTION_FLAGS})
+
+    def flag(self, field: str) -> str:
+        """``field`` as the caller spells it (``n_samples`` or ``--n-samples``)."""
+        return _name(field, self.spelling)
+
+    @property
+    def watchdog_from_profile(self) -> bool:
+        """Whether the watchdog is the cluster profile's (none given, a profile and no scheduler)."""
+        return self.watchdog is None and self.cluster is not None and self.scheduler is None
+
+    def execution(self, profile_watchdog: float | None = None) -> ExecutionOptions:
+        """How realisations are executed; ``profile_watchdog``: the cluster profile's (checked when it was read)."""
+        watchdog = self.watchdog if self.watchdog is not None else profile_watchdog
+        return ExecutionOptions(batch_size=self.batch_size, flush_interval=self.flush_interval,
+                                max_attempts=self.max_attempts, retries=self.retries,
+                                max_in_flight=self.max_in_flight, time_limit=self.time_limit,
+                                progress=self.progress,
+                                watchdog=DEFAULT_WATCHDOG if watchdog is None else (float(watchdog) or None),
+                                max_failure_rate=self.max_failure_rate, checked=True)
