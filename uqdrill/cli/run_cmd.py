@@ -85,43 +85,38 @@ def _sigterm(signum, frame):  # pragma: no cover - exercised through subprocess 
 
 def main(args) -> int:
     from uqdrill.study import load_study
+    from uqdrill.study.options import RunOptions
 
-    from uqdrill.study.options import check_run_flags
-
-    check_run_flags("cli", store=args.store, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                    retry_failed=args.retry_failed, n_samples=args.n_samples, max_samples=args.max_samples,
-                    batch_size=args.batch_size, time_limit=args.time_limit, watchdog=args.watchdog,
-                    max_failure_rate=args.max_failure_rate, target_rel_error=args.target_rel_error, qoi=args.qoi)
-    if args.target_rel_error is not None and args.qoi is None:
-        raise ValueError("--target-rel-error needs --qoi NAME")
+    if args.no_progress:
+        progress = False
+    else:
+        progress = True if sys.stderr.isatty() else "log"
+    # every flag checked once, as typed, before the study file runs
+    options = RunOptions(store=args.store, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
+                         resume=args.resume, n_samples=args.n_samples, target_rel_error=args.target_rel_error,
+                         qoi=args.qoi, max_samples=args.max_samples, retry_failed=args.retry_failed,
+                         accept_code_change=args.accept_code_change, verify=not args.no_verify, progress=progress,
+                         batch_size=args.batch_size, time_limit=args.time_limit, watchdog=args.watchdog,
+                         max_failure_rate=args.max_failure_rate, spelling="cli")
 
     from uqdrill.study.spec import MAX_N_SAMPLES, check_sample_count
 
     for flag in ("n_samples", "max_samples"):  # bounded before the study file runs, then by memory
         v = getattr(args, flag)
         if v is not None and v > MAX_N_SAMPLES:
-            check_sample_count(v, f"--{flag.replace('_', '-')}")
+            check_sample_count(v, options.flag(flag))
     study = load_study(args.study)
     from uqdrill.study.multifidelity import MultifidelityStudy
 
     if isinstance(study, MultifidelityStudy):
         return _run_multifidelity(study, args)
-    width = len(study.input_names) + len(study.design_layout().names if study.design_layout() else ())
-    for flag in ("n_samples", "max_samples"):
-        v = getattr(args, flag)
-        if v is not None:
-            check_sample_count(v, f"--{flag.replace('_', '-')}", width)
 
     def echo(msg: str) -> None:
         print(f"uqdrill run: {msg}", file=sys.stderr, flush=True)
 
-    if args.no_progress:
-        progress = False
-    else:
-        progress = True if sys.stderr.isatty() else "log"
     from uqdrill.study.driver import WatchdogStop
     from uqdrill.study.failfast import FailureStop
-    from uqdrill.study.runner import default_store_path, run
+    from uqdrill.study.runner import default_store_path, run_with
 
     store = args.store or str(default_store_path(study))
     try:
@@ -129,12 +124,7 @@ def main(args) -> int:
     except ValueError:  # pragma: no cover - not the main thread
         old = None
     try:
-        ds = run(study, store=store, scheduler=args.scheduler, cluster=args.cluster, workers=args.workers,
-                 resume=args.resume, n_samples=args.n_samples, progress=progress,
-                 target_rel_error=args.target_rel_error, qoi=args.qoi, max_samples=args.max_samples,
-                 batch_size=args.batch_size, retry_failed=args.retry_failed, time_limit=args.time_limit,
-                 watchdog=args.watchdog, accept_code_change=args.accept_code_change, verify=not args.no_verify,
-                 max_failure_rate=args.max_failure_rate, echo=echo)
+        ds = run_with(study, options, echo=echo)
     except (KeyboardInterrupt, WatchdogStop, FailureStop) as exc:
         _summary(store, echo, interrupted=True, study_path=args.study,
                  how="interrupted" if isinstance(exc, KeyboardInterrupt) else "stopped",

@@ -80,9 +80,11 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
     return out
 
 
-def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]) -> int:
+def repair_store(study: Study, store: Store, report, echo: Callable[[str], None],
+                 series: dict | None = None) -> int:
     """Make the realisations of the damaged chunks of ``report`` (:func:`uqdrill.store.verify.verify`)
-    pending again, their damaged inputs regenerated from the study; returns their number."""
+    pending again, their damaged inputs regenerated from the study; returns their number. ``series``:
+    the study's resolved series specs when they are at hand (``study.series_specs()`` otherwise)."""
     echo(f"{report.summary()}:")
     for d in report.damage[:20]:
         echo(f"  {d.line()}")
@@ -95,7 +97,8 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
         input_side |= {"saltelli_matrix", "saltelli_point"}
     if study.replicates > 1:
         input_side |= {"trajectory", "input_sample"}
-    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in study.series_specs().values()}
+    specs = series if series is not None else study.series_specs()
+    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in specs.values()}
     cache: dict = {}
     for d in report.damage:
         if d.rows is None:

@@ -1,7 +1,8 @@
 """Run a study into its store: how the parts of the study layer compose.
 
-:func:`run` checks everything before any work (the study, the options, the store plan:
-:func:`plan_store`), starts or connects the Dask client (:func:`~uqdrill.study.cluster.connect`),
+:func:`run` checks everything before any work: the flags once (:class:`~uqdrill.study.options.RunOptions`),
+the study resolved once into plain values (:func:`~uqdrill.study.resolved.resolve_study`), the store
+(:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client (:func:`~uqdrill.study.cluster.connect`),
 creates or extends the store (:class:`uqdrill.store.Store`), lets the
 :class:`~uqdrill.study.driver.Driver` run the pending realisations and, with a stopping rule
 (:mod:`uqdrill.study.stopping`), grows the store in batches until the rule is met. Workers
@@ -15,174 +16,31 @@ import os
 import platform
 import time
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from uqdrill.version import __version__
-from uqdrill.store import Attr, Rule, Status, Store, provenance
-from uqdrill.store.schema import Layout
-from uqdrill.store.lock import StoreLock
-from uqdrill.store.verify import verify as verify_store
-from uqdrill.store.writer import check_store_parent, writing
+from uqdrill.store import Attr, Status, Store, provenance
 
 from .cluster import connect, find_profile, load_profile
-from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
-from .driver import DEFAULT_WATCHDOG, Driver, ExecutionOptions, WatchdogStop
-from .options import check_run_flags
+from .code import CodeIdentity
+from .driver import Driver, WatchdogStop
+from .options import RunOptions
 from .failfast import FailureStop
-from .repair import repair_store
-from .sampling import Sample, extension, generate
+from .repair import repair_store  # importable from here, as before the store plan had its module
+from .resolved import ResolvedStudy, resolve_study
+from .sampling import extension
 from .spec import Study, check_sample_count
 from .stopping import StoppingRule
+from .store_plan import StorePlan, extend, grow, plan_resolved, plan_store  # StorePlan, grow: importable here as before
 from .worker import WorkPlan
 
-__all__ = ["run", "default_store_path", "StorePlan", "plan_store", "grow", "repair_store"]
+__all__ = ["run", "run_with", "default_store_path", "StorePlan", "plan_store", "grow", "repair_store"]
 
 
-def default_store_path(study: Study) -> Path:
+def default_store_path(study: Study | ResolvedStudy) -> Path:
     """``results/<study name>.zarr``."""
     return Path("results") / f"{study.name}.zarr"
-
-
-# ------------------------------------------------------------------ the store before any work
-@dataclass
-class StorePlan:
-    """What will be written to the store, computed and checked before anything is.
-
-    It holds plain values asked of the study once (the layout of a new store, the code, the run
-    record's design): creating or extending the store and recording the run ask the study nothing."""
-
-    path: Path
-    existing: Store | None  # an existing store of this study (None: a new store)
-    sample: Sample | None  # rows to write: all rows of a new store, or an extension (None: none)
-    lock: StoreLock | None = None  # held for an existing store; the new store is born with it
-    code: CodeIdentity | None = None  # the code of this run
-    code_changes: list = field(default_factory=list)  # accepted changes of code (recorded in the runs)
-    resume: bool = False  # asked to continue (a lost creation race then says to wait, not "use --resume")
-    layout: Layout | None = None  # what a new store holds (None: the store exists)
-    rule: str = Rule.RANDOM.value  # the sampling rule (an extension's message names its Latin hypercube block)
-    design_json: str | None = None  # a design study's objective and constraints (recorded in the runs)
-    legacy_hash: str | None = None  # the study hash of format 1, for an existing store of that format
-
-    @property
-    def first_total(self) -> int:
-        """Realisations in the store once the plan is carried out."""
-        return self.sample.stop if self.sample is not None else self.existing.n
-
-    def carry_out(self, chunk_size: int | None, echo: Callable[[str], None]) -> Store:
-        """Create the store, or extend the existing one as planned."""
-        if self.existing is None:
-            st = Store.create(self.path, self.layout, self.sample, version=__version__, chunk=chunk_size,
-                              lock=self.lock, echo=echo, resume=self.resume)
-            st.lock = self.lock
-            if self.lock is not None:
-                self.lock.start_heartbeat()
-            return st
-        if self.sample is not None:
-            _extend(self.rule, self.existing, self.sample, echo)
-        return self.existing
-
-    def release(self) -> None:
-        if self.lock is not None:
-            self.lock.release()
-
-
-def plan_store(study: Study, path: Path, resume: bool, n_samples: int | None, *, accept_code_change: bool = False,
-               verify: bool = True, echo: Callable[[str], None] | None = None) -> StorePlan:
-    """The plan for ``path``: refuses a store of another study, or one not to be touched.
-
-    For an existing store it takes the store's lock (refused while another driver holds it),
-    rolls back an interrupted extension, compares the code (:mod:`uqdrill.study.code`) and,
-    with ``verify``, reads every chunk back and makes the realisations of damaged chunks
-    pending again. The caller releases the lock (:meth:`StorePlan.release`)."""
-    say = echo or (lambda msg: None)
-    if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
-                                  or n_samples <= 0):
-        raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
-    width = len(study.input_names) + len(study.design_layout().names if study.design_layout() else ())
-    check_sample_count(int(n_samples) if n_samples is not None else study.n_samples, "n_samples", width)
-    if not path.exists():
-        check_store_parent(path)
-        target = int(n_samples) if n_samples is not None else study.n_samples
-        if target % study.sample_round:
-            raise ValueError(f"n_samples = {target} must be a multiple of {study.sample_round} for "
-                             + (f"replicates = {study.replicates}" if study.replicates > 1
-                                else f"the {study.rule!r} rule") + f" ({study.round_description()})")
-        sample = generate(study, 0, target, block=0)
-        code = study.code_identity()
-        return StorePlan(path, None, sample, lock=StoreLock(path), code=code, resume=bool(resume),
-                         layout=study.store_layout(code=code), **_record(study))
-    if not (path / "zarr.json").exists():
-        raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
-    from uqdrill.store.lock import remove_broken_lock
-
-    remove_broken_lock(path, say)  # a lock zarr cannot read, no driver behind it
-    store = Store.open(path)
-    changes: list = []
-    try:
-        study.check_store(store)
-    except CodeChanged as exc:  # a store of format 1 whose model function changed
-        if not accept_code_change:
-            raise
-        changes += exc.changes
-    if not resume and n_samples is None:
-        raise FileExistsError(
-            f"store {str(path)!r} already exists ({store.n} realisations); use --resume to continue it "
-            "(add --n-samples N to extend it), or choose another --store")
-    with writing(f"taking the lock of {path}", "the store is not writable here"):
-        lock = StoreLock(path).acquire(say)
-    try:
-        store.lock = lock
-        lock.start_heartbeat()
-        store.recover(say)
-        stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE))
-        # the modules the model loaded at run time in earlier runs, digested again now
-        code = with_runtime_modules(study.code_identity(), stored)
-        if stored is not None:
-            changes += compare(stored, code)
-        if changes and not accept_code_change:
-            raise CodeChanged(
-                f"store {str(path)!r} was made by other code than this run's: {changes_text(changes)}. Resuming "
-                "would put the results of two different models in one store; use another --store (or delete this "
-                "one) to start again, or pass --accept-code-change to continue anyway (the change is recorded in "
-                "the store's run history)", changes)
-        if changes:
-            say(f"note: continuing {path} with changed code ({changes_text(changes)}), as asked with "
-                "--accept-code-change; recorded in the store's run history")
-        if verify:
-            report = verify_store(store)
-            if not report.ok:
-                repair_store(study, store, report, say)
-        target = int(n_samples) if n_samples is not None else max(store.n, study.n_samples)
-        if n_samples is not None and target < store.n:
-            raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
-                             f"extend it (got {target})")
-        sample = extension(study, store, target) if target > store.n else None
-    except BaseException:
-        lock.release()
-        raise
-    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes,
-                     legacy_hash=study.legacy_hash if store.format < 2 else None, **_record(study))
-
-
-def _record(study: Study) -> dict:
-    """The plain values of the study that the store plan carries to the store and the run record."""
-    return {"rule": study.rule, "design_json": study.design_layout().to_json() if study.is_design else None}
-
-
-def _extend(rule: str, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
-    n0 = store.n
-    store.extend(sample)
-    echo(f"extended {store.path} from {n0} to {store.n} realisations"
-         + (f" (new Latin hypercube block {int(sample.block[0])})" if rule == Rule.LATIN_HYPERCUBE else ""))
-
-
-def grow(study: Study, store: Store, target: int, echo: Callable[[str], None]) -> None:
-    """Extend ``store`` to ``target`` realisations, continuing its sampling."""
-    _extend(study.rule, store, extension(study, store, target), echo)
 
 
 # ------------------------------------------------------------------ the run record
@@ -314,41 +172,64 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         Before continuing a store, read every chunk back and run again the realisations of
         damaged or missing chunks (``uqdrill status --verify`` only reports them).
     """
+    resolved = _resolved(study, target_rel_error)
+    return _execute(resolved, RunOptions(
+        store=store, scheduler=scheduler, cluster=cluster, workers=workers, resume=resume, n_samples=n_samples,
+        target_rel_error=target_rel_error, qoi=qoi, max_samples=max_samples, retry_failed=retry_failed,
+        chunk_size=chunk_size, accept_code_change=accept_code_change, verify=verify, progress=progress,
+        batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts, retries=retries,
+        max_in_flight=max_in_flight, time_limit=time_limit, watchdog=watchdog, max_failure_rate=max_failure_rate),
+        echo)
+
+
+def run_with(study: Study, options: RunOptions, echo: Callable[[str], None] | None = None):
+    """:func:`run` with its flags in a :class:`~uqdrill.study.options.RunOptions`, checked already
+    (``uqdrill run`` checks them, as typed, before it loads the study file)."""
+    return _execute(_resolved(study, options.target_rel_error), options, echo)
+
+
+def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
+    """The study resolved for a run (:func:`~uqdrill.study.resolved.resolve_study`: validated), refused
+    for the stopping rule where it does not apply."""
     if not isinstance(study, Study):
         raise TypeError(f"run() needs a uqdrill.study.Study, got {type(study).__name__}")
-    study.validate()
-    say = echo or (lambda msg: None)
-    if target_rel_error is not None and study.is_design:
+    resolved = resolve_study(study)
+    if target_rel_error is None:
+        return resolved
+    if resolved.is_design:
         raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
                          "quantity over all rows and is not available for a design study; grow it with "
                          "--n-samples (whole samples of the design grid) and read the interval of the optimum in "
                          "the report")
-    if target_rel_error is not None and study.replicates > 1:
+    if resolved.replicates > 1:
         raise ValueError(f"the stopping rule (target_rel_error / --target-rel-error) treats rows as independent and "
-                         f"is not available with replicates = {study.replicates}; grow the store with --n-samples "
+                         f"is not available with replicates = {resolved.replicates}; grow the store with --n-samples "
                          "(whole input samples)")
-    if target_rel_error is not None and study.is_saltelli:
+    if resolved.sampling.is_saltelli:
         raise ValueError("the stopping rule (target_rel_error / --target-rel-error) controls the mean of one "
                          "quantity and is not available for the 'saltelli' design; grow it with --n-samples "
                          "(whole rounds of pick-freeze tuples) and read the sensitivity intervals in the report")
-    check_run_flags(store=store, scheduler=scheduler, workers=workers, resume=resume, retry_failed=retry_failed,
-                    n_samples=n_samples, watchdog=watchdog, target_rel_error=target_rel_error, qoi=qoi,
-                    max_samples=max_samples)
-    rule = StoppingRule(study, target_rel_error, qoi, max_samples) if target_rel_error is not None else None
+    return resolved
+
+
+def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None] | None):
+    """:func:`run` of a resolved study with checked flags."""
+    say = echo or (lambda msg: None)
+    rule = (StoppingRule(study, opts.target_rel_error, opts.qoi, opts.max_samples)
+            if opts.target_rel_error is not None else None)
     profile = None  # the cluster profile, when its watchdog is read here (connect reads it otherwise)
-    if watchdog is None and cluster is not None and scheduler is None:
-        profile = load_profile(find_profile(cluster, study.source_file))
-        watchdog = profile.get("watchdog")
-    watchdog = DEFAULT_WATCHDOG if watchdog is None else (float(watchdog) or None)
-    options = ExecutionOptions(batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts,
-                               retries=retries, max_in_flight=max_in_flight, time_limit=time_limit,
-                               progress=progress, watchdog=watchdog, max_failure_rate=max_failure_rate)
-    if time_limit is not None and scheduler == "synchronous":
+    if opts.watchdog_from_profile:
+        profile = load_profile(find_profile(opts.cluster, study.source_file))
+    options = opts.execution(profile.get("watchdog") if profile is not None else None)
+    if opts.time_limit is not None and opts.scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
-    path = Path(store) if store is not None else default_store_path(study)
+    path = Path(opts.store) if opts.store is not None else default_store_path(study)
+    for flag, n in (("n_samples", opts.n_samples), ("max_samples", opts.max_samples)):
+        if flag == "n_samples" or n is not None:  # the memory their inputs need
+            check_sample_count(n if n is not None else study.n_samples,
+                               opts.flag(flag) if n is not None else flag, study.width)
     # every check before any work: the store is written only once the cluster is up
-    plan = plan_store(study, path, resume, n_samples, accept_code_change=accept_code_change, verify=verify,
-                      echo=say)
+    plan = plan_resolved(study, path, opts.resume, opts.n_samples, opts.accept_code_change, opts.verify, say)
     log = RunLog()
     outcome = "error"
     driver = None
@@ -357,17 +238,18 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
             rule.begin(plan.first_total, plan.existing)
         if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
             say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
-        with connect(scheduler, cluster, workers, study.source_file, profile=profile) as (client, desc):
-            st = plan.carry_out(chunk_size, say)
+        with connect(opts.scheduler, opts.cluster, opts.workers, study.source_file, profile=profile) as (client, desc):
+            st = plan.carry_out(opts.chunk_size, say)
             log.start(st, desc, client, plan)
             say(f"running {study.name!r} on {desc} into {path}")
             if client is not None:
                 say(dashboard_line(client))
-            work = WorkPlan.of(study, plan.code.digest)  # what the workers run: the driver takes plain values
+            # what the workers run: the driver takes plain values
+            work = WorkPlan.of(study.study, plan.code.digest, study_hash=study.study_hash)
             driver = Driver(work, st, client, options, say)
             driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
-            _run_batches(st, driver, rule, retry_failed, say,
-                         grow=None if rule is None else lambda n: grow(study, st, n, say))
+            _run_batches(st, driver, rule, opts.retry_failed, say, grow=None if rule is None else lambda n: extend(
+                study.rule, st, extension(study.study, st, n, study.sampling), say))
         outcome = "complete"
     except KeyboardInterrupt:
         outcome = "interrupted"
@@ -428,5 +310,5 @@ def _result(name: str, path: Path, warn: bool):
     if n_failed and warn:
         warnings.warn(f"study {name!r}: {n_failed} of {ds.sizes['realization']} realisations failed "
                       f"(status {int(Status.FAILED)}; messages in the 'error' variable)", RuntimeWarning,
-                      stacklevel=3)
+                      stacklevel=4)  # the caller of run or run_with
     return ds

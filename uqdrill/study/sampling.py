@@ -312,27 +312,27 @@ def _replicate_rows(study, start: int, stop: int, block: int) -> Sample:
                   input_sample=np.repeat(np.arange(i0, i1, dtype=np.int64), R))
 
 
-def extension(study, store, target: int) -> Sample:
+def extension(study, store, target: int, plan=None) -> Sample:
     """The rows that grow ``store`` (a :class:`uqdrill.store.Store` of ``study``) to
-    ``target`` realisations, continuing its sampling: a new block after its last one."""
-    info = rule_info(study.rule)
-    if (info.in_rounds or study.design_layout() is not None or study.replicates > 1) \
-            and target % study.sample_round:
-        raise ValueError(f"--n-samples {target} must be a multiple of {study.sample_round} for "
-                         + (f"replicates = {study.replicates}" if study.replicates > 1 else f"the {study.rule!r} rule")
-                         + f" ({study.round_description()})")
-    _check_continues(study, store)
-    return generate(study, store.n, target, block=store.last_block() + 1)
-
-
-def _check_continues(study, store) -> None:
-    """Regenerate the last stored rows and compare, before extending a stream."""
+    ``target`` realisations, continuing its sampling: a new block after its last one. ``plan``: the
+    study's :class:`~uqdrill.study.plan.SamplingPlan` when it is at hand (``study.plan`` otherwise)."""
+    plan = plan if plan is not None else study.plan
+    info = rule_info(plan.rule)
+    in_rounds = info.in_rounds or plan.design is not None or plan.trajectories > 1
+    if in_rounds and target % plan.sample_round:
+        raise ValueError(f"--n-samples {target} must be a multiple of {plan.sample_round} for "
+                         + (f"replicates = {plan.replicates}" if plan.trajectories > 1 else f"the {plan.rule!r} rule")
+                         + f" ({plan.round_description()})")
     n = store.n
-    info = rule_info(study.rule)
-    if not info.continues or not study.input_names:
-        return
-    k = (study.sample_round if (info.in_rounds or study.design_layout() is not None or study.replicates > 1)
-         else min(n, 4))
+    if info.continues and plan.input_names:  # regenerate the last stored rows and compare, before extending
+        k = plan.sample_round if in_rounds else min(n, 4)
+        _check_continues(study, store, k)
+    return generate(study, n, target, block=store.last_block() + 1)
+
+
+def _check_continues(study, store, k: int) -> None:
+    """Regenerate the last ``k`` stored rows and compare, before extending a stream."""
+    n = store.n
     block = int(store.read("sample_block", slice(n - 1, n))[0])
     again = generate(study, n - k, n, block=block).values
     stored = np.column_stack([store.read(name, slice(n - k, n)) for name in study.input_names])

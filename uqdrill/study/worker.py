@@ -82,10 +82,11 @@ class WorkPlan:
     first_sample: int
 
     @classmethod
-    def of(cls, study, code_digest: str = "") -> "WorkPlan":
+    def of(cls, study, code_digest: str = "", study_hash: str | None = None) -> "WorkPlan":
+        """The work of ``study`` with the code ``code_digest``; ``study_hash``: ``study.hash`` when it is at hand."""
         import cloudpickle
 
-        return cls(name=study.name, model_key=study.hash[:32] + code_digest[:32],
+        return cls(name=study.name, model_key=(study_hash or study.hash)[:32] + code_digest[:32],
                    model_recipe=cloudpickle.dumps(study.adapter), seed=study.seed,
                    input_names=tuple(study.input_names), allow_nonfinite=tuple(study.allow_nonfinite),
                    stream_rows=study.n_design, replicates=study.replicates, first_sample=study.first_sample)
