@@ -21,7 +21,7 @@ from uqdrill.store.schema import REALIZATION
 from .sampling import generate
 from .spec import Study
 
-__all__ = ["repair_store"]
+__all__ = ["repair_store", "repair_damage"]
 
 
 def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str, np.ndarray]:
@@ -80,11 +80,14 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
     return out
 
 
-def repair_store(study: Study, store: Store, report, echo: Callable[[str], None],
-                 series: dict | None = None) -> int:
+def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]) -> int:
     """Make the realisations of the damaged chunks of ``report`` (:func:`uqdrill.store.verify.verify`)
-    pending again, their damaged inputs regenerated from the study; returns their number. ``series``:
-    the study's resolved series specs when they are at hand (``study.series_specs()`` otherwise)."""
+    pending again, their damaged inputs regenerated from the study; returns their number."""
+    return repair_damage(study, store, report, echo, study.series_specs())
+
+
+def repair_damage(study: Study, store: Store, report, echo: Callable[[str], None], series: dict) -> int:
+    """:func:`repair_store` with the study's resolved series specs (``series``) at hand."""
     echo(f"{report.summary()}:")
     for d in report.damage[:20]:
         echo(f"  {d.line()}")
@@ -97,8 +100,7 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
         input_side |= {"saltelli_matrix", "saltelli_point"}
     if study.replicates > 1:
         input_side |= {"trajectory", "input_sample"}
-    specs = series if series is not None else study.series_specs()
-    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in specs.values()}
+    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in series.values()}
     cache: dict = {}
     for d in report.damage:
         if d.rows is None:

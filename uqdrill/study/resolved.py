@@ -56,10 +56,6 @@ class ResolvedStudy:
     def is_design(self) -> bool:
         return self.sampling.design is not None
 
-    def qoi_names(self) -> tuple[str, ...]:
-        """The kept scalar quantities (as :meth:`Study.qoi_names <uqdrill.study.spec.Study.qoi_names>`)."""
-        return self.outputs.qoi_names
-
     def store_layout(self):
         """What a new store of the study holds (:func:`uqdrill.study.identity.store_layout`)."""
         return _identity.layout_of(self.study, self.outputs, self.study_dict, self.study_hash, self.code)

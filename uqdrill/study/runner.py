@@ -215,7 +215,7 @@ def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
 def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None] | None):
     """:func:`run` of a resolved study with checked flags."""
     say = echo or (lambda msg: None)
-    rule = (StoppingRule(study, opts.target_rel_error, opts.qoi, opts.max_samples)
+    rule = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
             if opts.target_rel_error is not None else None)
     profile = None  # the cluster profile, when its watchdog is read here (connect reads it otherwise)
     if opts.watchdog_from_profile:

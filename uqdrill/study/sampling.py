@@ -187,9 +187,10 @@ def _saltelli_base(study, t0: int, t1: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _saltelli_uniforms(study, start: int, stop: int, block: int):
-    k, d = study.tuple_size, len(study.input_names)
-    if start % study.sample_round or stop % study.sample_round:
-        raise ValueError(f"the saltelli design comes in rounds of {study.sample_round} realisations "
+    plan = study.plan  # the tuple size and the round, asked once
+    k, d, rnd = plan.tuple_size, len(study.input_names), plan.sample_round
+    if start % rnd or stop % rnd:
+        raise ValueError(f"the saltelli design comes in rounds of {rnd} realisations "
                          f"({k} per base point x {max(study.n_replicates, 1)} replicate(s)): "
                          f"{start} and {stop} must be multiples of it")
     ab, rep = _saltelli_base(study, start // k, stop // k)

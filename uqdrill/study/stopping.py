@@ -95,18 +95,29 @@ class StoppingRule:
     """``--target-rel-error E --qoi NAME [--max-samples N]``: checked before any work."""
 
     def __init__(self, study, target_rel_error: float, qoi: str | None, max_samples: int | None = None):
+        self._setup(study.name, study.qoi_names(), study.rule, study.n_replicates, target_rel_error, qoi, max_samples)
+
+    @classmethod
+    def of(cls, study, target_rel_error: float, qoi: str | None, max_samples: int | None = None) -> "StoppingRule":
+        """The rule for a study resolved already (:class:`~uqdrill.study.resolved.ResolvedStudy`)."""
+        rule = cls.__new__(cls)
+        rule._setup(study.name, study.outputs.qoi_names, study.sampling.rule, study.sampling.n_replicates,
+                    target_rel_error, qoi, max_samples)
+        return rule
+
+    def _setup(self, name: str, kept, rule: str, n_replicates: int, target_rel_error: float, qoi: str | None,
+               max_samples: int | None) -> None:
         if not (isinstance(target_rel_error, (int, float)) and target_rel_error > 0):
             raise ValueError(f"target_rel_error = {target_rel_error!r} must be a positive number")
         if qoi is None:
             raise ValueError("target_rel_error needs qoi=NAME (the quantity whose mean is controlled)")
-        if qoi not in study.qoi_names():
-            raise ValueError(f"qoi {qoi!r} is not a kept quantity of study {study.name!r}; "
-                             f"kept: {', '.join(study.qoi_names())}")
+        if qoi not in kept:
+            raise ValueError(f"qoi {qoi!r} is not a kept quantity of study {name!r}; kept: {', '.join(kept)}")
         self.target = float(target_rel_error)
         self.qoi = qoi
         self.max_samples = max_samples
-        self.rule = study.rule
-        self.n_replicates = study.n_replicates
+        self.rule = rule
+        self.n_replicates = n_replicates
         self.n_first = 0
 
     def begin(self, n_first: int, store=None) -> None:

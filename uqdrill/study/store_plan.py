@@ -26,7 +26,7 @@ from uqdrill.store.verify import verify as verify_store
 from uqdrill.store.writer import check_store_parent, writing
 
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
-from .repair import repair_store
+from .repair import repair_damage
 from .resolved import ResolvedStudy, resolve_study
 from .sampling import Sample, extension, generate
 from .spec import Study, check_sample_count
@@ -150,7 +150,7 @@ def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int
         if verify:
             report = verify_store(store)
             if not report.ok:
-                repair_store(study.study, store, report, say, series=study.outputs.series_specs)
+                repair_damage(study.study, store, report, say, study.outputs.series_specs)
         target = int(n_samples) if n_samples is not None else max(store.n, study.n_samples)
         if n_samples is not None and target < store.n:
             raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
