@@ -1,7 +1,7 @@
 """Repair of a damaged store from its study: the realisations of damaged chunks made pending again.
 
 :func:`repair_store` takes the damage found by :func:`uqdrill.store.verify.verify` (on
-``--resume``, :func:`uqdrill.study.runner.plan_store`): coordinates are rewritten from the
+``--resume``, :func:`uqdrill.study.store_plan.plan_store`): coordinates are rewritten from the
 study's grids, and the input-side arrays of damaged chunks (inputs, sampling block, replicate,
 design and pick-freeze columns) are generated again from the study's sampling, after checking
 that this installation generates the inputs that are stored. Outputs are not repaired: those

@@ -2,8 +2,8 @@
 
 :func:`run` checks everything before any work: the flags once (:class:`~uqdrill.study.options.RunOptions`),
 the study resolved once into plain values (:func:`~uqdrill.study.resolved.resolve_study`), the store
-(:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client (:func:`~uqdrill.study.cluster.connect`),
-creates or extends the store (:class:`uqdrill.store.Store`), lets the
+(:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client
+(:func:`~uqdrill.study.cluster.connect`), creates or extends the store (:class:`uqdrill.store.Store`), lets the
 :class:`~uqdrill.study.driver.Driver` run the pending realisations and, with a stopping rule
 (:mod:`uqdrill.study.stopping`), grows the store in batches until the rule is met. Workers
 run :func:`uqdrill.study.worker.run_batch`; only the driver writes the store.
@@ -224,10 +224,12 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
     if opts.time_limit is not None and opts.scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
     path = Path(opts.store) if opts.store is not None else default_store_path(study)
-    for flag, n in (("n_samples", opts.n_samples), ("max_samples", opts.max_samples)):
-        if flag == "n_samples" or n is not None:  # the memory their inputs need
-            check_sample_count(n if n is not None else study.n_samples,
-                               opts.flag(flag) if n is not None else flag, study.width)
+    # the memory the inputs of the first batch need, and of the most the stopping rule may run
+    n = opts.n_samples
+    check_sample_count(n if n is not None else study.n_samples, opts.flag("n_samples") if n is not None
+                       else "n_samples", study.width)
+    if opts.max_samples is not None:
+        check_sample_count(opts.max_samples, opts.flag("max_samples"), study.width)
     # every check before any work: the store is written only once the cluster is up
     plan = plan_resolved(study, path, opts.resume, opts.n_samples, opts.accept_code_change, opts.verify, say)
     log = RunLog()
