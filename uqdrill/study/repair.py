@@ -1,7 +1,7 @@
 """Repair of a damaged store from its study: the realisations of damaged chunks made pending again.
 
 :func:`repair_store` takes the damage found by :func:`uqdrill.store.verify.verify` (on
-``--resume``, :func:`uqdrill.study.runner.plan_store`): coordinates are rewritten from the
+``--resume``, :func:`uqdrill.study.store_plan.plan_store`): coordinates are rewritten from the
 study's grids, and the input-side arrays of damaged chunks (inputs, sampling block, replicate,
 design and pick-freeze columns) are generated again from the study's sampling, after checking
 that this installation generates the inputs that are stored. Outputs are not repaired: those
@@ -21,7 +21,7 @@ from uqdrill.store.schema import REALIZATION
 from .sampling import generate
 from .spec import Study
 
-__all__ = ["repair_store"]
+__all__ = ["repair_store", "repair_damage"]
 
 
 def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str, np.ndarray]:
@@ -83,6 +83,11 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
 def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]) -> int:
     """Make the realisations of the damaged chunks of ``report`` (:func:`uqdrill.store.verify.verify`)
     pending again, their damaged inputs regenerated from the study; returns their number."""
+    return repair_damage(study, store, report, echo, study.series_specs())
+
+
+def repair_damage(study: Study, store: Store, report, echo: Callable[[str], None], series: dict) -> int:
+    """:func:`repair_store` with the study's resolved series specs (``series``) at hand."""
     echo(f"{report.summary()}:")
     for d in report.damage[:20]:
         echo(f"  {d.line()}")
@@ -95,7 +100,7 @@ def repair_store(study: Study, store: Store, report, echo: Callable[[str], None]
         input_side |= {"saltelli_matrix", "saltelli_point"}
     if study.replicates > 1:
         input_side |= {"trajectory", "input_sample"}
-    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in study.series_specs().values()}
+    grids = {v["dim"]: np.asarray(v["grid"], dtype=float) for v in series.values()}
     cache: dict = {}
     for d in report.damage:
         if d.rows is None:
