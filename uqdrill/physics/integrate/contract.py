@@ -136,8 +136,11 @@ Work = namedtuple(
         # factored local tangents (tan_coef is scratch past the dg[D_NTAN] rows in use)
         "dnew", "vnew", "wnew", "cand", "pnew", "dg", "tan_nodes", "tan_coef", "bit_tan",
         # one Newton iteration: forces (all, geometric), residual, acceleration iterate, end state
-        # of the step, its predictor
-        "F", "Fgeo", "r", "a", "x", "xd", "xp", "xdp",
+        # of the step, its predictor; the products D xd, Kr x, A^-1 r and the Woodbury correction
+        # of the solve; the geometric force's Tv eta_v, Tw eta_w, p (`phases.geometric`) and the
+        # gyroscopic force's G txd row (`phases.local.gyroscopic_force`)
+        "F", "Fgeo", "r", "a", "x", "xd", "xp", "xdp", "dxv", "kxv", "yv", "zv", "geo_Yv", "geo_Yw", "geo_p",
+        "gyro_h",
         # one accepted step: physical acceleration, energy row
         "aphys", "erow",
         # one call: the constant load fconst = f_gravity - c (v0 m_lu + omega m_lt) of the

@@ -94,6 +94,7 @@ def _new_work(st, ops):
     """The work arrays of one call (`contract.Work`)."""
     m = st.eta.size
     nn = st.delta.size
+    nax = ops.gp_u_cols.size
     nvmax = np.max(ops.nd_v_norm) if ops.nd_v_norm.size else 0.0
     nwmax = np.max(ops.nd_w_norm) if ops.nd_w_norm.size else 0.0
     fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
@@ -102,6 +103,8 @@ def _new_work(st, ops):
         np.empty(nn), np.zeros(nn), np.zeros(nn), np.zeros(nn, dtype=np.int64), np.zeros((N_PARTS, m)),
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
         np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
+        np.empty(m), np.empty(m), np.empty(m), np.zeros(m), np.empty((nax, ops.gp_v_cols.size)),
+        np.empty((nax, ops.gp_w_cols.size)), np.empty(nax), np.empty(ops.gyro_G.shape[2]),
         np.empty(m), np.zeros(N_E), fconst,
         ops.c * np.eye(m) + ops.omega * ops.Gr, np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
@@ -120,8 +123,10 @@ def new_work(st, ops):
 
 @jcompile_entry
 def geometric_force(eta, ops, F, axq):
-    """`phases.geometric.geometric_force` from Python."""
-    return _geometric.geometric_force(eta, ops, F, axq)
+    """`phases.geometric.geometric_force` from Python (with work arrays of its own)."""
+    nax = ops.gp_u_cols.size
+    Yv, Yw = np.empty((nax, ops.gp_v_cols.size)), np.empty((nax, ops.gp_w_cols.size))
+    return _geometric.geometric_force(eta, ops, F, axq, Yv, Yw, np.empty(nax))
 
 
 @jcompile_entry
@@ -263,7 +268,7 @@ def _initialise(st, ops, cfg):
     m = st.eta.size
     F = np.zeros(m)
     w = _new_work(st, ops)
-    ugeo = _geometric.geometric_force(st.eta, ops, F, st.axq)
+    ugeo = _geometric.geometric_force(st.eta, ops, F, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p)
     local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
     _copy(w.dnew, st.delta)
     _copy(w.vnew, st.xv)

@@ -8,34 +8,39 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import jcompile
-from .rows import _at_points, _dot, _gather, _project, _weighted_gram
+from .jit import jcall, jcompile
+from .rows import _at_points, _dot, _project, _weighted_gram
 
-@jcompile
+@jcall
 def _geometric_modal(eta, ops, axq, Yv, Yw, p):
     """Yv[a] = Tv_a eta_v, Yw[a] = Tw_a eta_w, p_a = (eta_v.Yv[a] + eta_w.Yw[a]) / 2, axq = Lambda^-1 p.
 
     (Tv_a is symmetric: Yv[a] is accumulated as sum_j eta_v[j] Tv_a[j, :], contiguous rows.)"""
-    nax, nv, nw = ops.gp_u_cols.size, ops.gp_v_cols.size, ops.gp_w_cols.size
-    ev = _gather(eta, ops.gp_v_cols)
-    ew = _gather(eta, ops.gp_w_cols)
+    cv, cw, Tv, Tw = ops.gp_v_cols, ops.gp_w_cols, ops.geo_Tv, ops.geo_Tw
+    nax, nv, nw = ops.gp_u_cols.size, cv.size, cw.size
     Yv[:, :] = 0.0
     Yw[:, :] = 0.0
     for a in range(nax):
         for j in range(nv):
-            e = ev[j]
+            e = eta[cv[j]]
             for i in range(nv):
-                Yv[a, i] += ops.geo_Tv[a, j, i] * e
+                Yv[a, i] += Tv[a, j, i] * e
         for j in range(nw):
-            e = ew[j]
+            e = eta[cw[j]]
             for i in range(nw):
-                Yw[a, i] += ops.geo_Tw[a, j, i] * e
-        p[a] = 0.5 * (_dot(ev, Yv[a]) + _dot(ew, Yw[a]))
+                Yw[a, i] += Tw[a, j, i] * e
+        sv = 0.0
+        for i in range(nv):
+            sv += eta[cv[i]] * Yv[a, i]
+        sw = 0.0
+        for i in range(nw):
+            sw += eta[cw[i]] * Yw[a, i]
+        p[a] = 0.5 * (sv + sw)
         axq[a] = p[a] * ops.ax_lam_inv[a]
 
 
-@jcompile
-def geometric_force(eta, ops, F, axq):
+@jcall
+def geometric_force(eta, ops, F, axq, Yv, Yw, p):
     """F -= projected von Karman internal force (beyond the linear Kr eta); returns its energy.
 
     At each Gauss point s = (v'^2 + w'^2)/2. With the static axial correction (ops.ax_lam_inv
@@ -45,22 +50,20 @@ def geometric_force(eta, ops, F, axq):
     through the modal tensors ops.geo_Tv, geo_Tw (`rom.operators.modal_tensors`): the force on
     the axial columns is -p, on the bending ones -sum_a (eta_a + axq_a) Tv_a eta_v. Without the
     correction N = EA (u' + s) and the energy sum EA w (u' s + s^2/2), evaluated at the points.
+    Yv (nax x nv), Yw (nax x nw), p (nax): work arrays (`contract.Work` geo_Yv, geo_Yw, geo_p).
     """
     if ops.geo_Tv.shape[0]:
-        nax, nv, nw = ops.gp_u_cols.size, ops.gp_v_cols.size, ops.gp_w_cols.size
-        Yv = np.empty((nax, nv))
-        Yw = np.empty((nax, nw))
-        p = np.empty(nax)
+        cu, cv, cw = ops.gp_u_cols, ops.gp_v_cols, ops.gp_w_cols
         _geometric_modal(eta, ops, axq, Yv, Yw, p)
         energy = 0.0
-        for a in range(nax):
-            ca = eta[ops.gp_u_cols[a]] + axq[a]
-            energy += eta[ops.gp_u_cols[a]] * p[a] + 0.5 * p[a] * axq[a]
-            F[ops.gp_u_cols[a]] -= p[a]
-            for i in range(nv):
-                F[ops.gp_v_cols[i]] -= ca * Yv[a, i]
-            for i in range(nw):
-                F[ops.gp_w_cols[i]] -= ca * Yw[a, i]
+        for a in range(cu.size):
+            ca = eta[cu[a]] + axq[a]
+            energy += eta[cu[a]] * p[a] + 0.5 * p[a] * axq[a]
+            F[cu[a]] -= p[a]
+            for i in range(cv.size):
+                F[cv[i]] -= ca * Yv[a, i]
+            for i in range(cw.size):
+                F[cw[i]] -= ca * Yw[a, i]
         return energy
     return _geometric_force_points(eta, ops, F, axq)
 

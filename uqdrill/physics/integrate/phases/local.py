@@ -25,9 +25,7 @@ from ..contract import (
 )
 from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcall, jcompile, jinline,
                   wall_divided_difference, wall_potential)
-from .rows import _add, _dot, _gather, _val, _values
-
-import numpy as np
+from .rows import _add, _dot, _val, _values
 
 
 @jcall
@@ -88,7 +86,7 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
         if want_tangent:
             w.tan_nodes[ntan] = i
             ntan += 1
-    gyroscopic_force(xd, ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F)
+    gyroscopic_force(xd, ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F, w.gyro_h)
     bit_rock_force(xd, ops.bit_u, ops.bit_tx, (ops.v0, ops.omega, ops.gbr, ops.abr, ops.biteps, ops.bitreg, ops.mubr),
                    F, pnew, w.bit_tan, w.dg, want_parts)
     dg = w.dg
@@ -270,35 +268,31 @@ def friction_node(i, xd, fm, kd, rows, law, F, pnew, want_parts):
     return tq, dtq_dtxd, -dtq_dfm * kd
 
 
-@jcompile
-def gyroscopic_force(xd, G, ctx, cty, ctz, F):
+@jcall
+def gyroscopic_force(xd, G, ctx, cty, ctz, F, h):
     """Non-linear gyroscopic part: spin beyond Omega (lumped rotary inertia), in modal-tensor form
     (F_ty[k] = -G[k, a, b] txd_a tzd_b, F_tz[b] = G[k, a, b] txd_a tyd_k); it does no work.
-    ctx, cty, ctz: the mode columns of the theta_x, theta_y, theta_z node rows."""
+    ctx, cty, ctz: the mode columns of the theta_x, theta_y, theta_z node rows; h: work (G.shape[2])."""
     nty, ntx, ntz = G.shape
     if not (nty and ntx and ntz):
         return
-    tx = _gather(xd, ctx)
-    ty = _gather(xd, cty)
-    tz = _gather(xd, ctz)
-    h = np.empty(ntz)
     for k in range(nty):
         for b in range(ntz):
             h[b] = 0.0
         for a_ in range(ntx):
-            e = tx[a_]
+            e = xd[ctx[a_]]
             for b in range(ntz):
                 h[b] += G[k, a_, b] * e
         s = 0.0
         for b in range(ntz):
-            s += h[b] * tz[b]
+            s += h[b] * xd[ctz[b]]
         F[cty[k]] -= s
-        tk = ty[k]
+        tk = xd[cty[k]]
         for b in range(ntz):
             F[ctz[b]] += h[b] * tk
 
 
-@jcompile
+@jcall
 def bit_rock_force(xd, bit_u, bit_tx, bit, F, pnew, bit_tan, dg, want_parts):
     """Bit-rock force and torque at x = L into F (and pnew[F_BIT]); tangents into bit_tan, force,
     torque and velocities into dg. bit_u, bit_tx: the rows of u and theta_x at the bit; bit: V0,

@@ -79,11 +79,11 @@ def residual(dt, st, ops, cfg, w, want):
         x[k] = w.xp[k] + beta * dt * dt * a[k]
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.Fgeo[:] = 0.0
-    ugeo = geometric_force(x, ops, w.Fgeo, st.axq)
+    ugeo = geometric_force(x, ops, w.Fgeo, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p)
     _copy(w.Fgeo, w.F)
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
-    dx = np.dot(w.D, xd)
-    kx = np.dot(ops.Kr, x)
+    dx = np.dot(w.D, xd, w.dxv)
+    kx = np.dot(ops.Kr, x, w.kxv)
     for k in range(x.size):
         w.r[k] = a[k] - w.F[k] - w.fconst[k] + dx[k] + kx[k]
     return ugeo
@@ -128,18 +128,39 @@ def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m)
 
 @jinline
 def woodbury(dt, Ainv, ops, cfg, w):
-    """(UT, S, Z, Minv, finite) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1, Z = A^-1 U,
-    for the local tangents of the last evaluation. ``finite`` False: the tangents overflowed (a
-    diverging state: its contact forces are huge), Minv is not formed and the iteration stops."""
+    """((UT, S, Z, Minv, t1, t2, t3), finite) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1,
+    Z = A^-1 U, for the local tangents of the last evaluation (t1, t2, t3: work of the rank's size).
+    ``finite`` False: the tangents overflowed (a diverging state: its contact forces are huge),
+    Minv is not formed and the iteration stops."""
     U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, int(w.dg[D_NTAN]), w.tan_nodes, w.tan_coef, w.bit_tan, ops,
                             w.a.size)
     UT = np.ascontiguousarray(U.T)
     Z = np.ascontiguousarray(np.dot(Ainv, U))
     Mm = np.eye(S.shape[0]) + np.dot(np.dot(UT, Z), S)
+    r = S.shape[0]
     if not np.all(np.isfinite(Mm)):
-        return UT, S, Z, Mm, False
+        return (UT, S, Z, Mm, np.empty(r), np.empty(r), np.empty(r)), False
     Minv = np.ascontiguousarray(np.linalg.inv(Mm))
-    return UT, S, Z, Minv, True
+    return (UT, S, Z, Minv, np.empty(r), np.empty(r), np.empty(r)), True
+
+
+@jinline
+def newton_increment(Ainv, lr, w):
+    """w.a -= A^-1 w.r, with the Woodbury correction of the local tangents lr (`woodbury`; none
+    when empty). Returns (|da|^2, |a|^2)."""
+    UT, S, Z, Minv, t1, t2, t3 = lr
+    y = np.dot(Ainv, w.r, w.yv)
+    low = UT.shape[0] > 0
+    if low:
+        np.dot(Z, np.dot(S, np.dot(Minv, np.dot(UT, y, t1), t2), t3), w.zv)
+    dn = 0.0
+    an = 0.0
+    for k in range(y.size):
+        d = y[k] - w.zv[k] if low else y[k]
+        w.a[k] -= d
+        dn += d * d
+        an += w.a[k] * w.a[k]
+    return dn, an
 
 
 @jcompile
@@ -150,10 +171,8 @@ def newton_solve(dt, st, ops, cfg, w):
     (`control.newton_stop`)."""
     m = w.a.size
     Ainv = w.inv_store[w.inv_at[1]]
-    UT = np.zeros((0, m))
-    S = np.zeros((0, 0))
-    Z = np.zeros((m, 0))
-    Minv = np.zeros((0, 0))
+    lr = (np.zeros((0, m)), np.zeros((0, 0)), np.zeros((m, 0)), np.zeros((0, 0)), np.zeros(0), np.zeros(0),
+          np.zeros(0))
     it = 0
     an = 0.0
     ugeo = 0.0
@@ -164,21 +183,11 @@ def newton_solve(dt, st, ops, cfg, w):
         want = cfg.method == 0 and refresh
         ugeo = residual(dt, st, ops, cfg, w, want)
         if want:
-            UT, S, Z, Minv, finite = woodbury(dt, Ainv, ops, cfg, w)
+            lr, finite = woodbury(dt, Ainv, ops, cfg, w)
             if not finite:  # a diverging state: reported as non-finite when halving the step cannot help
                 an = math.inf
                 break
-        y = np.dot(Ainv, w.r)
-        if UT.shape[0]:
-            da = y - np.dot(Z, np.dot(S, np.dot(Minv, np.dot(UT, y))))
-        else:
-            da = y
-        dn = 0.0
-        an = 0.0
-        for k in range(m):
-            w.a[k] -= da[k]
-            dn += da[k] * da[k]
-            an += w.a[k] * w.a[k]
+        dn, an = newton_increment(Ainv, lr, w)
         if not (math.isfinite(dn) and math.isfinite(an)):
             break
         converged, refresh = newton_stop(it, dn, dn_prev, an, cfg.tol, w.lim[L_FNORM], st.sf)
