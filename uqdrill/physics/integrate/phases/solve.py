@@ -69,7 +69,13 @@ def iteration_matrix(dt, st, ops, cfg, w):
     w.dt_a[0] = dt
 
 
-@jinline
+@jcompile
+def _gemv(A, x, out):
+    """out = A x, by the BLAS call of np.dot (for the callers compiled without reference counting)."""
+    np.dot(A, x, out)
+
+
+@jcall
 def residual(dt, st, ops, cfg, w, want):
     """End state of the iterate w.a, its forces (w.F, geometric part w.Fgeo) and residual w.r.
     Returns the geometric energy. want: record the local tangents."""
@@ -82,10 +88,10 @@ def residual(dt, st, ops, cfg, w, want):
     ugeo = geometric_force(x, ops, w.Fgeo, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p)
     _copy(w.Fgeo, w.F)
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
-    dx = np.dot(w.D, xd, w.dxv)
-    kx = np.dot(ops.Kr, x, w.kxv)
+    _gemv(w.D, xd, w.dxv)
+    _gemv(ops.Kr, x, w.kxv)
     for k in range(x.size):
-        w.r[k] = a[k] - w.F[k] - w.fconst[k] + dx[k] + kx[k]
+        w.r[k] = a[k] - w.F[k] - w.fconst[k] + w.dxv[k] + w.kxv[k]
     return ugeo
 
 
@@ -144,15 +150,19 @@ def woodbury(dt, Ainv, ops, cfg, w):
     return (UT, S, Z, Minv, np.empty(r), np.empty(r), np.empty(r)), True
 
 
-@jinline
+@jcall
 def newton_increment(Ainv, lr, w):
     """w.a -= A^-1 w.r, with the Woodbury correction of the local tangents lr (`woodbury`; none
     when empty). Returns (|da|^2, |a|^2)."""
     UT, S, Z, Minv, t1, t2, t3 = lr
-    y = np.dot(Ainv, w.r, w.yv)
+    y = w.yv
+    _gemv(Ainv, w.r, y)
     low = UT.shape[0] > 0
     if low:
-        np.dot(Z, np.dot(S, np.dot(Minv, np.dot(UT, y, t1), t2), t3), w.zv)
+        _gemv(UT, y, t1)
+        _gemv(Minv, t1, t2)
+        _gemv(S, t2, t3)
+        _gemv(Z, t3, w.zv)
     dn = 0.0
     an = 0.0
     for k in range(y.size):
