@@ -109,8 +109,17 @@ print(json.dumps(out))
 PARTS = """
 import json, time
 import numpy as np
-from numba import njit
+import numba
 import uqdrill
+from uqdrill.physics.integrate.phases import cachekey
+# the loops below call functions compiled for compiled callers only (`phases.jit.jcompile`, `jcall`):
+# compiled as an entry of the kernel's (`phases.linking`), they link those functions' whole call tree
+if cachekey.LINKING:
+    from uqdrill.physics.integrate.phases.linking import EntryCompiler
+    def njit(fn):
+        return numba.njit(pipeline_class=EntryCompiler)(fn)
+else:
+    njit = numba.njit
 from uqdrill.physics.simulation import Drillstring, run_simulation
 from uqdrill.physics.integrate import newmark as nk, contract as kc
 from uqdrill.physics.integrate.solver import kernel_operators
