@@ -142,12 +142,23 @@ def woodbury(dt, Ainv, ops, cfg, w):
                             w.a.size)
     UT = np.ascontiguousarray(U.T)
     Z = np.ascontiguousarray(np.dot(Ainv, U))
-    Mm = np.eye(S.shape[0]) + np.dot(np.dot(UT, Z), S)
-    r = S.shape[0]
-    if not np.all(np.isfinite(Mm)):
-        return (UT, S, Z, Mm, np.empty(r), np.empty(r), np.empty(r)), False
+    Mm = np.dot(np.dot(UT, Z), S)
+    t = np.empty((3, S.shape[0]))
+    if not _plus_identity(Mm):
+        return (UT, S, Z, Mm, t[0], t[1], t[2]), False
     Minv = np.ascontiguousarray(np.linalg.inv(Mm))
-    return (UT, S, Z, Minv, np.empty(r), np.empty(r), np.empty(r)), True
+    return (UT, S, Z, Minv, t[0], t[1], t[2]), True
+
+
+@jinline
+def _plus_identity(M):
+    """M = I + M in place (0 + M[i, j] off the diagonal, as np.eye + M), and whether every entry is finite."""
+    finite = True
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            M[i, j] = (1.0 if i == j else 0.0) + M[i, j]
+            finite = finite and math.isfinite(M[i, j])
+    return finite
 
 
 @jcall
@@ -179,10 +190,9 @@ def newton_solve(dt, st, ops, cfg, w):
 
     Newton: new local tangents at the first iteration, reused while the iteration contracts fast
     (`control.newton_stop`)."""
-    m = w.a.size
     Ainv = w.inv_store[w.inv_at[1]]
-    lr = (np.zeros((0, m)), np.zeros((0, 0)), np.zeros((m, 0)), np.zeros((0, 0)), np.zeros(0), np.zeros(0),
-          np.zeros(0))
+    e2, e1 = np.zeros((0, 0)), np.zeros((1, 0))  # no low-rank part (`newton_increment`: UT has no row)
+    lr = (e2, e2, e2, e2, e1[0], e1[0], e1[0])
     it = 0
     an = 0.0
     ugeo = 0.0
