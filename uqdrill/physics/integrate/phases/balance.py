@@ -44,6 +44,33 @@ def reaction_power(x, xd, a, ops, axq):
 
 
 @jinline
+def _plus_strain(K, x, strain):
+    """strain + sum over k of 0.5 x[k] (K x)[k], each (K x)[k] summed over l in order: four rows of K at a
+    time (four independent sums, not one chain of additions), the same arithmetic as one row at a time."""
+    m = x.size
+    k = 0
+    while k + 4 <= m:
+        s0 = s1 = s2 = s3 = 0.0
+        for l in range(m):
+            s0 += K[k, l] * x[l]
+            s1 += K[k + 1, l] * x[l]
+            s2 += K[k + 2, l] * x[l]
+            s3 += K[k + 3, l] * x[l]
+        strain += 0.5 * x[k] * s0
+        strain += 0.5 * x[k + 1] * s1
+        strain += 0.5 * x[k + 2] * s2
+        strain += 0.5 * x[k + 3] * s3
+        k += 4
+    while k < m:
+        s = 0.0
+        for l in range(m):
+            s += K[k, l] * x[l]
+        strain += 0.5 * x[k] * s
+        k += 1
+    return strain
+
+
+@jinline
 def energy_row(x, xd, ops, ugeo, uwall, erow):
     """Mechanical energy of the state (x, xd) into erow[E_KINETIC .. E_MECHANICAL].
 
@@ -52,16 +79,11 @@ def energy_row(x, xd, ops, ugeo, uwall, erow):
     """
     v0, om = ops.v0, ops.omega
     kin = 0.5 * (v0 * v0 * ops.mass_u + om * om * ops.mass_t)
-    strain = ugeo
     grav = 0.0
-    m = x.size
-    for k in range(m):
+    for k in range(x.size):
         kin += 0.5 * xd[k] * xd[k] + (v0 * ops.m_lu[k] + om * ops.m_lt[k]) * xd[k]
         grav -= ops.f_gravity[k] * x[k]
-        s = 0.0
-        for l in range(m):
-            s += ops.Kr[k, l] * x[l]
-        strain += 0.5 * x[k] * s
+    strain = _plus_strain(ops.Kr, x, ugeo)
     erow[E_KINETIC] = kin
     erow[E_STRAIN] = strain
     erow[E_WALL] = uwall
