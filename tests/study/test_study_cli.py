@@ -191,3 +191,16 @@ def test_python_m_uqdrill_help_lists_run_and_status():
 
     out = subprocess.run([PYTHON, "-m", "uqdrill", "--help"], capture_output=True, text=True, cwd=str(REPO), timeout=60)
     assert out.returncode == 0 and "run" in out.stdout and "status" in out.stdout
+
+
+def test_the_command_line_starts_without_the_statistics_or_xarray():
+    """Every command pays for what the parser imports: building it (all commands' options and their
+    defaults) imports neither the statistics, the report, xarray, pandas, dask nor the kernel."""
+    import subprocess
+    import sys
+
+    heavy = ("uqdrill.stats", "uqdrill.report", "uqdrill.physics.integrate", "xarray", "pandas", "dask", "numba")
+    code = ("import sys; from uqdrill.cli import build_parser; build_parser(); "
+            f"print(sorted(m for m in sys.modules if m.split('.')[0] in {heavy!r} or m.startswith({heavy!r})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

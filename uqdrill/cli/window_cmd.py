@@ -26,17 +26,17 @@ def _window(text: str) -> tuple[float, float]:
 
 
 def register(subparsers) -> None:
-    from uqdrill.study.window import DEFAULT_SAMPLES, DEFAULT_T_END, DEFAULT_TWINS
+    from uqdrill.study.options import WINDOW_SAMPLES, WINDOW_T_END, WINDOW_TWINS
 
     p = subparsers.add_parser("window", help="check a study's time window (spin-up, trajectory noise, bias)",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("study", metavar="STUDY.py", help="study script defining `study = Study(...)` or a MultifidelityStudy (drillstring model)")
     p.add_argument("--t-end", type=float, default=None,
-                   help=f"length of the long trajectories [s] (longer than the study's t_end; default {DEFAULT_T_END:g}, "
+                   help=f"length of the long trajectories [s] (longer than the study's t_end; default {WINDOW_T_END:g}, "
                         "or 1.5 x the study's t_end when that is longer)")
-    p.add_argument("--twins", type=int, default=DEFAULT_TWINS, help=f"twin trajectories per point (default {DEFAULT_TWINS}; >= 1)")
-    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
-                   help=f"random pilot points beside the median point (default {DEFAULT_SAMPLES})")
+    p.add_argument("--twins", type=int, default=WINDOW_TWINS, help=f"twin trajectories per point (default {WINDOW_TWINS}; >= 1)")
+    p.add_argument("--samples", type=int, default=WINDOW_SAMPLES,
+                   help=f"random pilot points beside the median point (default {WINDOW_SAMPLES})")
     p.add_argument("--corners", action="store_true", help="add the corners of the support (at most 3 inputs)")
     p.add_argument("--qoi", metavar="NAME", nargs="+", default=None, help="quantities to check (default: all covered)")
     p.add_argument("--target", type=float, default=None, metavar="E",

@@ -18,10 +18,20 @@ import math
 from dataclasses import InitVar, dataclass
 from typing import Any
 
-__all__ = ["OptionError", "check_run_flags", "check_option", "ExecutionOptions", "RunOptions", "DEFAULT_WATCHDOG"]
+__all__ = ["OptionError", "check_run_flags", "check_option", "ExecutionOptions", "RunOptions", "DEFAULT_WATCHDOG",
+           "WINDOW_T_END", "WINDOW_TWINS", "WINDOW_SAMPLES"]
 
 #: default seconds without progress before the watchdog stops a run
 DEFAULT_WATCHDOG = 120.0
+
+# the defaults of ``uqdrill window`` (:func:`uqdrill.study.window.check_window`), here so that the
+# command line reads them without importing the window check (statistics, xarray, pandas: 2 s)
+#: length of the window check's long trajectories [s] (or 1.5 x the study's t_end when that is longer)
+WINDOW_T_END = 30.0
+#: twin trajectories per point of the window check
+WINDOW_TWINS = 4
+#: random pilot points of the window check beside the median point
+WINDOW_SAMPLES = 2
 
 
 def _number(v) -> bool:

@@ -40,14 +40,16 @@ import numpy as np
 from uqdrill.report.window import default_check_path  # noqa: F401  (where the report looks for the check)
 from uqdrill.stats.windowcheck import NOISE_SOURCES, WindowCheck, WindowQuantity, analyse
 
+from .options import WINDOW_SAMPLES, WINDOW_T_END, WINDOW_TWINS
+
 __all__ = ["QUANTITIES", "check_window", "pilot_points", "trajectory_series", "write_check", "default_check_path",
            "format_table", "figure", "match_record", "WINDOW_SPAWN_KEY", "DEFAULT_T_END", "DEFAULT_TWINS"]
 
 #: first spawn key of the pilot's streams (realisation i of a study uses (i,), its replicates (i, r))
 WINDOW_SPAWN_KEY = 18
-DEFAULT_T_END = 30.0
-DEFAULT_TWINS = 4
-DEFAULT_SAMPLES = 2
+DEFAULT_T_END = WINDOW_T_END
+DEFAULT_TWINS = WINDOW_TWINS
+DEFAULT_SAMPLES = WINDOW_SAMPLES
 MAX_CORNER_INPUTS = 3
 #: the quantities the check covers: name -> (kind, series of trajectory_series, units)
 QUANTITIES = {q.name: q for q in (
