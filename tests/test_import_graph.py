@@ -53,7 +53,7 @@ def _imports(mod: str, at_import_time: bool) -> list[tuple[str, str | None]]:
     tree = ast.parse(MODULES[mod].read_text())
     out: list[tuple[str, str | None]] = []
 
-    def visit(node: ast.AST, top: bool) -> None:
+    def visit(node: ast.AST) -> None:
         for child in ast.iter_child_nodes(node):
             if _is_type_checking(child):
                 continue
@@ -65,9 +65,9 @@ def _imports(mod: str, at_import_time: bool) -> list[tuple[str, str | None]]:
                 tgt = _target(mod, child)
                 if tgt and tgt.startswith("uqdrill"):
                     out.extend((tgt, a.name) for a in child.names)
-            visit(child, top)
+            visit(child)
 
-    visit(tree, True)
+    visit(tree)
     return out
 
 

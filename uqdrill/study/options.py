@@ -162,9 +162,9 @@ class RunOptions:
     verify: bool = True
     progress: bool | str = False
     batch_size: int | None = None
-    flush_interval: float = 0.5
-    max_attempts: int = 3
-    retries: int = 1
+    flush_interval: float = ExecutionOptions.flush_interval
+    max_attempts: int = ExecutionOptions.max_attempts
+    retries: int = ExecutionOptions.retries
     max_in_flight: int | None = None
     time_limit: float | None = None
     watchdog: float | None = None

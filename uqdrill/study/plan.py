@@ -120,6 +120,14 @@ class SamplingPlan:
                     + (f" x {self.n_replicates} replicates" if self.n_replicates > 1 else ""))
         return f"n_replicates = {self.n_replicates}" if self.is_qmc else "any size"
 
+    def check_multiple(self, target: int, what: str) -> None:
+        """Refuse a size ``target`` that is not a multiple of :attr:`sample_round` (a new store's or an
+        extension's); ``what`` names the size as the caller spells it (``n_samples = 12``, ``--n-samples 12``)."""
+        if target % self.sample_round:
+            raise ValueError(f"{what} must be a multiple of {self.sample_round} for "
+                             + (f"replicates = {self.replicates}" if self.trajectories > 1
+                                else f"the {self.rule!r} rule") + f" ({self.round_description()})")
+
     def check_round(self, n_samples: int) -> None:
         """Refuse an ``n_samples`` that is not a whole number of rounds of a design study, of
         replicate trajectories or of a saltelli design, with an example of a size that is."""

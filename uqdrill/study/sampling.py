@@ -320,10 +320,7 @@ def extension(study, store, target: int, plan=None) -> Sample:
     plan = plan if plan is not None else study.plan
     info = rule_info(plan.rule)
     in_rounds = info.in_rounds or plan.design is not None or plan.trajectories > 1
-    if in_rounds and target % plan.sample_round:
-        raise ValueError(f"--n-samples {target} must be a multiple of {plan.sample_round} for "
-                         + (f"replicates = {plan.replicates}" if plan.trajectories > 1 else f"the {plan.rule!r} rule")
-                         + f" ({plan.round_description()})")
+    plan.check_multiple(target, f"--n-samples {target}")  # the round is 1 unless in_rounds
     n = store.n
     if info.continues and plan.input_names:  # regenerate the last stored rows and compare, before extending
         k = plan.sample_round if in_rounds else min(n, 4)

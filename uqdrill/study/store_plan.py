@@ -96,17 +96,14 @@ def plan_store(study: Study | ResolvedStudy, path: Path, resume: bool, n_samples
 
 
 def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int | None, accept_code_change: bool,
-          verify: bool, say: Callable[[str], None]) -> StorePlan:
+                  verify: bool, say: Callable[[str], None]) -> StorePlan:
     """:func:`plan_store` of a resolved study, its sizes checked (the runner checks them with its flags)."""
     sampling = study.sampling
     record = {"rule": sampling.rule, "design_json": study.design_json}
     if not path.exists():
         check_store_parent(path)
         target = int(n_samples) if n_samples is not None else study.n_samples
-        if target % sampling.sample_round:
-            raise ValueError(f"n_samples = {target} must be a multiple of {sampling.sample_round} for "
-                             + (f"replicates = {study.replicates}" if study.replicates > 1
-                                else f"the {sampling.rule!r} rule") + f" ({sampling.round_description()})")
+        sampling.check_multiple(target, f"n_samples = {target}")
         sample = generate(study.study, 0, target, block=0)
         return StorePlan(path, None, sample, lock=StoreLock(path), code=study.code, resume=bool(resume),
                          layout=study.store_layout(), **record)
