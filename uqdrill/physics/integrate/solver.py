@@ -233,109 +233,23 @@ def integrate(
     The kernel runs with one BLAS thread whatever the environment, so that results do not
     depend on the thread count.
     """
-    if kernel == "numba":
-        init, run = nk.initialise, nk.run
-    elif kernel == "numpy":
-        from . import reference
-
-        init, run = reference.initialise, reference.run
-    else:
-        raise ValueError(f"kernel {kernel!r} unknown; use 'numba' or 'numpy'")
-    m = ops.m
-    nn = ops.n_nodes
+    init, run = _kernel_functions(kernel)
     t_out = np.ascontiguousarray(t_out, dtype=float)
     t_snap = np.ascontiguousarray(np.sort(np.asarray([] if t_snap is None else t_snap, dtype=float)))
-    n_out = t_out.size
-    st = kc.State(
-        sf=np.zeros(kc.N_SF), si=np.zeros(kc.N_SI, dtype=np.int64),
-        eta=np.zeros(m) if eta0 is None else np.array(eta0, dtype=float),
-        etad=np.zeros(m) if etad0 is None else np.array(etad0, dtype=float),
-        etadd=np.zeros(m), KG=np.zeros((m, m)), accel=np.zeros(m), delta=np.zeros(nn), xv=np.zeros(nn), xw=np.zeros(nn),
-        r_ref=np.zeros(nn), eta_ref=np.zeros(m),
-        engaged=np.zeros(nn, dtype=np.int8),
-        fparts=np.zeros((kc.N_PARTS, m)), axq=np.zeros(ops.gp_u.cols.size), erow=np.zeros(kc.N_E),
-    )
-    st.sf[kc.S_DT] = min(settings.dt, max(settings.dt_startup, settings.dt_min)) if settings.t_startup > 0 else settings.dt
-    st.sf[kc.S_DTMINUSED] = settings.dt
-    st.sf[kc.S_ETA] = 1.0  # contraction estimate of the Newton iteration (first step: pessimistic)
-    out = kc.Outputs(
-        t_out=t_out, eta=np.zeros((n_out, m)), etad=np.zeros((n_out, m)), reaction=np.zeros((n_out, 2)),
-        energy=np.zeros((n_out, kc.N_E)), entries=np.zeros(n_out, dtype=np.int64),
-        node_entries=np.zeros(nn, dtype=np.int64), t_snap=t_snap, snap_eta=np.zeros((t_snap.size, m)),
-        ep_time=np.zeros(1024), ep_node=np.zeros(1024, dtype=np.int64), ep_speed=np.zeros(1024),
-    )
+    st = _initial_state(ops, settings, eta0, etad0)
+    out = _new_outputs(t_out, t_snap, ops.m, ops.n_nodes)
     kops = kernel_operators(ops, params)
     cfg = kernel_settings(settings, shock_separation, shock_release)
+    t_run = t_end if stop is None else min(float(stop), t_end)
     with one_blas_thread():
         init(st, kops, cfg)
-        # the t = 0 output sample
-        k0 = 0
-        while k0 < n_out and t_out[k0] <= 1e-15:
-            out.eta[k0], out.etad[k0] = st.eta, st.etad
-            out.reaction[k0] = st.sf[kc.S_RU], st.sf[kc.S_RT]
-            out.energy[k0] = st.erow
-            k0 += 1
-        st.si[kc.I_KOUT] = k0
-        ks = 0
-        while ks < t_snap.size and t_snap[ks] <= 1e-15:
-            out.snap_eta[ks] = st.eta
-            ks += 1
-        st.si[kc.I_KSNAP] = ks
-        chunk = chunk or max(t_end / 50.0, 0.05)
-        t_run = t_end if stop is None else min(float(stop), t_end)
-        marks = tuple(sorted(float(m) for m in marks))
-        mark_wall = [math.nan] * len(marks)
-        wall0 = _time.perf_counter()
-        t_stop = 0.0
-        while st.sf[kc.S_T] < t_run * (1 - 1e-12):
-            # the chunk ends fall on the marks (a chunk end never cuts a step: the steps stay those of t_end)
-            t_stop = min([t_run, t_stop + chunk] + [m for m in marks if m > t_stop * (1 + 1e-12)])
-            while True:
-                try:
-                    status = run(t_stop, t_end, st, kops, cfg, out)
-                except np.linalg.LinAlgError as exc:  # a matrix of the step could not be inverted
-                    t_err = float(st.sf[kc.S_T])
-                    raise SimulationError(
-                        f"simulation failed after t = {t_err:.6g} s: a matrix of the step is not invertible ({exc}); "
-                        f"{_CAUSES[kc.STATUS_NONFINITE]}", time=t_err, cause=_CAUSES[kc.STATUS_NONFINITE]) from exc
-                if status != kc.STATUS_BUFFER_FULL:
-                    break
-                out = _grow(out)
-            if status != kc.STATUS_OK:
-                t_err = float(st.sf[kc.S_ERRT])
-                cause = _CAUSES.get(int(status), f"status {status}")
-                raise SimulationError(
-                    f"simulation failed at t = {t_err:.6g} s: {cause} "
-                    f"(step {int(st.si[kc.I_STEPS])}, dt_min = {settings.dt_min:g} s, method {settings.method})",
-                    time=t_err,
-                    cause=cause,
-                )
-            for j, m in enumerate(marks):
-                if math.isnan(mark_wall[j]) and st.sf[kc.S_T] >= m * (1 - 1e-12):
-                    mark_wall[j] = _time.perf_counter() - wall0
-            if progress is not None:
-                progress(float(st.sf[kc.S_T]))
-        wall = _time.perf_counter() - wall0
-    steps = int(st.si[kc.I_STEPS])
-    nep = int(st.si[kc.I_NEP])
-    stats = {
-        "steps": steps,
-        "rejected_steps": int(st.si[kc.I_REJ]),
-        "rejected_for_contact": int(st.si[kc.I_REJCONT]),
-        "rejected_for_release": int(st.si[kc.I_REJREL]),
-        "iterations": int(st.si[kc.I_ITER]),
-        "iterations_per_step": float(st.si[kc.I_ITER]) / max(steps, 1),
-        "tangent_refreshes": int(st.si[kc.I_REFRESH]),
-        "geometric_tangents": int(st.si[kc.I_GEOTAN]),
-        "min_step": float(st.sf[kc.S_DTMINUSED]),
-        "node_entries": int(st.si[kc.I_ENTRIES]),
-        "episodes": nep,
-        "energy_error": float(st.sf[kc.S_MAXRES]),
-        "wall_time": wall,
-        "mark_wall_time": mark_wall,
-        "kernel": kernel,
-        "method": settings.method,
-    }
+        _record_start(st, out)
+        def call(t_stop, out):
+            return run(t_stop, t_end, st, kops, cfg, out)
+
+        out, wall, mark_wall = _run_chunks(call, st, out, t_run, chunk or max(t_end / 50.0, 0.05), marks, progress, settings)
+    stats = _run_stats(st, wall, mark_wall, kernel, settings.method)
+    nep = stats["episodes"]
     return IntegrationResult(
         t_out=t_out,
         eta=out.eta,
@@ -353,3 +267,129 @@ def integrate(
         max_lateral=float(st.sf[kc.S_MAXR]),
         stats=stats,
     )
+
+
+def _kernel_functions(kernel: str):
+    """(initialise, run) of the compiled kernel or of its NumPy twin."""
+    if kernel == "numba":
+        return nk.initialise, nk.run
+    if kernel == "numpy":
+        from . import reference
+
+        return reference.initialise, reference.run
+    raise ValueError(f"kernel {kernel!r} unknown; use 'numba' or 'numpy'")
+
+
+def _initial_state(ops: ReducedOperators, settings: SolverSettings, eta0, etad0) -> kc.State:
+    """The kernel state at t = 0: the given (or zero) elastic coordinates, the first step."""
+    m, nn = ops.m, ops.n_nodes
+    st = kc.State(
+        sf=np.zeros(kc.N_SF), si=np.zeros(kc.N_SI, dtype=np.int64),
+        eta=np.zeros(m) if eta0 is None else np.array(eta0, dtype=float),
+        etad=np.zeros(m) if etad0 is None else np.array(etad0, dtype=float),
+        etadd=np.zeros(m), KG=np.zeros((m, m)), accel=np.zeros(m), delta=np.zeros(nn), xv=np.zeros(nn), xw=np.zeros(nn),
+        r_ref=np.zeros(nn), eta_ref=np.zeros(m),
+        engaged=np.zeros(nn, dtype=np.int8),
+        fparts=np.zeros((kc.N_PARTS, m)), axq=np.zeros(ops.gp_u.cols.size), erow=np.zeros(kc.N_E),
+    )
+    st.sf[kc.S_DT] = min(settings.dt, max(settings.dt_startup, settings.dt_min)) if settings.t_startup > 0 else settings.dt
+    st.sf[kc.S_DTMINUSED] = settings.dt
+    st.sf[kc.S_ETA] = 1.0  # contraction estimate of the Newton iteration (first step: pessimistic)
+    return st
+
+
+def _new_outputs(t_out: np.ndarray, t_snap: np.ndarray, m: int, nn: int) -> kc.Outputs:
+    """The output arrays of a run (the episode buffers grow as needed, `_grow`)."""
+    n_out = t_out.size
+    return kc.Outputs(
+        t_out=t_out, eta=np.zeros((n_out, m)), etad=np.zeros((n_out, m)), reaction=np.zeros((n_out, 2)),
+        energy=np.zeros((n_out, kc.N_E)), entries=np.zeros(n_out, dtype=np.int64),
+        node_entries=np.zeros(nn, dtype=np.int64), t_snap=t_snap, snap_eta=np.zeros((t_snap.size, m)),
+        ep_time=np.zeros(1024), ep_node=np.zeros(1024, dtype=np.int64), ep_speed=np.zeros(1024),
+    )
+
+
+def _record_start(st: kc.State, out: kc.Outputs) -> None:
+    """The output samples and snapshots at t = 0, from the initialised state."""
+    k0 = 0
+    while k0 < out.t_out.size and out.t_out[k0] <= 1e-15:
+        out.eta[k0], out.etad[k0] = st.eta, st.etad
+        out.reaction[k0] = st.sf[kc.S_RU], st.sf[kc.S_RT]
+        out.energy[k0] = st.erow
+        k0 += 1
+    st.si[kc.I_KOUT] = k0
+    ks = 0
+    while ks < out.t_snap.size and out.t_snap[ks] <= 1e-15:
+        out.snap_eta[ks] = st.eta
+        ks += 1
+    st.si[kc.I_KSNAP] = ks
+
+
+def _run_chunks(call, st, out, t_run, chunk, marks, progress, settings):
+    """Call the kernel (``call(t_stop, out)``) chunk by chunk to t_run; returns (outputs, wall time,
+    wall time at each mark).
+
+    The chunk ends fall on the marks; a chunk end never cuts a step, so the steps stay those of
+    the run to t_end."""
+    marks = tuple(sorted(float(m) for m in marks))
+    mark_wall = [math.nan] * len(marks)
+    wall0 = _time.perf_counter()
+    t_stop = 0.0
+    while st.sf[kc.S_T] < t_run * (1 - 1e-12):
+        t_stop = min([t_run, t_stop + chunk] + [m for m in marks if m > t_stop * (1 + 1e-12)])
+        out = _run_to(call, t_stop, st, out, settings)
+        for j, m in enumerate(marks):
+            if math.isnan(mark_wall[j]) and st.sf[kc.S_T] >= m * (1 - 1e-12):
+                mark_wall[j] = _time.perf_counter() - wall0
+        if progress is not None:
+            progress(float(st.sf[kc.S_T]))
+    return out, _time.perf_counter() - wall0, mark_wall
+
+
+def _run_to(call, t_stop, st, out, settings) -> kc.Outputs:
+    """One chunk: the kernel to t_stop, growing the episode buffers when they fill; a failed
+    step raises `SimulationError`. Returns the (possibly grown) outputs."""
+    while True:
+        try:
+            status = call(t_stop, out)
+        except np.linalg.LinAlgError as exc:  # a matrix of the step could not be inverted
+            t_err = float(st.sf[kc.S_T])
+            raise SimulationError(
+                f"simulation failed after t = {t_err:.6g} s: a matrix of the step is not invertible ({exc}); "
+                f"{_CAUSES[kc.STATUS_NONFINITE]}", time=t_err, cause=_CAUSES[kc.STATUS_NONFINITE]) from exc
+        if status != kc.STATUS_BUFFER_FULL:
+            break
+        out = _grow(out)
+    if status != kc.STATUS_OK:
+        t_err = float(st.sf[kc.S_ERRT])
+        cause = _CAUSES.get(int(status), f"status {status}")
+        raise SimulationError(
+            f"simulation failed at t = {t_err:.6g} s: {cause} "
+            f"(step {int(st.si[kc.I_STEPS])}, dt_min = {settings.dt_min:g} s, method {settings.method})",
+            time=t_err,
+            cause=cause,
+        )
+    return out
+
+
+def _run_stats(st: kc.State, wall: float, mark_wall: list, kernel: str, method: str) -> dict:
+    """The counters of the run (`IntegrationResult.stats`)."""
+    steps = int(st.si[kc.I_STEPS])
+    return {
+        "steps": steps,
+        "rejected_steps": int(st.si[kc.I_REJ]),
+        "rejected_for_contact": int(st.si[kc.I_REJCONT]),
+        "rejected_for_release": int(st.si[kc.I_REJREL]),
+        "iterations": int(st.si[kc.I_ITER]),
+        "iterations_per_step": float(st.si[kc.I_ITER]) / max(steps, 1),
+        "tangent_refreshes": int(st.si[kc.I_REFRESH]),
+        "geometric_tangents": int(st.si[kc.I_GEOTAN]),
+        "min_step": float(st.sf[kc.S_DTMINUSED]),
+        "node_entries": int(st.si[kc.I_ENTRIES]),
+        "episodes": int(st.si[kc.I_NEP]),
+        "energy_error": float(st.sf[kc.S_MAXRES]),
+        "wall_time": wall,
+        "mark_wall_time": mark_wall,
+        "kernel": kernel,
+        "method": method,
+    }
