@@ -19,12 +19,13 @@ from fault_helpers import PYTHON, wait_for, write_file
 from processes import ok_count
 
 SLOW_STUDY = textwrap.dedent("""
+    import os
     import time
     import chaospy
     from uqdrill.study import Study
 
-    def model(v):
-        time.sleep(0.02)
+    def model(v):  # slow while the hold file exists, so the first driver cannot finish early
+        time.sleep(0.2 if os.path.exists(HOLD) else 0.02)
         return {"y": 2.0 * v["a"]}
 
     study = Study(name="edited", model=model, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=200, seed=1)
@@ -41,6 +42,13 @@ def _dead_pid() -> int:
     return p.pid
 
 
+def _slow_study(tmp_path):
+    """The study file, and the file whose presence keeps its model slow (created here)."""
+    hold = tmp_path / "hold"
+    hold.touch()
+    return write_file(tmp_path / "edited.py", SLOW_STUDY.replace("HOLD", repr(str(hold)))), hold
+
+
 def _edit(store, **changes):
     path = store / "uqdrill_lock" / "zarr.json"
     meta = json.loads(path.read_text())
@@ -52,7 +60,7 @@ def _edit(store, **changes):
 
 @pytest.mark.parametrize("edit", ["dead-pid", "foreign-stale"])
 def test_an_edited_lock_record_does_not_let_a_second_driver_take_over(tmp_path, procs, edit):
-    study = write_file(tmp_path / "edited.py", SLOW_STUDY)
+    study, hold = _slow_study(tmp_path)
     store = tmp_path / "edited.zarr"
     args = ["run", str(study), "--store", str(store), "--scheduler", "synchronous", "--no-progress"]
     first = procs.start([PYTHON, "-c", FIRST, *args], cwd=str(tmp_path), stderr=subprocess.PIPE, text=True)
@@ -66,6 +74,7 @@ def test_an_edited_lock_record_does_not_let_a_second_driver_take_over(tmp_path, 
     lines = [ln for ln in second.stderr.splitlines() if ln.strip()]
     assert second.returncode == 2 and len(lines) == 1, second.stderr
     assert "is locked by another driver" in lines[0] and "edited" in lines[0], lines[0]
+    hold.unlink()  # the first driver runs on at full speed
     assert first.wait(timeout=120) == 0, first.stderr.read()
     g = zarr.open_group(store, mode="r")
     assert (g["status"][:] == 1).all()
@@ -76,7 +85,7 @@ def test_an_edited_lock_record_does_not_let_a_second_driver_take_over(tmp_path, 
 
 def test_a_holder_stops_at_its_next_flush_once_its_lock_is_not_its_own(tmp_path, procs):
     """Even between heartbeats (30 s here), the holder checks the lock on disk at each flush."""
-    study = write_file(tmp_path / "edited.py", SLOW_STUDY)
+    study, _ = _slow_study(tmp_path)
     store = tmp_path / "edited.zarr"
     args = ["run", str(study), "--store", str(store), "--scheduler", "synchronous", "--no-progress"]
     first = procs.start([PYTHON, "-c", FIRST, *args], cwd=str(tmp_path), stderr=subprocess.PIPE, text=True)

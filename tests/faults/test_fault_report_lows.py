@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fault_helpers import write_file
+from fault_helpers import PYTHON, write_file
 
 from uqdrill.cli import main
 
@@ -55,7 +55,7 @@ def test_the_readme_snippet_reads_a_store(tmp_path):
     assert _run(study, tmp_path / "h.zarr") == 0
     code = (snippet.replace("results/quick.zarr", str(tmp_path / "h.zarr")).replace("ds.rop", "ds.y")
             .replace("ds.n_shocks", "ds.c"))
-    r = subprocess.run(["python", "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([PYTHON, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     mean, median = map(float, r.stdout.split())
     import xarray as xr
