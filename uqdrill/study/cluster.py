@@ -199,20 +199,6 @@ def _check_local_keywords(kwargs: dict[str, Any], path: str) -> None:
                              f"(nor of its workers){suggest(k, sorted(known))}")
 
 
-def _need(module: str, kind: str, extra: str = "cluster"):
-    import importlib
-
-    import warnings
-
-    try:
-        with warnings.catch_warnings():  # asyncssh's import warns about DSA keys (cryptography)
-            warnings.simplefilter("ignore")
-            return importlib.import_module(module)
-    except ImportError as exc:
-        raise ValueError(f"the {kind} cluster profile needs the package {module.split('.')[0]!r} "
-                         f"({exc}); install it with: pip install 'uqdrill[{extra}]'") from None
-
-
 def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
     """Build the cluster a profile describes; returns (cluster or None, scheduler address or None)."""
     kind = profile["type"]
@@ -229,13 +215,13 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
             raise ValueError(f"cluster profile {profile['_path']!r}: the LocalCluster did not start: "
                              f"{type(cause).__name__}: {cause}") from None
     if kind in ("slurm", "pbs"):
-        jq = _need("dask_jobqueue", kind)
+        from .jobqueue import explain, need_package, start_jobs
+
+        jq = need_package("dask_jobqueue", kind)
         cls = jq.SLURMCluster if kind == "slurm" else jq.PBSCluster
         shared = kwargs.get("shared_temp_directory")
         if shared:  # where the workers' temporary TLS credentials go: yours only
             Path(os.path.expandvars(os.path.expanduser(str(shared)))).mkdir(mode=0o700, parents=True, exist_ok=True)
-        from .jobqueue import explain, start_jobs
-
         # as on the local cluster: a task whose worker died comes back to the driver at once
         kwargs["scheduler_options"] = {"allowed_failures": 0, **(kwargs.get("scheduler_options") or {})}
         try:
@@ -263,10 +249,10 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
         if not kwargs.get("hosts"):
             raise ValueError(f"cluster profile {profile['_path']!r}: an ssh profile needs cluster.hosts "
                              "(first host runs the scheduler)")
-        _need("asyncssh", kind)
-        from distributed import SSHCluster
+        from .jobqueue import explain, need_package
 
-        from .jobqueue import explain
+        need_package("asyncssh", kind)
+        from distributed import SSHCluster
 
         try:
             cluster = SSHCluster(**kwargs)

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["START_ATTEMPTS", "start_jobs", "explain"]
+__all__ = ["START_ATTEMPTS", "start_jobs", "explain", "need_package"]
 
 #: worker jobs submitted in all before a worker that does not start is an error
 START_ATTEMPTS = 3
@@ -48,6 +48,21 @@ _SUBMIT_FIELDS = [  # words of a refused submission -> the profile field to look
     (re.compile(r"time limit|walltime|wall time", re.I), "walltime"),
     (re.compile(r"cpu|core|ncpus|processor", re.I), "cores"),
 ]
+
+
+def need_package(module: str, kind: str, extra: str = "cluster"):
+    """The optional package ``module`` a profile of type ``kind`` needs, imported; a missing one is
+    a line naming the extra that installs it."""
+    import importlib
+    import warnings
+
+    try:
+        with warnings.catch_warnings():  # asyncssh's import warns about DSA keys (cryptography)
+            warnings.simplefilter("ignore")
+            return importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"the {kind} cluster profile needs the package {module.split('.')[0]!r} "
+                         f"({exc}); install it with: pip install 'uqdrill[{extra}]'") from None
 
 
 def _where(profile: dict[str, Any]) -> str:

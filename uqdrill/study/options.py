@@ -181,11 +181,6 @@ class RunOptions:
         """``field`` as the caller spells it (``n_samples`` or ``--n-samples``)."""
         return _name(field, self.spelling)
 
-    @property
-    def watchdog_from_profile(self) -> bool:
-        """Whether the watchdog is the cluster profile's (none given, a profile and no scheduler)."""
-        return self.watchdog is None and self.cluster is not None and self.scheduler is None
-
     def execution(self, profile_watchdog: float | None = None) -> ExecutionOptions:
         """How realisations are executed; ``profile_watchdog``: the cluster profile's (checked when it was read)."""
         watchdog = self.watchdog if self.watchdog is not None else profile_watchdog

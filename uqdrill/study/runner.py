@@ -217,9 +217,9 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
     say = echo or (lambda msg: None)
     rule = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
             if opts.target_rel_error is not None else None)
-    profile = None  # the cluster profile, when its watchdog is read here (connect reads it otherwise)
-    if opts.watchdog_from_profile:
-        profile = load_profile(find_profile(opts.cluster, study.source_file))
+    # the cluster profile, read once before any work: its watchdog, then the cluster it describes
+    profile = (load_profile(find_profile(opts.cluster, study.source_file))
+               if opts.cluster is not None and opts.scheduler is None else None)
     options = opts.execution(profile.get("watchdog") if profile is not None else None)
     if opts.time_limit is not None and opts.scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
@@ -240,7 +240,7 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
             rule.begin(plan.first_total, plan.existing)
         if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
             say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
-        with connect(opts.scheduler, opts.cluster, opts.workers, study.source_file, profile=profile) as (client, desc):
+        with connect(opts.scheduler, opts.cluster, opts.workers, profile=profile) as (client, desc):
             st = plan.carry_out(opts.chunk_size, say)
             log.start(st, desc, client, plan)
             say(f"running {study.name!r} on {desc} into {path}")
