@@ -21,7 +21,7 @@ import numpy as np
 
 from . import faults
 from .errors import StoreError
-from .lock import creating_dir, remove_stale_siblings
+from .lock import creating_dir, lost_creation, remove_stale_siblings
 from .schema import META_BY_NAME, REALIZATION, Attr, Layout, Role
 from .writes import drain_zarr_io, writing
 
@@ -114,6 +114,7 @@ def create_store(path: Path, layout: Layout, sample, *, chunk: int, version: str
     """Write a new store at ``path`` (checked not to exist) holding the inputs of ``sample``."""
     with writing(f"creating the store {path}", "nothing was written; free space (or choose another "
                                                 "--store) and run again"):
+        ds, encoding = creation_dataset(layout, sample, chunk, version)  # in memory: nothing is written yet
         made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]  # folders this creation makes
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -124,7 +125,6 @@ def create_store(path: Path, layout: Layout, sample, *, chunk: int, version: str
         tmp = creating_dir(path, uuid.uuid4().hex)
         try:
             with faults.phase("create"):
-                ds, encoding = creation_dataset(layout, sample, chunk, version)
                 ds.to_zarr(tmp, mode="w-", compute=False, consolidated=False, zarr_format=3, encoding=encoding,
                            write_empty_chunks=True)
                 if lock is not None:
@@ -165,17 +165,6 @@ def remove_folders(made: list[Path]) -> None:
             p.rmdir()
         except OSError:
             return
-
-
-def lost_creation(path: Path, resume: bool) -> str:
-    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
-    from .lock import describe_lock, read_lock
-
-    info = read_lock(path)
-    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
-    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
-           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
-    return msg if resume else msg + ", then continue the store with --resume"
 
 
 def check_store_parent(path: str | Path) -> None:

@@ -32,7 +32,8 @@ from .errors import StoreLocked, StoreLockLost
 from .schema import LOCK_GROUP
 
 __all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "STALE_SECONDS", "read_lock", "describe_lock",
-           "is_stale", "remove_stale_siblings", "creating_dir", "broken_lock", "remove_broken_lock"]
+           "is_stale", "remove_stale_siblings", "creating_dir", "lost_creation", "broken_lock",
+           "remove_broken_lock"]
 
 #: the lock group inside the store
 LOCK_NAME = LOCK_GROUP
@@ -215,6 +216,15 @@ def describe_lock(info: dict, now: float | None = None) -> str:
     what = info.get("command") or "uqdrill run"
     return (f"{info.get('owner', '?')} on {info.get('host', '?')}, pid {info.get('pid', '?')} "
             f"({what!s:.120}; since {info.get('started', '?')}{ago})")
+
+
+def lost_creation(path: Path, resume: bool) -> str:
+    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
+    info = read_lock(path)
+    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
+    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
+           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
+    return msg if resume else msg + ", then continue the store with --resume"
 
 
 def creating_dir(store: Path, token: str) -> Path:
