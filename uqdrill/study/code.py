@@ -52,7 +52,8 @@ from typing import Any, Iterable
 from .digests import NON_RESULT_KEYWORDS, _parse, file_digest, study_file_digest  # noqa: F401
 
 __all__ = ["CodeIdentity", "code_identity", "compare", "PHYSICS_PARTS", "CodeChanged", "local_modules",
-           "is_local_file", "changes_text", "RUNTIME_KIND", "loaded_local_modules", "with_runtime_modules"]
+           "is_local_file", "changes_text", "RUNTIME_KIND", "loaded_local_modules", "with_runtime_modules",
+           "record_runtime_modules"]
 
 #: kind of the identity entry of a module the model loaded at run time
 RUNTIME_KIND = "module loaded at run time"
@@ -235,6 +236,18 @@ class CodeIdentity:
             return cls({str(k): dict(v) for k, v in entries.items()})
         except (TypeError, ValueError, KeyError, AttributeError):
             return None
+
+
+def record_runtime_modules(store, entries: dict) -> None:
+    """Add the modules the workers saw the model load at run time to the code identity of ``store`` (a
+    :class:`uqdrill.store.Store`): names it does not hold yet (an entry written at the start of this run
+    is this run's code)."""
+    from uqdrill.store.schema import Attr
+
+    stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE)) or CodeIdentity({})
+    new = {k: v for k, v in entries.items() if k not in stored.entries}
+    if new:
+        store.set_attrs(**{Attr.CODE: CodeIdentity({**stored.entries, **new}).to_json()})
 
 
 def _model_target(model: Any) -> Any:

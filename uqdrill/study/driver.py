@@ -62,7 +62,8 @@ class SchedulerLost(ValueError):
 class Driver:
     """Runs a study's pending realisations into its store, serially (``client`` None) or on Dask."""
 
-    def __init__(self, work: WorkPlan, store, client, options: ExecutionOptions, echo: Callable[[str], None]):
+    def __init__(self, work: WorkPlan, store, client, options: ExecutionOptions, echo: Callable[[str], None],
+                 on_modules: Callable[[dict], None] | None = None):
         self.name = work.name
         self.store = store
         self.client = client
@@ -79,7 +80,7 @@ class Driver:
         #: local modules the workers saw the model load at run time (code identity entries), and
         #: who is told of new ones (the runner adds them to the store's code identity)
         self.runtime_modules: dict[str, dict] = {}
-        self.on_modules: Callable[[dict], None] | None = None
+        self.on_modules = on_modules
         self.n_ok = self.n_failed = self.lost = self.timed_out = 0
         #: ok realisations of this run by machine kind (`uqdrill.store.provenance`)
         self.environments: collections.Counter = collections.Counter()
@@ -88,10 +89,10 @@ class Driver:
         self._nt, self._nt_time = 1, -1e9
         self._conn_checked = -1e9
         self._lost_since: float | None = None
-        self.losses = LossLedger(options.max_attempts, options.uncharged_limit)
         self._probation: set[int] = set()  # realisations to run alone
         self.long_running = LongRunning(options.watchdog)
         self.watchdog = Watchdog(options.watchdog, self.starts, self.watch, self.long_running, self._note)
+        self.losses = LossLedger(options.max_attempts, options.uncharged_limit)
         self.progress = None
         from .failfast import FailureGuard
 

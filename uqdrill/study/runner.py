@@ -23,7 +23,7 @@ from uqdrill.version import __version__
 from uqdrill.store import Attr, Status, Store, provenance
 
 from .cluster import connect, find_profile, load_profile
-from .code import CodeIdentity
+from .code import record_runtime_modules
 from .driver import Driver, WatchdogStop
 from .options import RunOptions
 from .failfast import FailureStop
@@ -248,8 +248,8 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
                 say(dashboard_line(client))
             # what the workers run: the driver takes plain values
             work = WorkPlan.of(study.study, plan.code.digest, study_hash=study.study_hash)
-            driver = Driver(work, st, client, options, say)
-            driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
+            driver = Driver(work, st, client, options, say,
+                            on_modules=lambda entries: record_runtime_modules(st, entries))
             _run_batches(st, driver, rule, opts.retry_failed, say, grow=None if rule is None else lambda n: extend(
                 study.rule, st, extension(study.study, st, n, study.sampling), say))
         outcome = "complete"
@@ -266,15 +266,6 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
         log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
     return _result(study.name, path, warn=echo is None)
-
-
-def _record_runtime_modules(store: Store, entries: dict) -> None:
-    """Add the modules the workers saw the model load at run time to the store's code identity
-    (names it does not hold yet: an entry written at the start of this run is this run's code)."""
-    stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE)) or CodeIdentity({})
-    new = {k: v for k, v in entries.items() if k not in stored.entries}
-    if new:
-        store.set_attrs(**{Attr.CODE: CodeIdentity({**stored.entries, **new}).to_json()})
 
 
 def _run_batches(store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,
