@@ -255,15 +255,21 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
         raise ValueError(f"study {study.name!r}: the inverse CDF gave {values[i, j]!r} for "
                          f"{study.input_names[j]!r} at u = {u[i, j]!r} (realisation {start + i})")
     if d:
-        try:
-            study.adapter.check_sample(study.input_names, values, start)
-        except ValueError as exc:
-            raise ValueError(f"study {study.name!r}: {exc}") from None
+        _check_rows(study, study.input_names, values, start)
     matrix = point = None
     if DESIGNS[study.rule].pick_freeze is not None:
         matrix, point = DESIGNS[study.rule].pick_freeze(study, start, stop)
     return Sample(start=start, u=u, values=values, replicate=replicate,
                   block=np.full(n, block, dtype=np.int32), matrix=matrix, point=point)
+
+
+def _check_rows(study, names, values: np.ndarray, start: int) -> None:
+    """Every generated row (rows ``start`` ...) is a valid input of the study's model (its adapter's
+    ``check_sample``); the refusal names the study."""
+    try:
+        study.adapter.check_sample(names, values, start)
+    except ValueError as exc:
+        raise ValueError(f"study {study.name!r}: {exc}") from None
 
 
 def _design_rows(study, start: int, stop: int, block: int) -> Sample:
@@ -283,11 +289,7 @@ def _design_rows(study, start: int, stop: int, block: int) -> Sample:
     values = np.repeat(base.values, D, axis=0)
     if values.shape[1]:
         names = (*study.input_names, *lay.names)
-        both = np.column_stack([values, np.tile(lay.points, (i1 - i0, 1))])
-        try:
-            study.adapter.check_sample(names, both, start)
-        except ValueError as exc:
-            raise ValueError(f"study {study.name!r}: {exc}") from None
+        _check_rows(study, names, np.column_stack([values, np.tile(lay.points, (i1 - i0, 1))]), start)
     return Sample(start=start, u=np.repeat(base.u, D, axis=0), values=values,
                   replicate=np.repeat(base.replicate, D), block=np.full(n, block, dtype=np.int32),
                   design=np.tile(lay.points, (i1 - i0, 1)),
