@@ -28,7 +28,7 @@ from .outputs import series_json
 # checking: spec.py imports this module (its methods call these functions)
 
 __all__ = ["IDENTITY_FIELDS", "identity", "study_hash", "legacy_hash", "to_dict", "to_json", "described",
-           "store_layout", "layout_of", "check_store", "refuse_other_store"]
+           "store_layout", "layout_of", "check_store", "check_resolved", "refuse_other_store"]
 
 #: study fields compared when a store made by another study is refused
 IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
@@ -110,10 +110,11 @@ def to_dict(study: "Study") -> dict[str, Any]:
     return _dict_of(study, _resolve.qoi_names(study), series_json(_resolve.series_specs(study)))
 
 
-def described(study: "Study", outputs: _resolve.Outputs) -> tuple[dict[str, Any], str, str]:
+def described(study: "Study", outputs: _resolve.Outputs, declared: dict[str, Any],
+              kept: dict[str, Any]) -> tuple[dict[str, Any], str, str]:
     """(:func:`to_dict`, :func:`study_hash`, :func:`legacy_hash`) of ``study``, whose outputs are resolved
-    already (:func:`uqdrill.study.resolve.resolve_outputs`): what a resolved study holds."""
-    declared, kept = series_json(study.declared_series), series_json(outputs.series_specs)
+    already (:func:`uqdrill.study.resolve.resolve_outputs`): what a resolved study holds. ``declared``,
+    ``kept``: its declared and its kept series in JSON (:func:`uqdrill.study.outputs.series_json`)."""
     ident = _identity_of(study, declared)
     return _dict_of(study, outputs.qoi_names, kept), _sha256(_without_source(ident)), _sha256(ident)
 
@@ -197,6 +198,13 @@ def check_store(study: "Study", store) -> None:
     mine_hash = study_hash(study)
     if store.study_hash != (legacy_hash(study) if getattr(store, "format", 2) < 2 else mine_hash):
         refuse_other_store(study.name, mine_hash, to_dict(study), store)
+
+
+def check_resolved(resolved, store) -> None:
+    """:func:`check_store` of a resolved study (:class:`~uqdrill.study.resolved.ResolvedStudy`: its name,
+    hashes and serialised form computed already)."""
+    if store.study_hash != (resolved.legacy_hash if getattr(store, "format", 2) < 2 else resolved.study_hash):
+        refuse_other_store(resolved.name, resolved.study_hash, resolved.study_dict, store)
 
 
 def refuse_other_store(name: str, mine_hash: str, mine: dict[str, Any], store) -> None:

@@ -17,6 +17,7 @@ from typing import Any
 
 from . import identity as _identity
 from .code import CodeIdentity, code_identity
+from .outputs import series_json
 from .plan import SamplingPlan
 from .resolve import Outputs, resolve_outputs
 
@@ -39,6 +40,7 @@ class ResolvedStudy:
     legacy_hash: str  # the hash of stores of format 1
     code: CodeIdentity  # the code behind the numbers, as this run finds it
     design_json: str | None  # a design study's objective and constraints (recorded in the runs)
+    layout: Any  # what a new store of the study holds (uqdrill.store.schema.Layout)
 
     @property
     def rule(self) -> str:
@@ -58,22 +60,24 @@ class ResolvedStudy:
 
     def store_layout(self):
         """What a new store of the study holds (:func:`uqdrill.study.identity.store_layout`)."""
-        return _identity.layout_of(self.study, self.outputs, self.study_dict, self.study_hash, self.code)
+        return self.layout
 
     def check_store(self, store) -> None:
         """Refuse a store made by another study (:func:`uqdrill.study.identity.check_store`)."""
-        if store.study_hash != (self.legacy_hash if getattr(store, "format", 2) < 2 else self.study_hash):
-            _identity.refuse_other_store(self.name, self.study_hash, self.study_dict, store)
+        _identity.check_resolved(self, store)
 
 
 def resolve_study(study) -> ResolvedStudy:
     """``study`` validated (:meth:`Study.validate <uqdrill.study.spec.Study.validate>`) and resolved."""
     outputs = resolve_outputs(study)
-    study_dict, study_hash, legacy_hash = _identity.described(study, outputs)
+    code = code_identity(study)
+    declared, kept = series_json(study.declared_series), series_json(outputs.series_specs)
+    study_dict, study_hash, legacy_hash = _identity.described(study, outputs, declared, kept)
     sampling = study.plan
     design = sampling.design
     return ResolvedStudy(
         study=study, name=study.name, source_file=study.source_file, n_samples=study.n_samples,
         width=len(study.input_names) + (len(design.names) if design is not None else 0), sampling=sampling,
         outputs=outputs, study_dict=study_dict, study_hash=study_hash, legacy_hash=legacy_hash,
-        code=code_identity(study), design_json=design.to_json() if design is not None else None)
+        code=code, design_json=design.to_json() if design is not None else None,
+        layout=_identity.layout_of(study, outputs, study_dict, study_hash, code))

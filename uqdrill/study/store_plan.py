@@ -26,6 +26,7 @@ from uqdrill.store.verify import verify as verify_store
 from uqdrill.store.writer import check_store_parent, writing
 
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
+from .identity import check_resolved
 from .repair import repair_damage
 from .resolved import ResolvedStudy, resolve_study
 from .sampling import Sample, extension, generate
@@ -106,7 +107,7 @@ def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int
         sampling.check_multiple(target, f"n_samples = {target}")
         sample = generate(study.study, 0, target, block=0)
         return StorePlan(path, None, sample, lock=StoreLock(path), code=study.code, resume=bool(resume),
-                         layout=study.store_layout(), **record)
+                         layout=study.layout, **record)
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
@@ -115,7 +116,7 @@ def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int
     store = Store.open(path)
     changes: list = []
     try:
-        study.check_store(store)
+        check_resolved(study, store)
     except CodeChanged as exc:  # a store of format 1 whose model function changed
         if not accept_code_change:
             raise
