@@ -159,24 +159,22 @@ class Driver:
                 self._submit_more(ac)
                 if not self._inflight:
                     break
-                if ac.has_ready():
+                ready = ac.has_ready()
+                if ready:
                     idle = 0.001
                     self._settle(ac.next_batch(block=False), ac)
                     if self.build_error:
                         break
-                    self._maybe_flush()
-                    self._check_connection()
-                    self._check_progress()
-                else:
-                    self._maybe_flush()
-                    self._check_connection()
-                    self._check_progress()
-                    self.progress.update(0, 0)  # "log" mode: a line every 30 s even while waiting
-                    # back off while nothing completes (the driver shares the cores with workers)
+                self._maybe_flush()
+                self._check_connection()
+                self._check_progress()
+                if not ready:  # back off while nothing completes (the driver shares the cores with workers)
                     idle = min(0.05, idle * 1.5)
                     time.sleep(idle)
                 if self.time_limit:
                     self._fail_overdue()
+                if not ready:
+                    self.progress.update(0, 0)  # "log" mode: a line every 30 s even while waiting
         except (WatchdogStop, SchedulerLost, KeyboardInterrupt, FailureStop):
             raise
         except Exception as exc:
