@@ -32,7 +32,8 @@ Streams (all derived from the root seed ``s``):
   appends whole rounds of tuples, continuing every sequence. The first d and the last d
   columns of one Sobol' sequence are the usual way to draw A and B together (Saltelli 2010).
 * Inside a realisation: ``SeedSequence(s, spawn_key=(i,))`` (passed to the model as
-  ``rng`` when it accepts one). The tags make the sampling streams distinct from these.
+  ``rng`` when it accepts one; made on the worker, :func:`uqdrill.study.worker.row_rng`). The tags
+  make the sampling streams distinct from these.
 * Replicate trajectories (``Study(replicates=R)``, R >= 2): rows are sample-major, row
   ``i*R + r`` is trajectory r of input sample i; the inputs of sample i are row i of the same
   study without replicates (drawn by its rule), repeated R times, and the stream of the row
@@ -55,6 +56,9 @@ from typing import Callable
 import numpy as np
 
 from uqdrill.store.rules import Rule, check_complete, rule_info
+
+# the streams inside a realisation are made where they are used, on the worker; importable here
+from .worker import realisation_rng, row_rng, sample_rng  # noqa: F401
 
 __all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "row_rng", "LHS_TAG", "QMC_TAG",
            "SALTELLI_TAG", "pick_freeze"]
@@ -86,31 +90,6 @@ class Sample:
     @property
     def stop(self) -> int:
         return self.start + len(self.values)
-
-
-def realisation_rng(seed: int, index: int, trajectory: int | None = None) -> np.random.Generator:
-    """The random stream of realisation ``index`` (independent of workers and order); in a design
-    study the index is the row's common-random-numbers sample, the same at every design point.
-    In a store with replicate trajectories, ``index`` is the row's input sample i and
-    ``trajectory`` its trajectory r: ``SeedSequence(seed, spawn_key=(i, r))``."""
-    key = (int(index),) if trajectory is None else (int(index), int(trajectory))
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
-
-
-def row_rng(seed: int, row: int, stream_rows: int = 1, replicates: int = 1) -> np.random.Generator:
-    """The stream of store row ``row``: that of its common-random-numbers sample ``row // stream_rows``
-    (design studies), or of its (input sample, trajectory) ``divmod(row, replicates)`` when replicates > 1."""
-    if replicates > 1:
-        i, r = divmod(int(row), int(replicates))
-        return realisation_rng(seed, i, r)
-    return realisation_rng(seed, int(row) // int(stream_rows))
-
-
-def sample_rng(seed: int, row: int, replicates: int) -> np.random.Generator:
-    """The stream of row ``row``'s input sample ``row // replicates`` in a store with replicate
-    trajectories: the stream realisation i has in the same study without replicates. What the R
-    trajectories of sample i share (the drillstring's random reduced matrices are drawn from it)."""
-    return realisation_rng(seed, int(row) // int(replicates))
 
 
 def _random_uniforms(study, start: int, stop: int, block: int):

@@ -34,9 +34,8 @@ import numpy as np
 from uqdrill.store import provenance
 from uqdrill.store.schema import Status
 
-from .sampling import row_rng, sample_rng
-
-__all__ = ["Job", "WorkPlan", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR"]
+__all__ = ["Job", "WorkPlan", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR",
+           "realisation_rng", "row_rng", "sample_rng"]
 
 BUILD_ERROR = "model build failed"
 _MODEL_CACHE_SIZE = 4
@@ -176,6 +175,31 @@ def _get_model(key: str, recipe: bytes):
     else:
         _MODELS.move_to_end(key)
     return entry
+
+
+def realisation_rng(seed: int, index: int, trajectory: int | None = None) -> np.random.Generator:
+    """The random stream of realisation ``index`` (independent of workers and order); in a design
+    study the index is the row's common-random-numbers sample, the same at every design point.
+    In a store with replicate trajectories, ``index`` is the row's input sample i and
+    ``trajectory`` its trajectory r: ``SeedSequence(seed, spawn_key=(i, r))``."""
+    key = (int(index),) if trajectory is None else (int(index), int(trajectory))
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
+
+
+def row_rng(seed: int, row: int, stream_rows: int = 1, replicates: int = 1) -> np.random.Generator:
+    """The stream of store row ``row``: that of its common-random-numbers sample ``row // stream_rows``
+    (design studies), or of its (input sample, trajectory) ``divmod(row, replicates)`` when replicates > 1."""
+    if replicates > 1:
+        i, r = divmod(int(row), int(replicates))
+        return realisation_rng(seed, i, r)
+    return realisation_rng(seed, int(row) // int(stream_rows))
+
+
+def sample_rng(seed: int, row: int, replicates: int) -> np.random.Generator:
+    """The stream of row ``row``'s input sample ``row // replicates`` in a store with replicate
+    trajectories: the stream realisation i has in the same study without replicates. What the R
+    trajectories of sample i share (the drillstring's random reduced matrices are drawn from it)."""
+    return realisation_rng(seed, int(row) // int(replicates))
 
 
 def _call(model, vals: dict, job, i: int):
