@@ -31,7 +31,7 @@ import numpy as np
 
 from uqdrill.store.schema import Status
 
-from .charging import LossLedger
+from .failfast import LossLedger
 # ExecutionOptions, DEFAULT_WATCHDOG (options.py) and WatchdogStop (supervision.py) were defined here
 from .options import DEFAULT_WATCHDOG, ExecutionOptions  # noqa: F401
 from .progress import Progress

@@ -32,7 +32,7 @@ What the driver sees through them:
   model call: use Dask for a model that may hang.)
 
 The policy that uses them (retries, time limits, charging lost workers:
-:mod:`uqdrill.study.charging`) is the :class:`~uqdrill.study.driver.Driver`'s.
+:class:`uqdrill.study.failfast.LossLedger`) is the :class:`~uqdrill.study.driver.Driver`'s.
 """
 
 from __future__ import annotations
