@@ -23,7 +23,7 @@ from uqdrill.version import __version__
 from uqdrill.store import Attr, Status, Store, provenance
 
 from .cluster import connect, find_profile, load_profile
-from .code import CodeIdentity
+from .code import record_runtime_modules
 from .driver import Driver, WatchdogStop
 from .options import RunOptions
 from .failfast import FailureStop
@@ -217,9 +217,9 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
     say = echo or (lambda msg: None)
     rule = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
             if opts.target_rel_error is not None else None)
-    profile = None  # the cluster profile, when its watchdog is read here (connect reads it otherwise)
-    if opts.watchdog_from_profile:
-        profile = load_profile(find_profile(opts.cluster, study.source_file))
+    # the cluster profile, read once before any work: its watchdog, then the cluster it describes
+    profile = (load_profile(find_profile(opts.cluster, study.source_file))
+               if opts.cluster is not None and opts.scheduler is None else None)
     options = opts.execution(profile.get("watchdog") if profile is not None else None)
     if opts.time_limit is not None and opts.scheduler == "synchronous":
         say("note: time_limit is not enforced with scheduler='synchronous'")
@@ -240,7 +240,7 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
             rule.begin(plan.first_total, plan.existing)
         if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
             say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
-        with connect(opts.scheduler, opts.cluster, opts.workers, study.source_file, profile=profile) as (client, desc):
+        with connect(opts.scheduler, opts.cluster, opts.workers, profile=profile) as (client, desc):
             st = plan.carry_out(opts.chunk_size, say)
             log.start(st, desc, client, plan)
             say(f"running {study.name!r} on {desc} into {path}")
@@ -248,8 +248,8 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
                 say(dashboard_line(client))
             # what the workers run: the driver takes plain values
             work = WorkPlan.of(study.study, plan.code.digest, study_hash=study.study_hash)
-            driver = Driver(work, st, client, options, say)
-            driver.on_modules = lambda entries: _record_runtime_modules(st, entries)
+            driver = Driver(work, st, client, options, say,
+                            on_modules=lambda entries: record_runtime_modules(st, entries))
             _run_batches(st, driver, rule, opts.retry_failed, say, grow=None if rule is None else lambda n: extend(
                 study.rule, st, extension(study.study, st, n, study.sampling), say))
         outcome = "complete"
@@ -266,15 +266,6 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
         log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
     return _result(study.name, path, warn=echo is None)
-
-
-def _record_runtime_modules(store: Store, entries: dict) -> None:
-    """Add the modules the workers saw the model load at run time to the store's code identity
-    (names it does not hold yet: an entry written at the start of this run is this run's code)."""
-    stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE)) or CodeIdentity({})
-    new = {k: v for k, v in entries.items() if k not in stored.entries}
-    if new:
-        store.set_attrs(**{Attr.CODE: CodeIdentity({**stored.entries, **new}).to_json()})
 
 
 def _run_batches(store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,
