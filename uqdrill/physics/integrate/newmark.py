@@ -81,7 +81,7 @@ from .phases.jit import (  # noqa: F401
     hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
-from .phases.local import local_forces
+from .phases.local import gyroscopic_planes, local_forces
 from .phases.rows import _copy, _copy2
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
@@ -104,9 +104,9 @@ def _new_work(st, ops):
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
         np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
         np.empty(m), np.empty(m), np.empty(m), np.zeros(m), np.empty((nax, ops.gp_v_cols.size)),
-        np.empty((nax, ops.gp_w_cols.size)), np.empty(nax), np.empty(ops.gyro_G.shape[2]),
+        np.empty((nax, ops.gp_w_cols.size)), np.empty(nax), np.empty(ops.gyro_G.shape[0] * ops.gyro_G.shape[2]),
         np.empty(m), np.zeros(N_E), fconst,
-        ops.c * np.eye(m) + ops.omega * ops.Gr, np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
+        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]),
     )

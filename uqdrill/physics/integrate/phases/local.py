@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, F_BIT, F_FRIC, F_WALL_DG,
     F_WALL_DISS, F_WALL_EL, WALL_DISCRETE_GRADIENT,
@@ -86,7 +88,7 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
         if want_tangent:
             w.tan_nodes[ntan] = i
             ntan += 1
-    gyroscopic_force(xd, ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F, w.gyro_h)
+    gyroscopic_force(xd, w.gyro_T, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F, w.gyro_h)
     bit_rock_force(xd, ops.bit_u, ops.bit_tx, (ops.v0, ops.omega, ops.gbr, ops.abr, ops.biteps, ops.bitreg, ops.mubr),
                    F, pnew, w.bit_tan, w.dg, want_parts)
     dg = w.dg
@@ -269,27 +271,45 @@ def friction_node(i, xd, fm, kd, rows, law, F, pnew, want_parts):
 
 
 @jcall
-def gyroscopic_force(xd, G, ctx, cty, ctz, F, h):
+def gyroscopic_force(xd, GT, ctx, cty, ctz, F, M):
     """Non-linear gyroscopic part: spin beyond Omega (lumped rotary inertia), in modal-tensor form
     (F_ty[k] = -G[k, a, b] txd_a tzd_b, F_tz[b] = G[k, a, b] txd_a tyd_k); it does no work.
-    ctx, cty, ctz: the mode columns of the theta_x, theta_y, theta_z node rows; h: work (G.shape[2])."""
-    nty, ntx, ntz = G.shape
+
+    GT: the tensor as planes (`gyroscopic_planes`), GT[a, k * ntz + b] = G[k, a, b], so that
+    M[k, b] = sum_a G[k, a, b] txd_a runs over whole contiguous planes (it vectorises); ctx, cty,
+    ctz: the mode columns of the theta_x, theta_y, theta_z node rows; M: work (nty * ntz)."""
+    ntx, nty, ntz = ctx.size, cty.size, ctz.size
     if not (nty and ntx and ntz):
         return
+    nkb = nty * ntz
+    for kb in range(nkb):
+        M[kb] = 0.0
+    for a_ in range(ntx):
+        e = xd[ctx[a_]]
+        for kb in range(nkb):
+            M[kb] += GT[a_, kb] * e
     for k in range(nty):
-        for b in range(ntz):
-            h[b] = 0.0
-        for a_ in range(ntx):
-            e = xd[ctx[a_]]
-            for b in range(ntz):
-                h[b] += G[k, a_, b] * e
+        row = k * ntz
         s = 0.0
         for b in range(ntz):
-            s += h[b] * xd[ctz[b]]
+            s += M[row + b] * xd[ctz[b]]
         F[cty[k]] -= s
         tk = xd[cty[k]]
         for b in range(ntz):
-            F[ctz[b]] += h[b] * tk
+            F[ctz[b]] += M[row + b] * tk
+
+
+@jcompile
+def gyroscopic_planes(G):
+    """The gyroscopic tensor G (nty, ntx, ntz) as ntx planes: GT[a, k * ntz + b] = G[k, a, b]
+    (`gyroscopic_force`)."""
+    nty, ntx, ntz = G.shape
+    GT = np.empty((ntx, nty * ntz))
+    for k in range(nty):
+        for a_ in range(ntx):
+            for b in range(ntz):
+                GT[a_, k * ntz + b] = G[k, a_, b]
+    return GT
 
 
 @jcall
