@@ -137,7 +137,7 @@ Work = namedtuple(
         "dnew", "vnew", "wnew", "cand", "pnew", "dg", "tan_nodes", "tan_coef", "bit_tan",
         # one Newton iteration: forces (all, geometric), residual, acceleration iterate, end state
         # of the step, its predictor; the products D xd, Kr x, A^-1 r and the Woodbury correction
-        # of the solve; the geometric force's Tv eta_v, Tw eta_w, p (`phases.geometric`) and the
+        # of the solve; the geometric force's Tv eta_v, Tw eta_w (flat), p (`phases.geometric`) and the
         # gyroscopic force's G txd (nty * ntz, `phases.local.gyroscopic_force`)
         "F", "Fgeo", "r", "a", "x", "xd", "xp", "xdp", "dxv", "kxv", "yv", "zv", "geo_Yv", "geo_Yw", "geo_p",
         "gyro_h",
@@ -145,11 +145,12 @@ Work = namedtuple(
         "aphys", "erow",
         # one call: the constant load fconst = f_gravity - c (v0 m_lu + omega m_lt) of the
         # parameters (`rom.operators.lifted_load`), D = c I + Omega Gr, the gyroscopic tensor as planes
-        # (`phases.local.gyroscopic_planes`), the iteration matrix A and the inverses of A cached by step
+        # (`phases.local.gyroscopic_planes`) and the geometric tensors geo_Tv, geo_Tw as planes
+        # (`phases.geometric.geometric_planes`), the iteration matrix A and the inverses of A cached by step
         # size (inv_dt[c]: the step of slot c, -1 empty; inv_at = [next slot, current slot];
         # dt_a[0]: the step of the current inverse, -1 none), the contact rejections in a row, and
         # the constants lim = [max |P_v[i]|, max |P_w[i]|, |fconst| + 1]
-        "fconst", "D", "gyro_T", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
+        "fconst", "D", "gyro_T", "geo_Pv", "geo_Pw", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
     ],
 )
 L_NVMAX, L_NWMAX, L_FNORM = range(3)

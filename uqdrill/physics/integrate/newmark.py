@@ -103,10 +103,11 @@ def _new_work(st, ops):
         np.empty(nn), np.zeros(nn), np.zeros(nn), np.zeros(nn, dtype=np.int64), np.zeros((N_PARTS, m)),
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
         np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m),
-        np.empty(m), np.empty(m), np.empty(m), np.zeros(m), np.empty((nax, ops.gp_v_cols.size)),
-        np.empty((nax, ops.gp_w_cols.size)), np.empty(nax), np.empty(ops.gyro_G.shape[0] * ops.gyro_G.shape[2]),
+        np.empty(m), np.empty(m), np.empty(m), np.zeros(m), np.empty(nax * ops.gp_v_cols.size),
+        np.empty(nax * ops.gp_w_cols.size), np.empty(nax), np.empty(ops.gyro_G.shape[0] * ops.gyro_G.shape[2]),
         np.empty(m), np.zeros(N_E), fconst,
-        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
+        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G), _geometric.geometric_planes(ops.geo_Tv),
+        _geometric.geometric_planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]),
     )
@@ -125,8 +126,9 @@ def new_work(st, ops):
 def geometric_force(eta, ops, F, axq):
     """`phases.geometric.geometric_force` from Python (with work arrays of its own)."""
     nax = ops.gp_u_cols.size
-    Yv, Yw = np.empty((nax, ops.gp_v_cols.size)), np.empty((nax, ops.gp_w_cols.size))
-    return _geometric.geometric_force(eta, ops, F, axq, Yv, Yw, np.empty(nax))
+    Yv, Yw = np.empty(nax * ops.gp_v_cols.size), np.empty(nax * ops.gp_w_cols.size)
+    Pv, Pw = _geometric.geometric_planes(ops.geo_Tv), _geometric.geometric_planes(ops.geo_Tw)
+    return _geometric.geometric_force(eta, ops, F, axq, Yv, Yw, np.empty(nax), Pv, Pw)
 
 
 @jcompile_entry
@@ -268,7 +270,7 @@ def _initialise(st, ops, cfg):
     m = st.eta.size
     F = np.zeros(m)
     w = _new_work(st, ops)
-    ugeo = _geometric.geometric_force(st.eta, ops, F, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p)
+    ugeo = _geometric.geometric_force(st.eta, ops, F, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p, w.geo_Pv, w.geo_Pw)
     local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
     _copy(w.dnew, st.delta)
     _copy(w.vnew, st.xv)

@@ -8,39 +8,56 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import jcall, jcompile
+from .jit import jcall, jcompile, jinline
 from .rows import _at_points, _dot, _project, _weighted_gram
 
-@jcall
-def _geometric_modal(eta, ops, axq, Yv, Yw, p):
-    """Yv[a] = Tv_a eta_v, Yw[a] = Tw_a eta_w, p_a = (eta_v.Yv[a] + eta_w.Yw[a]) / 2, axq = Lambda^-1 p.
-
-    (Tv_a is symmetric: Yv[a] is accumulated as sum_j eta_v[j] Tv_a[j, :], contiguous rows.)"""
-    cv, cw, Tv, Tw = ops.gp_v_cols, ops.gp_w_cols, ops.geo_Tv, ops.geo_Tw
-    nax, nv, nw = ops.gp_u_cols.size, cv.size, cw.size
-    Yv[:, :] = 0.0
-    Yw[:, :] = 0.0
+@jcompile
+def geometric_planes(T):
+    """A modal tensor T (nax, n, n) as n planes, P[j, a * n + i] = T[a, j, i] (`_geometric_modal`)."""
+    nax, n = T.shape[0], T.shape[1]
+    P = np.empty((n, nax * n))
     for a in range(nax):
-        for j in range(nv):
-            e = eta[cv[j]]
-            for i in range(nv):
-                Yv[a, i] += Tv[a, j, i] * e
-        for j in range(nw):
-            e = eta[cw[j]]
-            for i in range(nw):
-                Yw[a, i] += Tw[a, j, i] * e
+        for j in range(n):
+            for i in range(n):
+                P[j, a * n + i] = T[a, j, i]
+    return P
+
+
+@jcall
+def _geometric_modal(eta, ops, axq, Yv, Yw, p, Pv, Pw):
+    """Yv[a, :] = Tv_a eta_v, Yw[a, :] = Tw_a eta_w (stored flat: Yv[a * nv + i]), p_a = (eta_v.Yv[a] +
+    eta_w.Yw[a]) / 2, axq = Lambda^-1 p.
+
+    Pv, Pw: the tensors as planes (`geometric_planes` of geo_Tv, geo_Tw), so that the sum over the
+    modes runs over whole contiguous planes of nax * nv entries (it vectorises)."""
+    cv, cw = ops.gp_v_cols, ops.gp_w_cols
+    nax, nv, nw = ops.gp_u_cols.size, cv.size, cw.size
+    _plane_sum(eta, cv, Pv, Yv, nax * nv)
+    _plane_sum(eta, cw, Pw, Yw, nax * nw)
+    for a in range(nax):
         sv = 0.0
         for i in range(nv):
-            sv += eta[cv[i]] * Yv[a, i]
+            sv += eta[cv[i]] * Yv[a * nv + i]
         sw = 0.0
         for i in range(nw):
-            sw += eta[cw[i]] * Yw[a, i]
+            sw += eta[cw[i]] * Yw[a * nw + i]
         p[a] = 0.5 * (sv + sw)
         axq[a] = p[a] * ops.ax_lam_inv[a]
 
 
+@jinline
+def _plane_sum(eta, cols, P, Y, n):
+    """Y[:n] = sum_j eta[cols[j]] P[j, :n], the terms added in the order of j."""
+    for k in range(n):
+        Y[k] = 0.0
+    for j in range(cols.size):
+        e = eta[cols[j]]
+        for k in range(n):
+            Y[k] += P[j, k] * e
+
+
 @jcall
-def geometric_force(eta, ops, F, axq, Yv, Yw, p):
+def geometric_force(eta, ops, F, axq, Yv, Yw, p, Pv, Pw):
     """F -= projected von Karman internal force (beyond the linear Kr eta); returns its energy.
 
     At each Gauss point s = (v'^2 + w'^2)/2. With the static axial correction (ops.ax_lam_inv
@@ -50,20 +67,22 @@ def geometric_force(eta, ops, F, axq, Yv, Yw, p):
     through the modal tensors ops.geo_Tv, geo_Tw (`rom.operators.modal_tensors`): the force on
     the axial columns is -p, on the bending ones -sum_a (eta_a + axq_a) Tv_a eta_v. Without the
     correction N = EA (u' + s) and the energy sum EA w (u' s + s^2/2), evaluated at the points.
-    Yv (nax x nv), Yw (nax x nw), p (nax): work arrays (`contract.Work` geo_Yv, geo_Yw, geo_p).
+    Yv (nax * nv), Yw (nax * nw), p (nax): work arrays (`contract.Work` geo_Yv, geo_Yw, geo_p); Pv, Pw: the
+    tensors as planes (`geometric_planes`; `contract.Work` geo_Pv, geo_Pw).
     """
     if ops.geo_Tv.shape[0]:
         cu, cv, cw = ops.gp_u_cols, ops.gp_v_cols, ops.gp_w_cols
-        _geometric_modal(eta, ops, axq, Yv, Yw, p)
+        _geometric_modal(eta, ops, axq, Yv, Yw, p, Pv, Pw)
+        nv, nw = cv.size, cw.size
         energy = 0.0
         for a in range(cu.size):
             ca = eta[cu[a]] + axq[a]
             energy += eta[cu[a]] * p[a] + 0.5 * p[a] * axq[a]
             F[cu[a]] -= p[a]
-            for i in range(cv.size):
-                F[cv[i]] -= ca * Yv[a, i]
-            for i in range(cw.size):
-                F[cw[i]] -= ca * Yw[a, i]
+            for i in range(nv):
+                F[cv[i]] -= ca * Yv[a * nv + i]
+            for i in range(nw):
+                F[cw[i]] -= ca * Yw[a * nw + i]
         return energy
     return _geometric_force_points(eta, ops, F, axq)
 
@@ -124,32 +143,32 @@ def geometric_tangent(eta, ops, KG):
         return
     KG[:, :] = 0.0
     nax, nv, nw = ops.gp_u_cols.size, ops.gp_v_cols.size, ops.gp_w_cols.size
-    Yv = np.empty((nax, nv))
-    Yw = np.empty((nax, nw))
+    Yv = np.empty(nax * nv)
+    Yw = np.empty(nax * nw)
     p = np.empty(nax)
     axq = np.empty(nax)
-    _geometric_modal(eta, ops, axq, Yv, Yw, p)
+    _geometric_modal(eta, ops, axq, Yv, Yw, p, geometric_planes(ops.geo_Tv), geometric_planes(ops.geo_Tw))
     for a in range(nax):
         ia = ops.gp_u_cols[a]
         ca = eta[ia] + axq[a]
         li = ops.ax_lam_inv[a]
         for i in range(nv):
-            KG[ia, ops.gp_v_cols[i]] += Yv[a, i]
-            KG[ops.gp_v_cols[i], ia] += Yv[a, i]
+            KG[ia, ops.gp_v_cols[i]] += Yv[a * nv + i]
+            KG[ops.gp_v_cols[i], ia] += Yv[a * nv + i]
         for i in range(nw):
-            KG[ia, ops.gp_w_cols[i]] += Yw[a, i]
-            KG[ops.gp_w_cols[i], ia] += Yw[a, i]
+            KG[ia, ops.gp_w_cols[i]] += Yw[a * nw + i]
+            KG[ops.gp_w_cols[i], ia] += Yw[a * nw + i]
         for i in range(nv):
             ii = ops.gp_v_cols[i]
             for j in range(nv):
-                KG[ii, ops.gp_v_cols[j]] += ca * ops.geo_Tv[a, i, j] + li * Yv[a, i] * Yv[a, j]
+                KG[ii, ops.gp_v_cols[j]] += ca * ops.geo_Tv[a, i, j] + li * Yv[a * nv + i] * Yv[a * nv + j]
             for j in range(nw):
-                KG[ii, ops.gp_w_cols[j]] += li * Yv[a, i] * Yw[a, j]
-                KG[ops.gp_w_cols[j], ii] += li * Yv[a, i] * Yw[a, j]
+                KG[ii, ops.gp_w_cols[j]] += li * Yv[a * nv + i] * Yw[a * nw + j]
+                KG[ops.gp_w_cols[j], ii] += li * Yv[a * nv + i] * Yw[a * nw + j]
         for i in range(nw):
             ii = ops.gp_w_cols[i]
             for j in range(nw):
-                KG[ii, ops.gp_w_cols[j]] += ca * ops.geo_Tw[a, i, j] + li * Yw[a, i] * Yw[a, j]
+                KG[ii, ops.gp_w_cols[j]] += ca * ops.geo_Tw[a, i, j] + li * Yw[a * nw + i] * Yw[a * nw + j]
 
 
 @jcompile

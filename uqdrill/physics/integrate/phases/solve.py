@@ -85,7 +85,7 @@ def residual(dt, st, ops, cfg, w, want):
         x[k] = w.xp[k] + beta * dt * dt * a[k]
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.Fgeo[:] = 0.0
-    ugeo = geometric_force(x, ops, w.Fgeo, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p)
+    ugeo = geometric_force(x, ops, w.Fgeo, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p, w.geo_Pv, w.geo_Pw)
     _copy(w.Fgeo, w.F)
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
     _gemv(w.D, xd, w.dxv)
