@@ -122,6 +122,7 @@ else:
     njit = numba.njit
 from uqdrill.physics.simulation import Drillstring, run_simulation
 from uqdrill.physics.integrate import newmark as nk, contract as kc
+from uqdrill.physics.integrate.phases import geometric, local
 from uqdrill.physics.integrate.solver import kernel_operators
 p = uqdrill.Parameters.preset("enoc2014")
 d = Drillstring(p, 500)
@@ -146,11 +147,16 @@ st = kc.State(sf=np.zeros(kc.N_SF), si=np.zeros(kc.N_SI, np.int64), eta=eta, eta
 w = nk.new_work(st, ops)
 
 @njit
-def geo(n, eta, ops, F, axq):
+def geo(n, eta, ops, F, axq, w):
     s = 0.0
-    for _ in range(n):
-        s += nk.geometric_force(eta, ops, F, axq)
+    for _ in range(n):  # the kernel's call: its work arrays and the tensors as planes (contract.Work)
+        s += geometric.geometric_force(eta, ops, F, axq, w.geo_Yv, w.geo_Yw, w.geo_p, w.geo_Pv, w.geo_Pw)
     return s
+
+@njit
+def gyro(n, etad, ops, F, w):
+    for _ in range(n):
+        local.gyroscopic_force(etad, w.gyro_T, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F, w.gyro_h)
 
 @njit
 def tan(n, eta, ops, KG):
@@ -199,7 +205,8 @@ def T(f, n, *a):
     return best
 
 print(json.dumps({
-    "geometric_force": T(geo, 5000, eta, ops, F, axq),
+    "geometric_force": T(geo, 5000, eta, ops, F, axq, w),
+    "gyroscopic_force": T(gyro, 5000, eta, ops, F, w),
     "geometric_tangent": T(tan, 1000, eta, ops, KG),
     "local_forces": T(loc, 5000, eta, etad, ops, st, w, F),
     "inverse": T(inv, 500, A),
@@ -389,7 +396,7 @@ Where the time goes (each part timed alone inside a compiled loop on a state of 
 {rows}
 
 Per call: geometric force {1e6 * parts['geometric_force']:.1f} us, local forces {1e6 * parts['local_forces']:.1f} us
-({parts['n_nodes']} nodes screened), residual and solve {1e6 * parts['residual_and_solve']:.1f} us, low-rank update with the bit and two
+({parts['n_nodes']} nodes screened; of it the gyroscopic force {1e6 * parts['gyroscopic_force']:.1f} us), residual and solve {1e6 * parts['residual_and_solve']:.1f} us, low-rank update with the bit and two
 nodes {1e6 * parts['low_rank_setup']:.1f} us, inverse of the {parts['m']}x{parts['m']} iteration matrix {1e6 * parts['inverse']:.0f} us,
 geometric tangent {1e6 * parts['geometric_tangent']:.1f} us.
 
