@@ -206,7 +206,7 @@ def T(f, n, *a):
 
 print(json.dumps({
     "geometric_force": T(geo, 5000, eta, ops, F, axq, w),
-    "gyroscopic_force": T(gyro, 5000, eta, ops, F, w),
+    "gyroscopic_force": T(gyro, 5000, eta, ops, F, w),  # eta as a velocity vector: the cost does not depend on it
     "geometric_tangent": T(tan, 1000, eta, ops, KG),
     "local_forces": T(loc, 5000, eta, etad, ops, st, w, F),
     "inverse": T(inv, 500, A),

@@ -97,7 +97,7 @@ def _short(sym: str) -> str:
     names, i = [], 3 if sym.startswith("_ZN") else 0
     while i < len(sym) and sym[i].isdigit():
         j = i
-        while sym[j].isdigit():
+        while j < len(sym) and sym[j].isdigit():
             j += 1
         n = int(sym[i:j])
         names.append(sym[j:j + n])

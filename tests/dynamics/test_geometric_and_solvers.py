@@ -310,3 +310,18 @@ def test_a_diverging_state_fails_as_non_finite_not_as_a_linear_algebra_error(ker
     with pytest.raises(SimulationError) as exc:
         integrate(ops, p, SolverSettings(dt_min=1e-6), t[-1], t, eta0=eta0, kernel=kernel)
     assert "non-finite" in str(exc.value) and exc.value.time == 0.0, str(exc.value)
+
+
+def test_an_empty_gyroscopic_tensor_is_no_force():
+    """Reduced operators without the non-linear gyroscopic tensor (``gyro_G`` empty, the node rows
+    kept) integrate as with a tensor of zeros: no gyroscopic force, the same results bit for bit."""
+    import dataclasses
+
+    p = Parameters.preset("enoc2014")
+    rb, ops = model(p, 10)
+    t = np.arange(0, 0.05 + 1e-12, 1e-3)
+    zero = integrate(dataclasses.replace(ops, gyro_G=np.zeros_like(ops.gyro_G)), p, SolverSettings(), t[-1], t)
+    empty = integrate(dataclasses.replace(ops, gyro_G=np.zeros((0, 0, 0))), p, SolverSettings(), t[-1], t)
+    assert ops.gyro_G.size and zero.stats["steps"] == empty.stats["steps"]
+    np.testing.assert_array_equal(zero.eta, empty.eta)
+    np.testing.assert_array_equal(zero.energy, empty.energy)

@@ -106,7 +106,7 @@ def _new_work(st, ops):
         np.empty(m), np.empty(m), np.empty(m), np.zeros(m), np.empty(nax * ops.gp_v_cols.size),
         np.empty(nax * ops.gp_w_cols.size), np.empty(nax), np.empty(ops.gyro_G.shape[0] * ops.gyro_G.shape[2]),
         np.empty(m), np.zeros(N_E), fconst,
-        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G), _geometric.geometric_planes(ops.geo_Tv),
+        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols), _geometric.geometric_planes(ops.geo_Tv),
         _geometric.geometric_planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]),

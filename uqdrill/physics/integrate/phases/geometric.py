@@ -11,6 +11,7 @@ import numpy as np
 from .jit import jcall, jcompile, jinline
 from .rows import _at_points, _dot, _project, _weighted_gram
 
+
 @jcompile
 def geometric_planes(T):
     """A modal tensor T (nax, n, n) as n planes, P[j, a * n + i] = T[a, j, i] (`_geometric_modal`)."""

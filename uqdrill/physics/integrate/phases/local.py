@@ -277,11 +277,12 @@ def gyroscopic_force(xd, GT, ctx, cty, ctz, F, M):
 
     GT: the tensor as planes (`gyroscopic_planes`), GT[a, k * ntz + b] = G[k, a, b], so that
     M[k, b] = sum_a G[k, a, b] txd_a runs over whole contiguous planes (it vectorises); ctx, cty,
-    ctz: the mode columns of the theta_x, theta_y, theta_z node rows; M: work (nty * ntz)."""
-    ntx, nty, ntz = ctx.size, cty.size, ctz.size
-    if not (nty and ntx and ntz):
+    ctz: the mode columns of the theta_x, theta_y, theta_z node rows; M: work (nty * ntz). An empty
+    tensor (no lumped rotary inertia) is no force, whatever the node rows."""
+    ntx, nkb = GT.shape
+    nty, ntz = cty.size, ctz.size
+    if not (ntx and nkb):
         return
-    nkb = nty * ntz
     for kb in range(nkb):
         M[kb] = 0.0
     for a_ in range(ntx):
@@ -300,10 +301,12 @@ def gyroscopic_force(xd, GT, ctx, cty, ctz, F, M):
 
 
 @jcompile
-def gyroscopic_planes(G):
+def gyroscopic_planes(G, ctx, cty, ctz):
     """The gyroscopic tensor G (nty, ntx, ntz) as ntx planes: GT[a, k * ntz + b] = G[k, a, b]
-    (`gyroscopic_force`)."""
+    (`gyroscopic_force`); ctx, cty, ctz: the mode columns the tensor's axes must match."""
     nty, ntx, ntz = G.shape
+    if G.size and (ntx != ctx.size or nty != cty.size or ntz != ctz.size):
+        raise ValueError("gyro_G does not match the theta_x, theta_y, theta_z mode columns of the node rows")
     GT = np.empty((ntx, nty * ntz))
     for k in range(nty):
         for a_ in range(ntx):
