@@ -1,0 +1,104 @@
+"""The main quantities of the drillstring as ensemble means, with the kernel of two source trees.
+
+A change of the kernel that changes its rounding (a Newton stop, a first iterate) changes the
+trajectory: the dynamics is chaotic, so one trajectory is one sample, and two kernels are compared
+by ensembles. Each tree runs the same --n trajectories (the `enoc2014` preset, mu_fs perturbed by
+1e-3 relative from one trajectory to the next; --elements elements, window --transient to --t-end)
+in a process of its own (single-threaded BLAS; the two trees side by side, one process each). Prints
+the mean and its standard error of each quantity for A and B and the difference of the means in
+units of the standard error of the difference, sqrt(se_A^2 + se_B^2): within 2, the two kernels are
+samples of the same dynamics at this ensemble size.
+
+The steps and Newton iterations are deterministic for each trajectory but vary by several per cent
+from one trajectory to the next: a change that aims at fewer iterations is judged on their ensemble
+mean too, not on the paper run alone (one trajectory).
+
+Run: python benchmarks/kernel_ensemble_ab.py BASE_TREE [NEW_TREE] [--n 5] [--elements 500] [--t-end 20]
+(a tree: a directory holding the `uqdrill` package, as for `kernel_ab.py`; fill both kernels' caches
+first, or each process compiles its kernel). CPU: with the defaults (the paper mesh and run), about
+3 min per tree (AMD EPYC); --t-end 5 about a quarter of that.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from bench_simulate import ONE_CORE_ENV  # noqa: E402
+
+Q = ("rop", "n_shocks", "mean_impact_speed", "stick_slip_severity", "efficiency")
+LABELS = ("ROP [mm/s]", "episodes", "mean impact speed [m/s]", "stick-slip severity", "efficiency",
+          "max energy residual [J]", "steps", "iterations", "run CPU [s]")
+SCALE = (1e3, 1, 1, 1, 1, 1, 1, 1, 1)
+
+RUNS = """
+import json, time
+from uqdrill import Parameters
+from uqdrill.physics.simulation import run_simulation
+rows = []
+for k in range({n}):
+    c0 = time.process_time()
+    o = run_simulation(Parameters.preset("enoc2014", mu_fs=5e-4 * (1 + 1e-3 * k)), t_end={t_end},
+                       n_elements={elements}, transient={transient}, snapshot_times=[], progress=False)
+    st = json.loads(o.attrs["solver_stats"])
+    rows.append([float(o[q]) for q in {q!r}] + [float(o["energy_error"]), st["steps"], st["iterations"],
+                                               time.process_time() - c0])
+print(json.dumps(rows))
+"""
+
+
+def _run(tree: Path, a) -> list[list[float]]:
+    env = dict(os.environ)
+    env.update(ONE_CORE_ENV)
+    env["PYTHONPATH"] = str(tree) + os.pathsep + env.get("PYTHONPATH", "")
+    code = RUNS.format(n=a.n, t_end=a.t_end, elements=a.elements, transient=a.transient, q=Q)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, cwd="/")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _mean_se(col: list[float]) -> tuple[float, float]:
+    m = sum(col) / len(col)
+    var = sum((x - m) ** 2 for x in col) / (len(col) - 1) if len(col) > 1 else 0.0
+    return m, math.sqrt(var / len(col))
+
+
+def table(rows_a: list[list[float]], rows_b: list[list[float]]) -> str:
+    """The markdown table: quantity, A mean +- se, B mean +- se, (B - A) / se of the difference."""
+    lines = ["| quantity | A | B | (B - A) / se |", "|---|---|---|---|"]
+    for j, (label, sc) in enumerate(zip(LABELS, SCALE)):
+        (ma, ea), (mb, eb) = _mean_se([r[j] for r in rows_a]), _mean_se([r[j] for r in rows_b])
+        se = math.hypot(ea, eb)
+        z = (mb - ma) / se if se > 0 else 0.0
+        lines.append(f"| {label} | {ma * sc:.4g} +- {ea * sc:.2g} | {mb * sc:.4g} +- {eb * sc:.2g} | {z:+.2f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("base", type=Path)
+    ap.add_argument("new", type=Path, nargs="?", default=HERE.parent)
+    ap.add_argument("--n", type=int, default=5)
+    ap.add_argument("--elements", type=int, default=500)
+    ap.add_argument("--t-end", type=float, default=20.0)
+    ap.add_argument("--transient", type=float, default=1.0)
+    a = ap.parse_args()
+    with ThreadPoolExecutor(2) as pool:
+        ra, rb = pool.map(lambda tree: _run(tree.resolve(), a), (a.base, a.new))
+    print(f"{a.n} trajectories each, {a.elements} elements, window {a.transient:g}-{a.t_end:g} s; A {a.base}, B {a.new}")
+    print(table(ra, rb))
+    for name, rows in (("A", ra), ("B", rb)):
+        print(f"{name} per trajectory (steps, iterations): " + ", ".join(f"{r[6]:.0f} {r[7]:.0f}" for r in rows))
+    print("run CPU: of each run_simulation call, model build and outputs included, the two trees side by side "
+          "(not an A/B timing: benchmarks/kernel_ab.py is)")
+
+
+if __name__ == "__main__":
+    main()
