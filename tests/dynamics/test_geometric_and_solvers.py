@@ -208,7 +208,10 @@ def test_fixed_point_fails_clearly_at_the_paper_step_with_the_paper_bit():
     with pytest.raises(SimulationError) as exc:
         integrate(ops, p, SolverSettings(method="fixed_point", dt_min=1e-3, dt_contact=1e-3, max_iter=50), t[-1], t)
     assert "did not converge" in str(exc.value)
-    assert 0.0 <= exc.value.time < 0.01
+    # within ten steps of 1 ms: the stop on the estimated error rho / (1 - rho) |da| (control.newton_stop)
+    # accepts iterates in steps 2 to 9 that the plain test |da| <= tol did not reach in 50 iterations; the
+    # run fails at the 10th step instead of the 2nd
+    assert 0.0 <= exc.value.time < 0.0105
 
 
 def test_reduced_model_converges_to_full_order_model_on_small_mesh():
