@@ -9,19 +9,13 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import jcall, jcompile, jinline
-from .rows import _at_points, _dot, _project, _weighted_gram
+from .rows import _at_points, _dot, _project, _weighted_gram, planes
 
 
 @jcompile
 def geometric_planes(T):
     """A modal tensor T (nax, n, n) as n planes, P[j, a * n + i] = T[a, j, i] (`_geometric_modal`)."""
-    nax, n = T.shape[0], T.shape[1]
-    P = np.empty((n, nax * n))
-    for a in range(nax):
-        for j in range(n):
-            for i in range(n):
-                P[j, a * n + i] = T[a, j, i]
-    return P
+    return planes(T)
 
 
 @jcall

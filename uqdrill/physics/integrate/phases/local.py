@@ -19,15 +19,13 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from ..contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, F_BIT, F_FRIC, F_WALL_DG,
     F_WALL_DISS, F_WALL_EL, WALL_DISCRETE_GRADIENT,
 )
 from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcall, jcompile, jinline,
                   wall_divided_difference, wall_potential)
-from .rows import _add, _dot, _val, _values
+from .rows import _add, _dot, _val, _values, planes
 
 
 @jcall
@@ -307,12 +305,7 @@ def gyroscopic_planes(G, ctx, cty, ctz):
     nty, ntx, ntz = G.shape
     if G.size and (ntx != ctx.size or nty != cty.size or ntz != ctz.size):
         raise ValueError("gyro_G does not match the theta_x, theta_y, theta_z mode columns of the node rows")
-    GT = np.empty((ntx, nty * ntz))
-    for k in range(nty):
-        for a_ in range(ntx):
-            for b in range(ntz):
-                GT[a_, k * ntz + b] = G[k, a_, b]
-    return GT
+    return planes(G)
 
 
 @jcall

@@ -21,6 +21,20 @@ def _copy(src, dst):
 
 
 @jcompile
+def planes(T):
+    """A 3-d tensor T (n1, n2, n3) as n2 planes, P[y, x * n3 + z] = T[x, y, z] (each plane C-contiguous):
+    a sum over the second axis then runs over whole planes, which vectorises (the geometric and the
+    gyroscopic modal tensors)."""
+    n1, n2, n3 = T.shape
+    P = np.empty((n2, n1 * n3))
+    for x in range(n1):
+        for y in range(n2):
+            for z in range(n3):
+                P[y, x * n3 + z] = T[x, y, z]
+    return P
+
+
+@jcompile
 def _copy2(src, dst):
     """`_copy` for 2-d arrays (of any layout)."""
     for i in range(dst.shape[0]):
