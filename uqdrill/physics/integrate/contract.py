@@ -157,8 +157,8 @@ L_NVMAX, L_NWMAX, L_FNORM = range(3)
 
 # --------------------------------------------------------------------------- state indices
 (S_T, S_DT, S_MAXR, S_DTMINUSED, S_ERRT, S_E0, S_PIN, S_FBIT, S_TBIT, S_TFRIC,
- S_MAXRES, S_ETA, S_RU, S_RT, S_DTETA) = range(15)
-N_SF = 15
+ S_MAXRES, S_ETA, S_RU, S_RT) = range(14)
+N_SF = 14
 
 (I_STEPS, I_REJ, I_ITER, I_QUIET, I_KOUT, I_ENTRIES, I_STATUS, I_GEOAGE, I_KSNAP, I_REJCONT,
  I_REFRESH, I_GEOTAN, I_NEP, I_REJREL) = range(14)

@@ -15,7 +15,7 @@ import math
 
 from .contract import (
     E_INJECTED_X0, E_MECHANICAL, E_RESIDUAL, I_GEOAGE, I_QUIET, I_REJ, I_REJCONT, I_REJREL, I_STATUS,
-    MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED, S_DTETA, S_E0, S_ERRT, S_ETA, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE,
+    MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED, S_E0, S_ERRT, S_ETA, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE,
     STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
 )
 
@@ -33,32 +33,19 @@ def step_size(t, dt_state, t_end, cfg):
     return dt, dt_cap
 
 
-def newton_stop(it, dt, dn, dn_prev, an, tol, fnorm, sf, si, newton):
+def newton_stop(it, dn, dn_prev, an, tol, fnorm, sf):
     """(converged, refresh) after iteration `it` with squared increment dn (dn_prev: the last one).
 
-    Error of the iterate (Hairer & Wanner II, IV.8): eta |da|, eta = rho / (1 - rho) with the
-    contraction rho of the last two increments; the test eta |da| <= tol (|a| + fnorm). At the first
-    iteration, eta is the last estimate to the power 0.8 (as there), while it holds for this step:
-    made at this step size (sf[S_DTETA]) with this step's geometric tangent (si[I_GEOAGE] > 0: not
-    refreshed for it), with no rejection nor contact event since (`reject_unconverged`,
-    `reject_for_contact`, `grow_step` set sf[S_ETA] to infinity); otherwise infinite (a second
-    iteration). refresh: new local tangents at the next iteration, unless the factorised ones still
-    contract fast (modified Newton).
-
-    newton: the criterion above is the one of (modified) Newton iterations. The fixed-point iteration
-    (newton False) contracts slowly and unevenly, so two increments do not measure its error: its test
-    is the plain |da| <= tol (eta at least 1), from the second iteration on."""
-    floor = 2.2e-16 if newton else 1.0
+    Error of the iterate (Hairer & Wanner II, IV.8): rho / (1 - rho) |da| with the contraction rho
+    of the last two increments (so at least two iterations; the estimate goes to sf[S_ETA]); with
+    rho <= 1/2 this is the plain test |da| <= tol (|a| + fnorm). refresh: new local tangents at the
+    next iteration, unless the factorised ones still contract fast (modified Newton)."""
     if it == 1:
         eta_c = math.inf
-        if newton and sf[S_DTETA] == dt and si[I_GEOAGE] > 0:
-            eta_c = max(sf[S_ETA], floor) ** 0.8
-            sf[S_ETA] = eta_c
     else:
         rho = math.sqrt(dn / dn_prev) if dn_prev > 0.0 else 0.0
-        eta_c = max(rho / (1.0 - rho), floor) if rho < 1.0 else math.inf
+        eta_c = max(rho / (1.0 - rho), 1.0) if rho < 1.0 else math.inf
         sf[S_ETA] = eta_c
-        sf[S_DTETA] = dt
     if eta_c * math.sqrt(dn) <= tol * (math.sqrt(an) + fnorm):
         return True, False
     return False, dn > 1e-2 * dn_prev
@@ -70,7 +57,6 @@ def reject_unconverged(dt, t, an, sf, si, cfg):
     si[I_REJ] += 1
     si[I_GEOAGE] = cfg.geo_every  # refresh the geometric tangent (and the iteration matrix)
     sf[S_DT] = 0.5 * dt
-    sf[S_ETA] = math.inf  # no first-iteration stop on the last contraction (`newton_stop`)
     si[I_QUIET] = 0
     if sf[S_DT] < cfg.dt_min:
         sf[S_ERRT] = t
@@ -108,7 +94,6 @@ def reject_for_contact(onset, release, dt, t, sf, si, cfg, in_a_row):
     else:
         si[I_REJREL] += 1
     sf[S_DT] = cfg.dt_contact
-    sf[S_ETA] = math.inf
     si[I_QUIET] = 0
     in_a_row[0] += 1
     if in_a_row[0] > MAX_REJECTIONS_IN_A_ROW:
@@ -121,8 +106,6 @@ def reject_for_contact(onset, release, dt, t, sf, si, cfg, in_a_row):
 def grow_step(onset, release, it, dt_cap, sf, si, cfg):
     """After an accepted step: double the step back towards dt_cap after coarsen_after quiet steps
     (no contact event, at most max_iter // 2 iterations)."""
-    if onset > 0 or release > 0:
-        sf[S_ETA] = math.inf  # the contraction changes with the contacts (`newton_stop`)
     if onset > 0 or release > 0 or it > cfg.max_iter // 2:
         si[I_QUIET] = 0
     else:

@@ -319,7 +319,7 @@ def newton_solve(dt, st, ops, cfg, w):
         dn, an = float(da @ da), float(w.a @ w.a)
         if not (math.isfinite(dn) and math.isfinite(an)):
             break
-        converged, refresh = control.newton_stop(it, dt, dn, dn_prev, an, cfg.tol, w.fnorm, st.sf, st.si, cfg.method == 0)
+        converged, refresh = control.newton_stop(it, dn, dn_prev, an, cfg.tol, w.fnorm, st.sf)
         if converged:
             return True, it, an, ugeo
         dn_prev = dn

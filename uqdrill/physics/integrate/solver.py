@@ -43,7 +43,7 @@ class SolverSettings:
     dt: nominal step [s] (paper: 2.5 ms). dt_contact: step used to resolve a wall impact
         (a step in which a node enters the wall is redone with it). dt_min: smallest
         step before the run is declared diverged. tol: relative tolerance on the
-        estimated error of the acceleration iterate (docs/model.md). max_iter: iterations per step before halving the step.
+        acceleration increment. max_iter: iterations per step before halving the step.
     coarsen_after: quiet steps before the step is doubled back towards dt.
     wall_scheme: how the elastic wall force enters a step. "discrete_gradient" (default): its
         step average is the discrete gradient of the wall potential, so its work is exactly
@@ -294,7 +294,7 @@ def _initial_state(ops: ReducedOperators, settings: SolverSettings, eta0, etad0)
     )
     st.sf[kc.S_DT] = min(settings.dt, max(settings.dt_startup, settings.dt_min)) if settings.t_startup > 0 else settings.dt
     st.sf[kc.S_DTMINUSED] = settings.dt
-    st.sf[kc.S_ETA] = math.inf  # contraction estimate of the Newton iteration (none before the first step)
+    st.sf[kc.S_ETA] = 1.0  # contraction estimate of the Newton iteration (first step: pessimistic)
     return st
 
 

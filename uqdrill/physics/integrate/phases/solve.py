@@ -210,7 +210,7 @@ def newton_solve(dt, st, ops, cfg, w):
         dn, an = newton_increment(Ainv, lr, w)
         if not (math.isfinite(dn) and math.isfinite(an)):
             break
-        converged, refresh = newton_stop(it, dt, dn, dn_prev, an, cfg.tol, w.lim[L_FNORM], st.sf, st.si, cfg.method == 0)
+        converged, refresh = newton_stop(it, dn, dn_prev, an, cfg.tol, w.lim[L_FNORM], st.sf)
         if converged:
             return True, it, an, ugeo
         dn_prev = dn
