@@ -159,9 +159,9 @@ def gyro(n, etad, ops, F, w):
         local.gyroscopic_force(etad, w.gyro_T, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols, F, w.gyro_h)
 
 @njit
-def tan(n, eta, ops, KG):
-    for _ in range(n):
-        nk.geometric_tangent(eta, ops, KG)
+def tan(n, eta, ops, KG, w):
+    for _ in range(n):  # the kernel's call, with the tensors as planes of its work arrays
+        geometric.geometric_tangent(eta, ops, KG, w.geo_Pv, w.geo_Pw)
 
 @njit
 def loc(n, eta, etad, ops, st, w, F):
@@ -207,7 +207,7 @@ def T(f, n, *a):
 print(json.dumps({
     "geometric_force": T(geo, 5000, eta, ops, F, axq, w),
     "gyroscopic_force": T(gyro, 5000, eta, ops, F, w),  # eta as a velocity vector: the cost does not depend on it
-    "geometric_tangent": T(tan, 1000, eta, ops, KG),
+    "geometric_tangent": T(tan, 1000, eta, ops, KG, w),
     "local_forces": T(loc, 5000, eta, etad, ops, st, w, F),
     "inverse": T(inv, 500, A),
     "residual_and_solve": T(solve, 5000, eta, etad, F, ops, D, Ainv, w.fconst),

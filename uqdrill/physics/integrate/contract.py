@@ -146,7 +146,7 @@ Work = namedtuple(
         # one call: the constant load fconst = f_gravity - c (v0 m_lu + omega m_lt) of the
         # parameters (`rom.operators.lifted_load`), D = c I + Omega Gr, the gyroscopic tensor as planes
         # (`phases.local.gyroscopic_planes`) and the geometric tensors geo_Tv, geo_Tw as planes
-        # (`phases.geometric.geometric_planes`), the iteration matrix A and the inverses of A cached by step
+        # (`phases.rows.planes`), the iteration matrix A and the inverses of A cached by step
         # size (inv_dt[c]: the step of slot c, -1 empty; inv_at = [next slot, current slot];
         # dt_a[0]: the step of the current inverse, -1 none), the contact rejections in a row, and
         # the constants lim = [max |P_v[i]|, max |P_w[i]|, |fconst| + 1]

@@ -82,7 +82,7 @@ from .phases.jit import (  # noqa: F401
     wall_potential,
 )
 from .phases.local import gyroscopic_planes, local_forces
-from .phases.rows import _copy, _copy2
+from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
 
@@ -106,8 +106,8 @@ def _new_work(st, ops):
         np.empty(m), np.empty(m), np.empty(m), np.zeros(m), np.empty(nax * ops.gp_v_cols.size),
         np.empty(nax * ops.gp_w_cols.size), np.empty(nax), np.empty(ops.gyro_G.shape[0] * ops.gyro_G.shape[2]),
         np.empty(m), np.zeros(N_E), fconst,
-        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols), _geometric.geometric_planes(ops.geo_Tv),
-        _geometric.geometric_planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
+        ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols), planes(ops.geo_Tv),
+        planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]),
     )
@@ -127,14 +127,14 @@ def geometric_force(eta, ops, F, axq):
     """`phases.geometric.geometric_force` from Python (with work arrays of its own)."""
     nax = ops.gp_u_cols.size
     Yv, Yw = np.empty(nax * ops.gp_v_cols.size), np.empty(nax * ops.gp_w_cols.size)
-    Pv, Pw = _geometric.geometric_planes(ops.geo_Tv), _geometric.geometric_planes(ops.geo_Tw)
+    Pv, Pw = planes(ops.geo_Tv), planes(ops.geo_Tw)
     return _geometric.geometric_force(eta, ops, F, axq, Yv, Yw, np.empty(nax), Pv, Pw)
 
 
 @jcompile_entry
 def geometric_tangent(eta, ops, KG):
     """`phases.geometric.geometric_tangent` from Python."""
-    _geometric.geometric_tangent(eta, ops, KG)
+    _geometric.geometric_tangent(eta, ops, KG, planes(ops.geo_Tv), planes(ops.geo_Tw))
 
 
 @jinline
@@ -299,7 +299,7 @@ def _initialise(st, ops, cfg):
     for j in range(ops.contact_nodes.size):
         i = ops.contact_nodes[j]
         st.engaged[i] = 1 if st.delta[i] > 0.0 else 0
-    _geometric.geometric_tangent(st.eta, ops, st.KG)
+    _geometric.geometric_tangent(st.eta, ops, st.KG, w.geo_Pv, w.geo_Pw)
     st.si[I_GEOAGE] = 0
 
 

@@ -9,13 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .jit import jcall, jcompile, jinline
-from .rows import _at_points, _dot, _project, _weighted_gram, planes
-
-
-@jcompile
-def geometric_planes(T):
-    """A modal tensor T (nax, n, n) as n planes, P[j, a * n + i] = T[a, j, i] (`_geometric_modal`)."""
-    return planes(T)
+from .rows import _at_points, _dot, _project, _weighted_gram
 
 
 @jcall
@@ -23,8 +17,8 @@ def _geometric_modal(eta, ops, axq, Yv, Yw, p, Pv, Pw):
     """Yv[a, :] = Tv_a eta_v, Yw[a, :] = Tw_a eta_w (stored flat: Yv[a * nv + i]), p_a = (eta_v.Yv[a] +
     eta_w.Yw[a]) / 2, axq = Lambda^-1 p.
 
-    Pv, Pw: the tensors as planes (`geometric_planes` of geo_Tv, geo_Tw), so that the sum over the
-    modes runs over whole contiguous planes of nax * nv entries (it vectorises)."""
+    Pv, Pw: the tensors as planes (`rows.planes` of geo_Tv, geo_Tw: P[j, a * n + i] = T[a, j, i]), so
+    that the sum over the modes runs over whole contiguous planes of nax * nv entries (it vectorises)."""
     cv, cw = ops.gp_v_cols, ops.gp_w_cols
     nax, nv, nw = ops.gp_u_cols.size, cv.size, cw.size
     _plane_sum(eta, cv, Pv, Yv, nax * nv)
@@ -63,7 +57,7 @@ def geometric_force(eta, ops, F, axq, Yv, Yw, p, Pv, Pw):
     the axial columns is -p, on the bending ones -sum_a (eta_a + axq_a) Tv_a eta_v. Without the
     correction N = EA (u' + s) and the energy sum EA w (u' s + s^2/2), evaluated at the points.
     Yv (nax * nv), Yw (nax * nw), p (nax): work arrays (`contract.Work` geo_Yv, geo_Yw, geo_p); Pv, Pw: the
-    tensors as planes (`geometric_planes`; `contract.Work` geo_Pv, geo_Pw).
+    tensors as planes (`rows.planes`; `contract.Work` geo_Pv, geo_Pw).
     """
     if ops.geo_Tv.shape[0]:
         cu, cv, cw = ops.gp_u_cols, ops.gp_v_cols, ops.gp_w_cols
@@ -124,14 +118,15 @@ def _geometric_force_points(eta, ops, F, axq):
 
 
 @jcompile
-def geometric_tangent(eta, ops, KG):
+def geometric_tangent(eta, ops, KG, Pv, Pw):
     """KG = d(internal geometric force)/d eta (symmetric).
 
     Uncorrected: sum_g EA w [de de^T - du du^T + (u' + s)(dv dv^T + dw dw^T)],
     de = du + v' dv + w' dw. With the static axial correction the local ds ds^T term is
     replaced by its quasi-static projection (dp)^T Lambda^-1 (dp) and u' + s by u' + c; in
     modal-tensor form: KG[a, v] = Yv[a], KG[v, v] = sum_a (eta_a + axq_a) Tv_a + Yv^T Lambda^-1 Yv,
-    KG[v, w] = Yv^T Lambda^-1 Yw.
+    KG[v, w] = Yv^T Lambda^-1 Yw. Pv, Pw: geo_Tv, geo_Tw as planes (`rows.planes`; the kernel's are
+    `contract.Work` geo_Pv, geo_Pw).
     """
     if not ops.geo_Tv.shape[0]:
         _geometric_tangent_points(eta, ops, KG)
@@ -142,7 +137,7 @@ def geometric_tangent(eta, ops, KG):
     Yw = np.empty(nax * nw)
     p = np.empty(nax)
     axq = np.empty(nax)
-    _geometric_modal(eta, ops, axq, Yv, Yw, p, geometric_planes(ops.geo_Tv), geometric_planes(ops.geo_Tw))
+    _geometric_modal(eta, ops, axq, Yv, Yw, p, Pv, Pw)
     for a in range(nax):
         ia = ops.gp_u_cols[a]
         ca = eta[ia] + axq[a]

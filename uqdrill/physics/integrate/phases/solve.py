@@ -40,7 +40,7 @@ def iteration_matrix(dt, st, ops, cfg, w):
     m = st.eta.size
     beta, gam, newton = cfg.beta, cfg.gamma, cfg.method == 0
     if newton and si[I_GEOAGE] >= cfg.geo_every:
-        geometric_tangent(st.eta, ops, st.KG)
+        geometric_tangent(st.eta, ops, st.KG, w.geo_Pv, w.geo_Pw)
         si[I_GEOAGE] = 0
         si[I_GEOTAN] += 1
         for c in range(N_INV_CACHE):
