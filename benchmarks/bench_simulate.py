@@ -41,14 +41,20 @@ ONE_CORE_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_TH
 REFERENCE = HERE / "reference" / "convergence_issue8.json"
 
 
-def _py(code: str, env_extra: dict | None = None, one_core: bool = True) -> dict:
+def _py(code: str, env_extra: dict | None = None, one_core: bool = True, tree: Path | None = None):
+    """The JSON of the last line ``code`` prints, run in a process of its own with single-threaded BLAS
+    (on core 0 with ``one_core``). ``tree``: a directory holding the `uqdrill` package to run instead of
+    the installed one (first on PYTHONPATH, run from / so that no checkout shadows it)."""
     env = dict(os.environ)
     env.update(ONE_CORE_ENV)
     env.update(env_extra or {})
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree) + os.pathsep + env.get("PYTHONPATH", "")
     cmd = [sys.executable, "-c", textwrap.dedent(code)]
     if one_core and sys.platform.startswith("linux"):
         cmd = ["taskset", "-c", "0"] + cmd
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True,
+                         cwd="/" if tree is not None else None)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

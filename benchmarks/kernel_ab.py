@@ -13,27 +13,18 @@ to this checkout). Fill both kernels' caches first (one short run each), or the 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_simulate import KERNEL, ONE_CORE_ENV  # noqa: E402
+from bench_simulate import KERNEL, _py  # noqa: E402
 
 
 def _run(tree: Path, t_end: float) -> dict:
-    env = dict(os.environ)
-    env.update(ONE_CORE_ENV)
-    env["PYTHONPATH"] = str(tree) + os.pathsep + env.get("PYTHONPATH", "")
-    cmd = [sys.executable, "-c", KERNEL.format(t_end=t_end)]
-    if sys.platform.startswith("linux"):
-        cmd = ["taskset", "-c", "0"] + cmd
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd="/")
-    r = json.loads(out.stdout.strip().splitlines()[-1])
+    r = _py(KERNEL.format(t_end=t_end), tree=tree)
     r["load"] = os.getloadavg()[0]
     return r
 

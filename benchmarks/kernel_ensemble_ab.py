@@ -22,17 +22,15 @@ first, or each process compiles its kernel). CPU: with the defaults (the paper m
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import subprocess
+import statistics
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_simulate import ONE_CORE_ENV  # noqa: E402
+from bench_simulate import _py  # noqa: E402
 
 Q = ("rop", "n_shocks", "mean_impact_speed", "stick_slip_severity", "efficiency")
 LABELS = ("ROP [mm/s]", "episodes", "mean impact speed [m/s]", "stick-slip severity", "efficiency",
@@ -56,18 +54,15 @@ print(json.dumps(rows))
 
 
 def _run(tree: Path, a) -> list[list[float]]:
-    env = dict(os.environ)
-    env.update(ONE_CORE_ENV)
-    env["PYTHONPATH"] = str(tree) + os.pathsep + env.get("PYTHONPATH", "")
+    """The rows of ``tree``'s trajectories (the two trees run side by side, so no core is pinned)."""
     code = RUNS.format(n=a.n, t_end=a.t_end, elements=a.elements, transient=a.transient, q=Q)
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, cwd="/")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return _py(code, one_core=False, tree=tree)
 
 
 def _mean_se(col: list[float]) -> tuple[float, float]:
-    m = sum(col) / len(col)
-    var = sum((x - m) ** 2 for x in col) / (len(col) - 1) if len(col) > 1 else 0.0
-    return m, math.sqrt(var / len(col))
+    """The mean and its standard error (0 for a single value)."""
+    se = statistics.stdev(col) / math.sqrt(len(col)) if len(col) > 1 else 0.0
+    return statistics.fmean(col), se
 
 
 def table(rows_a: list[list[float]], rows_b: list[list[float]]) -> str:
