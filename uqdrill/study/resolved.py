@@ -58,14 +58,6 @@ class ResolvedStudy:
     def is_design(self) -> bool:
         return self.sampling.design is not None
 
-    def store_layout(self):
-        """What a new store of the study holds (:func:`uqdrill.study.identity.store_layout`)."""
-        return self.layout
-
-    def check_store(self, store) -> None:
-        """Refuse a store made by another study (:func:`uqdrill.study.identity.check_store`)."""
-        _identity.check_resolved(self, store)
-
 
 def resolve_study(study) -> ResolvedStudy:
     """``study`` validated (:meth:`Study.validate <uqdrill.study.spec.Study.validate>`) and resolved."""
