@@ -151,9 +151,21 @@ Work = namedtuple(
         # dt_a[0]: the step of the current inverse, -1 none), the contact rejections in a row, and
         # the constants lim = [max |P_v[i]|, max |P_w[i]|, |fconst| + 1]
         "fconst", "D", "gyro_T", "geo_Pv", "geo_Pw", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
+        # the near-wall screening by blocks of SCREEN_BLOCK contact nodes (`phases.local.screen_blocks`):
+        # (N_SB, number of blocks), rows SB_*; refreshed at the start of a call and after every accepted step
+        "screen_blk",
     ],
 )
 L_NVMAX, L_NWMAX, L_FNORM = range(3)
+# the screening blocks (Work.screen_blk rows): the largest reference radius, v-row norm and w-row norm of
+# a block's nodes, and how many of them are always evaluated (engaged, or in contact at the step's start)
+SB_R, SB_NV, SB_NW, SB_KEEP = range(4)
+N_SB = 4
+SCREEN_BLOCK = 16  # contact nodes per screening block
+# what an evaluation of the local forces screens (`phases.local.local_forces`): nothing (every node
+# evaluated), every node's indentation (exact or its bound: the end of a step), or only the nodes
+# that can touch the wall (a Newton iteration: the other nodes' indentations are not written)
+SCREEN_OFF, SCREEN_NODES, SCREEN_CANDIDATES = range(3)
 
 # --------------------------------------------------------------------------- state indices
 (S_T, S_DT, S_MAXR, S_DTMINUSED, S_ERRT, S_E0, S_PIN, S_FBIT, S_TBIT, S_TFRIC,

@@ -72,7 +72,8 @@ import numpy as np
 from .contract import (
     D_FBR, D_MAXR, D_TBR, D_TFRIC, D_UWALL, E_MECHANICAL, F_WALL_DG, F_WALL_EL, I_GEOAGE, I_ITER, I_NEP, I_STATUS, I_STEPS,
     N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT, S_TFRIC, STATUS_BUFFER_FULL,
-    STATUS_NONFINITE, STATUS_OK, L_NVMAX, L_NWMAX, WALL_DISCRETE_GRADIENT, Outputs, Work,
+    STATUS_NONFINITE, STATUS_OK, L_NVMAX, L_NWMAX, N_SB, SCREEN_BLOCK, SCREEN_NODES, SCREEN_OFF, WALL_DISCRETE_GRADIENT,
+    Outputs, Work,
 )
 from .phases.balance import energy_balance, energy_row, reaction_power, update_works  # noqa: F401
 from .phases import geometric as _geometric
@@ -81,7 +82,7 @@ from .phases.jit import (  # noqa: F401
     hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
-from .phases.local import gyroscopic_planes, local_forces
+from .phases.local import gyroscopic_planes, local_forces, screen_blocks
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
@@ -109,7 +110,7 @@ def _new_work(st, ops):
         ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols), planes(ops.geo_Tv),
         planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
-        np.array([nvmax, nwmax, fnorm]),
+        np.array([nvmax, nwmax, fnorm]), np.zeros((N_SB, (ops.contact_nodes.size + SCREEN_BLOCK - 1) // SCREEN_BLOCK)),
     )
 
 
@@ -161,8 +162,14 @@ def end_state(dt, ugeo, st, ops, cfg, w):
         x[k] += dxk
         xd[k] = w.xdp[k] + gam * dt * a[k]
     w.F[:] = 0.0
-    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, False, True, True)
+    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, False, True, SCREEN_NODES)
     return ugeo
+
+
+@jinline
+def _screen_blocks(st, ops, w):
+    """The screening blocks of the state (`phases.local.screen_blocks`), into w.screen_blk."""
+    screen_blocks(ops.contact_nodes, st.r_ref, (ops.nd_v_norm, ops.nd_w_norm), st.engaged, st.delta, w.screen_blk)
 
 
 @jinline
@@ -194,6 +201,7 @@ def advance(t_new, ru, rt, st, ops, w):
     _copy(w.vnew, st.xv)
     _copy(w.wnew, st.xw)
     refresh_screen(st, ops, w.lim[L_NVMAX], w.lim[L_NWMAX])
+    _screen_blocks(st, ops, w)
     _copy2(w.pnew, st.fparts)
     _copy(w.erow, st.erow)
     sf[S_FBIT] = w.dg[D_FBR]
@@ -222,6 +230,7 @@ def _run(t_stop, t_end, st, ops, cfg, out):
     """The body of `run`."""
     sf, si = st.sf, st.si
     w = _new_work(st, ops)
+    _screen_blocks(st, ops, w)
     eps_t = 1e-12 * max(1.0, t_stop)
     while sf[S_T] < t_stop - eps_t:
         if si[I_NEP] + ops.contact_nodes.size > out.ep_time.size:
@@ -271,7 +280,7 @@ def _initialise(st, ops, cfg):
     F = np.zeros(m)
     w = _new_work(st, ops)
     ugeo = _geometric.geometric_force(st.eta, ops, F, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p, w.geo_Pv, w.geo_Pw)
-    local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, False)
+    local_forces(st.eta, st.etad, ops, st, w, F, 0, False, True, SCREEN_OFF)
     _copy(w.dnew, st.delta)
     _copy(w.vnew, st.xv)
     _copy(w.wnew, st.xw)

@@ -3,7 +3,8 @@
 `local_forces` evaluates, at the end state (x, xd) of a step, every non-linear force but the
 geometric one (`phases.geometric`), and adds it to F:
 
-* candidates: the contact nodes that can touch the wall (`_screened_candidates`, or all of them);
+* candidates: the contact nodes that can touch the wall (`_screened_candidates`; by blocks,
+  `_screened_blocks` and `screen_blocks`, in a Newton iteration), or all of them;
 * wall contact (Hunt-Crossley, ENOC 2014 Eq. 2): `wall_gradient` (the elastic part as the discrete
   gradient over the step) and `wall_endpoint` (the rest, at the end point);
 * friction (Eq. 3): `friction_node`, driven by the wall's normal force;
@@ -21,11 +22,12 @@ import math
 
 from ..contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, F_BIT, F_FRIC, F_WALL_DG,
-    F_WALL_DISS, F_WALL_EL, WALL_DISCRETE_GRADIENT,
+    F_WALL_DISS, F_WALL_EL, SB_KEEP, SB_NV, SB_NW, SB_R, SCREEN_BLOCK, SCREEN_CANDIDATES, SCREEN_NODES,
+    WALL_DISCRETE_GRADIENT,
 )
 from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcall, jcompile, jinline,
                   wall_divided_difference, wall_potential)
-from .rows import _add, _dot, _val, _values, planes
+from .rows import _add, _col_distance, _dot, _val, _values, planes
 
 
 @jcall
@@ -34,8 +36,11 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
 
     Adds the forces of the state (x, xd) at the end of a step to F; w.dnew[i] receives the
     indentation r - gap of every node (-gap at the ends), w.vnew[i], w.wnew[i] the lateral
-    displacements of the nodes evaluated. With `screen`, a node is evaluated only when it can
-    touch the wall (`_screened_candidates`). The elastic part of the wall force enters according
+    displacements of the nodes evaluated. `screen` (SCREEN_*): SCREEN_OFF evaluates every node;
+    SCREEN_NODES only those that can touch the wall (`_screened_candidates`), the others get their
+    bound; SCREEN_CANDIDATES the same nodes, found by blocks, and writes nothing of the others (in
+    dnew, vnew, wnew, nor in dg[D_MAXR]): for the iterations of a step, whose forces need the
+    candidates only. The elastic part of the wall force enters according
     to `scheme`: WALL_TRAPEZOIDAL, its value at (x, xd); or WALL_DISCRETE_GRADIENT, twice its
     discrete gradient over the step from the state st at its start (see `wall_gradient`).
 
@@ -57,12 +62,15 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
     nodes = (w.dnew, w.vnew, w.wnew, st.delta, st.xv, st.xw, st.eta)
     law = (ops.k1, ops.k2, ops.cfs, gap, ops.omega, ops.mufs, ops.rbh, ops.epsf, ops.fsign)
     dnew, cand, delta0, pnew, tan_coef = w.dnew, w.cand, st.delta, w.pnew, w.tan_coef
-    dnew[:] = -gap
+    if screen != SCREEN_CANDIDATES:
+        dnew[:] = -gap
     if want_parts:
         pnew[:, :] = 0.0
-    if screen:
-        ncand, maxr = _screened_candidates(x, rows, nodes, law, (ops.nd_v_norm, ops.nd_w_norm), ops.contact_nodes,
-                                           (st.r_ref, st.eta_ref, st.engaged), cand)
+    norms, ref = (ops.nd_v_norm, ops.nd_w_norm), (st.r_ref, st.eta_ref, st.engaged)
+    if screen == SCREEN_CANDIDATES:
+        ncand, maxr = _screened_blocks(x, rows, nodes, law, norms, w.screen_blk, ops.contact_nodes, ref, cand)
+    elif screen == SCREEN_NODES:
+        ncand, maxr = _screened_candidates(x, rows, nodes, law, norms, ops.contact_nodes, ref, cand)
     else:
         ncand, maxr = _all_candidates(x, ops, w)
     ncont = 0
@@ -104,32 +112,19 @@ def _screened_candidates(x, rows, nodes, law, norms, contact_nodes, ref, cand):
     gap gets that bound minus the gap as its (conservative, <= 0) indentation and no force; nodes
     engaged in an episode or in contact at the start of the step are always evaluated. Returns
     (number of candidates in cand, largest bound of the nodes left out)."""
-    Pv, cv, Pw, cw = rows[0], rows[1], rows[2], rows[3]
-    dnew, vnew, wnew, delta0 = nodes[0], nodes[1], nodes[2], nodes[3]
+    dnew, delta0 = nodes[0], nodes[3]
     nv_norm, nw_norm = norms
     r_ref, eta_ref, engaged = ref
     gap = law[3]
-    dv = 0.0
-    for k in range(cv.size):
-        e = x[cv[k]] - eta_ref[cv[k]]
-        dv += e * e
-    dw = 0.0
-    for k in range(cw.size):
-        e = x[cw[k]] - eta_ref[cw[k]]
-        dw += e * e
-    dv = math.sqrt(dv)
-    dw = math.sqrt(dw)
+    dv = _col_distance(x, eta_ref, rows[1])
+    dw = _col_distance(x, eta_ref, rows[3])
     ncand = 0
     maxr = 0.0
     for j in range(contact_nodes.size):
         i = contact_nodes[j]
         bound = r_ref[i] + nv_norm[i] * dv + nw_norm[i] * dw
         if bound > gap or engaged[i] or delta0[i] > 0.0:
-            v = _val(Pv, cv, x, i)
-            wv = _val(Pw, cw, x, i)
-            dnew[i] = math.sqrt(v * v + wv * wv) - gap
-            vnew[i] = v
-            wnew[i] = wv
+            _evaluate_node(i, x, rows, nodes, gap)
             cand[ncand] = i
             ncand += 1
         else:
@@ -137,6 +132,70 @@ def _screened_candidates(x, rows, nodes, law, norms, contact_nodes, ref, cand):
             if bound > maxr:
                 maxr = bound
     return ncand, maxr
+
+
+@jinline
+def _screened_blocks(x, rows, nodes, law, norms, blk, contact_nodes, ref, cand):
+    """The candidates of `_screened_candidates` (the same nodes, in the same order), by blocks of
+    SCREEN_BLOCK contact nodes, for a Newton iteration: the indentations of the other nodes are not
+    written. A block whose bound (the largest reference radius and row norms of its nodes, blk from
+    `screen_blocks`) stays below the gap holds no node whose own bound exceeds it: the bound's sums
+    and products of non-negative terms are monotone in each term, in floating point too. Of such a
+    block only the nodes always evaluated are, and a block without any is skipped. Returns (number
+    of candidates in cand, 0.0)."""
+    delta0 = nodes[3]
+    nv_norm, nw_norm = norms
+    r_ref, eta_ref, engaged = ref
+    gap = law[3]
+    dv = _col_distance(x, eta_ref, rows[1])
+    dw = _col_distance(x, eta_ref, rows[3])
+    n = contact_nodes.size
+    ncand = 0
+    for b in range(blk.shape[1]):
+        near = blk[SB_R, b] + blk[SB_NV, b] * dv + blk[SB_NW, b] * dw > gap
+        if not near and blk[SB_KEEP, b] == 0.0:
+            continue
+        for j in range(b * SCREEN_BLOCK, min((b + 1) * SCREEN_BLOCK, n)):
+            i = contact_nodes[j]
+            if (engaged[i] or delta0[i] > 0.0) or (near and r_ref[i] + nv_norm[i] * dv + nw_norm[i] * dw > gap):
+                _evaluate_node(i, x, rows, nodes, gap)
+                cand[ncand] = i
+                ncand += 1
+    return ncand, 0.0
+
+
+@jinline
+def _evaluate_node(i, x, rows, nodes, gap):
+    """The exact v, w and indentation of node i at x, into nodes (dnew, vnew, wnew)."""
+    v = _val(rows[0], rows[1], x, i)
+    wv = _val(rows[2], rows[3], x, i)
+    nodes[0][i] = math.sqrt(v * v + wv * wv) - gap
+    nodes[1][i] = v
+    nodes[2][i] = wv
+
+
+@jcompile
+def screen_blocks(contact_nodes, r_ref, norms, engaged, delta, blk):
+    """The blocks of `_screened_blocks`: for each block of SCREEN_BLOCK contact nodes, the largest
+    reference radius r_ref and row norms (norms: |P_v[i]|, |P_w[i]|) of its nodes, and how many of
+    them are always evaluated (engaged in an episode, or in contact: delta > 0), into blk (rows
+    SB_*). Made again whenever one of them changes: at the start of a call and after every accepted
+    step (`newmark.advance`)."""
+    nv_norm, nw_norm = norms
+    n = contact_nodes.size
+    for b in range(blk.shape[1]):
+        rm = nvm = nwm = keep = 0.0
+        for j in range(b * SCREEN_BLOCK, min((b + 1) * SCREEN_BLOCK, n)):
+            i = contact_nodes[j]
+            rm = max(rm, r_ref[i])
+            nvm = max(nvm, nv_norm[i])
+            nwm = max(nwm, nw_norm[i])
+            if engaged[i] or delta[i] > 0.0:
+                keep += 1.0
+        blk[SB_R, b] = rm
+        blk[SB_NV, b] = nvm
+        blk[SB_NW, b] = nwm
+        blk[SB_KEEP, b] = keep
 
 
 @jcompile

@@ -11,7 +11,7 @@ import math
 
 from ..contract import I_ENTRIES, I_KOUT, I_KSNAP, I_NEP, N_E, S_RT, S_RU
 from .jit import free_flight_crossing, jcall, jcompile, jinline
-from .rows import _copy, _val, _values
+from .rows import _col_distance, _copy, _val, _values
 
 SCREEN_SLACK = 5e-4  # [m] looseness of the near-wall bound before its reference is refreshed
 
@@ -107,15 +107,9 @@ def episodes(t, dt, st, ops, cfg, out, dnew, onset):
 def refresh_screen(st, ops, nvmax, nwmax):
     """Reference of the near-wall screening: exact radii at the current state when the bound of
     `phases.local._screened_candidates` has loosened by more than SCREEN_SLACK (negative maxima: always)."""
-    dv = 0.0
-    for k in range(ops.nd_v_cols.size):
-        e = st.eta[ops.nd_v_cols[k]] - st.eta_ref[ops.nd_v_cols[k]]
-        dv += e * e
-    dw = 0.0
-    for k in range(ops.nd_w_cols.size):
-        e = st.eta[ops.nd_w_cols[k]] - st.eta_ref[ops.nd_w_cols[k]]
-        dw += e * e
-    if nvmax >= 0.0 and nvmax * math.sqrt(dv) + nwmax * math.sqrt(dw) <= SCREEN_SLACK:
+    dv = _col_distance(st.eta, st.eta_ref, ops.nd_v_cols)
+    dw = _col_distance(st.eta, st.eta_ref, ops.nd_w_cols)
+    if nvmax >= 0.0 and nvmax * dv + nwmax * dw <= SCREEN_SLACK:
         return
     _refresh_radii(ops.nd_v_matT, ops.nd_v_cols, ops.nd_w_matT, ops.nd_w_cols, ops.contact_nodes, st.eta, st.r_ref,
                    st.eta_ref)

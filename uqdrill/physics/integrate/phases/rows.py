@@ -6,6 +6,8 @@ restricted to the mode columns `cols` that are non-zero there (`rom.operators.Ro
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .jit import jcompile
@@ -40,6 +42,16 @@ def _copy2(src, dst):
     for i in range(dst.shape[0]):
         for j in range(dst.shape[1]):
             dst[i, j] = src[i, j]
+
+
+@jcompile
+def _col_distance(x, ref, cols):
+    """|x[cols] - ref[cols]|, summed in the order of cols."""
+    s = 0.0
+    for k in range(cols.size):
+        e = x[cols[k]] - ref[cols[k]]
+        s += e * e
+    return math.sqrt(s)
 
 
 @jcompile

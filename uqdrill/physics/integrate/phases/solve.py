@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ..contract import D_NTAN, I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM
+from ..contract import D_NTAN, I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM, SCREEN_CANDIDATES
 from .geometric import geometric_force, geometric_tangent
 from .jit import jcall, jcompile, jinline, newton_stop
 from .local import local_forces
@@ -87,7 +87,7 @@ def residual(dt, st, ops, cfg, w, want):
     w.Fgeo[:] = 0.0
     ugeo = geometric_force(x, ops, w.Fgeo, st.axq, w.geo_Yv, w.geo_Yw, w.geo_p, w.geo_Pv, w.geo_Pw)
     _copy(w.Fgeo, w.F)
-    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, True)
+    local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, SCREEN_CANDIDATES)
     _gemv(w.D, xd, w.dxv)
     _gemv(ops.Kr, x, w.kxv)
     for k in range(x.size):
