@@ -25,11 +25,16 @@ def _geometric_modal(eta, ops, axq, Yv, Yw, p, Pv, Pw):
     _plane_sum(eta, cw, Pw, Yw, nax * nw)
     for a in range(nax):
         sv = 0.0
-        for i in range(nv):
-            sv += eta[cv[i]] * Yv[a * nv + i]
         sw = 0.0
-        for i in range(nw):
-            sw += eta[cw[i]] * Yw[a * nw + i]
+        if nv == nw:  # the two sums side by side (each in its own order)
+            for i in range(nv):
+                sv += eta[cv[i]] * Yv[a * nv + i]
+                sw += eta[cw[i]] * Yw[a * nw + i]
+        else:
+            for i in range(nv):
+                sv += eta[cv[i]] * Yv[a * nv + i]
+            for i in range(nw):
+                sw += eta[cw[i]] * Yw[a * nw + i]
         p[a] = 0.5 * (sv + sw)
         axq[a] = p[a] * ops.ax_lam_inv[a]
 

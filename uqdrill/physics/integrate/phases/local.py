@@ -27,7 +27,7 @@ from ..contract import (
 )
 from .jit import (bit_force, bit_regularisation, bit_torque, friction_torque, hunt_crossley, jcall, jcompile, jinline,
                   wall_divided_difference, wall_potential)
-from .rows import _add, _col_distance, _dot, _val, _values, planes
+from .rows import _add, _col_distance, _dot2, _val, _val2, _values, planes
 
 
 @jcall
@@ -167,8 +167,7 @@ def _screened_blocks(x, rows, nodes, law, norms, blk, contact_nodes, ref, cand):
 @jinline
 def _evaluate_node(i, x, rows, nodes, gap):
     """The exact v, w and indentation of node i at x, into nodes (dnew, vnew, wnew)."""
-    v = _val(rows[0], rows[1], x, i)
-    wv = _val(rows[2], rows[3], x, i)
+    v, wv = _val2(rows[0], rows[1], rows[2], rows[3], x, i)
     nodes[0][i] = math.sqrt(v * v + wv * wv) - gap
     nodes[1][i] = v
     nodes[2][i] = wv
@@ -270,8 +269,7 @@ def wall_gradient(i, rows, nodes, law, F, pnew, want_parts):
     if delta0[i] > 0.0:
         a0, v0, w0 = delta0[i], xv0[i], xw0[i]
     else:
-        v0 = _val(Pv, cv, eta0, i)
-        w0 = _val(Pw, cw, eta0, i)
+        v0, w0 = _val2(Pv, cv, Pw, cw, eta0, i)
         a0 = math.sqrt(v0 * v0 + w0 * w0) - gap
     dd_, ddd = wall_divided_difference(a0, d, k1, k2)
     if dd_ == 0.0 and ddd == 0.0:
@@ -299,8 +297,7 @@ def wall_endpoint(i, xd, rows, nodes, law, F, pnew, dgrad, want_parts):
     d = dnew[i]
     r = d + gap
     nv, nw = vnew[i] / r, wnew[i] / r
-    vd = _val(Pv, cv, xd, i)
-    wd = _val(Pw, cw, xd, i)
+    vd, wd = _val2(Pv, cv, Pw, cw, xd, i)
     fm, kd, cd, fe, ke = hunt_crossley(d, nv * vd + nw * wd, k1, k2, cfs)
     fr, kr = (fm - fe, kd - ke) if dgrad else (fm, kd)  # the radial force at the end point
     _add(F, Pv, cv, i, -fr * nv)
@@ -373,8 +370,9 @@ def bit_rock_force(xd, bit_u, bit_tx, bit, F, pnew, bit_tan, dg, want_parts):
     torque and velocities into dg. bit_u, bit_tx: the rows of u and theta_x at the bit; bit: V0,
     Omega, Gamma_BR, alpha_BR, the velocity blend eps, the regularisation code, mu_BR l."""
     v0, omega, gbr, abr, biteps, bitreg, mubr = bit
-    ud = v0 + _dot(bit_u, xd)
-    txb = omega + _dot(bit_tx, xd)
+    ud, txb = _dot2(bit_u, bit_tx, xd)
+    ud += v0
+    txb += omega
     fbr, dfbr = bit_force(ud, gbr, abr, biteps)
     xi, dxi = bit_regularisation(txb, int(bitreg))
     tbr, dtb_df, dtb_dw = bit_torque(fbr, xi, dxi, mubr)

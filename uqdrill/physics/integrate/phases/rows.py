@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .jit import jcompile
+from .jit import jcompile, jinline
 
 
 @jcompile
@@ -52,6 +52,21 @@ def _col_distance(x, ref, cols):
         e = x[cols[k]] - ref[cols[k]]
         s += e * e
     return math.sqrt(s)
+
+
+@jinline
+def _val2(M, cols, N, ncols, x, i):
+    """(`_val` of (M, cols), `_val` of (N, ncols)) at point i: the two sums in one loop where the two
+    blocks have as many columns (each summed in its own order, as `_val`: the same values, two chains
+    of additions side by side instead of one after the other)."""
+    if cols.size != ncols.size:
+        return _val(M, cols, x, i), _val(N, ncols, x, i)
+    s = 0.0
+    t = 0.0
+    for k in range(cols.size):
+        s += M[i, k] * x[cols[k]]
+        t += N[i, k] * x[ncols[k]]
+    return s, t
 
 
 @jcompile
@@ -127,4 +142,15 @@ def _dot(a, b):
     for k in range(a.size):
         s += a[k] * b[k]
     return s
+
+
+@jinline
+def _dot2(a, b, x):
+    """(`_dot`(a, x), `_dot`(b, x)) in one loop (a and b of one size): each summed in its own order."""
+    s = 0.0
+    t = 0.0
+    for k in range(x.size):
+        s += a[k] * x[k]
+        t += b[k] * x[k]
+    return s, t
 
