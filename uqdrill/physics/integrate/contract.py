@@ -154,6 +154,10 @@ Work = namedtuple(
         # the near-wall screening by blocks of SCREEN_BLOCK contact nodes (`phases.local.screen_blocks`):
         # (N_SB, number of blocks), rows SB_*; refreshed at the start of a call and after every accepted step
         "screen_blk",
+        # the bit's columns of the low-rank tangents (`phases.solve.low_rank_tangent`: U[:, :2], the rows of
+        # u and theta_x at the bit) and their transpose, and for each cached inverse of A (slot c) the
+        # products A^-1 U_bit and U_bit^T A^-1 U_bit of the Woodbury update when no node is in contact
+        "bit_U", "bit_UT", "bit_Z", "bit_UTZ",
     ],
 )
 L_NVMAX, L_NWMAX, L_FNORM = range(3)

@@ -85,7 +85,7 @@ from .phases.jit import (  # noqa: F401
 from .phases.local import gyroscopic_planes, local_forces, screen_blocks
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
-from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
+from .phases.solve import N_INV_CACHE, bit_columns, iteration_matrix, low_rank_tangent, newton_solve
 
 _low_rank_tangent = low_rank_tangent  # the name of the tests and benchmarks
 
@@ -100,6 +100,8 @@ def _new_work(st, ops):
     nwmax = np.max(ops.nd_w_norm) if ops.nd_w_norm.size else 0.0
     fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
     fnorm = math.sqrt(np.sum(fconst * fconst)) + 1.0
+    bit_U = np.zeros((m, 2))
+    bit_columns(ops, bit_U)
     return Work(
         np.empty(nn), np.zeros(nn), np.zeros(nn), np.zeros(nn, dtype=np.int64), np.zeros((N_PARTS, m)),
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
@@ -111,6 +113,7 @@ def _new_work(st, ops):
         planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]), np.zeros((N_SB, (ops.contact_nodes.size + SCREEN_BLOCK - 1) // SCREEN_BLOCK)),
+        bit_U, np.ascontiguousarray(bit_U.T), np.zeros((N_INV_CACHE, m, 2)), np.zeros((N_INV_CACHE, 2, 2)),
     )
 
 

@@ -63,10 +63,19 @@ def iteration_matrix(dt, st, ops, cfg, w):
                     A[k, l] += beta * dt * dt * st.KG[k, l]
             A[k, k] += 1.0
         _invert_into(A, w.inv_store[slot])
+        _bit_products(w.inv_store[slot], w.bit_U, w.bit_UT, w.bit_Z[slot], w.bit_UTZ[slot])
         w.inv_dt[slot] = dt
         si[I_REFRESH] += 1
     w.inv_at[1] = slot
     w.dt_a[0] = dt
+
+
+@jcompile
+def _bit_products(Ainv, U, UT, Z, UTZ):
+    """Z = A^-1 U and UTZ = U^T Z for the bit's columns U of the low-rank tangents: the products
+    `woodbury` forms when no node is in contact, by the same calls, made once per inverse."""
+    _copy2(np.ascontiguousarray(np.dot(Ainv, U)), Z)
+    _copy2(np.dot(UT, Z), UTZ)
 
 
 @jcompile
@@ -104,14 +113,10 @@ def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m)
     r = 2 + 3 * ncont
     U = np.zeros((m, r))
     S = np.zeros((r, r))
-    for k in range(m):
-        U[k, 0] = ops.bit_u[k]
-        U[k, 1] = ops.bit_tx[k]
+    bit_columns(ops, U)
     gdt = gam * dt
     bdt2 = beta * dt * dt
-    S[0, 0] = -gdt * bit_tan[0]
-    S[1, 0] = -gdt * bit_tan[1]
-    S[1, 1] = -gdt * bit_tan[2]
+    _bit_block(gdt, bit_tan, S)
     for j in range(ncont):
         i = tan_nodes[j]
         c = 2 + 3 * j
@@ -133,16 +138,39 @@ def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m)
 
 
 @jinline
+def bit_columns(ops, U):
+    """U[:, 0], U[:, 1] = the rows of u and theta_x at the bit (the first columns of `low_rank_tangent`)."""
+    for k in range(U.shape[0]):
+        U[k, 0] = ops.bit_u[k]
+        U[k, 1] = ops.bit_tx[k]
+
+
+@jinline
+def _bit_block(gdt, bit_tan, S):
+    """The bit's block S[:2, :2] of `low_rank_tangent` (gdt = gamma dt)."""
+    S[0, 0] = -gdt * bit_tan[0]
+    S[1, 0] = -gdt * bit_tan[1]
+    S[1, 1] = -gdt * bit_tan[2]
+
+
+@jinline
 def woodbury(dt, Ainv, ops, cfg, w):
     """((UT, S, Z, Minv, t1, t2, t3), finite) of (A + U S U^T)^-1 = A^-1 - Z S (I + U^T Z S)^-1 U^T A^-1,
     Z = A^-1 U, for the local tangents of the last evaluation (t1, t2, t3: work of the rank's size).
     ``finite`` False: the tangents overflowed (a diverging state: its contact forces are huge),
     Minv is not formed and the iteration stops."""
-    U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, int(w.dg[D_NTAN]), w.tan_nodes, w.tan_coef, w.bit_tan, ops,
-                            w.a.size)
-    UT = np.ascontiguousarray(U.T)
-    Z = np.ascontiguousarray(np.dot(Ainv, U))
-    Mm = np.dot(np.dot(UT, Z), S)
+    ncont = int(w.dg[D_NTAN])
+    if ncont == 0:  # the bit alone: its products with this inverse were made with it (`_bit_products`)
+        S = np.zeros((2, 2))
+        _bit_block(cfg.gamma * dt, w.bit_tan, S)
+        slot = w.inv_at[1]
+        UT, Z = w.bit_UT, w.bit_Z[slot]
+        Mm = np.dot(w.bit_UTZ[slot], S)
+    else:
+        U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, ncont, w.tan_nodes, w.tan_coef, w.bit_tan, ops, w.a.size)
+        UT = np.ascontiguousarray(U.T)
+        Z = np.ascontiguousarray(np.dot(Ainv, U))
+        Mm = np.dot(np.dot(UT, Z), S)
     t = np.empty((3, S.shape[0]))
     if not _plus_identity(Mm):
         return (UT, S, Z, Mm, t[0], t[1], t[2]), False
