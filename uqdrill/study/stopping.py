@@ -132,7 +132,7 @@ class StoppingRule:
 
     def check(self, store, batch: int) -> Check:
         """Evaluate the rule on the store's finished realisations."""
-        return Check.compute(store.read(self.qoi), store.status(), store.read("replicate"), self.rule, self.qoi,
+        return Check.compute(store.read(self.qoi), store.read("status"), store.read("replicate"), self.rule, self.qoi,
                              self.target, batch)
 
     def next_total(self, n: int, c: Check) -> int:
