@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 import uuid
 from pathlib import Path
@@ -21,9 +20,9 @@ import numpy as np
 
 from . import faults
 from .errors import StoreError
-from .lock import creating_dir, lost_creation, remove_stale_siblings
+from .lock import creating_dir, lost_creation, remove_creation, remove_stale_siblings
 from .schema import META_BY_NAME, REALIZATION, Attr, Layout, Role
-from .writes import drain_zarr_io, writing
+from .writes import writing
 
 __all__ = ["create_store", "default_chunk_size", "chunk_codecs", "creation_dataset", "initial_rows",
            "check_store_parent"]
@@ -143,19 +142,6 @@ def create_store(path: Path, layout: Layout, sample, *, chunk: int, version: str
             remove_creation(tmp)
             remove_folders(made)
             raise
-
-
-def remove_creation(tmp: Path) -> None:
-    """Remove a failed creation's directory once no write into it is under way, so that "nothing
-    was written" is true."""
-    drain_zarr_io()
-    for _ in range(20):
-        shutil.rmtree(tmp, ignore_errors=True)
-        if not tmp.exists():
-            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
-            if not tmp.exists():
-                return
-        drain_zarr_io(1.0)
 
 
 def remove_folders(made: list[Path]) -> None:

@@ -30,9 +30,10 @@ from typing import Any, Callable
 from . import faults
 from .errors import StoreLocked, StoreLockLost
 from .schema import LOCK_GROUP
+from .writes import drain_zarr_io
 
 __all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "STALE_SECONDS", "read_lock", "describe_lock",
-           "is_stale", "remove_stale_siblings", "creating_dir", "lost_creation", "broken_lock",
+           "is_stale", "remove_stale_siblings", "creating_dir", "remove_creation", "lost_creation", "broken_lock",
            "remove_broken_lock"]
 
 #: the lock group inside the store
@@ -231,6 +232,19 @@ def creating_dir(store: Path, token: str) -> Path:
     """Where a new store is built before it is renamed into place: next to it, named by the
     host and pid of its creator (so that the remains of a killed creation are recognised)."""
     return store.parent / f".{store.name}.creating-{platform.node()}-{os.getpid()}-{token[:8]}"
+
+
+def remove_creation(tmp: Path) -> None:
+    """Remove a failed creation's directory once no write into it is under way, so that "nothing
+    was written" is true."""
+    drain_zarr_io()
+    for _ in range(20):
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not tmp.exists():
+            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
+            if not tmp.exists():
+                return
+        drain_zarr_io(1.0)
 
 
 def _creator_gone(name: str, prefix: str, mtime: float) -> bool:
