@@ -1,6 +1,6 @@
 """Honest progress: a note while the workers compile, and the elapsed time moves without results."""
 
-from uqdrill.study import progress as P
+from uqdrill.study import driver as P
 
 
 def test_waiting_note_once_and_elapsed_moves(monkeypatch, capsys):

@@ -2,7 +2,8 @@
 
 The driver (this process) is the only writer of the store. It submits realisations in
 batches with a bounded number of tasks in flight (``as_completed``), records every result
-in the :class:`~uqdrill.store.Store` and flushes it at most every ``flush_interval`` seconds.
+in the :class:`~uqdrill.store.Store`, flushes it at most every ``flush_interval`` seconds and shows
+the progress (:class:`Progress`: a tqdm bar, or a line every 30 s).
 
 On Dask it also watches the cluster:
 
@@ -12,7 +13,7 @@ On Dask it also watches the cluster:
   calling the model (acknowledged by the scheduler), so a worker's death is charged to the
   realisation that was running on it, and only to it: after ``max_attempts`` such deaths it
   is recorded as failed (``worker lost: ...``, with the memory cause when the worker was
-  killed by its nanny for memory). Realisations lost beside it run again without a strike.
+  killed by its nanny for memory; :class:`~uqdrill.study.failfast.LossLedger`).
 * **Memory, watchdog, hangs**: :mod:`uqdrill.study.supervision` (what the driver watches).
 * **Time limits.** With a time limit a realisation running longer is recorded as failed
   and its worker restarted.
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import collections
 import math
+import sys
 import time
 import uuid
 from typing import Any, Callable
@@ -31,17 +33,18 @@ import numpy as np
 
 from uqdrill.store.schema import Status
 
-from .failfast import LossLedger
-# ExecutionOptions, DEFAULT_WATCHDOG (options.py) and WatchdogStop (supervision.py) were defined here
+# FailureStop is re-exported (the runner and the CLI catch it)
+from .failfast import FailureGuard, FailureStop, LossLedger
+# ExecutionOptions, DEFAULT_WATCHDOG (options.py), WatchdogStop and SchedulerLost (supervision.py) were defined here
 from .options import DEFAULT_WATCHDOG, ExecutionOptions  # noqa: F401
-from .progress import Progress
 from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS,  # noqa: F401
-                          ClusterWatch, LongRunning, StartLog, TimeLimit, Watchdog, WatchdogStop)
+                          ClusterWatch, LongRunning, SchedulerLost, SchedulerWatch, StartLog, TimeLimit, Watchdog,
+                          WatchdogStop)
 from .worker import BatchResult, WorkPlan, kill_worker_process, run_batch
 
-__all__ = ["Driver", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost", "TASK_TARGET_SECONDS",
-           "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS", "LONG_RUNNING_FACTOR",
-           "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
+__all__ = ["Driver", "Progress", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost",
+           "TASK_TARGET_SECONDS", "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS",
+           "LONG_RUNNING_FACTOR", "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN", "WAITING_NOTE", "WAITING_NOTE_AFTER"]
 
 #: seconds a task should last (several realisations of a fast model are grouped)
 TASK_TARGET_SECONDS = 0.25
@@ -50,13 +53,65 @@ MAX_BATCH = 1024
 SCHEDULER_LOST_SECONDS = 60.0
 #: seconds to fetch finished results (a result lost with its worker is then waited for again)
 GATHER_TIMEOUT = 20.0
+#: seconds without any result before the note below is shown (once)
+WAITING_NOTE_AFTER = 10.0
+WAITING_NOTE = ("waiting for the first results: each worker first builds the model; the drillstring compiles its "
+                "numba kernel, usually 1-4 minutes per worker on the first run after installation (a few seconds "
+                "once cached). The elapsed time keeps moving; `uqdrill status STORE` shows the counts.")
 
 
-from .failfast import FailureStop  # noqa: E402  (re-exported: the runner and the CLI catch it)
+class Progress:
+    """A tqdm bar (``mode`` True), a line every 30 s (``"log"``) or nothing (False)."""
 
+    def __init__(self, mode, total: int, name: str, echo: Callable[[str], None]):
+        self.mode = mode
+        self.echo = echo
+        self.total = total
+        self.bar = None
+        self.t0 = self.last_log = self.last_refresh = time.monotonic()
+        self.done = self.ok = self.failed = 0
+        self.waiting_noted = False
+        if mode is True and total:
+            from tqdm.auto import tqdm
 
-class SchedulerLost(ValueError):
-    """The Dask scheduler is gone."""
+            self.bar = tqdm(total=total, desc=name, unit="real", file=sys.stderr, dynamic_ncols=True,
+                            smoothing=0.05)
+
+    def update(self, ok: int, failed: int, force: bool = False) -> None:
+        k = ok + failed
+        self.done += k
+        self.ok += ok
+        self.failed += failed
+        now = time.monotonic()
+        if not self.done and not self.waiting_noted and now - self.t0 >= WAITING_NOTE_AFTER and self.mode:
+            self.waiting_noted = True
+            if self.bar is not None:
+                self.bar.write(f"uqdrill run: {WAITING_NOTE}", file=sys.stderr)
+            else:
+                self.echo(WAITING_NOTE)
+        if self.bar is not None:
+            if k:
+                self.bar.update(k)
+                self.bar.set_postfix(ok=self.ok, failed=self.failed, refresh=False)
+            elif now - self.last_refresh >= 1.0:  # the elapsed time moves while nothing arrives
+                self.last_refresh = now
+                self.bar.refresh()
+        elif self.mode == "log" and (force or now - self.last_log >= 30.0):
+            self.last_log = now
+            self.echo(self.line())
+
+    def line(self) -> str:
+        el = time.monotonic() - self.t0
+        rate = self.done / el if el > 0 else 0.0
+        left = self.total - self.done
+        eta = f", ETA {left / rate:.0f} s" if rate and left else ""
+        return f"{self.done}/{self.total} run: ok {self.ok}, failed {self.failed}, {rate:.3g}/s{eta}"
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        elif self.mode == "log" and self.total:
+            self.echo(self.line())
 
 
 class Driver:
@@ -76,6 +131,7 @@ class Driver:
         self.starts = StartLog(client, topic) if dask else None
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None
+        self.scheduler = SchedulerWatch(client, SCHEDULER_LOST_SECONDS) if dask else None
         self.mean_wall: float | None = None
         #: local modules the workers saw the model load at run time (code identity entries), and
         #: who is told of new ones (the runner adds them to the store's code identity)
@@ -87,15 +143,11 @@ class Driver:
         self.build_error: str | None = None
         self._n_submitted = 0
         self._nt, self._nt_time = 1, -1e9
-        self._conn_checked = -1e9
-        self._lost_since: float | None = None
         self._probation: set[int] = set()  # realisations to run alone
         self.long_running = LongRunning(options.watchdog)
         self.watchdog = Watchdog(options.watchdog, self.starts, self.watch, self.long_running, self._note)
         self.losses = LossLedger(options.max_attempts, options.uncharged_limit)
         self.progress = None
-        from .failfast import FailureGuard
-
         self.failures = FailureGuard(work.name, options.max_failure_rate)
 
     def _note(self, msg: str) -> None:
@@ -166,7 +218,7 @@ class Driver:
                     if self.build_error:
                         break
                 self._maybe_flush()
-                self._check_connection()
+                self.scheduler.check()
                 self._check_progress()
                 if not ready:  # back off while nothing completes (the driver shares the cores with workers)
                     idle = min(0.05, idle * 1.5)
@@ -179,7 +231,7 @@ class Driver:
             raise
         except Exception as exc:
             if self.client.status != "running":  # ClosedClientError, CommClosedError, ... of a lost scheduler
-                raise self._lost_scheduler(f"{type(exc).__name__}: {exc}") from None
+                raise self.scheduler.lost(f"{type(exc).__name__}: {exc}") from None
             raise
         finally:
             self._stop_dask()
@@ -298,34 +350,13 @@ class Driver:
             exc = e
         f.release()
         self.watchdog.progressed()
-        from distributed.scheduler import KilledWorker
-
-        if len(idx) > 1:
-            # lost with a worker, not known to be the cause: each runs again alone, no strike
-            for i in idx:
-                self.losses.lost_beside(int(i))
-                self._probation.add(int(i))
-                self._retry.append((np.array([i], dtype=np.int64), attempt + 1))
-            self.starts.forget(idx, key)
-            return
-        i = int(idx[0])
-        self._probation.add(i)
-        if isinstance(exc, KilledWorker):
-            dead = exc.last_worker.address
-            self.watch.poll(force=True)
-            if self.starts.running_at_death(key, dead):
-                self.losses.charge(i, dead)
-            else:
-                self.losses.lost_beside(i)
-        elif f.status == "cancelled" or type(exc).__name__ in ("CancelledError", "FutureCancelledError"):
-            self.losses.lost_beside(i)
-        else:  # the task itself raised (not the model: run_batch catches that): a deterministic error
-            self.losses.charge(i, f"task error {type(exc).__name__}: {exc}")
+        failed = self.losses.settle(idx, exc, f.status == "cancelled", key, self.starts, self.watch)
         self.starts.forget(idx, key)
-        if self.losses.exhausted(i):
-            self._record_lost(i, exc, attempt)
+        self._probation.update(int(i) for i in idx)  # each runs alone from now on
+        if failed:
+            self._record_lost(int(idx[0]), exc, attempt)
         else:
-            self._retry.append((np.array([i], dtype=np.int64), attempt + 1))
+            self._retry.extend((np.array([i], dtype=np.int64), attempt + 1) for i in idx)
 
     def _handle_result(self, res: BatchResult) -> None:
         if res.build_error:
@@ -417,21 +448,3 @@ class Driver:
             self.client.run(kill_worker_process, workers=[worker], nanny=True)
         except Exception:
             self.client.restart_workers([worker], timeout=60, raise_for_error=True)
-
-    def _lost_scheduler(self, detail: str) -> SchedulerLost:
-        return SchedulerLost(f"lost the Dask scheduler ({detail}; client status {self.client.status!r}); every "
-                             "finished realisation is in the store, continue with --resume")
-
-    def _check_connection(self) -> None:
-        """Raise when the scheduler has been unreachable for SCHEDULER_LOST_SECONDS."""
-        now = time.monotonic()
-        if now - self._conn_checked < 1.0:
-            return
-        self._conn_checked = now
-        if self.client.status == "running":
-            self._lost_since = None
-            return
-        if self._lost_since is None:
-            self._lost_since = now
-        elif now - self._lost_since > SCHEDULER_LOST_SECONDS:
-            raise self._lost_scheduler(f"unreachable for {now - self._lost_since:.0f} s")

@@ -115,6 +115,31 @@ class LossLedger:
         """True when ``i`` is to be recorded as failed rather than run again."""
         return self.strikes[i] >= self.max_attempts or self.uncharged[i] >= self.uncharged_limit
 
+    def settle(self, idx, exc: BaseException, cancelled: bool, key: str, starts, watch) -> bool:
+        """The verdict on the realisations ``idx`` of the task ``key``, lost with ``exc`` (``cancelled``: its
+        future was); ``starts``, ``watch``: the run's StartLog and ClusterWatch. Each of a task of several
+        runs again alone without a strike; one alone is charged when its worker died while it ran, or when
+        the task itself raised. True when that one is to be recorded as failed rather than run again."""
+        from distributed.scheduler import KilledWorker
+
+        if len(idx) > 1:  # lost with a worker, not known to be the cause
+            for i in idx:
+                self.lost_beside(int(i))
+            return False
+        i = int(idx[0])
+        if isinstance(exc, KilledWorker):
+            dead = exc.last_worker.address
+            watch.poll(force=True)
+            if starts.running_at_death(key, dead):
+                self.charge(i, dead)
+            else:
+                self.lost_beside(i)
+        elif cancelled or type(exc).__name__ in ("CancelledError", "FutureCancelledError"):
+            self.lost_beside(i)
+        else:  # the task itself raised (not the model: run_batch catches that): a deterministic error
+            self.charge(i, f"task error {type(exc).__name__}: {exc}")
+        return self.exhausted(i)
+
     def why(self, i: int, watch) -> str:
         """Why ``i`` failed, naming its last workers and their memory kills (``watch``: a ClusterWatch)."""
         strikes, causes = self.strikes[i], self.causes.get(i, [])

@@ -10,6 +10,8 @@
   paused for memory and memory kills reported, a worker executing something counted as progress.
 * :class:`Watchdog`: the time since the last progress, the long-running tasks reported, and the
   stop of a run that made no progress for the watchdog time (:class:`WatchdogStop`, saying why).
+* :class:`SchedulerWatch`: the stop of a run whose scheduler has been unreachable for a while
+  (:class:`SchedulerLost`; every finished realisation is in the store).
 
 What the driver sees through them:
 
@@ -44,7 +46,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "LongRunning", "Watchdog", "WatchdogStop", "POLL_SECONDS",
+__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "LongRunning", "Watchdog", "WatchdogStop", "SchedulerWatch",
+           "SchedulerLost", "POLL_SECONDS",
            "LONG_RUNNING_FACTOR", "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
 
 #: seconds between two looks at the cluster's workers
@@ -340,6 +343,38 @@ class LongRunning:
         per = f" x {n} realisations" if n > 1 else ""
         return (f"{self.after(n):.0f} s = the larger of {LONG_RUNNING_FACTOR:g} x the median wall time "
                 f"{med:.3g} s of the {len(self.walls)} realisation(s) finished{per} and {floor}")
+
+
+class SchedulerLost(ValueError):
+    """The Dask scheduler is gone."""
+
+
+class SchedulerWatch:
+    """The connection to the scheduler: lost once unreachable for ``seconds`` (:class:`SchedulerLost`)."""
+
+    def __init__(self, client, seconds: float):
+        self.client = client
+        self.seconds = seconds
+        self.checked = -1e9
+        self.lost_since: float | None = None
+
+    def lost(self, detail: str) -> SchedulerLost:
+        return SchedulerLost(f"lost the Dask scheduler ({detail}; client status {self.client.status!r}); every "
+                             "finished realisation is in the store, continue with --resume")
+
+    def check(self) -> None:
+        """Raise :class:`SchedulerLost` when the scheduler has been unreachable for ``seconds``."""
+        now = time.monotonic()
+        if now - self.checked < 1.0:
+            return
+        self.checked = now
+        if self.client.status == "running":
+            self.lost_since = None
+            return
+        if self.lost_since is None:
+            self.lost_since = now
+        elif now - self.lost_since > self.seconds:
+            raise self.lost(f"unreachable for {now - self.lost_since:.0f} s")
 
 
 class WatchdogStop(ValueError):
