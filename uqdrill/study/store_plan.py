@@ -60,17 +60,17 @@ class StorePlan:
         return self.sample.stop if self.sample is not None else self.existing.n
 
     def carry_out(self, chunk_size: int | None, echo: Callable[[str], None]) -> Store:
-        """Create the store, or extend the existing one as planned."""
-        if self.existing is None:
-            st = Store.create(self.path, self.layout, self.sample, version=__version__, chunk=chunk_size,
-                              lock=self.lock, echo=echo, resume=self.resume)
-            st.lock = self.lock
-            if self.lock is not None:
-                self.lock.start_heartbeat()
-            return st
-        if self.sample is not None:
-            extend(self.rule, self.existing, self.sample, echo)
-        return self.existing
+        """Extend the existing store as planned, or create the new one."""
+        if self.existing is not None:
+            if self.sample is not None:
+                extend(self.rule, self.existing, self.sample, echo)
+            return self.existing
+        st = Store.create(self.path, self.layout, self.sample, version=__version__, chunk=chunk_size,
+                          lock=self.lock, echo=echo, resume=self.resume)
+        st.lock = self.lock
+        if self.lock is not None:
+            self.lock.start_heartbeat()
+        return st
 
     def release(self) -> None:
         if self.lock is not None:
@@ -99,15 +99,21 @@ def plan_store(study: Study | ResolvedStudy, path: Path, resume: bool, n_samples
 def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int | None, accept_code_change: bool,
                   verify: bool, say: Callable[[str], None]) -> StorePlan:
     """:func:`plan_store` of a resolved study, its sizes checked (the runner checks them with its flags)."""
-    sampling = study.sampling
-    record = {"rule": sampling.rule, "design_json": study.design_json}
-    if not path.exists():
-        check_store_parent(path)
-        target = int(n_samples) if n_samples is not None else study.n_samples
-        sampling.check_multiple(target, f"n_samples = {target}")
-        sample = generate(study.study, 0, target, block=0)
-        return StorePlan(path, None, sample, lock=StoreLock(path), code=study.code, resume=bool(resume),
-                         layout=study.layout, **record)
+    if path.exists():
+        return _plan_existing(study, path, resume, n_samples, accept_code_change, verify, say)
+    check_store_parent(path)
+    target = int(n_samples) if n_samples is not None else study.n_samples
+    study.sampling.check_multiple(target, f"n_samples = {target}")
+    sample = generate(study.study, 0, target, block=0)
+    return StorePlan(path, None, sample, lock=StoreLock(path), code=study.code, resume=bool(resume),
+                     layout=study.layout, rule=study.rule, design_json=study.design_json)
+
+
+def _plan_existing(study: ResolvedStudy, path: Path, resume: bool, n_samples: int | None, accept_code_change: bool,
+                   verify: bool, say: Callable[[str], None]) -> StorePlan:
+    """:func:`plan_resolved` of an existing store: refused when made by another study (or by other code,
+    unless accepted), or when nothing is asked of it; its lock taken, an interrupted extension rolled back
+    and damaged chunks repaired."""
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
@@ -153,12 +159,12 @@ def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int
         if n_samples is not None and target < store.n:
             raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
                              f"extend it (got {target})")
-        sample = extension(study.study, store, target, sampling) if target > store.n else None
+        sample = extension(study.study, store, target, study.sampling) if target > store.n else None
     except BaseException:
         lock.release()
         raise
-    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes,
-                     legacy_hash=study.legacy_hash if store.format < 2 else None, **record)
+    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes, rule=study.rule,
+                     design_json=study.design_json, legacy_hash=study.legacy_hash if store.format < 2 else None)
 
 
 def extend(rule: str, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
