@@ -7,13 +7,11 @@ the progress (:class:`Progress`: a tqdm bar, or a line every 30 s).
 
 On Dask it also watches the cluster:
 
-* **Lost workers.** A task of several realisations lost with its worker is not charged to
-  any of them: each is run again *alone* (its own task, with at most one task per worker
-  thread in flight while such retries run). A task of one realisation logs its start before
-  calling the model (acknowledged by the scheduler), so a worker's death is charged to the
-  realisation that was running on it, and only to it: after ``max_attempts`` such deaths it
-  is recorded as failed (``worker lost: ...``, with the memory cause when the worker was
-  killed by its nanny for memory; :class:`~uqdrill.study.failfast.LossLedger`).
+* **Lost workers.** Each realisation of a task lost with its worker runs again *alone* (its own
+  task, with at most one task per worker thread in flight while such retries run); a task of one
+  realisation logs its start before calling the model, so a worker's death is charged to the
+  realisation that was running on it, and only to it (:class:`~uqdrill.study.failfast.LossLedger`:
+  who pays, and when a realisation is recorded as failed, ``worker lost: ...``).
 * **Memory, watchdog, hangs**: :mod:`uqdrill.study.supervision` (what the driver watches).
 * **Time limits.** With a time limit a realisation running longer is recorded as failed
   and its worker restarted.
