@@ -8,6 +8,9 @@ other stops and prints, for each, the iterations it would take and the error it 
 increment that followed the iteration it stops at (about the error of that iterate), in units of
 the scale.
 
+It also counts the ranks of the low-rank (Woodbury) updates of the local tangents after --after:
+rank 2 is the bit alone, each node in contact adds 3.
+
 The stops replayed are Hairer & Wanner's estimate eta |da| <= scale (eta = rho / (1 - rho), rho =
 |da_k| / |da_k-1|) with eta floored at `floor` from iteration `from_it` on (the present stop: floor 1
 from the second iteration, i.e. the plain test |da| <= scale while rho <= 1/2). The replay stops
@@ -19,6 +22,7 @@ a step no later than the present stop did, so it uses only recorded iterations.
 from __future__ import annotations
 
 import argparse
+import collections
 import math
 import time
 
@@ -30,7 +34,7 @@ VARIANTS = ((1.0, 2), (0.3, 3), (0.1, 3), (0.03, 3), (0.01, 3), (0.1, 2), (0.01,
 def record(elements: int, t_end: float, after: float) -> list[list[tuple]]:
     """The iterations of each converged step attempt after `after`: (it, |da|, |da_prev|, scale)."""
     import uqdrill
-    from uqdrill.physics.integrate import control, solver
+    from uqdrill.physics.integrate import control, reference, solver
     from uqdrill.physics.integrate.contract import S_T
     from uqdrill.physics.simulation import Drillstring, SimulationSettings
 
@@ -38,14 +42,25 @@ def record(elements: int, t_end: float, after: float) -> list[list[tuple]]:
     d = Drillstring(p, elements)
     log: list[tuple] = []
     stop = control.newton_stop
+    tangent = reference.low_rank_tangent
+    ranks: collections.Counter = collections.Counter()
+    now = [0.0]
+
+    def counted(*args):
+        U, S = tangent(*args)
+        if now[0] >= after:
+            ranks[U.shape[1]] += 1
+        return U, S
 
     def logged(it, dn, dn_prev, an, tol, fnorm, sf):
         converged, refresh = stop(it, dn, dn_prev, an, tol, fnorm, sf)
-        if sf[S_T] >= after:  # the start of the step
+        now[0] = sf[S_T]  # the start of the step
+        if sf[S_T] >= after:
             log.append((it, math.sqrt(dn), math.sqrt(dn_prev), tol * (math.sqrt(an) + fnorm), converged))
         return converged, refresh
 
     control.newton_stop = logged
+    reference.low_rank_tangent = counted
     try:
         s = SimulationSettings(t_end=t_end)
         t0 = time.perf_counter()
@@ -54,6 +69,10 @@ def record(elements: int, t_end: float, after: float) -> list[list[tuple]]:
               f"{r.stats['steps']} steps, {r.stats['iterations']} iterations; recorded from {after} s")
     finally:
         control.newton_stop = stop
+        reference.low_rank_tangent = tangent
+    n = sum(ranks.values())
+    print(f"low-rank updates after {after} s: {n}, of them rank 2 (the bit alone) {ranks[2]} ({100 * ranks[2] / n:.0f} %), "
+          f"mean rank {sum(k * v for k, v in ranks.items()) / n:.1f}")
     steps, cur = [], []
     for e in log:
         if e[0] == 1 and cur:
