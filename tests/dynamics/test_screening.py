@@ -108,3 +108,38 @@ def test_the_screening_modes_give_the_same_forces_and_candidates(model, scheme):
         skipped += int(np.count_nonzero(~near & (blk[kc.SB_KEEP] == 0)))
         evaluated += int(np.count_nonzero(near))
     assert skipped > 0 and evaluated > 0 and contacts > 0  # both kinds of block were met, and contact
+
+
+def test_a_nan_reference_radius_hides_no_candidate_of_its_block(model):
+    """A node whose reference radius is NaN has a NaN bound, which the per-node screening leaves out; the
+    block's bound must still be the largest of its other nodes' (numba's max(a, b) keeps a when b is NaN,
+    max(b, a) would keep the NaN or lose the running maximum), so that no other node of the block is lost."""
+    p, d, ops = model
+    rng = np.random.default_rng(11)
+    m = d.ops.m
+    base = np.zeros(m)
+    base[d.ops.nd_v.cols] = np.linalg.lstsq(d.ops.nd_v.mat, np.ones(d.ops.n_nodes), rcond=None)[0]
+    base *= 0.999 * ops.gap / _radii(d, base)[ops.contact_nodes].max()  # every node just off the wall
+    st = _state(p, d, ops, base, rng)
+    st.engaged[:] = 0
+    st.delta[:] = -ops.gap
+    cn = ops.contact_nodes
+    for first in (0, 1, kc.SCREEN_BLOCK - 1):  # the NaN first, second or last of each block
+        r_ref = _radii(d, base)
+        r_ref[cn[first::kc.SCREEN_BLOCK]] = np.nan
+        st = st._replace(r_ref=r_ref)
+        w = nk.new_work(st, ops)
+        for scale in (1e-4, 1e-3, 1e-2):
+            x = base + scale * np.abs(base).max() * rng.standard_normal(m)
+            xd = 0.05 * rng.standard_normal(m)
+            got = {}
+            for screen in (kc.SCREEN_NODES, kc.SCREEN_CANDIDATES):
+                F = _forces(x, xd, ops, st, w, kc.WALL_DISCRETE_GRADIENT, screen)
+                got[screen] = (F, w.cand.copy())
+            nodes, cands = got[kc.SCREEN_NODES], got[kc.SCREEN_CANDIDATES]
+            assert np.array_equal(nodes[0], cands[0])
+            bound = r_ref + ops.nd_v_norm * np.linalg.norm((x - base)[ops.nd_v_cols]) \
+                + ops.nd_w_norm * np.linalg.norm((x - base)[ops.nd_w_cols])
+            expected = [i for i in cn if bound[i] > ops.gap]
+            assert len(expected) > 0
+            assert list(nodes[1][:len(expected)]) == list(cands[1][:len(expected)]) == expected
