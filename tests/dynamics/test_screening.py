@@ -9,6 +9,8 @@ skipped when its bound stays below the gap, which must never drop a node whose o
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 import pytest
@@ -35,6 +37,15 @@ def _forces(x, xd, ops, st, w, scheme, screen):
                         w.screen_blk)
     local.local_forces(x, xd, ops, st, w, F, scheme, True, False, screen)
     return F
+
+
+def _distance(x, ref, cols):
+    """|x[cols] - ref[cols]| summed in the order of cols, as the kernel sums it (no BLAS norm)."""
+    s = 0.0
+    for k in cols:
+        e = float(x[k] - ref[k])
+        s += e * e
+    return math.sqrt(s)
 
 
 def _radii(d, eta):
@@ -72,7 +83,7 @@ def test_the_screening_modes_give_the_same_forces_and_candidates(model, scheme):
     m = d.ops.m
     # the reference: the string against the wall over its last quarter only (a least-squares fit of the
     # v rows to that profile), a few nodes in contact there
-    xn = d.ops.node_x / d.ops.node_x.max() if hasattr(d.ops, "node_x") else np.linspace(0, 1, d.ops.n_nodes)
+    xn = d.ops.node_x / d.ops.node_x.max()
     base = np.zeros(m)
     base[d.ops.nd_v.cols] = np.linalg.lstsq(d.ops.nd_v.mat, np.clip(4 * xn - 3, 0, None), rcond=None)[0]
     base *= 1.02 * ops.gap / _radii(d, base)[ops.contact_nodes].max()  # the reference: a few nodes in contact
@@ -96,15 +107,15 @@ def test_the_screening_modes_give_the_same_forces_and_candidates(model, scheme):
         contacts += off[3].size
         # the same candidates, in the same order
         r = _radii(d, x)
-        bound = st.r_ref + ops.nd_v_norm * np.linalg.norm((x - base)[ops.nd_v_cols]) \
-            + ops.nd_w_norm * np.linalg.norm((x - base)[ops.nd_w_cols])
+        bound = st.r_ref + ops.nd_v_norm * _distance(x, base, ops.nd_v_cols) \
+            + ops.nd_w_norm * _distance(x, base, ops.nd_w_cols)
         expected = [i for i in ops.contact_nodes if bound[i] > ops.gap or st.engaged[i] or st.delta[i] > 0.0]
         ncand = len(expected)
         assert list(nodes[1][:ncand]) == list(cands[1][:ncand]) == expected
         assert np.all(r[ops.contact_nodes] <= bound[ops.contact_nodes] * (1 + 1e-12))
         blk = w.screen_blk
-        near = blk[kc.SB_R] + blk[kc.SB_NV] * np.linalg.norm((x - base)[ops.nd_v_cols]) \
-            + blk[kc.SB_NW] * np.linalg.norm((x - base)[ops.nd_w_cols]) > ops.gap
+        near = blk[kc.SB_R] + blk[kc.SB_NV] * _distance(x, base, ops.nd_v_cols) \
+            + blk[kc.SB_NW] * _distance(x, base, ops.nd_w_cols) > ops.gap
         skipped += int(np.count_nonzero(~near & (blk[kc.SB_KEEP] == 0)))
         evaluated += int(np.count_nonzero(near))
     assert skipped > 0 and evaluated > 0 and contacts > 0  # both kinds of block were met, and contact
@@ -138,8 +149,8 @@ def test_a_nan_reference_radius_hides_no_candidate_of_its_block(model):
                 got[screen] = (F, w.cand.copy())
             nodes, cands = got[kc.SCREEN_NODES], got[kc.SCREEN_CANDIDATES]
             assert np.array_equal(nodes[0], cands[0])
-            bound = r_ref + ops.nd_v_norm * np.linalg.norm((x - base)[ops.nd_v_cols]) \
-                + ops.nd_w_norm * np.linalg.norm((x - base)[ops.nd_w_cols])
+            bound = r_ref + ops.nd_v_norm * _distance(x, base, ops.nd_v_cols) \
+                + ops.nd_w_norm * _distance(x, base, ops.nd_w_cols)
             expected = [i for i in cn if bound[i] > ops.gap]
             assert len(expected) > 0
             assert list(nodes[1][:len(expected)]) == list(cands[1][:len(expected)]) == expected

@@ -35,8 +35,8 @@ def local_forces(x, xd, ops, st, w, F, scheme, want_tangent, want_parts, screen)
     """Wall shock + friction at the nodes, bit-rock at x = L, non-linear gyroscopic part.
 
     Adds the forces of the state (x, xd) at the end of a step to F; w.dnew[i] receives the
-    indentation r - gap of every node (-gap at the ends), w.vnew[i], w.wnew[i] the lateral
-    displacements of the nodes evaluated. `screen` (SCREEN_*): SCREEN_OFF evaluates every node;
+    indentation r - gap of every node (-gap at the ends; with SCREEN_CANDIDATES, of the nodes
+    evaluated only), w.vnew[i], w.wnew[i] the lateral displacements of the nodes evaluated. `screen` (SCREEN_*): SCREEN_OFF evaluates every node;
     SCREEN_NODES only those that can touch the wall (`_screened_candidates`), the others get their
     bound; SCREEN_CANDIDATES the same nodes, found by blocks, and writes nothing of the others (in
     dnew, vnew, wnew, nor in dg[D_MAXR]): for the iterations of a step, whose forces need the
@@ -122,7 +122,7 @@ def _screened_candidates(x, rows, nodes, law, norms, contact_nodes, ref, cand):
     maxr = 0.0
     for j in range(contact_nodes.size):
         i = contact_nodes[j]
-        bound = r_ref[i] + nv_norm[i] * dv + nw_norm[i] * dw
+        bound = _node_bound(r_ref[i], nv_norm[i], nw_norm[i], dv, dw)
         if bound > gap or engaged[i] or delta0[i] > 0.0:
             _evaluate_node(i, x, rows, nodes, gap)
             cand[ncand] = i
@@ -152,16 +152,23 @@ def _screened_blocks(x, rows, nodes, law, norms, blk, contact_nodes, ref, cand):
     n = contact_nodes.size
     ncand = 0
     for b in range(blk.shape[1]):
-        near = blk[SB_R, b] + blk[SB_NV, b] * dv + blk[SB_NW, b] * dw > gap
+        near = _node_bound(blk[SB_R, b], blk[SB_NV, b], blk[SB_NW, b], dv, dw) > gap
         if not near and blk[SB_KEEP, b] == 0.0:
             continue
         for j in range(b * SCREEN_BLOCK, min((b + 1) * SCREEN_BLOCK, n)):
             i = contact_nodes[j]
-            if (engaged[i] or delta0[i] > 0.0) or (near and r_ref[i] + nv_norm[i] * dv + nw_norm[i] * dw > gap):
+            if (engaged[i] or delta0[i] > 0.0) or (near and _node_bound(r_ref[i], nv_norm[i], nw_norm[i], dv, dw) > gap):
                 _evaluate_node(i, x, rows, nodes, gap)
                 cand[ncand] = i
                 ncand += 1
     return ncand, 0.0
+
+
+@jinline
+def _node_bound(r, nv, nw, dv, dw):
+    """The screening bound r + |P_v| dv + |P_w| dw of a node (or of a block, from its largest terms):
+    one expression for both screenings, so that they round alike."""
+    return r + nv * dv + nw * dw
 
 
 @jinline
