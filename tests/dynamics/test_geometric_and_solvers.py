@@ -310,6 +310,7 @@ def test_a_diverging_state_fails_as_non_finite_not_as_a_linear_algebra_error(ker
     with pytest.raises(SimulationError) as exc:
         integrate(ops, p, SolverSettings(dt_min=1e-6), t[-1], t, eta0=eta0, kernel=kernel)
     assert "non-finite" in str(exc.value) and exc.value.time == 0.0, str(exc.value)
+    assert "not invertible" not in str(exc.value) and exc.value.__cause__ is None, str(exc.value)
 
 
 def test_an_empty_gyroscopic_tensor_is_no_force():

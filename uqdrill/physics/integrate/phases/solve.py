@@ -56,13 +56,19 @@ def iteration_matrix(dt, st, ops, cfg, w):
         slot = w.inv_at[0]
         w.inv_at[0] = (w.inv_at[0] + 1) % N_INV_CACHE
         A = w.A
+        total = 0.0
         for k in range(m):
             for l in range(m):
                 A[k, l] = gam * dt * w.D[k, l] + beta * dt * dt * ops.Kr[k, l]
                 if newton:
                     A[k, l] += beta * dt * dt * st.KG[k, l]
             A[k, k] += 1.0
-        _invert_into(A, w.inv_store[slot])
+            for l in range(m):
+                total += A[k, l]
+        if math.isfinite(total):
+            _invert_into(A, w.inv_store[slot])
+        else:  # a diverging state (its geometric tangent overflowed): the iteration gives a non-finite
+            w.inv_store[slot][:, :] = math.nan  # increment, and the step is halved, as the twin does
         _bit_products(w.inv_store[slot], w.bit_U, w.bit_UT, w.bit_Z[slot], w.bit_UTZ[slot])
         w.inv_dt[slot] = dt
         si[I_REFRESH] += 1
