@@ -8,7 +8,10 @@ generation and LLVM optimisation; a function for compiled callers only is lowere
 numba's per-function passes only, and its entry optimises and compiles the whole tree,
 `uqdrill.physics.integrate.phases.linking`). Also checks that every kernel function was compiled for one
 signature only (a literal argument, e.g. a constant True passed down an inlined phase, compiles a
-copy per value). docs/performance.md, "Nonlinear simulation", reports the results.
+copy per value). Then where the same CPU went by stage, exclusive of the stages nested in it: each
+numba compiler pass (type inference, lowering, inlining, ...; summed over every function compiled)
+and LLVM's three stages (a library's function passes, its module passes, its machine code).
+docs/performance.md, "Nonlinear simulation", reports the results.
 
     python benchmarks/compile_profile.py        (about 45-55 s of CPU on this 2-core machine)
 """
@@ -25,6 +28,39 @@ import tempfile
 import time
 
 CHILD = "--child"
+
+
+def _stage_profile() -> dict[str, list]:
+    """CPU seconds and count per numba pass and per LLVM stage, exclusive of the stages nested in it
+    (a pass that compiles a callee, a lowering that optimises a library): numba's pass manager and code
+    library wrapped for this process."""
+    from numba.core import codegen, compiler_machinery
+
+    stages: dict[str, list] = collections.defaultdict(lambda: [0.0, 0])
+    stack: list[list] = []
+
+    def timed(name, fn, *args):
+        stack.append([time.process_time(), 0.0])
+        try:
+            return fn(*args)
+        finally:
+            t0, inner = stack.pop()
+            dt = time.process_time() - t0
+            stages[name][0] += dt - inner
+            stages[name][1] += 1
+            if stack:
+                stack[-1][1] += dt
+
+    run_pass = compiler_machinery.PassManager._runPass
+    compiler_machinery.PassManager._runPass = lambda self, i, pss, state: timed(
+        pss.name(), run_pass, self, i, pss, state)
+    for meth, name in (("_optimize_functions", "LLVM function passes"),
+                       ("_optimize_final_module", "LLVM module passes"),
+                       ("_finalize_specific", "LLVM machine code")):
+        orig = getattr(codegen.JITCodeLibrary, meth)
+        setattr(codegen.JITCodeLibrary, meth,
+                lambda self, *a, _f=orig, _n=name: timed(_n, _f, self, *a))
+    return stages
 
 
 def child() -> None:
@@ -53,6 +89,7 @@ def child() -> None:
             elif stack:
                 llvm[stack[-1][0]] += time.process_time() - t_llvm[0]
 
+    stages = _stage_profile()
     lis = Listener()
     ev.register("numba:compile", lis)
     ev.register("numba:llvm_lock", lis)
@@ -65,6 +102,9 @@ def child() -> None:
     print(f"{'exclusive [s]':>14} {'LLVM lock [s]':>14}  function")
     for name, v in sorted(excl.items(), key=lambda kv: -kv[1])[:20]:
         print(f"{v:14.2f} {llvm[name]:14.2f}  {name}")
+    print(f"{'exclusive [s]':>14} {'count':>6}  numba pass or LLVM stage")
+    for name, (v, n) in sorted(stages.items(), key=lambda kv: -kv[1][0])[:12]:
+        print(f"{v:14.2f} {n:6d}  {name}")
     import uqdrill.physics.forces as forces
     import uqdrill.physics.integrate as integrate
 
