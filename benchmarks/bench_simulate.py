@@ -171,7 +171,7 @@ def tan(n, eta, ops, KG, w):
 
 @njit
 def loc(n, eta, etad, ops, st, w, F):
-    local.screen_blocks(ops.contact_nodes, st.r_ref, (ops.nd_v_norm, ops.nd_w_norm), st.engaged, st.delta, w.screen_blk)
+    local.screen_blocks(ops.contact_nodes, st.r_ref, st.engaged, st.delta, w.screen_blk)
     for _ in range(n):  # the call of a Newton iteration: the candidates only, screened by blocks
         nk.local_forces(eta, etad, ops, st, w, F, 1, True, False, kc.SCREEN_CANDIDATES)
 

@@ -33,8 +33,7 @@ else:
 @_njit
 def _forces(x, xd, ops, st, w, scheme, screen):
     F = np.zeros(x.size)
-    local.screen_blocks(ops.contact_nodes, st.r_ref, (ops.nd_v_norm, ops.nd_w_norm), st.engaged, st.delta,
-                        w.screen_blk)
+    local.screen_blocks(ops.contact_nodes, st.r_ref, st.engaged, st.delta, w.screen_blk)
     local.local_forces(x, xd, ops, st, w, F, scheme, True, False, screen)
     return F
 

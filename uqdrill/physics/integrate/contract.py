@@ -151,8 +151,9 @@ Work = namedtuple(
         # dt_a[0]: the step of the current inverse, -1 none), the contact rejections in a row, and
         # the constants lim = [max |P_v[i]|, max |P_w[i]|, |fconst| + 1]
         "fconst", "D", "gyro_T", "geo_Pv", "geo_Pw", "A", "inv_dt", "inv_store", "inv_at", "dt_a", "in_a_row", "lim",
-        # the near-wall screening by blocks of SCREEN_BLOCK contact nodes (`phases.local.screen_blocks`):
-        # (N_SB, number of blocks), rows SB_*; refreshed at the start of a call and after every accepted step
+        # the near-wall screening by blocks of SCREEN_BLOCK contact nodes: (N_SB, number of blocks), rows
+        # SB_*; the row norms made with the work arrays (`phases.local.screen_block_norms`), the radii and
+        # the nodes always evaluated at the start of a call and after every accepted step (`screen_blocks`)
         "screen_blk",
         # the bit's columns of the low-rank tangents (`phases.solve.low_rank_tangent`: U[:, :2], the rows of
         # u and theta_x at the bit) and their transpose, and for each cached inverse of A (slot c) the

@@ -82,7 +82,7 @@ from .phases.jit import (  # noqa: F401
     hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
     wall_potential,
 )
-from .phases.local import gyroscopic_planes, local_forces, screen_blocks
+from .phases.local import gyroscopic_planes, local_forces, screen_block_norms, screen_blocks
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, bit_columns, iteration_matrix, low_rank_tangent, newton_solve
@@ -102,6 +102,8 @@ def _new_work(st, ops):
     fnorm = math.sqrt(np.sum(fconst * fconst)) + 1.0
     bit_U = np.zeros((m, 2))
     bit_columns(ops, bit_U)
+    blk = np.zeros((N_SB, (ops.contact_nodes.size + SCREEN_BLOCK - 1) // SCREEN_BLOCK))
+    screen_block_norms(ops.contact_nodes, (ops.nd_v_norm, ops.nd_w_norm), blk)
     return Work(
         np.empty(nn), np.zeros(nn), np.zeros(nn), np.zeros(nn, dtype=np.int64), np.zeros((N_PARTS, m)),
         np.zeros(N_DG), np.zeros(nn, dtype=np.int64), np.zeros((nn, 10)), np.zeros(3),
@@ -112,7 +114,7 @@ def _new_work(st, ops):
         ops.c * np.eye(m) + ops.omega * ops.Gr, gyroscopic_planes(ops.gyro_G, ops.nd_tx_cols, ops.nd_ty_cols, ops.nd_tz_cols), planes(ops.geo_Tv),
         planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
-        np.array([nvmax, nwmax, fnorm]), np.zeros((N_SB, (ops.contact_nodes.size + SCREEN_BLOCK - 1) // SCREEN_BLOCK)),
+        np.array([nvmax, nwmax, fnorm]), blk,
         bit_U, np.ascontiguousarray(bit_U.T), np.zeros((N_INV_CACHE, m, 2)), np.zeros((N_INV_CACHE, 2, 2)),
     )
 
@@ -172,7 +174,7 @@ def end_state(dt, ugeo, st, ops, cfg, w):
 @jinline
 def _screen_blocks(st, ops, w):
     """The screening blocks of the state (`phases.local.screen_blocks`), into w.screen_blk."""
-    screen_blocks(ops.contact_nodes, st.r_ref, (ops.nd_v_norm, ops.nd_w_norm), st.engaged, st.delta, w.screen_blk)
+    screen_blocks(ops.contact_nodes, st.r_ref, st.engaged, st.delta, w.screen_blk)
 
 
 @jinline

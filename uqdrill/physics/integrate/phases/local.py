@@ -139,7 +139,7 @@ def _screened_blocks(x, rows, nodes, law, norms, blk, contact_nodes, ref, cand):
     """The candidates of `_screened_candidates` (the same nodes, in the same order), by blocks of
     SCREEN_BLOCK contact nodes, for a Newton iteration: the indentations of the other nodes are not
     written. A block whose bound (the largest reference radius and row norms of its nodes, blk from
-    `screen_blocks`) stays below the gap holds no node whose own bound exceeds it: the bound's sums
+    `screen_blocks` and `screen_block_norms`) stays below the gap holds no node whose own bound exceeds it: the bound's sums
     and products of non-negative terms are monotone in each term, in floating point too. Of such a
     block only the nodes always evaluated are, and a block without any is skipped. Returns (number
     of candidates in cand, 0.0)."""
@@ -181,26 +181,38 @@ def _evaluate_node(i, x, rows, nodes, gap):
 
 
 @jcompile
-def screen_blocks(contact_nodes, r_ref, norms, engaged, delta, blk):
-    """The blocks of `_screened_blocks`: for each block of SCREEN_BLOCK contact nodes, the largest
-    reference radius r_ref and row norms (norms: |P_v[i]|, |P_w[i]|) of its nodes, and how many of
-    them are always evaluated (engaged in an episode, or in contact: delta > 0), into blk (rows
-    SB_*). Made again whenever one of them changes: at the start of a call and after every accepted
-    step (`newmark.advance`)."""
+def screen_block_norms(contact_nodes, norms, blk):
+    """The constant rows of the screening blocks (`_screened_blocks`): for each block of SCREEN_BLOCK
+    contact nodes, the largest row norms (norms: |P_v[i]|, |P_w[i]|) of its nodes, into blk[SB_NV],
+    blk[SB_NW]. Made once per call, with the work arrays (`newmark._new_work`)."""
     nv_norm, nw_norm = norms
     n = contact_nodes.size
     for b in range(blk.shape[1]):
-        rm = nvm = nwm = keep = 0.0
+        nvm = nwm = 0.0
+        for j in range(b * SCREEN_BLOCK, min((b + 1) * SCREEN_BLOCK, n)):
+            i = contact_nodes[j]
+            nvm = max(nvm, nv_norm[i])
+            nwm = max(nwm, nw_norm[i])
+        blk[SB_NV, b] = nvm
+        blk[SB_NW, b] = nwm
+
+
+@jcompile
+def screen_blocks(contact_nodes, r_ref, engaged, delta, blk):
+    """The rows of the screening blocks that follow the state: for each block of SCREEN_BLOCK contact
+    nodes, the largest reference radius r_ref of its nodes, and how many of them are always evaluated
+    (engaged in an episode, or in contact: delta > 0), into blk[SB_R], blk[SB_KEEP] (the row norms:
+    `screen_block_norms`). Made again whenever one of them changes: at the start of a call and after
+    every accepted step (`newmark.advance`)."""
+    n = contact_nodes.size
+    for b in range(blk.shape[1]):
+        rm = keep = 0.0
         for j in range(b * SCREEN_BLOCK, min((b + 1) * SCREEN_BLOCK, n)):
             i = contact_nodes[j]
             rm = max(rm, r_ref[i])
-            nvm = max(nvm, nv_norm[i])
-            nwm = max(nwm, nw_norm[i])
             if engaged[i] or delta[i] > 0.0:
                 keep += 1.0
         blk[SB_R, b] = rm
-        blk[SB_NV, b] = nvm
-        blk[SB_NW, b] = nwm
         blk[SB_KEEP, b] = keep
 
 
