@@ -11,7 +11,7 @@ import math
 
 from ..contract import I_ENTRIES, I_KOUT, I_KSNAP, I_NEP, N_E, S_RT, S_RU
 from .jit import free_flight_crossing, jcall, jcompile, jinline
-from .rows import _col_distance, _copy, _val, _values
+from .rows import _col_distance, _copy, _val2, _values
 
 SCREEN_SLACK = 5e-4  # [m] looseness of the near-wall bound before its reference is refreshed
 
@@ -83,16 +83,15 @@ def episodes(t, dt, st, ops, cfg, out, dnew, onset):
         eng[i] = 1
         if new:
             # entry time and radial speed from the free side (state at the start of the step)
-            v = _val(ops.nd_v_mat, ops.nd_v_cols, st.eta, i)
-            w = _val(ops.nd_w_mat, ops.nd_w_cols, st.eta, i)
-            vd = _val(ops.nd_v_mat, ops.nd_v_cols, st.etad, i)
-            wd = _val(ops.nd_w_mat, ops.nd_w_cols, st.etad, i)
+            rows = (ops.nd_v_mat, ops.nd_v_cols, ops.nd_w_mat, ops.nd_w_cols)
+            v, w = _val2(rows[0], rows[1], rows[2], rows[3], st.eta, i)
+            vd, wd = _val2(rows[0], rows[1], rows[2], rows[3], st.etad, i)
             r = math.sqrt(v * v + w * w)
             rd = rdd = 0.0
             if r > 0.0:
                 rd = (v * vd + w * wd) / r
-                rdd = (v * _val(ops.nd_v_mat, ops.nd_v_cols, st.accel, i) + w * _val(ops.nd_w_mat, ops.nd_w_cols, st.accel, i)) / r \
-                    + (vd * vd + wd * wd - rd * rd) / r
+                vdd, wdd = _val2(rows[0], rows[1], rows[2], rows[3], st.accel, i)
+                rdd = (v * vdd + w * wdd) / r + (vd * vd + wd * wd - rd * rd) / r
             # (from the state: dold may be a screening bound)
             tau, speed = free_flight_crossing(r - ops.gap, rd, rdd, dt, dnew[i])
             ne = st.si[I_NEP]

@@ -56,15 +56,14 @@ def iteration_matrix(dt, st, ops, cfg, w):
         slot = w.inv_at[0]
         w.inv_at[0] = (w.inv_at[0] + 1) % N_INV_CACHE
         A = w.A
-        total = 0.0
+        total = 0.0  # the sum of the off-identity entries: finite when every entry is
         for k in range(m):
             for l in range(m):
                 A[k, l] = gam * dt * w.D[k, l] + beta * dt * dt * ops.Kr[k, l]
                 if newton:
                     A[k, l] += beta * dt * dt * st.KG[k, l]
-            A[k, k] += 1.0
-            for l in range(m):
                 total += A[k, l]
+            A[k, k] += 1.0
         if math.isfinite(total):
             _invert_into(A, w.inv_store[slot])
         else:  # a diverging state (its geometric tangent overflowed): the iteration gives a non-finite
