@@ -128,8 +128,8 @@ else:
     njit = numba.njit
 from uqdrill.physics.simulation import Drillstring, run_simulation
 from uqdrill.physics.integrate import newmark as nk, contract as kc
-from uqdrill.physics.integrate.phases import geometric, local
-from uqdrill.physics.integrate.solver import kernel_operators
+from uqdrill.physics.integrate.phases import geometric, local, woodbury
+from uqdrill.physics.integrate.solver import SolverSettings, kernel_operators, kernel_settings
 p = uqdrill.Parameters.preset("enoc2014")
 d = Drillstring(p, 500)
 ops = kernel_operators(d.ops, p)
@@ -139,7 +139,6 @@ out = run_simulation(p, t_end=1.0, n_elements=500, model=d, progress=False, outp
 eta = out["modal_coordinates"][-1].copy()
 etad = np.zeros(m)
 F, KG = np.zeros(m), np.zeros((m, m))
-tn, tc, bt = np.zeros(nn, np.int64), np.zeros((nn, 10)), np.zeros(3)
 dg, parts, delta = np.zeros(kc.N_DG), np.zeros((kc.N_PARTS, m)), np.zeros(nn)
 z, d0, cand, eng = np.zeros(nn), np.full(nn, -1e-3), np.zeros(nn, np.int64), np.zeros(nn, np.int8)
 axq = np.zeros(ops.gp_u_cols.size)
@@ -189,18 +188,24 @@ def solve(n, eta, etad, F, ops, D, Ainv, fconst):
     return s
 
 @njit
-def wood(n, nodes, tn, tc, bt, ops, m, Ainv):
-    s = 0.0
+def wood(n, nodes, dt, st, ops, cfg, w):
+    # the Woodbury update's factors for the bit and `nodes` nodes in contact (`phases.woodbury.factor`),
+    # with the inverse Ainv in the cache's slot 0
+    s = 0
     for j in range(nodes):
-        tn[j] = 100 + 50 * j
-        tc[j, 0] = 1e6
-        tc[j, 1] = 1e6
+        w.tan_nodes[j] = 100 + 50 * j
+        w.tan_coef[j, 0] = 1e6
+        w.tan_coef[j, 1] = 1e6
+    w.dg[kc.D_NTAN] = nodes
+    w.inv_at[1] = 0
+    woodbury.bit_products(w.invT_store[0], ops, w.bit_ZT[0], w.bit_G[0])
     for _ in range(n):
-        U, S = nk._low_rank_tangent(2.5e-4, 0.25, 0.5, nodes, tn, tc, bt, ops, m)
-        Z = np.dot(Ainv, U)
-        Mm = np.eye(S.shape[0]) + np.dot(np.dot(np.ascontiguousarray(U.T), Z), S)
-        s += np.linalg.inv(Mm)[0, 0]
+        s += woodbury.factor(dt, st, ops, cfg, w)
     return s
+
+w.inv_store[0][:] = Ainv
+w.invT_store[0][:] = Ainv.T
+cfg = kernel_settings(SolverSettings(), 1.0, 2.5e-4)
 
 def T(f, n, *a):
     f(2, *a)
@@ -218,7 +223,7 @@ print(json.dumps({
     "local_forces": T(loc, 5000, eta, etad, ops, st, w, F),
     "inverse": T(inv, 500, A),
     "residual_and_solve": T(solve, 5000, eta, etad, F, ops, D, Ainv, w.fconst),
-    "low_rank_setup": T(wood, 2000, 2, tn, tc, bt, ops, m, Ainv),
+    "low_rank_setup": T(wood, 2000, 2, 2.5e-4, st, ops, cfg, w),
     "m": m, "n_nodes": nn}))
 """
 

@@ -1,7 +1,8 @@
-"""The Woodbury update with the bit alone (no node in contact) takes A^-1 U_bit and U_bit^T A^-1 U_bit from
-the inverse cache (`phases.solve._bit_products`): for whichever inverse is in use -- a step size met again,
-a new one evicting the oldest slot, the geometric tangent refreshed -- they are, bit for bit, the products
-the general update forms from `low_rank_tangent` with that inverse by the same calls."""
+"""The kernel's Newton increment with the local tangents (`phases.woodbury`: the Woodbury update summed
+over the non-zero rows of U, the bit's part cached per inverse of the iteration matrix, an LU of M of
+its own; the dense inverse beyond `WOODBURY_NODES` nodes in contact) solves (A + U S U^T) da = r, with
+A, U and S built here from the operators by dense NumPy: for every rank from the bit alone to the
+dense fallback, for inverses met again, evicted from the cache and dropped by a new geometric tangent."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import numpy as np
 import uqdrill
 from uqdrill.physics.integrate import contract as kc
 from uqdrill.physics.integrate import newmark as nk
-from uqdrill.physics.integrate.phases import cachekey, solve
+from uqdrill.physics.integrate.phases import cachekey, solve, woodbury
 from uqdrill.physics.integrate.solver import SolverSettings, _initial_state, kernel_operators, kernel_settings
 from uqdrill.physics.simulation import Drillstring
 
@@ -24,61 +25,106 @@ else:
 
 
 @_njit
-def _bit_alone(dts, refresh, kicks, st, ops, cfg, w, bit_tan):
-    """For each step size dts[j] (the geometric tangent refreshed first at a new state eta + kicks[j]
-    when refresh[j]): the iteration matrix, then the bit-alone update of `woodbury` (from the cache)
-    and the general one formed anew from `low_rank_tangent` with the inverse in use."""
+def _increments(dts, refresh, kicks, ntans, nodes, coefs, bit_tans, res, st, ops, cfg, w):
+    """For each case j: the iteration matrix for dts[j] (the geometric tangent refreshed first at the
+    state eta + kicks[j] when refresh[j]), the update for the ntans[j] nodes nodes[j] with tangents
+    coefs[j] and the bit's bit_tans[j], and the increment of the residual res[j]; also the KG of each
+    case and the rank `factor` returned."""
     n, m = dts.size, st.eta.size
-    got, want = np.zeros((n, 2 * m + 4)), np.zeros((n, 2 * m + 4))
+    da, KG, ranks = np.zeros((n, m)), np.zeros((n, m, m)), np.zeros(n, dtype=np.int64)
     for j in range(n):
         if refresh[j]:
             for k in range(m):
                 st.eta[k] += kicks[j, k]
             st.si[kc.I_GEOAGE] = cfg.geo_every
         solve.iteration_matrix(dts[j], st, ops, cfg, w)
-        Ainv = w.inv_store[w.inv_at[1]]
-        w.dg[kc.D_NTAN] = 0.0
+        w.dg[kc.D_NTAN] = ntans[j]
+        for q in range(ntans[j]):
+            w.tan_nodes[q] = nodes[j, q]
+            for k in range(10):
+                w.tan_coef[q, k] = coefs[j, q, k]
         for k in range(3):
-            w.bit_tan[k] = bit_tan[j, k]
-        lr, finite = solve.woodbury(dts[j], Ainv, ops, cfg, w)
-        U, S = solve.low_rank_tangent(dts[j], cfg.beta, cfg.gamma, 0, w.tan_nodes, w.tan_coef, w.bit_tan, ops, m)
-        UT = np.ascontiguousarray(U.T)
-        Z = np.ascontiguousarray(np.dot(Ainv, U))
-        Mm = np.dot(np.dot(UT, Z), S)
-        for a in range(2):
-            for b in range(2):
-                Mm[a, b] = (1.0 if a == b else 0.0) + Mm[a, b]
-        Minv = np.linalg.inv(Mm)
+            w.bit_tan[k] = bit_tans[j, k]
+        rank = woodbury.factor(dts[j], st, ops, cfg, w)
+        Ainv = w.inv_full if rank == -1 else w.inv_store[w.inv_at[1]]
         for k in range(m):
-            for c in range(2):
-                got[j, 2 * k + c] = lr[2][k, c]
-                want[j, 2 * k + c] = Z[k, c]
-        for a in range(2):
-            for b in range(2):
-                got[j, 2 * m + 2 * a + b] = lr[3][a, b]
-                want[j, 2 * m + 2 * a + b] = Minv[a, b]
-    return got, want
+            w.r[k] = res[j, k]
+            w.a[k] = 0.0
+        solve.newton_increment(Ainv, rank, ops, w)
+        for k in range(m):
+            da[j, k] = -w.a[k]
+            for l in range(m):
+                KG[j, k, l] = st.KG[k, l]
+        ranks[j] = rank
+    return da, KG, ranks
 
 
-def test_the_cached_bit_products_are_those_of_the_inverse_in_use():
+def _dense(ops, m, dt, beta, gam, nodes, coef, bt):
+    """U, S of the local tangents from the operators, dense (the kernel's `low_rank_tangent` layout)."""
+    def row(mat, cols, i):
+        u = np.zeros(m)
+        u[cols] = mat[i]
+        return u
+
+    cols = [ops.bit_u, ops.bit_tx]
+    for i in nodes:
+        cols += [row(ops.nd_v_mat, ops.nd_v_cols, i), row(ops.nd_w_mat, ops.nd_w_cols, i),
+                 row(ops.nd_tx_mat, ops.nd_tx_cols, i)]
+    U = np.column_stack(cols)
+    g, b2 = gam * dt, beta * dt * dt
+    S = np.zeros((U.shape[1], U.shape[1]))
+    S[0, 0], S[1, 0], S[1, 1] = -g * bt[0], -g * bt[1], -g * bt[2]
+    for j, t in enumerate(coef):
+        c = 2 + 3 * j
+        S[c:c + 3, c:c + 3] = [[b2 * t[0] + g * t[3], b2 * t[2] + g * t[5], 0.0],
+                               [b2 * t[9] + g * t[5], b2 * t[1] + g * t[4], 0.0],
+                               [b2 * t[7], b2 * t[8], g * t[6]]]
+    return U, S
+
+
+def test_the_increment_solves_the_iteration_matrix_with_the_local_tangents():
     p = uqdrill.Parameters.preset("enoc2014")
     d = Drillstring(p, 30)
     ops = kernel_operators(d.ops, p)
     settings = SolverSettings(geometric_tangent_every=1000)
     cfg = kernel_settings(settings, 1.0, 5e-4)
     rng = np.random.default_rng(3)
-    st = _initial_state(d.ops, settings, 1e-3 * rng.standard_normal(d.ops.m), None)
+    m = d.ops.m
+    st = _initial_state(d.ops, settings, 1e-3 * rng.standard_normal(m), None)
     nk.initialise(st, ops, cfg)
     w = nk.new_work(st, ops)
-    # more step sizes than cached inverses (slots evicted and made again), some met again, and the
-    # geometric tangent refreshed at new states in between (every inverse dropped)
+    # more step sizes than cached inverses (slots evicted and made again), some met again, the geometric
+    # tangent refreshed at new states in between (every inverse dropped), and ranks from the bit alone to
+    # more nodes in contact than the update takes (the dense inverse)
     sizes = 2.5e-3 / 2.0 ** np.arange(solve.N_INV_CACHE + 3)
     dts = np.concatenate([sizes, sizes[::-1], sizes[:3], sizes[-2:], sizes[::2], sizes[5:]])
-    refresh = np.zeros(dts.size, dtype=np.bool_)
-    refresh[[sizes.size + 4, 2 * sizes.size + 2, dts.size - 3]] = True
-    kicks = 1e-3 * rng.standard_normal((dts.size, d.ops.m))
-    bit_tan = rng.standard_normal((dts.size, 3)) * np.array([1e5, 1e4, 1e3])
-    got, want = _bit_alone(dts, refresh, kicks, st, ops, cfg, w, bit_tan)
-    assert np.all(np.isfinite(want))
-    assert np.array_equal(got, want)  # bit for bit
+    n = dts.size
+    refresh = np.zeros(n, dtype=np.bool_)
+    refresh[[sizes.size + 4, 2 * sizes.size + 2, n - 3]] = True
+    kicks = 1e-3 * rng.standard_normal((n, m))
+    nmax = kc.WOODBURY_NODES + 3
+    ntans = np.array([(0, 1, 2, 5, kc.WOODBURY_NODES, kc.WOODBURY_NODES + 1, nmax)[j % 7] for j in range(n)])
+    nodes = np.array([np.sort(rng.choice(ops.contact_nodes, nmax, replace=False)) for _ in range(n)])
+    # wall stiffness and damping scales of a Hunt-Crossley contact and its friction, asymmetric (S is not)
+    coefs = rng.uniform(0.2, 1.0, (n, nmax, 10)) * np.array([1e7, 1e7, 3e6, 1e3, 1e3, 3e2, 1e2, 1e5, 1e5, 2e6])
+    bit_tans = rng.standard_normal((n, 3)) * np.array([1e5, 1e4, 1e3])
+    for j in range(n):  # scaled so that the update is of the size of A (about I)
+        U, S = _dense(ops, m, dts[j], cfg.beta, cfg.gamma, nodes[j, :ntans[j]], coefs[j, :ntans[j]], bit_tans[j])
+        f = np.sqrt(m) / np.linalg.norm(U @ S @ U.T)
+        coefs[j] *= f
+        bit_tans[j] *= f
+    res = rng.standard_normal((n, m))
+    da, KG, ranks = _increments(dts, refresh, kicks, ntans, nodes, coefs, bit_tans, res, st, ops, cfg, w)
     assert st.si[kc.I_GEOTAN] == 3 and st.si[kc.I_REFRESH] > solve.N_INV_CACHE + 3
+    expected_ranks = np.where(ntans > kc.WOODBURY_NODES, -1, 2 + 3 * ntans)
+    np.testing.assert_array_equal(ranks, expected_ranks)
+    D = ops.c * np.eye(m) + ops.omega * ops.Gr
+    for j in range(n):
+        dt = dts[j]
+        A = np.eye(m) + cfg.gamma * dt * D + cfg.beta * dt * dt * (ops.Kr + KG[j])
+        U, S = _dense(ops, m, dt, cfg.beta, cfg.gamma, nodes[j, :ntans[j]], coefs[j, :ntans[j]], bit_tans[j])
+        B = A + U @ S @ U.T
+        want = np.linalg.solve(B, res[j])
+        assert np.linalg.norm(U @ S @ U.T) > 0.2 * np.linalg.norm(A)  # the update matters
+        err = np.linalg.norm(da[j] - want) / np.linalg.norm(want)
+        assert err < 1e-14 * np.linalg.cond(B), (j, ntans[j], err, np.linalg.cond(B))

@@ -155,12 +155,19 @@ Work = namedtuple(
         # SB_*; the row norms made with the work arrays (`phases.local.screen_block_norms`), the radii and
         # the nodes always evaluated at the start of a call and after every accepted step (`screen_blocks`)
         "screen_blk",
-        # the bit's columns of the low-rank tangents (`phases.solve.low_rank_tangent`: U[:, :2], the rows of
-        # u and theta_x at the bit) and their transpose, and for each cached inverse of A (slot c) the
-        # products A^-1 U_bit and U_bit^T A^-1 U_bit of the Woodbury update when no node is in contact
-        "bit_U", "bit_UT", "bit_Z", "bit_UTZ",
+        # the Woodbury update of the local tangents (`phases.woodbury`): for each cached inverse of A
+        # (slot c) its transpose and the bit's part of the update, (A^-1 U_bit)^T and U_bit^T A^-1 U_bit
+        # (U_bit: the rows of u and theta_x at the bit); the update of the last refresh of the tangents,
+        # of rank r <= 2 + 3 WOODBURY_NODES: Z^T = (A^-1 U)^T, S by columns within its blocks, the LU
+        # factors of M = I + U^T Z S and their pivots, three vectors of the rank's size; and
+        # (A + U S U^T)^-1 when more nodes are in contact
+        "invT_store", "bit_ZT", "bit_G", "wb_ZT", "wb_S", "wb_M", "wb_piv", "wb_t", "inv_full",
     ],
 )
+#: the most nodes in contact whose tangents update the inverse of the iteration matrix by Woodbury
+#: (`phases.woodbury`; a rank 2 + 3 n where the update costs about what an inverse does): with more,
+#: the matrix A + U S U^T is inverted instead
+WOODBURY_NODES = 16
 L_NVMAX, L_NWMAX, L_FNORM = range(3)
 # the screening blocks (Work.screen_blk rows): the largest reference radius, v-row norm and w-row norm of
 # a block's nodes, and how many of them are always evaluated (engaged, or in contact at the step's start)

@@ -48,8 +48,8 @@ step size              `control.step_size` (plain, shared with the twin)
 predictor              `predictor` (here)
 iteration matrix       `phases.solve.iteration_matrix` (geometric tangent, cached inverses)
 residual and solve     `phases.solve.newton_solve`: `residual` (`phases.geometric`,
-                       `phases.local`: one function per force family), `woodbury`,
-                       the stop `control.newton_stop`
+                       `phases.local`: one function per force family), the low-rank
+                       update `phases.woodbury`, the stop `control.newton_stop`
 step acceptance        `control.reject_unconverged`; `end_state` (here); the contact step
                        control `control.contact_events`, `control.reject_for_contact`;
                        `accept_acceleration` (here)
@@ -73,6 +73,7 @@ from .contract import (
     D_FBR, D_MAXR, D_TBR, D_TFRIC, D_UWALL, E_MECHANICAL, F_WALL_DG, F_WALL_EL, I_GEOAGE, I_ITER, I_NEP, I_STATUS, I_STEPS,
     N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT, S_TFRIC, STATUS_BUFFER_FULL,
     STATUS_NONFINITE, STATUS_OK, L_NVMAX, L_NWMAX, N_SB, SCREEN_BLOCK, SCREEN_NODES, SCREEN_OFF, WALL_DISCRETE_GRADIENT,
+    WOODBURY_NODES,
     Outputs, Work,
 )
 from .phases.balance import energy_balance, energy_row, reaction_power, update_works  # noqa: F401
@@ -85,7 +86,7 @@ from .phases.jit import (  # noqa: F401
 from .phases.local import gyroscopic_planes, local_forces, screen_block_norms, screen_blocks
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
-from .phases.solve import N_INV_CACHE, bit_columns, iteration_matrix, low_rank_tangent, newton_solve
+from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
 
 _low_rank_tangent = low_rank_tangent  # the name of the tests and benchmarks
 
@@ -100,8 +101,7 @@ def _new_work(st, ops):
     nwmax = np.max(ops.nd_w_norm) if ops.nd_w_norm.size else 0.0
     fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
     fnorm = math.sqrt(np.sum(fconst * fconst)) + 1.0
-    bit_U = np.zeros((m, 2))
-    bit_columns(ops, bit_U)
+    rmax = 2 + 3 * WOODBURY_NODES
     blk = np.zeros((N_SB, (ops.contact_nodes.size + SCREEN_BLOCK - 1) // SCREEN_BLOCK))
     screen_block_norms(ops.contact_nodes, (ops.nd_v_norm, ops.nd_w_norm), blk)
     return Work(
@@ -115,7 +115,9 @@ def _new_work(st, ops):
         planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]), blk,
-        bit_U, np.ascontiguousarray(bit_U.T), np.zeros((N_INV_CACHE, m, 2)), np.zeros((N_INV_CACHE, 2, 2)),
+        np.zeros((N_INV_CACHE, m, m)), np.zeros((N_INV_CACHE, 2, m)), np.zeros((N_INV_CACHE, 2, 2)),
+        np.zeros((rmax, m)), np.zeros((rmax, 3)), np.zeros((rmax, rmax)), np.zeros(rmax, dtype=np.int64),
+        np.zeros((3, rmax)), np.zeros((m, m)),
     )
 
 

@@ -25,6 +25,7 @@ from .contract import (
     F_BIT, F_FRIC, F_WALL_DG, F_WALL_DISS, F_WALL_EL, I_ENTRIES, I_GEOAGE, I_GEOTAN, I_ITER, I_KOUT, I_KSNAP,
     I_NEP, I_REFRESH, I_STATUS, I_STEPS, N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT,
     S_TFRIC, STATUS_BUFFER_FULL, STATUS_NONFINITE, STATUS_OK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL, E_GRAVITY, E_KINETIC, E_STRAIN, E_WALL, WALL_DISCRETE_GRADIENT,
+    WOODBURY_NODES,
 )
 
 
@@ -300,20 +301,28 @@ def residual(dt, st, ops, cfg, w):
 def newton_solve(dt, st, ops, cfg, w):
     """See `phases.solve.newton_solve`. Returns (converged, iterations, |a|^2, geometric energy)."""
     it, an, ugeo, refresh, dn_prev = 0, 0.0, 0.0, True, np.inf
-    U = np.zeros((w.a.size, 0))
+    U, Ainv = np.zeros((w.a.size, 0)), w.Ainv
     while it < cfg.max_iter:
         it += 1
         want = cfg.method == 0 and refresh
         tan, ugeo = residual(dt, st, ops, cfg, w)
-        if want:  # Woodbury, see phases.solve.woodbury
+        if want:  # Woodbury, see phases.woodbury.factor
             U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, tan, ops, w.o)
-            Z = w.Ainv @ U
-            Mm = np.eye(S.shape[0]) + U.T @ Z @ S
-            if not np.all(np.isfinite(Mm)):  # see phases.solve.woodbury: a diverging state
-                an = math.inf
-                break
-            Minv = np.linalg.inv(Mm)
-        y = w.Ainv @ w.r
+            Ainv = w.Ainv
+            if tan[0].size > WOODBURY_NODES:  # the matrix with the local tangents inverted instead
+                B = (np.eye(U.shape[0]) + cfg.gamma * dt * w.D + cfg.beta * dt * dt * (ops.Kr + st.KG)) + U @ S @ U.T
+                if not np.all(np.isfinite(B)):
+                    an = math.inf
+                    break
+                Ainv, U = np.linalg.inv(B), U[:, :0]
+            else:
+                Z = w.Ainv @ U
+                Mm = np.eye(S.shape[0]) + U.T @ Z @ S
+                if not np.all(np.isfinite(Mm)):  # see phases.woodbury.factor: a diverging state
+                    an = math.inf
+                    break
+                Minv = np.linalg.inv(Mm)
+        y = Ainv @ w.r
         da = y - Z @ (S @ (Minv @ (U.T @ y))) if U.shape[1] else y
         w.a = w.a - da
         dn, an = float(da @ da), float(w.a @ w.a)

@@ -1,0 +1,277 @@
+"""The low-rank (Woodbury) update of the iteration matrix by the local tangents, without allocations.
+
+The local forces (wall, friction, bit) have the tangent gamma dt CT + beta dt^2 KT = U S U^T of rank
+r = 2 + 3 ncont (`solve.low_rank_tangent`): the columns of U are the bit's rows of u and theta_x
+(dense) and, for each node in contact, its rows of v, w and theta_x (non-zero only on the mode
+columns of their row block, `rom.operators.RowBlock`); S is block diagonal (the bit's 2 x 2 block,
+a 3 x 3 block per node). With Z = A^-1 U,
+
+    (A + U S U^T)^-1 r = y - Z S M^-1 U^T y,   y = A^-1 r,   M = I + U^T Z S.
+
+`factor` forms Z (as its transpose, rows Z^T[c] = sum_k U[k, c] A^-T[k]: each a sum of the rows of A^-T
+at the column's modes, not a product with the dense U), M and its LU factors, into the work arrays of
+`contract.Work` (`wb_*`); `correct` applies the update to y at every iteration. Sums over the
+non-zero entries of U only: a node's column costs its row block's width (17 of 57 modes for v and
+w), not m. The bit's part of Z and of U^T Z is made once per cached inverse (`bit_products`), as it
+does not change while the inverse holds.
+
+More than `contract.WOODBURY_NODES` nodes in contact (a rank where the update costs about what an
+inverse does): the matrix A + U S U^T is formed and inverted instead (`dense_update`, into
+w.inv_full), as when the whole string lies on the wall.
+
+The NumPy twin (`reference.newton_solve`) forms the same update with dense U, S and `np.linalg.inv`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..contract import D_NTAN, WOODBURY_NODES
+from .jit import jcall, jcompile, jinline
+from .rows import _copy2
+
+
+@jcompile
+def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m):
+    """U (m x r) and S (r x r) with U S U^T = gamma dt CT + beta dt^2 KT of the local forces.
+
+    Columns of U: the bit rows u(L), theta_x(L), then v, w, theta_x of each node in contact.
+    """
+    r = 2 + 3 * ncont
+    U = np.zeros((m, r))
+    S = np.zeros((r, r))
+    bit_columns(ops, U)
+    gdt = gam * dt
+    bdt2 = beta * dt * dt
+    _bit_block(gdt, bit_tan, S)
+    for j in range(ncont):
+        i = tan_nodes[j]
+        c = 2 + 3 * j
+        for k in range(ops.nd_v_cols.size):
+            U[ops.nd_v_cols[k], c] = ops.nd_v_mat[i, k]
+        for k in range(ops.nd_w_cols.size):
+            U[ops.nd_w_cols[k], c + 1] = ops.nd_w_mat[i, k]
+        for k in range(ops.nd_tx_cols.size):
+            U[ops.nd_tx_cols[k], c + 2] = ops.nd_tx_mat[i, k]
+        t = tan_coef[j]
+        S[c, c] = bdt2 * t[0] + gdt * t[3]
+        S[c + 1, c + 1] = bdt2 * t[1] + gdt * t[4]
+        S[c, c + 1] = bdt2 * t[2] + gdt * t[5]
+        S[c + 1, c] = bdt2 * t[9] + gdt * t[5]
+        S[c + 2, c + 2] = gdt * t[6]
+        S[c + 2, c] = bdt2 * t[7]
+        S[c + 2, c + 1] = bdt2 * t[8]
+    return U, S
+
+
+@jinline
+def bit_columns(ops, U):
+    """U[:, 0], U[:, 1] = the rows of u and theta_x at the bit (the first columns of `low_rank_tangent`)."""
+    for k in range(U.shape[0]):
+        U[k, 0] = ops.bit_u[k]
+        U[k, 1] = ops.bit_tx[k]
+
+
+@jinline
+def _bit_block(gdt, bit_tan, S):
+    """The bit's block S[:2, :2] of `low_rank_tangent` (gdt = gamma dt)."""
+    S[0, 0] = -gdt * bit_tan[0]
+    S[1, 0] = -gdt * bit_tan[1]
+    S[1, 1] = -gdt * bit_tan[2]
+
+
+@jinline
+def _block(c):
+    """(first column, size) of the block of S holding column c: the bit's 2 x 2, a node's 3 x 3."""
+    if c < 2:
+        return 0, 2
+    return c - (c - 2) % 3, 3
+
+
+@jinline
+def _u_dot(c, nodes, ops, vec):
+    """U[:, c] . vec for the column c of the low-rank tangents (nodes: the nodes in contact)."""
+    s = 0.0
+    if c < 2:
+        row = ops.bit_u if c == 0 else ops.bit_tx
+        for k in range(row.size):
+            s += row[k] * vec[k]
+        return s
+    i = nodes[(c - 2) // 3]
+    q = (c - 2) % 3
+    mat, cols = (ops.nd_v_mat, ops.nd_v_cols) if q == 0 else ((ops.nd_w_mat, ops.nd_w_cols) if q == 1
+                                                              else (ops.nd_tx_mat, ops.nd_tx_cols))
+    for k in range(cols.size):
+        s += mat[i, k] * vec[cols[k]]
+    return s
+
+
+@jinline
+def _z_row(mat_row, cols, AinvT, out):
+    """out = sum_k mat_row[k] A^-T[cols[k]]: the row of Z^T of a column of U (its entries mat_row on the
+    modes cols)."""
+    for l in range(out.size):
+        out[l] = 0.0
+    for k in range(cols.size):
+        f = mat_row[k]
+        row = AinvT[cols[k]]
+        for l in range(out.size):
+            out[l] += f * row[l]
+
+
+@jcompile
+def bit_products(AinvT, ops, ZT, G):
+    """The bit's rows Z^T[:2] = (A^-1 U_bit)^T and G = U_bit^T A^-1 U_bit (2 x 2), for a cached inverse."""
+    m = AinvT.shape[0]
+    for c in range(2):
+        row = ops.bit_u if c == 0 else ops.bit_tx
+        for l in range(m):
+            ZT[c, l] = 0.0
+        for k in range(m):
+            if row[k] != 0.0:
+                for l in range(m):
+                    ZT[c, l] += row[k] * AinvT[k, l]
+    for a in range(2):
+        row = ops.bit_u if a == 0 else ops.bit_tx
+        for b in range(2):
+            s = 0.0
+            for k in range(m):
+                s += row[k] * ZT[b, k]
+            G[a, b] = s
+
+
+@jinline
+def _s_columns(gdt, bdt2, ntan, tan_coef, bit_tan, S):
+    """S by columns within their blocks: S[c, q] = S[first + q, c] (`_block`), of `low_rank_tangent`'s S."""
+    S[0, 0], S[0, 1], S[0, 2] = -gdt * bit_tan[0], -gdt * bit_tan[1], 0.0
+    S[1, 0], S[1, 1], S[1, 2] = 0.0, -gdt * bit_tan[2], 0.0
+    for j in range(ntan):
+        c = 2 + 3 * j
+        t = tan_coef[j]
+        S[c, 0], S[c, 1], S[c, 2] = bdt2 * t[0] + gdt * t[3], bdt2 * t[9] + gdt * t[5], bdt2 * t[7]
+        S[c + 1, 0], S[c + 1, 1], S[c + 1, 2] = bdt2 * t[2] + gdt * t[5], bdt2 * t[1] + gdt * t[4], bdt2 * t[8]
+        S[c + 2, 0], S[c + 2, 1], S[c + 2, 2] = 0.0, 0.0, gdt * t[6]
+
+
+@jcall
+def factor(dt, st, ops, cfg, w):
+    """The update for the local tangents of the last evaluation (with the inverse w.inv_at[1]).
+
+    Returns its rank r (Z^T in w.wb_ZT[:r], S by columns in w.wb_S[:r], the LU factors of M in
+    w.wb_M[:r, :r] with the row pivots w.wb_piv[:r]); -1 when more than WOODBURY_NODES nodes are in
+    contact (`dense_update` made (A + U S U^T)^-1 in w.inv_full instead); -2 when M is not finite or
+    singular (a diverging state: its contact forces are huge; the iteration stops)."""
+    ntan = int(w.dg[D_NTAN])
+    if ntan > WOODBURY_NODES:
+        return -1 if dense_update(dt, ntan, st, ops, cfg, w) else -2
+    r = 2 + 3 * ntan
+    slot = w.inv_at[1]
+    AinvT, ZT, M, g = w.invT_store[slot], w.wb_ZT, w.wb_M, w.wb_t[0]
+    _s_columns(cfg.gamma * dt, cfg.beta * dt * dt, ntan, w.tan_coef, w.bit_tan, w.wb_S)
+    _copy2(w.bit_ZT[slot], ZT[:2])
+    for j in range(ntan):
+        i, c = w.tan_nodes[j], 2 + 3 * j
+        _z_row(ops.nd_v_mat[i], ops.nd_v_cols, AinvT, ZT[c])
+        _z_row(ops.nd_w_mat[i], ops.nd_w_cols, AinvT, ZT[c + 1])
+        _z_row(ops.nd_tx_mat[i], ops.nd_tx_cols, AinvT, ZT[c + 2])
+    finite = True
+    for a in range(r):  # M[a] = e_a + (U^T Z)[a] S, the row (U^T Z)[a] in g
+        for b in range(r):
+            g[b] = w.bit_G[slot][a, b] if a < 2 and b < 2 else _u_dot(a, w.tan_nodes, ops, ZT[b])
+        for c in range(r):
+            first, size = _block(c)
+            s = 1.0 if a == c else 0.0
+            for q in range(size):
+                s += g[first + q] * w.wb_S[c, q]
+            M[a, c] = s
+            finite = finite and math.isfinite(s)
+    if not (finite and _lu(M, r, w.wb_piv)):
+        return -2
+    return r
+
+
+@jinline
+def _lu(M, r, piv):
+    """LU factors of M[:r, :r] in place, with partial pivoting (rows swapped, piv[k] the row taken at
+    step k). False when a pivot is zero."""
+    for k in range(r):
+        p, big = k, abs(M[k, k])
+        for i in range(k + 1, r):
+            if abs(M[i, k]) > big:
+                p, big = i, abs(M[i, k])
+        if big == 0.0:
+            return False
+        piv[k] = p
+        if p != k:
+            for j in range(r):
+                M[k, j], M[p, j] = M[p, j], M[k, j]
+        for i in range(k + 1, r):
+            f = M[i, k] / M[k, k]
+            M[i, k] = f
+            for j in range(k + 1, r):
+                M[i, j] -= f * M[k, j]
+    return True
+
+
+@jinline
+def _lu_solve(M, r, piv, x):
+    """x = M^-1 x in place, from the factors of `_lu`."""
+    for k in range(r):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
+    for i in range(r):
+        s = x[i]
+        for j in range(i):
+            s -= M[i, j] * x[j]
+        x[i] = s
+    for i in range(r - 1, -1, -1):
+        s = x[i]
+        for j in range(i + 1, r):
+            s -= M[i, j] * x[j]
+        x[i] = s / M[i, i]
+
+
+@jcall
+def correct(r, y, ops, w):
+    """w.zv = Z S M^-1 U^T y for the update of rank r (`factor`): the part subtracted from y = A^-1 res."""
+    t2, t3 = w.wb_t[1], w.wb_t[2]
+    for a in range(r):
+        t2[a] = _u_dot(a, w.tan_nodes, ops, y)
+    _lu_solve(w.wb_M, r, w.wb_piv, t2)
+    for b in range(r):
+        t3[b] = 0.0
+    for c in range(r):
+        first, size = _block(c)
+        for q in range(size):
+            t3[first + q] += w.wb_S[c, q] * t2[c]
+    z = w.zv
+    for l in range(z.size):
+        z[l] = 0.0
+    for c in range(r):
+        f = t3[c]
+        row = w.wb_ZT[c]
+        for l in range(z.size):
+            z[l] += f * row[l]
+
+
+@jcompile
+def dense_update(dt, ntan, st, ops, cfg, w):
+    """w.inv_full = (A + U S U^T)^-1, A = I + gamma dt D + beta dt^2 (Kr + KG), for many (ntan) nodes in
+    contact. False when the matrix is not finite (a diverging state)."""
+    beta, gam, D, Kr, KG = cfg.beta, cfg.gamma, w.D, ops.Kr, st.KG
+    m = D.shape[0]
+    U, S = low_rank_tangent(dt, beta, gam, ntan, w.tan_nodes, w.tan_coef, w.bit_tan, ops, m)
+    B = np.dot(np.dot(U, S), np.ascontiguousarray(U.T))
+    total = 0.0
+    for k in range(m):
+        for l in range(m):
+            B[k, l] += gam * dt * D[k, l] + beta * dt * dt * (Kr[k, l] + KG[k, l])
+            total += B[k, l]
+        B[k, k] += 1.0
+    if not math.isfinite(total):
+        return False
+    _copy2(np.linalg.inv(B), w.inv_full)
+    return True
