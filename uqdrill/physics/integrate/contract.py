@@ -158,10 +158,12 @@ Work = namedtuple(
         # the Woodbury update of the local tangents (`phases.woodbury`): for each cached inverse of A
         # (slot c) its transpose and the bit's part of the update, (A^-1 U_bit)^T and U_bit^T A^-1 U_bit
         # (U_bit: the rows of u and theta_x at the bit); the update of the last refresh of the tangents,
-        # of rank r <= 2 + 3 WOODBURY_NODES: Z^T = (A^-1 U)^T, S by columns within its blocks, the LU
-        # factors of M = I + U^T Z S and their pivots, three vectors of the rank's size; and
-        # (A + U S U^T)^-1 when more nodes are in contact
-        "invT_store", "bit_ZT", "bit_G", "wb_ZT", "wb_S", "wb_M", "wb_piv", "wb_t", "inv_full",
+        # of rank r <= 2 + 3 WOODBURY_NODES: the columns of U by their non-zero entries (values, modes;
+        # the bit's two made with the work arrays, `phases.woodbury.columns`), Z^T = (A^-1 U)^T and Z, S by
+        # columns within its blocks, the LU factors of M = I + U^T Z S and their pivots, three vectors of
+        # the rank's size; and (A + U S U^T)^-1 when more nodes are in contact
+        "invT_store", "bit_ZT", "bit_G", "wb_vals", "wb_idx", "wb_ZT", "wb_Z", "wb_S", "wb_M", "wb_piv", "wb_t",
+        "inv_full",
     ],
 )
 #: the most nodes in contact whose tangents update the inverse of the iteration matrix by Woodbury

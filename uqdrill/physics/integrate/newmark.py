@@ -87,6 +87,7 @@ from .phases.local import gyroscopic_planes, local_forces, screen_block_norms, s
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
+from .phases.woodbury import columns
 
 _low_rank_tangent = low_rank_tangent  # the name of the tests and benchmarks
 
@@ -102,6 +103,10 @@ def _new_work(st, ops):
     fconst = lifted_load(ops.f_gravity, ops.m_lu, ops.m_lt, ops.c, ops.v0, ops.omega, np.empty(m))
     fnorm = math.sqrt(np.sum(fconst * fconst)) + 1.0
     rmax = 2 + 3 * WOODBURY_NODES
+    width = max(ops.nd_v_cols.size, ops.nd_w_cols.size, ops.nd_tx_cols.size, np.count_nonzero(ops.bit_u),
+                np.count_nonzero(ops.bit_tx))
+    wb_vals, wb_idx = np.zeros((rmax, width)), np.zeros((rmax, width), dtype=np.int64)
+    columns(ops, wb_vals, wb_idx)
     blk = np.zeros((N_SB, (ops.contact_nodes.size + SCREEN_BLOCK - 1) // SCREEN_BLOCK))
     screen_block_norms(ops.contact_nodes, (ops.nd_v_norm, ops.nd_w_norm), blk)
     return Work(
@@ -116,7 +121,7 @@ def _new_work(st, ops):
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]), blk,
         np.zeros((N_INV_CACHE, m, m)), np.zeros((N_INV_CACHE, 2, m)), np.zeros((N_INV_CACHE, 2, 2)),
-        np.zeros((rmax, m)), np.zeros((rmax, 3)), np.zeros((rmax, rmax)), np.zeros(rmax, dtype=np.int64),
+        wb_vals, wb_idx, np.zeros((rmax, m)), np.zeros((m, rmax)), np.zeros((rmax, 3)), np.zeros((rmax, rmax)), np.zeros(rmax, dtype=np.int64),
         np.zeros((3, rmax)), np.zeros((m, m)),
     )
 

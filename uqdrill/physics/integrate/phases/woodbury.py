@@ -91,55 +91,74 @@ def _block(c):
 
 
 @jinline
-def _u_dot(c, nodes, ops, vec):
-    """U[:, c] . vec for the column c of the low-rank tangents (nodes: the nodes in contact)."""
+def _u_dot(vals, idx, vec):
+    """U[:, c] . vec for a column c of U given by its non-zero entries (vals, idx: `columns`)."""
     s = 0.0
-    if c < 2:
-        row = ops.bit_u if c == 0 else ops.bit_tx
-        for k in range(row.size):
-            s += row[k] * vec[k]
-        return s
-    i = nodes[(c - 2) // 3]
-    q = (c - 2) % 3
-    mat, cols = (ops.nd_v_mat, ops.nd_v_cols) if q == 0 else ((ops.nd_w_mat, ops.nd_w_cols) if q == 1
-                                                              else (ops.nd_tx_mat, ops.nd_tx_cols))
-    for k in range(cols.size):
-        s += mat[i, k] * vec[cols[k]]
+    for k in range(idx.size):
+        s += vals[k] * vec[idx[k]]
     return s
 
 
 @jinline
-def _z_row(mat_row, cols, AinvT, out):
-    """out = sum_k mat_row[k] A^-T[cols[k]]: the row of Z^T of a column of U (its entries mat_row on the
-    modes cols)."""
+def _g_row(vals, idx, Z, r, g):
+    """g[:r] = (U^T Z)[a] = sum_k U[k, a] Z[k, :r], over the non-zero entries (vals, idx) of U's column a
+    (the rows of Z contiguous: the sums run along them)."""
+    for b in range(r):
+        g[b] = 0.0
+    for k in range(idx.size):
+        f = vals[k]
+        zk = Z[idx[k]]
+        for b in range(r):
+            g[b] += f * zk[b]
+
+
+@jinline
+def _z_row(vals, idx, AinvT, out):
+    """out = sum_k vals[k] A^-T[idx[k]]: the row of Z^T of a column of U (its non-zero entries vals on
+    the modes idx)."""
     for l in range(out.size):
         out[l] = 0.0
-    for k in range(cols.size):
-        f = mat_row[k]
-        row = AinvT[cols[k]]
+    for k in range(idx.size):
+        f = vals[k]
+        row = AinvT[idx[k]]
         for l in range(out.size):
             out[l] += f * row[l]
 
 
 @jcompile
-def bit_products(AinvT, ops, ZT, G):
-    """The bit's rows Z^T[:2] = (A^-1 U_bit)^T and G = U_bit^T A^-1 U_bit (2 x 2), for a cached inverse."""
-    m = AinvT.shape[0]
+def columns(ops, vals, idx):
+    """The bit's columns of U (the rows u(L), theta_x(L), dense in `Operators`) by their non-zero
+    entries, into vals[:2], idx[:2] (the rest of each row: coefficient 0 on mode 0). Each row of the
+    table has the width of the widest column (a node's v, w, theta_x rows: their row blocks' widths)."""
+    vals[:2] = 0.0
+    idx[:2] = 0
     for c in range(2):
         row = ops.bit_u if c == 0 else ops.bit_tx
-        for l in range(m):
-            ZT[c, l] = 0.0
-        for k in range(m):
+        n = 0
+        for k in range(row.size):
             if row[k] != 0.0:
-                for l in range(m):
-                    ZT[c, l] += row[k] * AinvT[k, l]
+                vals[c, n] = row[k]
+                idx[c, n] = k
+                n += 1
+
+
+@jinline
+def _node_column(mat_row, cols, vals, idx):
+    """A node's column of U (its row mat_row on the modes cols) by its non-zero entries, padded."""
+    for k in range(idx.size):
+        vals[k] = mat_row[k] if k < cols.size else 0.0
+        idx[k] = cols[k] if k < cols.size else 0
+
+
+@jcompile
+def bit_products(AinvT, vals, idx, ZT, G):
+    """The bit's rows Z^T[:2] = (A^-1 U_bit)^T and G = U_bit^T A^-1 U_bit (2 x 2), for a cached inverse
+    (vals, idx: the column table of `columns`)."""
+    for c in range(2):
+        _z_row(vals[c], idx[c], AinvT, ZT[c])
     for a in range(2):
-        row = ops.bit_u if a == 0 else ops.bit_tx
         for b in range(2):
-            s = 0.0
-            for k in range(m):
-                s += row[k] * ZT[b, k]
-            G[a, b] = s
+            G[a, b] = _u_dot(vals[a], idx[a], ZT[b])
 
 
 @jinline
@@ -171,15 +190,23 @@ def factor(dt, st, ops, cfg, w):
     AinvT, ZT, M, g = w.invT_store[slot], w.wb_ZT, w.wb_M, w.wb_t[0]
     _s_columns(cfg.gamma * dt, cfg.beta * dt * dt, ntan, w.tan_coef, w.bit_tan, w.wb_S)
     _copy2(w.bit_ZT[slot], ZT[:2])
+    vals, idx = w.wb_vals, w.wb_idx
     for j in range(ntan):
         i, c = w.tan_nodes[j], 2 + 3 * j
-        _z_row(ops.nd_v_mat[i], ops.nd_v_cols, AinvT, ZT[c])
-        _z_row(ops.nd_w_mat[i], ops.nd_w_cols, AinvT, ZT[c + 1])
-        _z_row(ops.nd_tx_mat[i], ops.nd_tx_cols, AinvT, ZT[c + 2])
+        _node_column(ops.nd_v_mat[i], ops.nd_v_cols, vals[c], idx[c])
+        _node_column(ops.nd_w_mat[i], ops.nd_w_cols, vals[c + 1], idx[c + 1])
+        _node_column(ops.nd_tx_mat[i], ops.nd_tx_cols, vals[c + 2], idx[c + 2])
+    for c in range(2, r):
+        _z_row(vals[c], idx[c], AinvT, ZT[c])
+    Z = w.wb_Z
+    for c in range(r):
+        for l in range(Z.shape[0]):
+            Z[l, c] = ZT[c, l]
     finite = True
     for a in range(r):  # M[a] = e_a + (U^T Z)[a] S, the row (U^T Z)[a] in g
-        for b in range(r):
-            g[b] = w.bit_G[slot][a, b] if a < 2 and b < 2 else _u_dot(a, w.tan_nodes, ops, ZT[b])
+        _g_row(vals[a], idx[a], Z, r, g)
+        if a < 2:
+            g[0], g[1] = w.bit_G[slot][a, 0], w.bit_G[slot][a, 1]
         for c in range(r):
             first, size = _block(c)
             s = 1.0 if a == c else 0.0
@@ -239,7 +266,7 @@ def correct(r, y, ops, w):
     """w.zv = Z S M^-1 U^T y for the update of rank r (`factor`): the part subtracted from y = A^-1 res."""
     t2, t3 = w.wb_t[1], w.wb_t[2]
     for a in range(r):
-        t2[a] = _u_dot(a, w.tan_nodes, ops, y)
+        t2[a] = _u_dot(w.wb_vals[a], w.wb_idx[a], y)
     _lu_solve(w.wb_M, r, w.wb_piv, t2)
     for b in range(r):
         t3[b] = 0.0
