@@ -11,7 +11,7 @@ import os
 import shutil
 
 from uqdrill.physics.integrate import newmark
-from uqdrill.physics.integrate.phases import cachekey, jit, solve
+from uqdrill.physics.integrate.phases import cachekey, jit, solve, woodbury
 
 
 def test_every_compiled_entry_caches_under_the_directory_of_this_codes_hash():
@@ -19,7 +19,7 @@ def test_every_compiled_entry_caches_under_the_directory_of_this_codes_hash():
     assert cachekey.CACHE_DIR is not None and cachekey.CACHE_DIR.name == f"kernel-{cachekey.KERNEL_HASH}{suffix}"
     for d in (newmark.kernel, newmark.geometric_force, jit.hunt_crossley):
         assert str(d._cache._cache_path).startswith(str(cachekey.CACHE_DIR)), d
-    for d in (solve.low_rank_tangent, solve.newton_solve):
+    for d in (woodbury.factor, solve.newton_solve):
         if cachekey.LINKING:  # linked into the entries as IR (phases.linking): no cache of their own
             assert not hasattr(d._cache, "_cache_path"), d
         else:  # numba's own pipelines: each function cached, in the same directory

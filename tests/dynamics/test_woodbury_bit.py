@@ -60,7 +60,8 @@ def _increments(dts, refresh, kicks, ntans, nodes, coefs, bit_tans, res, st, ops
 
 
 def _dense(ops, m, dt, beta, gam, nodes, coef, bt):
-    """U, S of the local tangents from the operators, dense (the kernel's `low_rank_tangent` layout)."""
+    """U, S of the local tangents from the operators, dense (the layout of `phases.woodbury`: the bit's
+    columns u, theta_x, then v, w, theta_x of each node)."""
     def row(mat, cols, i):
         u = np.zeros(m)
         u[cols] = mat[i]

@@ -86,10 +86,8 @@ from .phases.jit import (  # noqa: F401
 from .phases.local import gyroscopic_planes, local_forces, screen_block_norms, screen_blocks
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
-from .phases.solve import N_INV_CACHE, iteration_matrix, low_rank_tangent, newton_solve
+from .phases.solve import N_INV_CACHE, iteration_matrix, newton_solve
 from .phases.woodbury import columns
-
-_low_rank_tangent = low_rank_tangent  # the name of the tests and benchmarks
 
 
 @jcompile

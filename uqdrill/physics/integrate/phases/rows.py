@@ -45,6 +45,13 @@ def _copy2(src, dst):
 
 
 @jcompile
+def _invert_into(A, dst):
+    """dst = A^-1 (the inverse allocated and freed here: callable from the functions compiled without
+    reference counting)."""
+    _copy2(np.linalg.inv(A), dst)
+
+
+@jcompile
 def _col_distance(x, ref, cols):
     """|x[cols] - ref[cols]|, summed in the order of cols."""
     s = 0.0

@@ -17,16 +17,10 @@ from ..contract import I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM, SCREEN_CANDIDATES
 from .geometric import geometric_force, geometric_tangent
 from .jit import jcall, jcompile, jinline, newton_stop
 from .local import local_forces
-from .rows import _copy, _copy2
-from .woodbury import _bit_block, bit_columns, bit_products, correct, factor, low_rank_tangent  # noqa: F401
+from .rows import _copy, _invert_into
+from .woodbury import bit_products, correct, factor
 
 N_INV_CACHE = 8  # inverses of the iteration matrix kept per geometric tangent
-
-
-@jcompile
-def _invert_into(A, dst):
-    """dst = A^-1."""
-    _copy2(np.linalg.inv(A), dst)
 
 
 @jinline

@@ -1,7 +1,7 @@
 """The low-rank (Woodbury) update of the iteration matrix by the local tangents, without allocations.
 
 The local forces (wall, friction, bit) have the tangent gamma dt CT + beta dt^2 KT = U S U^T of rank
-r = 2 + 3 ncont (`solve.low_rank_tangent`): the columns of U are the bit's rows of u and theta_x
+r = 2 + 3 ncont: the columns of U are the bit's rows of u and theta_x
 (dense) and, for each node in contact, its rows of v, w and theta_x (non-zero only on the mode
 columns of their row block, `rom.operators.RowBlock`); S is block diagonal (the bit's 2 x 2 block,
 a 3 x 3 block per node). With Z = A^-1 U,
@@ -30,56 +30,7 @@ import numpy as np
 
 from ..contract import D_NTAN, WOODBURY_NODES
 from .jit import jcall, jcompile, jinline
-from .rows import _copy2
-
-
-@jcompile
-def low_rank_tangent(dt, beta, gam, ncont, tan_nodes, tan_coef, bit_tan, ops, m):
-    """U (m x r) and S (r x r) with U S U^T = gamma dt CT + beta dt^2 KT of the local forces.
-
-    Columns of U: the bit rows u(L), theta_x(L), then v, w, theta_x of each node in contact.
-    """
-    r = 2 + 3 * ncont
-    U = np.zeros((m, r))
-    S = np.zeros((r, r))
-    bit_columns(ops, U)
-    gdt = gam * dt
-    bdt2 = beta * dt * dt
-    _bit_block(gdt, bit_tan, S)
-    for j in range(ncont):
-        i = tan_nodes[j]
-        c = 2 + 3 * j
-        for k in range(ops.nd_v_cols.size):
-            U[ops.nd_v_cols[k], c] = ops.nd_v_mat[i, k]
-        for k in range(ops.nd_w_cols.size):
-            U[ops.nd_w_cols[k], c + 1] = ops.nd_w_mat[i, k]
-        for k in range(ops.nd_tx_cols.size):
-            U[ops.nd_tx_cols[k], c + 2] = ops.nd_tx_mat[i, k]
-        t = tan_coef[j]
-        S[c, c] = bdt2 * t[0] + gdt * t[3]
-        S[c + 1, c + 1] = bdt2 * t[1] + gdt * t[4]
-        S[c, c + 1] = bdt2 * t[2] + gdt * t[5]
-        S[c + 1, c] = bdt2 * t[9] + gdt * t[5]
-        S[c + 2, c + 2] = gdt * t[6]
-        S[c + 2, c] = bdt2 * t[7]
-        S[c + 2, c + 1] = bdt2 * t[8]
-    return U, S
-
-
-@jinline
-def bit_columns(ops, U):
-    """U[:, 0], U[:, 1] = the rows of u and theta_x at the bit (the first columns of `low_rank_tangent`)."""
-    for k in range(U.shape[0]):
-        U[k, 0] = ops.bit_u[k]
-        U[k, 1] = ops.bit_tx[k]
-
-
-@jinline
-def _bit_block(gdt, bit_tan, S):
-    """The bit's block S[:2, :2] of `low_rank_tangent` (gdt = gamma dt)."""
-    S[0, 0] = -gdt * bit_tan[0]
-    S[1, 0] = -gdt * bit_tan[1]
-    S[1, 1] = -gdt * bit_tan[2]
+from .rows import _copy2, _invert_into
 
 
 @jinline
@@ -90,7 +41,7 @@ def _block(c):
     return c - (c - 2) % 3, 3
 
 
-@jinline
+@jcall
 def _u_dot(vals, idx, vec):
     """U[:, c] . vec for a column c of U given by its non-zero entries (vals, idx: `columns`)."""
     s = 0.0
@@ -112,7 +63,7 @@ def _g_row(vals, idx, Z, r, g):
             g[b] += f * zk[b]
 
 
-@jinline
+@jcall
 def _z_row(vals, idx, AinvT, out):
     """out = sum_k vals[k] A^-T[idx[k]]: the row of Z^T of a column of U (its non-zero entries vals on
     the modes idx)."""
@@ -142,14 +93,6 @@ def columns(ops, vals, idx):
                 n += 1
 
 
-@jinline
-def _node_column(mat_row, cols, vals, idx):
-    """A node's column of U (its row mat_row on the modes cols) by its non-zero entries, padded."""
-    for k in range(idx.size):
-        vals[k] = mat_row[k] if k < cols.size else 0.0
-        idx[k] = cols[k] if k < cols.size else 0
-
-
 @jcompile
 def bit_products(AinvT, vals, idx, ZT, G):
     """The bit's rows Z^T[:2] = (A^-1 U_bit)^T and G = U_bit^T A^-1 U_bit (2 x 2), for a cached inverse
@@ -161,17 +104,35 @@ def bit_products(AinvT, vals, idx, ZT, G):
             G[a, b] = _u_dot(vals[a], idx[a], ZT[b])
 
 
-@jinline
-def _s_columns(gdt, bdt2, ntan, tan_coef, bit_tan, S):
-    """S by columns within their blocks: S[c, q] = S[first + q, c] (`_block`), of `low_rank_tangent`'s S."""
+@jcall
+def _s_bit(gdt, bit_tan, S):
+    """The bit's columns of S within their block, S[c, q] = S[q, c] (c, q < 2; gdt = gamma dt): minus the
+    bit tangent's lower triangle [d(-F)/du, d(-T)/du, d(-T)/dtheta]."""
     S[0, 0], S[0, 1], S[0, 2] = -gdt * bit_tan[0], -gdt * bit_tan[1], 0.0
     S[1, 0], S[1, 1], S[1, 2] = 0.0, -gdt * bit_tan[2], 0.0
-    for j in range(ntan):
-        c = 2 + 3 * j
-        t = tan_coef[j]
-        S[c, 0], S[c, 1], S[c, 2] = bdt2 * t[0] + gdt * t[3], bdt2 * t[9] + gdt * t[5], bdt2 * t[7]
-        S[c + 1, 0], S[c + 1, 1], S[c + 1, 2] = bdt2 * t[2] + gdt * t[5], bdt2 * t[1] + gdt * t[4], bdt2 * t[8]
-        S[c + 2, 0], S[c + 2, 1], S[c + 2, 2] = 0.0, 0.0, gdt * t[6]
+
+
+@jcall
+def _s_node(gdt, bdt2, t, S, c):
+    """A node's columns c, c + 1, c + 2 of S within their block, S[c + p, q] = S[c + q, c + p], from its
+    factored tangent t = [kvv, kww, kvw, cvv, cww, cvw, ctx, ktv, ktw, kwv] (`local.local_forces`)."""
+    S[c, 0], S[c, 1], S[c, 2] = bdt2 * t[0] + gdt * t[3], bdt2 * t[9] + gdt * t[5], bdt2 * t[7]
+    S[c + 1, 0], S[c + 1, 1], S[c + 1, 2] = bdt2 * t[2] + gdt * t[5], bdt2 * t[1] + gdt * t[4], bdt2 * t[8]
+    S[c + 2, 0], S[c + 2, 1], S[c + 2, 2] = 0.0, 0.0, gdt * t[6]
+
+
+@jcall
+def _node_columns(i, ops, vals, idx, c):
+    """Node i's columns c, c + 1, c + 2 of U (its v, w, theta_x rows) into the column table, by their
+    non-zero entries (padded with coefficient 0 on mode 0)."""
+    vals[c:c + 3] = 0.0
+    idx[c:c + 3] = 0
+    for k in range(ops.nd_v_cols.size):
+        vals[c, k], idx[c, k] = ops.nd_v_mat[i, k], ops.nd_v_cols[k]
+    for k in range(ops.nd_w_cols.size):
+        vals[c + 1, k], idx[c + 1, k] = ops.nd_w_mat[i, k], ops.nd_w_cols[k]
+    for k in range(ops.nd_tx_cols.size):
+        vals[c + 2, k], idx[c + 2, k] = ops.nd_tx_mat[i, k], ops.nd_tx_cols[k]
 
 
 @jcall
@@ -188,14 +149,13 @@ def factor(dt, st, ops, cfg, w):
     r = 2 + 3 * ntan
     slot = w.inv_at[1]
     AinvT, ZT, M, g = w.invT_store[slot], w.wb_ZT, w.wb_M, w.wb_t[0]
-    _s_columns(cfg.gamma * dt, cfg.beta * dt * dt, ntan, w.tan_coef, w.bit_tan, w.wb_S)
+    gdt, bdt2 = cfg.gamma * dt, cfg.beta * dt * dt
+    _s_bit(gdt, w.bit_tan, w.wb_S)
     _copy2(w.bit_ZT[slot], ZT[:2])
     vals, idx = w.wb_vals, w.wb_idx
     for j in range(ntan):
-        i, c = w.tan_nodes[j], 2 + 3 * j
-        _node_column(ops.nd_v_mat[i], ops.nd_v_cols, vals[c], idx[c])
-        _node_column(ops.nd_w_mat[i], ops.nd_w_cols, vals[c + 1], idx[c + 1])
-        _node_column(ops.nd_tx_mat[i], ops.nd_tx_cols, vals[c + 2], idx[c + 2])
+        _s_node(gdt, bdt2, w.tan_coef[j], w.wb_S, 2 + 3 * j)
+        _node_columns(w.tan_nodes[j], ops, vals, idx, 2 + 3 * j)
     for c in range(2, r):
         _z_row(vals[c], idx[c], AinvT, ZT[c])
     Z = w.wb_Z
@@ -284,21 +244,45 @@ def correct(r, y, ops, w):
             z[l] += f * row[l]
 
 
-@jcompile
+@jcall
+def _add_outer(B, vals, idx, S, first, size):
+    """B += U_blk S_blk U_blk^T for the block of S of the columns first .. first + size - 1 of U (given
+    by their non-zero entries, `columns`; S by columns within the block)."""
+    n = idx.shape[1]
+    for c in range(first, first + size):
+        for q in range(size):
+            s = S[c, q]
+            if s != 0.0:
+                b = first + q
+                for k in range(n):
+                    f = vals[b, k] * s
+                    for l in range(n):
+                        B[idx[b, k], idx[c, l]] += f * vals[c, l]
+
+
+@jcall
 def dense_update(dt, ntan, st, ops, cfg, w):
     """w.inv_full = (A + U S U^T)^-1, A = I + gamma dt D + beta dt^2 (Kr + KG), for many (ntan) nodes in
-    contact. False when the matrix is not finite (a diverging state)."""
-    beta, gam, D, Kr, KG = cfg.beta, cfg.gamma, w.D, ops.Kr, st.KG
-    m = D.shape[0]
-    U, S = low_rank_tangent(dt, beta, gam, ntan, w.tan_nodes, w.tan_coef, w.bit_tan, ops, m)
-    B = np.dot(np.dot(U, S), np.ascontiguousarray(U.T))
+    contact, formed in w.A a block of S at a time (each node's columns in rows 2 to 4 of the column
+    table). False when the matrix is not finite (a diverging state)."""
+    gdt, bdt2 = cfg.gamma * dt, cfg.beta * dt * dt
+    B, S, vals, idx = w.A, w.wb_S, w.wb_vals, w.wb_idx
+    m = B.shape[0]
+    for k in range(m):
+        for l in range(m):
+            B[k, l] = gdt * w.D[k, l] + bdt2 * (ops.Kr[k, l] + st.KG[k, l])
+        B[k, k] += 1.0
+    _s_bit(gdt, w.bit_tan, S)
+    _add_outer(B, vals, idx, S, 0, 2)
+    for j in range(ntan):
+        _s_node(gdt, bdt2, w.tan_coef[j], S, 2)
+        _node_columns(w.tan_nodes[j], ops, vals, idx, 2)
+        _add_outer(B, vals, idx, S, 2, 3)
     total = 0.0
     for k in range(m):
         for l in range(m):
-            B[k, l] += gam * dt * D[k, l] + beta * dt * dt * (Kr[k, l] + KG[k, l])
             total += B[k, l]
-        B[k, k] += 1.0
     if not math.isfinite(total):
         return False
-    _copy2(np.linalg.inv(B), w.inv_full)
+    _invert_into(B, w.inv_full)
     return True
