@@ -13,15 +13,25 @@ and :mod:`~uqdrill.study.sampling` describe and check a study (anywhere);
 (:mod:`uqdrill.store`, layout in docs/store-format.md). See docs/architecture.md.
 """
 
-from .loader import load_study
-from .multifidelity import MultifidelityStudy, run_multifidelity
-from .spec import Study
-
 __all__ = ["Study", "MultifidelityStudy", "run", "run_multifidelity", "load_study", "status"]
 
 
 def __getattr__(name):
-    # the runner imports dask, distributed, xarray and zarr: only when used
+    # each name imported when first used: the study's specification imports numpy, chaospy and the
+    # physics' face (0.3 s), the runner dask, distributed, xarray and zarr; a light submodule
+    # (`options`: the command line's defaults) costs only itself
+    if name == "Study":
+        from .spec import Study
+
+        return Study
+    if name == "load_study":
+        from .loader import load_study
+
+        return load_study
+    if name in ("MultifidelityStudy", "run_multifidelity"):
+        from . import multifidelity
+
+        return getattr(multifidelity, name)
     if name == "run":
         from .runner import run
 
