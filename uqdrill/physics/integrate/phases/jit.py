@@ -1,8 +1,8 @@
 """The compiler of the kernel, and the plain functions it compiles (the pvlib `jcompile` pattern).
 
 `jcompile` is the decorator of every kernel function (``numba.njit``), `jcall` of the
-phases that take the contract's groups and allocate nothing (compiled once, called, without
-reference counting), `jinline` of the small phases inlined into their caller, `jcompile_entry` of
+functions that allocate nothing and run often: the phases that take the contract's groups, and
+helpers such as those of the Woodbury update (compiled once, called, without reference counting), `jinline` of the small phases inlined into their caller, `jcompile_entry` of
 the few called from Python too (``numba.njit(cache=True)``). The
 force laws (`uqdrill.physics.forces.laws`) and the step control (`uqdrill.physics.integrate.control`)
 are written as plain Python and compiled here, under the same names: the NumPy twin
