@@ -145,6 +145,7 @@ def run_both(p, n_el, t_end, settings, bands=None):
         (dict(geometric_tangent_every=3), True),
         (dict(wall_scheme="trapezoidal", refine_release=True), False),
         (dict(method="fixed_point", dt=1e-3), False),
+        (dict(onset_lookahead="on"), True),
     ],
 )
 def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
@@ -152,8 +153,11 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
     ops, a, b = run_both(p, 20, 0.12, SolverSettings(t_startup=0.01, **solver), Bands(static_correction=static))
     assert a.entries_per_node.sum() > 0 and a.episode_time.size > 0  # the run hits the wall
     assert a.stats["steps"] == b.stats["steps"] and a.stats["iterations"] == b.stats["iterations"]
-    for k in ("rejected_steps", "rejected_for_contact", "rejected_for_release", "geometric_tangents", "min_step"):
+    for k in ("rejected_steps", "rejected_for_contact", "rejected_for_release", "geometric_tangents", "min_step",
+              "lookahead_fired", "lookahead_false", "lookahead_missed"):
         assert a.stats[k] == b.stats[k], k  # the step control is one code (integrate/control.py)
+    if solver.get("onset_lookahead") == "on":  # the look-ahead takes the contact steps of this run
+        assert a.stats["lookahead_fired"] > 0 and a.stats["rejected_for_contact"] < a.stats["lookahead_fired"]
     np.testing.assert_allclose(a.eta, b.eta, atol=1e-9 * np.abs(a.eta).max())
     np.testing.assert_allclose(a.energy, b.energy, atol=1e-9 * np.abs(a.energy).max())
     np.testing.assert_array_equal(a.entries_per_node, b.entries_per_node)

@@ -89,6 +89,10 @@ Settings = namedtuple(
         "t_startup", "dt_startup",
         # 1: a step in which a node leaves the wall is redone at dt_contact, like an impact
         "refine_release",
+        # the contact onset located from the step's predictor (`control.onset_ahead`): LOOKAHEAD_OFF,
+        # LOOKAHEAD_ON (a long step whose predicted end enters the wall is taken at dt_contact directly) or
+        # LOOKAHEAD_COUNT (the prediction counted against the solved step, not acted on); its margin [m]
+        "onset_lookahead", "onset_margin",
         # elastic wall force over a step: 0 trapezoidal (endpoint average), 1 discrete gradient
         "wall_scheme",
         # impact episodes: separation length [m], release indentation [m] (a positive depth)
@@ -174,12 +178,14 @@ SCREEN_OFF, SCREEN_NODES, SCREEN_CANDIDATES = range(3)
 
 # --------------------------------------------------------------------------- state indices
 (S_T, S_DT, S_MAXR, S_DTMINUSED, S_ERRT, S_E0, S_PIN, S_FBIT, S_TBIT, S_TFRIC,
- S_MAXRES, S_ETA, S_RU, S_RT) = range(14)
-N_SF = 14
+ S_MAXRES, S_ETA, S_RU, S_RT, S_LAUNTIL) = range(15)
+N_SF = 15
 
 (I_STEPS, I_REJ, I_ITER, I_QUIET, I_KOUT, I_ENTRIES, I_STATUS, I_GEOAGE, I_KSNAP, I_REJCONT,
- I_REFRESH, I_GEOTAN, I_NEP, I_REJREL) = range(14)
-N_SI = 14
+ I_REFRESH, I_GEOTAN, I_NEP, I_REJREL, I_LAFIRE, I_LAFALSE, I_LAMISS) = range(17)
+N_SI = 17
+# the onset look-ahead (Settings.onset_lookahead; counters I_LA*: `control.onset_ahead`, `control.tally_lookahead`)
+LOOKAHEAD_OFF, LOOKAHEAD_ON, LOOKAHEAD_COUNT = 0, 1, 2
 
 # modal force parts of an evaluation (State.fparts rows): the dissipative wall force, the friction
 # and the bit (for the work integrals), the elastic wall force at the end of the step and its

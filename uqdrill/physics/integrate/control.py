@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 from .contract import (
-    E_INJECTED_X0, E_MECHANICAL, E_RESIDUAL, I_GEOAGE, I_QUIET, I_REJ, I_REJCONT, I_REJREL, I_STATUS,
-    MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED, S_E0, S_ERRT, S_ETA, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE,
+    E_INJECTED_X0, E_MECHANICAL, E_RESIDUAL, I_GEOAGE, I_LAFALSE, I_LAFIRE, I_LAMISS, I_QUIET, I_REJ, I_REJCONT,
+    I_REJREL, I_STATUS, LOOKAHEAD_COUNT, LOOKAHEAD_OFF, LOOKAHEAD_ON, MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED, S_E0, S_ERRT, S_ETA, S_LAUNTIL, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE,
     STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
 )
 
@@ -76,6 +76,67 @@ def contact_events(dold, dnew, contact_nodes):
         elif dold[i] > 0.0 and dnew[i] <= 0.0:
             release += 1
     return onset, release
+
+
+def lookahead_applies(dt, cfg):
+    """Whether the onset look-ahead (`onset_ahead`) is made for a step of size dt: when it is on (or
+    counted) and the step is longer than the contact step, the steps `reject_for_contact` would redo."""
+    return cfg.onset_lookahead != LOOKAHEAD_OFF and dt > cfg.dt_contact * (1.0 + 2e-3)
+
+
+def onset_ahead(t, dt, ncand, cand, dpred, delta, sf, si, cfg):
+    """The contact onset located from the predictor of the step (t, dt), before the step is solved.
+
+    dpred[cand[j]], j < ncand: the indentation r - gap of the candidate nodes at the predicted end of
+    the step x = eta + dt etad + dt^2 / 2 etadd (the Taylor step; the first Newton iterate); delta: the
+    indentations at its start. A node out of the wall now (delta <= 0) whose predicted indentation
+    exceeds -margin (margin = cfg.onset_margin) is predicted to enter it. The nodes left out of cand
+    must have a predicted indentation of at most -margin (the near-wall screening's bound; nodes in
+    contact may be left out).
+
+    Returns 1 when a node is predicted to enter (counted in si[I_LAFIRE]), else 0. With LOOKAHEAD_ON
+    a predicted onset sets the step to dt_contact (sf[S_DT]) and resets the quiet steps, as
+    `reject_for_contact` does after the solved step: the caller takes the step at dt_contact at once;
+    sf[S_LAUNTIL] = t + dt, the end of the step predicted, for `tally_lookahead`. With LOOKAHEAD_COUNT
+    nothing changes but the count."""
+    margin = cfg.onset_margin
+    ahead = 0
+    for j in range(ncand):
+        i = cand[j]
+        if delta[i] <= 0.0 and dpred[i] > -margin:
+            ahead = 1
+            break
+    if ahead == 0:
+        return 0
+    si[I_LAFIRE] += 1
+    if cfg.onset_lookahead == LOOKAHEAD_ON:
+        sf[S_DT] = cfg.dt_contact
+        si[I_QUIET] = 0
+        sf[S_LAUNTIL] = t + dt
+    return 1
+
+
+def tally_lookahead(looked, ahead, onset, t_new, sf, si, cfg):
+    """The look-ahead scored against a converged step (t_new: its end): looked, whether `onset_ahead`
+    was made for this attempt; ahead, its answer; onset, the nodes that entered the wall in the step.
+
+    si[I_LAMISS]: long steps with an onset the look-ahead did not predict (with LOOKAHEAD_ON redone by
+    `reject_for_contact`). si[I_LAFALSE]: predicted onsets that did not come: with LOOKAHEAD_COUNT, a
+    long step predicted to hold an onset and solved without one; with LOOKAHEAD_ON, a prediction for
+    the interval (t, sf[S_LAUNTIL]] of the long step, taken in contact steps, none of which holds an
+    onset (the onset of the long step predicted, had it been solved, is not known: the contact steps
+    over its interval stand for it)."""
+    if looked != 0 and ahead == 0 and onset > 0:
+        si[I_LAMISS] += 1
+    if cfg.onset_lookahead == LOOKAHEAD_COUNT:
+        if ahead != 0 and onset == 0:
+            si[I_LAFALSE] += 1
+    elif sf[S_LAUNTIL] > 0.0:
+        if onset > 0:
+            sf[S_LAUNTIL] = 0.0
+        elif t_new >= sf[S_LAUNTIL] * (1.0 - 1e-12):
+            si[I_LAFALSE] += 1
+            sf[S_LAUNTIL] = 0.0
 
 
 def reject_for_contact(onset, release, dt, t, sf, si, cfg, in_a_row):

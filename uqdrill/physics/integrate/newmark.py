@@ -25,8 +25,9 @@ The force laws themselves are `uqdrill.physics.forces.laws`, compiled here.
 Each step solves the Newmark (gamma = 1/2, beta = 1/4) equations for the new acceleration
 by Newton iterations (contact, friction and bit tangents as a low-rank Woodbury update of the
 dense iteration matrix; geometric tangent refreshed every few steps) or by the published
-fixed-point iteration. The step adapts: halved when the iteration does not converge; redone
-with the contact step when a node enters the wall during it (and when a node leaves it, by
+fixed-point iteration. The step adapts: halved when the iteration does not converge; taken at
+the contact step when its predictor puts a node into the wall (`onset_lookahead`), and redone
+with the contact step when a node enters the wall during it all the same (and when a node leaves it, by
 default: a release inside a long step injects energy); capped during the start-up; doubled
 back to the nominal step after quiet steps. Every accepted step updates the energy balance
 (mechanical energy, cumulative works of the imposed motion, damping, wall, friction and bit,
@@ -46,12 +47,16 @@ phase                  functions
 =====================  ==========================================================================
 step size              `control.step_size` (plain, shared with the twin)
 predictor              `predictor` (here)
+onset look-ahead       `control.lookahead_applies`, `phases.local.lookahead_indentations`,
+                       `control.onset_ahead` (a long step whose predicted end enters the wall
+                       taken at dt_contact at once: step size and predictor again)
 iteration matrix       `phases.solve.iteration_matrix` (geometric tangent, cached inverses)
 residual and solve     `phases.solve.newton_solve`: `residual` (`phases.geometric`,
                        `phases.local`: one function per force family), `woodbury`,
                        the stop `control.newton_stop`
 step acceptance        `control.reject_unconverged`; `end_state` (here); the contact step
-                       control `control.contact_events`, `control.reject_for_contact`;
+                       control `control.contact_events`, `control.tally_lookahead`,
+                       `control.reject_for_contact`;
                        `accept_acceleration` (here)
 energy balance         `phases.balance.energy_balance`, `control.close_balance`,
                        `control.record_extremes`
@@ -71,7 +76,7 @@ import numpy as np
 
 from .contract import (
     D_FBR, D_MAXR, D_TBR, D_TFRIC, D_UWALL, E_MECHANICAL, F_WALL_DG, F_WALL_EL, I_GEOAGE, I_ITER, I_NEP, I_STATUS, I_STEPS,
-    N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT, S_TFRIC, STATUS_BUFFER_FULL,
+    LOOKAHEAD_ON, N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT, S_TFRIC, STATUS_BUFFER_FULL,
     STATUS_NONFINITE, STATUS_OK, L_NVMAX, L_NWMAX, N_SB, SCREEN_BLOCK, SCREEN_NODES, SCREEN_OFF, WALL_DISCRETE_GRADIENT,
     Outputs, Work,
 )
@@ -79,10 +84,10 @@ from .phases.balance import energy_balance, energy_row, reaction_power, update_w
 from .phases import geometric as _geometric
 from .phases.jit import (  # noqa: F401
     bit_force, bit_regularisation, bit_torque, contact_events, free_flight_crossing, friction_torque, grow_step,
-    hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, record_extremes, reject_for_contact, reject_unconverged, step_size, wall_divided_difference,
-    wall_potential,
+    hunt_crossley, jcall, jcompile, jcompile_entry, jinline, lifted_load, lookahead_applies, onset_ahead, record_extremes,
+    reject_for_contact, reject_unconverged, step_size, tally_lookahead, wall_divided_difference, wall_potential,
 )
-from .phases.local import gyroscopic_planes, local_forces, screen_block_norms, screen_blocks
+from .phases.local import gyroscopic_planes, local_forces, lookahead_indentations, screen_block_norms, screen_blocks
 from .phases.rows import _copy, _copy2, planes
 from .phases.outputs import SCREEN_SLACK, episodes, hermite, refresh_screen, write_outputs  # noqa: F401
 from .phases.solve import N_INV_CACHE, bit_columns, iteration_matrix, low_rank_tangent, newton_solve
@@ -243,6 +248,14 @@ def _run(t_stop, t_end, st, ops, cfg, out):
         t = sf[S_T]
         dt, dt_cap = step_size(t, sf[S_DT], t_end, cfg)
         predictor(dt, st, cfg, w)
+        looked = lookahead_applies(dt, cfg)
+        ahead = 0
+        if looked:
+            ncand = lookahead_indentations(dt, st, ops, cfg, w)
+            ahead = onset_ahead(t, dt, ncand, w.cand, w.dnew, st.delta, sf, si, cfg)
+            if ahead and cfg.onset_lookahead == LOOKAHEAD_ON:  # the step reject_for_contact would redo
+                dt, dt_cap = step_size(t, sf[S_DT], t_end, cfg)
+                predictor(dt, st, cfg, w)
         iteration_matrix(dt, st, ops, cfg, w)
         converged, it, an, ugeo = newton_solve(dt, st, ops, cfg, w)
         si[I_ITER] += it
@@ -253,6 +266,7 @@ def _run(t_stop, t_end, st, ops, cfg, out):
             continue
         ugeo = end_state(dt, ugeo, st, ops, cfg, w)
         onset, release = contact_events(st.delta, w.dnew, ops.contact_nodes)
+        tally_lookahead(looked, ahead, onset, t + dt, sf, si, cfg)
         rejected, status = reject_for_contact(onset, release, dt, t, sf, si, cfg, w.in_a_row)
         if status != STATUS_OK:
             return status

@@ -23,7 +23,7 @@ from . import control
 from .contract import (
     D_FBR, D_MAXR, D_NCONT, D_NTAN, D_TBR, D_TFRIC, D_TXDBIT, D_UDBIT, D_UWALL, E_MECHANICAL,
     F_BIT, F_FRIC, F_WALL_DG, F_WALL_DISS, F_WALL_EL, I_ENTRIES, I_GEOAGE, I_GEOTAN, I_ITER, I_KOUT, I_KSNAP,
-    I_NEP, I_REFRESH, I_STATUS, I_STEPS, N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT,
+    I_NEP, I_REFRESH, I_STATUS, I_STEPS, LOOKAHEAD_ON, N_DG, N_E, N_PARTS, S_DT, S_E0, S_ERRT, S_FBIT, S_MAXR, S_PIN, S_RT, S_RU, S_T, S_TBIT,
     S_TFRIC, STATUS_BUFFER_FULL, STATUS_NONFINITE, STATUS_OK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL, E_GRAVITY, E_KINETIC, E_STRAIN, E_WALL, WALL_DISCRETE_GRADIENT,
 )
 
@@ -274,6 +274,16 @@ def predictor(dt, st, cfg, w):
     w.a = st.etadd.copy()
 
 
+def lookahead_indentations(dt, st, ops, cfg, w):
+    """See `phases.local.lookahead_indentations` (the twin evaluates every contact node: no screening).
+    Returns (number of candidates, candidates, predicted indentations of every node)."""
+    x = w.xp + cfg.beta * dt * dt * w.a
+    cn = ops.contact_nodes
+    dpred = np.full(st.delta.size, -ops.gap)
+    dpred[cn] = np.hypot(w.o.Pv[cn] @ x, w.o.Pw[cn] @ x) - ops.gap
+    return cn.size, cn, dpred
+
+
 def iteration_matrix(dt, st, ops, cfg, w):
     """See `phases.solve.iteration_matrix` (the twin inverts again whenever the step changes)."""
     m, newton, si = st.eta.size, cfg.method == 0, st.si
@@ -397,6 +407,13 @@ def run(t_stop, t_end, st, ops, cfg, out):
         t = sf[S_T]
         dt, dt_cap = control.step_size(t, sf[S_DT], t_end, cfg)
         predictor(dt, st, cfg, w)
+        looked = control.lookahead_applies(dt, cfg)
+        ahead = 0
+        if looked:
+            ahead = control.onset_ahead(t, dt, *lookahead_indentations(dt, st, ops, cfg, w), st.delta, sf, si, cfg)
+            if ahead and cfg.onset_lookahead == LOOKAHEAD_ON:
+                dt, dt_cap = control.step_size(t, sf[S_DT], t_end, cfg)
+                predictor(dt, st, cfg, w)
         iteration_matrix(dt, st, ops, cfg, w)
         converged, it, an, ugeo = newton_solve(dt, st, ops, cfg, w)
         si[I_ITER] += it
@@ -407,6 +424,7 @@ def run(t_stop, t_end, st, ops, cfg, out):
             continue
         ugeo = end_state(dt, ugeo, st, ops, cfg, w)
         onset, release = control.contact_events(st.delta, w.dnew, ops.contact_nodes)
+        control.tally_lookahead(looked, ahead, onset, t + dt, sf, si, cfg)
         rejected, status = control.reject_for_contact(onset, release, dt, t, sf, si, cfg, w.in_a_row)
         if status != STATUS_OK:
             return status

@@ -17,6 +17,10 @@ from . import newmark as nk
 
 METHODS = ("newton", "fixed_point")
 WALL_SCHEMES = ("discrete_gradient", "trapezoidal")
+#: SolverSettings.onset_lookahead -> contract.Settings.onset_lookahead
+ONSET_LOOKAHEAD = {"off": kc.LOOKAHEAD_OFF, "on": kc.LOOKAHEAD_ON, "count": kc.LOOKAHEAD_COUNT}
+#: the range of SolverSettings.onset_margin [m]
+ONSET_MARGIN_RANGE = (-1e-3, 1e-3)
 #: Solver settings of the kernel before the contact audit (issue 8), for comparisons only: the
 #: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps. (With
 #: today's 0.25 ms contact step the trapezoidal wall injects ~6x more energy per release and the
@@ -53,6 +57,14 @@ class SolverSettings:
         leaves the wall inside a step (docs/model.md).
     refine_release: a step in which a node leaves the wall is redone with dt_contact too, as
         a step in which a node enters it is.
+    onset_lookahead: "on": a step longer than dt_contact whose predicted end (the Taylor step
+        eta + dt etad + dt^2/2 etadd, the Newton iteration's first iterate) puts a node that is out
+        of the wall now within onset_margin of it (indentation > -onset_margin) is taken at
+        dt_contact at once, instead of being solved, found to enter the wall and redone; the onsets
+        it misses are still redone. "off": every onset is found on the solved step. "count": as
+        "off", the prediction only counted against the solved steps (stats lookahead_*).
+    onset_margin: [m], in ONSET_MARGIN_RANGE: how near the wall the predicted end must come
+        (negative: how far into it).
     t_startup, dt_startup: steps are at most dt_startup (but not below dt_min, nor above dt) while
         t < t_startup (0: no start-up phase), to resolve the
         switch-on of the bit force and the first fall of the whole string onto the wall
@@ -72,6 +84,8 @@ class SolverSettings:
     gamma: float = 0.5
     wall_scheme: str = "discrete_gradient"
     refine_release: bool = False
+    onset_lookahead: str = "off"
+    onset_margin: float = 0.0
     t_startup: float = 0.1
     dt_startup: float = 2.5e-5
 
@@ -90,6 +104,13 @@ class SolverSettings:
             raise ValueError(f"solver setting 'dt_min' = {self.dt_min} must be <= dt_contact = {self.dt_contact}")
         if isinstance(self.t_startup, bool) or not (isinstance(self.t_startup, (int, float)) and math.isfinite(self.t_startup) and self.t_startup >= 0):
             raise ValueError(f"solver setting 't_startup' = {self.t_startup!r} s must be a finite number >= 0")
+        if self.onset_lookahead not in ONSET_LOOKAHEAD:
+            raise ValueError(f"solver setting 'onset_lookahead' = {self.onset_lookahead!r} unknown; choose one of "
+                             f"{tuple(ONSET_LOOKAHEAD)}")
+        lo, hi = ONSET_MARGIN_RANGE
+        m = self.onset_margin
+        if isinstance(m, bool) or not (isinstance(m, (int, float)) and math.isfinite(m) and lo <= m <= hi):
+            raise ValueError(f"solver setting 'onset_margin' = {m!r} m must be a finite number in [{lo:g}, {hi:g}] m")
         if not isinstance(self.refine_release, bool):
             raise ValueError(f"solver setting 'refine_release' = {self.refine_release!r} must be True or False")
         for name in ("max_iter", "coarsen_after", "geometric_tangent_every", "n_gauss_nl"):
@@ -156,6 +177,7 @@ def kernel_settings(s: SolverSettings, shock_separation: float, shock_release: f
         max_iter=int(s.max_iter), method=0 if s.method == "newton" else 1, coarsen_after=int(s.coarsen_after),
         geo_every=int(s.geometric_tangent_every), beta=float(s.beta), gamma=float(s.gamma),
         t_startup=float(s.t_startup), dt_startup=float(s.dt_startup), refine_release=int(s.refine_release),
+        onset_lookahead=ONSET_LOOKAHEAD[s.onset_lookahead], onset_margin=float(s.onset_margin),
         wall_scheme=kc.WALL_DISCRETE_GRADIENT if s.wall_scheme == "discrete_gradient" else kc.WALL_TRAPEZOIDAL,
         shock_separation=float(shock_separation), shock_release=float(shock_release),
     )
@@ -380,6 +402,10 @@ def _run_stats(st: kc.State, wall: float, mark_wall: list, kernel: str, method: 
         "rejected_steps": int(st.si[kc.I_REJ]),
         "rejected_for_contact": int(st.si[kc.I_REJCONT]),
         "rejected_for_release": int(st.si[kc.I_REJREL]),
+        # the onset look-ahead (SolverSettings.onset_lookahead; `control.onset_ahead`, `tally_lookahead`)
+        "lookahead_fired": int(st.si[kc.I_LAFIRE]),
+        "lookahead_false": int(st.si[kc.I_LAFALSE]),
+        "lookahead_missed": int(st.si[kc.I_LAMISS]),
         "iterations": int(st.si[kc.I_ITER]),
         "iterations_per_step": float(st.si[kc.I_ITER]) / max(steps, 1),
         "tangent_refreshes": int(st.si[kc.I_REFRESH]),

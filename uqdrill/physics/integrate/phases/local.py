@@ -180,6 +180,42 @@ def _evaluate_node(i, x, rows, nodes, gap):
     nodes[2][i] = wv
 
 
+@jcall
+def lookahead_indentations(dt, st, ops, cfg, w):
+    """The candidates of the onset look-ahead (`control.onset_ahead`) and their indentations at the
+    predicted end of the step, x = xp + beta dt^2 etadd (the Newton iteration's first iterate), into
+    w.x, w.cand and w.dnew (scratch of the first iteration, which writes them again).
+
+    The near-wall screening of a Newton iteration (`_screened_blocks`, `_node_bound`: the blocks of
+    the state's reference radii and row norms), with the wall moved in by the margin: the nodes out of
+    the wall now (delta <= 0) whose bound exceeds gap - onset_margin, evaluated exactly; a node left
+    out has r <= its bound <= gap - margin at x, so its predicted indentation is at most -margin, as
+    `onset_ahead` requires. Returns the number of candidates."""
+    x = w.x
+    b2 = cfg.beta * dt * dt
+    for k in range(x.size):
+        x[k] = w.xp[k] + b2 * w.a[k]
+    rows = (ops.nd_v_mat, ops.nd_v_cols, ops.nd_w_mat, ops.nd_w_cols)
+    nodes = (w.dnew, w.vnew, w.wnew)
+    reach = ops.gap - cfg.onset_margin
+    dv = _col_distance(x, st.eta_ref, ops.nd_v_cols)
+    dw = _col_distance(x, st.eta_ref, ops.nd_w_cols)
+    blk, cn, r_ref, delta = w.screen_blk, ops.contact_nodes, st.r_ref, st.delta
+    nv_norm, nw_norm = ops.nd_v_norm, ops.nd_w_norm
+    n = cn.size
+    ncand = 0
+    for b in range(blk.shape[1]):
+        if not _node_bound(blk[SB_R, b], blk[SB_NV, b], blk[SB_NW, b], dv, dw) > reach:
+            continue
+        for j in range(b * SCREEN_BLOCK, min((b + 1) * SCREEN_BLOCK, n)):
+            i = cn[j]
+            if delta[i] <= 0.0 and _node_bound(r_ref[i], nv_norm[i], nw_norm[i], dv, dw) > reach:
+                _evaluate_node(i, x, rows, nodes, ops.gap)
+                w.cand[ncand] = i
+                ncand += 1
+    return ncand
+
+
 @jcompile
 def screen_block_norms(contact_nodes, norms, blk):
     """The constant rows of the screening blocks (`_screened_blocks`): for each block of SCREEN_BLOCK
