@@ -75,3 +75,16 @@ def test_lookahead_kernel_matches_twin(mode):
 def test_lookahead_settings_are_validated(field, value, message):
     with pytest.raises(ValueError, match=message):
         SolverSettings(**{field: value})
+
+
+def test_window_checks_recorded_before_the_lookahead_still_match():
+    # the settings match of a window check leaves the look-ahead out: the checks recorded before it
+    # existed (the packaged reference among them) lack it, and hold with or without it
+    from uqdrill.report.window import load_reference, match_record
+
+    for mode in ("off", "on"):
+        rec = match_record({"model": "uqdrill.model.DrillstringModel",
+                            "simulation": {"solver": {"onset_lookahead": mode, "onset_margin": 1e-6}}})
+        solver = rec["simulation"]["solver"]
+        assert "onset_lookahead" not in solver and "onset_margin" not in solver
+        assert set(solver) == set(load_reference()["settings"]["match"]["simulation"]["solver"])

@@ -38,10 +38,14 @@ WINDOW_MATCH = 1e-9  #: [s] a study window equals a judged window to this
 
 def match_record(study: Mapping[str, Any]) -> dict[str, Any]:
     """The settings a window check is valid for, from a serialised Study (``Study.to_dict()``, the
-    store's ``uqdrill_study``): the simulation settings with their defaults filled in."""
+    store's ``uqdrill_study``): the simulation settings with their defaults filled in, but for the
+    solver settings of the step control's cost (`uqdrill.physics.integrate.solver.COST_ONLY_SETTINGS`)."""
     from uqdrill.physics import face  # the drillstring's study face: the settings' normal form
+    from uqdrill.physics.integrate.solver import COST_ONLY_SETTINGS
 
     sim = face.settings(study.get("simulation") or {}).to_dict()
+    # without the solver settings of the step control's cost only (the checks recorded before them lack them)
+    sim["solver"] = {k: v for k, v in sim["solver"].items() if k not in COST_ONLY_SETTINGS}
     return {"model": study.get("model"), "preset": study.get("preset"), "base": dict(study.get("base") or {}),
             "simulation": sim, "random": [c.get("distribution") for c in study.get("random") or []],
             "model_uncertainty": study.get("model_uncertainty") or None, "design": study.get("design") or None}

@@ -21,6 +21,12 @@ WALL_SCHEMES = ("discrete_gradient", "trapezoidal")
 ONSET_LOOKAHEAD = {"off": kc.LOOKAHEAD_OFF, "on": kc.LOOKAHEAD_ON, "count": kc.LOOKAHEAD_COUNT}
 #: the range of SolverSettings.onset_margin [m]
 ONSET_MARGIN_RANGE = (-1e-3, 1e-3)
+#: solver settings of the step control's cost: the onset look-ahead takes at dt_contact the steps the
+#: contact step control would redo at dt_contact (docs/model.md). It changes the trajectories only where it
+#: takes contact steps the rejection would not (the ensemble means by far less than a window check
+#: resolves: ROP +0.05 %, docs/performance.md). The settings match of a window check
+#: (`uqdrill.report.window.match_record`) leaves them out, so that the checks recorded before they existed hold.
+COST_ONLY_SETTINGS = ("onset_lookahead", "onset_margin")
 #: Solver settings of the kernel before the contact audit (issue 8), for comparisons only: the
 #: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps. (With
 #: today's 0.25 ms contact step the trapezoidal wall injects ~6x more energy per release and the
