@@ -5,8 +5,9 @@ function of this module), acting on the scalar state arrays ``State.sf`` / ``Sta
 `uqdrill.physics.integrate.contract`. The compiled kernel compiles these very functions
 (`phases.jit`); the NumPy twin (`reference.run`) calls them uncompiled. So the step size, the
 Newton stop, the rejection of a step (not converged, or a contact event inside a long step), the
-growth of the step back to nominal and the closing of the energy balance are one code, and the
-twin checks the kernel's force evaluation and linear algebra, not a second copy of its control.
+onset look-ahead (a contact event predicted before the step is solved), the growth of the step back
+to nominal and the closing of the energy balance are one code, and the twin checks the kernel's force
+evaluation and linear algebra, not a second copy of its control.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ import math
 
 from .contract import (
     E_INJECTED_X0, E_MECHANICAL, E_RESIDUAL, I_GEOAGE, I_LAFALSE, I_LAFIRE, I_LAMISS, I_QUIET, I_REJ, I_REJCONT,
-    I_REJREL, I_STATUS, LOOKAHEAD_COUNT, LOOKAHEAD_OFF, LOOKAHEAD_ON, MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED, S_E0, S_ERRT, S_ETA, S_LAUNTIL, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE,
-    STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
+    I_REJREL, I_STATUS, LOOKAHEAD_COUNT, LOOKAHEAD_OFF, LOOKAHEAD_ON, MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED,
+    S_E0, S_ERRT, S_ETA, S_LAUNTIL, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
 )
 
 
