@@ -167,6 +167,19 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
     assert a.energy_error == pytest.approx(b.energy_error, rel=1e-6, abs=1e-9)
 
 
+def test_the_twins_dense_update_matches_the_kernels_woodbury_update(monkeypatch):
+    """The twin inverting A + U S U^T (its branch for more than WOODBURY_NODES nodes in contact, forced here
+    for every update) follows the kernel's Woodbury update step for step: the two are one solve."""
+    from uqdrill.physics.integrate import reference
+
+    monkeypatch.setattr(reference, "WOODBURY_NODES", -1)
+    p = Parameters.preset("enoc2014", mu_fs=0.001)
+    ops, a, b = run_both(p, 20, 0.12, SolverSettings(t_startup=0.01), Bands(static_correction=True))
+    assert a.entries_per_node.sum() > 0  # contact tangents in the updates
+    assert a.stats["steps"] == b.stats["steps"] and a.stats["iterations"] == b.stats["iterations"]
+    np.testing.assert_allclose(a.eta, b.eta, atol=1e-9 * np.abs(a.eta).max())
+
+
 def test_the_parameters_of_the_motion_enter_the_kernel_once():
     """No reduced operator holds a parameter of the motion or of the forces: the operators of two
     parameter sets that share the structure are equal, and the kernel's operators differ only in

@@ -318,20 +318,14 @@ def newton_solve(dt, st, ops, cfg, w):
         tan, ugeo = residual(dt, st, ops, cfg, w)
         if want:  # Woodbury, see phases.woodbury.factor
             U, S = low_rank_tangent(dt, cfg.beta, cfg.gamma, tan, ops, w.o)
-            Ainv = w.Ainv
-            if tan[0].size > WOODBURY_NODES:  # the matrix with the local tangents inverted instead
-                B = (np.eye(U.shape[0]) + cfg.gamma * dt * w.D + cfg.beta * dt * dt * (ops.Kr + st.KG)) + U @ S @ U.T
-                if not np.all(np.isfinite(B)):
-                    an = math.inf
-                    break
-                Ainv, U = np.linalg.inv(B), U[:, :0]
-            else:
-                Z = w.Ainv @ U
-                Mm = np.eye(S.shape[0]) + U.T @ Z @ S
-                if not np.all(np.isfinite(Mm)):  # see phases.woodbury.factor: a diverging state
-                    an = math.inf
-                    break
-                Minv = np.linalg.inv(Mm)
+            dense = tan[0].size > WOODBURY_NODES  # the matrix with the local tangents inverted instead
+            Mm = (np.eye(U.shape[0]) + cfg.gamma * dt * w.D + cfg.beta * dt * dt * (ops.Kr + st.KG) + U @ S @ U.T
+                  if dense else np.eye(S.shape[0]) + U.T @ (Z := w.Ainv @ U) @ S)
+            if not np.all(np.isfinite(Mm)):  # see phases.woodbury.factor: a diverging state
+                an = math.inf
+                break
+            Minv = np.linalg.inv(Mm)
+            Ainv, U = (Minv, U[:, :0]) if dense else (w.Ainv, U)
         y = Ainv @ w.r
         da = y - Z @ (S @ (Minv @ (U.T @ y))) if U.shape[1] else y
         w.a = w.a - da
