@@ -15,7 +15,7 @@ along that axis (NaN = missing) and every output has the shape of the other
 axes. That is how repeated studies are evaluated at once in the tests.
 
 Intervals are two-sided at ``level`` (default 0.95) and returned as
-:class:`~uqdrill.stats.interval.Interval`; the bootstrap is :mod:`uqdrill.stats.bootstrap`.
+:class:`~uqdrill.stats.arrays.Interval`; the bootstrap is :mod:`uqdrill.stats.bootstrap`.
 """
 
 from __future__ import annotations
@@ -30,9 +30,11 @@ from scipy import stats as _st
 from uqdrill.store import reader
 from uqdrill.store.rules import IntervalFamily, rule_info
 
-# Interval and the input handling (interval.py), the bootstrap (bootstrap.py) were defined here
+# Interval and the moments (arrays.py), the input handling (interval.py), the bootstrap (bootstrap.py) were
+# defined here
 from .bootstrap import _STATISTICS, BCA_MAX_N, BOOTSTRAP_MEMORY, _st_warnings, bootstrap_ci  # noqa: F401
-from .interval import Interval, _count, _fin, _moments, _out, _prep, _py, usable_values  # noqa: F401
+from .arrays import Interval, _count, _fin, _moments, _out, _py, _tq, replicate_interval, t_interval  # noqa: F401
+from .interval import _prep, usable_values  # noqa: F401
 
 __all__ = [
     "Interval",
@@ -85,11 +87,6 @@ def standard_error(data, name: str | None = None, *, axis: int | None = None):
         return _fin(s / np.sqrt(n), sq)
 
 
-def _tq(level, dof):
-    with np.errstate(invalid="ignore"):
-        return _st.t.ppf(0.5 + level / 2.0, np.where(dof >= 1, dof, np.nan))
-
-
 def normal_ci(
     data, name: str | None = None, *, level: float = 0.95, dist: str = "t", axis: int | None = None
 ) -> Interval:
@@ -99,12 +96,7 @@ def normal_ci(
     the rule-aware choice on a store.
     """
     x, sq = _prep(data, name, axis)
-    n, m, s = _moments(x)
-    q = _tq(level, n - 1) if dist == "t" else _st.norm.ppf(0.5 + level / 2.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        h = q * s / np.sqrt(n)
-    method = "Student t interval (iid)" if dist == "t" else "normal z interval (iid)"
-    return Interval(_fin(m, sq), _fin(m - h, sq), _fin(m + h, sq), level, method, _fin(n, sq))
+    return t_interval(x, level=level, dist=dist, squeeze=sq)
 
 
 # ----------------------------------------------------------------- quantiles
@@ -259,30 +251,7 @@ def replicate_ci(
     are dropped within each replicate.
     """
     f = _STATISTICS[statistic] if isinstance(statistic, str) else statistic
-    x = np.asarray(x, dtype=float)
-    rep = np.asarray(replicate)
-    keep = np.isfinite(x) & (rep >= 0)
-    x, rep = x[keep], rep[keep]
-    ids = np.unique(rep)
-    vals = np.array([float(f(x[rep == r])) for r in ids]) if ids.size else np.zeros(0)
-    sizes = np.array([int(np.sum(rep == r)) for r in ids], dtype=np.int64)
-    R = int(ids.size)
-    if R >= 2:
-        est = float(np.mean(vals))
-        se = float(np.std(vals, ddof=1) / math.sqrt(R))
-        h = float(_st.t.ppf(0.5 + level / 2.0, R - 1)) * se
-    else:
-        est = float(vals[0]) if R else float("nan")
-        se = h = float("nan")
-    return Interval(
-        est,
-        est - h,
-        est + h,
-        level,
-        f"Student t over {R} independent randomised replicates",
-        int(x.size),
-        {"n_replicates": R, "replicate_se": se, "replicate_values": vals.tolist(), "replicate_sizes": sizes.tolist()},
-    )
+    return replicate_interval(x, replicate, f, level=level)
 
 
 def mean_ci(ds: xr.Dataset, name: str, *, level: float = 0.95) -> Interval:

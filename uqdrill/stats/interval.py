@@ -1,73 +1,23 @@
-"""The result type of the estimators and the handling of their input (stores or arrays).
+"""The handling of the estimators' input (stores or arrays).
 
-:class:`Interval` is what every interval estimator of :mod:`uqdrill.stats` returns;
 :func:`usable_values` and the private helpers below turn ``data`` (an opened store with a
 quantity name, or an array, reduced along ``axis=``) into float arrays with NaN for missing
 values. Shared by :mod:`~uqdrill.stats.estimators` and :mod:`~uqdrill.stats.bootstrap`.
+:class:`Interval`, the result type, and the statistics of plain arrays are in
+:mod:`uqdrill.stats.arrays` (importable from here as before).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 import xarray as xr
 
 from uqdrill.store import reader
 
+# Interval and the moments of arrays were defined here
+from .arrays import Interval, _count, _fin, _moments, _out, _py  # noqa: F401
+
 __all__ = ["Interval", "usable_values"]
-
-
-@dataclass(frozen=True)
-class Interval:
-    """A point estimate with a two-sided confidence interval.
-
-    Fields are floats, or arrays when an ``axis`` was given. ``extra`` holds
-    method-specific details (ranks and exact coverage of an order-statistic
-    interval, replicate values, ...).
-    """
-
-    estimate: Any
-    low: Any
-    high: Any
-    level: float
-    method: str
-    n: Any
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def half_width(self):
-        return _out((np.asarray(self.high, dtype=float) - np.asarray(self.low, dtype=float)) / 2.0)
-
-    def covers(self, value) -> Any:
-        """True where ``low <= value <= high``."""
-        return (np.asarray(self.low) <= value) & (value <= np.asarray(self.high))
-
-    def to_dict(self) -> dict[str, Any]:
-        d = {
-            "estimate": _py(self.estimate),
-            "low": _py(self.low),
-            "high": _py(self.high),
-            "level": self.level,
-            "method": self.method,
-            "n": _py(self.n),
-        }
-        d.update({k: _py(v) for k, v in self.extra.items()})
-        return d
-
-
-def _py(v):
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _out(a):
-    a = np.asarray(a)
-    return a.item() if a.ndim == 0 else a
 
 
 # ----------------------------------------------------------------- input handling
@@ -96,26 +46,3 @@ def _prep(data, name, axis):
     x = np.asarray(data, dtype=float)
     x = np.where(np.isfinite(x), x, np.nan)
     return np.moveaxis(x, axis, -1), False
-
-
-def _fin(res, squeeze):
-    res = np.asarray(res)
-    if squeeze:
-        res = res[0]
-    return _out(res)
-
-
-def _count(x):
-    return np.sum(np.isfinite(x), axis=-1)
-
-
-def _moments(x):
-    """(n, mean, std ddof=1) along the last axis, NaN-aware, no warnings."""
-    n = _count(x)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s1 = np.nansum(x, axis=-1)
-        m = np.where(n > 0, s1 / np.maximum(n, 1), np.nan)
-        d = np.where(np.isfinite(x), x - m[..., None], 0.0)
-        ss = np.sum(d * d, axis=-1)
-        sd = np.where(n > 1, np.sqrt(ss / np.maximum(n - 1, 1)), np.nan)
-    return n, m, sd

@@ -1,15 +1,15 @@
 """Sequential stopping rule: run batches until the mean of one quantity is precise enough.
 
 After each batch the 95 % confidence interval of the mean of the chosen quantity is
-computed from the finished (status ok) realisations with the estimators of
-:mod:`uqdrill.stats.estimators`:
+computed from the finished (status ok) realisations, read once from the store, with the
+interval functions of plain arrays of :mod:`uqdrill.stats.arrays`:
 
 * ``random`` and ``latin_hypercube``: the Student t interval, mean +- t(0.975, n-1) s / sqrt(n)
-  (:func:`~uqdrill.stats.estimators.normal_ci`; for LHS this treats the blocks as iid,
+  (:func:`~uqdrill.stats.arrays.t_interval`, as :func:`~uqdrill.stats.estimators.normal_ci`; for LHS this treats the blocks as iid,
   which overstates the error);
 * ``sobol`` and ``halton``: the R replicate means are iid, so the interval is the t interval
   of those R means (t with R - 1 degrees of freedom,
-  :func:`~uqdrill.stats.estimators.replicate_ci`); a CLT interval over all points would
+  :func:`~uqdrill.stats.arrays.replicate_interval`, as :func:`~uqdrill.stats.estimators.replicate_ci`); a CLT interval over all points would
   not be valid for quasi-Monte Carlo.
 
 The study stops when the half-width is <= target * |mean|, or when ``max_samples`` is
@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from uqdrill.stats.estimators import normal_ci, replicate_ci
+from uqdrill.stats.arrays import replicate_interval, t_interval
 from uqdrill.store.status import format_check
 from uqdrill.store.schema import Status, is_qmc
 
@@ -62,10 +62,10 @@ class Check:
         """The interval of the mean of ``values`` over the ok realisations, against ``target``."""
         ok = (status == Status.OK) & np.isfinite(values)
         if is_qmc(rule):
-            iv = replicate_ci(values[ok], replicate[ok], level=LEVEL)
+            iv = replicate_interval(values[ok], replicate[ok], level=LEVEL)
             dof, method = iv.extra["n_replicates"] - 1, "replicate-t"
         else:
-            iv = normal_ci(values[ok], level=LEVEL)
+            iv = t_interval(values[ok], level=LEVEL)
             dof, method = int(iv.n) - 1, "t"
         mean = float(iv.estimate)
         # no interval (fewer than 2 values or replicates): an infinite half-width
