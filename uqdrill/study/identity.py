@@ -4,7 +4,10 @@ What a store keeps of its study and how a store is recognised as this study's: t
 (the declaration that defines the inputs and the model, hashed), the serialised study (stored
 in the store attrs), the :class:`~uqdrill.store.schema.Layout` a new store is created from, and
 the refusal of a store made by another study. ``Study.hash``, ``Study.to_dict``,
-``Study.store_layout`` and ``Study.check_store`` call these.
+``Study.store_layout`` and ``Study.check_store`` call these. It serialises what is resolved already
+and asks the model nothing: :func:`to_dict` and :func:`store_layout` take the kept outputs from the
+Study (its methods resolve them, :mod:`uqdrill.study.resolve`), :func:`described` and
+:func:`layout_of` from a run's :func:`~uqdrill.study.resolve.resolve_study`.
 
 The hash is the sha256 of the canonical JSON (sorted keys, no spaces) of :func:`identity`: a
 function of the declaration only. A key that an option adds is present only when the option is
@@ -15,25 +18,47 @@ from __future__ import annotations
 
 import hashlib
 import json
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Mapping
 
 import numpy as np
 
 from uqdrill.store.schema import Layout, SeriesLayout
 
-from . import resolve as _resolve
-from .outputs import series_json
-
 # `Study` in the annotations is uqdrill.study.spec.Study; it is not imported, not even for type
 # checking: spec.py imports this module (its methods call these functions)
 
 __all__ = ["IDENTITY_FIELDS", "identity", "study_hash", "legacy_hash", "to_dict", "to_json", "described",
-           "store_layout", "layout_of", "check_store", "check_resolved", "refuse_other_store"]
+           "store_layout", "layout_of", "check_store", "check_resolved", "refuse_other_store", "Outputs",
+           "series_json"]
 
 #: study fields compared when a store made by another study is refused
 IDENTITY_FIELDS = ("model", "model_source_sha256", "preset", "base", "random", "rule", "n_replicates",
                    "seed", "qois", "series", "simulation", "allow_nonfinite", "sensitivity",
                    "model_uncertainty", "design", "design_grid", "replicates")
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What a study keeps, resolved with its model once: the kept quantities, the series with their
+    grids, the units and the one-line meanings (:func:`uqdrill.study.resolve.resolve_outputs`)."""
+
+    qoi_names: tuple[str, ...]
+    series_specs: dict[str, dict[str, Any]]
+    units: dict[str, str]
+    descriptions: dict[str, str]
+
+
+def series_json(specs: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """Series specs as JSON (grids as lists, None where the model will give one): how the serialised
+    study and its identity record the series."""
+    out = {}
+    for k, v in specs.items():
+        g = v.get("grid")
+        out[k] = {"dim": v["dim"], "grid": None if g is None else [float(x) for x in g]}
+        if v.get("units"):
+            out[k]["units"] = v["units"]
+    return out
 
 
 def _sha256(obj: Any) -> str:
@@ -107,14 +132,14 @@ def legacy_hash(study: "Study") -> str:
 
 def to_dict(study: "Study") -> dict[str, Any]:
     """JSON-ready description of the study (stored in the store attrs)."""
-    return _dict_of(study, _resolve.qoi_names(study), series_json(_resolve.series_specs(study)))
+    return _dict_of(study, study.qoi_names(), series_json(study.series_specs()))
 
 
-def described(study: "Study", outputs: _resolve.Outputs, declared: dict[str, Any],
+def described(study: "Study", outputs: Outputs, declared: dict[str, Any],
               kept: dict[str, Any]) -> tuple[dict[str, Any], str, str]:
     """(:func:`to_dict`, :func:`study_hash`, :func:`legacy_hash`) of ``study``, whose outputs are resolved
     already (:func:`uqdrill.study.resolve.resolve_outputs`): what a resolved study holds. ``declared``,
-    ``kept``: its declared and its kept series in JSON (:func:`uqdrill.study.outputs.series_json`)."""
+    ``kept``: its declared and its kept series in JSON (:func:`series_json`)."""
     ident = _identity_of(study, declared)
     return _dict_of(study, outputs.qoi_names, kept), _sha256(_without_source(ident)), _sha256(ident)
 
@@ -158,13 +183,13 @@ def to_json(study: "Study", indent: int | None = 2) -> str:
 def store_layout(study: "Study", code=None) -> Layout:
     """What a new store of this study holds (:class:`uqdrill.store.schema.Layout`); ``code``: the study's
     code identity when it is already computed."""
-    outputs = _resolve.Outputs(qoi_names=tuple(_resolve.qoi_names(study)), series_specs=_resolve.series_specs(study),
-                               units=_resolve.output_units(study), descriptions=_resolve.output_descriptions(study))
+    outputs = Outputs(qoi_names=tuple(study.qoi_names()), series_specs=study.series_specs(),
+                      units=study.output_units(), descriptions=study.output_descriptions())
     return layout_of(study, outputs, to_dict(study), study_hash(study),
                      code if code is not None else study.code_identity())
 
 
-def layout_of(study: "Study", outputs: _resolve.Outputs, study_dict: dict[str, Any], hash_: str, code) -> Layout:
+def layout_of(study: "Study", outputs: Outputs, study_dict: dict[str, Any], hash_: str, code) -> Layout:
     """:func:`store_layout` of a study whose outputs, serialised form (``study_dict``), hash and code
     identity are resolved already."""
     specs = outputs.series_specs
@@ -201,7 +226,7 @@ def check_store(study: "Study", store) -> None:
 
 
 def check_resolved(resolved, store) -> None:
-    """:func:`check_store` of a resolved study (:class:`~uqdrill.study.resolved.ResolvedStudy`: its name,
+    """:func:`check_store` of a resolved study (:class:`~uqdrill.study.resolve.ResolvedStudy`: its name,
     hashes and serialised form computed already)."""
     if store.study_hash != (resolved.legacy_hash if getattr(store, "format", 2) < 2 else resolved.study_hash):
         refuse_other_store(resolved.name, resolved.study_hash, resolved.study_dict, store)

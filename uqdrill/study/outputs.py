@@ -18,6 +18,9 @@ import numpy as np
 
 from uqdrill.store.schema import META_VARIABLES, VARIABLE_NAME
 
+# series_json was defined here; it is the serialised study's form of the series (identity.py)
+from .identity import series_json  # noqa: F401
+
 __all__ = ["normalise_qois", "normalise_series", "check_distinct_names", "series_json", "jsonable"]
 
 
@@ -91,17 +94,6 @@ def check_distinct_names(input_names, qois, specs) -> None:
     for k, spec in specs.items():
         if spec["dim"] in used:
             raise ValueError(f"series {k!r}: dim {spec['dim']!r} is also a {used[spec['dim']]} name")
-
-
-def series_json(specs: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
-    """Series specs as JSON (grids as lists, None where the model will give one)."""
-    out = {}
-    for k, v in specs.items():
-        g = v.get("grid")
-        out[k] = {"dim": v["dim"], "grid": None if g is None else [float(x) for x in g]}
-        if v.get("units"):
-            out[k]["units"] = v["units"]
-    return out
 
 
 def jsonable(value: Any, where: str) -> Any:

@@ -1,7 +1,7 @@
 """Run a study into its store: how the parts of the study layer compose.
 
 :func:`run` checks everything before any work: the flags once (:class:`~uqdrill.study.options.RunOptions`),
-the study resolved once into plain values (:func:`~uqdrill.study.resolved.resolve_study`), the store
+the study resolved once into plain values (:func:`~uqdrill.study.resolve.resolve_study`), the store
 (:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client
 (:func:`~uqdrill.study.cluster.connect`), creates or extends the store (:class:`uqdrill.store.Store`), lets the
 :class:`~uqdrill.study.driver.Driver` run the pending realisations and, with a stopping rule
@@ -28,7 +28,7 @@ from .driver import Driver, WatchdogStop
 from .options import RunOptions
 from .failfast import FailureStop
 from .repair import repair_store  # importable from here, as before the store plan had its module
-from .resolved import ResolvedStudy, resolve_study
+from .resolve import ResolvedStudy, resolve_study
 from .sampling import extension
 from .spec import Study, check_sample_count
 from .stopping import StoppingRule
@@ -189,7 +189,7 @@ def run_with(study: Study, options: RunOptions, echo: Callable[[str], None] | No
 
 
 def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
-    """The study resolved for a run (:func:`~uqdrill.study.resolved.resolve_study`: validated), refused
+    """The study resolved for a run (:func:`~uqdrill.study.resolve.resolve_study`: validated), refused
     for the stopping rule where it does not apply."""
     if not isinstance(study, Study):
         raise TypeError(f"run() needs a uqdrill.study.Study, got {type(study).__name__}")

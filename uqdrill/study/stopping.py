@@ -99,7 +99,7 @@ class StoppingRule:
 
     @classmethod
     def of(cls, study, target_rel_error: float, qoi: str | None, max_samples: int | None = None) -> "StoppingRule":
-        """The rule for a study resolved already (:class:`~uqdrill.study.resolved.ResolvedStudy`)."""
+        """The rule for a study resolved already (:class:`~uqdrill.study.resolve.ResolvedStudy`)."""
         rule = cls.__new__(cls)
         rule._setup(study.name, study.outputs.qoi_names, study.sampling.rule, study.sampling.n_replicates,
                     target_rel_error, qoi, max_samples)

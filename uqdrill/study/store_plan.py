@@ -6,7 +6,7 @@ the rows to write (:mod:`uqdrill.study.sampling`), a new store's
 :class:`~uqdrill.store.schema.Layout`, the code identity compared with an existing store's
 (:mod:`uqdrill.study.code`), the lock of an existing store and its damaged chunks repaired
 (:mod:`uqdrill.study.repair`). It reads the study resolved once
-(:class:`~uqdrill.study.resolved.ResolvedStudy`); :meth:`StorePlan.carry_out` creates or
+(:class:`~uqdrill.study.resolve.ResolvedStudy`); :meth:`StorePlan.carry_out` creates or
 extends the store and asks the study nothing.
 """
 
@@ -28,7 +28,7 @@ from uqdrill.store.writer import check_store_parent, writing
 from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime_modules
 from .identity import check_resolved
 from .repair import repair_damage
-from .resolved import ResolvedStudy, resolve_study
+from .resolve import ResolvedStudy, resolve_study
 from .sampling import Sample, extension, generate
 from .spec import Study, check_sample_count
 
@@ -86,7 +86,7 @@ def plan_store(study: Study | ResolvedStudy, path: Path, resume: bool, n_samples
     rolls back an interrupted extension, compares the code (:mod:`uqdrill.study.code`) and,
     with ``verify``, reads every chunk back and makes the realisations of damaged chunks
     pending again. The caller releases the lock (:meth:`StorePlan.release`). ``study``: a Study
-    (resolved here, :func:`~uqdrill.study.resolved.resolve_study`) or a study resolved already."""
+    (resolved here, :func:`~uqdrill.study.resolve.resolve_study`) or a study resolved already."""
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
