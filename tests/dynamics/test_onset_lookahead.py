@@ -68,6 +68,7 @@ def test_lookahead_kernel_matches_twin(mode):
 @pytest.mark.parametrize("field, value, message", [
     ("onset_lookahead", "yes", "'onset_lookahead' = 'yes' unknown"),
     ("onset_lookahead", True, "'onset_lookahead' = True unknown"),
+    ("onset_lookahead", ["on"], r"'onset_lookahead' = \['on'\] unknown; choose one of"),
     ("onset_margin", 2e-3, r"'onset_margin' = 0.002 m must be a finite number in \[-0.001, 0.001\] m"),
     ("onset_margin", float("nan"), "'onset_margin' = nan m"),
     ("onset_margin", True, "'onset_margin' = True m"),

@@ -110,7 +110,7 @@ class SolverSettings:
             raise ValueError(f"solver setting 'dt_min' = {self.dt_min} must be <= dt_contact = {self.dt_contact}")
         if isinstance(self.t_startup, bool) or not (isinstance(self.t_startup, (int, float)) and math.isfinite(self.t_startup) and self.t_startup >= 0):
             raise ValueError(f"solver setting 't_startup' = {self.t_startup!r} s must be a finite number >= 0")
-        if self.onset_lookahead not in ONSET_LOOKAHEAD:
+        if not isinstance(self.onset_lookahead, str) or self.onset_lookahead not in ONSET_LOOKAHEAD:
             raise ValueError(f"solver setting 'onset_lookahead' = {self.onset_lookahead!r} unknown; choose one of "
                              f"{tuple(ONSET_LOOKAHEAD)}")
         lo, hi = ONSET_MARGIN_RANGE
