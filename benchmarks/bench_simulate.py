@@ -198,7 +198,7 @@ def wood(n, nodes, dt, st, ops, cfg, w):
         w.tan_coef[j, 1] = 1e6
     w.dg[kc.D_NTAN] = nodes
     w.inv_at[1] = 0
-    woodbury.bit_products(w.invT_store[0], w.wb_vals, w.wb_idx, w.bit_ZT[0], w.bit_G[0])
+    woodbury.bit_products(w.invT_store[0], w.wb_vals, w.wb_idx, w.bit_ZT[0])
     for _ in range(n):
         s += woodbury.factor(dt, st, ops, cfg, w)
     return s

@@ -160,13 +160,13 @@ Work = namedtuple(
         # the nodes always evaluated at the start of a call and after every accepted step (`screen_blocks`)
         "screen_blk",
         # the Woodbury update of the local tangents (`phases.woodbury`): for each cached inverse of A
-        # (slot c) its transpose and the bit's part of the update, (A^-1 U_bit)^T and U_bit^T A^-1 U_bit
-        # (U_bit: the rows of u and theta_x at the bit); the update of the last refresh of the tangents,
+        # (slot c) its transpose and the bit's rows of Z^T, (A^-1 U_bit)^T (U_bit: the rows of u and
+        # theta_x at the bit); the update of the last refresh of the tangents,
         # of rank r <= 2 + 3 WOODBURY_NODES: the columns of U by their non-zero entries (values, modes;
         # the bit's two made with the work arrays, `phases.woodbury.columns`), Z^T = (A^-1 U)^T and Z, S by
         # columns within its blocks, the LU factors of M = I + U^T Z S and their pivots, three vectors of
         # the rank's size; and (A + U S U^T)^-1 when more nodes are in contact
-        "invT_store", "bit_ZT", "bit_G", "wb_vals", "wb_idx", "wb_ZT", "wb_Z", "wb_S", "wb_M", "wb_piv", "wb_t",
+        "invT_store", "bit_ZT", "wb_vals", "wb_idx", "wb_ZT", "wb_Z", "wb_S", "wb_M", "wb_piv", "wb_t",
         "inv_full",
     ],
 )

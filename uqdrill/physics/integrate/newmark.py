@@ -123,8 +123,7 @@ def _new_work(st, ops):
         planes(ops.geo_Tw), np.empty((m, m)), np.full(N_INV_CACHE, -1.0),
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]), blk,
-        np.zeros((N_INV_CACHE, m, m)), np.zeros((N_INV_CACHE, 2, m)), np.zeros((N_INV_CACHE, 2, 2)),
-        wb_vals, wb_idx, np.zeros((rmax, m)), np.zeros((m, rmax)), np.zeros((rmax, 3)), np.zeros((rmax, rmax)), np.zeros(rmax, dtype=np.int64),
+        np.zeros((N_INV_CACHE, m, m)), np.zeros((N_INV_CACHE, 2, m)), wb_vals, wb_idx, np.zeros((rmax, m)), np.zeros((m, rmax)), np.zeros((rmax, 3)), np.zeros((rmax, rmax)), np.zeros(rmax, dtype=np.int64),
         np.zeros((3, rmax)), np.zeros((m, m)),
     )
 

@@ -72,7 +72,7 @@ def iteration_matrix(dt, st, ops, cfg, w):
         else:  # a diverging state (its geometric tangent overflowed): the iteration gives a non-finite
             w.inv_store[slot][:, :] = math.nan  # increment, and the step is halved, as the twin does
         _transpose_into(w.inv_store[slot], w.invT_store[slot])
-        bit_products(w.invT_store[slot], w.wb_vals, w.wb_idx, w.bit_ZT[slot], w.bit_G[slot])
+        bit_products(w.invT_store[slot], w.wb_vals, w.wb_idx, w.bit_ZT[slot])
         w.inv_dt[slot] = dt
         si[I_REFRESH] += 1
     w.inv_at[1] = slot

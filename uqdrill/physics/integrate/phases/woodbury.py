@@ -12,8 +12,8 @@ a 3 x 3 block per node). With Z = A^-1 U,
 at the column's modes, not a product with the dense U), M and its LU factors, into the work arrays of
 `contract.Work` (`wb_*`); `correct` applies the update to y at every iteration. Sums over the
 non-zero entries of U only: a node's column costs its row block's width (17 of 57 modes for v and
-w), not m. The bit's part of Z and of U^T Z is made once per cached inverse (`bit_products`), as it
-does not change while the inverse holds.
+w), not m. The bit's rows of Z^T are made once per cached inverse (`bit_products`), as they do not
+change while the inverse holds.
 
 More than `contract.WOODBURY_NODES` nodes in contact (a rank where the update costs about what an
 inverse does): the matrix A + U S U^T is formed and inverted instead (`dense_update`, into
@@ -94,14 +94,11 @@ def columns(ops, vals, idx):
 
 
 @jcompile
-def bit_products(AinvT, vals, idx, ZT, G):
-    """The bit's rows Z^T[:2] = (A^-1 U_bit)^T and G = U_bit^T A^-1 U_bit (2 x 2), for a cached inverse
-    (vals, idx: the column table of `columns`)."""
+def bit_products(AinvT, vals, idx, ZT):
+    """The bit's rows Z^T[:2] = (A^-1 U_bit)^T, for a cached inverse (vals, idx: the column table of
+    `columns`)."""
     for c in range(2):
         _z_row(vals[c], idx[c], AinvT, ZT[c])
-    for a in range(2):
-        for b in range(2):
-            G[a, b] = _u_dot(vals[a], idx[a], ZT[b])
 
 
 @jcall
@@ -165,8 +162,6 @@ def factor(dt, st, ops, cfg, w):
     finite = True
     for a in range(r):  # M[a] = e_a + (U^T Z)[a] S, the row (U^T Z)[a] in g
         _g_row(vals[a], idx[a], Z, r, g)
-        if a < 2:
-            g[0], g[1] = w.bit_G[slot][a, 0], w.bit_G[slot][a, 1]
         for c in range(r):
             first, size = _block(c)
             s = 1.0 if a == c else 0.0
