@@ -146,6 +146,7 @@ def run_both(p, n_el, t_end, settings, bands=None):
         (dict(wall_scheme="trapezoidal", refine_release=True), False),
         (dict(method="fixed_point", dt=1e-3), False),
         (dict(onset_lookahead="on"), True),
+        (dict(onset_lookahead="off"), True),
     ],
 )
 def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
@@ -158,6 +159,8 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
         assert a.stats[k] == b.stats[k], k  # the step control is one code (integrate/control.py)
     if solver.get("onset_lookahead") == "on":  # the look-ahead takes the contact steps of this run
         assert a.stats["lookahead_fired"] > 0 and a.stats["rejected_for_contact"] < a.stats["lookahead_fired"]
+    if solver.get("onset_lookahead") == "off":  # every onset found on the solved step and redone
+        assert a.stats["lookahead_fired"] == 0 and a.stats["rejected_for_contact"] > 0
     np.testing.assert_allclose(a.eta, b.eta, atol=1e-9 * np.abs(a.eta).max())
     np.testing.assert_allclose(a.energy, b.energy, atol=1e-9 * np.abs(a.energy).max())
     np.testing.assert_array_equal(a.entries_per_node, b.entries_per_node)

@@ -22,10 +22,10 @@ def approach(kernel="numba", **solver):
 
 
 def test_lookahead_takes_the_contact_step_the_rejection_would_redo():
-    off = approach()
-    on = approach(onset_lookahead="on")
+    off = approach(onset_lookahead="off")
+    on = approach()  # the default
     count = approach(onset_lookahead="count")
-    # today: the step with the entry is solved, found to enter the wall, and redone at dt_contact
+    # without it: the step with the entry is solved, found to enter the wall, and redone at dt_contact
     assert off.stats["rejected_for_contact"] == 1 and off.stats["rejected_steps"] == 1
     assert off.stats["lookahead_fired"] == 0 and off.entries_per_node.sum() == 1
     # the look-ahead takes that step at dt_contact at once: nothing rejected, the same steps

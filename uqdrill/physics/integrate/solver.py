@@ -31,7 +31,7 @@ COST_ONLY_SETTINGS = ("onset_lookahead", "onset_margin")
 #: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps. (With
 #: today's 0.25 ms contact step the trapezoidal wall injects ~6x more energy per release and the
 #: 20 s paper run turns into a different, far more violent and slower simulation.)
-BEFORE_AUDIT = {"wall_scheme": "trapezoidal", "dt_contact": 1e-4, "geometric_tangent_every": 5}
+BEFORE_AUDIT = {"wall_scheme": "trapezoidal", "dt_contact": 1e-4, "geometric_tangent_every": 5, "onset_lookahead": "off"}
 
 
 class SimulationError(RuntimeError):
@@ -67,7 +67,7 @@ class SolverSettings:
         eta + dt etad + dt^2/2 etadd, the Newton iteration's first iterate) puts a node that is out
         of the wall now within onset_margin of it (indentation > -onset_margin) is taken at
         dt_contact at once, instead of being solved, found to enter the wall and redone; the onsets
-        it misses are still redone. "off": every onset is found on the solved step. "count": as
+        it misses are still redone (the default). "off": every onset is found on the solved step. "count": as
         "off", the prediction only counted against the solved steps (stats lookahead_*).
     onset_margin: [m], in ONSET_MARGIN_RANGE: how near the wall the predicted end must come
         (negative: how far into it).
@@ -90,7 +90,7 @@ class SolverSettings:
     gamma: float = 0.5
     wall_scheme: str = "discrete_gradient"
     refine_release: bool = False
-    onset_lookahead: str = "off"
+    onset_lookahead: str = "on"
     onset_margin: float = 0.0
     t_startup: float = 0.1
     dt_startup: float = 2.5e-5
