@@ -9,11 +9,16 @@ the mean and its standard error of each quantity for A and B and the difference 
 units of the standard error of the difference, sqrt(se_A^2 + se_B^2): within 2, the two kernels are
 samples of the same dynamics at this ensemble size.
 
+The window starts at --transient = 5 s by default: the trajectories of these small perturbations have
+not parted in the first seconds, so a window from 1 s holds a part of the transient that is common to
+all of them and set by the step sequence, which their standard error does not see (docs/model.md,
+"Why the window 1-20 s disagrees").
+
 The steps and Newton iterations are deterministic for each trajectory but vary by several per cent
 from one trajectory to the next: a change that aims at fewer iterations is judged on their ensemble
 mean too, not on the paper run alone (one trajectory).
 
-Run: python benchmarks/kernel_ensemble_ab.py BASE_TREE [NEW_TREE] [--n 5] [--first 0] [--elements 500] [--t-end 20]
+Run: python benchmarks/kernel_ensemble_ab.py BASE_TREE [NEW_TREE] [--n 5] [--first 0] [--elements 500] [--t-end 20] [--transient 5]
 (a tree: a directory holding the `uqdrill` package, as for `kernel_ab.py`; fill both kernels' caches
 first, or each process compiles its kernel). CPU: with the defaults (the paper mesh and run), about
 3 min per tree (AMD EPYC); --t-end 5 about a quarter of that.
@@ -84,7 +89,8 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=0, help="the perturbation index k of the first trajectory")
     ap.add_argument("--elements", type=int, default=500)
     ap.add_argument("--t-end", type=float, default=20.0)
-    ap.add_argument("--transient", type=float, default=1.0)
+    ap.add_argument("--transient", type=float, default=5.0,
+                    help="the window's start [s]: late enough for the trajectories to have parted (docs/model.md)")
     a = ap.parse_args()
     with ThreadPoolExecutor(2) as pool:
         ra, rb = pool.map(lambda tree: _run(tree.resolve(), a), (a.base, a.new))

@@ -9,7 +9,10 @@ LOOKAHEAD:DT_CONTACT[:DT][,NAME=VALUE...] (DT: the nominal step, default the sol
 solver setting by name) and prints, for each quantity, every variant's ensemble mean with its standard
 error, and each variant's distance to the last (finest) variant in standard errors of the difference.
 The same k in two variants is the same perturbation, not the same trajectory (chaos), so the
-differences are of independent samples.
+differences are of independent samples once the trajectories have parted; the window starts at
+--transient = 5 s by default, because in the first seconds they have not, and a window from 1 s holds a
+common part of the transient set by the step sequence that their standard error does not see
+(docs/model.md, "Why the window 1-20 s disagrees").
 
 Each finished trajectory is appended to --out as one JSON line (variant, k, quantities), and a rerun
 skips the (variant, k) already there: a run can be stopped and continued, and the table is printed
@@ -17,6 +20,9 @@ from the file alone with --table.
 
     python benchmarks/onset_reference.py --variant off:2.5e-4 --variant on:2.5e-4 \\
         --variant off:1.25e-4 --variant on:1.25e-4 --variant off:6.25e-5 --n 10 --out onset.jsonl
+
+The runs of docs/model.md's table (2026-12-24) are in benchmarks/reference/onset_reference.jsonl: the
+same command with --table and --out that file prints them.
 
 CPU: about 5 s per trajectory at dt_contact 2.5e-4 on the paper mesh (AMD EPYC), about twice that
 at each halving (most steps of the paper run are contact steps); --jobs processes side by side.
@@ -113,7 +119,8 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--elements", type=int, default=500)
     ap.add_argument("--t-end", type=float, default=20.0)
-    ap.add_argument("--transient", type=float, default=1.0)
+    ap.add_argument("--transient", type=float, default=5.0,
+                    help="the window's start [s]: late enough for the trajectories to have parted (docs/model.md)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--table", action="store_true", help="print the table of --out, run nothing")
