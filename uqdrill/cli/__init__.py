@@ -2,12 +2,14 @@
 
 Each sub-command lives in its own module of this package exposing
 ``register(subparsers)``; the module adds its parser and sets ``func`` to a
-callable ``func(args) -> int``.
+callable ``func(args) -> int``. A module may list in ``PRELOAD`` the modules its
+command imports when it runs (see `main`).
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import importlib.util
 import sys
@@ -34,12 +36,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command of ``argv`` (default: the process's arguments); its exit status.
+
+    Run as the program (``argv`` None: ``uqdrill ...``, ``python -m uqdrill ...``), the cyclic garbage
+    collector is kept off the objects of the imported libraries (`_freeze_imports`), and frozen again
+    when the command ends: otherwise each full collection, and the collections of the interpreter's
+    exit, walk every object of numpy, scipy and numba (about 0.3 s of a `uqdrill simulate`). Called
+    with ``argv`` from Python, the collector is left alone."""
+    program = argv is None
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
+        if program:
+            _freeze_imports(args.func)
         return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         print(f"uqdrill {args.command}: error: {_one_line(exc)}", file=sys.stderr)
@@ -52,6 +64,26 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"uqdrill {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if program:
+            gc.freeze()  # the process ends: nothing left that a collection needs to walk
+
+
+def _freeze_imports(func) -> None:
+    """Import the modules that the module of ``func`` lists in ``PRELOAD`` with the cyclic garbage
+    collector off (imports leave no cyclic garbage to collect), then move every object alive into the
+    collector's permanent generation (`gc.freeze`): later collections walk only the command's own
+    objects. Only the objects that exist now are frozen; what the command makes is collected as usual."""
+    names = getattr(sys.modules.get(getattr(func, "__module__", "")), "PRELOAD", ())
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for name in names:
+            importlib.import_module(name)
+    finally:
+        if enabled:
+            gc.enable()
+    gc.freeze()
 
 
 def _one_line(exc: BaseException) -> str:

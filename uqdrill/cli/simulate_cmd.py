@@ -9,6 +9,9 @@ from pathlib import Path
 
 from .common import add_parameter_options, parameters_from_args
 
+#: the modules `run` imports, imported before it when run as the program (`uqdrill.cli.main`)
+PRELOAD = ("uqdrill.physics.simulation",)
+
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="one deterministic simulation", description=__doc__)
