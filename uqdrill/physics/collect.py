@@ -72,10 +72,10 @@ def _point_fields(ops: ReducedOperators, params: Parameters, res: IntegrationRes
     for a in range(0, n, chunk):
         b = min(n, a + chunk)
         eta, wc = res.eta[a:b], win[a:b]
-        r = np.hypot(eta[:, ops.nd_v.cols] @ ops.nd_v.mat[cn].T, eta[:, ops.nd_w.cols] @ ops.nd_w.mat[cn].T)
-        n_contact[a:b] = (r > params.gap).sum(axis=1)
-        if wc.any() and r.size:
-            maxr = max(maxr, float(r[wc].max()))
+        xv, xw = eta[:, ops.nd_v.cols] @ ops.nd_v.mat[cn].T, eta[:, ops.nd_w.cols] @ ops.nd_w.mat[cn].T
+        n_contact[a:b], rmax = _radius_counts(xv, xw, params.gap, wc)
+        if rmax is not None:
+            maxr = max(maxr, rmax)
         up = eta[:, ops.gp_u.cols] @ ops.gp_u.mat.T
         vp = eta[:, ops.gp_v.cols] @ ops.gp_v.mat.T
         wp = eta[:, ops.gp_w.cols] @ ops.gp_w.mat.T
@@ -87,6 +87,41 @@ def _point_fields(ops: ReducedOperators, params: Parameters, res: IntegrationRes
         shortening[a:b] = sg @ lw
         n_sum += (EA * eps[wc]).sum(axis=0)
     return n_contact, maxr, compression, shortening, n_sum / max(int(win.sum()), 1)
+
+
+#: relative margin about gap**2 and the largest x*x + y*y within which `_radius_counts` asks np.hypot: far
+#: above the rounding of x*x + y*y and of hypot (a few 1e-16)
+_RADIUS_MARGIN = 1e-9
+
+
+def _radius_counts(x: np.ndarray, y: np.ndarray, gap: float, rows: np.ndarray):
+    """With r = np.hypot(x, y) (2-D): the number of entries r > gap of each row, and the largest r of the
+    rows ``rows`` (None when there are none, or one is NaN), bit for bit; np.hypot (the slowest part of the
+    outputs) is evaluated only where s = x*x + y*y cannot tell: within `_RADIUS_MARGIN` of gap**2 or of the
+    largest s, non-finite, or too small for its square to be normal."""
+    s = x * x + y * y
+    g2 = gap * gap
+    if not 1e-250 < g2 < 1e250:
+        r = np.hypot(x, y)
+        counts = (r > gap).sum(axis=1)
+    else:
+        above = s > g2 * (1.0 + _RADIUS_MARGIN)
+        unsure = ~(above | (s < g2 * (1.0 - _RADIUS_MARGIN)))  # near gap, or NaN
+        counts = above.sum(axis=1)
+        if unsure.any():
+            i, j = np.nonzero(unsure)
+            counts += np.bincount(i, weights=np.hypot(x[i, j], y[i, j]) > gap, minlength=x.shape[0]).astype(counts.dtype)
+    if not (rows.any() and x.size):
+        return counts, None
+    sw = s[rows]
+    smax = sw.max()
+    if np.isfinite(smax) and smax > 1e-250:
+        near = sw >= smax * (1.0 - _RADIUS_MARGIN)
+        rmax = np.hypot(x[rows][near], y[rows][near]).max()
+    else:  # NaN, overflow or underflow in s: as np.hypot everywhere
+        rmax = np.hypot(x[rows], y[rows]).max()
+    # a NaN radius leaves the largest one unchanged (Python's max(m, nan) is m)
+    return counts, None if np.isnan(rmax) else float(rmax)
 
 
 @dataclass
