@@ -18,7 +18,9 @@ import sys
 _COMMAND_MODULES = ("modes", "simulate", "plot", "run", "status", "report", "surrogate", "window")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of ``command`` alone (`main`, when the arguments name one: the other
+    commands' modules, and what they import for their options' defaults, are not imported)."""
     from uqdrill.version import __version__
 
     parser = argparse.ArgumentParser(
@@ -28,6 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"uqdrill {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMAND_MODULES:
+        if command is not None and name != command:
+            continue
         modname = f"{__name__}.{name}_cmd"
         if importlib.util.find_spec(modname) is None:
             continue
@@ -44,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     exit, walk every object of numpy, scipy and numba (about 0.3 s of a `uqdrill simulate`). Called
     with ``argv`` from Python, the collector is left alone."""
     program = argv is None
-    parser = build_parser()
+    first = (sys.argv[1:] if argv is None else argv)[:1]
+    parser = build_parser(first[0] if first and first[0] in _COMMAND_MODULES else None)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
