@@ -135,3 +135,39 @@ def test_last_step_stretched_onto_t_end_during_an_impact_does_not_stall():
     p = Parameters.preset("enoc2014", alpha_br=151.2020264113823, mu_fs=0.0005525133618873416)
     ds = simulate(p, t_end=2.0, n_elements=40, transient=0.5, progress=False)
     assert float(ds.time[-1]) == pytest.approx(2.0) and np.isfinite(float(ds.rop))
+
+
+def test_the_program_prints_what_a_call_of_main_prints(capsys):
+    """`python -m uqdrill` (the program: the collector frozen, uqdrill.cli.main) and main(argv) from Python
+    give the same quantities, bit for bit."""
+    from uqdrill.cli import main
+
+    args = ("simulate", "--t-end", "0.2", "--elements", "12", "--set", "mu_fs=0.001", "--json", "--no-progress")
+    r = run_cli(*args)
+    assert r.returncode == 0, r.stderr
+    assert main(list(args)) == 0
+    assert capsys.readouterr().out == r.stdout  # the JSON text: NaN and every digit
+
+
+def test_contact_counts_and_largest_radius_are_those_of_hypot():
+    """collect's counts of r > gap per row and its largest r over the window rows, r = np.hypot(x, y),
+    bit for bit, with radii at gap and at the maximum to the last bit, NaN and infinity."""
+    from uqdrill.physics.collect import _radius_counts
+
+    rng = np.random.default_rng(7)
+    gap = 0.015
+    x, y = rng.normal(0.0, 0.01, (64, 300)), rng.normal(0.0, 0.01, (64, 300))
+    r = np.hypot(x, y)
+    for k in range(40):  # radii within a few ulp of gap, of either sign
+        i, j = rng.integers(64), rng.integers(300)
+        x[i, j], y[i, j] = np.nextafter(gap, (-1.0) ** k * 1.0) * np.cos(k), np.nextafter(gap, 1.0) * np.sin(k)
+    x[3, 5], y[3, 5] = np.nextafter(r.max(), 1.0), 0.0  # a maximum beside the largest
+    cases = [(x, y), (np.where(rng.random(x.shape) < 0.01, np.nan, x), y),
+             (np.where(rng.random(x.shape) < 0.01, np.inf, x), y), (x * 1e-160, y * 1e-160), (x[:, :0], y[:, :0])]
+    for rows in (np.ones(64, bool), rng.random(64) < 0.5, np.zeros(64, bool)):
+        for a, b in cases:
+            r = np.hypot(a, b)
+            counts, rmax = _radius_counts(a, b, gap, rows)
+            assert np.array_equal(counts, (r > gap).sum(axis=1))
+            want = float(r[rows].max()) if rows.any() and r.size else None
+            assert (rmax is None and (want is None or np.isnan(want))) or rmax == want
