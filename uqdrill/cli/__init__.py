@@ -45,8 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     Run as the program (``argv`` None: ``uqdrill ...``, ``python -m uqdrill ...``), the cyclic garbage
     collector is kept off the objects of the imported libraries (`_freeze_imports`), and frozen again
     when the command ends: otherwise each full collection, and the collections of the interpreter's
-    exit, walk every object of numpy, scipy and numba (about 0.3 s of a `uqdrill simulate`). Called
-    with ``argv`` from Python, the collector is left alone."""
+    exit, walk every object of numpy, scipy and numba. Called with ``argv`` from Python, the collector
+    is left alone."""
     program = argv is None
     first = (sys.argv[1:] if argv is None else argv)[:1]
     parser = build_parser(first[0] if first and first[0] in _COMMAND_MODULES else None)
