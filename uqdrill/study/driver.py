@@ -7,14 +7,13 @@ the progress (:class:`Progress`: a tqdm bar, or a line every 30 s).
 
 On Dask it also watches the cluster:
 
-* **Lost workers.** Each realisation of a task lost with its worker runs again *alone* (its own
-  task, with at most one task per worker thread in flight while such retries run); a task of one
-  realisation logs its start before calling the model, so a worker's death is charged to the
-  realisation that was running on it, and only to it (:class:`~uqdrill.study.failfast.LossLedger`:
-  who pays, and when a realisation is recorded as failed, ``worker lost: ...``).
+* **Lost workers.** Each realisation of a task lost with its worker runs again *alone* (its own task,
+  at most one task per worker thread in flight meanwhile); a task of one realisation logs its start
+  before calling the model, so a worker's death is charged to the realisation that ran on it, and only
+  to it (:class:`~uqdrill.study.failfast.LossLedger`: who pays, and when it is recorded as failed).
 * **Memory, watchdog, hangs**: :mod:`uqdrill.study.supervision` (what the driver watches).
 * **Time limits.** With a time limit a realisation running longer is recorded as failed
-  and its worker restarted.
+  and its worker restarted (:class:`TimeLimit`: which ones, from the start log).
 * **Lost scheduler.** A scheduler unreachable for :data:`SCHEDULER_LOST_SECONDS` stops the run.
 """
 
@@ -36,9 +35,8 @@ from .failfast import FailureGuard, FailureStop, LossLedger
 # ExecutionOptions, DEFAULT_WATCHDOG (options.py), WatchdogStop and SchedulerLost (supervision.py) were defined here
 from .options import DEFAULT_WATCHDOG, ExecutionOptions  # noqa: F401
 from .supervision import (DEFAULT_LONG_RUNNING, LONG_RUNNING_FACTOR, LONG_RUNNING_MIN, POLL_SECONDS,  # noqa: F401
-                          ClusterWatch, LongRunning, SchedulerLost, SchedulerWatch, StartLog, TimeLimit, Watchdog,
-                          WatchdogStop)
-from .worker import BatchResult, WorkPlan, kill_worker_process, run_batch
+                          ClusterWatch, LongRunning, SchedulerLost, SchedulerWatch, StartLog, Watchdog, WatchdogStop)
+from .worker import BatchResult, WorkPlan, restart_worker, run_batch
 
 __all__ = ["Driver", "Progress", "ExecutionOptions", "TimeLimit", "WatchdogStop", "SchedulerLost",
            "TASK_TARGET_SECONDS", "MAX_BATCH", "SCHEDULER_LOST_SECONDS", "DEFAULT_WATCHDOG", "POLL_SECONDS",
@@ -112,6 +110,30 @@ class Progress:
             self.echo(self.line())
 
 
+class TimeLimit:
+    """Realisations running longer than ``seconds`` (their start from the :class:`~.supervision.StartLog`)."""
+
+    def __init__(self, starts: StartLog, seconds: float):
+        self.starts, self.seconds, self._checked = starts, seconds, -1e9
+
+    def overdue(self, inflight: dict) -> list[tuple[Any, int, str, float]]:
+        """(future, index, worker, seconds running) of the tasks over the limit (at most every 0.5 s)."""
+        now = time.monotonic()
+        if now - self._checked < 0.5:
+            return []
+        self._checked = now
+        out = []
+        for f, (idx, _) in list(inflight.items()):
+            if len(idx) != 1:
+                continue
+            st = self.starts.started(int(idx[0]))
+            if st is None or now - st[0] <= self.seconds or f.done():
+                continue
+            self.starts.forget(idx)
+            out.append((f, int(idx[0]), st[1], now - st[0]))
+        return out
+
+
 class Driver:
     """Runs a study's pending realisations into its store, serially (``client`` None) or on Dask."""
 
@@ -125,14 +147,12 @@ class Driver:
         self.token = uuid.uuid4().hex[:8]
         dask = client is not None
         topic = f"uqdrill-start-{self.token}" if dask else None
-        self.job = work.job(store, topic)
         self.starts = StartLog(client, topic) if dask else None
         self.time_limit = TimeLimit(self.starts, options.time_limit) if dask and options.time_limit else None
         self.watch = ClusterWatch(client, self._note) if dask else None
         self.scheduler = SchedulerWatch(client, SCHEDULER_LOST_SECONDS) if dask else None
         self.mean_wall: float | None = None
-        #: local modules the workers saw the model load at run time (code identity entries), and
-        #: who is told of new ones (the runner adds them to the store's code identity)
+        #: modules the workers saw the model load at run time (code identity entries); who is told of new ones
         self.runtime_modules: dict[str, dict] = {}
         self.on_modules = on_modules
         self.n_ok = self.n_failed = self.lost = self.timed_out = 0
@@ -140,13 +160,13 @@ class Driver:
         self.environments: collections.Counter = collections.Counter()
         self.build_error: str | None = None
         self._n_submitted = 0
-        self._nt, self._nt_time = 1, -1e9
         self._probation: set[int] = set()  # realisations to run alone
         self.long_running = LongRunning(options.watchdog)
         self.watchdog = Watchdog(options.watchdog, self.starts, self.watch, self.long_running, self._note)
         self.losses = LossLedger(options.max_attempts, options.uncharged_limit)
         self.progress = None
         self.failures = FailureGuard(work.name, options.max_failure_rate)
+        self.job = work.job(store, topic)  # what every task carries (the store's layout)
 
     def _note(self, msg: str) -> None:
         """A line in the progress output (the bar is redrawn after it)."""
@@ -235,27 +255,17 @@ class Driver:
             self._stop_dask()
 
     def _stop_dask(self) -> None:
-        client = self.client
         self.starts.unsubscribe()
         self.watch.unsubscribe()
-        if self._inflight and client.status == "running":
+        if self._inflight and self.client.status == "running":
             try:
-                client.cancel(list(self._inflight), force=True)
+                self.client.cancel(list(self._inflight), force=True)
             except Exception:
                 pass
 
     # ------------------------------------------------------------ submitting
     def _nthreads(self) -> int:
-        if self.client is None:
-            return 1
-        now = time.monotonic()
-        if now - self._nt_time > 2.0 and self.client.status == "running":
-            try:
-                self._nt = max(1, sum(self.client.nthreads().values()))
-            except Exception:
-                pass
-            self._nt_time = now
-        return self._nt
+        return 1 if self.watch is None else self.watch.threads()
 
     def _batch_size(self, remaining: int) -> int:
         if self.time_limit:
@@ -434,15 +444,7 @@ class Driver:
             self.watchdog.progressed()
             self.timed_out += 1
             try:
-                self._restart_worker(worker)
+                restart_worker(self.client, worker)
             except Exception as exc:
                 self.echo(f"warning: realisation {i} timed out but its worker {worker} could not be restarted "
                           f"({type(exc).__name__}: {exc}); it may stay busy (time limits need nanny workers)")
-
-    def _restart_worker(self, worker: str) -> None:
-        """Stop a worker stuck in a realisation: kill its process through its nanny (fast), or
-        ask the scheduler to restart it."""
-        try:
-            self.client.run(kill_worker_process, workers=[worker], nanny=True)
-        except Exception:
-            self.client.restart_workers([worker], timeout=60, raise_for_error=True)

@@ -1,13 +1,13 @@
 """The driver's supervision of a Dask run: who runs what, time limits, the workers' state.
 
 * :class:`StartLog`: the starts of one-realisation tasks, logged by the workers on a topic, so a
-  worker's death is charged to the realisation that was running on it and a time limit knows
-  what has run how long.
-* :class:`TimeLimit`: the realisations running longer than the study's time limit.
+  worker's death is charged to the realisation that was running on it and the driver's time limit
+  (:class:`~uqdrill.study.driver.TimeLimit`) knows what has run how long.
 * :class:`LongRunning`: when a running task stops counting as progress (a model that may never
   return): :data:`LONG_RUNNING_FACTOR` x the median wall time of the finished realisations.
 * :class:`ClusterWatch`: what the workers do, looked at every :data:`POLL_SECONDS`: workers
-  paused for memory and memory kills reported, a worker executing something counted as progress.
+  paused for memory and memory kills reported, a worker executing something counted as progress;
+  the cluster's worker threads.
 * :class:`Watchdog`: the time since the last progress, the long-running tasks reported, and the
   stop of a run that made no progress for the watchdog time (:class:`WatchdogStop`, saying why).
 * :class:`SchedulerWatch`: the stop of a run whose scheduler has been unreachable for a while
@@ -35,6 +35,8 @@ What the driver sees through them:
 
 The policy that uses them (retries, time limits, charging lost workers:
 :class:`uqdrill.study.failfast.LossLedger`) is the :class:`~uqdrill.study.driver.Driver`'s.
+``TimeLimit`` was defined here; it is the driver's (:class:`uqdrill.study.driver.TimeLimit`) and
+importable from here with a DeprecationWarning.
 """
 
 from __future__ import annotations
@@ -42,11 +44,11 @@ from __future__ import annotations
 import collections
 import threading
 import time
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
-__all__ = ["StartLog", "TimeLimit", "ClusterWatch", "LongRunning", "Watchdog", "WatchdogStop", "SchedulerWatch",
+__all__ = ["StartLog", "ClusterWatch", "LongRunning", "Watchdog", "WatchdogStop", "SchedulerWatch",
            "SchedulerLost", "POLL_SECONDS",
            "LONG_RUNNING_FACTOR", "DEFAULT_LONG_RUNNING", "LONG_RUNNING_MIN"]
 
@@ -137,32 +139,6 @@ class StartLog:
             return self._by_index.get(int(index))
 
 
-class TimeLimit:
-    """Realisations running longer than ``seconds`` (their start from the :class:`StartLog`)."""
-
-    def __init__(self, starts: StartLog, seconds: float):
-        self.starts = starts
-        self.seconds = seconds
-        self._checked = -1e9
-
-    def overdue(self, inflight: dict) -> list[tuple[Any, int, str, float]]:
-        """(future, index, worker, seconds running) of the tasks over the limit (at most every 0.5 s)."""
-        now = time.monotonic()
-        if now - self._checked < 0.5:
-            return []
-        self._checked = now
-        out = []
-        for f, (idx, _) in list(inflight.items()):
-            if len(idx) != 1:
-                continue
-            st = self.starts.started(int(idx[0]))
-            if st is None or now - st[0] <= self.seconds or f.done():
-                continue
-            self.starts.forget(idx)
-            out.append((f, int(idx[0]), st[1], now - st[0]))
-        return out
-
-
 def _gib(x: float | None) -> str:
     return "?" if not x else f"{x / 2**30:.2g} GiB"
 
@@ -183,6 +159,7 @@ class ClusterWatch:
         self.executing_at: dict[str, float] = {}  # worker -> last poll that saw it executing
         self.no_workers_since: float | None = None
         self._pause = self._terminate = None
+        self._threads, self._threads_at = 1, -1e9
 
     def subscribe(self) -> None:
         try:
@@ -283,6 +260,18 @@ class ClusterWatch:
         elif self.no_workers_since is None:
             self.no_workers_since = now
         return True
+
+    def threads(self) -> int:
+        """The cluster's worker threads (asked of the client at most every 2 s; the last answer while it
+        cannot be asked)."""
+        now = time.monotonic()
+        if now - self._threads_at > 2.0 and self.client.status == "running":
+            try:
+                self._threads = max(1, sum(self.client.nthreads().values()))
+            except Exception:
+                pass
+            self._threads_at = now
+        return self._threads
 
     def alive(self, worker: str) -> bool:
         return worker in self.workers
@@ -446,3 +435,15 @@ class Watchdog:
                 f"watchdog = {limit:g} s): {why}. {done} realisation(s) finished in this run "
                 "and are in the store, the others are pending: fix the cause and continue with --resume "
                 "(--watchdog SECONDS changes the time)")
+
+
+def __getattr__(name: str):
+    if name == "TimeLimit":  # the driver enforces the time limit: defined beside it
+        import warnings
+
+        warnings.warn("uqdrill.study.supervision.TimeLimit is uqdrill.study.driver.TimeLimit", DeprecationWarning,
+                      stacklevel=2)
+        from .driver import TimeLimit
+
+        return TimeLimit
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

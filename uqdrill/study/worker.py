@@ -34,7 +34,7 @@ import numpy as np
 from uqdrill.store import provenance
 from uqdrill.store.schema import Status
 
-__all__ = ["Job", "WorkPlan", "BatchResult", "run_batch", "kill_worker_process", "BUILD_COUNT", "BUILD_ERROR",
+__all__ = ["Job", "WorkPlan", "BatchResult", "run_batch", "kill_worker_process", "restart_worker", "BUILD_COUNT", "BUILD_ERROR",
            "realisation_rng", "row_rng", "sample_rng"]
 
 BUILD_ERROR = "model build failed"
@@ -413,3 +413,12 @@ def kill_worker_process(dask_worker) -> int:
     pid = dask_worker.pid  # Nanny.pid: the worker process
     os.kill(pid, signal.SIGKILL)
     return pid
+
+
+def restart_worker(client, worker: str) -> None:
+    """Stop a worker stuck in a realisation: kill its process through its nanny (fast,
+    :func:`kill_worker_process`), or ask the scheduler to restart it."""
+    try:
+        client.run(kill_worker_process, workers=[worker], nanny=True)
+    except Exception:
+        client.restart_workers([worker], timeout=60, raise_for_error=True)
