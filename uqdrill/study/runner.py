@@ -215,8 +215,8 @@ def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
 def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None] | None):
     """:func:`run` of a resolved study with checked flags."""
     say = echo or (lambda msg: None)
-    rule = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
-            if opts.target_rel_error is not None else None)
+    rule: StoppingRule | None = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
+                                 if opts.target_rel_error is not None else None)
     # the cluster profile, read once before any work: its watchdog, then the cluster it describes
     profile = (load_profile(find_profile(opts.cluster, study.source_file))
                if opts.cluster is not None and opts.scheduler is None else None)
@@ -250,8 +250,28 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
             work = WorkPlan.of(study.study, plan.code.digest, study_hash=study.study_hash)
             driver = Driver(work, st, client, options, say,
                             on_modules=lambda entries: record_runtime_modules(st, entries))
-            _run_batches(st, driver, rule, opts.retry_failed, say, grow=None if rule is None else lambda n: extend(
-                study.rule, st, extension(study.study, st, n, study.sampling), say))
+            # what is pending; with a stopping rule, checked after each batch and grown until it is met
+            retry_failed = opts.retry_failed
+            while True:
+                todo = st.unfinished(include_failed=retry_failed)
+                retry_failed = False
+                if todo.size:
+                    if st.n - todo.size:
+                        say(f"{st.n - todo.size} realisations already finished, {todo.size} to run")
+                    driver.execute(todo)
+                    driver.failures.finish()  # every realisation of the run failed: not a success either
+                if rule is None:
+                    break
+                checks = st.json_attr(Attr.STOPPING, [])
+                c, nxt = rule.check(st, batch=len(checks))
+                st.set_json_attr(Attr.STOPPING, checks + [c.as_dict()])
+                say("stopping rule: " + c.line())
+                if c.met:
+                    break
+                if nxt <= st.n:
+                    say(f"stopping rule: max_samples = {rule.max_samples} reached without meeting the target")
+                    break
+                extend(study.rule, st, extension(study.study, st, nxt, study.sampling), say)
         outcome = "complete"
     except KeyboardInterrupt:
         outcome = "interrupted"
@@ -266,32 +286,6 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
         log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
     return _result(study.name, path, warn=echo is None)
-
-
-def _run_batches(store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,
-                 say: Callable[[str], None], grow: Callable[[int], None] | None = None) -> None:
-    """Run what is pending; with a stopping rule, check it and ``grow`` the store until it is met."""
-    while True:
-        todo = store.unfinished(include_failed=retry_failed)
-        retry_failed = False
-        if todo.size:
-            if store.n - todo.size:
-                say(f"{store.n - todo.size} realisations already finished, {todo.size} to run")
-            driver.execute(todo)
-            driver.failures.finish()  # every realisation of the run failed: not a success either
-        if rule is None:
-            return
-        checks = store.json_attr(Attr.STOPPING, [])
-        c = rule.check(store, batch=len(checks))
-        store.set_json_attr(Attr.STOPPING, checks + [c.as_dict()])
-        say("stopping rule: " + c.line())
-        if c.met:
-            return
-        nxt = rule.next_total(store.n, c)
-        if nxt <= store.n:
-            say(f"stopping rule: max_samples = {rule.max_samples} reached without meeting the target")
-            return
-        grow(nxt)
 
 
 def _result(name: str, path: Path, warn: bool):

@@ -130,19 +130,18 @@ class StoppingRule:
         if self.max_samples < n_first:
             raise ValueError(f"max_samples = {self.max_samples} is below the {n_first} realisations of the first batch")
 
-    def check(self, store, batch: int) -> Check:
-        """Evaluate the rule on the store's finished realisations."""
-        return Check.compute(store.read(self.qoi), store.read("status"), store.read("replicate"), self.rule, self.qoi,
-                             self.target, batch)
-
-    def next_total(self, n: int, c: Check) -> int:
-        """Store size for the next batch (<= n when nothing more is to be run)."""
+    def check(self, store, batch: int) -> tuple[Check, int]:
+        """Evaluate the rule on the store's finished realisations: the :class:`Check`, and the store size
+        for the next batch (<= the store's size when nothing more is to be run)."""
+        n = store.n
+        c = Check.compute(store.read(self.qoi), store.read("status"), store.read("replicate"), self.rule, self.qoi,
+                          self.target, batch)
         if is_qmc(self.rule):
-            return min(2 * n, (self.max_samples // self.n_replicates) * self.n_replicates)
+            return c, min(2 * n, (self.max_samples // self.n_replicates) * self.n_replicates)
         if c.n_ok >= 2 and math.isfinite(c.half_width) and c.mean:
             # n_ok needed for the target, scaled to the store size by the failure fraction
             need_ok = c.n_ok * (c.half_width / (c.target * abs(c.mean))) ** 2
             need = math.ceil(1.1 * need_ok * n / max(c.n_ok, 1))
         else:
             need = 2 * n
-        return min(min(max(need, n + self.n_first), 2 * n), self.max_samples)
+        return c, min(min(max(need, n + self.n_first), 2 * n), self.max_samples)
