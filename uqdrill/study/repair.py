@@ -18,15 +18,15 @@ from uqdrill.store import Store
 from uqdrill.store.errors import StoreDamaged
 from uqdrill.store.schema import REALIZATION
 
-from .sampling import generate
+from .sampling import draw
 from .spec import Study
 
 __all__ = ["repair_store", "repair_damage"]
 
 
 def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str, np.ndarray]:
-    """The input-side values of rows ``sl`` (inputs, replicate, sample_block, realization), generated
-    again from the study's sampling."""
+    """The input-side values of rows ``sl`` (inputs, replicate, sample_block, realization), drawn
+    again from the study's sampling (:func:`~uqdrill.study.sampling.draw`: checked when first written)."""
     try:
         blocks = store.blocks()
     except Exception:
@@ -55,7 +55,7 @@ def _regenerate(study: Study, store: Store, sl: slice, cache: dict) -> dict[str,
             continue
         smp = cache.get(b)
         if smp is None:
-            smp = cache[b] = generate(study, a, e, block=b)
+            smp = cache[b] = draw(study, a, e, block=b)
         rows = slice(lo - a, hi - a)
         dst = slice(lo - sl.start, hi - sl.start)
         for j, name in enumerate(study.input_names):

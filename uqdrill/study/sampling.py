@@ -60,7 +60,7 @@ from uqdrill.store.rules import Rule, check_complete, rule_info
 # the streams inside a realisation are made where they are used, on the worker; importable here
 from .worker import realisation_rng, row_rng, sample_rng  # noqa: F401
 
-__all__ = ["Sample", "Design", "DESIGNS", "generate", "extension", "realisation_rng", "row_rng", "LHS_TAG", "QMC_TAG",
+__all__ = ["Sample", "Design", "DESIGNS", "generate", "draw", "extension", "realisation_rng", "row_rng", "LHS_TAG", "QMC_TAG",
            "SALTELLI_TAG", "pick_freeze"]
 
 LHS_TAG = 0x4C48_5300  # "LHS"
@@ -206,11 +206,19 @@ check_complete(DESIGNS, "uqdrill.study.sampling.DESIGNS")
 
 
 def generate(study, start: int, stop: int, block: int = 0) -> Sample:
-    """Rows ``start:stop`` of the input sample of ``study``.
+    """Rows ``start:stop`` of the input sample of ``study``, each checked as a valid input of its model.
 
     ``block`` is the sampling block the rows belong to (0 at creation, then one more per
     extension); it selects the LHS stream and is stored as ``sample_block``.
     """
+    smp = draw(study, start, stop, block)
+    _check_rows(study, smp)
+    return smp
+
+
+def draw(study, start: int, stop: int, block: int = 0) -> Sample:
+    """:func:`generate` without the model's check of the rows: the rows drawn again to be compared with
+    stored ones (a repair, the continuation of a stream), which were checked when they were written."""
     if not 0 <= start < stop:
         raise ValueError(f"empty or negative sample range {start}:{stop}")
     if study.design_layout() is not None:
@@ -233,8 +241,6 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
         i, j = np.argwhere(bad)[0]
         raise ValueError(f"study {study.name!r}: the inverse CDF gave {values[i, j]!r} for "
                          f"{study.input_names[j]!r} at u = {u[i, j]!r} (realisation {start + i})")
-    if d:
-        _check_rows(study, study.input_names, values, start)
     matrix = point = None
     if DESIGNS[study.rule].pick_freeze is not None:
         matrix, point = DESIGNS[study.rule].pick_freeze(study, start, stop)
@@ -242,9 +248,17 @@ def generate(study, start: int, stop: int, block: int = 0) -> Sample:
                   block=np.full(n, block, dtype=np.int32), matrix=matrix, point=point)
 
 
-def _check_rows(study, names, values: np.ndarray, start: int) -> None:
-    """Every generated row (rows ``start`` ...) is a valid input of the study's model (its adapter's
-    ``check_sample``); the refusal names the study."""
+def _check_rows(study, smp: Sample) -> None:
+    """Every row of ``smp`` is a valid input of the study's model (its adapter's ``check_sample``), with its
+    design variables in a design study, once per input sample with replicate trajectories (the sample's
+    rows repeat it); the refusal names the study."""
+    names, values, start = study.input_names, smp.values, smp.start
+    if not values.shape[1]:
+        return
+    if smp.design is not None:
+        names, values = (*names, *study.design_layout().names), np.column_stack([values, smp.design])
+    elif study.replicates > 1:
+        values, start = values[::study.replicates], start // study.replicates
     try:
         study.adapter.check_sample(names, values, start)
     except ValueError as exc:
@@ -263,13 +277,9 @@ def _design_rows(study, start: int, stop: int, block: int) -> Sample:
         raise ValueError(f"a design study comes in whole samples of {D} rows (one per design point): "
                          f"{start} and {stop} must be multiples of {D}")
     i0, i1 = start // D, stop // D
-    base = generate(study.without_design(), i0, i1, block)
+    base = draw(study.without_design(), i0, i1, block)
     n = stop - start
-    values = np.repeat(base.values, D, axis=0)
-    if values.shape[1]:
-        names = (*study.input_names, *lay.names)
-        _check_rows(study, names, np.column_stack([values, np.tile(lay.points, (i1 - i0, 1))]), start)
-    return Sample(start=start, u=np.repeat(base.u, D, axis=0), values=values,
+    return Sample(start=start, u=np.repeat(base.u, D, axis=0), values=np.repeat(base.values, D, axis=0),
                   replicate=np.repeat(base.replicate, D), block=np.full(n, block, dtype=np.int32),
                   design=np.tile(lay.points, (i1 - i0, 1)),
                   design_point=np.tile(np.arange(D, dtype=np.int32), i1 - i0),
@@ -286,7 +296,7 @@ def _replicate_rows(study, start: int, stop: int, block: int) -> Sample:
         raise ValueError(f"a study with replicates = {R} comes in whole samples of {R} rows (one per trajectory): "
                          f"{start} and {stop} must be multiples of {R}")
     i0, i1 = start // R, stop // R
-    base = generate(study.without_replicates(), i0, i1, block)
+    base = draw(study.without_replicates(), i0, i1, block)
     n = stop - start
     return Sample(start=start, u=np.repeat(base.u, R, axis=0), values=np.repeat(base.values, R, axis=0),
                   replicate=np.repeat(base.replicate, R), block=np.full(n, block, dtype=np.int32),
@@ -296,24 +306,28 @@ def _replicate_rows(study, start: int, stop: int, block: int) -> Sample:
 
 def extension(study, store, target: int, plan=None) -> Sample:
     """The rows that grow ``store`` (a :class:`uqdrill.store.Store` of ``study``) to
-    ``target`` realisations, continuing its sampling: a new block after its last one. ``plan``: the
-    study's :class:`~uqdrill.study.plan.SamplingPlan` when it is at hand (``study.plan`` otherwise)."""
+    ``target`` realisations, continuing its sampling: a new block after its last one; ``store`` None: the
+    rows of a new store (block 0). ``plan``: the study's :class:`~uqdrill.study.plan.SamplingPlan` when it
+    is at hand (``study.plan`` otherwise)."""
     plan = plan if plan is not None else study.plan
-    info = rule_info(plan.rule)
-    in_rounds = info.in_rounds or plan.design is not None or plan.trajectories > 1
-    plan.check_multiple(target, f"--n-samples {target}")  # the round is 1 unless in_rounds
-    n = store.n
-    if info.continues and plan.input_names:  # regenerate the last stored rows and compare, before extending
-        k = plan.sample_round if in_rounds else min(n, 4)
-        _check_continues(study, store, k)
-    return generate(study, n, target, block=store.last_block() + 1)
+    if store is None:
+        plan.check_multiple(target, f"n_samples = {target}")
+        start, block = 0, 0
+    else:
+        info = rule_info(plan.rule)
+        in_rounds = info.in_rounds or plan.design is not None or plan.trajectories > 1
+        plan.check_multiple(target, f"--n-samples {target}")  # the round is 1 unless in_rounds
+        start, block = store.n, store.last_block() + 1
+        if info.continues and plan.input_names:  # regenerate the last stored rows and compare, before extending
+            _check_continues(study, store, plan.sample_round if in_rounds else min(start, 4))
+    return generate(study, start, target, block=block)
 
 
 def _check_continues(study, store, k: int) -> None:
     """Regenerate the last ``k`` stored rows and compare, before extending a stream."""
     n = store.n
     block = int(store.read("sample_block", slice(n - 1, n))[0])
-    again = generate(study, n - k, n, block=block).values
+    again = draw(study, n - k, n, block=block).values
     stored = np.column_stack([store.read(name, slice(n - k, n)) for name in study.input_names])
     if not np.allclose(again, stored, rtol=1e-12, atol=0.0):
         raise ValueError(

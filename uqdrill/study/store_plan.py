@@ -29,7 +29,7 @@ from .code import CodeChanged, CodeIdentity, changes_text, compare, with_runtime
 from .identity import check_resolved
 from .repair import repair_damage
 from .resolve import ResolvedStudy, resolve_study
-from .sampling import Sample, extension, generate
+from .sampling import Sample, extension
 from .spec import Study, check_sample_count
 
 __all__ = ["StorePlan", "plan_store", "grow", "extend"]
@@ -100,20 +100,27 @@ def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int
                   verify: bool, say: Callable[[str], None]) -> StorePlan:
     """:func:`plan_store` of a resolved study, its sizes checked (the runner checks them with its flags)."""
     if path.exists():
-        return _plan_existing(study, path, resume, n_samples, accept_code_change, verify, say)
-    check_store_parent(path)
-    target = int(n_samples) if n_samples is not None else study.n_samples
-    study.sampling.check_multiple(target, f"n_samples = {target}")
-    sample = generate(study.study, 0, target, block=0)
-    return StorePlan(path, None, sample, lock=StoreLock(path), code=study.code, resume=bool(resume),
-                     layout=study.layout, rule=study.rule, design_json=study.design_json)
+        plan, target = _plan_existing(study, path, resume, n_samples, accept_code_change, verify, say)
+    else:
+        check_store_parent(path)
+        target = int(n_samples) if n_samples is not None else study.n_samples
+        plan = StorePlan(path, None, None, lock=StoreLock(path), code=study.code, resume=bool(resume),
+                         layout=study.layout, rule=study.rule, design_json=study.design_json)
+    # the rows to write, made in one place: all rows of a new store, or an existing store's extension
+    if plan.existing is None or target > plan.existing.n:
+        try:
+            plan.sample = extension(study.study, plan.existing, target, study.sampling)
+        except BaseException:
+            plan.release()
+            raise
+    return plan
 
 
 def _plan_existing(study: ResolvedStudy, path: Path, resume: bool, n_samples: int | None, accept_code_change: bool,
-                   verify: bool, say: Callable[[str], None]) -> StorePlan:
+                   verify: bool, say: Callable[[str], None]) -> tuple[StorePlan, int]:
     """:func:`plan_resolved` of an existing store: refused when made by another study (or by other code,
     unless accepted), or when nothing is asked of it; its lock taken, an interrupted extension rolled back
-    and damaged chunks repaired."""
+    and damaged chunks repaired. The plan without its rows, and the store size asked for."""
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
@@ -159,12 +166,12 @@ def _plan_existing(study: ResolvedStudy, path: Path, resume: bool, n_samples: in
         if n_samples is not None and target < store.n:
             raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
                              f"extend it (got {target})")
-        sample = extension(study.study, store, target, study.sampling) if target > store.n else None
     except BaseException:
         lock.release()
         raise
-    return StorePlan(path, store, sample, lock=lock, code=code, code_changes=changes, rule=study.rule,
-                     design_json=study.design_json, legacy_hash=study.legacy_hash if store.format < 2 else None)
+    return StorePlan(path, store, None, lock=lock, code=code, code_changes=changes, rule=study.rule,
+                     design_json=study.design_json,
+                     legacy_hash=study.legacy_hash if store.format < 2 else None), target
 
 
 def extend(rule: str, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
