@@ -172,20 +172,18 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         Before continuing a store, read every chunk back and run again the realisations of
         damaged or missing chunks (``uqdrill status --verify`` only reports them).
     """
-    resolved = _resolved(study, target_rel_error)
-    return _execute(resolved, RunOptions(
+    return _execute(study, echo, flags=dict(
         store=store, scheduler=scheduler, cluster=cluster, workers=workers, resume=resume, n_samples=n_samples,
         target_rel_error=target_rel_error, qoi=qoi, max_samples=max_samples, retry_failed=retry_failed,
         chunk_size=chunk_size, accept_code_change=accept_code_change, verify=verify, progress=progress,
         batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts, retries=retries,
-        max_in_flight=max_in_flight, time_limit=time_limit, watchdog=watchdog, max_failure_rate=max_failure_rate),
-        echo)
+        max_in_flight=max_in_flight, time_limit=time_limit, watchdog=watchdog, max_failure_rate=max_failure_rate))
 
 
 def run_with(study: Study, options: RunOptions, echo: Callable[[str], None] | None = None):
     """:func:`run` with its flags in a :class:`~uqdrill.study.options.RunOptions`, checked already
     (``uqdrill run`` checks them, as typed, before it loads the study file)."""
-    return _execute(_resolved(study, options.target_rel_error), options, echo)
+    return _execute(study, echo, opts=options)
 
 
 def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
@@ -212,8 +210,13 @@ def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
     return resolved
 
 
-def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None] | None):
-    """:func:`run` of a resolved study with checked flags."""
+def _execute(given: Study, echo: Callable[[str], None] | None, opts: RunOptions | None = None,
+             flags: dict | None = None):
+    """:func:`run` of the study ``given``, resolved first (:func:`_resolved`), with its flags checked already
+    (``opts``) or, from :func:`run`'s keywords (``flags``), checked once it is resolved: an error of the
+    study is the one reported."""
+    study = _resolved(given, opts.target_rel_error if opts is not None else flags["target_rel_error"])
+    opts = opts if opts is not None else RunOptions(**flags)
     say = echo or (lambda msg: None)
     rule: StoppingRule | None = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
                                  if opts.target_rel_error is not None else None)
