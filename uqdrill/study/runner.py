@@ -1,8 +1,8 @@
 """Run a study into its store: how the parts of the study layer compose.
 
-:func:`run` checks everything before any work: the flags once (:class:`~uqdrill.study.options.RunOptions`),
-the study resolved once into plain values (:func:`~uqdrill.study.resolve.resolve_study`), the store
-(:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client
+:func:`run` checks everything before any work: the study resolved once into plain values
+(:func:`~uqdrill.study.resolve.resolve_study`), the flags once (:class:`~uqdrill.study.options.RunOptions`),
+the store (:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client
 (:func:`~uqdrill.study.cluster.connect`), creates or extends the store (:class:`uqdrill.store.Store`), lets the
 :class:`~uqdrill.study.driver.Driver` run the pending realisations and, with a stopping rule
 (:mod:`uqdrill.study.stopping`), grows the store in batches until the rule is met. Workers
