@@ -1,8 +1,8 @@
 """Run a study into its store: how the parts of the study layer compose.
 
-:func:`run` checks everything before any work: the flags once (:class:`~uqdrill.study.options.RunOptions`),
-the study resolved once into plain values (:func:`~uqdrill.study.resolve.resolve_study`), the store
-(:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client
+:func:`run` checks everything before any work: the study resolved once into plain values
+(:func:`~uqdrill.study.resolve.resolve_study`), the flags once (:class:`~uqdrill.study.options.RunOptions`),
+the store (:func:`~uqdrill.study.store_plan.plan_store`); then it starts or connects the Dask client
 (:func:`~uqdrill.study.cluster.connect`), creates or extends the store (:class:`uqdrill.store.Store`), lets the
 :class:`~uqdrill.study.driver.Driver` run the pending realisations and, with a stopping rule
 (:mod:`uqdrill.study.stopping`), grows the store in batches until the rule is met. Workers
@@ -172,20 +172,18 @@ def run(study: Study, store: str | os.PathLike | None = None, scheduler=None, cl
         Before continuing a store, read every chunk back and run again the realisations of
         damaged or missing chunks (``uqdrill status --verify`` only reports them).
     """
-    resolved = _resolved(study, target_rel_error)
-    return _execute(resolved, RunOptions(
+    return _execute(study, echo, flags=dict(
         store=store, scheduler=scheduler, cluster=cluster, workers=workers, resume=resume, n_samples=n_samples,
         target_rel_error=target_rel_error, qoi=qoi, max_samples=max_samples, retry_failed=retry_failed,
         chunk_size=chunk_size, accept_code_change=accept_code_change, verify=verify, progress=progress,
         batch_size=batch_size, flush_interval=flush_interval, max_attempts=max_attempts, retries=retries,
-        max_in_flight=max_in_flight, time_limit=time_limit, watchdog=watchdog, max_failure_rate=max_failure_rate),
-        echo)
+        max_in_flight=max_in_flight, time_limit=time_limit, watchdog=watchdog, max_failure_rate=max_failure_rate))
 
 
 def run_with(study: Study, options: RunOptions, echo: Callable[[str], None] | None = None):
     """:func:`run` with its flags in a :class:`~uqdrill.study.options.RunOptions`, checked already
     (``uqdrill run`` checks them, as typed, before it loads the study file)."""
-    return _execute(_resolved(study, options.target_rel_error), options, echo)
+    return _execute(study, echo, opts=options)
 
 
 def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
@@ -212,11 +210,16 @@ def _resolved(study: Study, target_rel_error: float | None) -> ResolvedStudy:
     return resolved
 
 
-def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None] | None):
-    """:func:`run` of a resolved study with checked flags."""
+def _execute(given: Study, echo: Callable[[str], None] | None, opts: RunOptions | None = None,
+             flags: dict | None = None):
+    """:func:`run` of the study ``given``, resolved first (:func:`_resolved`), with its flags checked already
+    (``opts``) or, from :func:`run`'s keywords (``flags``), checked once it is resolved: an error of the
+    study is the one reported."""
+    study = _resolved(given, opts.target_rel_error if opts is not None else flags["target_rel_error"])
+    opts = opts if opts is not None else RunOptions(**flags)
     say = echo or (lambda msg: None)
-    rule = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
-            if opts.target_rel_error is not None else None)
+    rule: StoppingRule | None = (StoppingRule.of(study, opts.target_rel_error, opts.qoi, opts.max_samples)
+                                 if opts.target_rel_error is not None else None)
     # the cluster profile, read once before any work: its watchdog, then the cluster it describes
     profile = (load_profile(find_profile(opts.cluster, study.source_file))
                if opts.cluster is not None and opts.scheduler is None else None)
@@ -250,8 +253,28 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
             work = WorkPlan.of(study.study, plan.code.digest, study_hash=study.study_hash)
             driver = Driver(work, st, client, options, say,
                             on_modules=lambda entries: record_runtime_modules(st, entries))
-            _run_batches(st, driver, rule, opts.retry_failed, say, grow=None if rule is None else lambda n: extend(
-                study.rule, st, extension(study.study, st, n, study.sampling), say))
+            # what is pending; with a stopping rule, checked after each batch and grown until it is met
+            retry_failed = opts.retry_failed
+            while True:
+                todo = st.unfinished(include_failed=retry_failed)
+                retry_failed = False
+                if todo.size:
+                    if st.n - todo.size:
+                        say(f"{st.n - todo.size} realisations already finished, {todo.size} to run")
+                    driver.execute(todo)
+                    driver.failures.finish()  # every realisation of the run failed: not a success either
+                if rule is None:
+                    break
+                checks = st.json_attr(Attr.STOPPING, [])
+                c, nxt = rule.check(st, batch=len(checks))
+                st.set_json_attr(Attr.STOPPING, checks + [c.as_dict()])
+                say("stopping rule: " + c.line())
+                if c.met:
+                    break
+                if nxt <= st.n:
+                    say(f"stopping rule: max_samples = {rule.max_samples} reached without meeting the target")
+                    break
+                extend(study.rule, st, extension(study.study, st, nxt, study.sampling), say)
         outcome = "complete"
     except KeyboardInterrupt:
         outcome = "interrupted"
@@ -266,32 +289,6 @@ def _execute(study: ResolvedStudy, opts: RunOptions, echo: Callable[[str], None]
         log.end(outcome, driver.environments if driver is not None else None)
         plan.release()
     return _result(study.name, path, warn=echo is None)
-
-
-def _run_batches(store: Store, driver: Driver, rule: StoppingRule | None, retry_failed: bool,
-                 say: Callable[[str], None], grow: Callable[[int], None] | None = None) -> None:
-    """Run what is pending; with a stopping rule, check it and ``grow`` the store until it is met."""
-    while True:
-        todo = store.unfinished(include_failed=retry_failed)
-        retry_failed = False
-        if todo.size:
-            if store.n - todo.size:
-                say(f"{store.n - todo.size} realisations already finished, {todo.size} to run")
-            driver.execute(todo)
-            driver.failures.finish()  # every realisation of the run failed: not a success either
-        if rule is None:
-            return
-        checks = store.json_attr(Attr.STOPPING, [])
-        c = rule.check(store, batch=len(checks))
-        store.set_json_attr(Attr.STOPPING, checks + [c.as_dict()])
-        say("stopping rule: " + c.line())
-        if c.met:
-            return
-        nxt = rule.next_total(store.n, c)
-        if nxt <= store.n:
-            say(f"stopping rule: max_samples = {rule.max_samples} reached without meeting the target")
-            return
-        grow(nxt)
 
 
 def _result(name: str, path: Path, warn: bool):
