@@ -5,8 +5,8 @@ so it changes the time discretisation of the wall impacts, and with it the traje
 the ensemble means. Whether that shift is towards the converged answer or away from it is a question
 for a finer contact step: this script runs the same trajectories (the `enoc2014` preset, mu_fs perturbed
 by 1e-3 k relative, k = --first, --first + 1, ..., as `kernel_ensemble_ab.py`) under each --variant
-LOOKAHEAD:DT_CONTACT[:DT][,NAME=VALUE...] (DT: the nominal step, default the solver's; any other numeric
-solver setting by name) and prints, for each quantity, every variant's ensemble mean with its standard
+LOOKAHEAD:DT_CONTACT[:DT][,NAME=VALUE...] (DT: the nominal step, default the solver's; any other
+solver setting by name, a number, true or false) and prints, for each quantity, every variant's ensemble mean with its standard
 error, and each variant's distance to the last (finest) variant in standard errors of the difference.
 The same k in two variants is the same perturbation, not the same trajectory (chaos), so the
 differences are of independent samples once the trajectories have parted; the window starts at
@@ -71,7 +71,7 @@ def _one(variant: str, k: int, elements: int, t_end: float, transient: float) ->
 
 
 def _solver(variant: str) -> dict:
-    """The solver settings of "on:2.5e-4[:2.5e-3][,name=value...]" (other settings by name, numbers)."""
+    """The solver settings of "on:2.5e-4[:2.5e-3][,name=value...]" (other settings by name: numbers, true, false)."""
     head, *extra = variant.split(",")
     look, dtc, *dt = head.split(":")
     solver = {"onset_lookahead": look, "dt_contact": float(dtc)}
@@ -79,7 +79,10 @@ def _solver(variant: str) -> dict:
         solver["dt"] = float(dt[0])
     for item in extra:
         name, _, value = item.partition("=")
-        solver[name] = int(value) if value.lstrip("-").isdigit() else float(value)
+        if value in ("true", "false"):
+            solver[name] = value == "true"
+        else:
+            solver[name] = int(value) if value.lstrip("-").isdigit() else float(value)
     return solver
 
 
@@ -114,7 +117,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--variant", action="append", required=True,
                     help="LOOKAHEAD:DT_CONTACT[:DT][,NAME=VALUE...], e.g. on:1.25e-4, off:6.25e-5:1.25e-3 (DT: the "
-                         "nominal step) or on:2.5e-4,geometric_tangent_every=10 (any other numeric solver setting)")
+                         "nominal step) or on:2.5e-4,geometric_tangent_every=10 (any other solver setting: a number, true or false)")
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--first", type=int, default=0)
     ap.add_argument("--elements", type=int, default=500)

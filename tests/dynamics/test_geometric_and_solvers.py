@@ -147,6 +147,7 @@ def run_both(p, n_el, t_end, settings, bands=None):
         (dict(method="fixed_point", dt=1e-3), False),
         (dict(onset_lookahead="on"), True),
         (dict(onset_lookahead="off"), True),
+        (dict(newton_damping=False), True),
     ],
 )
 def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
@@ -155,8 +156,10 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
     assert a.entries_per_node.sum() > 0 and a.episode_time.size > 0  # the run hits the wall
     assert a.stats["steps"] == b.stats["steps"] and a.stats["iterations"] == b.stats["iterations"]
     for k in ("rejected_steps", "rejected_for_contact", "rejected_for_release", "geometric_tangents", "min_step",
-              "lookahead_fired", "lookahead_false", "lookahead_missed"):
+              "lookahead_fired", "lookahead_false", "lookahead_missed", "damped_iterations"):
         assert a.stats[k] == b.stats[k], k  # the step control is one code (integrate/control.py)
+    if "method" not in solver:  # the Newton damping fires in this run (by default), or never when off
+        assert (a.stats["damped_iterations"] > 0) == solver.get("newton_damping", True)
     if solver.get("onset_lookahead") == "on":  # the look-ahead takes the contact steps of this run
         assert a.stats["lookahead_fired"] > 0 and a.stats["rejected_for_contact"] < a.stats["lookahead_fired"]
     if solver.get("onset_lookahead") == "off":  # every onset found on the solved step and redone

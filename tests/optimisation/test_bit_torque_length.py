@@ -14,8 +14,8 @@ from uqdrill.forces import bit_regularisation, bit_torque, laws
 #: constants are compared at `ACROSS_MACHINES`, far above rounding over 0.3 s and far below any change of
 #: the physics; the bit-for-bit claim is made within this environment (two runs compared to each other).
 #: They are of the step control of that code: every onset of contact found on the solved step and the step
-#: redone (`onset_lookahead="off"`; the default look-ahead takes such steps at the contact step at once,
-#: a different step sequence, hence another sample of the same dynamics).
+#: redone (`onset_lookahead="off"`), every Newton increment taken whole (`newton_damping=False`); the
+#: defaults take other steps, hence another sample of the same dynamics.
 ACROSS_MACHINES = 1e-7
 BEFORE = {"rop": -0.0004499327266141707, "efficiency": 1.1123605633868625,
           "mean_torque_on_bit": 499.0531861643434, "stick_slip_severity": 0.91219717068282, "n_shocks": 33.0}
@@ -52,7 +52,7 @@ def test_default_runs_are_unchanged_and_a_shorter_length_lowers_the_torque():
     from uqdrill.simulation import run_simulation
 
     before = run_simulation(Parameters(), t_end=0.3, n_elements=12, transient=0.1,
-                            solver={"onset_lookahead": "off"}).to_dataset()
+                            solver={"onset_lookahead": "off", "newton_damping": False}).to_dataset()
     for k, v in BEFORE.items():
         if k == "n_shocks":  # a count: a shock at its detection threshold may round either way elsewhere
             assert abs(float(before[k]) - v) <= 1, k

@@ -98,9 +98,11 @@ class SimulationSettings:
                     f"simulation setting 'series_interval' = {si!r} must be a positive multiple of output_interval = {self.output_interval!r}"
                 )
         if not isinstance(self.solver, SolverSettings):
-            raise ValueError(f"simulation setting 'solver' must be a SolverSettings or a dict of its fields, got {type(self.solver).__name__}")
+            raise ValueError(f"simulation setting 'solver' must be a SolverSettings, got {type(self.solver).__name__} "
+                             "(SimulationSettings.from_dict takes a dict of its fields)")
         if not isinstance(self.bands, Bands):
-            raise ValueError(f"simulation setting 'bands' must be a uqdrill.physics.rom.Bands or a dict of its fields, got {type(self.bands).__name__}")
+            raise ValueError(f"simulation setting 'bands' must be a uqdrill.physics.rom.Bands, got {type(self.bands).__name__} "
+                             "(SimulationSettings.from_dict takes a dict of its fields)")
         _positive("shock_separation", self.shock_separation)
         _positive("shock_release", self.shock_release)
         _positive("energy_bound", self.energy_bound)

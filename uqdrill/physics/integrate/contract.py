@@ -93,6 +93,8 @@ Settings = namedtuple(
         # LOOKAHEAD_ON (a long step whose predicted end enters the wall is taken at dt_contact directly) or
         # LOOKAHEAD_COUNT (the prediction counted against the solved step, not acted on); its margin [m]
         "onset_lookahead", "onset_margin",
+        # 1: a Newton iteration that does not contract takes half its increment (`control.newton_damping`)
+        "newton_damping",
         # elastic wall force over a step: 0 trapezoidal (endpoint average), 1 discrete gradient
         "wall_scheme",
         # impact episodes: separation length [m], release indentation [m] (a positive depth)
@@ -191,8 +193,8 @@ SCREEN_OFF, SCREEN_NODES, SCREEN_CANDIDATES = range(3)
 N_SF = 15
 
 (I_STEPS, I_REJ, I_ITER, I_QUIET, I_KOUT, I_ENTRIES, I_STATUS, I_GEOAGE, I_KSNAP, I_REJCONT,
- I_REFRESH, I_GEOTAN, I_NEP, I_REJREL, I_LAFIRE, I_LAFALSE, I_LAMISS) = range(17)
-N_SI = 17
+ I_REFRESH, I_GEOTAN, I_NEP, I_REJREL, I_LAFIRE, I_LAFALSE, I_LAMISS, I_DAMPED) = range(18)
+N_SI = 18
 # the onset look-ahead (Settings.onset_lookahead; counters I_LA*: `control.onset_ahead`, `control.tally_lookahead`)
 LOOKAHEAD_OFF, LOOKAHEAD_ON, LOOKAHEAD_COUNT = 0, 1, 2
 
@@ -220,3 +222,6 @@ N_DG = 9
 # kernel status codes
 STATUS_OK, STATUS_NOT_CONVERGED, STATUS_NONFINITE, STATUS_STUCK, STATUS_BUFFER_FULL = range(5)
 MAX_REJECTIONS_IN_A_ROW = 200
+# Newton damping (Settings.newton_damping, `control.newton_damping`): from this iteration on, an increment
+# that is not below DAMP_CONTRACTION times the last one is taken at DAMP_FACTOR of its length
+DAMP_FROM_ITERATION, DAMP_CONTRACTION, DAMP_FACTOR = 3, 0.5, 0.5

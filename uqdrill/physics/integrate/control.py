@@ -4,7 +4,7 @@ Every function here is plain Python (``math`` only, no NumPy calls, no numba, no
 function of this module), acting on the scalar state arrays ``State.sf`` / ``State.si`` of
 `uqdrill.physics.integrate.contract`. The compiled kernel compiles these very functions
 (`phases.jit`); the NumPy twin (`reference.run`) calls them uncompiled. So the step size, the
-Newton stop, the rejection of a step (not converged, or a contact event inside a long step), the
+Newton stop and its damping, the rejection of a step (not converged, or a contact event inside a long step), the
 onset look-ahead (a contact event predicted before the step is solved), the growth of the step back
 to nominal and the closing of the energy balance are one code, and the twin checks the kernel's force
 evaluation and linear algebra, not a second copy of its control.
@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 
 from .contract import (
-    E_INJECTED_X0, E_MECHANICAL, E_RESIDUAL, I_GEOAGE, I_LAFALSE, I_LAFIRE, I_LAMISS, I_QUIET, I_REJ, I_REJCONT,
-    I_REJREL, I_STATUS, LOOKAHEAD_COUNT, LOOKAHEAD_OFF, LOOKAHEAD_ON, MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED,
+    DAMP_CONTRACTION, DAMP_FACTOR, DAMP_FROM_ITERATION, E_INJECTED_X0, E_MECHANICAL, E_RESIDUAL, I_DAMPED, I_GEOAGE,
+    I_LAFALSE, I_LAFIRE, I_LAMISS, I_QUIET, I_REJ, I_REJCONT, I_REJREL, I_STATUS, LOOKAHEAD_COUNT, LOOKAHEAD_OFF, LOOKAHEAD_ON, MAX_REJECTIONS_IN_A_ROW, S_DT, S_DTMINUSED,
     S_E0, S_ERRT, S_ETA, S_LAUNTIL, S_MAXR, S_MAXRES, S_PIN, STATUS_NONFINITE, STATUS_NOT_CONVERGED, STATUS_OK, STATUS_STUCK, W_BIT, W_DAMPING, W_FRICTION, W_IMPOSED, W_WALL,
 )
 
@@ -50,6 +50,20 @@ def newton_stop(it, dn, dn_prev, an, tol, fnorm, sf):
     if eta_c * math.sqrt(dn) <= tol * (math.sqrt(an) + fnorm):
         return True, False
     return False, dn > 1e-2 * dn_prev
+
+
+def newton_damping(it, dn, dn_prev, si, cfg):
+    """The fraction of the increment of iteration `it` (squared dn; dn_prev: the last one) to take, after
+    `newton_stop` found it not converged. On a long step the iteration can cycle between two iterates (a
+    node's contact switching on and off), never contracting, until the step is halved after max_iter
+    iterations; from DAMP_FROM_ITERATION on, an increment at least DAMP_CONTRACTION of the last one is
+    taken at DAMP_FACTOR of its length instead (si[I_DAMPED] counts them), which breaks the cycle. 1.0
+    when the iteration contracts, with Settings.newton_damping off, or for the fixed-point method (its
+    linear contraction is not a cycle)."""
+    if cfg.newton_damping and cfg.method == 0 and it >= DAMP_FROM_ITERATION and dn >= DAMP_CONTRACTION**2 * dn_prev:
+        si[I_DAMPED] += 1
+        return DAMP_FACTOR
+    return 1.0
 
 
 def reject_unconverged(dt, t, an, sf, si, cfg):

@@ -4,11 +4,10 @@ Same contract (`uqdrill.physics.integrate.contract`), same algorithm. What the k
 with compiled loops (the forces, their tangents, the energies, the iteration matrix) is written
 here again with array operations, as the oracle of the kernel: the geometric force and the nodal
 kinematics are evaluated at all Gauss points / nodes at once with dense (full-column) rows. What
-is plain scalar logic is not written twice: the local force laws (`uqdrill.physics.forces.laws`)
-and the step control (`uqdrill.physics.integrate.control`: step size, Newton stop, rejections,
-the contact step control, step growth, the closing of the energy balance) are the kernel's own
-functions, called uncompiled. Tests use the twin as the oracle of the kernel; benchmarks report
-the speed ratio. It is not meant to be fast.
+is plain scalar logic is not written twice: the local force laws (`uqdrill.physics.forces.laws`) and
+the step control (`uqdrill.physics.integrate.control`: step size, Newton stop and damping, rejections,
+step growth, the closing of the energy balance) are the kernel's own functions, called uncompiled.
+Tests use the twin as the oracle of the kernel; benchmarks report the speed ratio. Not meant to be fast.
 """
 
 from __future__ import annotations
@@ -335,6 +334,9 @@ def newton_solve(dt, st, ops, cfg, w):
         converged, refresh = control.newton_stop(it, dn, dn_prev, an, cfg.tol, w.fnorm, st.sf)
         if converged:
             return True, it, an, ugeo
+        if (f := control.newton_damping(it, dn, dn_prev, st.si, cfg)) < 1.0:  # see phases.solve._take_back
+            w.a = w.a + (1.0 - f) * da
+            an = float(w.a @ w.a)
         dn_prev = dn
     return False, it, an, ugeo
 

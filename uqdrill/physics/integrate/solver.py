@@ -22,11 +22,12 @@ ONSET_LOOKAHEAD = {"off": kc.LOOKAHEAD_OFF, "on": kc.LOOKAHEAD_ON, "count": kc.L
 #: the range of SolverSettings.onset_margin [m]
 ONSET_MARGIN_RANGE = (-1e-3, 1e-3)
 #: solver settings of the step control's cost: the onset look-ahead takes at dt_contact the steps the
-#: contact step control would redo at dt_contact (docs/model.md). It changes the trajectories only where it
+#: contact step control would redo at dt_contact, the Newton damping converges steps that would be halved
+#: after max_iter iterations (docs/model.md). It changes the trajectories only where it
 #: takes contact steps the rejection would not (the ensemble means by far less than a window check
 #: resolves: ROP +0.05 %, docs/performance.md). The settings match of a window check
 #: (`uqdrill.report.window.match_record`) leaves them out, so that the checks recorded before they existed hold.
-COST_ONLY_SETTINGS = ("onset_lookahead", "onset_margin")
+COST_ONLY_SETTINGS = ("onset_lookahead", "onset_margin", "newton_damping")
 #: Solver settings of the kernel before the contact audit (issue 8), for comparisons only: the
 #: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps. (With
 #: today's 0.25 ms contact step the trapezoidal wall injects ~6x more energy per release and the
@@ -71,6 +72,11 @@ class SolverSettings:
         "off", the prediction only counted against the solved steps (stats lookahead_*).
     onset_margin: [m], in ONSET_MARGIN_RANGE: how near the wall the predicted end must come
         (negative: how far into it).
+    newton_damping: True (default): from the third Newton iteration on, an increment at least half
+        as long as the last one is taken at half its length (the iteration of a long step can cycle
+        between two iterates, a node's contact switching on and off, until the step is halved after
+        max_iter iterations; `control.newton_damping`). False: every increment taken whole. Not used by
+        the fixed-point method.
     t_startup, dt_startup: steps are at most dt_startup (but not below dt_min, nor above dt) while
         t < t_startup (0: no start-up phase), to resolve the
         switch-on of the bit force and the first fall of the whole string onto the wall
@@ -92,6 +98,7 @@ class SolverSettings:
     refine_release: bool = False
     onset_lookahead: str = "on"
     onset_margin: float = 0.0
+    newton_damping: bool = True
     t_startup: float = 0.1
     dt_startup: float = 2.5e-5
 
@@ -117,8 +124,9 @@ class SolverSettings:
         m = self.onset_margin
         if isinstance(m, bool) or not (isinstance(m, (int, float)) and math.isfinite(m) and lo <= m <= hi):
             raise ValueError(f"solver setting 'onset_margin' = {m!r} m must be a finite number in [{lo:g}, {hi:g}] m")
-        if not isinstance(self.refine_release, bool):
-            raise ValueError(f"solver setting 'refine_release' = {self.refine_release!r} must be True or False")
+        for name in ("refine_release", "newton_damping"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"solver setting {name!r} = {getattr(self, name)!r} must be True or False")
         for name in ("max_iter", "coarsen_after", "geometric_tangent_every", "n_gauss_nl"):
             v = getattr(self, name)
             if isinstance(v, bool) or not (isinstance(v, int) and v >= 1):
@@ -184,6 +192,7 @@ def kernel_settings(s: SolverSettings, shock_separation: float, shock_release: f
         geo_every=int(s.geometric_tangent_every), beta=float(s.beta), gamma=float(s.gamma),
         t_startup=float(s.t_startup), dt_startup=float(s.dt_startup), refine_release=int(s.refine_release),
         onset_lookahead=ONSET_LOOKAHEAD[s.onset_lookahead], onset_margin=float(s.onset_margin),
+        newton_damping=int(s.newton_damping),
         wall_scheme=kc.WALL_DISCRETE_GRADIENT if s.wall_scheme == "discrete_gradient" else kc.WALL_TRAPEZOIDAL,
         shock_separation=float(shock_separation), shock_release=float(shock_release),
     )
@@ -413,6 +422,7 @@ def _run_stats(st: kc.State, wall: float, mark_wall: list, kernel: str, method: 
         "lookahead_false": int(st.si[kc.I_LAFALSE]),
         "lookahead_missed": int(st.si[kc.I_LAMISS]),
         "iterations": int(st.si[kc.I_ITER]),
+        "damped_iterations": int(st.si[kc.I_DAMPED]),  # SolverSettings.newton_damping
         "iterations_per_step": float(st.si[kc.I_ITER]) / max(steps, 1),
         "tangent_refreshes": int(st.si[kc.I_REFRESH]),
         "geometric_tangents": int(st.si[kc.I_GEOTAN]),

@@ -118,6 +118,7 @@ lifted_load = jcompile(operators.lifted_load)
 # step control
 step_size = jcompile(control.step_size)
 newton_stop = jcompile(control.newton_stop)
+newton_damping = jcompile(control.newton_damping)
 reject_unconverged = jcompile(control.reject_unconverged)
 contact_events = jcompile(control.contact_events)
 reject_for_contact = jcompile(control.reject_for_contact)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..contract import I_GEOAGE, I_GEOTAN, I_REFRESH, L_FNORM, SCREEN_CANDIDATES
 from .geometric import geometric_force, geometric_tangent
-from .jit import jcall, jcompile, jinline, newton_stop
+from .jit import jcall, jcompile, jinline, newton_damping, newton_stop
 from .local import local_forces
 from .rows import _copy, _invert_into
 from .woodbury import bit_products, correct, factor
@@ -124,12 +124,24 @@ def newton_increment(Ainv, rank, ops, w):
     return dn, an
 
 
+@jinline
+def _take_back(f, low, w):
+    """w.a += f da: a part f of the increment `newton_increment` took (da = w.yv - w.zv, or w.yv
+    without a low-rank part) taken back. Returns |a|^2."""
+    an = 0.0
+    for k in range(w.a.size):
+        d = w.yv[k] - w.zv[k] if low else w.yv[k]
+        w.a[k] += f * d
+        an += w.a[k] * w.a[k]
+    return an
+
+
 @jcall
 def newton_solve(dt, st, ops, cfg, w):
     """Newton (or fixed-point) iterations on w.a. Returns (converged, iterations, |a|^2, geometric energy).
 
     Newton: new local tangents at the first iteration, reused while the iteration contracts fast
-    (`control.newton_stop`)."""
+    (`control.newton_stop`); an iteration that does not contract is damped (`control.newton_damping`)."""
     Ainv = w.inv_store[w.inv_at[1]]
     rank = 0  # no low-rank part
     it = 0
@@ -153,5 +165,8 @@ def newton_solve(dt, st, ops, cfg, w):
         converged, refresh = newton_stop(it, dn, dn_prev, an, cfg.tol, w.lim[L_FNORM], st.sf)
         if converged:
             return True, it, an, ugeo
+        f = newton_damping(it, dn, dn_prev, st.si, cfg)
+        if f < 1.0:
+            an = _take_back(1.0 - f, rank > 0, w)
         dn_prev = dn
     return False, it, an, ugeo
