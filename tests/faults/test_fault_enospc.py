@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import shutil
+import threading
 from collections import Counter
 
 import pytest
@@ -49,9 +50,13 @@ class Disk:
 
     def event(self, what: str) -> None:
         ph = faults.current_phase()
-        self.counts[ph] += 1
-        if self.trigger and ph == self.trigger[0] and self.counts[ph] >= self.trigger[1]:
-            self.full = True
+        # the lock's heartbeat (a thread of its own, every HEARTBEAT_SECONDS) writes when it wakes, so how
+        # many of its writes fall in a phase depends on the machine's load: they fail on a full disk but are
+        # not counted, so that the n-th write of a phase is the same write in every run
+        if threading.current_thread().name != "uqdrill-store-lock":
+            self.counts[ph] += 1
+            if self.trigger and ph == self.trigger[0] and self.counts[ph] >= self.trigger[1]:
+                self.full = True
         if self.full:
             self.failed += 1
             raise OSError(errno.ENOSPC, "No space left on device")
