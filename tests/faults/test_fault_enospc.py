@@ -15,7 +15,7 @@ from collections import Counter
 import pytest
 from fault_helpers import SWEEP_STUDY, assert_same_store, write_file
 
-from uqdrill.store import faults
+from uqdrill.store import faults, lock
 from uqdrill.store.errors import StoreWriteError
 from uqdrill.study import load_study, run
 
@@ -27,8 +27,6 @@ class Disk:
 
     def __init__(self, monkeypatch):
         import zarr.storage._local as local
-
-        import uqdrill.store.lock as lock
 
         self.counts: Counter = Counter()
         self.full = False
@@ -53,7 +51,7 @@ class Disk:
         # the lock's heartbeat (a thread of its own, every HEARTBEAT_SECONDS) writes when it wakes, so how
         # many of its writes fall in a phase depends on the machine's load: they fail on a full disk but are
         # not counted, so that the n-th write of a phase is the same write in every run
-        if threading.current_thread().name != "uqdrill-store-lock":
+        if threading.current_thread().name != lock.HEARTBEAT_THREAD:
             self.counts[ph] += 1
             if self.trigger and ph == self.trigger[0] and self.counts[ph] >= self.trigger[1]:
                 self.full = True

@@ -32,7 +32,7 @@ from .errors import StoreLocked, StoreLockLost
 from .schema import LOCK_GROUP
 from .writes import drain_zarr_io
 
-__all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "STALE_SECONDS", "read_lock", "describe_lock",
+__all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "HEARTBEAT_THREAD", "STALE_SECONDS", "read_lock", "describe_lock",
            "is_stale", "remove_stale_siblings", "creating_dir", "remove_creation", "lost_creation", "broken_lock",
            "remove_broken_lock"]
 
@@ -41,6 +41,8 @@ LOCK_NAME = LOCK_GROUP
 _LOCK_ATTR = "uqdrill_lock"
 #: seconds between heartbeats of a held lock
 HEARTBEAT_SECONDS = 5.0
+#: the name of the thread that renews a held lock every HEARTBEAT_SECONDS
+HEARTBEAT_THREAD = "uqdrill-store-lock"
 #: a lock of another host whose heartbeat is older than this is stale
 STALE_SECONDS = 60.0
 #: a lock directory without readable metadata older than this is stale (a driver killed while taking it)
@@ -365,7 +367,7 @@ class StoreLock:
     def start_heartbeat(self) -> None:
         if self._thread is not None or not self.held:
             return
-        self._thread = threading.Thread(target=self._beat, name="uqdrill-store-lock", daemon=True)
+        self._thread = threading.Thread(target=self._beat, name=HEARTBEAT_THREAD, daemon=True)
         self._thread.start()
 
     def _beat(self) -> None:

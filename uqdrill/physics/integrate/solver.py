@@ -23,16 +23,18 @@ ONSET_LOOKAHEAD = {"off": kc.LOOKAHEAD_OFF, "on": kc.LOOKAHEAD_ON, "count": kc.L
 ONSET_MARGIN_RANGE = (-1e-3, 1e-3)
 #: solver settings of the step control's cost: the onset look-ahead takes at dt_contact the steps the
 #: contact step control would redo at dt_contact, the Newton damping converges steps that would be halved
-#: after max_iter iterations (docs/model.md). It changes the trajectories only where it
-#: takes contact steps the rejection would not (the ensemble means by far less than a window check
-#: resolves: ROP +0.05 %, docs/performance.md). The settings match of a window check
+#: after max_iter iterations (docs/model.md). They change the trajectories only where they take other
+#: steps (the ensemble means over 5-20 s within the spread of the step settings, docs/model.md,
+#: far less than a window check resolves). The settings match of a window check
 #: (`uqdrill.report.window.match_record`) leaves them out, so that the checks recorded before they existed hold.
 COST_ONLY_SETTINGS = ("onset_lookahead", "onset_margin", "newton_damping")
 #: Solver settings of the kernel before the contact audit (issue 8), for comparisons only: the
-#: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps. (With
+#: trapezoidal wall with its 0.1 ms contact step and geometric tangent every 5 steps, without the step
+#: control added since (the onset look-ahead, the Newton damping). (With
 #: today's 0.25 ms contact step the trapezoidal wall injects ~6x more energy per release and the
 #: 20 s paper run turns into a different, far more violent and slower simulation.)
-BEFORE_AUDIT = {"wall_scheme": "trapezoidal", "dt_contact": 1e-4, "geometric_tangent_every": 5, "onset_lookahead": "off"}
+BEFORE_AUDIT = {"wall_scheme": "trapezoidal", "dt_contact": 1e-4, "geometric_tangent_every": 5, "onset_lookahead": "off",
+                "newton_damping": False}
 
 
 class SimulationError(RuntimeError):
