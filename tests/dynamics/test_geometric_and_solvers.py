@@ -154,6 +154,7 @@ def test_numba_kernel_matches_numpy_twin_with_shocks(solver, static):
     p = Parameters.preset("enoc2014", mu_fs=0.001)
     ops, a, b = run_both(p, 20, 0.12, SolverSettings(t_startup=0.01, **solver), Bands(static_correction=static))
     assert a.entries_per_node.sum() > 0 and a.episode_time.size > 0  # the run hits the wall
+    assert np.count_nonzero(ops.Kr - np.diag(np.diag(ops.Kr))) == 0  # the kernel's product by the diagonal of Kr
     assert a.stats["steps"] == b.stats["steps"] and a.stats["iterations"] == b.stats["iterations"]
     for k in ("rejected_steps", "rejected_for_contact", "rejected_for_release", "geometric_tangents", "min_step",
               "lookahead_fired", "lookahead_false", "lookahead_missed", "damped_iterations"):
@@ -304,6 +305,7 @@ def test_numba_kernel_matches_numpy_twin_under_random_reduced_matrices():
     rb, ops = model(p, 20, Bands(static_correction=True))
     rand = randomise(ops, {"stiffness": 0.1, "mass": 0.05}, np.random.default_rng(3))
     assert rand.C is not None
+    assert np.count_nonzero(rand.ops.Kr - np.diag(np.diag(rand.ops.Kr))) > 0  # the kernel's product by the whole Kr
     t = np.arange(0, 0.08 + 1e-12, 1e-3)
     snaps = [0.0105, 0.05]
     settings = SolverSettings(t_startup=0.01)

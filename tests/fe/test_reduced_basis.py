@@ -38,6 +38,27 @@ def test_projected_matrices_are_modal(paper_basis):
     np.testing.assert_allclose(rb.Gr, -rb.Gr.T)
 
 
+@pytest.mark.parametrize("static", [True, False])
+def test_the_projected_stiffness_is_exactly_diagonal(static):
+    """Kr is diag(Phi^T K Phi): the eigenmodes and the static correction vectors are K-orthogonal, so the
+    projection's other entries are its rounding (here checked to be below 1e-12 of the diagonal) and are
+    dropped; the diagonal is the projection's (the Rayleigh quotients, omega^2 of each mode)."""
+    from uqdrill.physics.rom.basis import _diagonal_stiffness
+
+    fe = assemble(Parameters.preset("enoc2014"), 60)
+    rb = reduced_basis(fe, Bands(static_correction=static))
+    assert rb.static_corrected == static
+    full = rb.Phi.T @ (fe.K @ rb.Phi)
+    assert np.abs(full - np.diag(np.diag(full))).max() <= 1e-12 * np.diag(full).max()
+    assert np.count_nonzero(rb.Kr - np.diag(np.diag(rb.Kr))) == 0
+    np.testing.assert_allclose(np.diag(rb.Kr), np.diag(full), rtol=1e-12)  # (BLAS threads may round it otherwise)
+    np.testing.assert_allclose(np.diag(rb.Kr), rb.omega**2, rtol=1e-7)  # (the eigensolver's omega to ~5e-9)
+    skew = np.diag(np.diag(full))
+    skew[0, 1] = skew[1, 0] = 1e-6 * np.diag(full).max()  # a basis that is not K-orthogonal
+    with pytest.raises(RuntimeError, match="not diagonal"):
+        _diagonal_stiffness(skew)
+
+
 def test_bands_are_parameters():
     fe = assemble(Parameters.preset("enoc2014"), 100)
     rb = reduced_basis(fe, Bands(bending_hz=1.0, axial_hz=30.0, torsional_hz=30.0))

@@ -170,6 +170,10 @@ Work = namedtuple(
         # the rank's size; and (A + U S U^T)^-1 when more nodes are in contact
         "invT_store", "bit_ZT", "wb_vals", "wb_idx", "wb_ZT", "wb_Z", "wb_S", "wb_M", "wb_piv", "wb_t",
         "inv_full",
+        # one call: the diagonal of Kr when Kr is diagonal (the nominal basis: `rom.basis._diagonal_stiffness`),
+        # else empty (random reduced matrices): Kr x is then its product with the diagonal (`phases.solve.residual`,
+        # `phases.balance.energy_row`), the same numbers as the whole product, whose other terms are zeros
+        "kr_diag",
     ],
 )
 #: the most nodes in contact whose tangents update the inverse of the iteration matrix by Woodbury

@@ -124,8 +124,22 @@ def _new_work(st, ops):
         np.zeros((N_INV_CACHE, m, m)), np.zeros(2, dtype=np.int64), np.full(1, -1.0), np.zeros(1, dtype=np.int64),
         np.array([nvmax, nwmax, fnorm]), blk,
         np.zeros((N_INV_CACHE, m, m)), np.zeros((N_INV_CACHE, 2, m)), wb_vals, wb_idx, np.zeros((rmax, m)), np.zeros((m, rmax)), np.zeros((rmax, 3)), np.zeros((rmax, rmax)), np.zeros(rmax, dtype=np.int64),
-        np.zeros((3, rmax)), np.zeros((m, m)),
+        np.zeros((3, rmax)), np.zeros((m, m)), _diagonal_of(ops.Kr),
     )
+
+
+@jinline
+def _diagonal_of(K):
+    """The diagonal of K when every other entry is zero, else an empty array (`contract.Work.kr_diag`)."""
+    m = K.shape[0]
+    for k in range(m):
+        for l in range(m):
+            if k != l and K[k, l] != 0.0:
+                return np.zeros(0)
+    d = np.empty(m)
+    for k in range(m):
+        d[k] = K[k, k]
+    return d
 
 
 # Python entry points of compiled-only kernel functions, for the tests and benchmarks: a second
@@ -319,7 +333,7 @@ def _initialise(st, ops, cfg):
         st.etadd[k] = s - st.fparts[F_WALL_EL, k] if cfg.wall_scheme == WALL_DISCRETE_GRADIENT else s
     ru, rt, pin = reaction_power(st.eta, st.etad, st.accel, ops, st.axq)
     st.erow[:] = 0.0
-    energy_row(st.eta, st.etad, ops, ugeo, dg[D_UWALL], st.erow)
+    energy_row(st.eta, st.etad, ops, w.kr_diag, ugeo, dg[D_UWALL], st.erow)
     st.sf[S_E0] = st.erow[E_MECHANICAL]
     st.sf[S_PIN] = pin
     st.sf[S_RU] = ru

@@ -69,7 +69,7 @@ class ReducedBasis:
     """Mass-normalised reduced basis and the projected linear operators.
 
     Phi: (n_dof, m) on the full DOF vector (zero rows at constrained DOFs).
-    Projected: Mr = Phi^T M Phi (= I), Kr = Phi^T K Phi (= diag omega^2), Cr = c Mr,
+    Projected: Mr = Phi^T M Phi (= I), Kr = Phi^T K Phi (= diag omega^2, exactly: `_diagonal_stiffness`), Cr = c Mr,
     Gr = Phi^T G Phi (gyroscopic, per unit spin), f_gravity = Phi^T f_g.
     """
 
@@ -146,7 +146,7 @@ def reduced_basis(
         # (with rigid modes, i.e. without the lifting, K is singular and there is nothing to correct)
         Phi, modes = _with_static_correction(fe, bc, Phi, modes)
     Mr = Phi.T @ (fe.M @ Phi)
-    Kr = Phi.T @ (fe.K @ Phi)
+    Kr = _diagonal_stiffness(Phi.T @ (fe.K @ Phi))
     Gr = Phi.T @ (fe.G @ Phi)
     fg = Phi.T @ fe.f_gravity
     return ReducedBasis(
@@ -156,11 +156,31 @@ def reduced_basis(
         modes=modes,
         Phi=Phi,
         Mr=0.5 * (Mr + Mr.T),
-        Kr=0.5 * (Kr + Kr.T),
+        Kr=Kr,
         Gr=0.5 * (Gr - Gr.T),
         f_gravity=fg,
         analysis=analysis,
     )
+
+
+#: the largest off-diagonal entry of the projected stiffness of the basis, relative to its largest diagonal
+#: one, that is taken for rounding (`_diagonal_stiffness`)
+KR_ROUNDING = 1e-9
+
+
+def _diagonal_stiffness(Kr: np.ndarray) -> np.ndarray:
+    """Phi^T K Phi of the basis as the diagonal matrix it is: the modes are K-orthogonal eigenvectors and the
+    static correction vectors are made K-orthogonal to them, so the off-diagonal entries are the rounding
+    of the projection (about 1e-15 of the diagonal). Exactly diagonal, the kernel multiplies by the
+    diagonal instead of the whole matrix (`integrate.phases.solve.residual`); a larger off-diagonal entry
+    is a defect of the basis and raises."""
+    d = np.diag(Kr).copy()
+    off = np.abs(Kr - np.diag(d)).max() if Kr.size else 0.0
+    scale = np.abs(d).max() if d.size else 0.0
+    if off > KR_ROUNDING * scale:
+        raise RuntimeError(f"the projected stiffness of the reduced basis is not diagonal: off-diagonal "
+                           f"{off:.3g} against a diagonal of {scale:.3g} (the basis is not K-orthogonal)")
+    return np.diag(d)
 
 
 def _with_static_correction(fe: FEModel, bc, Phi: np.ndarray, modes: list[Mode]):

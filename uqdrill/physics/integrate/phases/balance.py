@@ -71,11 +71,12 @@ def _plus_strain(K, x, strain):
 
 
 @jinline
-def energy_row(x, xd, ops, ugeo, uwall, erow):
+def energy_row(x, xd, ops, kr_diag, ugeo, uwall, erow):
     """Mechanical energy of the state (x, xd) into erow[E_KINETIC .. E_MECHANICAL].
 
     Kinetic energy of the absolute motion (lifted rigid motion included), linear strain
-    energy plus the geometric energy ugeo, wall potential uwall, gravity potential.
+    energy plus the geometric energy ugeo, wall potential uwall, gravity potential. kr_diag: the
+    diagonal of Kr when it is diagonal, else empty (`contract.Work.kr_diag`).
     """
     v0, om = ops.v0, ops.omega
     kin = 0.5 * (v0 * v0 * ops.mass_u + om * om * ops.mass_t)
@@ -83,7 +84,12 @@ def energy_row(x, xd, ops, ugeo, uwall, erow):
     for k in range(x.size):
         kin += 0.5 * xd[k] * xd[k] + (v0 * ops.m_lu[k] + om * ops.m_lt[k]) * xd[k]
         grav -= ops.f_gravity[k] * x[k]
-    strain = _plus_strain(ops.Kr, x, ugeo)
+    if kr_diag.size:  # the same sum as _plus_strain's, whose other terms of (Kr x)[k] are zeros
+        strain = ugeo
+        for k in range(x.size):
+            strain += 0.5 * x[k] * (kr_diag[k] * x[k])
+    else:
+        strain = _plus_strain(ops.Kr, x, ugeo)
     erow[E_KINETIC] = kin
     erow[E_STRAIN] = strain
     erow[E_WALL] = uwall
@@ -138,7 +144,7 @@ def energy_balance(dt, ugeo, st, ops, w):
     """The energy row of the accepted step st -> (w.x, w.xd) into w.erow. Returns the reaction
     force and torque at x = 0 at its end."""
     ru, rt, pin = reaction_power(w.x, w.xd, w.aphys, ops, st.axq)
-    energy_row(w.x, w.xd, ops, ugeo, w.dg[D_UWALL], w.erow)
+    energy_row(w.x, w.xd, ops, w.kr_diag, ugeo, w.dg[D_UWALL], w.erow)
     update_works(st, ops, w, dt)
     close_balance(w.erow, st.erow, dt, pin, st.sf)
     return ru, rt

@@ -99,7 +99,11 @@ def residual(dt, st, ops, cfg, w, want):
     _copy(w.Fgeo, w.F)
     local_forces(x, xd, ops, st, w, w.F, cfg.wall_scheme, want, False, SCREEN_CANDIDATES)
     _gemv(w.D, xd, w.dxv)
-    _gemv(ops.Kr, x, w.kxv)
+    if w.kr_diag.size:  # Kr diagonal (contract.Work.kr_diag)
+        for k in range(x.size):
+            w.kxv[k] = w.kr_diag[k] * x[k]
+    else:
+        _gemv(ops.Kr, x, w.kxv)
     for k in range(x.size):
         w.r[k] = a[k] - w.F[k] - w.fconst[k] + w.dxv[k] + w.kxv[k]
     return ugeo
