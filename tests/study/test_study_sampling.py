@@ -102,3 +102,19 @@ def test_realisation_stream_is_the_spawn_key_of_its_index():
     g = realisation_rng(5, 17)
     ref = np.random.default_rng(np.random.SeedSequence(5).spawn(18)[17])
     assert g.random() == ref.random()
+
+
+def test_the_rows_of_a_new_block_are_the_meta_variables_own():
+    import warnings
+
+    from uqdrill.store.schema import META_BY_NAME
+
+    smp = generate(study(n_samples=4), 0, 4, block=3)
+    np.testing.assert_array_equal(META_BY_NAME["sample_block"].new_rows(4, smp), np.full(4, 3, dtype=np.int32))
+    np.testing.assert_array_equal(META_BY_NAME["attempts"].new_rows(4, smp), np.zeros(4, dtype=np.int16))
+    assert list(META_BY_NAME["error"].new_rows(2, smp)) == ["", ""]
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        from uqdrill.store.creation import initial_rows  # the old name, with a warning
+    assert any(issubclass(x.category, DeprecationWarning) for x in w)
+    np.testing.assert_array_equal(initial_rows("sample_block", 4, smp), np.full(4, 3, dtype=np.int32))

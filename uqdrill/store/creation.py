@@ -24,8 +24,7 @@ from .lock import creating_dir, lost_creation, remove_creation, remove_stale_sib
 from .schema import META_BY_NAME, REALIZATION, Attr, Layout, Role
 from .writes import writing
 
-__all__ = ["create_store", "default_chunk_size", "chunk_codecs", "creation_dataset", "initial_rows",
-           "check_store_parent"]
+__all__ = ["create_store", "default_chunk_size", "chunk_codecs", "creation_dataset", "check_store_parent"]
 
 _TARGET_CHUNK_BYTES = 2 * 2**20
 
@@ -93,19 +92,11 @@ def creation_dataset(layout: Layout, sample, chunk: int, version: str):
         if m.is_result:
             add(m.name, (REALIZATION,), placeholder(n), dict(m.attrs))
         else:
-            add(m.name, (REALIZATION,), initial_rows(m.name, n, sample), dict(m.attrs), fill=False)
+            add(m.name, (REALIZATION,), m.new_rows(n, sample), dict(m.attrs), fill=False)
     ds = xr.Dataset(data, coords=coords)
     ds.attrs.update(layout.attrs(chunk, version, time.strftime("%Y-%m-%dT%H:%M:%S%z")))
     ds.attrs[Attr.BLOCKS] = json.dumps([[0, n]])
     return ds, encoding
-
-
-def initial_rows(name: str, n: int, sample) -> np.ndarray:
-    """New rows of a meta variable that is not a result."""
-    m = META_BY_NAME[name]
-    if m.initial == "sample":
-        return np.asarray(getattr(sample, m.sample_field), dtype=m.dtype)
-    return m.full(n)
 
 
 def create_store(path: Path, layout: Layout, sample, *, chunk: int, version: str, lock=None, echo=None,
@@ -164,3 +155,13 @@ def check_store_parent(path: str | Path) -> None:
             kind = "a file" if up.is_file() else ("a broken symbolic link" if not up.exists() else "not a folder")
             raise ValueError(f"store path {str(path)!r}: {str(up)!r} is {kind}, not a folder, so the store cannot "
                              "be made below it; choose another --store")
+
+
+def __getattr__(name: str):
+    if name == "initial_rows":  # what a new row holds is the meta variable's own rule: defined beside it
+        import warnings
+
+        warnings.warn("uqdrill.store.creation.initial_rows(name, n, sample) is "
+                      "uqdrill.store.schema.META_BY_NAME[name].new_rows(n, sample)", DeprecationWarning, stacklevel=2)
+        return lambda name, n, sample: META_BY_NAME[name].new_rows(n, sample)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

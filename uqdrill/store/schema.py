@@ -109,6 +109,14 @@ class MetaVariable:
             return np.full(n, v, dtype=object)
         return np.full(n, v, dtype=self.dtype)
 
+    def new_rows(self, n: int, sample) -> np.ndarray:
+        """The ``n`` rows a new block of ``sample`` (rows of the input sample, at creation or on an
+        extension) gives this variable, which is not a result: the sample's ``sample_field``, or
+        the constant initial value."""
+        if self.initial == "sample":
+            return np.asarray(getattr(sample, self.sample_field), dtype=self.dtype)
+        return self.full(n)
+
 
 _FINISHED_UNITS = "seconds since 1970-01-01T00:00:00"
 

@@ -34,7 +34,7 @@ import numpy as np
 from . import faults
 from .errors import StoreError, StoreWriteError
 from .buffer import MAX_ERROR_CHARS, ResultBuffer
-from .creation import check_store_parent, chunk_codecs, create_store, default_chunk_size, initial_rows
+from .creation import check_store_parent, chunk_codecs, create_store, default_chunk_size
 from .writes import os_message as _os_message, writing, zarr_config as _zarr_config
 from .schema import (DESIGN_META, FORMAT_VERSION, META, REALIZATION, REPLICATE_META, SALTELLI_META, Attr, Layout,
                      Status, json_attr)
@@ -47,7 +47,7 @@ _RESULT_META = ("error", "warning", "wall_time", "worker", "environment", "attem
 #: meta variables a store written before they existed may lack (read as their initial value)
 _OPTIONAL_META = ("warning", "environment")
 #: meta variables that are not results: written whole at creation and at each extension
-_ROW_META = tuple(m.name for m in META + SALTELLI_META + DESIGN_META + REPLICATE_META
+_ROW_META = tuple(m for m in META + SALTELLI_META + DESIGN_META + REPLICATE_META
                   if not m.is_result)  # those present in a store
 
 
@@ -347,9 +347,9 @@ class Store:
                     write(name, sample.values[:, j])
                 for j, name in enumerate(self.design_names):
                     write(name, sample.design[:, j])
-                for name in _ROW_META:
-                    if name in self._present:
-                        write(name, initial_rows(name, n1 - n0, sample))
+                for m in _ROW_META:
+                    if m.name in self._present:
+                        write(m.name, m.new_rows(n1 - n0, sample))
                 faults.point("extend.commit")
                 blocks = [list(b) for b in self.blocks()] + [[n0, n1]]
                 self._put_attrs({Attr.BLOCKS: json.dumps(blocks)}, remove=[Attr.TRANSACTION])  # the commit point
