@@ -104,6 +104,17 @@ def test_realisation_stream_is_the_spawn_key_of_its_index():
     assert g.random() == ref.random()
 
 
+def test_a_drillstring_row_out_of_range_is_refused_by_its_parameters_naming_the_range():
+    from uqdrill.study.adapters import adapter_for
+
+    a = adapter_for(None, {}, {}, "enoc2014")
+    a.check_sample(["E"], np.array([[2.1e11]]), 0)
+    for bad in (-1.0, np.nan):
+        with pytest.raises(ValueError, match=r"realisation 11 gives invalid parameters: parameter 'E' = .* is out of "
+                                             r"range; allowed: > 0"):
+            a.check_sample(["E", "G"], np.array([[2e11, 8e10], [bad, 8e10]]), 10)
+
+
 def test_the_rows_of_a_new_block_are_the_meta_variables_own():
     import warnings
 

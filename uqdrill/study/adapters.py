@@ -349,7 +349,9 @@ class DrillstringAdapter(ModelAdapter):
                 self.face.check_dispersion(self.model_uncertainty[k], sizes[k], f"model_uncertainty[{k!r}]")
 
     def check_sample(self, names: Sequence[str], values: np.ndarray, start: int) -> None:
-        """Every row must give valid parameters (ranges and cross-field rules)."""
+        """Every row must give valid parameters: each row's parameters are made (``Parameters.replace``),
+        which checks every value against its allowed range and the cross-field rules; a dispersion
+        input lies in [0, 1)."""
         if values.shape[1] == 0:
             return
         dispersions = self._random_dispersions()
@@ -360,11 +362,6 @@ class DrillstringAdapter(ModelAdapter):
                 if bad.any():
                     i = int(np.argmax(bad))
                     raise ValueError(f"realisation {start + i} has {k} = {v[i]!r}, outside [0, 1)")
-                continue
-            ok = self.face.within_range(k, values[:, j])
-            if not ok.all():
-                i = int(np.argmin(ok))
-                raise ValueError(f"realisation {start + i} has {k} = {values[i, j]!r}, outside its allowed range")
         base = self.base_parameters
         for i in range(values.shape[0]):
             try:
