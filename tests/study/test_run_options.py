@@ -35,6 +35,8 @@ def test_the_execution_options_use_the_same_ranges():
     ({"store": "  "}, "store is empty", "--store is empty"),
     ({"qoi": "rop"}, "qoi and max_samples belong to the stopping rule: give target_rel_error too",
      "--qoi and --max-samples belong to the stopping rule: give --target-rel-error too"),
+    ({"scheduler": "tcp://h:8786", "cluster": "slurm"}, "cluster starts a cluster of its own: give it or scheduler",
+     "--cluster starts a cluster of its own: give it or --scheduler"),
     ({"scheduler": "tcp://h:8786", "workers": 2}, "workers applies to the local cluster",
      "--workers applies to the local cluster"),
     ({"retry_failed": True, "resume": False}, "retry_failed needs resume", "--retry-failed needs --resume"),

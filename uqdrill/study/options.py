@@ -104,6 +104,9 @@ def check_run_flags(spelling: str = "python", **flags: Any) -> None:
     if flags.get("target_rel_error") is not None and "qoi" in flags and flags["qoi"] is None:
         raise OptionError("--target-rel-error needs --qoi NAME" if spelling == "cli" else
                           "target_rel_error needs qoi=NAME (the quantity whose mean is controlled)", "qoi")
+    if flags.get("scheduler") is not None and flags.get("cluster") is not None:
+        raise OptionError(f"{n('cluster')} starts a cluster of its own: give it or {n('scheduler')} (an existing "
+                          "scheduler), not both", "cluster")
     if flags.get("scheduler") is not None and flags.get("workers") is not None:
         raise OptionError(f"{n('workers')} applies to the local cluster or a cluster profile, not to an existing "
                           f"{n('scheduler')} (scale that cluster itself)", "workers")
@@ -172,7 +175,8 @@ class RunOptions:
     spelling: str = "python"  # how errors name the flags: "python" (keywords) or "cli" (--flags)
 
     def __post_init__(self):
-        check_run_flags(self.spelling, store=self.store, scheduler=self.scheduler, workers=self.workers,
+        check_run_flags(self.spelling, store=self.store, scheduler=self.scheduler, cluster=self.cluster,
+                        workers=self.workers,
                         resume=self.resume, retry_failed=self.retry_failed, n_samples=self.n_samples,
                         target_rel_error=self.target_rel_error, qoi=self.qoi, max_samples=self.max_samples,
                         **{f: getattr(self, f) for f in _EXECUTION_FLAGS})
