@@ -102,3 +102,30 @@ def test_realisation_stream_is_the_spawn_key_of_its_index():
     g = realisation_rng(5, 17)
     ref = np.random.default_rng(np.random.SeedSequence(5).spawn(18)[17])
     assert g.random() == ref.random()
+
+
+def test_a_drillstring_row_out_of_range_is_refused_by_its_parameters_naming_the_range():
+    from uqdrill.study.adapters import adapter_for
+
+    a = adapter_for(None, {}, {}, "enoc2014")
+    a.check_sample(["E"], np.array([[2.1e11]]), 0)
+    for bad in (-1.0, np.nan):
+        with pytest.raises(ValueError, match=r"realisation 11 gives invalid parameters: parameter 'E' = .* is out of "
+                                             r"range; allowed: > 0"):
+            a.check_sample(["E", "G"], np.array([[2e11, 8e10], [bad, 8e10]]), 10)
+
+
+def test_the_rows_of_a_new_block_are_the_meta_variables_own():
+    import warnings
+
+    from uqdrill.store.schema import META_BY_NAME
+
+    smp = generate(study(n_samples=4), 0, 4, block=3)
+    np.testing.assert_array_equal(META_BY_NAME["sample_block"].new_rows(4, smp), np.full(4, 3, dtype=np.int32))
+    np.testing.assert_array_equal(META_BY_NAME["attempts"].new_rows(4, smp), np.zeros(4, dtype=np.int16))
+    assert list(META_BY_NAME["error"].new_rows(2, smp)) == ["", ""]
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        from uqdrill.store.creation import initial_rows  # the old name, with a warning
+    assert any(issubclass(x.category, DeprecationWarning) for x in w)
+    np.testing.assert_array_equal(initial_rows("sample_block", 4, smp), np.full(4, 3, dtype=np.int32))
