@@ -129,3 +129,51 @@ def test_the_increment_solves_the_iteration_matrix_with_the_local_tangents():
         assert np.linalg.norm(U @ S @ U.T) > 0.2 * np.linalg.norm(A)  # the update matters
         err = np.linalg.norm(da[j] - want) / np.linalg.norm(want)
         assert err < 1e-14 * np.linalg.cond(B), (j, ntans[j], err, np.linalg.cond(B))
+
+
+def test_the_lu_of_m_solves_it_and_refuses_an_exact_zero_pivot():
+    """`woodbury._lu` (partial pivoting, in place) and `_lu_solve` solve M x = b as a dense solve does, on
+    the leading r x r block of a larger work array; an exactly singular M (a zero pivot) is refused, which
+    `woodbury.factor` reports as a diverging state (-2), as the twin does when it cannot invert M."""
+    rng = np.random.default_rng(5)
+    r = 7
+    M = rng.standard_normal((r, r)) + 0.1 * np.eye(r)
+    b = rng.standard_normal(r)
+    work, piv, x = np.zeros((r + 3, r + 3)), np.zeros(r + 3, dtype=np.int64), np.zeros(r + 3)
+    work[:r, :r], x[:r] = M, b
+    assert woodbury._lu(work, r, piv)
+    woodbury._lu_solve(work, r, piv, x)
+    np.testing.assert_allclose(x[:r], np.linalg.solve(M, b), rtol=1e-10, atol=1e-12)
+    singular = M.copy()
+    singular[:, 2] = 0.0  # a zero column: every pivot candidate of that step is exactly zero
+    work[:r, :r] = singular
+    assert not woodbury._lu(work, r, piv)
+    with np.testing.assert_raises(np.linalg.LinAlgError):  # what the twin's inverse of such an M does
+        np.linalg.inv(singular)
+
+
+def test_the_twin_treats_a_singular_m_as_the_kernel_does(monkeypatch):
+    """When the Woodbury matrix M cannot be inverted, the twin stops the iteration as a diverging state (the
+    step halved down to dt_min, then the realisation fails as non-finite, with its time), as the kernel does
+    for a zero pivot of its LU (`woodbury.factor` returns -2): no LinAlgError escapes as 'not invertible'.
+    Every M is made singular here (np.linalg.inv refuses every matrix but the m x m iteration matrix)."""
+    from uqdrill.physics.integrate.solver import SimulationError, integrate
+
+    p = uqdrill.Parameters.preset("enoc2014")
+    d = Drillstring(p, 10)
+    m, inv = d.ops.m, np.linalg.inv
+
+    def refusing(a):
+        if a.shape != (m, m):
+            raise np.linalg.LinAlgError("Singular matrix")
+        return inv(a)
+
+    monkeypatch.setattr(np.linalg, "inv", refusing)
+    t = np.arange(0, 0.002 + 1e-12, 1e-3)
+    try:
+        integrate(d.ops, p, SolverSettings(dt_min=1e-6), t[-1], t, kernel="numpy")
+    except SimulationError as exc:
+        assert "non-finite" in str(exc) and exc.time == 0.0, str(exc)
+        assert "not invertible" not in str(exc) and exc.__cause__ is None, str(exc)
+    else:
+        raise AssertionError("the run with every M singular did not fail")

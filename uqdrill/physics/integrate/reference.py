@@ -124,10 +124,8 @@ def local_forces(x, xd, ops, o: _Dense, scheme=0, d0=None, v0n=None, w0n=None):
         idx.append(i)
         coef.append([K[0, 0], K[1, 1], K[0, 1], cd * n[0] ** 2, cd * n[1] ** 2, cd * n[0] * n[1], -dtq_dtxd,
                      c0 * n[0], c0 * n[1], K[1, 0]])
-    # non-linear gyroscopic part
-    txd = o.Ptx @ xd
+    txd = o.Ptx @ xd  # the non-linear gyroscopic part, then the bit
     F += o.Pty.T @ (-ops.node_J * txd * (o.Ptz @ xd)) + o.Ptz.T @ (ops.node_J * txd * (o.Pty @ xd))
-    # bit
     ud = ops.v0 + ops.bit_u @ xd
     txb = om + ops.bit_tx @ xd
     fbr, dfbr = laws.bit_force(ud, ops.gbr, ops.abr, ops.biteps)
@@ -136,9 +134,7 @@ def local_forces(x, xd, ops, o: _Dense, scheme=0, d0=None, v0n=None, w0n=None):
     F += parts[F_BIT]
     dg = np.zeros(N_DG)
     dg[D_FBR], dg[D_TBR], dg[D_UDBIT], dg[D_TXDBIT] = fbr, tbr, ud, txb
-    dg[D_NCONT] = int(np.sum(delta[cn] > 0.0))
-    dg[D_NTAN] = len(idx)
-    dg[D_MAXR] = r.max() if r.size else 0.0
+    dg[D_NCONT], dg[D_NTAN], dg[D_MAXR] = int(np.sum(delta[cn] > 0.0)), len(idx), r.max() if r.size else 0.0
     dg[D_UWALL], dg[D_TFRIC] = uwall, tfric
     tan = (np.array(idx, dtype=np.int64), np.array(coef).reshape(-1, 10), np.array([dfbr, dtb_df * dfbr, dtb_dw]))
     return F, tan, delta, dg, parts, (v_all, w_all)
@@ -320,10 +316,13 @@ def newton_solve(dt, st, ops, cfg, w):
             dense = tan[0].size > WOODBURY_NODES  # the matrix with the local tangents inverted instead
             Mm = (np.eye(U.shape[0]) + cfg.gamma * dt * w.D + cfg.beta * dt * dt * (ops.Kr + st.KG) + U @ S @ U.T
                   if dense else np.eye(S.shape[0]) + U.T @ (Z := w.Ainv @ U) @ S)
-            if not np.all(np.isfinite(Mm)):  # see phases.woodbury.factor: a diverging state
+            try:  # a non-finite or singular M (an exact zero pivot): a diverging state, see phases.woodbury.factor
+                Minv = np.linalg.inv(Mm) if np.all(np.isfinite(Mm)) else None
+            except np.linalg.LinAlgError:
+                Minv = None
+            if Minv is None:
                 an = math.inf
                 break
-            Minv = np.linalg.inv(Mm)
             Ainv, U = (Minv, U[:, :0]) if dense else (w.Ainv, U)
         y = Ainv @ w.r
         da = y - Z @ (S @ (Minv @ (U.T @ y))) if U.shape[1] else y
