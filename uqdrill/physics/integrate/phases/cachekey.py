@@ -15,6 +15,10 @@ share a cache entry. The base directory is ``NUMBA_CACHE_DIR`` when the user set
 ``$XDG_CACHE_HOME/uqdrill/numba`` (``~/.cache/uqdrill/numba``); when it cannot be written, numba's
 own choice is left (the source tree's ``__pycache__``, without the cross-file check). Each
 directory holds one compiled kernel (a few tens of MB); old ones can be deleted at any time.
+
+With `LINKING`, the same dispatchers get `linking.KernelCache` as their cache (numba's, loaded without
+numba's compiler set-up; `linking`), also for the time of their creation only (numba creates a
+function's cache when it is decorated).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import tempfile
 from pathlib import Path
 
 import numba
+import numba.core.dispatcher
 
 _PHYSICS = Path(__file__).resolve().parents[2]
 #: the packages and files whose functions the kernel compiles (`jit` compiles the force laws, the step
@@ -88,7 +93,8 @@ def covers(path) -> bool:
 
 @contextlib.contextmanager
 def kernel_cache(fn):
-    """Within: numba functions decorated with ``cache=True`` get this code's cache directory.
+    """Within: numba functions decorated with ``cache=True`` get this code's cache directory (and, with
+    `LINKING`, `linking.KernelCache` as their cache).
 
     ``fn`` is the function about to be compiled: its source file must be one the hash covers
     (`SOURCE_DIRS`), else an edit of it would not reach its compiled callers; RuntimeError at
@@ -97,12 +103,14 @@ def kernel_cache(fn):
         raise RuntimeError(f"{fn.__module__}.{fn.__qualname__} is compiled into the kernel from "
                            f"{fn.__code__.co_filename}, which the kernel cache's hash does not cover: add it to "
                            "uqdrill.physics.integrate.phases.cachekey.SOURCE_DIRS")
-    if CACHE_DIR is None:
-        yield
-        return
-    old = numba.config.CACHE_DIR
-    numba.config.CACHE_DIR = str(CACHE_DIR)
+    old, old_cache = numba.config.CACHE_DIR, numba.core.dispatcher.FunctionCache
+    if CACHE_DIR is not None:
+        numba.config.CACHE_DIR = str(CACHE_DIR)
+    if LINKING:
+        from . import linking
+
+        numba.core.dispatcher.FunctionCache = linking.KernelCache  # what numba's enable_caching() creates
     try:
         yield
     finally:
-        numba.config.CACHE_DIR = old
+        numba.config.CACHE_DIR, numba.core.dispatcher.FunctionCache = old, old_cache

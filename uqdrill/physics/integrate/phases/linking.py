@@ -15,18 +15,29 @@ compiles the whole tree once. A deferred function has no machine code to cache (
 the entry's cache holds the compiled tree, and a process that loads the entry from it compiles
 none of its callees.
 
-This subclasses numba's code library and lowering pass and uses their internals (the list of linked
-libraries, the library's LLVM module, numba's result of the lowering): written against numba 0.68;
-`FlatteningLibrary` refuses to finalise a library with a function of this package left unlinked
-(AssertionError) rather than let LLVM abort the process on a missing symbol.
+A process that loads an entry from the cache (`KernelCache`) sets up only what the machine code
+needs to run (numba's runtime, NRT), not numba's compiler (its typing and lowering registries, about
+0.15 s: a later compile in the process sets them up itself), and leaves the entry's shared LLVM
+module (the kernel's: 2.4 MB of bitcode, 0.08 s to parse) unparsed until another library links
+against it (`CachedLibrary`). A cache entry that cannot be read is compiled again (and saved over).
+
+This subclasses numba's code library, lowering pass and cache and uses their internals (the list of
+linked libraries, the library's LLVM module, numba's result of the lowering, the cache's index and
+payload): written against numba 0.68; `FlatteningLibrary` refuses to finalise a library with a
+function of this package left unlinked (AssertionError) rather than let LLVM abort the process on a
+missing symbol.
 """
 
 from __future__ import annotations
 
+import warnings
+
 from llvmlite import binding as ll
 from numba.core import compiler, typed_passes
+from numba.core.caching import CompileResultCacheImpl, FunctionCache
 from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler_machinery import register_pass
+from numba.core.runtime import rtsys
 from numba._dynfunc import make_function
 
 #: the prefix of the mangled names of this package's functions (`FlatteningLibrary` checks them)
@@ -152,3 +163,76 @@ def _pipeline(lowering):
 EntryCompiler = _pipeline(EntryLowering)
 #: numba's nopython pipeline with `DeferredLowering` (`jit.jcompile`, `jit.jcall`)
 DeferredCompiler = _pipeline(DeferredLowering)
+
+
+class CachedLibrary(JITCodeLibrary):
+    """A library loaded from the cache (machine code and shared LLVM module, as numba saves it) whose
+    shared module is parsed only when another library links it, or a symbol not registered at the
+    load is asked for (numba's own load parses it at once)."""
+
+    @classmethod
+    def load(cls, codegen, state, names):
+        """The library of the cached ``state`` (numba's ``(name, 'object', (object code, bitcode))``), the
+        symbols ``names`` registered as defined by it."""
+        name, kind, (object_code, shared_bitcode) = state
+        assert kind == "object", kind
+        self = cls(codegen, name)
+        self.enable_object_caching()
+        self._set_compiled_object(object_code)
+        self._shared_bitcode = shared_bitcode
+        self._finalize_final_module()  # the (empty) final module; the engine takes the cached object code
+        codegen._engine._defined_symbols.update(names)
+        return self
+
+    def _get_module_for_linking(self):
+        if self._shared_module is None:
+            self._shared_module = ll.parse_bitcode(self._shared_bitcode)
+            self._codegen._engine._load_defined_symbols(self._shared_module)  # every symbol it defines
+        return self._shared_module
+
+    def get_pointer_to_function(self, name):
+        if not self._codegen._engine.is_symbol_defined(name):
+            self._get_module_for_linking()
+        return super().get_pointer_to_function(name)
+
+
+class KernelCacheImpl(CompileResultCacheImpl):
+    """Numba's cache of a compile result, rebuilt into a `CachedLibrary`."""
+
+    def rebuild(self, target_context, payload):
+        libdata, fndesc, env, signature, objectmode, lifted, typeann, reload_init, referenced_envs = payload
+        if libdata[1] != "object":
+            return super().rebuild(target_context, payload)
+        for fn in reload_init or ():  # as numba's CompileResult._rebuild, with the library loaded lazily
+            fn()
+        names = (fndesc.llvm_cpython_wrapper_name, fndesc.llvm_cfunc_wrapper_name, fndesc.mangled_name)
+        library = CachedLibrary.load(target_context.codegen(), libdata, names)
+        cfunc = target_context.get_executable(library, fndesc, env)
+        cr = compiler.CompileResult(
+            target_context=target_context, typing_context=target_context.typing_context, library=library,
+            environment=env, entry_point=cfunc, fndesc=fndesc, type_annotation=typeann, signature=signature,
+            objectmode=objectmode, lifted=lifted, typing_error=None, call_helper=None, metadata=None,
+            reload_init=reload_init, referenced_envs=referenced_envs)
+        for e in referenced_envs:
+            library.codegen.set_env(e.env_name, e)
+        return cr
+
+
+class KernelCache(FunctionCache):
+    """Numba's cache of a kernel function (`cachekey.kernel_cache`), loaded without numba's compiler set-up
+    (module docstring); an entry that cannot be read is compiled again."""
+
+    _impl_class = KernelCacheImpl
+
+    def load_overload(self, sig, target_context):
+        rtsys.initialize(target_context)  # numba's runtime, which the machine code calls
+        if not self._enabled:
+            return None
+        key = self._index_key(sig, target_context.codegen())
+        try:
+            data = self._cache_file.load(key)
+        except Exception as exc:  # noqa: BLE001 -- a damaged entry (truncated, unpicklable)
+            warnings.warn(f"numba cache entry of {self._name} unreadable ({type(exc).__name__}: {exc}); compiling "
+                          "it again", RuntimeWarning, stacklevel=2)
+            return None
+        return None if data is None else self._impl.rebuild(target_context, data)
