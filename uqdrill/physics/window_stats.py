@@ -1,6 +1,6 @@
 """The within-window error of a time average: the estimators a simulation records beside its quantities.
 
-A NumPy/SciPy leaf of the physics (it imports nothing of uqdrill): ``collect_outputs`` computes
+A NumPy leaf of the physics (it imports nothing of uqdrill): ``collect_outputs`` computes
 ``<name>_se`` and ``<name>_tau`` of its time-average quantities with it, and
 :mod:`uqdrill.stats.timeaverage` re-exports these functions (one implementation; the physics may
 not import the stochastic side, whose package pulls in the store layer; docs/architecture.md).
@@ -14,6 +14,9 @@ not import the stochastic side, whose package pulls in the store layer; docs/arc
   dt: what a simulation records as ``<name>_se`` and ``<name>_tau``.
 
 docs/time-averages.md gives the estimators, their assumptions and their verification.
+
+The FFT is NumPy's (pocketfft, as SciPy's: the same values bit for bit, tests/dynamics/test_window_fft.py):
+importing ``scipy.fft`` costs a simulation process about 45 ms (it imports ``scipy.special``).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import fft as _fft
 
 __all__ = ["autocorrelation", "integrated_time", "batch_means", "batch_se", "window_error", "as_series",
            "SOKAL_C", "N_BATCHES", "MIN_BATCH_LENGTH", "BATCH_RULE"]
@@ -43,6 +45,20 @@ def as_series(x) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ autocorrelation time
+def fast_length(n: int) -> int:
+    """The smallest m >= n whose prime factors are all at most 11 (pocketfft's fast lengths: what
+    ``scipy.fft.next_fast_len(n)`` gives)."""
+    m = max(int(n), 1)
+    while True:
+        r = m
+        for p in (2, 3, 5, 7, 11):
+            while r % p == 0:
+                r //= p
+        if r == 1:
+            return m
+        m += 1
+
+
 def autocorrelation(x) -> np.ndarray:
     """Normalised autocorrelation rho(k), k = 0..n-1, of one series (FFT, zero-padded; biased 1/n form).
 
@@ -51,9 +67,9 @@ def autocorrelation(x) -> np.ndarray:
     x = as_series(x)
     n = x.size
     y = x - x.mean()
-    m = _fft.next_fast_len(2 * n)
-    f = _fft.rfft(y, n=m)
-    acov = _fft.irfft(f * np.conj(f), n=m)[:n]
+    m = fast_length(2 * n)
+    f = np.fft.rfft(y, n=m)
+    acov = np.fft.irfft(f * np.conj(f), n=m)[:n]
     if not acov[0] > 0:
         out = np.zeros(n)
         out[0] = 1.0
