@@ -17,8 +17,9 @@ import pytest
 import yaml
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parents[1]
 sys.path.insert(0, str(HERE))
+from cluster_helpers import REPO, jobs  # noqa: E402,F401
+
 LOCAL_PROFILE = HERE / "slurm-local.yaml"
 _names = itertools.count()
 
@@ -76,10 +77,3 @@ def profile(tmp_path):
     for job in names:
         if shutil.which("scancel"):
             subprocess.run(["scancel", "-n", job], capture_output=True, timeout=30)
-
-
-def jobs(job_name: str, states: str = "PENDING,CONFIGURING,RUNNING") -> list[tuple[str, str]]:
-    """(job id, state) of the test's jobs waiting or running (finished ones are not listed)."""
-    out = subprocess.run(["squeue", "-h", "-n", job_name, "-t", states, "-o", "%i %T"], capture_output=True,
-                         text=True, timeout=30)
-    return [tuple(line.split()) for line in out.stdout.splitlines() if line.strip()]

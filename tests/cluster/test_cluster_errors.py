@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import REPO
+from cluster_helpers import REPO
 from faults.fault_helpers import store_arrays
 
 from uqdrill.cli import main

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import xarray as xr
 import zarr
-from conftest import jobs
+from cluster_helpers import jobs
 from faults.fault_helpers import assert_same_store
 from processes import ok_count, wait_for
 

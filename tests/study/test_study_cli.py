@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import xarray as xr
 import zarr
-from conftest import PYTHON, REPO, wait_for, write_study
+from study_helpers import PYTHON, REPO, wait_for, write_study
 from processes import ok_count
 
 from uqdrill.cli import main

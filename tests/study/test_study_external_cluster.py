@@ -9,7 +9,7 @@ import threading
 
 import numpy as np
 import zarr
-from conftest import PYTHON, free_port, wait_for, write_study
+from study_helpers import PYTHON, free_port, wait_for, write_study
 from processes import ok_count
 
 from uqdrill.study import load_study, run

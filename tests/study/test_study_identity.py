@@ -14,7 +14,7 @@ import sys
 
 import chaospy
 import study_models as m
-from conftest import REPO
+from study_helpers import REPO
 
 from uqdrill.study import Study, identity, load_study
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import xarray as xr
 import zarr
-from conftest import PYTHON, wait_for, write_study
+from study_helpers import PYTHON, wait_for, write_study
 
 from uqdrill.study import Study, load_study, run
 

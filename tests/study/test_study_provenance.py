@@ -8,7 +8,7 @@ import json
 import chaospy
 import numpy as np
 import study_models as m
-from conftest import make_client
+from study_helpers import make_client
 
 from uqdrill.report import summarize
 from uqdrill.store import provenance

@@ -11,7 +11,7 @@ import pytest
 import study_models as m
 import xarray as xr
 import zarr
-from conftest import make_client, wait_for
+from study_helpers import make_client, wait_for
 
 from uqdrill.store.status import status
 from uqdrill.study import Study, run
@@ -313,7 +313,7 @@ def test_progress_bar_and_log_lines_show_the_failure_count(tmp_path, capsys, pro
 
 def test_unreachable_scheduler_is_a_clear_error_and_writes_no_store(tmp_path, monkeypatch):
     import uqdrill.study.cluster as cluster
-    from conftest import free_port
+    from study_helpers import free_port
 
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT", "1s")
     with pytest.raises(ValueError, match="cannot connect to the Dask scheduler"):

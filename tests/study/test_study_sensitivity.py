@@ -20,7 +20,7 @@ from uqdrill.report import build_report
 from uqdrill.stats.sensitivity import sobol_indices
 from uqdrill.study import Study, load_study, run
 
-from conftest import PYTHON, Procs, wait_for
+from study_helpers import PYTHON, Procs, wait_for
 
 N_BASE = 64
 FAIL_X1 = 0.9 * math.pi  # the model fails for x1 > 0.9 pi: 5 % of U(-pi, pi)
@@ -170,7 +170,7 @@ def test_bad_sensitivity_studies_are_refused_before_any_work():
 
 
 def test_the_shipped_drillstring_sensitivity_study_is_a_valid_sobol_design():
-    from conftest import REPO
+    from study_helpers import REPO
 
     s = load_study(REPO / "studies" / "sensitivity.py")
     assert s.is_drillstring and s.is_saltelli and s.sensitivity == {"base": "sobol", "second_order": False}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from conftest import REPO
+from study_helpers import REPO
 
 from uqdrill.study import load_study
 from uqdrill.study.cluster import cluster_from_profile, find_profile, load_profile

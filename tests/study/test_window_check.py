@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 import xarray as xr
-from conftest import REPO, write_study
+from study_helpers import REPO, write_study
 
 from uqdrill.cli import main
 from uqdrill.study import load_study
