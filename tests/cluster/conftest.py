@@ -18,8 +18,6 @@ import yaml
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from cluster_helpers import REPO, jobs  # noqa: E402,F401
-
 LOCAL_PROFILE = HERE / "slurm-local.yaml"
 _names = itertools.count()
 
