@@ -10,7 +10,9 @@ numba's per-function passes only, and its entry optimises and compiles the whole
 signature only (a literal argument, e.g. a constant True passed down an inlined phase, compiles a
 copy per value). Then where the same CPU went by stage, exclusive of the stages nested in it: each
 numba compiler pass (type inference, lowering, inlining, ...; summed over every function compiled)
-and LLVM's three stages (a library's function passes, its module passes, its machine code).
+and LLVM's three stages (a library's function passes, its module passes, its machine code); the
+compiled functions summed by package (uqdrill's own, numba's overloads); and the first simulation's
+CPU split into LLVM's stages and the rest.
 docs/performance.md, "Nonlinear simulation", reports the results.
 
     python benchmarks/compile_profile.py        (about 45-55 s of CPU on this 2-core machine)
@@ -71,11 +73,14 @@ def child() -> None:
     excl: dict[str, float] = collections.defaultdict(float)
     llvm: dict[str, float] = collections.defaultdict(float)
     t_llvm = [0.0]
+    package: dict[str, str] = {}
 
     class Listener(ev.Listener):
         def on_start(self, e):
             if e.kind == "numba:compile":
-                stack.append([e.data["dispatcher"].py_func.__qualname__, time.process_time(), 0.0])
+                fn = e.data["dispatcher"].py_func
+                stack.append([fn.__qualname__, time.process_time(), 0.0])
+                package[fn.__qualname__] = fn.__module__.split(".")[0]
             else:
                 t_llvm[0] = time.process_time()
 
@@ -105,6 +110,15 @@ def child() -> None:
     print(f"{'exclusive [s]':>14} {'count':>6}  numba pass or LLVM stage")
     for name, (v, n) in sorted(stages.items(), key=lambda kv: -kv[1][0])[:12]:
         print(f"{v:14.2f} {n:6d}  {name}")
+    by_package: dict[str, list] = collections.defaultdict(lambda: [0.0, 0])
+    for name, v in excl.items():
+        by_package[package[name]][0] += v
+        by_package[package[name]][1] += 1
+    print("compiled functions by package: " + ", ".join(
+        f"{k} {v:.1f} s ({n})" for k, (v, n) in sorted(by_package.items(), key=lambda kv: -kv[1][0])))
+    llvm_s = sum(v for k, (v, n) in stages.items() if k.startswith("LLVM"))
+    print(f"of the first simulation's {total:.1f} s: LLVM {llvm_s:.1f} s (its three stages), the rest "
+          f"{total - llvm_s:.1f} s (numba's typing and lowering in Python, the model build, the run)")
     import uqdrill.physics.forces as forces
     import uqdrill.physics.integrate as integrate
 
