@@ -29,6 +29,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import filelock
 import numba
 import numba.core.dispatcher
 
@@ -83,6 +84,32 @@ KERNEL_HASH = source_hash()
 CACHE_DIR: Path | None = base_dir() / f"kernel-{KERNEL_HASH}{'' if LINKING else '-unlinked'}"
 if not _writable(CACHE_DIR):
     CACHE_DIR = None
+
+
+#: seconds a process waits for another one's compile of the kernel (`compile_lock`) before it compiles itself
+COMPILE_WAIT = 900.0
+
+
+@contextlib.contextmanager
+def compile_lock(directory: Path | None = None, timeout: float = COMPILE_WAIT):
+    """Within: this code's kernel cache locked against the compiles of other processes (a file lock,
+    ``compile.lock`` in the cache directory; `jit.CompileOnce`). The workers of a machine (or of
+    nodes sharing a home directory) that start at once with an empty cache compile the kernel once:
+    the first compiles and saves it, the others wait, then load it. Without a cache directory, on a
+    file system without locks, or after ``timeout`` seconds, the process goes on without the lock
+    (it compiles the kernel itself, as numba alone would)."""
+    directory = CACHE_DIR if directory is None else directory
+    lock = None if directory is None else filelock.FileLock(directory / "compile.lock", timeout=timeout)
+    try:
+        if lock is not None:
+            lock.acquire()
+    except (filelock.Timeout, OSError):
+        lock = None
+    try:
+        yield
+    finally:
+        if lock is not None:
+            lock.release()
 
 
 def covers(path) -> bool:

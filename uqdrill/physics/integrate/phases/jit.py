@@ -33,7 +33,7 @@ from numba.core.registry import CPUDispatcher
 from .. import control
 from ...forces import laws
 from ...rom import operators
-from .cachekey import LINKING, kernel_cache
+from .cachekey import LINKING, compile_lock, kernel_cache
 # the compile options of the kinds of function: with `linking` (on the numba versions it was written
 # against, `cachekey.LINKING`), the compiled-only functions are linked into their entry as IR and have no
 # cache of their own; elsewhere, or with UQDRILL_NUMBA_LINKING=0, numba's own pipelines compile and cache
@@ -63,6 +63,17 @@ class CompiledOnly(CPUDispatcher):
                                          {k: types.unliteral(v) for k, v in kws.items()})
 
 
+class CompileOnce(CPUDispatcher):
+    """A Python entry (`jcompile_entry`) whose compile, or load from the cache, at a call from Python
+    holds the cache's file lock (`cachekey.compile_lock`): processes starting at once with an empty cache
+    compile it once; the others wait, then load what the first saved. A call of a compiled signature takes
+    no lock."""
+
+    def _compile_for_args(self, *args, **kws):
+        with compile_lock():
+            return super()._compile_for_args(*args, **kws)
+
+
 def jcompile(fn):
     """The kernel's compiler: ``numba.njit``, for compiled callers only (no CPython or C entry point
     is built; a call from Python raises TypeError): lowered to LLVM IR, which its callers link
@@ -78,7 +89,9 @@ def jcompile_entry(fn):
     and the Python entries of `newmark` for the tests and benchmarks (force laws, geometric force and
     tangent, `newmark.new_work`); compiled at their first call from Python."""
     with kernel_cache(fn):
-        return njit(_nrt=True, **_ENTRY)(fn)
+        d = njit(_nrt=True, **_ENTRY)(fn)
+    d.__class__ = CompileOnce  # the same dispatcher, compiled once for the processes sharing its cache
+    return d
 
 
 def jinline(fn):
