@@ -110,3 +110,29 @@ def test_the_python_entries_compile_once(name):
     from uqdrill.physics.integrate.phases import jit
 
     assert type(getattr(newmark, name)) is jit.CompileOnce
+
+
+def test_a_killed_compile_frees_the_lock(tmp_path):
+    """The process holding the lock is killed (a worker restarted mid-compile): the next one takes the
+    lock at once (the operating system releases it), without waiting for the timeout."""
+    from uqdrill.physics.integrate.phases import cachekey
+
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import pathlib, time
+        from uqdrill.physics.integrate.phases import cachekey
+        with cachekey.compile_lock(pathlib.Path({str(tmp_path)!r})):
+            (pathlib.Path({str(tmp_path)!r}) / "held").touch()
+            time.sleep(60)
+    """)])
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "held").exists():
+            assert time.monotonic() < deadline and holder.poll() is None
+            time.sleep(0.02)
+    finally:
+        holder.kill()
+        holder.wait()
+    t0 = time.monotonic()
+    with cachekey.compile_lock(tmp_path, timeout=20.0):
+        waited = time.monotonic() - t0
+    assert waited < 5.0
