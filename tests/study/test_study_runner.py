@@ -235,6 +235,26 @@ def test_stopping_rule_on_qmc_uses_replicate_means_and_respects_max_samples(tmp_
     assert checks[-1]["mean"] == pytest.approx(np.mean(means))
 
 
+def test_a_flag_refused_against_an_existing_store_leaves_it_untouched(tmp_path):
+    # max_samples below the first batch, --n-samples below the store: refused before the store's lock is
+    # taken and its damaged chunk repaired (the chunk stays missing, no line of the verify or the repair)
+    s = study(n_samples=32)
+    path = tmp_path / "r.zarr"
+    run(s, store=path, scheduler="synchronous", chunk_size=16)
+    g = zarr.open_group(path, mode="r")
+    chunk = path / "y" / g["y"].metadata.encode_chunk_key((1,))
+    chunk.unlink()
+    said: list[str] = []
+    with pytest.raises(ValueError, match="max_samples = 20 is below the 32 realisations of the first batch"):
+        run(s, store=path, scheduler="synchronous", resume=True, target_rel_error=0.1, qoi="y", max_samples=20,
+            echo=said.append)
+    with pytest.raises(ValueError, match="can only extend"):
+        run(s, store=path, scheduler="synchronous", n_samples=20, echo=said.append)
+    assert said == [] and not chunk.exists()
+    ds = run(s, store=path, scheduler="synchronous", resume=True, echo=said.append)  # repaired now
+    assert any("damaged chunk" in line for line in said) and (ds.status == 1).all()
+
+
 def test_status_reports_counts_rate_and_runs(tmp_path, client2):
     path = tmp_path / "st.zarr"
     run(study(n_samples=64), store=path, scheduler=client2)

@@ -233,14 +233,13 @@ def _execute(given: Study, echo: Callable[[str], None] | None, opts: RunOptions 
                        else "n_samples", study.width)
     if opts.max_samples is not None:
         check_sample_count(opts.max_samples, opts.flag("max_samples"), study.width)
-    # every check before any work: the store is written only once the cluster is up
-    plan = plan_resolved(study, path, opts.resume, opts.n_samples, opts.accept_code_change, opts.verify, say)
+    # every check before any work (the plan refuses before it locks and repairs an existing store, and the
+    # stopping rule's checks are among its refusals); the new rows are written once the cluster is up
+    plan = plan_resolved(study, path, opts.resume, opts.n_samples, opts.accept_code_change, opts.verify, say, rule)
     log = RunLog()
     outcome = "error"
     driver = None
     try:
-        if rule is not None:
-            rule.begin(plan.first_total, plan.existing)
         if plan.existing is not None and __version__ != plan.existing.attrs.get(Attr.VERSION):
             say(f"note: store created by uqdrill {plan.existing.attrs.get(Attr.VERSION)}, running {__version__}")
         with connect(opts.scheduler, opts.cluster, opts.workers, profile=profile) as (client, desc):

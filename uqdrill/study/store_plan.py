@@ -5,9 +5,9 @@ refuses a store of another study or one not to be touched, and returns a :class:
 the rows to write (:mod:`uqdrill.study.sampling`), a new store's
 :class:`~uqdrill.store.schema.Layout`, the code identity compared with an existing store's
 (:mod:`uqdrill.study.code`), the lock of an existing store and its damaged chunks repaired
-(:mod:`uqdrill.study.repair`). It reads the study resolved once
-(:class:`~uqdrill.study.resolve.ResolvedStudy`); :meth:`StorePlan.carry_out` creates or
-extends the store and asks the study nothing.
+(:mod:`uqdrill.study.repair`), once every refusal is passed: a refused run leaves the store as it
+was. It reads the study resolved once (:class:`~uqdrill.study.resolve.ResolvedStudy`);
+:meth:`StorePlan.carry_out` creates or extends the store and asks the study nothing.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ from .repair import repair_damage
 from .resolve import ResolvedStudy, resolve_study
 from .sampling import Sample, extension
 from .spec import Study, check_sample_count
+from .stopping import StoppingRule
 
 __all__ = ["StorePlan", "plan_store", "grow", "extend"]
 
@@ -53,11 +54,6 @@ class StorePlan:
     rule: str = Rule.RANDOM.value  # the sampling rule (an extension's message names its Latin hypercube block)
     design_json: str | None = None  # a design study's objective and constraints (recorded in the runs)
     legacy_hash: str | None = None  # the study hash of format 1, for an existing store of that format
-
-    @property
-    def first_total(self) -> int:
-        """Realisations in the store once the plan is carried out."""
-        return self.sample.stop if self.sample is not None else self.existing.n
 
     def carry_out(self, chunk_size: int | None, echo: Callable[[str], None]) -> Store:
         """Extend the existing store as planned, or create the new one."""
@@ -82,10 +78,10 @@ def plan_store(study: Study | ResolvedStudy, path: Path, resume: bool, n_samples
                echo: Callable[[str], None] | None = None) -> StorePlan:
     """The plan for ``path``: refuses a store of another study, or one not to be touched.
 
-    For an existing store it takes the store's lock (refused while another driver holds it),
-    rolls back an interrupted extension, compares the code (:mod:`uqdrill.study.code`) and,
-    with ``verify``, reads every chunk back and makes the realisations of damaged chunks
-    pending again. The caller releases the lock (:meth:`StorePlan.release`). ``study``: a Study
+    For an existing store it compares the code (:mod:`uqdrill.study.code`) and the size asked for,
+    then takes the store's lock (refused while another driver holds it), rolls back an interrupted
+    extension and, with ``verify``, reads every chunk back and makes the realisations of damaged
+    chunks pending again. The caller releases the lock (:meth:`StorePlan.release`). ``study``: a Study
     (resolved here, :func:`~uqdrill.study.resolve.resolve_study`) or a study resolved already."""
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
@@ -97,36 +93,56 @@ def plan_store(study: Study | ResolvedStudy, path: Path, resume: bool, n_samples
 
 
 def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int | None, accept_code_change: bool,
-                  verify: bool, say: Callable[[str], None]) -> StorePlan:
-    """:func:`plan_store` of a resolved study, its sizes checked (the runner checks them with its flags)."""
-    if path.exists():
-        plan, target = _plan_existing(study, path, resume, n_samples, accept_code_change, verify, say)
-    else:
+                  verify: bool, say: Callable[[str], None], rule: StoppingRule | None = None) -> StorePlan:
+    """:func:`plan_store` of a resolved study, its sizes checked (the runner checks them with its flags);
+    ``rule``: the run's stopping rule, which checks the store size of the first batch and an existing
+    store (:meth:`~uqdrill.study.stopping.StoppingRule.begin`).
+
+    Every refusal comes before an existing store is written: before its lock is taken, an
+    interrupted extension rolled back and damaged chunks repaired."""
+    store = _open_existing(path, say) if path.exists() else None
+    if store is None:
         check_store_parent(path)
         target = int(n_samples) if n_samples is not None else study.n_samples
         plan = StorePlan(path, None, None, lock=StoreLock(path), code=study.code, resume=bool(resume),
                          layout=study.layout, rule=study.rule, design_json=study.design_json)
-    # the rows to write, made in one place: all rows of a new store, or an existing store's extension
-    if plan.existing is None or target > plan.existing.n:
-        try:
-            plan.sample = extension(study.study, plan.existing, target, study.sampling)
-        except BaseException:
-            plan.release()
-            raise
+    else:
+        plan, target = _plan_existing(study, store, resume, n_samples, accept_code_change, say)
+    if rule is not None:
+        rule.begin(target, store)
+    if store is not None:
+        plan.lock = _lock_existing(store, say)
+    try:
+        if store is not None and verify:
+            report = verify_store(store)
+            if not report.ok:
+                repair_damage(study.study, store, report, say, study.outputs.series_specs)
+        # the rows to write, made in one place: all rows of a new store, or an existing store's extension
+        if store is None or target > store.n:
+            plan.sample = extension(study.study, store, target, study.sampling)
+    except BaseException:
+        plan.release()
+        raise
     return plan
 
 
-def _plan_existing(study: ResolvedStudy, path: Path, resume: bool, n_samples: int | None, accept_code_change: bool,
-                   verify: bool, say: Callable[[str], None]) -> tuple[StorePlan, int]:
-    """:func:`plan_resolved` of an existing store: refused when made by another study (or by other code,
-    unless accepted), or when nothing is asked of it; its lock taken, an interrupted extension rolled back
-    and damaged chunks repaired. The plan without its rows, and the store size asked for."""
+def _open_existing(path: Path, say: Callable[[str], None]) -> Store:
+    """The store at ``path``, which exists: refused when it is not a zarr store; a lock zarr cannot read,
+    no driver behind it, removed first."""
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
 
-    remove_broken_lock(path, say)  # a lock zarr cannot read, no driver behind it
-    store = Store.open(path)
+    remove_broken_lock(path, say)
+    return Store.open(path)
+
+
+def _plan_existing(study: ResolvedStudy, store: Store, resume: bool, n_samples: int | None, accept_code_change: bool,
+                   say: Callable[[str], None]) -> tuple[StorePlan, int]:
+    """The refusals of an existing store, which read it and write nothing: made by another study, or by
+    other code (unless accepted), nothing asked of it, or a smaller size asked. The plan without its lock
+    and rows, and the store size asked for."""
+    path = store.path
     changes: list = []
     try:
         check_resolved(study, store)
@@ -138,40 +154,43 @@ def _plan_existing(study: ResolvedStudy, path: Path, resume: bool, n_samples: in
         raise FileExistsError(
             f"store {str(path)!r} already exists ({store.n} realisations); use --resume to continue it "
             "(add --n-samples N to extend it), or choose another --store")
-    with writing(f"taking the lock of {path}", "the store is not writable here"):
-        lock = StoreLock(path).acquire(say)
+    stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE))
+    # the modules the model loaded at run time in earlier runs, digested again now
+    code = with_runtime_modules(study.code, stored)
+    if stored is not None:
+        changes += compare(stored, code)
+    if changes and not accept_code_change:
+        raise CodeChanged(
+            f"store {str(path)!r} was made by other code than this run's: {changes_text(changes)}. Resuming "
+            "would put the results of two different models in one store; use another --store (or delete this "
+            "one) to start again, or pass --accept-code-change to continue anyway (the change is recorded in "
+            "the store's run history)", changes)
+    if changes:
+        say(f"note: continuing {path} with changed code ({changes_text(changes)}), as asked with "
+            "--accept-code-change; recorded in the store's run history")
+    # store.n is the committed size, which rolling back an interrupted extension keeps
+    target = int(n_samples) if n_samples is not None else max(store.n, study.n_samples)
+    if n_samples is not None and target < store.n:
+        raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
+                         f"extend it (got {target})")
+    return StorePlan(path, store, None, code=code, code_changes=changes, rule=study.rule,
+                     design_json=study.design_json,
+                     legacy_hash=study.legacy_hash if store.format < 2 else None), target
+
+
+def _lock_existing(store: Store, say: Callable[[str], None]) -> StoreLock:
+    """The lock of ``store`` taken for this run (refused while another driver holds it), its heartbeat
+    started and an interrupted extension rolled back; released again on any error."""
+    with writing(f"taking the lock of {store.path}", "the store is not writable here"):
+        lock = StoreLock(store.path).acquire(say)
     try:
         store.lock = lock
         lock.start_heartbeat()
         store.recover(say)
-        stored = CodeIdentity.from_json(store.attrs.get(Attr.CODE))
-        # the modules the model loaded at run time in earlier runs, digested again now
-        code = with_runtime_modules(study.code, stored)
-        if stored is not None:
-            changes += compare(stored, code)
-        if changes and not accept_code_change:
-            raise CodeChanged(
-                f"store {str(path)!r} was made by other code than this run's: {changes_text(changes)}. Resuming "
-                "would put the results of two different models in one store; use another --store (or delete this "
-                "one) to start again, or pass --accept-code-change to continue anyway (the change is recorded in "
-                "the store's run history)", changes)
-        if changes:
-            say(f"note: continuing {path} with changed code ({changes_text(changes)}), as asked with "
-                "--accept-code-change; recorded in the store's run history")
-        if verify:
-            report = verify_store(store)
-            if not report.ok:
-                repair_damage(study.study, store, report, say, study.outputs.series_specs)
-        target = int(n_samples) if n_samples is not None else max(store.n, study.n_samples)
-        if n_samples is not None and target < store.n:
-            raise ValueError(f"store {str(path)!r} already has {store.n} realisations; --n-samples can only "
-                             f"extend it (got {target})")
     except BaseException:
         lock.release()
         raise
-    return StorePlan(path, store, None, lock=lock, code=code, code_changes=changes, rule=study.rule,
-                     design_json=study.design_json,
-                     legacy_hash=study.legacy_hash if store.format < 2 else None), target
+    return lock
 
 
 def extend(rule: str, store: Store, sample: Sample, echo: Callable[[str], None]) -> None:
