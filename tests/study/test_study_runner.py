@@ -255,6 +255,25 @@ def test_a_flag_refused_against_an_existing_store_leaves_it_untouched(tmp_path):
     assert any("damaged chunk" in line for line in said) and (ds.status == 1).all()
 
 
+def test_a_bad_cluster_profile_is_refused_before_an_existing_store_is_touched(tmp_path):
+    # a keyword LocalCluster does not know, an ssh profile without hosts: refused when the profile is read,
+    # before the store plan takes the lock and repairs the damaged chunk (it used to be at the cluster's start)
+    s = study(n_samples=32)
+    path = tmp_path / "r.zarr"
+    run(s, store=path, scheduler="synchronous", chunk_size=16)
+    g = zarr.open_group(path, mode="r")
+    chunk = path / "y" / g["y"].metadata.encode_chunk_key((1,))
+    chunk.unlink()
+    bad = tmp_path / "bad.yaml"
+    said: list[str] = []
+    for text, error in (("type: local\ncluster:\n  threads_per_workr: 1\n", "is not a keyword of distributed.LocalCluster"),
+                        ("type: ssh\ncluster: {}\n", "an ssh profile needs cluster.hosts")):
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=error):
+            run(s, store=path, cluster=str(bad), resume=True, echo=said.append)
+    assert said == [] and not chunk.exists()
+
+
 def test_status_reports_counts_rate_and_runs(tmp_path, client2):
     path = tmp_path / "st.zarr"
     run(study(n_samples=64), store=path, scheduler=client2)

@@ -152,6 +152,8 @@ def find_profile(profile: str, study_file: str | None = None) -> Path:
 
 
 def load_profile(path: str | Path) -> dict[str, Any]:
+    """The cluster profile at ``path``, checked before any work: its keys and types, a scheduler's
+    address, a local profile's keywords (LocalCluster's and its workers'), an ssh profile's hosts."""
     import yaml
 
     path = Path(path)
@@ -177,6 +179,13 @@ def load_profile(path: str | Path) -> dict[str, Any]:
             raise ValueError(f"cluster profile {str(path)!r}: {key!r} must be a mapping")
     if kind == "scheduler" and not data.get("address"):
         raise ValueError(f"cluster profile {str(path)!r}: type scheduler needs an address (tcp://HOST:PORT)")
+    # what the cluster's own constructor would refuse only once started (after the store plan)
+    kwargs = data.get("cluster") or {}
+    if kind == "local":
+        _check_local_keywords({k: v for k, v in kwargs.items() if k != "n_workers"}, str(path))
+    if kind == "ssh" and not kwargs.get("hosts"):
+        raise ValueError(f"cluster profile {str(path)!r}: an ssh profile needs cluster.hosts "
+                         "(first host runs the scheduler)")
     data["_path"] = str(path)
     return data
 
@@ -206,8 +215,7 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
     if kind == "scheduler":
         return None, profile["address"]
     if kind == "local":
-        n = kwargs.pop("n_workers", None)
-        _check_local_keywords(kwargs, profile["_path"])
+        n = kwargs.pop("n_workers", None)  # its keywords checked by load_profile
         try:
             return local_cluster(n_workers=workers or (None if n == "auto" else n), **kwargs), None
         except (TypeError, RuntimeError) as exc:
@@ -245,10 +253,6 @@ def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):
             _close_failed(cluster)
             raise
     elif kind == "ssh":
-        # check the profile itself before the optional package, so the error is about the file
-        if not kwargs.get("hosts"):
-            raise ValueError(f"cluster profile {profile['_path']!r}: an ssh profile needs cluster.hosts "
-                             "(first host runs the scheduler)")
         from .jobqueue import explain, need_package
 
         need_package("asyncssh", kind)
