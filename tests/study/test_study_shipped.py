@@ -130,3 +130,19 @@ def test_quick_multifidelity_study_loads_with_its_models():
     assert "mean_weight_on_bit__to_20s" in s.high_study(16).qoi_names()
     assert s.fidelity_study("lumped", 0, 4).simulation["t_end"] == 33.85
     assert s.fidelity_study("short", 20, 4).first_sample == 20
+
+
+def test_a_missing_cluster_package_is_refused_when_the_profile_is_read(tmp_path, monkeypatch):
+    """A job-queue or ssh profile without its optional package: one line naming the extra, when the profile
+    is read (before the store plan), not when the cluster starts."""
+    import sys
+
+    for name in ("dask_jobqueue", "asyncssh"):
+        monkeypatch.setitem(sys.modules, name, None)  # an import of it raises ImportError
+    for kind, cluster, module in (("slurm", "{}", "dask_jobqueue"), ("pbs", "{}", "dask_jobqueue"),
+                                  ("ssh", "{hosts: [a, b]}", "asyncssh")):
+        p = tmp_path / f"{kind}.yaml"
+        p.write_text(f"type: {kind}\ncluster: {cluster}\n")
+        with pytest.raises(ValueError, match=rf"the {kind} cluster profile needs the package '{module}'.*"
+                                             r"pip install 'uqdrill\[cluster\]'"):
+            load_profile(p)

@@ -151,9 +151,14 @@ def find_profile(profile: str, study_file: str | None = None) -> Path:
     raise FileNotFoundError(f"cluster profile {profile!r} not found; looked for: {', '.join(tried)}")
 
 
+#: the optional package of a profile type (the extra uqdrill[cluster])
+_OPTIONAL_PACKAGE = {"slurm": "dask_jobqueue", "pbs": "dask_jobqueue", "ssh": "asyncssh"}
+
+
 def load_profile(path: str | Path) -> dict[str, Any]:
     """The cluster profile at ``path``, checked before any work: its keys and types, a scheduler's
-    address, a local profile's keywords (LocalCluster's and its workers'), an ssh profile's hosts."""
+    address, a local profile's keywords (LocalCluster's and its workers'), an ssh profile's hosts, the
+    optional package a job-queue or ssh profile needs."""
     import yaml
 
     path = Path(path)
@@ -186,6 +191,10 @@ def load_profile(path: str | Path) -> dict[str, Any]:
     if kind == "ssh" and not kwargs.get("hosts"):
         raise ValueError(f"cluster profile {str(path)!r}: an ssh profile needs cluster.hosts "
                          "(first host runs the scheduler)")
+    if kind in _OPTIONAL_PACKAGE:  # the optional package the cluster needs, after the file's own mistakes
+        from .jobqueue import need_package
+
+        need_package(_OPTIONAL_PACKAGE[kind], kind)
     data["_path"] = str(path)
     return data
 
