@@ -136,3 +136,22 @@ def test_a_killed_compile_frees_the_lock(tmp_path):
     with cachekey.compile_lock(tmp_path, timeout=20.0):
         waited = time.monotonic() - t0
     assert waited < 5.0
+
+
+def test_a_workers_model_build_makes_the_kernel_ready(tmp_path):
+    """A study's worker builds its model with the kernel compiled or loaded (`physics.face.build`): the
+    first realisation's time, which --time-limit bounds and the store records, holds no compile.
+    In a new process: no kernel signature before the build, one after it, and none added by a call."""
+    code = textwrap.dedent("""
+        from uqdrill.physics import face
+        from uqdrill.physics.integrate import newmark
+        from uqdrill.physics.params import Parameters
+        before = len(newmark.kernel.signatures)
+        model = face.build(Parameters(), {"n_elements": 4, "t_end": 0.002, "transient": 0.0})
+        built = len(newmark.kernel.signatures)
+        model({})
+        print(before, built, len(newmark.kernel.signatures))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["0", "1", "1"]

@@ -77,7 +77,9 @@ def model_class():
 
 def build(base: Parameters, simulation: Mapping[str, Any], model_uncertainty: Mapping[str, Any] | None = None):
     """The model a worker calls: ``DrillstringModel(base, model_uncertainty=..., **simulation)``;
-    model_uncertainty: the fixed dispersions (a random one as 0, each call brings its value) or None."""
+    model_uncertainty: the fixed dispersions (a random one as 0, each call brings its value) or None.
+    The compiled kernel is made ready here (`uqdrill.physics.simulation.compile_kernel`): a fresh
+    cache's compile is part of the worker's build, not of its first realisation's time (its time limit)."""
     if dict(simulation).get("model") == LUMPED:  # the lumped axial-torsional model (docs/model.md)
         if model_uncertainty is not None:
             raise ValueError("the lumped model has no reduced matrices: model_uncertainty does not apply to it")
@@ -85,9 +87,12 @@ def build(base: Parameters, simulation: Mapping[str, Any], model_uncertainty: Ma
 
         return LumpedDrillstringModel(base, **{k: v for k, v in dict(simulation).items() if k != "model"})
     cls = model_class()
-    if model_uncertainty is None:
-        return cls(base, **simulation)
-    return cls(base, model_uncertainty=model_uncertainty, **simulation)
+    model = (cls(base, **simulation) if model_uncertainty is None
+             else cls(base, model_uncertainty=model_uncertainty, **simulation))
+    from .simulation import compile_kernel
+
+    compile_kernel()  # with the build, before the clock of the first realisation runs
+    return model
 
 
 # ------------------------------------------------------------------ the parameters

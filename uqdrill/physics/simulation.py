@@ -163,3 +163,12 @@ def simulate(params: Parameters | None = None, t_end: float = 20.0, n_elements: 
     `ENERGY_WARNING` in ``ds.attrs["warnings"]`` (and a Python warning).
     """
     return run_simulation(params, t_end, n_elements, **kwargs).to_dataset()
+
+
+def compile_kernel() -> None:
+    """Make the compiled kernel ready in this process: compiled, or loaded from its cache
+    (`uqdrill.physics.integrate.phases.cachekey`), by a run of a tiny model (4 elements, 1 ms; about
+    0.1 s once cached). A study's worker does it when it builds its model (`uqdrill.physics.face.build`),
+    so that its first realisation's time, which a time limit bounds and the store records, holds no
+    compile."""
+    run_simulation(t_end=1e-3, n_elements=4, progress=False)

@@ -52,8 +52,8 @@ GATHER_TIMEOUT = 20.0
 #: seconds without any result before the note below is shown (once)
 WAITING_NOTE_AFTER = 10.0
 WAITING_NOTE = ("waiting for the first results: each worker first builds the model; the drillstring compiles its "
-                "numba kernel, usually 1-4 minutes per worker on the first run after installation (a few seconds "
-                "once cached). The elapsed time keeps moving; `uqdrill status STORE` shows the counts.")
+                "numba kernel on the first run after installation, usually 1-4 minutes, once for a machine's workers "
+                "(a few seconds once cached). The elapsed time keeps moving; `uqdrill status STORE` shows the counts.")
 
 
 class Progress:
