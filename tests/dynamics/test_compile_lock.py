@@ -79,22 +79,30 @@ def test_without_the_lock_the_second_process_compiles_itself(tmp_path):
     assert got["misses"] == 1 and got["hits"] == 0
 
 
+def _hold_lock(directory, seconds: float) -> subprocess.Popen:
+    """A process holding `cachekey.compile_lock` of ``directory`` for ``seconds``, returned once it holds it."""
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import pathlib, time
+        from uqdrill.physics.integrate.phases import cachekey
+        with cachekey.compile_lock(pathlib.Path({str(directory)!r})):
+            (pathlib.Path({str(directory)!r}) / "held").touch()
+            time.sleep({seconds})
+    """)])
+    deadline = time.monotonic() + 60
+    while not (directory / "held").exists():
+        if time.monotonic() > deadline or holder.poll() is not None:
+            holder.kill()
+            raise AssertionError("the holder did not take the lock")
+        time.sleep(0.02)
+    return holder
+
+
 def test_the_lock_is_given_up_after_its_timeout(tmp_path):
     """A process holding the lock for longer than the wait (a stuck compile) does not stop another one."""
     from uqdrill.physics.integrate.phases import cachekey
 
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        import pathlib, time
-        from uqdrill.physics.integrate.phases import cachekey
-        with cachekey.compile_lock(pathlib.Path({str(tmp_path)!r})):
-            (pathlib.Path({str(tmp_path)!r}) / "held").touch()
-            time.sleep(30)
-    """)])
+    holder = _hold_lock(tmp_path, 30)
     try:
-        deadline = time.monotonic() + 60
-        while not (tmp_path / "held").exists():
-            assert time.monotonic() < deadline and holder.poll() is None
-            time.sleep(0.02)
         t0 = time.monotonic()
         with cachekey.compile_lock(tmp_path, timeout=0.5):
             waited = time.monotonic() - t0
@@ -117,21 +125,9 @@ def test_a_killed_compile_frees_the_lock(tmp_path):
     lock at once (the operating system releases it), without waiting for the timeout."""
     from uqdrill.physics.integrate.phases import cachekey
 
-    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
-        import pathlib, time
-        from uqdrill.physics.integrate.phases import cachekey
-        with cachekey.compile_lock(pathlib.Path({str(tmp_path)!r})):
-            (pathlib.Path({str(tmp_path)!r}) / "held").touch()
-            time.sleep(60)
-    """)])
-    try:
-        deadline = time.monotonic() + 60
-        while not (tmp_path / "held").exists():
-            assert time.monotonic() < deadline and holder.poll() is None
-            time.sleep(0.02)
-    finally:
-        holder.kill()
-        holder.wait()
+    holder = _hold_lock(tmp_path, 60)
+    holder.kill()
+    holder.wait()
     t0 = time.monotonic()
     with cachekey.compile_lock(tmp_path, timeout=20.0):
         waited = time.monotonic() - t0

@@ -235,15 +235,21 @@ def test_stopping_rule_on_qmc_uses_replicate_means_and_respects_max_samples(tmp_
     assert checks[-1]["mean"] == pytest.approx(np.mean(means))
 
 
-def test_a_flag_refused_against_an_existing_store_leaves_it_untouched(tmp_path):
-    # max_samples below the first batch, --n-samples below the store: refused before the store's lock is
-    # taken and its damaged chunk repaired (the chunk stays missing, no line of the verify or the repair)
+def _store_with_a_missing_chunk(tmp_path):
+    """(study, store path, chunk file): a store of 32 realisations whose second chunk of y was deleted."""
     s = study(n_samples=32)
     path = tmp_path / "r.zarr"
     run(s, store=path, scheduler="synchronous", chunk_size=16)
     g = zarr.open_group(path, mode="r")
     chunk = path / "y" / g["y"].metadata.encode_chunk_key((1,))
     chunk.unlink()
+    return s, path, chunk
+
+
+def test_a_flag_refused_against_an_existing_store_leaves_it_untouched(tmp_path):
+    # max_samples below the first batch, --n-samples below the store: refused before the store's lock is
+    # taken and its damaged chunk repaired (the chunk stays missing, no line of the verify or the repair)
+    s, path, chunk = _store_with_a_missing_chunk(tmp_path)
     said: list[str] = []
     with pytest.raises(ValueError, match="max_samples = 20 is below the 32 realisations of the first batch"):
         run(s, store=path, scheduler="synchronous", resume=True, target_rel_error=0.1, qoi="y", max_samples=20,
@@ -258,12 +264,7 @@ def test_a_flag_refused_against_an_existing_store_leaves_it_untouched(tmp_path):
 def test_a_bad_cluster_profile_is_refused_before_an_existing_store_is_touched(tmp_path):
     # a keyword LocalCluster does not know, an ssh profile without hosts: refused when the profile is read,
     # before the store plan takes the lock and repairs the damaged chunk (it used to be at the cluster's start)
-    s = study(n_samples=32)
-    path = tmp_path / "r.zarr"
-    run(s, store=path, scheduler="synchronous", chunk_size=16)
-    g = zarr.open_group(path, mode="r")
-    chunk = path / "y" / g["y"].metadata.encode_chunk_key((1,))
-    chunk.unlink()
+    s, path, chunk = _store_with_a_missing_chunk(tmp_path)
     bad = tmp_path / "bad.yaml"
     said: list[str] = []
     for text, error in (("type: local\ncluster:\n  threads_per_workr: 1\n", "is not a keyword of distributed.LocalCluster"),
