@@ -170,5 +170,9 @@ def compile_kernel() -> None:
     (`uqdrill.physics.integrate.phases.cachekey`), by a run of a tiny model (4 elements, 1 ms; about
     0.1 s once cached). A study's worker does it when it builds its model (`uqdrill.physics.face.build`),
     so that its first realisation's time, which a time limit bounds and the store records, holds no
-    compile."""
+    compile. Nothing to do when this process has run the kernel already (a second model's build)."""
+    from .integrate import newmark
+
+    if getattr(newmark.kernel, "signatures", None):  # compiled or loaded in this process
+        return
     run_simulation(t_end=1e-3, n_elements=4, progress=False)
