@@ -12,8 +12,10 @@ import textwrap
 import time
 
 import chaospy
+import numpy as np
 import fault_models as fm
 import pytest
+import xarray as xr
 import zarr
 from fault_helpers import PYTHON, wait_for, write_file
 from processes import ok_count
@@ -146,3 +148,47 @@ def test_a_driver_whose_lock_was_taken_over_stops_at_its_next_flush(tmp_path, mo
     assert 5 <= (st == 1).sum() < 200
     holder = json.loads((store / "uqdrill_lock" / "zarr.json").read_text())["attributes"]["uqdrill_lock"]
     assert holder["owner"] == "thief"
+
+
+def _another_driver_before_the_lock(monkeypatch, study, store, n_samples):
+    """The lock is taken once another driver, started after this run opened the store, has extended it
+    to ``n_samples`` and released it (the moment between the plan's reading of the store and its lock)."""
+    take = lockmod.StoreLock.acquire
+    done: list = []
+
+    def acquire(self, *args, **kwargs):
+        if not done:
+            done.append(None)  # the other driver's own lock is taken as usual
+            done[0] = run(study, store=store, scheduler="synchronous", resume=True, n_samples=n_samples,
+                          echo=lambda m: None)
+        return take(self, *args, **kwargs)
+
+    monkeypatch.setattr(lockmod.StoreLock, "acquire", acquire)
+    return done
+
+
+def test_a_store_extended_by_another_driver_before_the_lock_is_planned_from_its_new_size(tmp_path, monkeypatch):
+    s, store = _small(tmp_path)
+    other = _another_driver_before_the_lock(monkeypatch, s, store, 30)
+    lines: list[str] = []
+    ds = run(s, store=store, scheduler="synchronous", resume=True, n_samples=40, echo=lines.append)
+    kept = other[0]
+    assert kept.sizes["realization"] == 30
+    # the other driver's 10 realisations kept (not written over by an extension from 20), its run recorded
+    assert f"extended {store} from 30 to 40 realisations" in lines
+    assert "30 realisations already finished, 10 to run" in lines
+    assert np.array_equal(ds.finished_at.values[:30], kept.finished_at.values)
+    assert np.array_equal(ds.a.values[:30], kept.a.values) and (ds.status == 1).all()
+    assert json.loads(ds.attrs["sample_blocks"]) == [[0, 20], [20, 30], [30, 40]]
+    assert [r["outcome"] for r in json.loads(ds.attrs["runs"])] == ["complete"] * 3
+
+
+def test_a_size_passed_by_another_driver_before_the_lock_is_refused_with_the_store_as_it_left_it(tmp_path, monkeypatch):
+    s, store = _small(tmp_path)
+    other = _another_driver_before_the_lock(monkeypatch, s, store, 30)
+    with pytest.raises(ValueError, match=r"already has 30 realisations; --n-samples can only extend it \(got 25\)"):
+        run(s, store=store, scheduler="synchronous", resume=True, n_samples=25, echo=lambda m: None)
+    g = zarr.open_group(store, mode="r")
+    assert g["status"].shape == (30,) and (g["status"][:] == 1).all() and len(json.loads(g.attrs["runs"])) == 2
+    assert np.array_equal(xr.open_zarr(store, consolidated=False).finished_at.values, other[0].finished_at.values)
+    assert not (store / "uqdrill_lock").exists()  # the lock this run took is released

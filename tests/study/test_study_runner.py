@@ -247,8 +247,8 @@ def _store_with_a_missing_chunk(tmp_path):
 
 
 def test_a_flag_refused_against_an_existing_store_leaves_it_untouched(tmp_path):
-    # max_samples below the first batch, --n-samples below the store: refused before the store's lock is
-    # taken and its damaged chunk repaired (the chunk stays missing, no line of the verify or the repair)
+    # max_samples below the first batch, --n-samples below the store: refused under the store's lock, before
+    # its damaged chunk is repaired (the chunk stays missing, no line of the verify or the repair)
     s, path, chunk = _store_with_a_missing_chunk(tmp_path)
     said: list[str] = []
     with pytest.raises(ValueError, match="max_samples = 20 is below the 32 realisations of the first batch"):

@@ -233,7 +233,7 @@ def _execute(given: Study, echo: Callable[[str], None] | None, opts: RunOptions 
                        else "n_samples", study.width)
     if opts.max_samples is not None:
         check_sample_count(opts.max_samples, opts.flag("max_samples"), study.width)
-    # every check before any work (the plan refuses before it locks and repairs an existing store, and the
+    # every check before any work (the plan refuses before it repairs an existing store, and the
     # stopping rule's checks are among its refusals); the new rows are written once the cluster is up
     plan = plan_resolved(study, path, opts.resume, opts.n_samples, opts.accept_code_change, opts.verify, say, rule)
     log = RunLog()

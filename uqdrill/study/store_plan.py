@@ -4,9 +4,10 @@
 refuses a store of another study or one not to be touched, and returns a :class:`StorePlan`:
 the rows to write (:mod:`uqdrill.study.sampling`), a new store's
 :class:`~uqdrill.store.schema.Layout`, the code identity compared with an existing store's
-(:mod:`uqdrill.study.code`), the lock of an existing store and its damaged chunks repaired
-(:mod:`uqdrill.study.repair`), once every refusal is passed: a refused run leaves the store as it
-was. It reads the study resolved once (:class:`~uqdrill.study.resolve.ResolvedStudy`);
+(:mod:`uqdrill.study.code`). An existing store is read under its lock (what another driver wrote
+before it was free is planned from), and its damaged chunks are repaired (:mod:`uqdrill.study.repair`)
+once every refusal is passed: a refused run releases the lock and leaves the store as it was. It
+reads the study resolved once (:class:`~uqdrill.study.resolve.ResolvedStudy`);
 :meth:`StorePlan.carry_out` creates or extends the store and asks the study nothing.
 """
 
@@ -78,11 +79,12 @@ def plan_store(study: Study | ResolvedStudy, path: Path, resume: bool, n_samples
                echo: Callable[[str], None] | None = None) -> StorePlan:
     """The plan for ``path``: refuses a store of another study, or one not to be touched.
 
-    For an existing store it compares the code (:mod:`uqdrill.study.code`) and the size asked for,
-    then takes the store's lock (refused while another driver holds it), rolls back an interrupted
-    extension and, with ``verify``, reads every chunk back and makes the realisations of damaged
-    chunks pending again. The caller releases the lock (:meth:`StorePlan.release`). ``study``: a Study
-    (resolved here, :func:`~uqdrill.study.resolve.resolve_study`) or a study resolved already."""
+    For an existing store it takes the store's lock (refused while another driver holds it), reads the
+    store under it and compares the code (:mod:`uqdrill.study.code`) and the size asked for, then rolls
+    back an interrupted extension and, with ``verify``, reads every chunk back and makes the
+    realisations of damaged chunks pending again. The caller releases the lock
+    (:meth:`StorePlan.release`). ``study``: a Study (resolved here,
+    :func:`~uqdrill.study.resolve.resolve_study`) or a study resolved already."""
     if n_samples is not None and (isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer))
                                   or n_samples <= 0):
         raise ValueError(f"n_samples = {n_samples!r} must be a positive integer")
@@ -98,37 +100,48 @@ def plan_resolved(study: ResolvedStudy, path: Path, resume: bool, n_samples: int
     ``rule``: the run's stopping rule, which checks the store size of the first batch and an existing
     store (:meth:`~uqdrill.study.stopping.StoppingRule.begin`).
 
-    Every refusal comes before an existing store is written: before its lock is taken, an
-    interrupted extension rolled back and damaged chunks repaired."""
-    store = _open_existing(path, say) if path.exists() else None
-    if store is None:
-        check_store_parent(path)
-        target = int(n_samples) if n_samples is not None else study.n_samples
-        plan = StorePlan(path, None, None, lock=StoreLock(path), code=study.code, resume=bool(resume),
-                         layout=study.layout, rule=study.rule, design_json=study.design_json)
-    else:
-        plan, target = _plan_existing(study, store, resume, n_samples, accept_code_change, say)
-    if rule is not None:
-        rule.begin(target, store)
-    if store is not None:
-        plan.lock = _lock_existing(store, say)
+    An existing store is read for the plan under its lock, so that what another driver wrote before the
+    lock was free (an extension, a run record) is planned from, not written over. Every refusal comes
+    before the store is written: before an interrupted extension is rolled back and damaged chunks are
+    repaired; a refused run releases the lock. A path that is not a study store is refused before a
+    lock is made in it."""
+    lock = None
+    if path.exists():
+        _open_existing(path, say)
+        lock = _lock_existing(path, say)
     try:
-        if store is not None and verify:
-            report = verify_store(store)
-            if not report.ok:
-                repair_damage(study.study, store, report, say, study.outputs.series_specs)
+        if lock is None:
+            check_store_parent(path)
+            store = None
+            target = int(n_samples) if n_samples is not None else study.n_samples
+            plan = StorePlan(path, None, None, lock=StoreLock(path), code=study.code, resume=bool(resume),
+                             layout=study.layout, rule=study.rule, design_json=study.design_json)
+        else:
+            store = Store.open(path)  # read again, under the lock
+            plan, target = _plan_existing(study, store, resume, n_samples, accept_code_change, say)
+            plan.lock = store.lock = lock
+        if rule is not None:
+            rule.begin(target, store)
+        if store is not None:
+            store.recover(say)
+            if verify:
+                report = verify_store(store)
+                if not report.ok:
+                    repair_damage(study.study, store, report, say, study.outputs.series_specs)
         # the rows to write, made in one place: all rows of a new store, or an existing store's extension
         if store is None or target > store.n:
             plan.sample = extension(study.study, store, target, study.sampling)
     except BaseException:
-        plan.release()
+        if lock is not None:
+            lock.release()
         raise
     return plan
 
 
 def _open_existing(path: Path, say: Callable[[str], None]) -> Store:
-    """The store at ``path``, which exists: refused when it is not a zarr store; a lock zarr cannot read,
-    no driver behind it, removed first."""
+    """The store at ``path``, which exists, opened to refuse it before a lock is made in it when it is not
+    a zarr store or not a study store this uqdrill reads; a lock zarr cannot read, no driver behind it,
+    removed first."""
     if not (path / "zarr.json").exists():
         raise ValueError(f"{str(path)!r} exists but is not a zarr store; choose another --store")
     from uqdrill.store.lock import remove_broken_lock
@@ -178,15 +191,13 @@ def _plan_existing(study: ResolvedStudy, store: Store, resume: bool, n_samples: 
                      legacy_hash=study.legacy_hash if store.format < 2 else None), target
 
 
-def _lock_existing(store: Store, say: Callable[[str], None]) -> StoreLock:
-    """The lock of ``store`` taken for this run (refused while another driver holds it), its heartbeat
-    started and an interrupted extension rolled back; released again on any error."""
-    with writing(f"taking the lock of {store.path}", "the store is not writable here"):
-        lock = StoreLock(store.path).acquire(say)
+def _lock_existing(path: Path, say: Callable[[str], None]) -> StoreLock:
+    """The lock of the store at ``path`` taken for this run (refused while another driver holds it), its
+    heartbeat started; released again on any error."""
+    with writing(f"taking the lock of {path}", "the store is not writable here"):
+        lock = StoreLock(path).acquire(say)
     try:
-        store.lock = lock
         lock.start_heartbeat()
-        store.recover(say)
     except BaseException:
         lock.release()
         raise
