@@ -140,12 +140,17 @@ def test_a_driver_whose_lock_was_taken_over_stops_at_its_next_flush(tmp_path, mo
         tmp = d / "x.tmp"
         tmp.write_text(json.dumps(info))
         os.replace(tmp, d / "zarr.json")
+        g = zarr.open_group(store, mode="r+")  # the new holder records its run
+        g.attrs["runs"] = json.dumps(json.loads(g.attrs["runs"]) + [{"pid": 7, "outcome": None}])
 
     threading.Thread(target=thief, daemon=True).start()
     with pytest.raises(StoreLockLost, match=r"lock was taken over by thief on elsewhere, pid 7"):
         run(s, store=store, scheduler="synchronous", batch_size=1, flush_interval=0.05, echo=lambda m: None)
-    st = zarr.open_group(store, mode="r")["status"][:]
+    g = zarr.open_group(store, mode="r")
+    st = g["status"][:]
     assert 5 <= (st == 1).sum() < 200
+    # the stopped driver wrote nothing more, not its run's end over the new holder's attributes either
+    assert [r["pid"] for r in json.loads(g.attrs["runs"])] == [os.getpid(), 7]
     holder = json.loads((store / "uqdrill_lock" / "zarr.json").read_text())["attributes"]["uqdrill_lock"]
     assert holder["owner"] == "thief"
 

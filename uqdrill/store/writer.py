@@ -244,7 +244,10 @@ class Store:
         self._put_attrs(attrs)
 
     def _put_attrs(self, changes: dict[str, Any], remove: Iterable[str] = ()) -> None:
-        """Rewrite the group attributes once (one atomic write of the group's zarr.json)."""
+        """Rewrite the group attributes once (one atomic write of the group's zarr.json) from this copy:
+        never once another driver took the lock over (its attributes would be written back)."""
+        if self.lock is not None:
+            self.lock.check()
         new = {k: v for k, v in self.attrs.items() if k not in set(remove)}
         new.update(changes)
         try:
