@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import os
+import platform
+import shutil
 import time
 import uuid
 from pathlib import Path
@@ -20,13 +22,72 @@ import numpy as np
 
 from . import faults
 from .errors import StoreError
-from .lock import creating_dir, lost_creation, remove_creation, remove_stale_siblings
+from .lock import _pid_alive, describe_lock, read_lock
 from .schema import META_BY_NAME, REALIZATION, Attr, Layout, Role
-from .writes import writing
+from .writes import drain_zarr_io, writing
 
 __all__ = ["create_store", "default_chunk_size", "chunk_codecs", "creation_dataset", "check_store_parent"]
 
 _TARGET_CHUNK_BYTES = 2 * 2**20
+
+
+def lost_creation(path: Path, resume: bool) -> str:
+    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
+    info = read_lock(path)
+    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
+    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
+           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
+    return msg if resume else msg + ", then continue the store with --resume"
+
+
+def creating_dir(store: Path, token: str) -> Path:
+    """Where a new store is built before it is renamed into place: next to it, named by the
+    host and pid of its creator (so that the remains of a killed creation are recognised)."""
+    return store.parent / f".{store.name}.creating-{platform.node()}-{os.getpid()}-{token[:8]}"
+
+
+def remove_creation(tmp: Path) -> None:
+    """Remove a failed creation's directory once no write into it is under way, so that "nothing
+    was written" is true."""
+    drain_zarr_io()
+    for _ in range(20):
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not tmp.exists():
+            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
+            if not tmp.exists():
+                return
+        drain_zarr_io(1.0)
+
+
+def _creator_gone(name: str, prefix: str, mtime: float) -> bool:
+    rest = name[len(prefix):]
+    try:
+        host, pid, _ = rest.rsplit("-", 2)
+        pid_i = int(pid)
+    except ValueError:
+        return time.time() - mtime > 3600
+    if host == platform.node():
+        return not _pid_alive(pid_i) or pid_i == os.getpid()
+    return time.time() - mtime > 3600  # another host: an hour without being renamed
+
+
+def remove_stale_creations(store: Path, echo=None) -> None:
+    """Remove the remains of creations of ``store`` killed before their rename (``.<name>.creating-*``)
+    whose process is gone."""
+    prefix = f".{store.name}.creating-"
+    try:
+        entries = [p for p in store.parent.iterdir() if p.name.startswith(prefix)]
+    except OSError:
+        return
+    for p in entries:
+        try:
+            mtime = p.stat().st_mtime
+        except OSError:
+            continue
+        if _creator_gone(p.name, prefix, mtime):
+            shutil.rmtree(p, ignore_errors=True)
+            if echo is not None:
+                echo(f"removed the remains of an interrupted creation of {store} ({p.name})")
 
 
 def default_chunk_size(series_lengths: Iterable[int] = ()) -> int:
@@ -111,7 +172,7 @@ def create_store(path: Path, layout: Layout, sample, *, chunk: int, version: str
         except BaseException:
             remove_folders(made)
             raise
-        remove_stale_siblings(path, "creating", echo)
+        remove_stale_creations(path, echo)
         tmp = creating_dir(path, uuid.uuid4().hex)
         try:
             with faults.phase("create"):

@@ -8,13 +8,16 @@ rename fails), refreshed by a heartbeat thread every :data:`HEARTBEAT_SECONDS`, 
 when the run ends. A lock is *stale*, and taken over with a message, when its process is
 gone (same host: the pid no longer runs, or runs another program), or when its heartbeat
 is older than :data:`STALE_SECONDS` (another host). A driver whose lock was taken over
-stops at its next flush (:class:`StoreLockLost`).
+stops at its next write of the store (:class:`StoreLockLost`); its heartbeat writes into its own
+lock directory (held open: a late heartbeat never lands in the new holder's lock), and a take-over
+or release puts back another driver's lock it finds it moved away.
 
 Readers (``uqdrill status``, ``uqdrill report``) never take the lock.
 """
 
 from __future__ import annotations
 
+import contextlib
 import getpass
 import json
 import os
@@ -30,11 +33,9 @@ from typing import Any, Callable
 from . import faults
 from .errors import StoreLocked, StoreLockLost
 from .schema import LOCK_GROUP
-from .writes import drain_zarr_io
 
 __all__ = ["StoreLock", "LOCK_NAME", "HEARTBEAT_SECONDS", "HEARTBEAT_THREAD", "STALE_SECONDS", "read_lock", "describe_lock",
-           "is_stale", "remove_stale_siblings", "creating_dir", "remove_creation", "lost_creation", "broken_lock",
-           "remove_broken_lock"]
+           "is_stale", "remove_stale_siblings", "broken_lock", "remove_broken_lock"]
 
 #: the lock group inside the store
 LOCK_NAME = LOCK_GROUP
@@ -89,6 +90,38 @@ def _write_json(path: Path, data: dict) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _write_json_at(fd: int, data: dict) -> None:
+    """`_write_json` of ``zarr.json`` in the directory open as ``fd``: the write lands in that directory
+    wherever it was renamed to (a lock another driver moved away and took over is left alone)."""
+    tmp = f"zarr.json.tmp-{uuid.uuid4().hex[:8]}"
+    try:
+        with open(tmp, "wb", opener=lambda path, flags: os.open(path, flags, 0o644, dir_fd=fd)) as f:
+            f.write(json.dumps(data, indent=1).encode())
+        os.rename(tmp, "zarr.json", src_dir_fd=fd, dst_dir_fd=fd)  # POSIX rename: replaces it atomically
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp, dir_fd=fd)
+        raise
+
+
+def _open_dir(d: Path) -> int | None:
+    """A descriptor of the directory ``d`` for `_write_json_at` (None where the platform has none)."""
+    if not {os.open, os.rename, os.unlink} <= os.supports_dir_fd or os.name != "posix":
+        return None
+    try:
+        return os.open(d, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return None
+
+
+def _token_in(d: Path) -> str | None:
+    """The token of the lock directory ``d`` (None: none, or unreadable)."""
+    try:
+        return json.loads((d / "zarr.json").read_text())["attributes"][_LOCK_ATTR].get("token")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
 
 
 def _digest(info: dict) -> str:
@@ -221,65 +254,18 @@ def describe_lock(info: dict, now: float | None = None) -> str:
             f"({what!s:.120}; since {info.get('started', '?')}{ago})")
 
 
-def lost_creation(path: Path, resume: bool) -> str:
-    """The message of a creation that lost the race to another driver (which holds the new store's lock)."""
-    info = read_lock(path)
-    who = f" ({describe_lock(info)})" if info and not info.get("unreadable") else ""
-    msg = (f"store {str(path)!r} was created meanwhile by another driver{who}, which is creating/running it; "
-           f"this driver wrote nothing: wait for it to finish or check `uqdrill status {path}`")
-    return msg if resume else msg + ", then continue the store with --resume"
-
-
-def creating_dir(store: Path, token: str) -> Path:
-    """Where a new store is built before it is renamed into place: next to it, named by the
-    host and pid of its creator (so that the remains of a killed creation are recognised)."""
-    return store.parent / f".{store.name}.creating-{platform.node()}-{os.getpid()}-{token[:8]}"
-
-
-def remove_creation(tmp: Path) -> None:
-    """Remove a failed creation's directory once no write into it is under way, so that "nothing
-    was written" is true."""
-    drain_zarr_io()
-    for _ in range(20):
-        shutil.rmtree(tmp, ignore_errors=True)
-        if not tmp.exists():
-            time.sleep(0.05)  # a write still in a worker thread of zarr would show up again
-            if not tmp.exists():
-                return
-        drain_zarr_io(1.0)
-
-
-def _creator_gone(name: str, prefix: str, mtime: float) -> bool:
-    rest = name[len(prefix):]
-    try:
-        host, pid, _ = rest.rsplit("-", 2)
-        pid_i = int(pid)
-    except ValueError:
-        return time.time() - mtime > 3600
-    if host == platform.node():
-        return not _pid_alive(pid_i) or pid_i == os.getpid()
-    return time.time() - mtime > 3600  # another host: an hour without being renamed
-
-
-def remove_stale_siblings(store: Path, kind: str, echo: Callable[[str], None] | None = None) -> None:
-    """Remove leftovers next to ``store`` whose process is gone: ``creating`` (a creation killed
-    before its rename) or ``lock`` (a lock hand-over killed half-way)."""
-    parent = store.parent
+def remove_stale_siblings(store: Path, kind: str = "lock", echo: Callable[[str], None] | None = None) -> None:
+    """Remove the leftovers of lock hand-overs killed half-way next to ``store`` (``.<name>.lock-*``)
+    whose lock is stale (the remains of killed creations: :func:`uqdrill.store.creation.remove_stale_creations`)."""
     prefix = f".{store.name}.{kind}-"
     try:
-        entries = [p for p in parent.iterdir() if p.name.startswith(prefix)]
+        entries = [p for p in store.parent.iterdir() if p.name.startswith(prefix)]
     except OSError:
         return
     for p in entries:
         try:
             mtime = p.stat().st_mtime
         except OSError:
-            continue
-        if kind == "creating":
-            if _creator_gone(p.name, prefix, mtime):
-                shutil.rmtree(p, ignore_errors=True)
-                if echo is not None:
-                    echo(f"removed the remains of an interrupted creation of {store} ({p.name})")
             continue
         try:
             info = json.loads((p / "zarr.json").read_text())["attributes"][_LOCK_ATTR]
@@ -305,6 +291,7 @@ class StoreLock:
         }
         self.held = False
         self.lost: dict | None = None
+        self._dir: int | None = None  # the held lock's directory, open (`_write_json_at`)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -313,14 +300,18 @@ class StoreLock:
         """A complete lock directory next to the store, ready to be renamed into place."""
         d = self.store.parent / f".{self.store.name}.lock-{self.token[:12]}"
         d.mkdir()
+        self.info["heartbeat_unix"] = time.time()
         _write_json(d / "zarr.json", _group_json(self.info))
         return d
 
     def write_into(self, directory: Path) -> None:
-        """Put the lock into a store being created (not yet visible under its name)."""
+        """Put the lock into a store being created (not yet visible under its name), its heartbeat now
+        (the plan made the lock before the cluster started)."""
         d = Path(directory) / LOCK_NAME
         d.mkdir()
+        self.info["heartbeat_unix"] = time.time()
         _write_json(d / "zarr.json", _group_json(self.info))
+        self._dir = _open_dir(d)
         self.held = True
 
     def acquire(self, echo: Callable[[str], None] | None = None) -> "StoreLock":
@@ -335,6 +326,7 @@ class StoreLock:
             except OSError:
                 shutil.rmtree(staged, ignore_errors=True)
             else:
+                self._dir = _open_dir(self.store / LOCK_NAME)
                 self.held = True
                 return self
             info = read_lock(self.store)
@@ -353,15 +345,29 @@ class StoreLock:
         raise StoreLocked(f"store {str(self.store)!r}: could not take its lock (other drivers keep taking it)")
 
     def _take_over(self, info: dict, why: str, echo) -> None:
-        trash = self.store.parent / f".{self.store.name}.lock-stale-{self.token[:12]}"
-        try:
-            os.rename(self.store / LOCK_NAME, trash)
-        except OSError:  # another driver took it over first: try again
-            return
-        shutil.rmtree(trash, ignore_errors=True)
+        if not self._move_away("stale", info.get("token")):
+            return  # another driver took it over first: try again
         if echo is not None:
             who = describe_lock(info) if not info.get("unreadable") else "an unreadable lock"
             echo(f"note: took over the lock of {self.store}: its driver is gone ({who}; {why})")
+
+    def _move_away(self, kind: str, token: str | None) -> bool:
+        """Remove the store's lock if it is the lock of ``token`` (None: an unreadable one). The rename
+        moves whatever lock is in place: one another driver put there meanwhile is put back (or, when
+        a third one is in place already, removed: its driver stops at its next check). True: removed."""
+        trash = self.store.parent / f".{self.store.name}.lock-{kind}-{self.token[:12]}"
+        try:
+            os.rename(self.store / LOCK_NAME, trash)
+        except OSError:
+            return False
+        if _token_in(trash) == token:
+            shutil.rmtree(trash, ignore_errors=True)
+            return True
+        try:
+            os.rename(trash, self.store / LOCK_NAME)  # another driver's: back in place
+        except OSError:  # a third lock is in place already: this one's driver stops at its next check
+            shutil.rmtree(trash, ignore_errors=True)
+        return False
 
     # ------------------------------------------------------------ holding it
     def start_heartbeat(self) -> None:
@@ -384,9 +390,12 @@ class StoreLock:
                 self.lost = {"owner": "?", "host": "?", "pid": "?", "command": "the lock was removed"}
             return
         self.info["heartbeat_unix"] = time.time()
-        try:
-            _write_json(self.store / LOCK_NAME / "zarr.json", _group_json(self.info))
-        except OSError:  # disk full: the next heartbeat tries again
+        try:  # into this lock's own directory: if another driver took it over meanwhile, not into its lock
+            if self._dir is not None:
+                _write_json_at(self._dir, _group_json(self.info))
+            else:
+                _write_json(self.store / LOCK_NAME / "zarr.json", _group_json(self.info))
+        except OSError:  # disk full (or the directory moved away and deleted): the next heartbeat tries again
             pass
 
     def check(self) -> None:
@@ -409,18 +418,15 @@ class StoreLock:
         if self._thread is not None:
             self._thread.join(timeout=HEARTBEAT_SECONDS + 1)
             self._thread = None
+        if self._dir is not None:
+            os.close(self._dir)
+            self._dir = None
         if not self.held:
             return
         self.held = False
         info = read_lock(self.store)
-        if info is None or info.get("token") != self.token:
-            return
-        trash = self.store.parent / f".{self.store.name}.lock-done-{self.token[:12]}"
-        try:
-            os.rename(self.store / LOCK_NAME, trash)
-        except OSError:
-            return
-        shutil.rmtree(trash, ignore_errors=True)
+        if info is not None and info.get("token") == self.token:
+            self._move_away("done", self.token)  # not another driver's lock that replaced it meanwhile
 
     def __enter__(self) -> "StoreLock":
         return self

@@ -141,3 +141,20 @@ def mixed_message(counts: dict[str, int]) -> str | None:
 
 if __name__ == "__main__":  # pragma: no cover - a look at this machine
     json.dump({"kind": kind(), **environment()}, sys.stdout, indent=2)
+
+
+def noted(envs: Any, kind: str, info: dict, host: str) -> dict | None:
+    """The store attribute ``environments`` (``envs``, as read) with machine kind ``kind`` and its host
+    added (``info``: the kind's description, :func:`environment`); None when it holds them already."""
+    if not kind:
+        return None
+    envs = dict(envs) if isinstance(envs, dict) else {}
+    entry = envs.get(kind)
+    if isinstance(entry, dict) and host in entry.get("hosts", []):
+        return None
+    if not isinstance(entry, dict):
+        entry = {k: v for k, v in info.items() if k != "host"}
+        entry["hosts"] = []
+    entry["hosts"] = sorted({*entry.get("hosts", []), host})[:64]
+    envs[kind] = entry
+    return envs

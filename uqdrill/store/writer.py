@@ -31,7 +31,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from . import faults
+from . import faults, provenance
 from .errors import StoreError, StoreWriteError
 from .buffer import MAX_ERROR_CHARS, ResultBuffer
 from .creation import check_store_parent, chunk_codecs, create_store, default_chunk_size
@@ -225,20 +225,10 @@ class Store:
     def note_environment(self, kind: str, info: dict, host: str) -> bool:
         """Add machine kind ``kind`` (and its host) to attribute ``environments``; True when that
         changed the store (a new kind or a new host: rare, so the attribute write is cheap)."""
-        if not kind:
-            return False
-        envs = self.json_attr(Attr.ENVIRONMENTS, {})
-        envs = envs if isinstance(envs, dict) else {}
-        entry = envs.get(kind)
-        if isinstance(entry, dict) and host in entry.get("hosts", []):
-            return False
-        if not isinstance(entry, dict):
-            entry = {k: v for k, v in info.items() if k != "host"}
-            entry["hosts"] = []
-        entry["hosts"] = sorted({*entry.get("hosts", []), host})[:64]
-        envs[kind] = entry
-        self.set_json_attr(Attr.ENVIRONMENTS, envs)
-        return True
+        envs = provenance.noted(self.json_attr(Attr.ENVIRONMENTS, {}), kind, info, host)
+        if envs is not None:
+            self.set_json_attr(Attr.ENVIRONMENTS, envs)
+        return envs is not None
 
     def set_attrs(self, **attrs: Any) -> None:
         self._put_attrs(attrs)
@@ -246,8 +236,7 @@ class Store:
     def _put_attrs(self, changes: dict[str, Any], remove: Iterable[str] = ()) -> None:
         """Rewrite the group attributes once (one atomic write of the group's zarr.json) from this copy:
         never once another driver took the lock over (its attributes would be written back)."""
-        if self.lock is not None:
-            self.lock.check()
+        self._still_held()
         new = {k: v for k, v in self.attrs.items() if k not in set(remove)}
         new.update(changes)
         try:
@@ -259,12 +248,19 @@ class Store:
             raise
         self.attrs = new
 
+    def _still_held(self) -> None:
+        """Before every write: :class:`~uqdrill.store.errors.StoreLockLost` once another driver took the
+        lock over (:meth:`StoreLock.check <uqdrill.store.lock.StoreLock.check>`); no lock, no check."""
+        if self.lock is not None:
+            self.lock.check()
+
     # ------------------------------------------------------------ transactions
     def recover(self, echo=None) -> bool:
         """Roll back an interrupted extension (needs the lock); True if there was one."""
         txn = self.transaction
         if not txn:
             return False
+        self._still_held()  # the extension may be the new holder's, made after it rolled this one back
         n0, n1 = int(txn["n_from"]), int(txn["n_to"])
         with faults.phase("recover"), writing(f"rolling back the interrupted extension of {self.path}",
                                                "free space and run again"):
@@ -328,6 +324,7 @@ class Store:
         keep = n0 - lo
 
         def write(name, new_values):
+            self._still_held()  # a driver stalled mid-extension and taken over writes no more rows
             arr = self._arr(name)
             old = np.asarray(arr[lo:n0])
             new_values = np.asarray(new_values, dtype=old.dtype if old.dtype != object else object)
@@ -342,6 +339,7 @@ class Store:
             self.transaction = txn
             try:
                 for name in names:
+                    self._still_held()
                     arr = self._arr(name)
                     arr.resize((n1,) + tuple(arr.shape[1:]))
                     faults.point("extend.resized", name)
@@ -397,8 +395,7 @@ class Store:
         chunks = self.buffer.to_write(final)
         if not chunks:
             return 0
-        if self.lock is not None:
-            self.lock.check()
+        self._still_held()
         with faults.phase("flush"), writing(
                 f"writing results to {self.path}",
                 "the realisations written before are in the store; free space and continue with --resume"):
@@ -419,6 +416,7 @@ class Store:
         """Make every realisation of row chunk ``c`` pending again: ``status`` 0 first, then every
         result variable rewritten empty (NaN, ""), ``attempts`` kept where readable. ``rewrite``:
         regenerated values of damaged input-side arrays of the chunk (written before)."""
+        self._still_held()
         sl = self.chunk_rows(c)
         k = sl.stop - sl.start
         self.buffer.drop(c)
@@ -446,5 +444,6 @@ class Store:
 
     def rewrite_coordinate(self, name: str, values: np.ndarray) -> None:
         """Rewrite a grid coordinate (not along ``realization``) whole."""
+        self._still_held()
         with faults.phase("repair"), writing(f"repairing {self.path}", "free space and run again"):
             self._arr(name)[:] = values
