@@ -46,6 +46,26 @@ def _take_over(store) -> lockmod.StoreLock:
     return other
 
 
+@contextlib.contextmanager
+def _taken_over_after_the_next_read(monkeypatch, store):
+    """The next read of the lock is followed by another driver's take-over (`_take_over`, its lock in
+    the list yielded)."""
+    read = lockmod.read_lock
+    taken: list = []
+
+    def read_then_taken_over(path):
+        info = read(path)
+        if not taken:
+            taken.append(_take_over(store))
+        return info
+
+    monkeypatch.setattr(lockmod, "read_lock", read_then_taken_over)
+    try:
+        yield taken
+    finally:
+        monkeypatch.setattr(lockmod, "read_lock", read)
+
+
 def _token(store) -> str:
     return lockmod.read_lock(store)["token"]
 
@@ -112,44 +132,18 @@ def test_a_driver_taken_over_while_it_verifies_repairs_nothing(tmp_path, monkeyp
     assert (g["status"][:] == 1).all() and (g["y"][:] == 7.0).all()
 
 
-def test_a_late_heartbeat_writes_into_its_own_lock_not_the_new_holders(tmp_path, monkeypatch):
+@pytest.mark.parametrize("late", ["heartbeat", "release"])
+def test_a_late_heartbeat_or_release_leaves_the_new_holders_lock(tmp_path, monkeypatch, late):
     _, store = _small(tmp_path)
     a = lockmod.StoreLock(store).acquire()
-    read = lockmod.read_lock
-    taken: list = []
-
-    def read_then_taken_over(path):  # the take-over lands between the heartbeat's read and its write
-        info = read(path)
-        if not taken:
-            taken.append(_take_over(store))
-        return info
-
-    monkeypatch.setattr(lockmod, "read_lock", read_then_taken_over)
-    a.heartbeat()
-    monkeypatch.setattr(lockmod, "read_lock", read)
-    assert _token(store) == taken[0].token
-    with pytest.raises(StoreLockLost):
-        a.check()
-    a.release()
-    assert _token(store) == taken[0].token  # nor does its release remove it
-
-
-def test_a_late_release_leaves_the_new_holders_lock(tmp_path, monkeypatch):
-    _, store = _small(tmp_path)
-    a = lockmod.StoreLock(store).acquire()
-    read = lockmod.read_lock
-    taken: list = []
-
-    def read_then_taken_over(path):  # the take-over lands between the release's read and its rename
-        info = read(path)
-        if not taken:
-            taken.append(_take_over(store))
-        return info
-
-    monkeypatch.setattr(lockmod, "read_lock", read_then_taken_over)
-    a.release()
-    monkeypatch.setattr(lockmod, "read_lock", read)
-    assert _token(store) == taken[0].token
+    with _taken_over_after_the_next_read(monkeypatch, store) as taken:  # between its read of the lock and its write
+        getattr(a, late)()
+    assert _token(store) == taken[0].token  # the heartbeat wrote into its own lock, moved away
+    if late == "heartbeat":
+        with pytest.raises(StoreLockLost):
+            a.check()
+        a.release()
+        assert _token(store) == taken[0].token
 
 
 def test_of_two_drivers_taking_over_one_stale_lock_one_holds_it(tmp_path, monkeypatch):

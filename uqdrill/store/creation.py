@@ -22,7 +22,7 @@ import numpy as np
 
 from . import faults
 from .errors import StoreError
-from .lock import _pid_alive, describe_lock, read_lock
+from .lock import _pid_alive, describe_lock, read_lock, siblings
 from .schema import META_BY_NAME, REALIZATION, Attr, Layout, Role
 from .writes import drain_zarr_io, writing
 
@@ -74,17 +74,8 @@ def _creator_gone(name: str, prefix: str, mtime: float) -> bool:
 def remove_stale_creations(store: Path, echo=None) -> None:
     """Remove the remains of creations of ``store`` killed before their rename (``.<name>.creating-*``)
     whose process is gone."""
-    prefix = f".{store.name}.creating-"
-    try:
-        entries = [p for p in store.parent.iterdir() if p.name.startswith(prefix)]
-    except OSError:
-        return
-    for p in entries:
-        try:
-            mtime = p.stat().st_mtime
-        except OSError:
-            continue
-        if _creator_gone(p.name, prefix, mtime):
+    for p, mtime in siblings(store, "creating"):
+        if _creator_gone(p.name, f".{store.name}.creating-", mtime):
             shutil.rmtree(p, ignore_errors=True)
             if echo is not None:
                 echo(f"removed the remains of an interrupted creation of {store} ({p.name})")

@@ -254,9 +254,9 @@ def describe_lock(info: dict, now: float | None = None) -> str:
             f"({what!s:.120}; since {info.get('started', '?')}{ago})")
 
 
-def remove_stale_siblings(store: Path, kind: str = "lock", echo: Callable[[str], None] | None = None) -> None:
-    """Remove the leftovers of lock hand-overs killed half-way next to ``store`` (``.<name>.lock-*``)
-    whose lock is stale (the remains of killed creations: :func:`uqdrill.store.creation.remove_stale_creations`)."""
+def siblings(store: Path, kind: str):
+    """(path, mtime) of the directories ``.<name>.<kind>-*`` next to ``store``: lock hand-overs
+    (``lock``) and creations (``creating``) under way, or the remains of killed ones."""
     prefix = f".{store.name}.{kind}-"
     try:
         entries = [p for p in store.parent.iterdir() if p.name.startswith(prefix)]
@@ -264,9 +264,15 @@ def remove_stale_siblings(store: Path, kind: str = "lock", echo: Callable[[str],
         return
     for p in entries:
         try:
-            mtime = p.stat().st_mtime
+            yield p, p.stat().st_mtime
         except OSError:
             continue
+
+
+def remove_stale_siblings(store: Path, kind: str = "lock", echo: Callable[[str], None] | None = None) -> None:
+    """Remove the leftovers of lock hand-overs killed half-way next to ``store`` (``.<name>.lock-*``)
+    whose lock is stale (the remains of killed creations: :func:`uqdrill.store.creation.remove_stale_creations`)."""
+    for p, mtime in siblings(store, kind):
         try:
             info = json.loads((p / "zarr.json").read_text())["attributes"][_LOCK_ATTR]
         except (OSError, ValueError, KeyError, TypeError):
