@@ -67,15 +67,17 @@ def sweep(forkserver, tmp_path_factory):
     return Sweep(d, study, refs, counts)
 
 
-# (command, phase, position within the phase's events of the uninterrupted run)
+# (command, phase, position within the phase's events of the uninterrupted run). The flushes are
+# timed (every flush_interval), so a run faster than the uninterrupted one may flush less: the last
+# flush moment is taken at 0.85 of its events, not at its very last one, which such a run may not reach
 MOMENTS = [
     (0, "create", 0.02), (0, "create", 0.3), (0, "create", 0.6), (0, "create", 0.9), (0, "create", 1.0),
     (0, "run", 0.1), (0, "run", 0.5), (0, "run", 0.95),
-    (0, "flush", 0.1), (0, "flush", 0.5), (0, "flush", 1.0),
+    (0, "flush", 0.1), (0, "flush", 0.5), (0, "flush", 0.85),
     (1, "idle", 0.5),
     (1, "extend", 0.05), (1, "extend", 0.4), (1, "extend", 0.8), (1, "extend", 1.0),
     (1, "run", 0.3), (1, "run", 0.8),
-    (1, "flush", 0.2), (1, "flush", 0.6), (1, "flush", 1.0),
+    (1, "flush", 0.2), (1, "flush", 0.6), (1, "flush", 0.85),
 ]
 
 

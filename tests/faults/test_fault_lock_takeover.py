@@ -9,15 +9,19 @@ import contextlib
 import json
 import platform
 import shutil
+import signal
 import subprocess
+import textwrap
 import time
+from pathlib import Path
 
 import chaospy
 import fault_models as fm
 import numpy as np
 import pytest
+import xarray as xr
 import zarr
-from fault_helpers import PYTHON
+from fault_helpers import PYTHON, wait_for
 
 import uqdrill.study.runner as runner
 import uqdrill.study.store_plan as store_plan
@@ -202,3 +206,63 @@ def test_a_new_store_is_born_with_a_fresh_heartbeat_when_its_cluster_is_slow(tmp
     finally:
         faults.set_hook(None)
     assert seen and not seen[0][0], seen
+
+
+STOPPING_STUDY = textwrap.dedent("""
+    import os, signal, time
+    import chaospy
+    from uqdrill.study import Study
+
+    CALLS = [0]
+
+    def model(v):
+        CALLS[0] += 1
+        if CALLS[0] == 12 and os.environ.get("STOP_AT_12"):  # the driver stalls (in the model, not mid-write)
+            os.kill(os.getpid(), signal.SIGSTOP)
+        time.sleep(0.02)
+        return {"y": 2.0 * v["a"]}
+
+    study = Study(name="stall", model=model, random={"a": chaospy.Uniform(0, 1)}, qois=["y"], n_samples=60, seed=5)
+""")
+
+
+def _driver(host: str, *args: str) -> list[str]:
+    """`uqdrill run` in a new process, on a host named ``host``, with a 2 s stale time (for 60 s)."""
+    code = (f"import platform; platform.node = lambda: {host!r}; import uqdrill.store.lock as lk; "
+            "lk.STALE_SECONDS = 2.0; lk.HEARTBEAT_SECONDS = 0.5; from uqdrill.cli import main; "
+            f"raise SystemExit(main({['run', *args, '--scheduler', 'synchronous', '--no-progress']!r}))")
+    return [PYTHON, "-c", code]
+
+
+def _stopped(p) -> bool:
+    try:
+        return Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "T"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads a process's state in /proc")
+def test_a_stalled_driver_taken_over_by_another_host_wakes_up_and_writes_nothing(tmp_path, procs):
+    study = tmp_path / "stall.py"
+    study.write_text(STOPPING_STUDY)
+    store = tmp_path / "stall.zarr"
+    a = procs.start(_driver("hosta", str(study), "--store", str(store)), cwd=str(tmp_path), env={"STOP_AT_12": "1"})
+    wait_for(lambda: _stopped(a) or a.poll() is not None, timeout=60, what="the first driver's stall")
+    assert _stopped(a), a.communicate()[1].decode()
+    time.sleep(3.0)  # its heartbeat is older than the stale time now
+    b = procs.start(_driver("hostb", str(study), "--store", str(store), "--resume", "--n-samples", "80"),
+                    cwd=str(tmp_path))
+    out_b, err_b = b.communicate(timeout=120)
+    assert b.returncode == 0, err_b.decode()
+    assert "took over the lock" in err_b.decode()
+    before = (store / "zarr.json").read_bytes()
+    procs.kill(a, signal.SIGCONT, group=False)
+    _, err_a = a.communicate(timeout=120)
+    assert a.returncode == 2 and "this driver's lock was taken over by" in err_a.decode(), err_a.decode()
+    assert (store / "zarr.json").read_bytes() == before  # the woken driver wrote no attribute
+    ds = xr.open_zarr(store, consolidated=False)
+    assert ds.sizes["realization"] == 80 and (ds.status == 1).all() and np.allclose(ds.y, 2.0 * ds.a)
+    assert json.loads(ds.attrs["sample_blocks"]) == [[0, 60], [60, 80]]
+    runs = json.loads(ds.attrs["runs"])
+    assert [(r["host"], r["outcome"]) for r in runs] == [("hosta", None), ("hostb", "complete")]
+    assert not (store / lockmod.LOCK_NAME).exists()
