@@ -71,3 +71,28 @@ def test_run_resume_leaves_a_fresh_broken_lock_alone(broken, capsys):
                  "--no-progress"]) == 2
     assert "is not valid JSON" in _error(capsys, "run")
     assert (store / "uqdrill_lock" / "zarr.json").exists()
+
+
+def test_a_live_driver_restores_its_lock_record_made_unreadable(tmp_path, monkeypatch):
+    # the record a live driver holds, made invalid JSON in place: its next heartbeat writes it again
+    # (as the remedy's message says), before another run would remove it as no driver's
+    import zarr
+
+    from uqdrill.store import lock as lockmod
+
+    monkeypatch.setattr(lockmod, "HEARTBEAT_SECONDS", 0.1)
+    store = tmp_path / "s.zarr"
+    zarr.open_group(store, mode="w")
+    held = lockmod.StoreLock(store).acquire()
+    held.start_heartbeat()
+    try:
+        (store / "uqdrill_lock" / "zarr.json").write_text('{"zarr_format": 3, "node_ty')
+        assert lockmod.broken_lock(store) is not None
+        t0 = time.monotonic()
+        while lockmod.broken_lock(store) is not None and time.monotonic() - t0 < 5:
+            time.sleep(0.05)
+        assert lockmod.broken_lock(store) is None and lockmod.read_lock(store)["token"] == held.token
+        held.check()  # still its own
+    finally:
+        held.release()
+    assert not (store / "uqdrill_lock").exists()

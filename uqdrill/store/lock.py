@@ -394,7 +394,10 @@ class StoreLock:
                 self.lost = info
             elif info is None:
                 self.lost = {"owner": "?", "host": "?", "pid": "?", "command": "the lock was removed"}
-            return
+            if info is None or not info.get("unreadable") or self._dir is None:
+                return
+            # an unreadable record: this lock's own directory gets its record back (if that directory is
+            # the one in place, the lock is readable again; if it was moved away, nothing changes)
         self.info["heartbeat_unix"] = time.time()
         try:  # into this lock's own directory: if another driver took it over meanwhile, not into its lock
             if self._dir is not None:
