@@ -128,9 +128,70 @@ def test_a_non_finite_report_threshold_is_refused(tmp_path, capsys, bad):
     (["--store", ""], "--store is empty"),
     (["--store", "  "], "--store is empty"),
     (["--watchdog", "-1"], "--watchdog must be a number of seconds >= 0"),
+    (["--target-rel-error", "inf", "--qoi", "y"], "--target-rel-error must be a positive finite number"),
 ])
 def test_bad_run_flags_are_one_error_line(tmp_path, study_file, capsys, flags, message, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", str(study_file), "--scheduler", "synchronous", *flags]) == 2
     assert message in _error_line(capsys.readouterr().err, "run")
     assert not (tmp_path / "results").exists()
+
+
+@pytest.mark.parametrize("text,message", [
+    ("n_workers: -2", "cluster.n_workers = -2 must be an integer >= 1 or auto"),
+    ("n_workers: 1.5", "cluster.n_workers = 1.5 must be an integer >= 1 or auto"),
+    ("threads_per_worker: 0", "cluster.threads_per_worker = 0 must be an integer >= 1"),
+    ("memory_limit: lots", "cluster.memory_limit = 'lots' must be a size per worker"),
+])
+def test_a_bad_local_cluster_value_in_a_profile_is_one_error_line_before_any_work(tmp_path, study_file, capsys,
+                                                                                  text, message):
+    # n_workers -2 used to create the store and wait for the watchdog; the others failed as the cluster started
+    prof = write_file(tmp_path / "mine.yaml", f"type: local\ncluster:\n  {text}\n")
+    store = tmp_path / "p.zarr"
+    assert main(["run", str(study_file), "--store", str(store), "--cluster", str(prof)]) == 2
+    assert message in _error_line(capsys.readouterr().err, "run")
+    assert not store.exists()
+
+
+@pytest.mark.parametrize("flag,target,message", [
+    ("--out", "afile/x.zarr", "'afile' is a file, not a folder"),
+    ("--out", "missing/x.nc", "the folder 'missing' does not exist"),
+    ("--out", "adir.nc", "it exists and is a folder"),
+    ("--plots", "afile", "it exists and is a file; give a folder"),
+])
+def test_a_simulate_output_that_cannot_be_written_is_refused_before_the_simulation(tmp_path, capsys, monkeypatch,
+                                                                                  flag, target, message):
+    import uqdrill.physics.simulation as simulation
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "adir.nc").mkdir()
+    monkeypatch.setattr(simulation, "run_simulation", lambda *a, **k: pytest.fail("simulated first"))
+    assert main(["simulate", "--t-end", "0.01", "--elements", "4", flag, target]) == 2
+    assert f"{flag} '{target}': {message}" in _error_line(capsys.readouterr().err, "simulate")
+
+
+def test_surrogate_checks_every_quantity_before_it_writes_a_fit(tmp_path, study_file, capsys):
+    store = tmp_path / "s.zarr"
+    assert main(["run", str(study_file), "--store", str(store), "--scheduler", "synchronous", "--no-progress"]) == 0
+    out = tmp_path / "fits"
+    assert main(["surrogate", str(store), "--qoi", "y", "nosuch", "--degree", "1", "--out", str(out)]) == 2
+    assert "nosuch" in _error_line(capsys.readouterr().err, "surrogate")
+    assert not out.exists()  # the fit of y was written first
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--dt", "1e-12"], "--dt 1e-12: the nominal time step must be a number >= 1e-08 s"),
+    (["--params", "list.json"], "--params 'list.json': not a parameter file: it must hold a table"),
+    (["--params", "broken.toml"], "--params 'broken.toml': Invalid value (at line 1, column 9)"),
+    (["--params", "none.toml"], "--params 'none.toml': cannot be read (No such file or directory)"),
+])
+def test_a_bad_simulate_input_names_its_flag_before_the_simulation(tmp_path, capsys, monkeypatch, argv, message):
+    import uqdrill.physics.simulation as simulation
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "list.json").write_text("[1, 2]")
+    (tmp_path / "broken.toml").write_text("mu_fs = abc")
+    monkeypatch.setattr(simulation, "run_simulation", lambda *a, **k: pytest.fail("simulated first"))
+    assert main(["simulate", "--t-end", "0.01", "--elements", "4", *argv]) == 2
+    assert message in _error_line(capsys.readouterr().err, "simulate")

@@ -220,3 +220,9 @@ def test_study_file_models_are_pickled_by_value(tmp_path):
 
     del sys.modules[s.model.__module__]
     assert cloudpickle.loads(blob)({"a": 2.0}) == {"y": 4.0}
+
+
+def test_a_study_that_keeps_nothing_is_refused():
+    with pytest.raises(ValueError, match=r"qois = \[\] and no series: the study would keep nothing"):
+        custom(qois=[])
+    assert custom(qois=[], series={"c": {"dim": "x", "grid": [0.0, 1.0]}}).qoi_names() == ()

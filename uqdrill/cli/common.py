@@ -44,5 +44,14 @@ def assignment(text: str):
 def parameters_from_args(args: argparse.Namespace) -> Parameters:
     changes = dict(assignment(a) for a in args.assignments)
     if getattr(args, "params", None):
-        return Parameters.load(args.params).replace(**changes)
+        try:
+            base = Parameters.load(args.params)
+        except ValueError as exc:  # the file's own mistake, named with the file
+            raise ValueError(f"--params {args.params!r}: {exc}") from None
+        except OSError as exc:
+            raise ValueError(f"--params {args.params!r}: cannot be read ({exc.strerror or exc})") from None
+        except (TypeError, KeyError, AttributeError) as exc:
+            raise ValueError(f"--params {args.params!r}: not a parameter file: it must hold a table of parameter "
+                             f"names and values ({type(exc).__name__}: {exc})") from None
+        return base.replace(**changes)
     return Parameters.preset(args.preset, **changes)

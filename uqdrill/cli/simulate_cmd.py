@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -30,6 +31,28 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _check_writable(flag: str, path: Path, folders_made: bool) -> None:
+    """Refuse an output of ``flag`` that cannot be written, naming it: below a file, in a folder that
+    is missing (``folders_made``: the writer makes them) or not writable, or a file where a folder is
+    written (``--plots``, a ``.zarr``) or a folder where a file is (``.nc``)."""
+    wants_folder = flag == "--plots" or path.suffix == ".zarr"
+    if path.exists() and path.is_dir() != wants_folder:
+        raise ValueError(f"{flag} {str(path)!r}: it exists and is {'a file' if wants_folder else 'a folder'}; "
+                         f"give {'a folder' if wants_folder else 'a file name'} to write")
+    up, missing = path.parent, []
+    while not up.exists():
+        if up.is_symlink():
+            raise ValueError(f"{flag} {str(path)!r}: {str(up)!r} is a broken symbolic link")
+        missing.append(up)
+        up = up.parent
+    if not up.is_dir():
+        raise ValueError(f"{flag} {str(path)!r}: {str(up)!r} is a file, not a folder, so nothing can be written below it")
+    if missing and not folders_made:
+        raise ValueError(f"{flag} {str(path)!r}: the folder {str(missing[-1])!r} does not exist; create it first")
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise ValueError(f"{flag} {str(path)!r}: the folder {str(up)!r} is not writable here")
+
+
 def run(args: argparse.Namespace) -> int:
     from ..physics.integrate.solver import SimulationError, SolverSettings
     from ..physics.simulation import QOI_NAMES, run_simulation
@@ -37,6 +60,13 @@ def run(args: argparse.Namespace) -> int:
     params = parameters_from_args(args)
     if args.out and Path(args.out).suffix not in (".zarr", ".nc"):
         raise ValueError(f"--out {args.out!r}: the file name must end in .zarr or .nc")
+    if args.out:  # before the simulation: a path that cannot be written would lose its result
+        _check_writable("--out", Path(args.out), folders_made=Path(args.out).suffix == ".zarr")
+    if args.plots:
+        _check_writable("--plots", Path(args.plots), folders_made=True)
+    dt_min = SolverSettings().dt_min
+    if not dt_min <= args.dt < float("inf"):  # named as the flag (the solver would name its dt_min)
+        raise ValueError(f"--dt {args.dt!r}: the nominal time step must be a number >= {dt_min:g} s")
     solver = SolverSettings(method=args.method, dt=args.dt, dt_contact=min(SolverSettings().dt_contact, args.dt))
     import warnings
 

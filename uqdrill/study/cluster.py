@@ -187,7 +187,7 @@ def load_profile(path: str | Path) -> dict[str, Any]:
     # what the cluster's own constructor would refuse only once started (after the store plan)
     kwargs = data.get("cluster") or {}
     if kind == "local":
-        _check_local_keywords({k: v for k, v in kwargs.items() if k != "n_workers"}, str(path))
+        _check_local_keywords(kwargs, str(path))
     if kind == "ssh" and not kwargs.get("hosts"):
         raise ValueError(f"cluster profile {str(path)!r}: an ssh profile needs cluster.hosts "
                          "(first host runs the scheduler)")
@@ -215,6 +215,23 @@ def _check_local_keywords(kwargs: dict[str, Any], path: str) -> None:
         if k not in known:
             raise ValueError(f"cluster profile {path!r}: {k!r} is not a keyword of distributed.LocalCluster "
                              f"(nor of its workers){suggest(k, sorted(known))}")
+    for k in ("n_workers", "threads_per_worker"):
+        v = kwargs.get(k)
+        if v is not None and not (k == "n_workers" and v == "auto") and (
+                isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise ValueError(f"cluster profile {path!r}: cluster.{k} = {v!r} must be an integer >= 1"
+                             + (" or auto (one per usable core)" if k == "n_workers" else " (or left out)"))
+    mem = kwargs.get("memory_limit")
+    if mem is not None and mem != "auto":
+        from dask.utils import parse_bytes
+
+        try:
+            ok = not isinstance(mem, bool) and parse_bytes(mem) >= 0
+        except (ValueError, TypeError):
+            ok = False
+        if not ok:
+            raise ValueError(f"cluster profile {path!r}: cluster.memory_limit = {mem!r} must be a size per worker "
+                             "(bytes, or '4GiB', '500MB'), 0 for no limit, or 'auto'")
 
 
 def cluster_from_profile(profile: dict[str, Any], workers: int | None = None):

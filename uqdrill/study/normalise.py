@@ -88,6 +88,9 @@ def normalise(study: Study) -> None:
     set_("allow_nonfinite", tuple(dict.fromkeys(allow or ())))
     set_("qois", study._checked(normalise_qois, study.qois))
     set_("_series_specs", study._checked(normalise_series, study.series, study._adapter.provides_series_grid))
+    if study.qois == () and not study._series_specs:
+        raise _fail(name, "qois = [] and no series: the study would keep nothing; name at least one quantity of "
+                          "interest (or a series), or leave qois out for the model's own")
     study._checked(check_distinct_names, study.input_names, study.qois, study._series_specs)
     study._checked(study._adapter.check_base)
     study._checked(study._adapter.check_inputs, inputs)

@@ -59,6 +59,8 @@ _RULES: dict[str, tuple[Any, str]] = {
     "flush_interval": (_seconds, "must be a number of seconds >= 0"),
     "watchdog": (_seconds, "must be a number of seconds >= 0 (0: no watchdog)"),
     "max_failure_rate": (lambda v: _number(v) and 0.0 <= v <= 1.0, "must be a fraction in [0, 1] (1: never stop)"),
+    "target_rel_error": (lambda v: _number(v) and 0.0 < v < math.inf,
+                         "must be a positive finite number (a fraction of |mean|: 0.05 for 5 %)"),
 }
 
 
