@@ -287,12 +287,19 @@ def load(path: str | Path) -> PCE:
                units=d.get("units", ""))
 
 
-def _training_data(ds, qoi: str) -> tuple[np.ndarray, np.ndarray]:
+def check_fittable(ds, qoi: str) -> None:
+    """Refuse ``qoi`` unless it is a scalar quantity of the store ``ds`` (an unknown name, a series)."""
     from uqdrill.store import reader
 
     if qoi not in reader.quantity_names(ds):
         reader.check_quantities(ds, [qoi])
         raise ValueError(f"{qoi!r} is a series; a surrogate is fitted to a scalar quantity")
+
+
+def _training_data(ds, qoi: str) -> tuple[np.ndarray, np.ndarray]:
+    from uqdrill.store import reader
+
+    check_fittable(ds, qoi)
     names = reader.input_names(ds)
     ds = reader.load_columns(ds, ["status", qoi] + names)
     y = reader.column(ds, qoi)

@@ -64,10 +64,10 @@ def run(args: argparse.Namespace) -> int:
         _check_writable("--out", Path(args.out), folders_made=Path(args.out).suffix == ".zarr")
     if args.plots:
         _check_writable("--plots", Path(args.plots), folders_made=True)
-    dt_min = SolverSettings().dt_min
-    if not dt_min <= args.dt < float("inf"):  # named as the flag (the solver would name its dt_min)
-        raise ValueError(f"--dt {args.dt!r}: the nominal time step must be a number >= {dt_min:g} s")
-    solver = SolverSettings(method=args.method, dt=args.dt, dt_contact=min(SolverSettings().dt_contact, args.dt))
+    default = SolverSettings()
+    if not default.dt_min <= args.dt < float("inf"):  # named as the flag (the solver would name its dt_min)
+        raise ValueError(f"--dt {args.dt!r}: the nominal time step must be a number >= {default.dt_min:g} s")
+    solver = SolverSettings(method=args.method, dt=args.dt, dt_contact=min(default.dt_contact, args.dt))
     import warnings
 
     try:

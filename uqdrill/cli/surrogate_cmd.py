@@ -113,12 +113,8 @@ def run(args) -> int:
         from uqdrill.study import load_study
 
         study = load_study(args.study)
-    from uqdrill.store import reader
-
     for qoi in dict.fromkeys(args.qoi):  # every name checked before the first fit is written
-        if qoi not in reader.quantity_names(ds):
-            reader.check_quantities(ds, [qoi])
-            raise ValueError(f"--qoi {qoi!r} is a series; a surrogate is fitted to a scalar quantity")
+        surrogate.check_fittable(ds, qoi)
     for qoi in dict.fromkeys(args.qoi):
         note = _excluded(ds, qoi)
         if note:

@@ -389,15 +389,17 @@ class StoreLock:
     def heartbeat(self) -> None:
         """Refresh the heartbeat (or notice that the lock was taken over)."""
         info = read_lock(self.store)
-        if info is None or info.get("token") != self.token:
-            if info is not None and not info.get("unreadable"):
-                self.lost = info
-            elif info is None:
-                self.lost = {"owner": "?", "host": "?", "pid": "?", "command": "the lock was removed"}
-            if info is None or not info.get("unreadable") or self._dir is None:
+        if info is None:
+            self.lost = {"owner": "?", "host": "?", "pid": "?", "command": "the lock was removed"}
+            return
+        if info.get("unreadable"):
+            # this lock's own directory gets its record back (if that directory is the one in place, the
+            # lock is readable again; if it was moved away, nothing changes): only through its descriptor
+            if self._dir is None:
                 return
-            # an unreadable record: this lock's own directory gets its record back (if that directory is
-            # the one in place, the lock is readable again; if it was moved away, nothing changes)
+        elif info.get("token") != self.token:
+            self.lost = info
+            return
         self.info["heartbeat_unix"] = time.time()
         try:  # into this lock's own directory: if another driver took it over meanwhile, not into its lock
             if self._dir is not None:

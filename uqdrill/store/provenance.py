@@ -139,10 +139,6 @@ def mixed_message(counts: dict[str, int]) -> str | None:
             "(attribute environments lists them)")
 
 
-if __name__ == "__main__":  # pragma: no cover - a look at this machine
-    json.dump({"kind": kind(), **environment()}, sys.stdout, indent=2)
-
-
 def noted(envs: Any, kind: str, info: dict, host: str) -> dict | None:
     """The store attribute ``environments`` (``envs``, as read) with machine kind ``kind`` and its host
     added (``info``: the kind's description, :func:`environment`); None when it holds them already."""
@@ -158,3 +154,7 @@ def noted(envs: Any, kind: str, info: dict, host: str) -> dict | None:
     entry["hosts"] = sorted({*entry.get("hosts", []), host})[:64]
     envs[kind] = entry
     return envs
+
+
+if __name__ == "__main__":  # pragma: no cover - a look at this machine
+    json.dump({"kind": kind(), **environment()}, sys.stdout, indent=2)

@@ -123,7 +123,7 @@ class StoppingRule:
     def begin(self, n_first: int, store=None) -> None:
         """The first batch fills the store to ``n_first``; ``store`` is an existing store. Checked by the
         store plan before any work (:func:`~uqdrill.study.store_plan.plan_resolved`: before an existing
-        store's lock is taken and its damaged chunks repaired)."""
+        store's interrupted extension is rolled back and its damaged chunks repaired)."""
         if store is not None and self.qoi not in store.qoi_names:
             raise ValueError(f"qoi {self.qoi!r} is not in the store {str(store.path)!r} "
                              f"(it keeps: {', '.join(store.qoi_names)})")
